@@ -1,0 +1,22 @@
+"""Shared fixtures. jaxtyping shape annotations are checked at runtime under pytest only."""
+
+import os
+import pathlib
+
+from jaxtyping import install_import_hook
+
+with install_import_hook(["jaxsimp", "apca"], "beartype.beartype"):
+    import apca  # noqa: F401
+    import jaxsimp  # noqa: F401
+
+import pytest
+
+DATA = pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data"))
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> pathlib.Path:
+    """../shared/data, or a skip when it is absent (the core suite never needs it)."""
+    if not DATA.is_dir():
+        pytest.skip(f"shared data folder {DATA} is absent")
+    return DATA
