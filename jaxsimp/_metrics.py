@@ -10,10 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._types import Frames
+from jaxtyping import Float
+
+from ._types import ArrayLike, Frames
+
+# Its own dimension names, so that a shape mismatch reaches our message naming both shapes.
+OtherFrames = Float[ArrayLike, "G W 3"]
 
 
-def _as_pair(original: Frames, decoded: Frames) -> tuple[np.ndarray, np.ndarray]:
+def _as_pair(original: Frames, decoded: OtherFrames) -> tuple[np.ndarray, np.ndarray]:
     x = np.asarray(original, dtype=np.float64)
     y = np.asarray(decoded, dtype=np.float64)
     if x.ndim != 3 or x.shape[-1] != 3:
@@ -29,7 +34,7 @@ def bbox_diagonal(frames: Frames) -> float:
     return float(np.linalg.norm(x.max(axis=0) - x.min(axis=0)))
 
 
-def kg_error(original: Frames, decoded: Frames) -> float:
+def kg_error(original: Frames, decoded: OtherFrames) -> float:
     """KG error in percent, e.g. 0.5 for a good lossy encode; 0 for a lossless one."""
     x, y = _as_pair(original, decoded)
     centred = x - x.mean(axis=1, keepdims=True)
@@ -39,7 +44,7 @@ def kg_error(original: Frames, decoded: Frames) -> float:
     return float(100.0 * np.linalg.norm(x - y) / denom)
 
 
-def vertex_errors(original: Frames, decoded: Frames) -> dict[str, float]:
+def vertex_errors(original: Frames, decoded: OtherFrames) -> dict[str, float]:
     """RMS and max Euclidean vertex error in percent of the bounding-box diagonal of `original`."""
     x, y = _as_pair(original, decoded)
     dist = np.linalg.norm(x - y, axis=-1)
@@ -57,6 +62,6 @@ def bpvf(n_bytes: int, n_frames: int, n_vertices: int) -> float:
     return 8.0 * n_bytes / (n_frames * n_vertices)
 
 
-def animation_errors(original: Frames, decoded: Frames) -> dict[str, float]:
+def animation_errors(original: Frames, decoded: OtherFrames) -> dict[str, float]:
     """All error figures of DESIGN.md §3: {"kg", "rms", "max"} (each in percent)."""
     return {"kg": kg_error(original, decoded), **vertex_errors(original, decoded)}
