@@ -3,6 +3,9 @@
 import os
 import pathlib
 
+# Two OpenBLAS threads ran 20-40x slower than one on these 2-core machines (DESIGN.md §5).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from jaxtyping import install_import_hook
 
 with install_import_hook(["jaxsimp", "apca"], "beartype.beartype"):
