@@ -1,0 +1,231 @@
+"""The NumPy decoder: .apca bytes → `Record` → frames, with random access to frame ranges.
+
+The decoder normalises everything once, at parse time (spec/apca.md §4): it checks the framing,
+then the HEAD chunk's fields and ranges, then decodes each known chunk into integer codes of
+exactly the shape the header promises; unknown optional chunks are skipped.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import tempfile
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from . import _layout as L
+from ._container import Chunk, unpack
+from ._entropy import decode_ints
+from ._errors import ApcaError, ApcaFormatError
+from ._quant import dequantise, undelta
+from ._record import Record
+
+_HEAD_MAX = 1 << 16  # bytes of the HEAD msgpack map
+_META_MAX = 1 << 24
+_RATIO = 1 << 16  # implementation limit: decoded bytes per compressed byte of a stream
+
+
+def decode(data: bytes) -> Record:
+    """Parse and dequantise a .apca file held in memory; raises `ApcaFormatError` on bad bytes."""
+    minor, chunks = unpack(data)
+    offsets = _chunk_offsets(data, chunks)
+    by_type = _index_chunks(chunks, offsets)
+    head = _parse_head(by_type[L.HEAD], offsets[0])
+    F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
+    codes = {}
+    spans = {L.MEAN: (V, 3), L.BASES: (sum(ks) * V,), L.COEFFS: (F, sum(ks)), L.AFFINE: (F, 12), L.FACES: (T, 3)}
+    for ctype, shape in spans.items():
+        if ctype == L.AFFINE and not head["affine"]:
+            if ctype in by_type:
+                raise ApcaFormatError("AFFINE chunk present but HEAD says affine is false", offset=by_type[ctype][1])
+            continue
+        if ctype == L.FACES and ctype not in by_type:
+            if T:
+                raise ApcaFormatError(f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0])
+            continue
+        if ctype not in by_type:
+            raise ApcaFormatError(f"required chunk {L.CHUNK_NAMES[ctype]} is missing", offset=len(data))
+        payload, at = by_type[ctype]
+        count = int(np.prod(shape))
+        if 4 * count > _RATIO * len(payload) + (1 << 20):
+            raise ApcaFormatError(f"{L.CHUNK_NAMES[ctype]}: {count} values cannot come from {len(payload)} bytes", offset=at)
+        codes[ctype] = decode_ints(payload, count, what=L.CHUNK_NAMES[ctype], offset=at).reshape(shape)
+    faces = None
+    if L.FACES in codes:
+        faces = codes[L.FACES]
+        if faces.size and (faces.min() < 0 or faces.max() >= V):
+            raise ApcaFormatError(f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]", offset=by_type[L.FACES][1])
+        faces = faces.astype(np.int32)
+    split = np.cumsum([0, *ks])
+    qbases = [codes[L.BASES][split[a] * V : split[a + 1] * V].reshape(ks[a], V) for a in range(3)]
+    qcoeffs = undelta(codes[L.COEFFS])
+    qcoeffs = [qcoeffs[:, split[a] : split[a + 1]] for a in range(3)]
+    qaffine = undelta(codes[L.AFFINE]) if head["affine"] else None
+    meta = _parse_meta(*by_type[L.META]) if L.META in by_type else {}
+    params = dict(head.get("encoder") or {}, version=f"{L.MAJOR}.{minor}")
+    return record_from_parts(
+        undelta(codes[L.MEAN]), qbases, qcoeffs, qaffine, head["steps"], faces=faces, fps=head["fps"], metadata=meta, params=params
+    )
+
+
+def record_from_parts(qmean, qbases, qcoeffs, qaffine, steps, *, faces=None, fps=24.0, metadata=None, params=None) -> Record:
+    """Dequantise integer codes with the formulas of spec/apca.md §5."""
+    n_frames = len(qcoeffs[0])
+    if qaffine is None:
+        affine = np.broadcast_to(np.eye(4), (n_frames, 4, 4)).copy()
+    else:
+        affine = np.zeros((n_frames, 4, 4))
+        affine[:, :3, :3] = dequantise(qaffine[:, :9], steps["lin"]).reshape(-1, 3, 3)
+        affine[:, :3, 3] = dequantise(qaffine[:, 9:], steps["trans"])
+        affine[:, 3, 3] = 1.0
+    return Record(
+        mean=dequantise(qmean, steps["mean"]),
+        bases=tuple(dequantise(qbases[a], steps["bases"][a]) for a in range(3)),
+        coeffs=tuple(dequantise(qcoeffs[a], steps["coeffs"][a]) for a in range(3)),
+        affine=affine,
+        faces=faces,
+        fps=float(fps),
+        metadata=metadata or {},
+        params=params or {},
+    )
+
+
+def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np.ndarray:
+    """Frames [start, stop) as float32 [stop − start, V, 3]; only those frames are computed."""
+    n = record.n_frames
+    stop = n if stop is None else stop
+    if not 0 <= start <= stop <= n:
+        raise ValueError(f"frame range [{start}, {stop}) must lie within [0, {n}]")
+    y = np.empty((stop - start, record.n_vertices, 3))
+    for a in range(3):
+        y[:, :, a] = record.mean[:, a] + record.coeffs[a][start:stop] @ record.bases[a]
+    a = record.affine[start:stop]
+    return (np.einsum("fij,fvj->fvi", a[:, :3, :3], y) + a[:, None, :3, 3]).astype(np.float32)
+
+
+def read(path: str | os.PathLike) -> Record:
+    """Read and decode a .apca file; errors name the file."""
+    path = pathlib.Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise ApcaError(f"{path}: cannot read ({err.strerror or err})") from err
+    try:
+        return decode(data)
+    except ApcaError as err:
+        raise type(err)(f"{path}: {err}") from err
+
+
+def write(path: str | os.PathLike, data: bytes) -> None:
+    """Write `data` atomically: a temporary file in the same folder, then a rename."""
+    path = pathlib.Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as err:
+        raise ApcaError(f"{path}: cannot write ({err.strerror or err})") from err
+    done = False
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+        done = True
+    finally:
+        if not done:
+            pathlib.Path(tmp).unlink(missing_ok=True)
+
+
+def info(data: bytes) -> dict[str, Any]:
+    """Header fields, chunk sizes and rate of a .apca file, as a JSON-ready dict."""
+    minor, chunks = unpack(data)
+    offsets = _chunk_offsets(data, chunks)
+    by_type = _index_chunks(chunks, offsets)
+    head = _parse_head(by_type[L.HEAD], offsets[0])
+    return {
+        "version": f"{L.MAJOR}.{minor}",
+        "bytes": len(data),
+        "frames": head["F"],
+        "vertices": head["V"],
+        "faces": head["T"],
+        "fps": head["fps"],
+        "bases": dict(zip("xyz", head["k"])),
+        "affine": head["affine"],
+        "bpvf": 8.0 * len(data) / (head["F"] * head["V"]),
+        "bpvf_without_faces": 8.0 * (len(data) - len(by_type[L.FACES][0]) if L.FACES in by_type else len(data)) / (head["F"] * head["V"]),
+        "chunks": [
+            {"type": L.CHUNK_NAMES.get(c.type, f"unknown({c.type})"), "offset": o, "bytes": len(c.payload), "required": c.required}
+            for c, o in zip(chunks, offsets)
+        ],
+        "encoder": head.get("encoder"),
+    }
+
+
+def _chunk_offsets(data: bytes, chunks: list[Chunk]) -> list[int]:
+    table_len = int.from_bytes(data[12:16], "little")
+    starts = np.cumsum([L.PREAMBLE_SIZE + table_len] + [len(c.payload) for c in chunks])
+    return [int(s) for s in starts[:-1]]
+
+
+def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[bytes, int]]:
+    if not chunks or chunks[0].type != L.HEAD:
+        raise ApcaFormatError("the first chunk must be HEAD", offset=offsets[0] if offsets else L.PREAMBLE_SIZE)
+    found: dict[int, tuple[bytes, int]] = {}
+    for c, at in zip(chunks, offsets):
+        if c.type in L.CHUNK_NAMES:
+            if c.type in found:
+                raise ApcaFormatError(f"chunk {L.CHUNK_NAMES[c.type]} appears twice", offset=at)
+            found[c.type] = (c.payload, at)
+        elif c.required:
+            raise ApcaFormatError(f"unknown chunk type {c.type} is marked required", offset=at)
+    return found
+
+
+def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
+    payload, at = entry
+    if len(payload) > _HEAD_MAX:
+        raise ApcaFormatError(f"HEAD is {len(payload)} bytes, over the limit of {_HEAD_MAX}", offset=at)
+    try:
+        head = msgpack.unpackb(payload, max_array_len=64, max_map_len=64, max_str_len=256, max_bin_len=0, max_ext_len=0, strict_map_key=True)
+    except (ValueError, msgpack.UnpackException) as err:
+        raise ApcaFormatError(f"HEAD is not valid msgpack: {err}", offset=at) from err
+    if not isinstance(head, dict):
+        raise ApcaFormatError(f"HEAD must be a msgpack map, got {type(head).__name__}", offset=at)
+
+    def field(name, kind, ok, expect):
+        value = head.get(name)
+        if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool or not ok(value):
+            raise ApcaFormatError(f"HEAD field {name!r}: expected {expect}, got {value!r}", offset=at)
+        return value
+
+    F = field("F", int, lambda v: 1 <= v <= L.MAX_FRAMES, f"an integer in [1, {L.MAX_FRAMES}]")
+    V = field("V", int, lambda v: 1 <= v <= L.MAX_VERTICES, f"an integer in [1, {L.MAX_VERTICES}]")
+    field("T", int, lambda v: 0 <= v <= L.MAX_FACES, f"an integer in [0, {L.MAX_FACES}]")
+    rank = min(F, V, L.MAX_BASES_PER_AXIS)
+    field("k", list, lambda v: len(v) == 3 and all(type(k) is int and 0 <= k <= rank for k in v), f"three integers in [0, {rank}]")
+    field("fps", (int, float), lambda v: np.isfinite(v) and v > 0, "a positive number")
+    field("affine", bool, lambda v: True, "a boolean")
+    field("entropy", int, lambda v: v == L.ENTROPY_ZSTD_PLANES, f"entropy codec {L.ENTROPY_ZSTD_PLANES}")
+    steps = field("steps", dict, lambda v: True, "a map")
+
+    def step(v):
+        return isinstance(v, float) and np.isfinite(v) and v > 0
+
+    for name, n in (("mean", 0), ("bases", 3), ("coeffs", 3), ("lin", 0), ("trans", 0)):
+        v = steps.get(name)
+        good = (isinstance(v, list) and len(v) == 3 and all(step(s) for s in v)) if n else (step(v) or (name in ("lin", "trans") and not head["affine"] and v == 0.0))
+        if not good:
+            raise ApcaFormatError(f"HEAD steps.{name}: expected {'3 positive floats' if n else 'a positive float'}, got {v!r}", offset=at)
+    return head
+
+
+def _parse_meta(payload: bytes, at: int) -> dict[str, Any]:
+    if len(payload) > _META_MAX:
+        raise ApcaFormatError(f"META is {len(payload)} bytes, over the limit of {_META_MAX}", offset=at)
+    try:
+        meta = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_buffer_size=_META_MAX)
+    except (ValueError, msgpack.UnpackException) as err:
+        raise ApcaFormatError(f"META is not valid msgpack: {err}", offset=at) from err
+    if not isinstance(meta, dict):
+        raise ApcaFormatError(f"META must be a msgpack map, got {type(meta).__name__}", offset=at)
+    return meta

@@ -1,0 +1,262 @@
+"""The v1.0 encoder policy: affine track, per-axis PCA, uniform quantisation, entropy coding.
+
+Pipeline (thesis ch. 5): fit the affine track → normalise the frames → per-axis PCA → choose
+the bases → quantise closed-loop (each stage sees the dequantised output of the one before, so
+quantisation errors are corrected downstream, not accumulated) → predict on the integers →
+entropy-code. The same input and options always give the same bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import msgpack
+import numpy as np
+
+import jaxsimp
+from jaxsimp._affine import fit_affine, normalise_frames
+from jaxsimp._pca import axis_pca
+
+from . import _layout as L
+from ._container import Chunk, pack
+from ._entropy import encode_ints
+from ._quant import delta, dequantise, quantise
+
+DEFAULT_KG = 0.5
+DEFAULT_BITS = 12
+_MAX_BITS = 20
+_LIN_STEP = 2.0**-18  # linear part of A_t (dimensionless), times its power-of-two scale
+_TRANS_BITS = 20  # translation step = diagonal · 2^-20
+_MEAN_BITS = 16  # mean-shape step = diagonal · 2^-16
+_MAX_COND = 1e6  # frames whose linear part is worse conditioned fall back to translation only
+
+Progress = Callable[[str], None]
+
+
+@dataclasses.dataclass(frozen=True)
+class _Fit:
+    """The quantised content of one encode, before entropy coding."""
+
+    qmean: np.ndarray
+    qbases: list[np.ndarray]
+    qcoeffs: list[np.ndarray]
+    qaffine: np.ndarray | None
+    steps: dict[str, Any]
+
+
+def encode(
+    frames,
+    *,
+    faces=None,
+    fps: float = 24.0,
+    bases: tuple[int, int, int] | None = None,
+    kg: float | None = None,
+    bits: int = DEFAULT_BITS,
+    affine: bool = True,
+    metadata: dict[str, Any] | None = None,
+    progress: Progress | None = None,
+) -> bytes:
+    """Compress an animation into the bytes of a .apca file.
+
+    Args:
+        frames: float [F, V, 3] vertex positions, e.g. a float32 array from `apca.read_animation`.
+        faces: optional int [T, 3] triangles (stored losslessly; needed for OBJ and USD meshes).
+        fps: playback rate in frames per second, e.g. 24.0 (> 0).
+        bases: (k_x, k_y, k_z) PCA bases per axis, each in [0, min(F, V)]; exclusive with `kg`.
+        kg: target KG error in percent, e.g. 0.5 (> 0); the encoder picks the fewest bases (and,
+            if needed, finer quantisation) that meet it. Default 0.5 when `bases` is not given.
+        bits: quantisation precision of bases and coefficients in bits, 4..20 (default 12).
+        affine: remove a per-frame affine motion before the PCA (default True).
+        metadata: user metadata stored verbatim (msgpack types: str keys, numbers, str, lists, maps).
+        progress: optional callback that receives the name of each pipeline step.
+    """
+    x = _check_frames(frames)
+    tri = _check_faces(faces, x.shape[1])
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive finite number, got {fps}")
+    if bases is not None and kg is not None:
+        raise ValueError("give either bases or kg, not both")
+    if not 4 <= bits <= _MAX_BITS:
+        raise ValueError(f"bits must be in [4, {_MAX_BITS}], got {bits}")
+    if kg is not None and not (np.isfinite(kg) and kg > 0):
+        raise ValueError(f"kg must be a positive finite percentage, got {kg}")
+    meta = _pack_metadata(metadata)
+    say = progress or (lambda step: None)
+    n_frames, n_vertices, _ = x.shape
+    rank = min(n_frames, n_vertices)
+    if bases is not None:
+        bases = tuple(int(k) for k in bases)
+        if len(bases) != 3 or any(not 0 <= k <= rank for k in bases):
+            raise ValueError(f"bases must be three integers in [0, min(F, V)] = [0, {rank}], got {bases}")
+    diag = jaxsimp.bbox_diagonal(x) or 1.0
+
+    say("fit affine track")
+    qaffine, track, lin_step, trans_step, affine_mode = _fit_track(x, diag) if affine else (None, None, 0.0, 0.0, "none")
+    say("normalise frames")
+    y = np.asarray(normalise_frames(x.astype(np.float32), track.astype(np.float32)), np.float64) if track is not None else x
+    say("mean shape")
+    mean_step = _pow2_step(jaxsimp.bbox_diagonal(y) or 1.0, _MEAN_BITS)
+    qmean = quantise(y.mean(axis=0), mean_step, what="mean")
+    d = y - dequantise(qmean, mean_step)
+    say("per-axis PCA")
+    pcas = [tuple(np.asarray(v, np.float64) for v in axis_pca(d[:, :, a].astype(np.float32))) for a in range(3)]
+
+    def fit(ks: tuple[int, int, int], nbits: int) -> _Fit:
+        qb, qc, bsteps, csteps = [], [], [], []
+        for a in range(3):
+            q, s, c, cs = _quantise_axis(pcas[a][2][: ks[a]], d[:, :, a], nbits)
+            qb.append(q), bsteps.append(s), qc.append(c), csteps.append(cs)
+        steps = {"mean": mean_step, "bases": bsteps, "coeffs": csteps, "lin": lin_step, "trans": trans_step}
+        return _Fit(qmean, qb, qc, qaffine, steps)
+
+    say("choose bases")
+    if bases is None:
+        target = DEFAULT_KG if kg is None else float(kg)
+        chosen, nbits = _search_bases(x, pcas, fit, target, bits, rank)
+    else:
+        chosen, nbits = bases, bits
+    result = fit(chosen, nbits)
+    params = {"bits": nbits, "affine": affine_mode, "target_kg": kg if bases is None else None, "reference": "temporal mean"}
+    say("entropy coding")
+    return _assemble(result, n_frames=n_frames, n_vertices=n_vertices, faces=tri, fps=float(fps), meta=meta, params=params)
+
+
+def _check_frames(frames) -> np.ndarray:
+    x = np.asarray(frames)
+    if x.ndim != 3 or x.shape[2] != 3:
+        raise ValueError(f"frames must have shape [F, V, 3], got {x.shape}")
+    if x.shape[0] < 1 or x.shape[1] < 1:
+        raise ValueError(f"frames must hold at least one frame and one vertex, got shape {x.shape}")
+    if x.shape[0] > L.MAX_FRAMES or x.shape[1] > L.MAX_VERTICES:
+        raise ValueError(f"frames shape {x.shape} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}")
+    if not np.issubdtype(x.dtype, np.number):
+        raise TypeError(f"frames must be numeric, got dtype {x.dtype}")
+    x = x.astype(np.float64)
+    bad = ~np.isfinite(x).all(axis=(1, 2))
+    if bad.any():
+        raise ValueError(f"frames contain NaN or Inf (first at frame {int(np.argmax(bad))})")
+    return x
+
+
+def _check_faces(faces, n_vertices: int) -> np.ndarray | None:
+    if faces is None:
+        return None
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+        raise ValueError(f"faces must be an integer array of shape [T, 3], got {f.dtype} {f.shape}")
+    if f.size and (f.min() < 0 or f.max() >= n_vertices):
+        raise ValueError(f"face indices must lie in [0, {n_vertices - 1}], got range [{f.min()}, {f.max()}]")
+    if len(f) > L.MAX_FACES:
+        raise ValueError(f"at most {L.MAX_FACES} faces, got {len(f)}")
+    return f.astype(np.int64)
+
+
+def _pack_metadata(metadata) -> bytes | None:
+    if metadata is None:
+        return None
+    if not isinstance(metadata, dict) or not all(isinstance(k, str) for k in metadata):
+        raise TypeError("metadata must be a dict with str keys")
+    try:
+        return msgpack.packb(metadata, use_bin_type=True)
+    except (TypeError, ValueError, OverflowError) as err:
+        raise TypeError(f"metadata is not msgpack-representable: {err}") from err
+
+
+def _pow2_step(scale: float, bits: int) -> float:
+    """scale · 2^-bits rounded up to a power of two (exact in binary, stable under float32)."""
+    return float(2.0 ** np.ceil(np.log2(scale * 2.0**-bits)))
+
+
+def _fit_track(x: np.ndarray, diag: float):
+    """Quantised affine track: (codes [F, 12], dequantised [F, 4, 4], steps, mode)."""
+    track = np.asarray(fit_affine(x.astype(np.float32), x.mean(axis=0).astype(np.float32)), np.float64)
+    lin = track[:, :3, :3]
+    mode = "full"
+    if not np.isfinite(track).all() or np.linalg.cond(lin).max() > _MAX_COND:
+        # A flat or collapsing shape has no stable inverse: keep only the translation.
+        mode = "translation"
+        lin = np.broadcast_to(np.eye(3), lin.shape)
+        track = np.concatenate([np.broadcast_to(np.eye(3), (len(x), 3, 3)), (x.mean(1) - x.mean((0, 1)))[:, :, None]], 2)
+    lin_step = _LIN_STEP * float(2.0 ** np.ceil(np.log2(max(np.abs(lin).max(), 1e-30))))
+    trans_step = _pow2_step(diag, _TRANS_BITS)
+    q = np.concatenate([quantise(lin.reshape(-1, 9), lin_step, what="affine"), quantise(track[:, :3, 3], trans_step, what="affine")], 1)
+    return q, _track_from_codes(q, lin_step, trans_step), lin_step, trans_step, mode
+
+
+def _track_from_codes(q: np.ndarray, lin_step: float, trans_step: float) -> np.ndarray:
+    out = np.zeros((len(q), 4, 4))
+    out[:, :3, :3] = dequantise(q[:, :9], lin_step).reshape(-1, 3, 3)
+    out[:, :3, 3] = dequantise(q[:, 9:], trans_step)
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def _quantise_axis(basis: np.ndarray, d: np.ndarray, bits: int):
+    """Quantise one axis' bases, then fit and quantise its coefficients against them (closed loop)."""
+    if len(basis) == 0:
+        return np.zeros((0, d.shape[1]), np.int64), 1.0, np.zeros((len(d), 0), np.int64), 1.0
+    bstep = _pow2_step(np.abs(basis).max() or 1.0, bits - 1)
+    qb = quantise(basis, bstep, what="bases")
+    b = dequantise(qb, bstep)
+    coeffs = np.linalg.lstsq(b.T, d.T, rcond=None)[0].T
+    cstep = _pow2_step(np.abs(coeffs).max() or 1.0, bits - 1)
+    return qb, bstep, quantise(coeffs, cstep, what="coeffs"), cstep
+
+
+def _search_bases(x, pcas, fit, target: float, bits: int, rank: int):
+    """Fewest bases (in order of decreasing normalised variance over all axes) with KG <= target."""
+    from ._decode import decode_frames, record_from_parts
+
+    order = sorted(((-float(pcas[a][1][i]), a, i) for a in range(3) for i in range(rank) if pcas[a][1][i] > 0))
+
+    def ks(m: int) -> tuple[int, int, int]:
+        counts = [0, 0, 0]
+        for _, a, _ in order[:m]:
+            counts[a] += 1
+        return tuple(counts)
+
+    def error(m: int, nbits: int) -> float:
+        f = fit(ks(m), nbits)
+        rec = record_from_parts(f.qmean, f.qbases, f.qcoeffs, f.qaffine, f.steps)
+        return jaxsimp.kg_error(x, decode_frames(rec))
+
+    for nbits in range(bits, _MAX_BITS + 1, 2):
+        if error(len(order), nbits) <= target:
+            lo, hi = 0, len(order)  # invariant: error(hi) <= target
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if error(mid, nbits) <= target:
+                    hi = mid
+                else:
+                    lo = mid + 1
+            return ks(hi), nbits
+    return ks(len(order)), _MAX_BITS
+
+
+def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, meta, params) -> bytes:
+    head = {
+        "F": n_frames,
+        "V": n_vertices,
+        "T": 0 if faces is None else len(faces),
+        "k": [len(b) for b in f.qbases],
+        "fps": fps,
+        "affine": f.qaffine is not None,
+        "entropy": L.ENTROPY_ZSTD_PLANES,
+        "steps": f.steps,
+        "encoder": params,
+    }
+    coeffs = np.concatenate(f.qcoeffs, axis=1)
+    chunks = [
+        Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True)),
+        Chunk(L.MEAN, encode_ints(delta(f.qmean))),
+        Chunk(L.BASES, encode_ints(np.concatenate([b.ravel() for b in f.qbases]))),
+        Chunk(L.COEFFS, encode_ints(delta(coeffs))),
+    ]
+    if f.qaffine is not None:
+        chunks.append(Chunk(L.AFFINE, encode_ints(delta(f.qaffine))))
+    if faces is not None:
+        chunks.append(Chunk(L.FACES, encode_ints(faces), required=False))
+    if meta is not None:
+        chunks.append(Chunk(L.META, meta, required=False))
+    return pack(chunks)

@@ -1,0 +1,42 @@
+"""The lossless stage: signed integer arrays <-> bytes (codec 1, "zstd byte planes").
+
+Encode: zigzag each int32 value (u = 2v for v ≥ 0, −2v − 1 for v < 0), split the uint32 values
+into four byte planes (all least-significant bytes first, then the next, ...), compress the
+4·n bytes as one zstd frame. Small residuals leave the upper planes zero, which zstd removes.
+Decode is bounded: the expected value count comes from the header, and zstd may not produce
+more than 4·n bytes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import zstandard
+
+from . import _layout as L
+from ._errors import ApcaFormatError
+
+_LEVEL = 19  # deterministic for a given zstandard version; encode time is dominated by PCA
+
+
+def encode_ints(values: np.ndarray) -> bytes:
+    """Compress an integer array (any shape, C order) whose values fit in int32."""
+    v = np.ascontiguousarray(values, dtype=np.int64).ravel()
+    if v.size and (v.min() < -(2**31) or v.max() > 2**31 - 1):
+        raise ValueError(f"values must fit in int32, got range [{v.min()}, {v.max()}]")
+    u = ((v << 1) ^ (v >> 63)).astype("<u4")
+    planes = u.view(np.uint8).reshape(-1, 4).T.tobytes()
+    return zstandard.ZstdCompressor(level=_LEVEL, write_content_size=True, write_checksum=False).compress(planes)
+
+
+def decode_ints(payload: bytes, count: int, *, what: str, offset: int) -> np.ndarray:
+    """Inverse of `encode_ints` for exactly `count` values; int64 [count]."""
+    if not 0 <= count <= L.MAX_VALUES:
+        raise ApcaFormatError(f"{what}: value count {count} outside [0, {L.MAX_VALUES}]", offset=offset)
+    try:
+        raw = zstandard.ZstdDecompressor().decompress(payload, max_output_size=4 * count)
+    except zstandard.ZstdError as err:
+        raise ApcaFormatError(f"{what}: entropy-coded stream is corrupt ({err})", offset=offset) from err
+    if len(raw) != 4 * count:
+        raise ApcaFormatError(f"{what}: expected {4 * count} decoded bytes, got {len(raw)}", offset=offset)
+    u = np.frombuffer(raw, np.uint8).reshape(4, count).T.copy().view("<u4").ravel().astype(np.int64)
+    return (u >> 1) ^ -(u & 1)
