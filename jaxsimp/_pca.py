@@ -1,8 +1,8 @@
 """Principal component analysis of one coordinate axis of an animation (thesis §5.1, §3.7).
 
 For the matrix D = Y_a − m_a [F, V] (frames × vertices, centred over frames) the bases are the
-right singular vectors, found from the smaller of the two Gram matrices: D Dᵀ [F, F] when
-F ≤ V (the usual case, F ≪ V), else Dᵀ D [V, V].
+right singular vectors of D and the coefficients its left singular vectors times the singular
+values (a thin SVD costs O(min(F, V)² · max(F, V)), like the Gram-matrix route, F ≪ V).
 """
 
 from __future__ import annotations
@@ -27,22 +27,15 @@ def axis_pca(
     y = jnp.asarray(data)
     mean = y.mean(axis=0)
     d = y - mean
-    n_frames, n_vertices = d.shape
-    if n_frames <= n_vertices:
-        w, u = jnp.linalg.eigh(d @ d.T)
-        w, u = w[::-1], u[:, ::-1]
-        keep = w > jnp.finfo(d.dtype).eps * n_frames * jnp.maximum(w[0], jnp.finfo(d.dtype).tiny)
-        sigma = jnp.sqrt(jnp.where(keep, w, 1.0))
-        bases = jnp.where(keep[:, None], (u.T @ d) / sigma[:, None], 0.0)
-    else:
-        w, v = jnp.linalg.eigh(d.T @ d)
-        w, v = w[::-1][:n_frames], v[:, ::-1][:, :n_frames]
-        keep = w > jnp.finfo(d.dtype).eps * n_vertices * jnp.maximum(w[0], jnp.finfo(d.dtype).tiny)
-        bases = jnp.where(keep[:, None], v.T, 0.0)
+    # A thin SVD rather than the eigenvectors of a Gram matrix: the Gram matrix squares the
+    # condition number, and in float32 it loses every component below ~3e-4 of the largest.
+    u, s, vt = jnp.linalg.svd(d, full_matrices=False)
+    keep = s > jnp.finfo(d.dtype).eps * max(d.shape) * jnp.maximum(s[0], jnp.finfo(d.dtype).tiny)
+    bases = jnp.where(keep[:, None], vt, 0.0)
     pivot = jnp.take_along_axis(bases, jnp.argmax(jnp.abs(bases), axis=1)[:, None], axis=1)
     bases = bases * jnp.where(pivot < 0, -1.0, 1.0)
     coeffs = d @ bases.T
-    return mean, jnp.where(keep, w, 0.0), bases, coeffs
+    return mean, jnp.where(keep, s**2, 0.0), bases, coeffs
 
 
 @jax.jit

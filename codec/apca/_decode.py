@@ -223,7 +223,7 @@ def _parse_meta(payload: bytes, at: int) -> dict[str, Any]:
     if len(payload) > _META_MAX:
         raise ApcaFormatError(f"META is {len(payload)} bytes, over the limit of {_META_MAX}", offset=at)
     try:
-        meta = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_buffer_size=_META_MAX)
+        meta = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except (ValueError, msgpack.UnpackException) as err:
         raise ApcaFormatError(f"META is not valid msgpack: {err}", offset=at) from err
     if not isinstance(meta, dict):

@@ -9,7 +9,8 @@ entropy-code. The same input and options always give the same bytes.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import msgpack
 import numpy as np

@@ -1,0 +1,231 @@
+"""The `apca` command line: encode | decode | info | eval | demo. Uses only the public API.
+
+Exit codes: 0 success, 1 a library error (bad file, failed encode), 2 bad usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import pathlib
+import sys
+import time
+from typing import Any, Iterator
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+import apca
+import jaxsimp
+
+_err = Console(stderr=True)
+_out = Console()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except (ValueError, TypeError) as err:
+        if args.debug:
+            raise
+        _err.print(f"apca {args.command}: error: {err}", markup=False, highlight=False)
+        return 2
+    except (jaxsimp.JaxsimpError, OSError) as err:
+        if args.debug:
+            raise
+        _err.print(f"apca {args.command}: {err}", markup=False, highlight=False)
+        return 1
+
+
+def _parser() -> argparse.ArgumentParser:
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    p = argparse.ArgumentParser(prog="apca", description="Compress mesh animations into .apca files (affine track + per-axis PCA).", formatter_class=fmt)
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    e = sub.add_parser("encode", help="compress an animation", formatter_class=fmt, description="Compress IN (.npz, PC2, MDD, OBJ folder or glob, USD) into OUT.apca.")
+    e.add_argument("input", metavar="IN")
+    e.add_argument("-o", "--output", required=True, metavar="OUT.apca")
+    q = e.add_mutually_exclusive_group()
+    q.add_argument("--bases", type=_bases, metavar="KX,KY,KZ", help="PCA bases per axis, each in [0, min(F, V)] (default: chosen by --kg)")
+    q.add_argument("--kg", type=_positive, metavar="T", help=f"target KG error in percent, > 0 (default {apca._encode.DEFAULT_KG} when --bases is not given)")
+    e.add_argument("--bits", type=int, default=apca._encode.DEFAULT_BITS, metavar="B", help="quantisation precision of bases and coefficients, 4..20")
+    e.add_argument("--no-affine", action="store_true", help="skip the per-frame affine normalisation")
+    e.add_argument("--fps", type=_positive, metavar="N", help="frame rate, > 0 (default: from the input, else 24)")
+    e.add_argument("--report", metavar="R.json", help="write a JSON report")
+    e.set_defaults(run=_encode)
+
+    d = sub.add_parser("decode", help="decode to a point cache or meshes", formatter_class=fmt, description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd or a folder of per-frame OBJ files (OUT/).")
+    d.add_argument("input", metavar="IN.apca")
+    d.add_argument("-o", "--output", required=True, metavar="OUT")
+    d.add_argument("--frames", type=_frame_range, metavar="A:B", help="decode only frames [A, B) (default: all)")
+    d.add_argument("--report", metavar="R.json", help="write a JSON report")
+    d.set_defaults(run=_decode)
+
+    i = sub.add_parser("info", help="header, chunks, sizes, rate", formatter_class=fmt)
+    i.add_argument("input", metavar="FILE.apca")
+    i.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    i.set_defaults(run=_info)
+
+    v = sub.add_parser("eval", help="KG, RMS and max error against the original", formatter_class=fmt)
+    v.add_argument("original", metavar="ORIGINAL")
+    v.add_argument("input", metavar="FILE.apca")
+    v.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    v.set_defaults(run=_eval)
+
+    m = sub.add_parser("demo", help="encode and decode a built-in procedural animation", formatter_class=fmt)
+    m.add_argument("-o", "--output", metavar="DIR", help="also write the original (.npz) and the .apca files here")
+    m.add_argument("--frames", type=int, default=120, metavar="F", help="number of frames, >= 1")
+    m.set_defaults(run=_demo)
+    return p
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def _bases(text: str) -> tuple[int, int, int]:
+    parts = text.split(",")
+    if len(parts) != 3 or not all(p.strip().isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(f"expected three non-negative integers KX,KY,KZ, got {text!r}")
+    return tuple(int(p) for p in parts)  # type: ignore[return-value]
+
+
+def _frame_range(text: str) -> tuple[int, int | None]:
+    a, sep, b = text.partition(":")
+    if not sep or not a.strip().isdigit() or (b.strip() and not b.strip().isdigit()):
+        raise argparse.ArgumentTypeError(f"expected A:B with non-negative integers (B may be empty), got {text!r}")
+    return int(a), int(b) if b.strip() else None
+
+
+@contextlib.contextmanager
+def _steps(total: int) -> Iterator[Any]:
+    with Progress(TextColumn("{task.description:<22}"), BarColumn(), TimeElapsedColumn(), console=_err, transient=True) as bar:
+        task = bar.add_task("start", total=total)
+        yield lambda name: bar.update(task, advance=1, description=name)
+
+
+def _write_report(path: str | None, report: dict[str, Any]) -> None:
+    if path:
+        pathlib.Path(path).write_text(json.dumps(report, indent=2) + "\n")
+
+
+def _encode(args) -> int:
+    t0 = time.perf_counter()
+    anim = apca.read_animation(args.input)
+    t_read = time.perf_counter() - t0
+    fps = args.fps or anim.fps or 24.0
+    t0 = time.perf_counter()
+    with _steps(7) as step:
+        data = apca.encode(anim.frames, faces=anim.faces, fps=fps, bases=args.bases, kg=args.kg, bits=args.bits, affine=not args.no_affine, progress=step)
+    t_encode = time.perf_counter() - t0
+    apca.write(args.output, data)
+    summary = apca.info(data)
+    errors = jaxsimp.animation_errors(anim.frames, apca.decode_frames(apca.decode(data)))
+    report = {"input": args.input, "output": args.output, **summary, "errors_percent": errors, "seconds": {"read": t_read, "encode": t_encode}}
+    _write_report(args.report, report)
+    b = summary["bases"]
+    _out.print(
+        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases {b['x']},{b['y']},{b['z']}, "
+        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s)",
+        highlight=False,
+    )
+    return 0
+
+
+def _decode(args) -> int:
+    t0 = time.perf_counter()
+    record = apca.read(args.input)
+    start, stop = args.frames or (0, None)
+    frames = apca.decode_frames(record, start, stop)
+    apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
+    seconds = time.perf_counter() - t0
+    _write_report(args.report, {"input": args.input, "output": args.output, "frames": int(frames.shape[0]), "vertices": int(frames.shape[1]), "seconds": seconds})
+    _out.print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)", highlight=False)
+    return 0
+
+
+def _read_bytes(path: str) -> bytes:
+    try:
+        return pathlib.Path(path).read_bytes()
+    except OSError as err:
+        raise apca.ApcaError(f"{path}: cannot read ({err.strerror or err})") from err
+
+
+def _info(args) -> int:
+    data = _read_bytes(args.input)
+    try:
+        summary = apca.info(data)
+    except apca.ApcaError as err:
+        raise type(err)(f"{args.input}: {err}") from err
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    b = summary["bases"]
+    _out.print(
+        f"{args.input}: .apca {summary['version']}, {summary['frames']} frames × {summary['vertices']} vertices, "
+        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}",
+        highlight=False,
+    )
+    table = Table("chunk", "offset", "bytes", "required")
+    for c in summary["chunks"]:
+        table.add_row(c["type"], str(c["offset"]), str(c["bytes"]), "yes" if c["required"] else "no")
+    _out.print(table)
+    _out.print(f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)", highlight=False)
+    return 0
+
+
+def _eval(args) -> int:
+    original = apca.read_animation(args.original).frames
+    record = apca.read(args.input)
+    if (record.n_frames, record.n_vertices) != original.shape[:2]:
+        raise apca.ApcaError(f"{args.input} holds {record.n_frames} frames × {record.n_vertices} vertices, {args.original} {original.shape[0]} × {original.shape[1]}")
+    errors = jaxsimp.animation_errors(original, apca.decode_frames(record))
+    size = pathlib.Path(args.input).stat().st_size
+    report = {"original": args.original, "file": args.input, "bytes": size, "bpvf": jaxsimp.bpvf(size, *original.shape[:2]), **errors}
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        _out.print(f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  {report['bpvf']:.3f} bpvf ({size} bytes)", highlight=False)
+    return 0
+
+
+def _demo(args) -> int:
+    if args.frames < 1:
+        raise ValueError(f"--frames must be >= 1, got {args.frames}")
+    frames, faces = jaxsimp.procedural_animation(n_frames=args.frames, rings=32, segments=24, shear=0.1)
+    n_frames, n_vertices = frames.shape[:2]
+    _out.print(f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, translating, scaling", highlight=False)
+    out = pathlib.Path(args.output) if args.output else None
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+        apca.write_animation(out / "original.npz", frames, faces=faces, fps=24.0)
+    table = Table("target KG %", "bytes", "bpvf", "ratio", "KG %", "RMS %", "max %", "encode s", "decode s")
+    for kg in (1.0, 0.5, 0.1):
+        t0 = time.perf_counter()
+        data = apca.encode(frames, faces=faces, kg=kg)
+        t1 = time.perf_counter()
+        decoded = apca.decode_frames(apca.decode(data))
+        t2 = time.perf_counter()
+        err = jaxsimp.animation_errors(frames, decoded)
+        if out:
+            apca.write(out / f"kg{kg:g}.apca", data)
+        rate = jaxsimp.bpvf(len(data), n_frames, n_vertices)
+        table.add_row(f"{kg:g}", str(len(data)), f"{rate:.3f}", f"{96 / rate:.1f}×", f"{err['kg']:.4f}", f"{err['rms']:.4f}", f"{err['max']:.4f}", f"{t1 - t0:.2f}", f"{t2 - t1:.3f}")
+    _out.print(table)
+    _out.print("errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)", highlight=False)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""Encoder and decoders: round-trip error bounds, determinism, options, random access."""
+
+import numpy as np
+import pytest
+
+import apca
+import jaxsimp
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return jaxsimp.procedural_animation(n_frames=40, rings=12, segments=8, shear=0.15)
+
+
+def _errors(frames, data):
+    return jaxsimp.animation_errors(frames, apca.decode_frames(apca.decode(data)))
+
+
+def test_encode_is_deterministic(clip):
+    frames, faces = clip
+    assert apca.encode(frames, faces=faces, kg=0.3) == apca.encode(frames.copy(), faces=faces.copy(), kg=0.3)
+
+
+@pytest.mark.parametrize("target", [1.0, 0.5, 0.1])
+def test_kg_target_is_met(clip, target):
+    frames, _ = clip
+    assert _errors(frames, apca.encode(frames, kg=target))["kg"] <= target
+
+
+def test_full_bases_reconstruct_to_quantisation_precision(clip):
+    frames, faces = clip
+    n = min(frames.shape[:2])
+    data = apca.encode(frames, faces=faces, bases=(n, n, n), bits=20)
+    err = _errors(frames, data)
+    # Only quantisation is left, dominated by the mean shape's: at most √3·Δ_mean/2 per vertex.
+    bound = 100 * np.sqrt(3) * 2.0**-16  # percent of the diagonal (Δ_mean ≤ 2·diag·2^-16)
+    assert err["max"] < bound and err["kg"] < 0.01
+    assert err["max"] < 0.1 * _errors(frames, apca.encode(frames, bases=(n, n, n), bits=12))["max"]
+
+
+def test_more_bases_never_worse(clip):
+    frames, _ = clip
+    kgs = [_errors(frames, apca.encode(frames, bases=(k, k, k)))["kg"] for k in (0, 1, 2, 4, 8)]
+    assert all(a >= b for a, b in zip(kgs, kgs[1:])) and kgs[-1] < 0.2 * kgs[0]
+
+
+def test_affine_track_helps_under_rigid_motion(clip):
+    frames, _ = clip
+    with_affine = _errors(frames, apca.encode(frames, bases=(2, 2, 2)))["kg"]
+    without = _errors(frames, apca.encode(frames, bases=(2, 2, 2), affine=False))["kg"]
+    assert with_affine < without
+
+
+def test_record_contents_and_metadata(clip):
+    frames, faces = clip
+    data = apca.encode(frames, faces=faces, fps=30.0, bases=(3, 0, 2), metadata={"shot": "A12", "take": [1, 2]})
+    rec = apca.decode(data)
+    assert rec.n_bases == (3, 0, 2) and rec.n_frames == 40 and rec.n_vertices == 96
+    assert rec.fps == 30.0 and rec.metadata == {"shot": "A12", "take": [1, 2]}
+    np.testing.assert_array_equal(rec.faces, faces)
+    np.testing.assert_allclose(rec.affine[:, 3], np.broadcast_to([0, 0, 0, 1], (40, 4)))
+    info = apca.info(data)
+    assert info["bases"] == {"x": 3, "y": 0, "z": 2} and info["bytes"] == len(data)
+    assert info["bpvf"] == pytest.approx(8 * len(data) / (40 * 96))
+
+
+def test_random_access_equals_full_decode(clip):
+    frames, _ = clip
+    rec = apca.decode(apca.encode(frames, bases=(2, 2, 2)))
+    full = apca.decode_frames(rec)
+    np.testing.assert_array_equal(apca.decode_frames(rec, 7, 19), full[7:19])
+    assert apca.decode_frames(rec, 5, 5).shape == (0, 96, 3)
+    with pytest.raises(ValueError, match=r"\[3, 50\)"):
+        apca.decode_frames(rec, 3, 50)
+
+
+def test_decoder_matches_the_spec_formula(clip):
+    """Independent evaluation of spec/apca.md §5 against the decoder."""
+    frames, _ = clip
+    rec = apca.decode(apca.encode(frames, bases=(2, 1, 3)))
+    t = 11
+    y = np.stack([rec.mean[:, a] + sum(rec.coeffs[a][t, i] * rec.bases[a][i] for i in range(rec.n_bases[a])) for a in range(3)], -1)
+    expect = y @ rec.affine[t, :3, :3].T + rec.affine[t, :3, 3]
+    np.testing.assert_allclose(apca.decode_frames(rec, t, t + 1)[0], expect, rtol=0, atol=1e-5)
+
+
+def test_single_frame_single_vertex_and_static_clips():
+    one = np.array([[[1.0, 2.0, 3.0]]], np.float32)
+    np.testing.assert_allclose(apca.decode_frames(apca.decode(apca.encode(one))), one, atol=1e-4)
+    static = np.repeat(jaxsimp.procedural_animation(n_frames=1)[0], 5, axis=0)
+    data = apca.encode(static)
+    assert apca.decode(data).n_bases == (0, 0, 0)
+    assert _errors(static, data)["max"] < 1e-2
+
+
+def test_flat_mesh_falls_back_to_translation_track():
+    grid = np.stack(np.meshgrid(np.arange(5.0), np.arange(4.0)), -1).reshape(-1, 2)
+    flat = np.concatenate([grid, np.zeros((20, 1))], 1)[None] + np.arange(6.0)[:, None, None] * [0.3, 0.1, 0.2]
+    data = apca.encode(flat.astype(np.float32))
+    assert apca.decode(data).params["affine"] == "translation"
+    assert _errors(flat, data)["kg"] <= 0.5
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(frames=np.zeros((2, 3))), r"shape \[F, V, 3\], got \(2, 3\)"),
+        (dict(frames=np.zeros((0, 3, 3))), "at least one frame"),
+        (dict(frames=np.full((2, 3, 3), np.nan)), "NaN or Inf \\(first at frame 0\\)"),
+        (dict(faces=np.array([[0, 1, 99]])), r"\[0, 95\], got range \[0, 99\]"),
+        (dict(fps=0.0), "fps must be a positive"),
+        (dict(bases=(1, 2, 500)), r"\[0, 40\], got \(1, 2, 500\)"),
+        (dict(kg=-1.0), "kg must be a positive"),
+        (dict(kg=0.5, bases=(1, 1, 1)), "either bases or kg"),
+        (dict(bits=30), r"bits must be in \[4, 20\], got 30"),
+    ],
+)
+def test_bad_arguments_name_the_value(clip, kwargs, message):
+    frames = kwargs.pop("frames", clip[0])
+    with pytest.raises(ValueError, match=message):
+        apca.encode(frames, **kwargs)
+
+
+def test_metadata_must_be_msgpack(clip):
+    with pytest.raises(TypeError, match="metadata"):
+        apca.encode(clip[0], bases=(0, 0, 0), metadata={"f": object()})
+
+
+def test_atomic_write_and_read_errors(tmp_path, clip, monkeypatch):
+    data = apca.encode(clip[0], bases=(1, 1, 1))
+    path = tmp_path / "a.apca"
+    apca.write(path, data)
+    assert apca.read(path).n_bases == (1, 1, 1)
+
+    def broken(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("os.replace", broken)
+    with pytest.raises(OSError):
+        apca.write(tmp_path / "b.apca", data)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.apca"]
+    monkeypatch.undo()
+    with pytest.raises(apca.ApcaError, match="missing.apca: cannot read"):
+        apca.read(tmp_path / "missing.apca")
+    (tmp_path / "bad.apca").write_bytes(b"nope")
+    with pytest.raises(apca.ApcaFormatError, match="bad.apca: .*expected at least"):
+        apca.read(tmp_path / "bad.apca")

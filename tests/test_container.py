@@ -1,0 +1,171 @@
+"""Framing, hostile input and spec-vs-code consistency of the .apca container."""
+
+import pathlib
+import re
+import struct
+import zlib
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import apca
+from apca import _layout as L
+from apca._container import Chunk, pack, unpack
+
+SPEC = (pathlib.Path(__file__).parents[1] / "spec" / "apca.md").read_text()
+TINY = (pathlib.Path(__file__).parents[1] / "spec" / "vectors" / "tiny.apca").read_bytes()
+
+
+def test_pack_unpack_round_trip_and_layout():
+    chunks = [Chunk(1, b"head"), Chunk(9, b"", required=False), Chunk(3, bytes(range(256)))]
+    data = pack(chunks)
+    magic, major, minor, flags, total, table_len, crc = L.PREAMBLE.unpack_from(data)
+    assert (magic, major, minor, flags, total) == (b"APCA", 1, 0, 0, len(data))
+    assert crc == zlib.crc32(data[: 20 + table_len][20:], zlib.crc32(data[:16]))
+    assert msgpack.unpackb(data[20 : 20 + table_len]) == [[1, 1, 4, zlib.crc32(b"head")], [9, 0, 0, 0], [3, 1, 256, zlib.crc32(bytes(range(256)))]]
+    assert unpack(data) == (0, chunks)
+
+
+def test_spec_tables_match_layout_constants():
+    assert L.PREAMBLE_SIZE == 20 and "| 16 | 4 | table_crc |" in SPEC
+    assert f"| 4 | 1 | major | {L.MAJOR} |" in SPEC and f"| 5 | 1 | minor | {L.MINOR} |" in SPEC
+    assert "`41 50 43 41`" in SPEC and L.MAGIC.hex(" ") == "41 50 43 41"
+    rows = dict((int(i), n) for i, n in re.findall(r"^\| (\d+) \| ([A-Z]+) \|", SPEC, re.M))
+    assert rows == L.CHUNK_NAMES
+    required = dict((n, flag == "set") for n, flag in re.findall(r"^\| \d+ \| ([A-Z]+) \| (set|clear) \|", SPEC, re.M))
+    assert required == {"HEAD": True, "MEAN": True, "BASES": True, "COEFFS": True, "AFFINE": True, "FACES": False, "META": False}
+    assert f"### 6.1 Entropy codec {L.ENTROPY_ZSTD_PLANES}:" in SPEC
+
+
+def _spec_preamble_matches() -> bool:
+    block = SPEC[SPEC.index("## 11."):]
+    spec_hex = " ".join(re.findall(r"^    ((?:[0-9a-f]{2} )+)", block, re.M)).split()
+    return spec_hex == TINY[:20].hex(" ").split()
+
+
+def test_worked_example_preamble_bytes():
+    assert _spec_preamble_matches()
+
+
+def test_every_truncation_is_rejected():
+    for n in range(len(TINY)):
+        with pytest.raises(apca.ApcaFormatError):
+            apca.decode(TINY[:n])
+
+
+def test_every_single_bit_flip_is_rejected():
+    data = bytearray(TINY)
+    for i in range(len(data)):
+        for bit in range(8):
+            data[i] ^= 1 << bit
+            # A flipped major-version byte is a version error; everything else a format error.
+            with pytest.raises(apca.ApcaVersionError if i == 4 else apca.ApcaFormatError):
+                apca.decode(bytes(data))
+            data[i] ^= 1 << bit
+
+
+def test_trailing_bytes_are_rejected_with_offset():
+    with pytest.raises(apca.ApcaFormatError, match="total length field says 529 bytes, file has 530"):
+        apca.decode(TINY + b"\0")
+
+
+def test_unknown_major_version_is_a_version_error():
+    data = bytearray(TINY)
+    data[4] = 2
+    with pytest.raises(apca.ApcaVersionError, match="major version 2"):
+        apca.decode(bytes(data))
+
+
+def _reframe(head_update=None, extra=None, drop=None, payload_for=None):
+    """Rebuild TINY with a modified HEAD or chunk list, with valid CRCs (so only content is hostile)."""
+    _, chunks = unpack(TINY)
+    out = []
+    for c in chunks:
+        if drop is not None and c.type == drop:
+            continue
+        if c.type == L.HEAD and head_update:
+            head = msgpack.unpackb(c.payload)
+            head.update(head_update)
+            c = Chunk(L.HEAD, msgpack.packb(head))
+        if payload_for and c.type in payload_for:
+            c = Chunk(c.type, payload_for[c.type], c.required)
+        out.append(c)
+    return pack(out + (extra or []))
+
+
+@pytest.mark.parametrize(
+    "update, message",
+    [
+        ({"F": 2**40}, "HEAD field 'F'"),
+        ({"V": 0}, "HEAD field 'V'"),
+        ({"V": 1 << 26}, "cannot come from"),
+        ({"k": [1, 1]}, "HEAD field 'k'"),
+        ({"k": [99, 1, 1]}, "HEAD field 'k'"),
+        ({"fps": -1.0}, "HEAD field 'fps'"),
+        ({"affine": 1}, "HEAD field 'affine'"),
+        ({"entropy": 7}, "HEAD field 'entropy'"),
+        ({"steps": {"mean": 1.0}}, "HEAD steps.bases"),
+        ({"T": 5}, "FACES: expected 60 decoded bytes"),
+        ({"F": 4}, "expected"),
+    ],
+)
+def test_hostile_head_fields(update, message):
+    with pytest.raises(apca.ApcaFormatError, match=re.escape(message)):
+        apca.decode(_reframe(head_update=update))
+
+
+def test_unknown_required_chunk_refused_and_optional_skipped():
+    with pytest.raises(apca.ApcaFormatError, match="unknown chunk type 77 is marked required"):
+        apca.decode(_reframe(extra=[Chunk(77, b"x", required=True)]))
+    rec = apca.decode(_reframe(extra=[Chunk(77, b"x", required=False)]))
+    np.testing.assert_array_equal(apca.decode_frames(rec), apca.decode_frames(apca.decode(TINY)))
+
+
+def test_missing_duplicate_and_corrupt_chunks():
+    with pytest.raises(apca.ApcaFormatError, match="required chunk BASES is missing"):
+        apca.decode(_reframe(drop=L.BASES))
+    with pytest.raises(apca.ApcaFormatError, match="COEFFS appears twice"):
+        apca.decode(_reframe(extra=[Chunk(L.COEFFS, b"")]))
+    with pytest.raises(apca.ApcaFormatError, match="MEAN: entropy-coded stream is corrupt"):
+        apca.decode(_reframe(payload_for={L.MEAN: b"\x28\xb5\x2f\xfd garbage"}))
+    with pytest.raises(apca.ApcaFormatError, match="face indices must lie in"):
+        apca.decode(_reframe(payload_for={L.FACES: apca._entropy.encode_ints(np.full((4, 3), 9))}))
+
+
+def test_oversized_length_and_count_fields():
+    data = bytearray(TINY)
+    struct.pack_into("<I", data, 12, 2**32 - 1)
+    with pytest.raises(apca.ApcaFormatError, match="chunk table length"):
+        apca.decode(bytes(data))
+    table = msgpack.packb([[1, 1, 2**32 - 1, 0]])
+    head = L.PREAMBLE.pack(b"APCA", 1, 0, 0, 20 + len(table), len(table), 0)[:16]
+    forged = head + zlib.crc32(table, zlib.crc32(head)).to_bytes(4, "little") + table
+    with pytest.raises(apca.ApcaFormatError, match="needs 4294967295 bytes, 0 remain"):
+        apca.decode(forged)
+    many = msgpack.packb([[1, 0, 0, 0]] * 1000)
+    head = L.PREAMBLE.pack(b"APCA", 1, 0, 0, 20 + len(many), len(many), 0)[:16]
+    forged = head + zlib.crc32(many, zlib.crc32(head)).to_bytes(4, "little") + many
+    with pytest.raises(apca.ApcaFormatError, match="not valid msgpack"):
+        apca.decode(forged)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=600))
+def test_random_bytes_are_rejected(blob):
+    with pytest.raises(apca.ApcaError):
+        apca.decode(blob)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, len(TINY) - 1), st.binary(min_size=1, max_size=8))
+def test_random_overwrites_are_rejected_or_decode_exactly(pos, junk):
+    data = bytearray(TINY)
+    data[pos : pos + len(junk)] = junk
+    data = bytes(data[: len(TINY)])
+    if data == TINY:
+        return
+    with pytest.raises(apca.ApcaError):
+        apca.decode(data)
