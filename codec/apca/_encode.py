@@ -200,7 +200,8 @@ def _quantise_axis(basis: np.ndarray, d: np.ndarray, bits: int):
     bstep = _pow2_step(np.abs(basis).max() or 1.0, bits - 1)
     qb = quantise(basis, bstep, what="bases")
     b = dequantise(qb, bstep)
-    coeffs = np.linalg.lstsq(b.T, d.T, rcond=None)[0].T
+    # Normal equations: the dequantised bases are near-orthonormal, so b bᵀ is well conditioned.
+    coeffs = np.linalg.solve(b @ b.T + 1e-12 * np.eye(len(b)), b @ d.T).T
     cstep = _pow2_step(np.abs(coeffs).max() or 1.0, bits - 1)
     return qb, bstep, quantise(coeffs, cstep, what="coeffs"), cstep
 
