@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import dataclasses
 import glob
+import io
 import os
 import pathlib
 import secrets
@@ -59,7 +60,6 @@ import struct
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator
-from typing import BinaryIO
 
 import numpy as np
 from jaxtyping import Float, Int
@@ -103,7 +103,7 @@ class Animation:
         return int(self.frames.shape[1])
 
 
-def read_animation(path: PathLike, *, fps: float | None = None) -> Animation:
+def read_animation(path: PathLike, *, fps: float | int | None = None) -> Animation:
     """Read an animated mesh, choosing the format from the path.
 
     Args:
@@ -166,7 +166,7 @@ def write_animation(
     frames: Frames,
     *,
     faces: Faces | None = None,
-    fps: float = 24.0,
+    fps: float | int = 24.0,
 ) -> None:
     """Write an animated mesh atomically, choosing the format from the path.
 
@@ -240,7 +240,7 @@ def check_faces(faces: np.ndarray, n_vertices: int, where: PathLike) -> Int[np.n
     return faces.astype(np.int32)
 
 
-def _check_fps(fps: float | None, *, allow_none: bool) -> float | None:
+def _check_fps(fps: object, *, allow_none: bool) -> float | None:
     if fps is None and allow_none:
         return None
     if isinstance(fps, bool) or not isinstance(fps, (int, float, np.floating, np.integer)) or not (
@@ -270,7 +270,7 @@ def _kind(path: PathLike, *, for_write: bool = False) -> str:
     raise ApcaError(f"{text}: unknown animation format {suffix or '(no suffix)'!r}; supported: {SUPPORTED}")
 
 
-def _open(path: pathlib.Path) -> BinaryIO:
+def _open(path: pathlib.Path) -> io.BufferedIOBase:
     try:
         return open(path, "rb")
     except FileNotFoundError as err:
@@ -337,7 +337,7 @@ def _read_cache(path: pathlib.Path, kind: str) -> Animation:
     return Animation(frames=frames, faces=None, fps=fps)
 
 
-def _write_blocks(f: BinaryIO, header: bytes, frames: np.ndarray, dtype: str) -> None:
+def _write_blocks(f: io.BufferedIOBase, header: bytes, frames: np.ndarray, dtype: str) -> None:
     f.write(header)
     flat = frames.reshape(-1)
     for start in range(0, flat.size, _WRITE_BLOCK_FLOATS):
@@ -386,7 +386,7 @@ def _npz_extras(path: pathlib.Path, zf: zipfile.ZipFile, n_vertices: int) -> tup
 class _NpzVertices:
     """The open 'vertices' member of an .npz, positioned at its first value."""
 
-    fp: BinaryIO
+    fp: io.BufferedIOBase
     n_frames: int
     n_vertices: int
     dtype: np.dtype
@@ -469,7 +469,7 @@ def _read_npz(path: pathlib.Path) -> Animation:
     return Animation(frames=frames, faces=faces, fps=fps)
 
 
-def _write_npz(f: BinaryIO, frames: np.ndarray, faces: np.ndarray | None, fps: float) -> None:
+def _write_npz(f: io.BufferedIOBase, frames: np.ndarray, faces: np.ndarray | None, fps: float) -> None:
     arrays = {"vertices": frames.astype(np.float32, copy=False), "fps": np.float64(fps)}
     if faces is not None:
         arrays["faces"] = faces.astype(np.int32, copy=False)
@@ -484,7 +484,7 @@ def temporary_sibling(target: pathlib.Path) -> pathlib.Path:
     return target.parent / f".{target.name}.{secrets.token_hex(6)}.tmp"
 
 
-def atomic_write(target: pathlib.Path, write: Callable[[BinaryIO], None]) -> None:
+def atomic_write(target: pathlib.Path, write: Callable[[io.BufferedIOBase], None]) -> None:
     """Call write(file) on a temporary sibling, then rename it onto target.
 
     The temporary file is removed when write raises, so a failure leaves no partial file.
@@ -501,11 +501,10 @@ def atomic_write(target: pathlib.Path, write: Callable[[BinaryIO], None]) -> Non
             write(f)
             f.flush()
             os.fsync(f.fileno())
-        try:
-            os.replace(tmp, target)
-        except OSError as err:
-            raise ApcaError(f"{target}: cannot write: {err.strerror or err}") from err
+        os.replace(tmp, target)
         done = True
+    except OSError as err:
+        raise ApcaError(f"{target}: cannot write: {err.strerror or err}") from err
     finally:
         if not done:
             tmp.unlink(missing_ok=True)
