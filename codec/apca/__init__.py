@@ -3,10 +3,12 @@
 from ._decode import decode, decode_frames, info, read, write
 from ._encode import encode
 from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
+from ._io import Animation, iter_animation_chunks, read_animation, write_animation
 from ._jax import jax_frames
 from ._record import Record
 
 __all__ = [
+    "Animation",
     "ApcaError",
     "ApcaFormatError",
     "ApcaVersionError",
@@ -15,7 +17,10 @@ __all__ = [
     "decode_frames",
     "encode",
     "info",
+    "iter_animation_chunks",
     "jax_frames",
     "read",
+    "read_animation",
     "write",
+    "write_animation",
 ]
