@@ -136,7 +136,7 @@ def test_atomic_write_and_read_errors(tmp_path, clip, monkeypatch):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr("os.replace", broken)
-    with pytest.raises(OSError):
+    with pytest.raises(apca.ApcaError, match="b.apca: cannot write: No space left"):
         apca.write(tmp_path / "b.apca", data)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.apca"]
     monkeypatch.undo()

@@ -20,7 +20,7 @@ from rich.table import Table
 import apca
 import jaxsimp
 
-_err = Console(stderr=True)
+_err = Console(stderr=True)  # progress bars
 _out = Console()
 
 
@@ -32,12 +32,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as err:
         if args.debug:
             raise
-        _err.print(f"apca {args.command}: error: {err}", markup=False, highlight=False)
+        print(f"apca {args.command}: error: {err}", file=sys.stderr)
         return 2
     except (jaxsimp.JaxsimpError, OSError) as err:
         if args.debug:
             raise
-        _err.print(f"apca {args.command}: {err}", markup=False, highlight=False)
+        print(f"apca {args.command}: {err}", file=sys.stderr)
         return 1
 
 
@@ -135,10 +135,9 @@ def _encode(args) -> int:
     report = {"input": args.input, "output": args.output, **summary, "errors_percent": errors, "seconds": {"read": t_read, "encode": t_encode}}
     _write_report(args.report, report)
     b = summary["bases"]
-    _out.print(
+    print(
         f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases {b['x']},{b['y']},{b['z']}, "
-        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s)",
-        highlight=False,
+        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s)"
     )
     return 0
 
@@ -151,7 +150,7 @@ def _decode(args) -> int:
     apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
     seconds = time.perf_counter() - t0
     _write_report(args.report, {"input": args.input, "output": args.output, "frames": int(frames.shape[0]), "vertices": int(frames.shape[1]), "seconds": seconds})
-    _out.print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)", highlight=False)
+    print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)")
     return 0
 
 
@@ -172,16 +171,15 @@ def _info(args) -> int:
         print(json.dumps(summary, indent=2))
         return 0
     b = summary["bases"]
-    _out.print(
+    print(
         f"{args.input}: .apca {summary['version']}, {summary['frames']} frames × {summary['vertices']} vertices, "
-        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}",
-        highlight=False,
+        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}"
     )
     table = Table("chunk", "offset", "bytes", "required")
     for c in summary["chunks"]:
         table.add_row(c["type"], str(c["offset"]), str(c["bytes"]), "yes" if c["required"] else "no")
     _out.print(table)
-    _out.print(f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)", highlight=False)
+    print(f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)")
     return 0
 
 
@@ -196,7 +194,7 @@ def _eval(args) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        _out.print(f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  {report['bpvf']:.3f} bpvf ({size} bytes)", highlight=False)
+        print(f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  {report['bpvf']:.3f} bpvf ({size} bytes)")
     return 0
 
 
@@ -205,7 +203,7 @@ def _demo(args) -> int:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     frames, faces = jaxsimp.procedural_animation(n_frames=args.frames, rings=32, segments=24, shear=0.1)
     n_frames, n_vertices = frames.shape[:2]
-    _out.print(f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, translating, scaling", highlight=False)
+    print(f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, translating, scaling")
     out = pathlib.Path(args.output) if args.output else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
@@ -223,7 +221,7 @@ def _demo(args) -> int:
         rate = jaxsimp.bpvf(len(data), n_frames, n_vertices)
         table.add_row(f"{kg:g}", str(len(data)), f"{rate:.3f}", f"{96 / rate:.1f}×", f"{err['kg']:.4f}", f"{err['rms']:.4f}", f"{err['max']:.4f}", f"{t1 - t0:.2f}", f"{t2 - t1:.3f}")
     _out.print(table)
-    _out.print("errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)", highlight=False)
+    print("errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)")
     return 0
 
 

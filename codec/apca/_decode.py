@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import pathlib
-import tempfile
 from typing import Any
 
 import msgpack
@@ -19,6 +18,7 @@ from . import _layout as L
 from ._container import Chunk, unpack
 from ._entropy import decode_ints
 from ._errors import ApcaError, ApcaFormatError
+from ._io import atomic_write
 from ._quant import dequantise, undelta
 from ._record import Record
 
@@ -121,20 +121,7 @@ def read(path: str | os.PathLike) -> Record:
 
 def write(path: str | os.PathLike, data: bytes) -> None:
     """Write `data` atomically: a temporary file in the same folder, then a rename."""
-    path = pathlib.Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as err:
-        raise ApcaError(f"{path}: cannot write ({err.strerror or err})") from err
-    done = False
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-        done = True
-    finally:
-        if not done:
-            pathlib.Path(tmp).unlink(missing_ok=True)
+    atomic_write(pathlib.Path(path), lambda fh: fh.write(data))
 
 
 def info(data: bytes) -> dict[str, Any]:
