@@ -30,7 +30,9 @@ def axis_pca(
     # A thin SVD rather than the eigenvectors of a Gram matrix: the Gram matrix squares the
     # condition number, and in float32 it loses every component below ~3e-4 of the largest.
     u, s, vt = jnp.linalg.svd(d, full_matrices=False)
-    keep = s > jnp.finfo(d.dtype).eps * max(d.shape) * jnp.maximum(s[0], jnp.finfo(d.dtype).tiny)
+    # The SVD is accurate to about eps·s[0]; below that a component is rounding noise. (The
+    # rank tolerance eps·max(F, V)·s[0] would drop real components of long, detailed clips.)
+    keep = s > 16 * jnp.finfo(d.dtype).eps * jnp.maximum(s[0], jnp.finfo(d.dtype).tiny)
     bases = jnp.where(keep[:, None], vt, 0.0)
     pivot = jnp.take_along_axis(bases, jnp.argmax(jnp.abs(bases), axis=1)[:, None], axis=1)
     bases = bases * jnp.where(pivot < 0, -1.0, 1.0)

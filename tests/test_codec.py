@@ -145,3 +145,16 @@ def test_atomic_write_and_read_errors(tmp_path, clip, monkeypatch):
     (tmp_path / "bad.apca").write_bytes(b"nope")
     with pytest.raises(apca.ApcaFormatError, match="bad.apca: .*expected at least"):
         apca.read(tmp_path / "bad.apca")
+
+
+def test_small_but_real_components_are_kept():
+    """A mode of 1e-3 of the largest on 20,000 vertices: under the usual rank tolerance
+    eps·max(F, V) = 2.4e-3, far above float32 noise, and it carries real error."""
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 1, 30)
+    modes = rng.standard_normal((4, 20000, 3))
+    scales = np.array([1.0, 1e-1, 1e-2, 1e-3])
+    frames = np.einsum("k,fk,kvi->fvi", scales, np.stack([np.sin((k + 1) * 3 * t) for k in range(4)], 1), modes)
+    frames += rng.standard_normal((20000, 3))[None]
+    kg = [_errors(frames, apca.encode(frames.astype(np.float32), bases=(k, k, k), bits=20, affine=False))["kg"] for k in (3, 4)]
+    assert kg[1] < 0.2 * kg[0]

@@ -97,7 +97,9 @@ def encode(
     say("normalise frames")
     y = np.asarray(normalise_frames(x.astype(np.float32), track.astype(np.float32)), np.float64) if track is not None else x
     say("mean shape")
-    mean_step = _pow2_step(jaxsimp.bbox_diagonal(y) or 1.0, _MEAN_BITS)
+    # The decoder multiplies the mean's error by L_t: size its step for the output, not for Y.
+    gain = max(float(np.linalg.norm(track[:, :3, :3], ord=2, axis=(1, 2)).max()), 1.0) if track is not None else 1.0
+    mean_step = _pow2_step(diag / gain, _MEAN_BITS)
     qmean = quantise(y.mean(axis=0), mean_step, what="mean")
     d = y - dequantise(qmean, mean_step)
     say("per-axis PCA")
