@@ -1,0 +1,84 @@
+"""Point neighbourhoods (thesis §3.1): k nearest neighbours, the adaptive sphere of influence
+and uniform-grid cells.
+
+The spatial index is `scipy.spatial.cKDTree` on the host (DESIGN.md §2): a kd-tree query is
+O(N log N) and already multi-threaded C; a JAX grid search would need padded cells whose size
+depends on the data, which jit cannot specialise once for all inputs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from jaxtyping import Float, Int
+from scipy.spatial import cKDTree
+
+from ._types import ArrayLike, Points
+
+
+def knn(points: Points, *, k: int) -> tuple[Int[np.ndarray, "N k"], Float[np.ndarray, "N k"]]:
+    """Indices and distances of the `k` nearest other points of every point, nearest first.
+
+    Args:
+        points: [N, 3] positions.
+        k: neighbours per point, 1 ≤ k < N, e.g. 16.
+
+    Returns:
+        (indices int32 [N, k], distances float64 [N, k]); a point is never its own neighbour
+        (a duplicate of it at distance 0 may be).
+    """
+    x = np.asarray(points, dtype=np.float64)
+    n = x.shape[0]
+    if not 1 <= k < n:
+        raise ValueError(f"k must be in [1, {n - 1}] for {n} points, got {k}")
+    dist, idx = cKDTree(x).query(x, k=k + 1, workers=-1)
+    # Usually column 0 is the point itself; with duplicates it may be a twin, so drop the
+    # self entry wherever it is (or the farthest one where self was not returned).
+    is_self = idx == np.arange(n)[:, None]
+    no_self = ~is_self.any(axis=1)
+    is_self[no_self, -1] = True
+    drop_first = np.argmax(is_self, axis=1)
+    keep = np.ones_like(is_self)
+    keep[np.arange(n), drop_first] = False
+    return idx[keep].reshape(n, k).astype(np.int32), dist[keep].reshape(n, k)
+
+
+def adaptive_radius(points: Points, *, scale: float = 2.0, rank: int = 4) -> Float[np.ndarray, "N"]:
+    """Radius of each point's sphere of influence: `scale` × distance to its `rank`-th closest point.
+
+    Args:
+        points: [N, 3] positions, N > rank.
+        scale: multiplier ≥ 0, e.g. 2.0 (the sphere then holds roughly 4·scale² neighbours on a
+            surface).
+        rank: which neighbour sets the scale; the thesis uses the 4th-closest point.
+    """
+    if scale < 0:
+        raise ValueError(f"scale must be ≥ 0, got {scale}")
+    _, dist = knn(points, k=rank)
+    return scale * dist[:, rank - 1]
+
+
+def ball_neighbours(points: Points, radius: ArrayLike, *, k_max: int) -> tuple[Int[np.ndarray, "N k"], np.ndarray]:
+    """Neighbours of each point inside its own sphere (per-point `radius`), padded to `k_max`.
+
+    Returns (indices int32 [N, k_max], valid bool [N, k_max]); invalid slots hold the point's
+    own index so that gathers stay in range. The nearest `k_max` inside the sphere are kept.
+    """
+    x = np.asarray(points, dtype=np.float64)
+    idx, dist = knn(x, k=min(k_max, x.shape[0] - 1))
+    valid = dist <= np.asarray(radius, dtype=np.float64)[:, None]
+    idx = np.where(valid, idx, np.arange(x.shape[0], dtype=np.int32)[:, None])
+    return idx, valid
+
+
+def grid_cells(points: Points, *, cell_size: float) -> tuple[Int[np.ndarray, "N"], Int[np.ndarray, "N 3"]]:
+    """Uniform-grid cell of every point: (dense cell id int64 [N], integer cell coords [N, 3]).
+
+    Cells are `cell_size` wide (same unit as the points, > 0), anchored at the bounding-box
+    minimum; ids number the occupied cells 0..C−1 in lexicographic order of their coordinates.
+    """
+    if not cell_size > 0:
+        raise ValueError(f"cell_size must be > 0, got {cell_size}")
+    x = np.asarray(points, dtype=np.float64)
+    coords = np.floor((x - x.min(axis=0)) / cell_size).astype(np.int64)
+    _, ids = np.unique(coords, axis=0, return_inverse=True)
+    return ids.reshape(-1).astype(np.int64), coords

@@ -1,0 +1,122 @@
+"""Normals and surface variation from neighbourhood PCA (thesis §3.2; Pauly et al. 2002), and
+consistent orientation by minimum-spanning-tree propagation (Hoppe et al. 1992).
+
+For every point the covariance of its neighbourhood (the point and its k nearest neighbours)
+is decomposed with a batched 3×3 `eigh`: the normal is the eigenvector of the smallest
+eigenvalue λ0, and the surface variation is σ = λ0 / (λ0 + λ1 + λ2) ∈ [0, 1/3] (0 on a plane).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
+
+from ._eigh3 import eigh3_smallest
+from ._neighbours import knn
+from ._types import ArrayLike, Points
+
+
+def _covariances(x: Array, neighbours: Array) -> Array:
+    hood = jnp.concatenate([x[:, None, :], x[neighbours]], axis=1)
+    centred = hood - hood.mean(axis=1, keepdims=True)
+    return jnp.einsum("nki,nkj->nij", centred, centred) / hood.shape[1]
+
+
+@jax.jit
+def covariance_eigh(
+    points: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]
+) -> tuple[Float[Array, "N 3"], Float[Array, "N 3 3"]]:
+    """Eigenvalues (ascending) and eigenvectors (columns) of each neighbourhood's covariance.
+
+    The neighbourhood of point i is i itself and `points[neighbours[i]]`; vmapped `eigh`.
+    """
+    return jax.vmap(jnp.linalg.eigh)(_covariances(jnp.asarray(points), neighbours))
+
+
+def surface_variation(eigenvalues: Float[ArrayLike, "*B 3"]) -> Float[Array, "*B"]:
+    """σ = λ0 / (λ0 + λ1 + λ2) from ascending eigenvalues; 0 where all three are 0."""
+    lam = jnp.clip(jnp.asarray(eigenvalues), 0.0, None)
+    total = lam.sum(axis=-1)
+    return jnp.where(total > 0, lam[..., 0] / jnp.where(total > 0, total, 1.0), 0.0)
+
+
+@jax.jit
+def pca_normals(
+    points: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]
+) -> tuple[Float[Array, "N 3"], Float[Array, "N"]]:
+    """Unoriented unit normals and surface variation σ of every point (closed-form eigh)."""
+    lam, vec = eigh3_smallest(_covariances(jnp.asarray(points), neighbours))
+    return vec, surface_variation(lam)
+
+
+def orient_normals(
+    points: Points, normals: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]
+) -> Float[np.ndarray, "N"]:
+    """Signs (±1 per point) that make `normals` consistent, by MST propagation (Hoppe 1992).
+
+    Edge weight 1 − |n_i · n_j| over the symmetrised kNN graph, so that propagation follows
+    nearly parallel normals first. Each connected component is rooted at its highest point
+    (max z), whose normal is made to point up (+z), as in Hoppe et al.; the sign of every
+    other point is the product of the sign flips along its tree path, computed by pointer
+    jumping (log₂ depth vectorised steps, no loop over points).
+    """
+    x = np.asarray(points, dtype=np.float64)
+    nrm = np.asarray(normals, dtype=np.float64)
+    nb = np.asarray(neighbours)
+    n, k = nb.shape
+    rows = np.repeat(np.arange(n), k)
+    cols = nb.reshape(-1)
+    off = rows != cols
+    rows, cols = rows[off], cols[off]
+    # csgraph drops explicit zeros, so every weight is kept strictly positive.
+    w = 1.0 - np.abs(np.einsum("ij,ij->i", nrm[rows], nrm[cols])) + 1e-9
+    graph = coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
+    graph = graph.maximum(graph.T)
+    tree = minimum_spanning_tree(graph)
+    n_comp, label = connected_components(tree, directed=False)
+    # A virtual node n joins the root (highest point) of every component, so one BFS covers all.
+    order = np.lexsort((x[:, 2], label))
+    last = np.r_[np.nonzero(np.diff(label[order]))[0], n - 1]
+    roots = order[last]
+    tree = tree.tocoo()
+    full = coo_matrix(
+        (np.r_[tree.data, np.ones(n_comp)], (np.r_[tree.row, roots], np.r_[tree.col, np.full(n_comp, n)])),
+        shape=(n + 1, n + 1),
+    )
+    _, parent = breadth_first_order(full, n, directed=False, return_predecessors=True)
+    parent = parent.astype(np.int64)
+    parent[n] = n
+    up = np.r_[nrm, [[0.0, 0.0, 1.0]]]
+    flip = np.where(np.einsum("ij,ij->i", up, up[parent]) < 0, -1.0, 1.0)
+    flip[n] = 1.0
+    # flip[n] = 1 and parent[n] = n, so finished paths stop changing.
+    hop = parent
+    while (hop != n).any():
+        flip = flip * flip[hop]
+        hop = hop[hop]
+    return flip[:n]
+
+
+def estimate_normals(
+    points: Points, *, k: int = 16, orient: bool = True
+) -> tuple[Float[np.ndarray, "N 3"], Float[np.ndarray, "N"], Int[np.ndarray, "N k"]]:
+    """Unit normals (consistently oriented unless `orient=False`), surface variation σ and the
+    kNN indices used.
+
+    Args:
+        points: [N, 3] positions, N > k.
+        k: neighbourhood size ≥ 3, e.g. 16.
+    """
+    if k < 3:
+        raise ValueError(f"k must be ≥ 3 for a plane fit, got {k}")
+    x = np.asarray(points, dtype=np.float32)
+    nb, _ = knn(x, k=k)
+    nrm, sigma = pca_normals(x, nb)
+    nrm = np.asarray(nrm, dtype=np.float64)
+    if orient:
+        nrm = nrm * orient_normals(x, nrm, nb)[:, None]
+    return nrm.astype(np.float32), np.asarray(sigma, dtype=np.float32), nb
