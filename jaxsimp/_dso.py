@@ -47,6 +47,12 @@ def _safe_sqrt(x: Array) -> Array:
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
+def _solve3(a: Array, b: Array) -> Array:
+    """a⁻¹ b for one symmetric positive-definite 3×3 a, by the adjugate (no LAPACK call)."""
+    adj = jnp.stack([jnp.cross(a[1], a[2]), jnp.cross(a[2], a[0]), jnp.cross(a[0], a[1])], axis=1)
+    return adj @ b / jnp.dot(a[0], adj[:, 0])
+
+
 def _tangent_basis(n: Array) -> Array:
     """Rows e1, e2 with e1 × e2 = n; e1 is built from the axis least aligned with n."""
     axis = jnp.eye(3, dtype=n.dtype)[jnp.argmin(jnp.abs(n))]
@@ -80,7 +86,7 @@ def _fit_one(p: Array, n: Array, q: Array, nq: Array, valid: Array) -> tuple[Arr
     ata = (rows * w[:, None]).T @ rows
     atb = (rows * w[:, None]).T @ rhs
     ata = ata + (_RIDGE * jnp.trace(ata) + 1e-30) * jnp.eye(3, dtype=ata.dtype)
-    s = jnp.linalg.solve(ata, atb)
+    s = _solve3(ata, atb)
     return jnp.array([[s[0], s[1]], [s[1], s[2]]]), basis
 
 

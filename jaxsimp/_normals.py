@@ -17,6 +17,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components, mini
 
 from ._eigh3 import eigh3_smallest
 from ._neighbours import knn
+from ._padding import bucket, pad_rows
 from ._types import ArrayLike, Points
 
 
@@ -115,8 +116,10 @@ def estimate_normals(
         raise ValueError(f"k must be ≥ 3 for a plane fit, got {k}")
     x = np.asarray(points, dtype=np.float32)
     nb, _ = knn(x, k=k)
-    nrm, sigma = pca_normals(x, nb)
-    nrm = np.asarray(nrm, dtype=np.float64)
+    n = x.shape[0]
+    size = bucket(n)
+    nrm, sigma = pca_normals(pad_rows(x, size), pad_rows(nb, size))
+    nrm, sigma = np.asarray(nrm, dtype=np.float64)[:n], np.asarray(sigma)[:n]
     if orient:
         nrm = nrm * orient_normals(x, nrm, nb)[:, None]
     return nrm.astype(np.float32), np.asarray(sigma, dtype=np.float32), nb

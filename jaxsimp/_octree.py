@@ -9,7 +9,7 @@ cell's points (fig. 4.5b), unless it is a *near-surface* cell (§4.1.4): two she
 surface (a thin part such as an ear) inside one cell. Those are found with auxiliary points
 at the cell centre and its 8 corners: over a single sheet the sign of n_p · (q − p) is the
 same for all points p of the cell for every auxiliary point q; over two facing sheets some q
-sees both signs (and the oriented normals point both ways along the cell's PCA normal). Such
+sees both signs (and the oriented normals point both ways). Such
 cells split further.
 
 Dummy vertices (§4.1.5): a leaf much larger than its neighbours (a neighbour region that is
@@ -33,13 +33,14 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ._eigh3 import eigh3_smallest
 from ._normals import surface_variation
+from ._padding import bucket
 from ._types import ArrayLike, Points
 
 MAX_DEPTH = 21  # three 21-bit coordinates fill the 63 bits of an int64 key
 _AUX = np.array([[0.5, 0.5, 0.5]] + [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.float32)
 # |n·(q − p)| below this (in cell widths) is "on the plane" and carries no sign.
 _SIGN_MARGIN = 0.1
-# A sheet must hold at least this fraction of a cell's points (and 2) to count.
+# A sheet must hold at least this fraction of a cell's points (and one) to count.
 _SHEET_FRACTION = 0.05
 _FACE_STEPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.int64)
 
@@ -100,11 +101,6 @@ def _unpack(key: np.ndarray) -> np.ndarray:
     return np.stack([(key >> 42) & mask, (key >> 21) & mask, key & mask], axis=-1)
 
 
-def _bucket(n: int) -> int:
-    """Padded size for n items: powers of two, so each level reuses a compiled kernel."""
-    return max(64, 1 << (n - 1).bit_length())
-
-
 @functools.partial(jax.jit, static_argnames=("num_cells",))
 def _cell_stats(
     local: Float[Array, "B 3"],
@@ -124,7 +120,7 @@ def _cell_stats(
     mean = jax.ops.segment_sum(local, seg, num_cells) / safe[:, None]
     c = local - mean[seg]
     cov = jax.ops.segment_sum(c[:, :, None] * c[:, None, :], seg, num_cells) / safe[:, None, None]
-    lam, axis = eigh3_smallest(cov)
+    lam, _ = eigh3_smallest(cov)
     sigma = surface_variation(lam)
     d2 = jnp.sum(c * c, axis=1)
     nearest = d2 <= jax.ops.segment_min(d2, seg, num_cells)[seg]
@@ -132,10 +128,14 @@ def _cell_stats(
     side = normals @ jnp.asarray(_AUX).T - jnp.sum(normals * local, axis=1, keepdims=True)
     pos = jax.ops.segment_sum((side > _SIGN_MARGIN).astype(local.dtype), seg, num_cells)
     neg = jax.ops.segment_sum((side < -_SIGN_MARGIN).astype(local.dtype), seg, num_cells)
-    along = jnp.sum(normals * axis[seg], axis=1)
+    # Facing sheets: normals on both sides of one point's normal (a PCA normal would not
+    # do: a few nearly collinear points have an arbitrary one).
+    row = jnp.arange(seg.shape[0], dtype=seg.dtype)
+    first = jax.ops.segment_min(row, seg, num_cells)
+    along = jnp.sum(normals * normals[first[seg]], axis=1)
     up = jax.ops.segment_sum((along > 0.5).astype(local.dtype), seg, num_cells)
     down = jax.ops.segment_sum((along < -0.5).astype(local.dtype), seg, num_cells)
-    need = jnp.maximum(2.0, _SHEET_FRACTION * count)
+    need = jnp.maximum(1.0, _SHEET_FRACTION * count)
     mixed = jnp.any((pos >= need[:, None]) & (neg >= need[:, None]), axis=1)
     near = mixed & (up >= need) & (down >= need)
     return count, sigma, relevant, near
@@ -144,8 +144,9 @@ def _cell_stats(
 def _stats(u: np.ndarray, normals: np.ndarray, members: np.ndarray, coords: np.ndarray, seg: np.ndarray, n_cells: int, level: int):
     """Run `_cell_stats` on padded copies; returns NumPy arrays of length n_cells."""
     n = members.shape[0]
-    b = _bucket(n)
-    nc = _bucket(n_cells + 1)
+    # One padded size for points and cells (there are never more cells than points, plus
+    # the padding cell), so each level size costs one compile, shared by all inputs.
+    b = nc = bucket(n + 1)
     local = np.zeros((b, 3), np.float32)
     local[:n] = u[members] * float(1 << level) - coords[seg]
     nrm = np.zeros((b, 3), np.float32)

@@ -1,0 +1,21 @@
+"""Padded sizes for jitted kernels: every distinct array shape costs a compile (about a
+second here), so data-dependent sizes are rounded up to a few fixed steps per octave."""
+
+from __future__ import annotations
+
+import numpy as np
+
+_STEPS_LOG2 = 3  # 8 steps per octave: at most 12.5 % padding
+_MIN_LOG2 = 10  # sizes below 1024 share one shape
+
+
+def bucket(n: int) -> int:
+    """Smallest size ≥ n on the grid of k·2^(⌊log2 n⌋ − 3) (and ≥ 1024)."""
+    step = 1 << max(_MIN_LOG2, n.bit_length() - 1 - _STEPS_LOG2)
+    return max(1 << _MIN_LOG2, -(-n // step) * step)
+
+
+def pad_rows(a: np.ndarray, size: int) -> np.ndarray:
+    """`a` with zero rows appended up to `size` rows (zeros are valid indices, too)."""
+    a = np.asarray(a)
+    return np.pad(a, [(0, size - a.shape[0])] + [(0, 0)] * (a.ndim - 1))

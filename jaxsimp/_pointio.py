@@ -1,0 +1,190 @@
+"""Point-cloud files: PLY, OBJ, XYZ and NPZ, read and written.
+
+- PLY (ASCII or binary, read with trimesh; written as binary little-endian with float32
+  x y z and, when given, nx ny nz, plus an optional int32 triangle list).
+- OBJ: `v` / `vn` / `f` lines (read here, not with trimesh, which drops vertices that no face
+  uses: those are points too). Polygons are fanned into triangles; `vn` are taken as
+  per-point normals when there is one per `v`.
+- XYZ: whitespace-separated text, one point a line: x y z [nx ny nz]; `#` comments.
+- NPZ: `points` float [N, 3], optional `normals` [N, 3] and `faces` int [T, 3] (no pickles).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import pathlib
+
+import numpy as np
+import trimesh
+from jaxtyping import Float, Int
+
+from ._errors import JaxsimpError
+from ._types import Points
+
+FORMATS = (".ply", ".obj", ".xyz", ".npz")
+
+
+class PointFileError(JaxsimpError):
+    """A point file cannot be read (missing, malformed, or without points)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PointData:
+    """Contents of a point file: `points` float32 [N, 3], `normals` float32 [N, 3] or None,
+    `faces` int32 [T, 3] or None (a mesh file's triangles: the reference surface)."""
+
+    points: Float[np.ndarray, "N 3"]
+    normals: Float[np.ndarray, "N 3"] | None
+    faces: Int[np.ndarray, "T 3"] | None
+
+
+def _suffix(path: pathlib.Path) -> str:
+    ext = path.suffix.lower()
+    if ext not in FORMATS:
+        raise ValueError(f"unsupported point file extension {path.suffix!r} of {path}; use one of {FORMATS}")
+    return ext
+
+
+def _from_trimesh(obj: object, path: pathlib.Path) -> PointData:
+    if isinstance(obj, trimesh.Scene):
+        geoms = list(obj.geometry.values())
+        if len(geoms) != 1:
+            raise PointFileError(f"{path}: holds {len(geoms)} geometries; expected one")
+        obj = geoms[0]
+    vertices = np.asarray(getattr(obj, "vertices", np.zeros((0, 3))), dtype=np.float32)
+    faces = getattr(obj, "faces", None)
+    faces = None if faces is None or len(faces) == 0 else np.asarray(faces, dtype=np.int32)
+    normals = None
+    ply = getattr(obj, "metadata", {}).get("_ply_raw", {}).get("vertex", {}).get("data")
+    if ply is not None and all(c in ply.dtype.names for c in ("nx", "ny", "nz")):
+        normals = np.stack([ply["nx"], ply["ny"], ply["nz"]], axis=1).astype(np.float32)
+    return PointData(vertices, normals, faces)
+
+
+def _read_obj(path: pathlib.Path) -> PointData:
+    v, vn, tris = [], [], []
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            parts = line.split()
+            if not parts:
+                continue
+            if parts[0] == "v":
+                v.append([float(c) for c in parts[1:4]])
+            elif parts[0] == "vn":
+                vn.append([float(c) for c in parts[1:4]])
+            elif parts[0] == "f":
+                idx = [int(c.split("/")[0]) for c in parts[1:]]
+                idx = [i - 1 if i > 0 else len(v) + i for i in idx]
+                tris += [[idx[0], idx[i], idx[i + 1]] for i in range(1, len(idx) - 1)]
+    points = np.asarray(v, dtype=np.float32).reshape(-1, 3)
+    normals = np.asarray(vn, dtype=np.float32).reshape(-1, 3) if len(vn) == len(v) and vn else None
+    faces = np.asarray(tris, dtype=np.int32).reshape(-1, 3) if tris else None
+    if faces is not None and (faces.min() < 0 or faces.max() >= len(v)):
+        raise PointFileError(f"{path}: a face refers to a vertex outside 1..{len(v)}")
+    return PointData(points, normals, faces)
+
+
+def read_points(path: str | os.PathLike) -> PointData:
+    """Read a PLY, OBJ, XYZ or NPZ file (by extension). Raises PointFileError on bad files."""
+    path = pathlib.Path(path)
+    ext = _suffix(path)
+    if not path.is_file():
+        raise PointFileError(f"{path}: no such file")
+    try:
+        if ext == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                if "points" not in z:
+                    raise PointFileError(f"{path}: no 'points' array (has {sorted(z.files)})")
+                data = PointData(
+                    np.asarray(z["points"], dtype=np.float32),
+                    np.asarray(z["normals"], dtype=np.float32) if "normals" in z else None,
+                    np.asarray(z["faces"], dtype=np.int32) if "faces" in z else None,
+                )
+        elif ext == ".xyz":
+            table = np.loadtxt(path, dtype=np.float64, comments="#", ndmin=2)
+            if table.shape[1] not in (3, 6):
+                raise PointFileError(f"{path}: {table.shape[1]} columns; expected 3 (x y z) or 6 (x y z nx ny nz)")
+            data = PointData(table[:, :3].astype(np.float32), table[:, 3:].astype(np.float32) if table.shape[1] == 6 else None, None)
+        elif ext == ".obj":
+            data = _read_obj(path)
+        else:
+            data = _from_trimesh(trimesh.load(path, process=False, force=None), path)
+    except (ValueError, KeyError, IndexError, OSError) as exc:
+        if isinstance(exc, PointFileError):
+            raise
+        raise PointFileError(f"{path}: cannot read as {ext[1:].upper()}: {exc}") from exc
+    p = data.points
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise PointFileError(f"{path}: points have shape {p.shape}; expected [N, 3]")
+    if data.normals is not None and data.normals.shape != p.shape:
+        raise PointFileError(f"{path}: normals shape {data.normals.shape} differs from points shape {p.shape}")
+    if data.faces is not None and (data.faces.ndim != 2 or data.faces.shape[1] != 3):
+        raise PointFileError(f"{path}: faces have shape {data.faces.shape}; expected [T, 3]")
+    return data
+
+
+def _write_ply(path: pathlib.Path, p: np.ndarray, n: np.ndarray | None, f: np.ndarray | None) -> None:
+    names = ["x", "y", "z"] + (["nx", "ny", "nz"] if n is not None else [])
+    vertex = np.empty(p.shape[0], dtype=[(c, "<f4") for c in names])
+    for i, c in enumerate("xyz"):
+        vertex[c] = p[:, i]
+        if n is not None:
+            vertex["n" + c] = n[:, i]
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {p.shape[0]}"]
+    header += [f"property float {c}" for c in names]
+    if f is not None:
+        header += [f"element face {f.shape[0]}", "property list uchar int vertex_indices"]
+    header.append("end_header")
+    with open(path, "wb") as fh:
+        fh.write(("\n".join(header) + "\n").encode("ascii"))
+        fh.write(vertex.tobytes())
+        if f is not None:
+            face = np.empty(f.shape[0], dtype=[("n", "u1"), ("v", "<i4", (3,))])
+            face["n"], face["v"] = 3, f
+            fh.write(face.tobytes())
+
+
+def write_points(
+    path: str | os.PathLike,
+    points: Points,
+    *,
+    normals: Float[np.ndarray, "N 3"] | None = None,
+    faces: Int[np.ndarray, "T 3"] | None = None,
+) -> None:
+    """Write points (optionally normals, faces) as PLY, OBJ, XYZ or NPZ (by extension).
+
+    XYZ cannot hold faces (ValueError if given). The file is written to a temporary name in
+    the same folder and renamed, so a failed write leaves no partial file.
+    """
+    path = pathlib.Path(path)
+    ext = _suffix(path)
+    p = np.asarray(points, dtype=np.float32)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"points must have shape [N, 3], got {p.shape}")
+    n = None if normals is None else np.asarray(normals, dtype=np.float32)
+    if n is not None and n.shape != p.shape:
+        raise ValueError(f"normals shape {n.shape} differs from points shape {p.shape}")
+    f = None if faces is None else np.asarray(faces, dtype=np.int32)
+    if f is not None and ext == ".xyz":
+        raise ValueError("XYZ files cannot hold faces; use PLY, OBJ or NPZ")
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{ext}")
+    try:
+        if ext == ".ply":
+            _write_ply(tmp, p, n, f)
+        elif ext == ".npz":
+            arrays = {"points": p} | ({"normals": n} if n is not None else {}) | ({"faces": f} if f is not None else {})
+            np.savez(tmp, **arrays)
+        elif ext == ".xyz":
+            np.savetxt(tmp, p if n is None else np.concatenate([p, n], axis=1), fmt="%.9g")
+        else:
+            with open(tmp, "w") as fh:
+                fh.write("".join(f"v {a:.9g} {b:.9g} {c:.9g}\n" for a, b, c in p))
+                if n is not None:
+                    fh.write("".join(f"vn {a:.9g} {b:.9g} {c:.9g}\n" for a, b, c in n))
+                if f is not None:
+                    fh.write("".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f))
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

@@ -1,0 +1,215 @@
+"""Public point-cloud simplification: `simplify(points, method="octree" | "dso", ...)`.
+
+Pipeline: check the cloud → kNN → PCA normals and MST orientation → DSO → the chosen method
+(octree coplanarity, thesis §4.1, or DSO-aware pair contraction, §4.2) → a frozen result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import numpy as np
+from jaxtyping import Bool, Float, Int
+
+from ._contraction import contract
+from ._dso import shape_operator
+from ._errors import JaxsimpError
+from ._normals import estimate_normals
+from ._octree import OctreeCells, octree_simplify
+from ._padding import bucket, pad_rows
+from ._types import Points
+
+METHODS = ("octree", "dso")
+# Relative second PCA eigenvalue below which a cloud is a line (no surface to simplify).
+_COLLINEAR = 1e-10
+
+
+class PointCloudError(JaxsimpError):
+    """The point cloud cannot be simplified (empty, non-finite, too small, collinear)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Simplified:
+    """Result of `simplify`. M kept points.
+
+    Fields:
+        indices int64 [M]: kept input points (each output point *is* an input point).
+        points float32 [M, 3]; normals float32 [M, 3]: oriented unit normals of the kept points.
+        dso float32 [M]: DSO feature strength (1/length); k1, k2 float32 [M]: principal
+            curvatures (k1 ≥ k2, positive where the surface bends away from the normal).
+        dummy bool [M]: dummy vertices of the octree (§4.1.5; always False for "dso").
+        cells: the octree (`OctreeCells`) for method "octree", else None.
+        method, flatness (octree: the f used), max_cost (dso: largest accepted pair cost,
+        squared input units), input_count.
+    """
+
+    indices: Int[np.ndarray, "M"]
+    points: Float[np.ndarray, "M 3"]
+    normals: Float[np.ndarray, "M 3"]
+    dso: Float[np.ndarray, "M"]
+    k1: Float[np.ndarray, "M"]
+    k2: Float[np.ndarray, "M"]
+    dummy: Bool[np.ndarray, "M"]
+    cells: OctreeCells | None
+    method: str
+    flatness: float | None
+    max_cost: float | None
+    input_count: int
+
+
+def check_points(points: Points, *, name: str = "points") -> np.ndarray:
+    """The cloud as float32 [N, 3], or PointCloudError naming what is wrong with it."""
+    x = np.asarray(points)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"{name} must have shape [N, 3], got {x.shape}")
+    if x.shape[0] == 0:
+        raise PointCloudError(f"{name} is empty (0 points)")
+    bad = ~np.isfinite(x).all(axis=1)
+    if bad.any():
+        raise PointCloudError(f"{name} has {int(bad.sum())} non-finite (NaN/Inf) points, first at index {int(np.argmax(bad))}")
+    if x.shape[0] < 4:
+        raise PointCloudError(f"{name} has N = {x.shape[0]} points; at least 4 are needed")
+    x = x.astype(np.float32)
+    c = x - x.mean(axis=0)
+    lam = np.linalg.eigvalsh(c.T.astype(np.float64) @ c)
+    if lam[2] <= 0:
+        raise PointCloudError(f"{name}: all {x.shape[0]} points coincide")
+    if lam[1] <= _COLLINEAR * lam[2]:
+        raise PointCloudError(f"{name}: all {x.shape[0]} points are collinear (λ1/λ2 = {lam[1] / lam[2]:.1e}); no surface")
+    return x
+
+
+def _count_target(n: int, target: int | None, ratio: float | None) -> int | None:
+    if target is not None:
+        if isinstance(target, bool) or not isinstance(target, (int, np.integer)):
+            raise TypeError(f"target must be an int, got {type(target).__name__}")
+        if not 1 <= target <= n:
+            raise ValueError(f"target must be in [1, N={n}], got {target}")
+        return int(target)
+    if ratio is not None:
+        if not 0.0 < ratio <= 1.0:
+            raise ValueError(f"ratio must be in (0, 1], got {ratio}")
+        return max(1, round(ratio * n))
+    return None
+
+
+def _octree_for_target(x, normals, target: int, **options):
+    """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3])."""
+    lo, hi = math.log(1e-7), math.log(1.0 / 3.0)
+    best = None
+    for _ in range(24):
+        f = math.exp(0.5 * (lo + hi))
+        res = octree_simplify(x, normals, flatness=f, **options)
+        if best is None or abs(res.indices.size - target) < abs(best[1].indices.size - target):
+            best = (f, res)
+        if res.indices.size == target:
+            break
+        if res.indices.size > target:
+            lo = math.log(f)
+        else:
+            hi = math.log(f)
+        if hi - lo < 1e-4:
+            break
+    return best
+
+
+def simplify(
+    points: Points,
+    *,
+    method: str = "octree",
+    flatness: float | None = None,
+    target: int | None = None,
+    ratio: float | None = None,
+    max_cost: float | None = None,
+    k: int = 16,
+    max_depth: int = 12,
+    near_surface: bool = True,
+    dummies: bool = True,
+    uniformity: float = 0.05,
+    feature_weight: float = 10.0,
+    progress: Callable[[str], None] | None = None,
+) -> Simplified:
+    """Simplify an unorganised point cloud; the kept points are input points.
+
+    Args:
+        points: [N, 3] positions, N ≥ 4, finite, not collinear.
+        method: "octree" (coplanarity octree, thesis §4.1) or "dso" (DSO-aware pair
+            contraction, §4.2).
+        flatness: octree only: the flatness f ∈ [0, 1/3], e.g. 0.005 (default when no target).
+        target: points to keep, 1 ≤ target ≤ N, e.g. N // 10. For "octree" the flatness is
+            searched so that the count is as close as the octree allows.
+        ratio: target as a fraction of N, in (0, 1], e.g. 0.1.
+        max_cost: dso only: stop when no pair costs ≤ max_cost (fraction of the squared
+            bounding-box diagonal, e.g. 1e-6); alone it gives the "unique simplified model".
+        k: neighbourhood size for normals and DSO, 3 ≤ k < N, e.g. 16.
+        max_depth, near_surface, dummies: octree options (see `octree_simplify`).
+        uniformity, feature_weight: dso options (see `contract`).
+        progress: called with a short stage description as the work proceeds.
+
+    Give at most one of flatness / target / ratio (and max_cost only with "dso").
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    given = [name for name, v in (("flatness", flatness), ("target", target), ("ratio", ratio)) if v is not None]
+    if len(given) > 1:
+        raise ValueError(f"give at most one of flatness, target, ratio; got {', '.join(given)}")
+    if method == "dso" and flatness is not None:
+        raise ValueError("flatness applies to method='octree'; use target, ratio or max_cost with 'dso'")
+    if method == "octree" and max_cost is not None:
+        raise ValueError("max_cost applies to method='dso'")
+    x = check_points(points)
+    n = x.shape[0]
+    if not 3 <= k < n:
+        raise ValueError(f"k must be in [3, N-1={n - 1}], got {k}")
+    count = _count_target(n, target, ratio)
+    note = progress or (lambda _stage: None)
+
+    note(f"normals and DSO of {n} points (k={k})")
+    normals, _, nb = estimate_normals(x, k=k)
+    size = bucket(n)
+    so = shape_operator(pad_rows(x, size), pad_rows(normals, size), pad_rows(nb, size))
+    strength, k1, k2 = (np.asarray(a, dtype=np.float32)[:n] for a in (so.strength, so.k1, so.k2))
+
+    cells, dummy, used_f, used_cost = None, None, None, None
+    if method == "octree":
+        options = dict(max_depth=max_depth, near_surface=near_surface, dummies=dummies)
+        if count is None:
+            used_f = 0.005 if flatness is None else float(flatness)
+            note(f"octree, flatness {used_f:g}")
+            res = octree_simplify(x, normals, flatness=used_f, **options)
+        else:
+            note(f"octree, searching the flatness for {count} points")
+            used_f, res = _octree_for_target(x, normals, count, **options)
+            if not 0.5 * count <= res.indices.size <= 2 * count:
+                raise PointCloudError(
+                    f"the octree keeps {res.indices.size} points at best for target {count} on this "
+                    f"input (flat cells stop at depth 2 for any flatness); use method='dso'"
+                )
+        indices, dummy, cells = res.indices, res.dummy, res.cells
+    else:
+        if count is None and max_cost is None:
+            raise ValueError("method='dso' needs target, ratio or max_cost")
+        note(f"pair contraction to {count if count is not None else 'cost ' + format(max_cost, 'g')}")
+        res = contract(
+            x, normals, strength, target=count, max_cost=max_cost, k=8,
+            uniformity=uniformity, feature_weight=feature_weight,
+            progress=lambda alive: note(f"pair contraction: {alive} points left"),
+        )
+        indices, used_cost = res.indices, res.max_cost
+        dummy = np.zeros(indices.size, bool)
+    return Simplified(
+        indices=indices,
+        points=x[indices],
+        normals=normals[indices],
+        dso=strength[indices],
+        k1=k1[indices],
+        k2=k2[indices],
+        dummy=dummy,
+        cells=cells,
+        method=method,
+        flatness=used_f,
+        max_cost=used_cost,
+        input_count=n,
+    )

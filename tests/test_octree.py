@@ -1,0 +1,121 @@
+"""Octree coplanarity simplification: cell invariants, relevant points, near-surface split,
+dummy vertices, and the bunny calibration trend."""
+
+import numpy as np
+import pytest
+
+import jaxsimp
+
+
+def _wavy(n=3000, seed=0):
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2))
+    z = 0.15 * np.sin(6 * xy[:, 0]) * np.cos(4 * xy[:, 1])
+    return np.c_[xy, z]
+
+
+def _check_cells(x, res):
+    c = res.cells
+    g = c.coords()
+    nonroot = c.parent >= 0
+    assert c.parent[0] == -1 and nonroot[1:].all()
+    assert (c.parent[nonroot] < np.nonzero(nonroot)[0]).all()  # parents first
+    np.testing.assert_array_equal(c.level[nonroot], c.level[c.parent[nonroot]] + 1)
+    np.testing.assert_array_equal(g[nonroot] // 2, g[c.parent[nonroot]])
+    assert c.count[c.leaf].sum() == x.shape[0]  # leaves partition the cloud
+    # Each cell's relevant point lies in the cell.
+    width = c.size / 2.0 ** c.level
+    p = x[c.relevant]
+    lo = c.origin + g * width[:, None]
+    assert ((p >= lo - 1e-9) & (p <= lo + width[:, None] + 1e-9)).all()
+
+
+def test_cells_partition_and_relevant_point_is_closest_to_centroid():
+    x = _wavy()
+    nrm, _, _ = jaxsimp.estimate_normals(x, k=12)
+    res = jaxsimp.octree_simplify(x, nrm, flatness=0.01, dummies=False)
+    _check_cells(x, res)
+    c = res.cells
+    u = (x - c.origin) / c.size
+    for cell in np.nonzero(c.leaf)[0][:40]:
+        g, lvl = c.coords()[cell], int(c.level[cell])
+        inside = np.all(np.minimum((u * 2**lvl).astype(int), 2**lvl - 1) == g, axis=1)
+        pts = np.nonzero(inside)[0]
+        assert pts.size == c.count[cell]
+        d = np.linalg.norm(x[pts] - x[pts].mean(0), axis=1)
+        assert d[pts == c.relevant[cell]][0] == pytest.approx(d.min(), abs=1e-6)
+    assert res.indices.size == c.leaf.sum() and not res.dummy.any()
+    # A smaller flatness keeps more points.
+    finer = jaxsimp.octree_simplify(x, nrm, flatness=0.001, dummies=False)
+    assert finer.indices.size > res.indices.size
+
+
+def test_flat_input_stops_at_min_depth():
+    rng = np.random.default_rng(1)
+    x = np.c_[rng.random((500, 2)), np.zeros(500)]
+    res = jaxsimp.octree_simplify(x, np.tile([0, 0, 1.0], (500, 1)), flatness=0.001, min_depth=2, dummies=False)
+    assert res.cells.level[res.cells.leaf].max() == 2 and res.indices.size == 16
+
+
+def test_near_surface_cells_split_two_sheets():
+    # A thin slab: two facing sheets 0.004 apart (inside one cell down to level 7), normals ±z.
+    rng = np.random.default_rng(2)
+    xy = rng.random((2000, 2))
+    x = np.r_[np.c_[xy[:1000], np.full(1000, 0.302)], np.c_[xy[1000:], np.full(1000, 0.298)]]
+    x = np.r_[x, [[0, 0, 0], [1, 1, 1.0]]]  # corners so the root cube is not itself flat
+    nrm = np.r_[np.tile([0, 0, 1.0], (1000, 1)), np.tile([0, 0, -1.0], (1000, 1)), [[1, 0, 0], [1, 0, 0]]]
+    sheet = np.r_[np.zeros(1000), np.ones(1000), [2, 2]]
+    off = jaxsimp.octree_simplify(x, nrm, flatness=0.01, near_surface=False, dummies=False)
+    on = jaxsimp.octree_simplify(x, nrm, flatness=0.01, near_surface=True, dummies=False)
+    assert on.cells.near_surface.any() and not off.cells.near_surface.any()
+    # Without the test, leaves mix both sheets (the ear problem); with it, none does.
+    assert len(np.unique(sheet[off.indices])) == 3
+
+    def mixed(res):
+        c = res.cells
+        u = (x - c.origin) / c.size
+        bad = 0
+        for cell in np.nonzero(c.leaf & (c.count > 1))[0]:
+            lvl = int(c.level[cell])
+            inside = np.all(np.minimum((u * 2**lvl).astype(int), 2**lvl - 1) == c.coords()[cell], axis=1)
+            bad += len(np.unique(sheet[inside])) > 1
+        return bad
+
+    assert mixed(off) > 0 and mixed(on) == 0
+    _check_cells(x, on)
+
+
+def test_dummy_vertices_where_a_big_leaf_meets_fine_cells():
+    # A flat half (few big leaves) beside a bumpy half (deep leaves).
+    rng = np.random.default_rng(3)
+    xy = rng.random((6000, 2))
+    z = np.where(xy[:, 0] > 0.5, 0.05 * np.sin(40 * xy[:, 0]) * np.sin(40 * xy[:, 1]), 0.0)
+    x = np.c_[xy, z]
+    nrm, _, _ = jaxsimp.estimate_normals(x, k=12)
+    plain = jaxsimp.octree_simplify(x, nrm, flatness=0.002, dummies=False)
+    res = jaxsimp.octree_simplify(x, nrm, flatness=0.002, dummies=True)
+    extra = res.indices[res.dummy]
+    assert extra.size > 0 and np.intersect1d(extra, plain.indices).size == 0
+    np.testing.assert_array_equal(res.indices[~res.dummy], plain.indices)
+    assert np.unique(res.indices).size == res.indices.size
+    # In the flat half (level-2 leaves, 0.25 wide) only the leaves beside the bumpy half get them.
+    flat = x[extra, 0] <= 0.5
+    assert flat.any() and (x[extra[flat], 0] > 0.25).all()
+
+
+def test_octree_arguments_are_checked():
+    x = _wavy(200)
+    nrm = np.tile([0, 0, 1.0], (200, 1))
+    with pytest.raises(ValueError, match="flatness"):
+        jaxsimp.octree_simplify(x, nrm, flatness=0.5)
+    with pytest.raises(ValueError, match="max_depth"):
+        jaxsimp.octree_simplify(x, nrm, flatness=0.01, max_depth=30)
+
+
+@pytest.mark.data
+def test_bunny_calibration_trend(data_dir):
+    x = np.load(data_dir / "points" / "bunny.npz")["points"]
+    nrm, _, _ = jaxsimp.estimate_normals(x, k=16)
+    counts = [jaxsimp.octree_simplify(x, nrm, flatness=f, dummies=False).indices.size for f in (0.005, 0.001)]
+    # Thesis fig. 4.4: 5,616 and 12,307 on its 34,838-point bunny; the trend must hold.
+    assert 3000 < counts[0] < counts[1] < 16000
