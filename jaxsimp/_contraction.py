@@ -146,7 +146,8 @@ def contract(
         pair = np.unique(lo.astype(np.int64) * alive.size + hi)
         pair = pair[pair // alive.size != pair % alive.size]
         e = pair.size
-        eb, pb = bucket(e), bucket(alive.size)
+        # Powers of two: the sizes shrink every round, and each new size would cost a compile.
+        eb, pb = bucket(e, steps_log2=0), bucket(alive.size, steps_log2=0)
         ei = np.zeros(eb, np.int32)
         ej = np.zeros(eb, np.int32)
         ok = np.zeros(eb, bool)

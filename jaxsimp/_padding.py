@@ -9,9 +9,10 @@ _STEPS_LOG2 = 3  # 8 steps per octave: at most 12.5 % padding
 _MIN_LOG2 = 10  # sizes below 1024 share one shape
 
 
-def bucket(n: int) -> int:
-    """Smallest size ≥ n on the grid of k·2^(⌊log2 n⌋ − 3) (and ≥ 1024)."""
-    step = 1 << max(_MIN_LOG2, n.bit_length() - 1 - _STEPS_LOG2)
+def bucket(n: int, *, steps_log2: int = _STEPS_LOG2) -> int:
+    """Smallest size ≥ n on the grid of k·2^(⌊log2 n⌋ − steps_log2) (and ≥ 1024); e.g.
+    steps_log2=0 gives powers of two, for loops whose sizes shrink every iteration."""
+    step = 1 << max(_MIN_LOG2, n.bit_length() - 1 - steps_log2)
     return max(1 << _MIN_LOG2, -(-n // step) * step)
 
 

@@ -14,10 +14,15 @@ area-uniform samples; rms = √(mean of both mean squares), max = the two-sided 
 from __future__ import annotations
 
 import numpy as np
-from jaxtyping import Float
+from jaxtyping import Float, Int
 from scipy.spatial import cKDTree
 
 from ._types import ArrayLike, Faces, Points
+
+# Own dimension names: the point set, the mesh and the reference differ in size.
+Vertices = Float[ArrayLike, "V 3"]
+RefVertices = Float[ArrayLike, "W 3"]
+RefFaces = Int[ArrayLike, "U 3"]
 
 _CHUNK = 32768
 _CANDIDATES = 12
@@ -102,7 +107,7 @@ class _MeshDistance:
         return out
 
 
-def point_to_mesh_distance(points: Points, vertices: Points, faces: Faces) -> Float[np.ndarray, "N"]:
+def point_to_mesh_distance(points: Points, vertices: Vertices, faces: Faces) -> Float[np.ndarray, "N"]:
     """Distance from each point to the surface of the triangle mesh (input units)."""
     return _MeshDistance(np.asarray(vertices), np.asarray(faces))(np.asarray(points))
 
@@ -128,7 +133,7 @@ def _check_mesh(vertices: ArrayLike, faces: ArrayLike, name: str) -> tuple[np.nd
 
 
 def point_set_error(
-    points: Points, ref_vertices: Points, ref_faces: Faces, *, samples: int = 200_000, seed: int = 0
+    points: Points, ref_vertices: Vertices, ref_faces: Faces, *, samples: int = 200_000, seed: int = 0
 ) -> dict[str, float]:
     """Offset, coverage and Hausdorff of a point set against a reference mesh (module doc).
 
@@ -161,7 +166,7 @@ def point_set_error(
 
 
 def surface_error(
-    vertices: Points, faces: Faces, ref_vertices: Points, ref_faces: Faces, *, samples: int = 200_000, seed: int = 0
+    vertices: Vertices, faces: Faces, ref_vertices: RefVertices, ref_faces: RefFaces, *, samples: int = 200_000, seed: int = 0
 ) -> dict[str, float]:
     """Two-sided surface distance of a mesh to a reference mesh (module doc).
 

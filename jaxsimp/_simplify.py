@@ -19,7 +19,7 @@ from ._errors import JaxsimpError
 from ._normals import estimate_normals
 from ._octree import OctreeCells, octree_simplify
 from ._padding import bucket, pad_rows
-from ._types import Points
+from ._types import ArrayLike
 
 METHODS = ("octree", "dso")
 # Relative second PCA eigenvalue below which a cloud is a line (no surface to simplify).
@@ -59,7 +59,7 @@ class Simplified:
     input_count: int
 
 
-def check_points(points: Points, *, name: str = "points") -> np.ndarray:
+def check_points(points: ArrayLike, *, name: str = "points") -> Float[np.ndarray, "N 3"]:
     """The cloud as float32 [N, 3], or PointCloudError naming what is wrong with it."""
     x = np.asarray(points)
     if x.ndim != 2 or x.shape[1] != 3:
@@ -116,7 +116,7 @@ def _octree_for_target(x, normals, target: int, **options):
 
 
 def simplify(
-    points: Points,
+    points: ArrayLike,
     *,
     method: str = "octree",
     flatness: float | None = None,
@@ -134,7 +134,8 @@ def simplify(
     """Simplify an unorganised point cloud; the kept points are input points.
 
     Args:
-        points: [N, 3] positions, N ≥ 4, finite, not collinear.
+        points: [N, 3] positions, N ≥ 4, finite, not collinear (checked here, so any
+            array-like is accepted and a bad one is named in the error).
         method: "octree" (coplanarity octree, thesis §4.1) or "dso" (DSO-aware pair
             contraction, §4.2).
         flatness: octree only: the flatness f ∈ [0, 1/3], e.g. 0.005 (default when no target).
