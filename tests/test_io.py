@@ -368,6 +368,7 @@ def test_obj_file_errors_name_file_and_line(tmp_path):
         "negative.obj": ("v 0 0 0\nf -1 -2 -3\nv 1 0 0\nv 1 1 0\n", ["line 2", "outside"]),
         "corners.obj": ("v 0 0 0\nv 1 0 0\nf 1 2\n", ["line 3", "3 or more corners"]),
         "badface.obj": ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 x\n", ["line 4", "cannot parse the face"]),
+        "huge.obj": ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2 99999999999999999999\n", ["line 5", "cannot parse"]),
         "empty.obj": ("# nothing\n", ["empty", "0 vertices"]),
     }
     for name, (text, parts) in cases.items():

@@ -75,7 +75,7 @@ PC2_VERSION = 1
 PC2_HEADER = struct.Struct("<12siiffi")
 MDD_HEADER = struct.Struct(">ii")
 SUPPORTED = ".npz, .pc2, .mdd, .obj, a folder of .obj files, or a glob pattern such as 'frames/*.obj'"
-_NPZ_MAGIC = b"PK\x03\x04"
+_NPZ_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a zip starts with a file entry, or is empty
 _WRITE_BLOCK_FLOATS = 1 << 22  # 16 MiB per write: bounded extra memory for the byte-swapped copy
 _READ_CHUNK_FRAMES = 64  # frames per read from a compressed .npz stream
 
@@ -180,14 +180,14 @@ def write_animation(
         fps: frames per second (> 0), e.g. 24.0; stored in .npz and as MDD frame times.
     """
     fps = _check_fps(fps, allow_none=False)
+    kind = _kind(path, for_write=True)
     target = pathlib.Path(path)
     frames = np.asarray(frames)
     if frames.ndim != 3 or frames.shape[2] != 3:
         raise ValueError(f"frames must have shape [F, V, 3], got {frames.shape}")
-    check_frames(frames, target)
+    check_frames(frames, f"writing {target}")
     if faces is not None:
-        faces = check_faces(np.asarray(faces), frames.shape[1], target)
-    kind = _kind(path, for_write=True)
+        faces = check_faces(np.asarray(faces), frames.shape[1], f"writing {target}")
     if kind == "obj":
         from ._io_obj import write_obj_frames
 
@@ -210,7 +210,7 @@ def write_animation(
 
 def check_frames(frames: np.ndarray, where: PathLike, *, first: int = 0) -> None:
     """Raise ApcaError naming ``where`` when frames is empty or holds NaN/Inf."""
-    if frames.shape[0] == 0 and first == 0:
+    if frames.shape[0] == 0:
         raise ApcaError(f"{where}: empty animation: 0 frames")
     if frames.shape[1] == 0:
         raise ApcaError(f"{where}: empty animation: 0 vertices")
@@ -332,7 +332,9 @@ def _mdd_fps(times: np.ndarray) -> float | None:
 def _read_cache(path: pathlib.Path, kind: str) -> Animation:
     n_frames, n_vertices, offset, dtype, fps = _cache_layout(path, kind)
     data = np.fromfile(path, dtype=dtype, count=n_frames * n_vertices * 3, offset=offset)
-    frames = data.astype(np.float32).reshape(n_frames, n_vertices, 3)
+    if not data.dtype.isnative:  # swap in place: no second copy of a large cache
+        data = data.byteswap(inplace=True).view(data.dtype.newbyteorder())
+    frames = data.astype(np.float32, copy=False).reshape(n_frames, n_vertices, 3)
     check_frames(frames, path)
     return Animation(frames=frames, faces=None, fps=fps)
 
@@ -352,8 +354,8 @@ _ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError)
 def _npz_open(path: pathlib.Path) -> zipfile.ZipFile:
     with _open(path) as f:
         magic = f.read(4)
-    if magic != _NPZ_MAGIC:
-        raise ApcaError(f"{path}: not an .npz (zip) archive: magic {magic!r}, expected {_NPZ_MAGIC!r}")
+    if magic not in _NPZ_MAGIC:
+        raise ApcaError(f"{path}: not an .npz (zip) archive: magic {magic!r}, expected {_NPZ_MAGIC[0]!r}")
     try:
         return zipfile.ZipFile(path)
     except _ZIP_ERRORS as err:
@@ -433,6 +435,14 @@ def _npz_vertices(path: pathlib.Path, zf: zipfile.ZipFile) -> _NpzVertices:
         shape, fortran, dtype = readers[version](fp)
     except (*_ZIP_ERRORS, ValueError) as err:
         raise ApcaError(f"{path}: cannot read array 'vertices': {err}") from err
+    try:
+        return _check_npz_vertices(path, info, fp, shape, fortran, dtype)
+    except ApcaError:
+        fp.close()
+        raise
+
+
+def _check_npz_vertices(path, info, fp, shape, fortran, dtype) -> _NpzVertices:
     if len(shape) != 3 or shape[2] != 3:
         raise ApcaError(f"{path}: 'vertices' must have shape [F, V, 3], got {list(shape)}")
     if dtype.kind not in "iuf" or dtype.hasobject:

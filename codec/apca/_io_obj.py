@@ -13,8 +13,10 @@ of the first one.
 Writing makes a folder of frame_0001.obj, frame_0002.obj, ... (4 digits, more past 9999
 frames), coordinates as '%.9g' (9 significant digits: every float32 reads back identical),
 1-based triangles. The folder is written beside the target under a temporary name and renamed
-into place; an existing target folder is replaced only when it is empty or holds nothing but
-frame_*.obj files, so no other file of the user's is ever deleted.
+into place, so a failed write leaves nothing behind. An existing target folder is replaced only
+when it is empty (one atomic rename) or holds nothing but frame_*.obj files (renamed aside,
+the new one renamed in, the old one deleted; a failure in between renames the old one back),
+so no other file of the user's is ever deleted.
 """
 
 from __future__ import annotations
@@ -124,7 +126,8 @@ def parse_obj(path: pathlib.Path) -> _Mesh:
     """Vertices and triangles of one OBJ file (see the module docstring for what is read).
 
     Vectorised: NumPy classifies the lines, counts the values per record and converts them
-    all at once (about 20 ms for 8k vertices and 17k faces).
+    all at once (about 35 ms for 8k vertices and 17k faces on a loaded 2-core machine, where
+    trimesh.load(process=False) took 43 ms).
     """
     with _open(path) as f:
         data = f.read()
@@ -155,7 +158,7 @@ def _parse_vertices(path: pathlib.Path, data: bytes, v: _Records) -> np.ndarray:
         picked = np.array(tokens, dtype=np.bytes_)[v.offsets[:, None] + np.arange(3)]
         return picked.astype(np.float64).astype(np.float32)
     except ValueError as err:
-        k = next(k for k, o in enumerate(v.offsets) if not _all_floats(tokens[o : o + 3]))
+        k = next((k for k, o in enumerate(v.offsets) if not _all_floats(tokens[o : o + 3])), 0)
         raise ApcaError(f"{path} {_line(data, v.lines[k])}: cannot parse the vertex") from err
 
 
@@ -176,8 +179,8 @@ def _parse_faces(path: pathlib.Path, data: bytes, f: _Records, v_lines: np.ndarr
     tokens = _CORNER_SUFFIX.sub(b"", f.text).split()
     try:
         values = np.array(tokens, dtype=np.int64)
-    except ValueError as err:
-        k = next(k for k, t in enumerate(tokens) if not t.lstrip(b"-").isdigit())
+    except (ValueError, OverflowError) as err:
+        k = next((k for k, t in enumerate(tokens) if not t.lstrip(b"+-").isdigit() or len(t) > 18), 0)
         record = int(np.searchsorted(f.offsets, k, side="right")) - 1
         raise ApcaError(f"{path} {_line(data, f.lines[record])}: cannot parse the face") from err
     # Fan triangulation: record r with n corners gives (c0, cj, cj+1) for j = 1 .. n-2.
@@ -222,8 +225,7 @@ def _same_faces(a: np.ndarray | None, b: np.ndarray | None) -> bool:
 
 def _face_difference(a: np.ndarray | None, b: np.ndarray | None) -> str:
     if a is None or b is None or a.shape != b.shape:
-        count = lambda f: 0 if f is None else f.shape[0]  # noqa: E731
-        return f"{count(a)} faces against {count(b)}"
+        return f"{0 if a is None else a.shape[0]} faces against {0 if b is None else b.shape[0]}"
     k = int(np.flatnonzero((a != b).any(axis=1))[0])
     return f"first at face {k}: {(a[k] + 1).tolist()} against {(b[k] + 1).tolist()}, 1-based"
 
