@@ -77,7 +77,9 @@ MDD_HEADER = struct.Struct(">ii")
 SUPPORTED = ".npz, .pc2, .mdd, .obj, a folder of .obj files, or a glob pattern such as 'frames/*.obj'"
 _NPZ_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a zip starts with a file entry, or is empty
 _WRITE_BLOCK_FLOATS = 1 << 22  # 16 MiB per write: bounded extra memory for the byte-swapped copy
-_READ_CHUNK_FRAMES = 64  # frames per read from a compressed .npz stream
+# Bytes per read of an .npz member: small reused buffers instead of one huge fresh one, whose
+# page faults cost more than the read (measured: 4.8 MB in 1 MiB reads 2 ms, in one read 20 ms).
+_NPZ_READ_BYTES = 1 << 20
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -472,7 +474,8 @@ def _read_npz(path: pathlib.Path) -> Animation:
         member = _npz_vertices(path, zf)
         frames = np.empty((member.n_frames, member.n_vertices, 3), np.float32)
         with member.fp:
-            for start, block in member.blocks(path, _READ_CHUNK_FRAMES):
+            frame_bytes = member.n_vertices * 3 * member.dtype.itemsize
+            for start, block in member.blocks(path, max(1, _NPZ_READ_BYTES // frame_bytes)):
                 frames[start : start + block.shape[0]] = block
         check_frames(frames, path)
         faces, fps = _npz_extras(path, zf, member.n_vertices)
