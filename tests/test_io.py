@@ -466,3 +466,33 @@ def test_reads_the_shared_horse_gallop(data_dir, tmp_path):
     back = apca.read_animation(tmp_path / "h.mdd")
     np.testing.assert_array_equal(back.frames, anim.frames)
     assert back.fps == 24.0
+
+
+# -- hostile input --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["a.pc2", "a.mdd", "a.npz", "o/"])
+def test_every_truncation_and_random_flips_give_apca_errors(tmp_path, name):
+    """Damaged files either still read as a valid animation or raise ApcaError; nothing else."""
+    frames, faces = _animation(n_frames=2, n_vertices=3)
+    apca.write_animation(tmp_path / name, frames, faces=faces[:2])
+    source = tmp_path / name / "frame_0002.obj" if name == "o/" else tmp_path / name
+    data = source.read_bytes()
+    bad = tmp_path / ("bad.obj" if name == "o/" else f"bad{source.suffix}")
+    rng = np.random.default_rng(2)
+    damaged = [data[:cut] for cut in range(len(data))]
+    for _ in range(200):
+        flipped = bytearray(data)
+        flipped[rng.integers(len(data))] ^= 1 << int(rng.integers(8))
+        damaged.append(bytes(flipped))
+    errors = 0
+    for blob in damaged:
+        bad.write_bytes(blob)
+        try:
+            anim = apca.read_animation(bad)
+        except apca.ApcaError as err:
+            errors += 1
+            assert "\n" not in str(err) and str(bad) in str(err)
+        else:
+            assert anim.frames.dtype == np.float32 and np.isfinite(anim.frames).all()
+    assert errors >= len(data) - 4  # every truncation (bar OBJ cuts inside trailing text) is refused

@@ -217,7 +217,8 @@ def check_frames(frames: np.ndarray, where: PathLike, *, first: int = 0) -> None
     if frames.shape[1] == 0:
         raise ApcaError(f"{where}: empty animation: 0 vertices")
     # A float64 sum of float32 values cannot overflow, so it is finite iff every value is.
-    sums = frames.sum(axis=(1, 2), dtype=np.float64)
+    with np.errstate(invalid="ignore"):  # inf + -inf is NaN: still flagged, no warning
+        sums = frames.sum(axis=(1, 2), dtype=np.float64)
     bad = np.flatnonzero(~np.isfinite(sums))
     if bad.size:
         t = int(bad[0])
@@ -320,7 +321,7 @@ def _cache_layout(path: pathlib.Path, kind: str) -> tuple[int, int, int, str, fl
 
 
 def _mdd_fps(times: np.ndarray) -> float | None:
-    if times.size < 2:
+    if times.size < 2 or not np.isfinite(times).all():
         return None
     steps = np.diff(times.astype(np.float64))
     step = (float(times[-1]) - float(times[0])) / (times.size - 1)
@@ -350,7 +351,9 @@ def _write_blocks(f: io.BufferedIOBase, header: bytes, frames: np.ndarray, dtype
 
 # -- .npz -----------------------------------------------------------------------------------
 
-_ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError)
+# What zipfile raises on damaged archives; it reports an unknown compression method with
+# NotImplementedError and an encrypted member with RuntimeError.
+_ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError, NotImplementedError, RuntimeError)
 
 
 def _npz_open(path: pathlib.Path) -> zipfile.ZipFile:
