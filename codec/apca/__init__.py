@@ -1,7 +1,10 @@
 """apca: the .apca compressed-animation file format, its encoder, decoders and tools."""
 
+from ._decode import decode, decode_frames, info, read, write
+from ._encode import encode
 from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
 from ._io import Animation, iter_animation_chunks, read_animation, write_animation
+from ._jax import jax_frames
 from ._record import Record
 
 __all__ = [
@@ -10,7 +13,14 @@ __all__ = [
     "ApcaFormatError",
     "ApcaVersionError",
     "Record",
+    "decode",
+    "decode_frames",
+    "encode",
+    "info",
     "iter_animation_chunks",
+    "jax_frames",
+    "read",
     "read_animation",
+    "write",
     "write_animation",
 ]
