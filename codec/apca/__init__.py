@@ -2,5 +2,7 @@
 
 from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
 from ._record import Record
+from ._usd_export import reference_usd, to_usd
+from ._usd_import import read_usd_animation
 
-__all__ = ["ApcaError", "ApcaFormatError", "ApcaVersionError", "Record"]
+__all__ = ["ApcaError", "ApcaFormatError", "ApcaVersionError", "Record", "read_usd_animation", "reference_usd", "to_usd"]
