@@ -1,0 +1,203 @@
+"""USD playback assets checked by two evaluators: Pixar's UsdSkel.BakeSkinning and Blender 5.0.1.
+
+For every sequence in ../shared/data/anim/ (plus a synthetic clip with shear and non-uniform
+scale) this writes the decoded record with `apca.to_usd`, then measures the largest vertex
+deviation from the NumPy decoder, as a fraction of the bounding-box diagonal of the decoded
+sequence, for: UsdSkel.BakeSkinning, `apca.read_usd_animation` (the re-import path), and Blender
+(`bpy.ops.wm.usd_import`, evaluated depsgraph mesh at several frames). It also prints the write
+time and the .usdc size against the .apca size.
+
+Blender runs in its own interpreter (bpy==5.0.1 needs Python 3.11 and bundles its own USD), e.g.
+    python3.11 -m venv /work/venvs/blender && /work/venvs/blender/bin/pip install bpy==5.0.1
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/usd_blender.py --blender-python /work/venvs/blender/bin/python
+This file is also the worker that process runs (`--worker`): that mode imports only bpy and NumPy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DATA = pathlib.Path(os.environ.get("JAXSIMP_DATA", ROOT / ".." / "shared" / "data"))
+
+
+def blender_worker(usd_path: str, out_path: str, frames: list[int], fps: float) -> None:
+    """Import `usd_path` into an empty Blender scene; save the mesh's vertices at `frames`.
+
+    The vertices are expressed in the space of the imported root prim (Blender turns a Y-up
+    stage into Z-up on that root), so they compare directly with the USD stage's coordinates.
+    """
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = round(fps), round(fps) / fps
+    started = time.perf_counter()
+    if bpy.ops.wm.usd_import(filepath=usd_path) != {"FINISHED"}:
+        raise RuntimeError(f"Blender could not import {usd_path}")
+    import_s = time.perf_counter() - started
+    meshes = [ob for ob in bpy.data.objects if ob.type == "MESH"]
+    roots = [ob for ob in bpy.data.objects if ob.parent is None]
+    if len(meshes) != 1 or len(roots) != 1:
+        raise RuntimeError(f"expected one mesh and one root, got {[ob.name for ob in bpy.data.objects]}")
+    mesh, root = meshes[0], roots[0]
+    keys = mesh.data.shape_keys
+    out = []
+    for frame in frames:
+        scene.frame_set(frame)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        evaluated = mesh.evaluated_get(depsgraph)
+        data = evaluated.to_mesh()
+        co = np.empty(len(data.vertices) * 3, dtype=np.float32)
+        data.vertices.foreach_get("co", co)
+        evaluated.to_mesh_clear()
+        to_root = np.array(root.evaluated_get(depsgraph).matrix_world.inverted() @ evaluated.matrix_world)
+        co = co.reshape(-1, 3).astype(np.float64)
+        out.append(co @ to_root[:3, :3].T + to_root[:3, 3])
+    np.savez(
+        out_path,
+        frames=np.stack(out),
+        import_s=import_s,
+        shape_keys=0 if keys is None else len(keys.key_blocks) - 1,
+        root_matrix=np.array(root.matrix_world),
+    )
+
+
+def _record_and_apca_bytes(frames, faces, fps, k):
+    """The record to export: apca's own encoder when it is on main, else a stand-in: a
+    least-squares affine track to frame 0 (so the transform is exercised) and a per-axis PCA."""
+    import apca
+
+    if hasattr(apca, "encode"):
+        data = apca.encode(frames, faces=faces, fps=fps)
+        return apca.decode(data), len(data), "apca"
+    x = frames.astype(np.float64)
+    rest = np.c_[x[0], np.ones(len(x[0]))]
+    affine = np.repeat(np.eye(4)[None], len(x), axis=0)
+    affine[:, :3, :] = np.linalg.lstsq(rest, x.transpose(1, 0, 2).reshape(len(rest), -1), rcond=None)[0] \
+        .reshape(4, len(x), 3).transpose(1, 2, 0)
+    y = np.einsum("fvj,fij->fvi", x - affine[:, None, :3, 3], np.linalg.inv(affine[:, :3, :3]))
+    mean = y.mean(axis=0)
+    bases, coeffs = [], []
+    for a in range(3):
+        centred = y[:, :, a] - mean[:, a]
+        _, vectors = np.linalg.eigh(centred @ centred.T)
+        basis = vectors[:, ::-1][:, :k].T @ centred
+        basis /= np.linalg.norm(basis, axis=1, keepdims=True)
+        bases.append(basis)
+        coeffs.append(centred @ basis.T)
+    record = apca.Record(mean=mean, bases=tuple(bases), coeffs=tuple(coeffs), affine=affine, faces=faces, fps=fps)
+    return record, None, f"pca{k}"
+
+
+def _decode(record):
+    import apca
+
+    if hasattr(apca, "decode_frames"):
+        return np.asarray(apca.decode_frames(record), dtype=np.float64)
+    y = np.repeat(record.mean[None].astype(np.float64), record.n_frames, axis=0)
+    for a in range(3):
+        y[:, :, a] += record.coeffs[a] @ record.bases[a]
+    return np.einsum("fvj,fij->fvi", y, record.affine[:, :3, :3]) + record.affine[:, None, :3, 3]
+
+
+def _baked(path: pathlib.Path, n_frames: int) -> np.ndarray:
+    from pxr import Gf, Usd, UsdGeom, UsdSkel
+
+    stage = Usd.Stage.Open(str(path))
+    stage.GetSessionLayer().timeCodesPerSecond = stage.GetTimeCodesPerSecond()
+    stage.SetEditTarget(stage.GetSessionLayer())
+    root = next(UsdSkel.Root(p) for p in stage.Traverse() if p.IsA(UsdSkel.Root))
+    if not UsdSkel.BakeSkinning(root, Gf.Interval(0, n_frames - 1)):
+        raise RuntimeError(f"BakeSkinning failed on {path}")
+    mesh = next(UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh))
+    out = np.empty((n_frames, len(mesh.GetPointsAttr().Get()), 3))
+    for t in range(n_frames):
+        m = np.asarray(mesh.ComputeLocalToWorldTransform(t))
+        out[t] = np.asarray(mesh.GetPointsAttr().Get(t), dtype=np.float64) @ m[:3, :3] + m[3, :3]
+    return out
+
+
+def _clips():
+    import jaxsimp
+
+    frames, faces = jaxsimp.procedural_animation(n_frames=120, rings=48, segments=32, shear=0.3)
+    yield "procedural-shear", frames, faces
+    if not (DATA / "anim").is_dir():
+        print(f"(no {DATA / 'anim'}: set JAXSIMP_DATA to the shared data folder)")
+    for npz in sorted((DATA / "anim").glob("*.npz")):
+        with np.load(npz) as data:
+            yield npz.stem, data["vertices"], data["faces"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--blender-python", default="/work/venvs/blender/bin/python",
+                        help="interpreter with bpy==5.0.1 (default %(default)s); '' skips Blender")
+    parser.add_argument("--k", type=int, default=16, help="bases per axis of the PCA stand-in (default 16)")
+    parser.add_argument("--fps", type=float, default=24.0, help="frame rate written (default 24)")
+    parser.add_argument("--worker", nargs=2, metavar=("USD", "NPZ"), help=argparse.SUPPRESS)
+    parser.add_argument("--frames", default="", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        blender_worker(*args.worker, [int(f) for f in args.frames.split(",")], args.fps)
+        return
+    sys.path[:0] = [str(ROOT), str(ROOT / "codec")]
+    import threadpoolctl
+
+    import apca
+    import jaxsimp
+
+    threadpoolctl.threadpool_limits(1)
+    header = (f"{'sequence':<18} {'F':>4} {'V':>5} {'codec':>6} {'shapes':>6} {'write s':>8} "
+              f"{'bake/diag':>10} {'reread/diag':>11} {'blender/diag':>12} {'.usdc MB':>9} {'ref MB':>8} {'ratio':>6}")
+    print(header)
+    print("-" * len(header))
+    worst = {"bake": 0.0, "reread": 0.0, "blender": 0.0}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, frames, faces in _clips():
+            record, apca_bytes, codec = _record_and_apca_bytes(frames, faces, args.fps, args.k)
+            want = _decode(record)
+            diag = jaxsimp.bbox_diagonal(want)
+            path = pathlib.Path(tmp) / f"{name}.usdc"
+            writes = []
+            for _ in range(3):
+                started = time.perf_counter()
+                apca.to_usd(record, path)
+                writes.append(time.perf_counter() - started)
+            bake = float(np.abs(_baked(path, record.n_frames) - want).max() / diag)
+            reread = float(np.abs(apca.read_usd_animation(path)[0] - want).max() / diag)
+            blender = float("nan")
+            if args.blender_python:
+                picks = sorted({0, 1, record.n_frames // 3, record.n_frames // 2, (2 * record.n_frames) // 3,
+                                record.n_frames - 1})
+                out = pathlib.Path(tmp) / f"{name}.blender.npz"
+                subprocess.run([args.blender_python, __file__, "--worker", str(path), str(out), "--fps", str(args.fps),
+                                "--frames", ",".join(map(str, picks))], check=True, capture_output=True)
+                with np.load(out) as got:
+                    blender = float(np.abs(got["frames"] - want[picks]).max() / diag)
+            for key, value in (("bake", bake), ("reread", reread), ("blender", blender)):
+                worst[key] = max(worst[key], value)
+            ref = apca_bytes if apca_bytes is not None else want.shape[0] * want.shape[1] * 12
+            usdc = path.stat().st_size
+            shapes = sum(int((np.ptp(c, axis=0) > 0).sum()) for c in record.coeffs if c.size)
+            print(f"{name:<18} {record.n_frames:>4} {record.n_vertices:>5} {codec:>6} {shapes:>6} "
+                  f"{statistics.median(writes):>8.3f} {bake:>10.2e} {reread:>11.2e} {blender:>12.2e} "
+                  f"{usdc / 1e6:>9.2f} {ref / 1e6:>8.2f} {usdc / ref:>6.2f}")
+    ref_name = ".apca" if hasattr(apca, "encode") else "raw float32 F*V*12"
+    print(f"ref MB = {ref_name}; write s = median of 3 to_usd calls; deviations = max |x - decoder| / bbox diagonal")
+    print("worst: " + json.dumps({k: float(f"{v:.3g}") for k, v in worst.items()}))
+
+
+if __name__ == "__main__":
+    main()
