@@ -1,8 +1,26 @@
 """apca: the .apca compressed-animation file format, its encoder, decoders and tools."""
 
+from ._decode import decode, decode_frames, info, read, write
+from ._encode import encode
 from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
+from ._jax import jax_frames
 from ._record import Record
 from ._usd_export import reference_usd, to_usd
 from ._usd_import import read_usd_animation
 
-__all__ = ["ApcaError", "ApcaFormatError", "ApcaVersionError", "Record", "read_usd_animation", "reference_usd", "to_usd"]
+__all__ = [
+    "ApcaError",
+    "ApcaFormatError",
+    "ApcaVersionError",
+    "Record",
+    "decode",
+    "decode_frames",
+    "encode",
+    "info",
+    "jax_frames",
+    "read",
+    "read_usd_animation",
+    "reference_usd",
+    "to_usd",
+    "write",
+]
