@@ -73,44 +73,6 @@ def blender_worker(usd_path: str, out_path: str, frames: list[int], fps: float) 
     )
 
 
-def _record_and_apca_bytes(frames, faces, fps, k):
-    """The record to export: apca's own encoder when it is on main, else a stand-in: a
-    least-squares affine track to frame 0 (so the transform is exercised) and a per-axis PCA."""
-    import apca
-
-    if hasattr(apca, "encode"):
-        data = apca.encode(frames, faces=faces, fps=fps)
-        return apca.decode(data), len(data), "apca"
-    x = frames.astype(np.float64)
-    rest = np.c_[x[0], np.ones(len(x[0]))]
-    affine = np.repeat(np.eye(4)[None], len(x), axis=0)
-    affine[:, :3, :] = np.linalg.lstsq(rest, x.transpose(1, 0, 2).reshape(len(rest), -1), rcond=None)[0] \
-        .reshape(4, len(x), 3).transpose(1, 2, 0)
-    y = np.einsum("fvj,fij->fvi", x - affine[:, None, :3, 3], np.linalg.inv(affine[:, :3, :3]))
-    mean = y.mean(axis=0)
-    bases, coeffs = [], []
-    for a in range(3):
-        centred = y[:, :, a] - mean[:, a]
-        _, vectors = np.linalg.eigh(centred @ centred.T)
-        basis = vectors[:, ::-1][:, :k].T @ centred
-        basis /= np.linalg.norm(basis, axis=1, keepdims=True)
-        bases.append(basis)
-        coeffs.append(centred @ basis.T)
-    record = apca.Record(mean=mean, bases=tuple(bases), coeffs=tuple(coeffs), affine=affine, faces=faces, fps=fps)
-    return record, None, f"pca{k}"
-
-
-def _decode(record):
-    import apca
-
-    if hasattr(apca, "decode_frames"):
-        return np.asarray(apca.decode_frames(record), dtype=np.float64)
-    y = np.repeat(record.mean[None].astype(np.float64), record.n_frames, axis=0)
-    for a in range(3):
-        y[:, :, a] += record.coeffs[a] @ record.bases[a]
-    return np.einsum("fvj,fij->fvi", y, record.affine[:, :3, :3]) + record.affine[:, None, :3, 3]
-
-
 def _baked(path: pathlib.Path, n_frames: int) -> np.ndarray:
     from pxr import Gf, Usd, UsdGeom, UsdSkel
 
@@ -144,7 +106,6 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--blender-python", default="/work/venvs/blender/bin/python",
                         help="interpreter with bpy==5.0.1 (default %(default)s); '' skips Blender")
-    parser.add_argument("--k", type=int, default=16, help="bases per axis of the PCA stand-in (default 16)")
     parser.add_argument("--fps", type=float, default=24.0, help="frame rate written (default 24)")
     parser.add_argument("--worker", nargs=2, metavar=("USD", "NPZ"), help=argparse.SUPPRESS)
     parser.add_argument("--frames", default="", help=argparse.SUPPRESS)
@@ -159,15 +120,17 @@ def main() -> None:
     import jaxsimp
 
     threadpoolctl.threadpool_limits(1)
-    header = (f"{'sequence':<18} {'F':>4} {'V':>5} {'codec':>6} {'shapes':>6} {'write s':>8} "
-              f"{'bake/diag':>10} {'reread/diag':>11} {'blender/diag':>12} {'.usdc MB':>9} {'ref MB':>8} {'ratio':>6}")
+    header = (f"{'sequence':<17} {'F':>4} {'V':>5} {'bases':>9} {'KG %':>6} {'shapes':>6} {'write s':>7} "
+              f"{'bake/diag':>9} {'reread/diag':>11} {'blender/diag':>12} {'.usdc MB':>8} {'.apca MB':>8} "
+              f"{'usdc/apca':>9} {'raw MB':>7}")
     print(header)
     print("-" * len(header))
     worst = {"bake": 0.0, "reread": 0.0, "blender": 0.0}
     with tempfile.TemporaryDirectory() as tmp:
         for name, frames, faces in _clips():
-            record, apca_bytes, codec = _record_and_apca_bytes(frames, faces, args.fps, args.k)
-            want = _decode(record)
+            data = apca.encode(frames, faces=faces, fps=args.fps)
+            record = apca.decode(data)
+            want = apca.decode_frames(record).astype(np.float64)
             diag = jaxsimp.bbox_diagonal(want)
             path = pathlib.Path(tmp) / f"{name}.usdc"
             writes = []
@@ -188,14 +151,16 @@ def main() -> None:
                     blender = float(np.abs(got["frames"] - want[picks]).max() / diag)
             for key, value in (("bake", bake), ("reread", reread), ("blender", blender)):
                 worst[key] = max(worst[key], value)
-            ref = apca_bytes if apca_bytes is not None else want.shape[0] * want.shape[1] * 12
             usdc = path.stat().st_size
             shapes = sum(int((np.ptp(c, axis=0) > 0).sum()) for c in record.coeffs if c.size)
-            print(f"{name:<18} {record.n_frames:>4} {record.n_vertices:>5} {codec:>6} {shapes:>6} "
-                  f"{statistics.median(writes):>8.3f} {bake:>10.2e} {reread:>11.2e} {blender:>12.2e} "
-                  f"{usdc / 1e6:>9.2f} {ref / 1e6:>8.2f} {usdc / ref:>6.2f}")
-    ref_name = ".apca" if hasattr(apca, "encode") else "raw float32 F*V*12"
-    print(f"ref MB = {ref_name}; write s = median of 3 to_usd calls; deviations = max |x - decoder| / bbox diagonal")
+            bases = ",".join(map(str, record.n_bases))
+            kg = jaxsimp.kg_error(frames, want)
+            raw = want.shape[0] * want.shape[1] * 12
+            print(f"{name:<17} {record.n_frames:>4} {record.n_vertices:>5} {bases:>9} {kg:>6.3f} {shapes:>6} "
+                  f"{statistics.median(writes):>7.3f} {bake:>9.2e} {reread:>11.2e} {blender:>12.2e} "
+                  f"{usdc / 1e6:>8.2f} {len(data) / 1e6:>8.3f} {usdc / len(data):>9.1f} {raw / 1e6:>7.2f}")
+    print("write s: median of 3 apca.to_usd calls; deviations: max |x - NumPy decoder| / bbox diagonal of the decoded clip;")
+    print("KG: of the .apca against the input (the USD adds nothing to it); raw: float32 F*V*12 bytes")
     print("worst: " + json.dumps({k: float(f"{v:.3g}") for k, v in worst.items()}))
 
 
