@@ -196,6 +196,10 @@ def test_read_usd_animation_round_trip(tmp_path, suffix):
     assert fps == record.fps
     part, _, _ = apca.read_usd_animation(path, prim="/Anim/Root/Mesh", frames=(12, 15))
     np.testing.assert_allclose(part, frames[2:5], atol=1e-6)
+    tail, _, _ = apca.read_usd_animation(path, frames=(15, None))
+    np.testing.assert_allclose(tail, frames[5:], atol=1e-6)
+    with pytest.raises(apca.ApcaError, match=r"frames 0:5 lie outside the time range 10..21"):
+        apca.read_usd_animation(path, frames=(0, 5))
 
 
 def test_usd_re_encodes_at_the_cost_of_one_more_quantisation(tmp_path):
@@ -291,3 +295,28 @@ def test_shared_sequences_bake_to_decoder(data_dir, tmp_path):
         again, again_faces, _ = apca.read_usd_animation(path)
         assert relative_max_error(again, want) < TOL, npz.name
         np.testing.assert_array_equal(again_faces, faces)
+
+
+def test_cli_decodes_to_usd_and_encodes_from_it(tmp_path, capsys):
+    from apca._cli import main
+
+    frames, faces = jaxsimp.procedural_animation(n_frames=20, shear=0.3)
+    src = tmp_path / "clip.apca"
+    apca.write(src, apca.encode(frames, faces=faces, fps=30.0, bases=(4, 4, 4)))
+    usd = tmp_path / "clip.usdc"
+    args = ["decode", str(src), "-o", str(usd), "--frames", "2:10", "--up-axis", "Z", "--meters-per-unit", "0.01"]
+    assert main(args) == 0
+    stage = Usd.Stage.Open(str(usd))
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode(), stage.GetTimeCodesPerSecond()) == (2, 9, 30.0)
+    assert UsdGeom.GetStageUpAxis(stage) == "Z" and UsdGeom.GetStageMetersPerUnit(stage) == 0.01
+    baked = baked_world_points(stage, np.arange(2, 10))
+    assert relative_max_error(baked, decode(apca.read(src))[2:10]) < TOL
+    out = tmp_path / "again.apca"
+    assert main(["encode", str(usd), "--prim", "/Anim/Root/Mesh", "--frames", "4:", "--bases", "4,4,4", "-o", str(out)]) == 0
+    again = apca.read(out)
+    assert again.n_frames == 6 and again.fps == 30.0
+    np.testing.assert_array_equal(again.faces, faces)
+    capsys.readouterr()
+    assert main(["encode", str(usd), "--prim", "/Nope", "-o", str(out)]) == 1
+    assert "mesh prims found: /Anim/Root/Mesh" in " ".join(capsys.readouterr().err.split())
+    assert main(["encode", str(src), "--prim", "/Nope", "-o", str(out)]) == 2

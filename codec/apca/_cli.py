@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import pathlib
 import sys
@@ -57,13 +58,17 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--no-affine", action="store_true", help="skip the per-frame affine normalisation")
     e.add_argument("--fps", type=_positive, metavar="N", help="frame rate, > 0 (default: from the input, else 24)")
     e.add_argument("--report", metavar="R.json", help="write a JSON report")
+    e.add_argument("--prim", metavar="PATH", help="USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's only one)")
+    e.add_argument("--frames", type=_frame_range, metavar="A:B", help="USD input: time codes [A, B), B may be empty (default: the stage's time range)")
     e.set_defaults(run=_encode)
 
-    d = sub.add_parser("decode", help="decode to a point cache or meshes", formatter_class=fmt, description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd or a folder of per-frame OBJ files (OUT/).")
+    d = sub.add_parser("decode", help="decode to a point cache or meshes", formatter_class=fmt, description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).")
     d.add_argument("input", metavar="IN.apca")
     d.add_argument("-o", "--output", required=True, metavar="OUT")
     d.add_argument("--frames", type=_frame_range, metavar="A:B", help="decode only frames [A, B) (default: all)")
     d.add_argument("--report", metavar="R.json", help="write a JSON report")
+    d.add_argument("--up-axis", choices=("Y", "Z"), default="Y", help="USD output: up axis of the decoded coordinates")
+    d.add_argument("--meters-per-unit", type=_positive, default=1.0, metavar="M", help="USD output: metres per unit of the coordinates, > 0, e.g. 0.01")
     d.set_defaults(run=_decode)
 
     i = sub.add_parser("info", help="header, chunks, sizes, rate", formatter_class=fmt)
@@ -120,18 +125,32 @@ def _write_report(path: str | None, report: dict[str, Any]) -> None:
         pathlib.Path(path).write_text(json.dumps(report, indent=2) + "\n")
 
 
+def _is_usd(path: str) -> bool:
+    return pathlib.Path(path).suffix.lower() in (".usd", ".usda", ".usdc", ".usdz")
+
+
+def _read_input(args) -> tuple[Any, Any, float | None]:
+    """(frames, faces, fps) of the encoder's input; USD stages are evaluated by apca.read_usd_animation."""
+    if _is_usd(args.input):
+        return apca.read_usd_animation(args.input, prim=args.prim, frames=args.frames)
+    if args.prim or args.frames:
+        raise ValueError("--prim and --frames apply to USD input only")
+    anim = apca.read_animation(args.input)
+    return anim.frames, anim.faces, anim.fps
+
+
 def _encode(args) -> int:
     t0 = time.perf_counter()
-    anim = apca.read_animation(args.input)
+    frames, faces, in_fps = _read_input(args)
     t_read = time.perf_counter() - t0
-    fps = args.fps or anim.fps or 24.0
+    fps = args.fps or in_fps or 24.0
     t0 = time.perf_counter()
     with _steps(7) as step:
-        data = apca.encode(anim.frames, faces=anim.faces, fps=fps, bases=args.bases, kg=args.kg, bits=args.bits, affine=not args.no_affine, progress=step)
+        data = apca.encode(frames, faces=faces, fps=fps, bases=args.bases, kg=args.kg, bits=args.bits, affine=not args.no_affine, progress=step)
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
     summary = apca.info(data)
-    errors = jaxsimp.animation_errors(anim.frames, apca.decode_frames(apca.decode(data)))
+    errors = jaxsimp.animation_errors(frames, apca.decode_frames(apca.decode(data)))
     report = {"input": args.input, "output": args.output, **summary, "errors_percent": errors, "seconds": {"read": t_read, "encode": t_encode}}
     _write_report(args.report, report)
     b = summary["bases"]
@@ -148,7 +167,12 @@ def _decode(args) -> int:
     record = apca.read(args.input)
     start, stop = args.frames or (0, None)
     frames = apca.decode_frames(record, start, stop)
-    apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
+    if _is_usd(args.output):
+        stop = record.n_frames if stop is None else stop
+        clip = dataclasses.replace(record, coeffs=tuple(c[start:stop] for c in record.coeffs), affine=record.affine[start:stop])
+        apca.to_usd(clip, args.output, up_axis=args.up_axis, meters_per_unit=args.meters_per_unit, time_code_start=start)
+    else:
+        apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
     seconds = time.perf_counter() - t0
     _write_report(args.report, {"input": args.input, "output": args.output, "frames": int(frames.shape[0]), "vertices": int(frames.shape[1]), "seconds": seconds})
     _out.print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)", highlight=False)

@@ -26,7 +26,7 @@ def read_usd_animation(
     path: str | os.PathLike,
     *,
     prim: str | None = None,
-    frames: tuple[int, int] | None = None,
+    frames: tuple[int, int | None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, float]:
     """Evaluate an animated mesh of a USD file at consecutive time codes.
 
@@ -34,9 +34,10 @@ def read_usd_animation(
         path: a .usd/.usda/.usdc/.usdz file.
         prim: absolute path of the Mesh or Points prim, e.g. "/Anim/Root/Mesh"; None picks the
             stage's only one.
-        frames: half-open range (a, b) of time codes a, a+1, ..., b-1, e.g. (1001, 1101); None
-            takes the stage's startTimeCode..endTimeCode (both included) or, for a point cache
-            on a stage without a time range, the time samples of its points.
+        frames: half-open range (a, b) of time codes a, a+1, ..., b-1, e.g. (1001, 1101), within
+            the stage's time range where it has one; b = None runs to endTimeCode. None takes the
+            stage's startTimeCode..endTimeCode (both included) or, for a point cache on a stage
+            without a time range, the time samples of its points.
 
     Returns:
         (frames float32 [F, V, 3] in world space, faces int32 [T, 3] (polygons fan-triangulated;
@@ -94,15 +95,23 @@ def _find_geometry(stage: Usd.Stage, prim: str | None, path: pathlib.Path) -> Us
 
 
 def _time_codes(
-    stage: Usd.Stage, geom: UsdGeom.PointBased, frames: tuple[int, int] | None, *, skinned: bool, path: pathlib.Path
+    stage: Usd.Stage, geom: UsdGeom.PointBased, frames: tuple[int, int | None] | None, *, skinned: bool, path: pathlib.Path
 ) -> np.ndarray:
+    ranged = stage.HasAuthoredTimeCodeRange()
+    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
     if frames is not None:
         a, b = frames
+        if b is None:
+            if not ranged:
+                raise ApcaError(f"{str(path)!r} has no time range (startTimeCode/endTimeCode); pass frames=(a, b)")
+            b = math.floor(end) + 1
         if not (isinstance(a, int) and isinstance(b, int) and a < b):
             raise ValueError(f"frames must be a range (a, b) of ints with a < b, got {frames!r}")
+        # Outside its range a stage holds the first or last sample: frames there would be copies.
+        if ranged and (a < start or b - 1 > end):
+            raise ApcaError(f"frames {a}:{b} lie outside the time range {start:g}..{end:g} of {str(path)!r}")
         return np.arange(a, b, dtype=np.float64)
-    if stage.HasAuthoredTimeCodeRange():
-        start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    if ranged:
         return start + np.arange(math.floor(end - start) + 1, dtype=np.float64)
     samples = geom.GetPointsAttr().GetTimeSamples()
     if skinned or not samples:
