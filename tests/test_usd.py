@@ -168,10 +168,10 @@ def test_into_existing_stage_converts_axis_units_and_rate():
     assert relative_max_error(baked, want) < TOL
 
 
-def test_reference_into_shot(tmp_path):
+def test_reference_into_shot_at_another_rate(tmp_path):
     record = hand_record(fps=24.0)
     shot = Usd.Stage.CreateNew(str(tmp_path / "shot.usda"))
-    shot.SetTimeCodesPerSecond(24.0)
+    shot.SetTimeCodesPerSecond(48.0)
     UsdGeom.SetStageMetersPerUnit(shot, 1.0)  # unauthored, USD's fallback is centimetres
     prim = apca.reference_usd(record, shot, tmp_path / "hero.usdc", prim_path="/World/Hero", time_code_start=1001)
     shot.Save()
@@ -179,8 +179,27 @@ def test_reference_into_shot(tmp_path):
     assert "./hero.usdc" in shot.GetRootLayer().ExportToString()
     assert Usd.Stage.Open(str(tmp_path / "hero.usdc")).GetDefaultPrim().GetName() == "Hero"
     stage = Usd.Stage.Open(str(tmp_path / "shot.usda"))
-    baked = baked_world_points(stage, 1001 + np.arange(record.n_frames))
+    # USD maps the asset's 24 time codes per second onto the shot's 48 by itself.
+    baked = baked_world_points(stage, 1001 + 2 * np.arange(record.n_frames))
     assert relative_max_error(baked, decode(record)) < TOL
+
+
+def test_rewrite_is_seen_by_a_stage_opened_before(tmp_path):
+    path = tmp_path / "anim.usdc"
+    apca.to_usd(hand_record(seed=0), path)
+    first = Usd.Stage.Open(str(path))
+    record = hand_record(seed=1)
+    apca.to_usd(record, path)
+    assert relative_max_error(apca.read_usd_animation(path)[0], decode(record)) < TOL
+
+
+def test_nested_prim_path_in_a_file(tmp_path):
+    path = tmp_path / "anim.usda"
+    apca.to_usd(hand_record(), path, prim_path="/World/Chars/Hero")
+    stage = Usd.Stage.Open(str(path))
+    assert stage.GetDefaultPrim().GetPath() == Sdf.Path("/World")
+    assert [stage.GetPrimAtPath(p).GetTypeName() for p in ("/World", "/World/Chars")] == ["Xform", "Xform"]
+    assert stage.GetPrimAtPath("/World/Chars/Hero/Root").IsA(UsdSkel.Root)
 
 
 @pytest.mark.parametrize("suffix", [".usda", ".usdc"])

@@ -57,7 +57,8 @@ def to_usd(
             atomically (temporary file, then rename); or an open `Usd.Stage`, authored in its
             current edit target.
         prim_path: absolute path of the Xform that holds the asset, e.g. "/Anim" or
-            "/World/Chars/Hero". A file gets it as its defaultPrim when it is a root prim.
+            "/World/Chars/Hero"; missing ancestors become Xforms. In a file, the root prim of
+            this path is the defaultPrim.
         up_axis: the up axis of the record's coordinates, "Y" or "Z".
         meters_per_unit: metres per unit of the record's coordinates, e.g. 0.01 for centimetres.
         time_code_start: time code of frame 0, e.g. 1001.
@@ -72,15 +73,14 @@ def to_usd(
     if isinstance(path_or_stage, Usd.Stage):
         stage = path_or_stage
         time_scale = stage.GetTimeCodesPerSecond() / record.fps
-        root = UsdGeom.Xform.Define(stage, prim_path)
+        root = _define_xform(stage, prim_path)
         _author_conversion(root, stage, up_axis=up_axis, meters_per_unit=meters_per_unit)
         _author_asset(record, stage, Sdf.Path(prim_path), time_code_start, time_scale)
         return
     path = _check_path(path_or_stage)
     stage = Usd.Stage.CreateInMemory()
-    root = UsdGeom.Xform.Define(stage, prim_path)
-    if root.GetPath().GetParentPath() == Sdf.Path.absoluteRootPath:
-        stage.SetDefaultPrim(root.GetPrim())
+    root = _define_xform(stage, prim_path)
+    stage.SetDefaultPrim(stage.GetPrimAtPath(root.GetPath().GetPrefixes()[0]))
     UsdGeom.SetStageUpAxis(stage, up_axis)
     UsdGeom.SetStageMetersPerUnit(stage, meters_per_unit)
     stage.SetTimeCodesPerSecond(record.fps)
@@ -122,16 +122,15 @@ def reference_usd(
         the referencing prim.
     """
     up_axis = _check_options(prim_path, up_axis, meters_per_unit)
-    layer_path = _check_path(layer_path)
-    name = Sdf.Path(prim_path).name
-    to_usd(record, layer_path, prim_path=f"/{name}", up_axis=up_axis, meters_per_unit=meters_per_unit)
     meters_per_unit = float(meters_per_unit)
+    layer_path = _check_path(layer_path)
+    to_usd(record, layer_path, prim_path=f"/{Sdf.Path(prim_path).name}", up_axis=up_axis, meters_per_unit=meters_per_unit)
     asset = str(layer_path.resolve())
     root_file = stage.GetRootLayer().realPath
     if root_file:
         asset = os.path.relpath(asset, os.path.dirname(root_file))
         asset = asset if asset.startswith(".") else f"./{asset}"
-    prim = UsdGeom.Xform.Define(stage, prim_path)
+    prim = _define_xform(stage, prim_path)
     _author_conversion(prim, stage, up_axis=up_axis, meters_per_unit=meters_per_unit)
     prim.GetPrim().GetReferences().AddReference(asset, Sdf.LayerOffset(offset=float(time_code_start)))
     return prim.GetPrim()
@@ -159,7 +158,7 @@ def _check_path(path: str | os.PathLike) -> pathlib.Path:
 
 def _export_atomically(layer: Sdf.Layer, path: pathlib.Path) -> None:
     """Export to a temporary file beside `path` (same suffix, so the same format), then rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent or ".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     try:
         if not layer.Export(tmp):
@@ -168,6 +167,17 @@ def _export_atomically(layer: Sdf.Layer, path: pathlib.Path) -> None:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+    # A stage that had the old file open would otherwise keep serving it from Sdf's layer cache.
+    stale = Sdf.Layer.Find(str(path))
+    if stale:
+        stale.Reload()
+
+
+def _define_xform(stage: Usd.Stage, prim_path: str) -> UsdGeom.Xform:
+    for prefix in Sdf.Path(prim_path).GetPrefixes()[:-1]:
+        if not stage.GetPrimAtPath(prefix):
+            UsdGeom.Xform.Define(stage, prefix)
+    return UsdGeom.Xform.Define(stage, prim_path)
 
 
 def _author_conversion(xform: UsdGeom.Xform, stage: Usd.Stage, *, up_axis: str, meters_per_unit: float) -> None:
