@@ -139,7 +139,7 @@ def main() -> None:
                 apca.to_usd(record, path)
                 writes.append(time.perf_counter() - started)
             bake = float(np.abs(_baked(path, record.n_frames) - want).max() / diag)
-            reread = float(np.abs(apca.read_usd_animation(path)[0] - want).max() / diag)
+            reread = float(np.abs(apca.read_usd_animation(path).frames - want).max() / diag)
             blender = float("nan")
             if args.blender_python:
                 picks = sorted({0, 1, record.n_frames // 3, record.n_frames // 2, (2 * record.n_frames) // 3,

@@ -147,9 +147,9 @@ def test_points_cache_without_faces(tmp_path):
     assert relative_max_error(got, want) < TOL
     np.testing.assert_allclose(np.asarray(points.GetExtentAttr().Get()), [want.min((0, 1)), want.max((0, 1))], rtol=1e-6)
     assert points.GetWidthsAttr().Get()[0] > 0
-    frames, faces, fps = apca.read_usd_animation(path)
-    assert faces is None and fps == record.fps
-    assert relative_max_error(frames, want) < TOL
+    anim = apca.read_usd_animation(path)
+    assert isinstance(anim, apca.Animation) and anim.faces is None and anim.fps == record.fps
+    assert relative_max_error(anim.frames, want) < TOL
 
 
 def test_into_existing_stage_converts_axis_units_and_rate():
@@ -190,7 +190,7 @@ def test_rewrite_is_seen_by_a_stage_opened_before(tmp_path):
     first = Usd.Stage.Open(str(path))
     record = hand_record(seed=1)
     apca.to_usd(record, path)
-    assert relative_max_error(apca.read_usd_animation(path)[0], decode(record)) < TOL
+    assert relative_max_error(apca.read_usd_animation(path).frames, decode(record)) < TOL
 
 
 def test_nested_prim_path_in_a_file(tmp_path):
@@ -207,15 +207,16 @@ def test_read_usd_animation_round_trip(tmp_path, suffix):
     record = hand_record()
     path = tmp_path / f"anim{suffix}"
     apca.to_usd(record, path, time_code_start=10)
-    frames, faces, fps = apca.read_usd_animation(path)
+    anim = apca.read_usd_animation(path)
+    frames, faces, fps = anim.frames, anim.faces, anim.fps
     want = decode(record)
     assert frames.dtype == np.float32 and frames.shape == want.shape
     assert relative_max_error(frames, want) < TOL
     np.testing.assert_array_equal(faces, record.faces)
     assert fps == record.fps
-    part, _, _ = apca.read_usd_animation(path, prim="/Anim/Root/Mesh", frames=(12, 15))
+    part = apca.read_usd_animation(path, prim="/Anim/Root/Mesh", frames=(12, 15)).frames
     np.testing.assert_allclose(part, frames[2:5], atol=1e-6)
-    tail, _, _ = apca.read_usd_animation(path, frames=(15, None))
+    tail = apca.read_usd_animation(path, frames=(15, None)).frames
     np.testing.assert_allclose(tail, frames[5:], atol=1e-6)
     with pytest.raises(apca.ApcaError, match=r"frames 0:5 lie outside the time range 10..21"):
         apca.read_usd_animation(path, frames=(0, 5))
@@ -225,10 +226,10 @@ def test_usd_re_encodes_at_the_cost_of_one_more_quantisation(tmp_path):
     frames, faces = jaxsimp.procedural_animation(n_frames=40, shear=0.3)
     first = apca.decode(apca.encode(frames, faces=faces, bases=(6, 6, 6)))
     apca.to_usd(first, tmp_path / "anim.usdc")
-    again, again_faces, fps = apca.read_usd_animation(tmp_path / "anim.usdc")
+    again = apca.read_usd_animation(tmp_path / "anim.usdc")
     once = apca.decode_frames(first)
-    assert relative_max_error(again, once) < TOL
-    twice = apca.decode_frames(apca.decode(apca.encode(again, faces=again_faces, fps=fps, bases=(6, 6, 6))))
+    assert relative_max_error(again.frames, once) < TOL
+    twice = apca.decode_frames(apca.decode(apca.encode(again.frames, faces=again.faces, fps=again.fps, bases=(6, 6, 6))))
     # Measured: KG 0.033 % after one pass, 0.036 % after two; the second pass adds 0.015 %.
     assert jaxsimp.kg_error(once, twice) < jaxsimp.kg_error(frames, once)
     assert jaxsimp.kg_error(frames, twice) < 1.25 * jaxsimp.kg_error(frames, once)
@@ -255,10 +256,10 @@ def point_cache(path: pathlib.Path, counts=(4, 4, 4)) -> np.ndarray:
 def test_read_point_cache_triangulates_and_uses_world_space(tmp_path):
     path = tmp_path / "cache.usda"
     want = point_cache(path)
-    frames, faces, fps = apca.read_usd_animation(path)
-    np.testing.assert_allclose(frames, want, atol=1e-6)
-    np.testing.assert_array_equal(faces, [[0, 1, 2], [0, 2, 3], [1, 0, 2]])
-    assert fps == 25.0
+    anim = apca.read_usd_animation(path)
+    np.testing.assert_allclose(anim.frames, want, atol=1e-6)
+    np.testing.assert_array_equal(anim.faces, [[0, 1, 2], [0, 2, 3], [1, 0, 2]])
+    assert anim.fps == 25.0
 
 
 def test_read_errors_name_the_problem(tmp_path):
@@ -295,6 +296,10 @@ def test_write_options_are_checked(tmp_path):
     with pytest.raises(ValueError, match=r"\.usda, \.usdc or \.usd"):
         apca.to_usd(record, tmp_path / "a.abc")
     assert not list(tmp_path.iterdir())
+    (tmp_path / "taken.usdc").mkdir()
+    with pytest.raises(apca.ApcaError, match="taken.usdc: cannot write"):
+        apca.to_usd(record, tmp_path / "taken.usdc")
+    assert [p.name for p in tmp_path.iterdir()] == ["taken.usdc"]  # no temporary file left
 
 
 @pytest.mark.data
@@ -311,9 +316,9 @@ def test_shared_sequences_bake_to_decoder(data_dir, tmp_path):
         want = decode(record)
         baked = baked_world_points(Usd.Stage.Open(str(path)), np.arange(record.n_frames))
         assert relative_max_error(baked, want) < TOL, npz.name
-        again, again_faces, _ = apca.read_usd_animation(path)
-        assert relative_max_error(again, want) < TOL, npz.name
-        np.testing.assert_array_equal(again_faces, faces)
+        again = apca.read_usd_animation(path)
+        assert relative_max_error(again.frames, want) < TOL, npz.name
+        np.testing.assert_array_equal(again.faces, faces)
 
 
 def test_cli_decodes_to_usd_and_encodes_from_it(tmp_path, capsys):

@@ -3,12 +3,14 @@
 from ._decode import decode, decode_frames, info, read, write
 from ._encode import encode
 from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
+from ._io import Animation, iter_animation_chunks, read_animation, write_animation
 from ._jax import jax_frames
 from ._record import Record
 from ._usd_export import reference_usd, to_usd
 from ._usd_import import read_usd_animation
 
 __all__ = [
+    "Animation",
     "ApcaError",
     "ApcaFormatError",
     "ApcaVersionError",
@@ -17,10 +19,13 @@ __all__ = [
     "decode_frames",
     "encode",
     "info",
+    "iter_animation_chunks",
     "jax_frames",
     "read",
+    "read_animation",
     "read_usd_animation",
     "reference_usd",
     "to_usd",
     "write",
+    "write_animation",
 ]

@@ -21,7 +21,7 @@ from rich.table import Table
 import apca
 import jaxsimp
 
-_err = Console(stderr=True)
+_err = Console(stderr=True)  # progress bars
 _out = Console()
 
 
@@ -33,12 +33,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError) as err:
         if args.debug:
             raise
-        _err.print(f"apca {args.command}: error: {err}", markup=False, highlight=False)
+        print(f"apca {args.command}: error: {err}", file=sys.stderr)
         return 2
     except (jaxsimp.JaxsimpError, OSError) as err:
         if args.debug:
             raise
-        _err.print(f"apca {args.command}: {err}", markup=False, highlight=False)
+        print(f"apca {args.command}: {err}", file=sys.stderr)
         return 1
 
 
@@ -129,35 +129,33 @@ def _is_usd(path: str) -> bool:
     return pathlib.Path(path).suffix.lower() in (".usd", ".usda", ".usdc", ".usdz")
 
 
-def _read_input(args) -> tuple[Any, Any, float | None]:
-    """(frames, faces, fps) of the encoder's input; USD stages are evaluated by apca.read_usd_animation."""
-    if _is_usd(args.input):
-        return apca.read_usd_animation(args.input, prim=args.prim, frames=args.frames)
-    if args.prim or args.frames:
+def _read_input(path: str, *, prim: str | None = None, frames: tuple[int, int | None] | None = None) -> apca.Animation:
+    """An animation file, or a USD stage evaluated by apca.read_usd_animation."""
+    if _is_usd(path):
+        return apca.read_usd_animation(path, prim=prim, frames=frames)
+    if prim or frames:
         raise ValueError("--prim and --frames apply to USD input only")
-    anim = apca.read_animation(args.input)
-    return anim.frames, anim.faces, anim.fps
+    return apca.read_animation(path)
 
 
 def _encode(args) -> int:
     t0 = time.perf_counter()
-    frames, faces, in_fps = _read_input(args)
+    anim = _read_input(args.input, prim=args.prim, frames=args.frames)
     t_read = time.perf_counter() - t0
-    fps = args.fps or in_fps or 24.0
+    fps = args.fps or anim.fps or 24.0
     t0 = time.perf_counter()
     with _steps(7) as step:
-        data = apca.encode(frames, faces=faces, fps=fps, bases=args.bases, kg=args.kg, bits=args.bits, affine=not args.no_affine, progress=step)
+        data = apca.encode(anim.frames, faces=anim.faces, fps=fps, bases=args.bases, kg=args.kg, bits=args.bits, affine=not args.no_affine, progress=step)
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
     summary = apca.info(data)
-    errors = jaxsimp.animation_errors(frames, apca.decode_frames(apca.decode(data)))
+    errors = jaxsimp.animation_errors(anim.frames, apca.decode_frames(apca.decode(data)))
     report = {"input": args.input, "output": args.output, **summary, "errors_percent": errors, "seconds": {"read": t_read, "encode": t_encode}}
     _write_report(args.report, report)
     b = summary["bases"]
-    _out.print(
+    print(
         f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases {b['x']},{b['y']},{b['z']}, "
-        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s)",
-        highlight=False,
+        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s)"
     )
     return 0
 
@@ -175,7 +173,7 @@ def _decode(args) -> int:
         apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
     seconds = time.perf_counter() - t0
     _write_report(args.report, {"input": args.input, "output": args.output, "frames": int(frames.shape[0]), "vertices": int(frames.shape[1]), "seconds": seconds})
-    _out.print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)", highlight=False)
+    print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)")
     return 0
 
 
@@ -196,21 +194,20 @@ def _info(args) -> int:
         print(json.dumps(summary, indent=2))
         return 0
     b = summary["bases"]
-    _out.print(
+    print(
         f"{args.input}: .apca {summary['version']}, {summary['frames']} frames × {summary['vertices']} vertices, "
-        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}",
-        highlight=False,
+        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}"
     )
     table = Table("chunk", "offset", "bytes", "required")
     for c in summary["chunks"]:
         table.add_row(c["type"], str(c["offset"]), str(c["bytes"]), "yes" if c["required"] else "no")
     _out.print(table)
-    _out.print(f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)", highlight=False)
+    print(f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)")
     return 0
 
 
 def _eval(args) -> int:
-    original = apca.read_animation(args.original).frames
+    original = _read_input(args.original).frames
     record = apca.read(args.input)
     if (record.n_frames, record.n_vertices) != original.shape[:2]:
         raise apca.ApcaError(f"{args.input} holds {record.n_frames} frames × {record.n_vertices} vertices, {args.original} {original.shape[0]} × {original.shape[1]}")
@@ -220,7 +217,7 @@ def _eval(args) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        _out.print(f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  {report['bpvf']:.3f} bpvf ({size} bytes)", highlight=False)
+        print(f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  {report['bpvf']:.3f} bpvf ({size} bytes)")
     return 0
 
 
@@ -229,7 +226,7 @@ def _demo(args) -> int:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     frames, faces = jaxsimp.procedural_animation(n_frames=args.frames, rings=32, segments=24, shear=0.1)
     n_frames, n_vertices = frames.shape[:2]
-    _out.print(f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, translating, scaling", highlight=False)
+    print(f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, translating, scaling")
     out = pathlib.Path(args.output) if args.output else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
@@ -247,7 +244,7 @@ def _demo(args) -> int:
         rate = jaxsimp.bpvf(len(data), n_frames, n_vertices)
         table.add_row(f"{kg:g}", str(len(data)), f"{rate:.3f}", f"{96 / rate:.1f}×", f"{err['kg']:.4f}", f"{err['rms']:.4f}", f"{err['max']:.4f}", f"{t1 - t0:.2f}", f"{t2 - t1:.3f}")
     _out.print(table)
-    _out.print("errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)", highlight=False)
+    print("errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)")
     return 0
 
 

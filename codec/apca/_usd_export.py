@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import os
 import pathlib
-import tempfile
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 from ._errors import ApcaError
+from ._io import temporary_sibling
 from ._record import AXES, Record
 
 _SUFFIXES = (".usda", ".usdc", ".usd")
@@ -157,16 +157,17 @@ def _check_path(path: str | os.PathLike) -> pathlib.Path:
 
 
 def _export_atomically(layer: Sdf.Layer, path: pathlib.Path) -> None:
-    """Export to a temporary file beside `path` (same suffix, so the same format), then rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
+    """Export to a temporary sibling, then rename; USD picks the format from the suffix, so the
+    sibling keeps it."""
+    tmp = pathlib.Path(f"{temporary_sibling(path)}{path.suffix}")
     try:
-        if not layer.Export(tmp):
-            raise ApcaError(f"USD could not write {str(path)!r}")
+        if not layer.Export(str(tmp)):
+            raise ApcaError(f"{path}: USD could not write the layer")
         os.replace(tmp, path)
+    except (OSError, Tf.ErrorException) as err:
+        raise ApcaError(f"{path}: cannot write: {err}") from err
     finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+        tmp.unlink(missing_ok=True)
     # A stage that had the old file open would otherwise keep serving it from Sdf's layer cache.
     stale = Sdf.Layer.Find(str(path))
     if stale:

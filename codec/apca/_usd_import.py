@@ -20,6 +20,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel
 
 from ._errors import ApcaError
+from ._io import Animation
 
 
 def read_usd_animation(
@@ -27,7 +28,7 @@ def read_usd_animation(
     *,
     prim: str | None = None,
     frames: tuple[int, int | None] | None = None,
-) -> tuple[np.ndarray, np.ndarray | None, float]:
+) -> Animation:
     """Evaluate an animated mesh of a USD file at consecutive time codes.
 
     Args:
@@ -40,8 +41,8 @@ def read_usd_animation(
             without a time range, the time samples of its points.
 
     Returns:
-        (frames float32 [F, V, 3] in world space, faces int32 [T, 3] (polygons fan-triangulated;
-        None for Points), fps = the stage's timeCodesPerSecond).
+        `apca.Animation`: frames float32 [F, V, 3] in world space, faces int32 [T, 3] (polygons
+        fan-triangulated; None for Points), fps = the stage's timeCodesPerSecond.
 
     Raises:
         ApcaError: the file cannot be opened, the prim is missing or not a mesh (the message lists
@@ -68,7 +69,7 @@ def read_usd_animation(
     faces = _triangles(UsdGeom.Mesh(geom.GetPrim())) if geom.GetPrim().IsA(UsdGeom.Mesh) else None
     if faces is not None and faces.size and faces.max() >= out.shape[1]:
         raise ApcaError(f"{geom.GetPath()} has face indices up to {faces.max()} but {out.shape[1]} points")
-    return out, faces, float(stage.GetTimeCodesPerSecond())
+    return Animation(out, faces, float(stage.GetTimeCodesPerSecond()))
 
 
 def _mesh_prims(stage: Usd.Stage) -> list[str]:
