@@ -262,6 +262,61 @@ def test_read_point_cache_triangulates_and_uses_world_space(tmp_path):
     assert anim.fps == 25.0
 
 
+def test_read_joint_skinned_mesh_matches_hand_linear_blend_skinning(tmp_path):
+    """Two joints (root translates, tip turns about z at y = 1), two influences per point."""
+    path = tmp_path / "skinned.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    stage.SetTimeCodesPerSecond(24.0)
+    stage.SetStartTimeCode(0)
+    stage.SetEndTimeCode(4)
+    root = UsdSkel.Root.Define(stage, "/Char")
+    root.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.0, 5.0))
+    skeleton = UsdSkel.Skeleton.Define(stage, "/Char/Skel")
+    joints = ["root", "root/tip"]
+    skeleton.CreateJointsAttr(joints)
+    tip = np.eye(4)
+    tip[3, :3] = [0.0, 1.0, 0.0]
+    skeleton.CreateBindTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1.0), Gf.Matrix4d(tip.tolist())]))
+    skeleton.CreateRestTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1.0), Gf.Matrix4d(tip.tolist())]))
+    animation = UsdSkel.Animation.Define(stage, "/Char/Skel/Anim")
+    animation.CreateJointsAttr(joints)
+    UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([animation.GetPath()])
+    rng = np.random.default_rng(2)
+    points = rng.uniform(-1, 2, (6, 3)).astype(np.float32)
+    weights = rng.uniform(0.1, 1.0, (6, 2)).astype(np.float32)
+    weights /= weights.sum(axis=1, keepdims=True)
+    mesh = UsdGeom.Mesh.Define(stage, "/Char/Body")
+    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points))
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray([3, 3]))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2, 3, 4, 5]))
+    binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+    binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
+    binding.CreateJointIndicesPrimvar(False, 2).Set(Vt.IntArray.FromNumpy(np.tile(np.int32([0, 1]), 6)))
+    binding.CreateJointWeightsPrimvar(False, 2).Set(Vt.FloatArray.FromNumpy(weights.reshape(-1)))
+    want = []
+    for t in range(5):
+        move, angle = np.array([0.3 * t, 0.0, 0.0]), 0.4 * t
+        turn = Gf.Rotation(Gf.Vec3d(0, 0, 1), np.degrees(angle)).GetQuat()
+        animation.CreateTranslationsAttr().Set(Vt.Vec3fArray.FromNumpy(np.float32([move, [0, 1, 0]])), t)
+        animation.CreateRotationsAttr().Set(Vt.QuatfArray([Gf.Quatf(1.0), Gf.Quatf(turn)]), t)
+        animation.CreateScalesAttr().Set(Vt.Vec3hArray([Gf.Vec3h(1, 1, 1)] * 2), t)
+        # Row vectors: skel_root = T(move); skel_tip = R(angle) T(0, 1, 0) skel_root.
+        c, d = np.cos(angle), np.sin(angle)
+        spin = np.array([[c, d, 0, 0], [-d, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+        skel_root = np.eye(4)
+        skel_root[3, :3] = move
+        skel_tip = spin @ tip @ skel_root
+        h = np.c_[points, np.ones(6)]
+        skinned = weights[:, :1] * (h @ skel_root) + weights[:, 1:] * (h @ np.linalg.inv(tip) @ skel_tip)
+        want.append(skinned[:, :3] + [0.0, 0.0, 5.0])
+    stage.Save()
+    assert np.abs(want[4] - want[0]).max() > 1.0
+    anim = apca.read_usd_animation(path)
+    np.testing.assert_allclose(anim.frames, np.stack(want), atol=1e-5)
+    np.testing.assert_array_equal(anim.faces, [[0, 1, 2], [3, 4, 5]])
+    assert path.read_text().count("points.timeSamples") == 0  # baked on the session layer only
+
+
 def test_read_errors_name_the_problem(tmp_path):
     path = tmp_path / "cache.usda"
     point_cache(path, counts=(4, 4, 5))
