@@ -29,6 +29,7 @@ import pathlib
 import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
+from ._decode import decode_frames
 from ._errors import ApcaError
 from ._io import temporary_sibling
 from ._record import AXES, Record
@@ -223,9 +224,12 @@ def _author_asset(record: Record, stage: Usd.Stage, root: Sdf.Path, start: float
     binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
     names = list(shapes)
     targets = []
-    for name, offsets in shapes.items():
+    offsets = np.zeros((record.n_vertices, 3), dtype=np.float32)
+    for name, (axis, scaled) in shapes.items():
+        offsets[:, axis] = scaled
         shape = UsdSkel.BlendShape.Define(stage, mesh.GetPath().AppendChild(name))
-        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(offsets.astype(np.float32)))
+        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(offsets))
+        offsets[:, axis] = 0.0
         targets.append(shape.GetPath())
     binding.CreateBlendShapesAttr(Vt.TokenArray(names))
     binding.CreateBlendShapeTargetsRel().SetTargets(targets)
@@ -236,14 +240,15 @@ def _author_asset(record: Record, stage: Usd.Stage, root: Sdf.Path, start: float
         weight_attr.Set(Vt.FloatArray.FromNumpy(weights32[t]), time)
 
 
-def _fold_ranges(record: Record) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+def _fold_ranges(record: Record) -> tuple[np.ndarray, dict[str, tuple[int, np.ndarray]], np.ndarray]:
     """Fold every coefficient's range into the shapes so that each weight lies in [0, 1].
 
-    Returns the rest points M' [V, 3], the blend-shape offsets by name ([V, 3] each, in axis
-    order x, y, z and basis order) and the weights [F, n_shapes].
+    Returns the rest points M' [V, 3]; by shape name (axis order x, y, z, then basis order) the
+    axis a and the scaled basis B'_i [V], so that the shape's offsets are e_a B'_i; and the
+    weights [F, n_shapes].
     """
     rest = np.array(record.mean, dtype=np.float64)
-    shapes: dict[str, np.ndarray] = {}
+    shapes: dict[str, tuple[int, np.ndarray]] = {}
     weights = []
     for a, axis in enumerate(AXES):
         coeffs = np.asarray(record.coeffs[a], dtype=np.float64)
@@ -254,9 +259,7 @@ def _fold_ranges(record: Record) -> tuple[np.ndarray, dict[str, np.ndarray], np.
         rest[:, a] += cmin @ bases
         span = cmax - cmin
         for i in np.flatnonzero(span > 0):
-            offsets = np.zeros((bases.shape[1], 3))
-            offsets[:, a] = span[i] * bases[i]
-            shapes[f"{axis}{i:03d}"] = offsets
+            shapes[f"{axis}{i:03d}"] = (a, span[i] * bases[i])
             weights.append(np.clip((coeffs[:, i] - cmin[i]) / span[i], 0.0, 1.0))
     weights = np.stack(weights, axis=1) if weights else np.zeros((record.n_frames, 0))
     return rest, shapes, weights
@@ -283,9 +286,8 @@ def _author_points(record: Record, stage: Usd.Stage, path: Sdf.Path, times: np.n
     points = UsdGeom.Points.Define(stage, path)
     attr = points.CreatePointsAttr()
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for t0, y in _normalised_chunks(record):
-        affine = np.asarray(record.affine[t0 : t0 + len(y)], dtype=np.float64)
-        x = (np.einsum("fvj,fij->fvi", y, affine[:, :3, :3]) + affine[:, None, :3, 3]).astype(np.float32)
+    for t0 in range(0, record.n_frames, _CHUNK):
+        x = decode_frames(record, t0, min(t0 + _CHUNK, record.n_frames))
         lo, hi = np.minimum(lo, x.min(axis=(0, 1))), np.maximum(hi, x.max(axis=(0, 1)))
         for t, frame in enumerate(x, start=t0):
             attr.Set(Vt.Vec3fArray.FromNumpy(frame), times[t])
