@@ -65,7 +65,8 @@ def baked_world_points(stage: Usd.Stage, times) -> np.ndarray:
     for time in map(float, times):
         points = np.asarray(meshes[0].GetPointsAttr().Get(time), dtype=np.float64)
         matrix = np.asarray(meshes[0].ComputeLocalToWorldTransform(time))
-        out.append(points @ matrix[:3, :3] + matrix[3, :3])
+        h = points @ matrix[:3] + matrix[3]  # full 4x4 with the divide, as Gf transforms points
+        out.append(h[:, :3] / h[:, 3:])
     return np.stack(out)
 
 
@@ -152,20 +153,24 @@ def test_points_cache_without_faces(tmp_path):
     assert relative_max_error(anim.frames, want) < TOL
 
 
-def test_into_existing_stage_converts_axis_units_and_rate():
+@pytest.mark.parametrize(
+    ("data_up", "stage_up", "turn"),
+    [("Y", "Z", lambda x: np.stack([x[..., 0], -x[..., 2], x[..., 1]], -1)),
+     ("Z", "Y", lambda x: np.stack([x[..., 0], x[..., 2], -x[..., 1]], -1)),
+     ("Y", "Y", lambda x: x)],
+)
+def test_into_existing_stage_converts_axis_units_and_rate(data_up, stage_up, turn):
     record = hand_record(fps=24.0)
     stage = Usd.Stage.CreateInMemory()
-    UsdGeom.SetStageUpAxis(stage, "Z")
+    UsdGeom.SetStageUpAxis(stage, stage_up)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     stage.SetTimeCodesPerSecond(48.0)
     UsdGeom.Xform.Define(stage, "/World")
-    apca.to_usd(record, stage, prim_path="/World/Hero", up_axis="Y", meters_per_unit=0.01, time_code_start=100)
-    assert stage.GetTimeCodesPerSecond() == 48.0 and UsdGeom.GetStageUpAxis(stage) == "Z"
+    apca.to_usd(record, stage, prim_path="/World/Hero", up_axis=data_up, meters_per_unit=0.01, time_code_start=100)
+    assert stage.GetTimeCodesPerSecond() == 48.0 and UsdGeom.GetStageUpAxis(stage) == stage_up
     baked = baked_world_points(stage, 100 + 2 * np.arange(record.n_frames))
-    x = decode(record)
-    # Y-up centimetres into Z-up metres: (x, y, z) -> 0.01 (x, -z, y).
-    want = 0.01 * np.stack([x[..., 0], -x[..., 2], x[..., 1]], axis=-1)
-    assert relative_max_error(baked, want) < TOL
+    # Centimetres into metres, and the up axis turned onto the stage's.
+    assert relative_max_error(baked, 0.01 * turn(decode(record))) < TOL
 
 
 def test_reference_into_shot_at_another_rate(tmp_path):

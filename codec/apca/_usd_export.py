@@ -188,11 +188,16 @@ def _author_conversion(xform: UsdGeom.Xform, stage: Usd.Stage, *, up_axis: str, 
     scale = meters_per_unit / UsdGeom.GetStageMetersPerUnit(stage)
     if stage_up == up_axis and scale == 1.0:
         return
-    rotation = Gf.Matrix4d(1.0)
-    if stage_up != up_axis:
-        # Y-up into Z-up turns +Y onto +Z: +90° about X; the reverse turns the other way.
-        rotation.SetRotate(Gf.Rotation(Gf.Vec3d(1, 0, 0), 90.0 if stage_up == "Z" else -90.0))
-    xform.MakeMatrixXform().Set(Gf.Matrix4d(scale) * rotation)
+    # Rows are the images of x, y, z (USD multiplies row vectors): Y-up into Z-up sends +y to
+    # +z and +z to -y (+90° about x); Z-up into Y-up is the inverse. Exact entries, no trig.
+    rotation = np.eye(3)
+    if (up_axis, stage_up) == ("Y", "Z"):
+        rotation = np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]])
+    elif (up_axis, stage_up) == ("Z", "Y"):
+        rotation = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
+    matrix = np.eye(4)
+    matrix[:3, :3] = scale * rotation
+    xform.MakeMatrixXform().Set(Gf.Matrix4d(matrix.tolist()))
 
 
 def _author_asset(record: Record, stage: Usd.Stage, root: Sdf.Path, start: float, time_scale: float) -> None:

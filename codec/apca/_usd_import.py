@@ -132,9 +132,14 @@ def _world_points(geom: UsdGeom.PointBased, times: np.ndarray) -> np.ndarray:
                 f"{geom.GetPath()} has {len(points)} points at time code {time:g}, "
                 f"but {out.shape[1]} at time code {times[0]:g}: the point count must not vary"
             )
-        matrix = np.asarray(geom.ComputeLocalToWorldTransform(time))
-        out[t] = points @ matrix[:3, :3] + matrix[3, :3]
+        out[t] = _transform(points, np.asarray(geom.ComputeLocalToWorldTransform(time)))
     return out
+
+
+def _transform(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Row-vector points [N, 3] times a 4x4 matrix, with the projective divide Gf applies."""
+    h = points @ matrix[:3] + matrix[3]
+    return h[:, :3] / h[:, 3:]
 
 
 def _triangles(mesh: UsdGeom.Mesh) -> np.ndarray:
