@@ -6,6 +6,8 @@ from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
 from ._io import Animation, iter_animation_chunks, read_animation, write_animation
 from ._jax import jax_frames
 from ._record import Record
+from ._usd_export import reference_usd, to_usd
+from ._usd_import import read_usd_animation
 
 __all__ = [
     "Animation",
@@ -21,6 +23,9 @@ __all__ = [
     "jax_frames",
     "read",
     "read_animation",
+    "read_usd_animation",
+    "reference_usd",
+    "to_usd",
     "write",
     "write_animation",
 ]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import pathlib
 import sys
@@ -57,13 +58,17 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--no-affine", action="store_true", help="skip the per-frame affine normalisation")
     e.add_argument("--fps", type=_positive, metavar="N", help="frame rate, > 0 (default: from the input, else 24)")
     e.add_argument("--report", metavar="R.json", help="write a JSON report")
+    e.add_argument("--prim", metavar="PATH", help="USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's only one)")
+    e.add_argument("--frames", type=_frame_range, metavar="A:B", help="USD input: time codes [A, B), B may be empty (default: the stage's time range)")
     e.set_defaults(run=_encode)
 
-    d = sub.add_parser("decode", help="decode to a point cache or meshes", formatter_class=fmt, description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd or a folder of per-frame OBJ files (OUT/).")
+    d = sub.add_parser("decode", help="decode to a point cache or meshes", formatter_class=fmt, description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).")
     d.add_argument("input", metavar="IN.apca")
     d.add_argument("-o", "--output", required=True, metavar="OUT")
     d.add_argument("--frames", type=_frame_range, metavar="A:B", help="decode only frames [A, B) (default: all)")
     d.add_argument("--report", metavar="R.json", help="write a JSON report")
+    d.add_argument("--up-axis", choices=("Y", "Z"), default="Y", help="USD output: up axis of the decoded coordinates")
+    d.add_argument("--meters-per-unit", type=_positive, default=1.0, metavar="M", help="USD output: metres per unit of the coordinates, > 0, e.g. 0.01")
     d.set_defaults(run=_decode)
 
     i = sub.add_parser("info", help="header, chunks, sizes, rate", formatter_class=fmt)
@@ -120,9 +125,22 @@ def _write_report(path: str | None, report: dict[str, Any]) -> None:
         pathlib.Path(path).write_text(json.dumps(report, indent=2) + "\n")
 
 
+def _is_usd(path: str) -> bool:
+    return pathlib.Path(path).suffix.lower() in (".usd", ".usda", ".usdc", ".usdz")
+
+
+def _read_input(path: str, *, prim: str | None = None, frames: tuple[int, int | None] | None = None) -> apca.Animation:
+    """An animation file, or a USD stage evaluated by apca.read_usd_animation."""
+    if _is_usd(path):
+        return apca.read_usd_animation(path, prim=prim, frames=frames)
+    if prim or frames:
+        raise ValueError("--prim and --frames apply to USD input only")
+    return apca.read_animation(path)
+
+
 def _encode(args) -> int:
     t0 = time.perf_counter()
-    anim = apca.read_animation(args.input)
+    anim = _read_input(args.input, prim=args.prim, frames=args.frames)
     t_read = time.perf_counter() - t0
     fps = args.fps or anim.fps or 24.0
     t0 = time.perf_counter()
@@ -147,7 +165,12 @@ def _decode(args) -> int:
     record = apca.read(args.input)
     start, stop = args.frames or (0, None)
     frames = apca.decode_frames(record, start, stop)
-    apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
+    if _is_usd(args.output):
+        stop = record.n_frames if stop is None else stop
+        clip = dataclasses.replace(record, coeffs=tuple(c[start:stop] for c in record.coeffs), affine=record.affine[start:stop])
+        apca.to_usd(clip, args.output, up_axis=args.up_axis, meters_per_unit=args.meters_per_unit, time_code_start=start)
+    else:
+        apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
     seconds = time.perf_counter() - t0
     _write_report(args.report, {"input": args.input, "output": args.output, "frames": int(frames.shape[0]), "vertices": int(frames.shape[1]), "seconds": seconds})
     print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)")
@@ -184,7 +207,7 @@ def _info(args) -> int:
 
 
 def _eval(args) -> int:
-    original = apca.read_animation(args.original).frames
+    original = _read_input(args.original).frames
     record = apca.read(args.input)
     if (record.n_frames, record.n_vertices) != original.shape[:2]:
         raise apca.ApcaError(f"{args.input} holds {record.n_frames} frames × {record.n_vertices} vertices, {args.original} {original.shape[0]} × {original.shape[1]}")
