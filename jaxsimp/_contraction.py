@@ -96,7 +96,7 @@ def contract(
     max_cost: float | None = None,
     k: int = 8,
     uniformity: float = 0.05,
-    feature_weight: float = 10.0,
+    feature_weight: float = 1.0,
     progress: Callable[[int], None] | None = None,
 ) -> ContractionResult:
     """Contract point pairs until `target` points remain or no pair costs ≤ `max_cost`.
@@ -109,7 +109,7 @@ def contract(
             e.g. 1e-6; with `target` too, whichever stops first.
         k: candidate partners per point per round, e.g. 8.
         uniformity: β ≥ 0, weight of the squared pair distance, e.g. 0.05.
-        feature_weight: w ≥ 0, how strongly feature points are postponed, e.g. 10.
+        feature_weight: w ≥ 0, how strongly feature points are postponed, e.g. 1.
         progress: called with the number of points alive after each round.
     """
     x = np.asarray(points, dtype=np.float64)

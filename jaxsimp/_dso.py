@@ -96,15 +96,20 @@ def shape_operator(
     normals: Float[ArrayLike, "N 3"],
     neighbours: Int[ArrayLike, "N k"],
     valid: Shaped[ArrayLike, "N k"] | None = None,
+    at: Int[ArrayLike, "M"] | None = None,
 ) -> ShapeOperator:
     """DSO of every point from oriented unit `normals` and its `neighbours` (kNN indices).
 
-    `valid` (optional, [N, k], nonzero = use) masks padded neighbour slots.
+    `valid` (optional, [N, k], nonzero = use) masks padded neighbour slots; `at` (optional,
+    [M]) restricts the output to those points (e.g. the kept ones), in that order.
     """
     x = jnp.asarray(points)
     nrm = jnp.asarray(normals)
-    mask = jnp.ones(neighbours.shape, bool) if valid is None else jnp.asarray(valid) != 0
-    S, basis = jax.vmap(_fit_one)(x, nrm, x[neighbours], nrm[neighbours], mask)
+    nb = jnp.asarray(neighbours)
+    mask = jnp.ones(nb.shape, bool) if valid is None else jnp.asarray(valid) != 0
+    rows = jnp.arange(x.shape[0]) if at is None else jnp.asarray(at)
+    nb, mask = nb[rows], mask[rows]
+    S, basis = jax.vmap(_fit_one)(x[rows], nrm[rows], x[nb], nrm[nb], mask)
     half_trace = 0.5 * (S[:, 0, 0] + S[:, 1, 1])
     disc = _safe_sqrt((0.5 * (S[:, 0, 0] - S[:, 1, 1])) ** 2 + S[:, 0, 1] ** 2)
     strength = _safe_sqrt(jnp.sum(S * S, axis=(1, 2)))

@@ -20,6 +20,8 @@ from ._neighbours import knn
 from ._padding import bucket, pad_rows
 from ._types import ArrayLike, Points
 
+_ORIENT_K = 8
+
 
 def _covariances(x: Array, neighbours: Array) -> Array:
     hood = jnp.concatenate([x[:, None, :], x[neighbours]], axis=1)
@@ -59,7 +61,7 @@ def orient_normals(
 ) -> Float[np.ndarray, "N"]:
     """Signs (±1 per point) that make `normals` consistent, by MST propagation (Hoppe 1992).
 
-    Edge weight 1 − |n_i · n_j| over the symmetrised kNN graph, so that propagation follows
+    Edge weight 1 − |n_i · n_j| over the symmetrised graph of the first 8 neighbours, so that propagation follows
     nearly parallel normals first. Each connected component is rooted at its highest point
     (max z), whose normal is made to point up (+z), as in Hoppe et al.; the sign of every
     other point is the product of the sign flips along its tree path, computed by pointer
@@ -67,7 +69,8 @@ def orient_normals(
     """
     x = np.asarray(points, dtype=np.float64)
     nrm = np.asarray(normals, dtype=np.float64)
-    nb = np.asarray(neighbours)
+    # The nearest few neighbours make a connected enough graph; more only slow the MST.
+    nb = np.asarray(neighbours)[:, :_ORIENT_K]
     n, k = nb.shape
     rows = np.repeat(np.arange(n), k)
     cols = nb.reshape(-1)

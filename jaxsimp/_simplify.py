@@ -95,8 +95,27 @@ def _count_target(n: int, target: int | None, ratio: float | None) -> int | None
     return None
 
 
-def _octree_for_target(x, normals, target: int, **options):
-    """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3])."""
+def _base_depth(x: np.ndarray, budget: float, max_depth: int) -> int:
+    """Deepest level whose occupied cells number at most `budget` (at least 2)."""
+    u = (x - x.min(0)) / (float((x.max(0) - x.min(0)).max()) * (1 + 1e-6) or 1.0)
+    depth = 2
+    for level in range(3, max_depth + 1):
+        g = np.minimum((u * (1 << level)).astype(np.int64), (1 << level) - 1)
+        if np.unique((g[:, 0] << 42) | (g[:, 1] << 21) | g[:, 2]).size > budget:
+            break
+        depth = level
+    return depth
+
+
+def _octree_for_target(x, normals, target: int, *, base_share: float, **options):
+    """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3]).
+
+    No cell stops above the deepest level with at most `base_share`·target occupied cells:
+    a coverage floor (the largest leaf bounds the distance to the nearest kept point), with
+    the rest of the budget spent where the surface is not coplanar.
+    """
+    if base_share > 0:
+        options["min_depth"] = _base_depth(x, base_share * target, options["max_depth"])
     lo, hi = math.log(1e-7), math.log(1.0 / 3.0)
     best = None
     for _ in range(24):
@@ -127,8 +146,9 @@ def simplify(
     max_depth: int = 12,
     near_surface: bool = True,
     dummies: bool = True,
+    base_share: float = 0.9,
     uniformity: float = 0.05,
-    feature_weight: float = 10.0,
+    feature_weight: float = 1.0,
     progress: Callable[[str], None] | None = None,
 ) -> Simplified:
     """Simplify an unorganised point cloud; the kept points are input points.
@@ -146,6 +166,9 @@ def simplify(
             bounding-box diagonal, e.g. 1e-6); alone it gives the "unique simplified model".
         k: neighbourhood size for normals and DSO, 3 ≤ k < N, e.g. 16.
         max_depth, near_surface, dummies: octree options (see `octree_simplify`).
+        base_share: octree with a target count only: no cell stops above the deepest level
+            that has at most base_share·target occupied cells, in [0, 1], e.g. 0.9; 0 is the
+            plain thesis octree (flat regions end in few, large cells: worse coverage).
         uniformity, feature_weight: dso options (see `contract`).
         progress: called with a short stage description as the work proceeds.
 
@@ -165,13 +188,16 @@ def simplify(
     if not 3 <= k < n:
         raise ValueError(f"k must be in [3, N-1={n - 1}], got {k}")
     count = _count_target(n, target, ratio)
+    if not 0.0 <= base_share <= 1.0:
+        raise ValueError(f"base_share must be in [0, 1], got {base_share}")
+    if method == "dso" and count is None and max_cost is None:
+        raise ValueError("method='dso' needs target, ratio or max_cost")
     note = progress or (lambda _stage: None)
 
-    note(f"normals and DSO of {n} points (k={k})")
+    note(f"normals of {n} points (k={k})")
     normals, _, nb = estimate_normals(x, k=k)
     size = bucket(n)
-    so = shape_operator(pad_rows(x, size), pad_rows(normals, size), pad_rows(nb, size))
-    strength, k1, k2 = (np.asarray(a, dtype=np.float32)[:n] for a in (so.strength, so.k1, so.k2))
+    padded = (pad_rows(x, size), pad_rows(normals, size), pad_rows(nb, size))
 
     cells, dummy, used_f, used_cost = None, None, None, None
     if method == "octree":
@@ -182,16 +208,22 @@ def simplify(
             res = octree_simplify(x, normals, flatness=used_f, **options)
         else:
             note(f"octree, searching the flatness for {count} points")
-            used_f, res = _octree_for_target(x, normals, count, **options)
+            used_f, res = _octree_for_target(x, normals, count, base_share=base_share, **options)
             if not 0.5 * count <= res.indices.size <= 2 * count:
                 raise PointCloudError(
                     f"the octree keeps {res.indices.size} points at best for target {count} on this "
                     f"input (flat cells stop at depth 2 for any flatness); use method='dso'"
                 )
         indices, dummy, cells = res.indices, res.dummy, res.cells
+        # The octree needs no DSO: compute it at the kept points only.
+        m = indices.size
+        at = pad_rows(indices.astype(np.int32), bucket(m))
+        so = shape_operator(*padded, at=at)
+        strength, k1, k2 = (np.asarray(a, dtype=np.float32)[:m] for a in (so.strength, so.k1, so.k2))
     else:
-        if count is None and max_cost is None:
-            raise ValueError("method='dso' needs target, ratio or max_cost")
+        note(f"DSO of {n} points")
+        so = shape_operator(*padded)
+        strength, k1, k2 = (np.asarray(a, dtype=np.float32)[:n] for a in (so.strength, so.k1, so.k2))
         note(f"pair contraction to {count if count is not None else 'cost ' + format(max_cost, 'g')}")
         res = contract(
             x, normals, strength, target=count, max_cost=max_cost, k=8,
@@ -200,13 +232,14 @@ def simplify(
         )
         indices, used_cost = res.indices, res.max_cost
         dummy = np.zeros(indices.size, bool)
+        strength, k1, k2 = strength[indices], k1[indices], k2[indices]
     return Simplified(
         indices=indices,
         points=x[indices],
         normals=normals[indices],
-        dso=strength[indices],
-        k1=k1[indices],
-        k2=k2[indices],
+        dso=strength,
+        k1=k1,
+        k2=k2,
         dummy=dummy,
         cells=cells,
         method=method,
