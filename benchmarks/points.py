@@ -125,11 +125,11 @@ def peer_runs(x, target: int):
 
 def our_runs(x, target: int):
     oct_target = jaxsimp.simplify(x, target=target)
-    f = oct_target.flatness
+    f, depth = oct_target.flatness, oct_target.min_depth
     return {
-        "jaxsimp octree": lambda: (jaxsimp.simplify(x, flatness=f).points.astype(np.float64), None),
+        "jaxsimp octree": lambda: (jaxsimp.simplify(x, flatness=f, min_depth=depth).points.astype(np.float64), None),
         "jaxsimp dso": lambda: (jaxsimp.simplify(x, method="dso", target=target).points.astype(np.float64), None),
-    }, f
+    }, (f, depth)
 
 
 def reconstruct(points, x, x_normals):
@@ -148,10 +148,10 @@ def reconstruct(points, x, x_normals):
 def table(name: str, fraction: float, repeat: int, recon: bool):
     x, rv, rf = load(name)
     target = max(1, round(fraction * x.shape[0]))
-    ours, f = our_runs(x, target)
+    ours, (f, depth) = our_runs(x, target)
     runs = {**ours, **peer_runs(x, target)}
     x_normals = jaxsimp.estimate_normals(x, k=16)[0] if recon else None
-    print(f"\n### {name}: {x.shape[0]} points -> ~{target} ({fraction:.0%}); octree flatness found f = {f:.3g}")
+    print(f"\n### {name}: {x.shape[0]} points -> ~{target} ({fraction:.0%}); octree flatness found f = {f:.3g}, min_depth {depth}")
     print("errors x1e-3 of the reference bbox diagonal; times in ms (steady; compile apart)")
     head = f"| {'method':30s} | {'count':>6s} | {'ms':>9s} | {'compile':>8s} | {'off rms':>7s} | {'cov rms':>7s} | {'cov max':>7s} | {'Hausd.':>7s} |"
     if recon:

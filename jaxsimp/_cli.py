@@ -25,12 +25,29 @@ def _positive_int(text: str) -> int:
     return value
 
 
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a default only where there is one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default in (None, False, argparse.SUPPRESS):
+            return action.help or ""
+        return super()._get_help_string(action)
+
+
+def _common() -> argparse.ArgumentParser:
+    """Options every subcommand takes (subcommands added later should use it as a parent)."""
+    p = argparse.ArgumentParser(add_help=False)
+    p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    return p
+
+
 def _add_simplify(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simplify",
+        parents=[_common()],
         help="simplify a point cloud (octree coplanarity or DSO pair contraction)",
         description="Simplify a point cloud; the output points are input points, written with their normals.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_Help,
     )
     p.add_argument("input", metavar="IN", help="input .ply, .obj, .xyz or .npz (points; faces are used for --report)")
     p.add_argument("-o", "--output", metavar="OUT", required=True, help="output .ply, .obj, .xyz or .npz")
@@ -51,7 +68,6 @@ def _add_simplify(sub: argparse._SubParsersAction) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxsimp", description="Differentiable JAX simplification of 3D data.")
-    parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_simplify(sub)
     return parser

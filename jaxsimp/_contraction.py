@@ -142,16 +142,17 @@ def contract(
         _, nbr = cKDTree(sub).query(sub, k=min(k, alive.size - 1) + 1, workers=-1)
         i = np.repeat(np.arange(alive.size), nbr.shape[1] - 1)
         j = nbr[:, 1:].reshape(-1)
-        lo, hi = np.minimum(i, j), np.maximum(i, j)
-        pair = np.unique(lo.astype(np.int64) * alive.size + hi)
-        pair = pair[pair // alive.size != pair % alive.size]
-        e = pair.size
+        # A pair listed twice (each is the other's neighbour) needs no dedup: only its
+        # lower-ranked copy can be the cheapest pair of both points.
+        distinct = i != j
+        i, j = i[distinct], j[distinct]
+        e = i.size
         # Powers of two: the sizes shrink every round, and each new size would cost a compile.
         eb, pb = bucket(e, steps_log2=0), bucket(alive.size, steps_log2=0)
         ei = np.zeros(eb, np.int32)
         ej = np.zeros(eb, np.int32)
         ok = np.zeros(eb, bool)
-        ei[:e], ej[:e], ok[:e] = pair // alive.size, pair % alive.size, True
+        ei[:e], ej[:e], ok[:e] = i, j, True
         pad = pb - alive.size
         # vᵀQv of nearby planes cancels to ~1e-7 of |Q| in float32: the costs need float64.
         with jax.enable_x64(True):

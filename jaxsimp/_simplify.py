@@ -41,7 +41,8 @@ class Simplified:
             curvatures (k1 ≥ k2, positive where the surface bends away from the normal).
         dummy bool [M]: dummy vertices of the octree (§4.1.5; always False for "dso").
         cells: the octree (`OctreeCells`) for method "octree", else None.
-        method, flatness (octree: the f used), max_cost (dso: largest accepted pair cost,
+        method, flatness and min_depth (octree: the f and first stopping level used; pass
+        both back to `simplify` to repeat the result without the search), max_cost (dso: largest accepted pair cost,
         squared input units), input_count.
     """
 
@@ -55,6 +56,7 @@ class Simplified:
     cells: OctreeCells | None
     method: str
     flatness: float | None
+    min_depth: int | None
     max_cost: float | None
     input_count: int
 
@@ -114,15 +116,15 @@ def _octree_for_target(x, normals, target: int, *, base_share: float, **options)
     a coverage floor (the largest leaf bounds the distance to the nearest kept point), with
     the rest of the budget spent where the surface is not coplanar.
     """
-    if base_share > 0:
-        options["min_depth"] = _base_depth(x, base_share * target, options["max_depth"])
+    if options["min_depth"] is None:
+        options["min_depth"] = _base_depth(x, base_share * target, options["max_depth"]) if base_share > 0 else 2
     lo, hi = math.log(1e-7), math.log(1.0 / 3.0)
     best = None
     for _ in range(24):
         f = math.exp(0.5 * (lo + hi))
         res = octree_simplify(x, normals, flatness=f, **options)
-        if best is None or abs(res.indices.size - target) < abs(best[1].indices.size - target):
-            best = (f, res)
+        if best is None or abs(res.indices.size - target) < abs(best[2].indices.size - target):
+            best = (f, options["min_depth"], res)
         if res.indices.size == target:
             break
         if res.indices.size > target:
@@ -144,6 +146,7 @@ def simplify(
     max_cost: float | None = None,
     k: int = 16,
     max_depth: int = 12,
+    min_depth: int | None = None,
     near_surface: bool = True,
     dummies: bool = True,
     base_share: float = 0.9,
@@ -166,6 +169,8 @@ def simplify(
             bounding-box diagonal, e.g. 1e-6); alone it gives the "unique simplified model".
         k: neighbourhood size for normals and DSO, 3 ≤ k < N, e.g. 16.
         max_depth, near_surface, dummies: octree options (see `octree_simplify`).
+        min_depth: octree: first level at which a cell may stop, e.g. 2 (the default with a
+            flatness); with a target it defaults to the coverage floor of `base_share`.
         base_share: octree with a target count only: no cell stops above the deepest level
             that has at most base_share·target occupied cells, in [0, 1], e.g. 0.9; 0 is the
             plain thesis octree (flat regions end in few, large cells: worse coverage).
@@ -199,16 +204,17 @@ def simplify(
     size = bucket(n)
     padded = (pad_rows(x, size), pad_rows(normals, size), pad_rows(nb, size))
 
-    cells, dummy, used_f, used_cost = None, None, None, None
+    cells, dummy, used_f, used_depth, used_cost = None, None, None, None, None
     if method == "octree":
-        options = dict(max_depth=max_depth, near_surface=near_surface, dummies=dummies)
+        options = dict(max_depth=max_depth, min_depth=min_depth, near_surface=near_surface, dummies=dummies)
         if count is None:
             used_f = 0.005 if flatness is None else float(flatness)
+            used_depth = options["min_depth"] = 2 if min_depth is None else min_depth
             note(f"octree, flatness {used_f:g}")
             res = octree_simplify(x, normals, flatness=used_f, **options)
         else:
             note(f"octree, searching the flatness for {count} points")
-            used_f, res = _octree_for_target(x, normals, count, base_share=base_share, **options)
+            used_f, used_depth, res = _octree_for_target(x, normals, count, base_share=base_share, **options)
             if not 0.5 * count <= res.indices.size <= 2 * count:
                 raise PointCloudError(
                     f"the octree keeps {res.indices.size} points at best for target {count} on this "
@@ -244,6 +250,7 @@ def simplify(
         cells=cells,
         method=method,
         flatness=used_f,
+        min_depth=used_depth,
         max_cost=used_cost,
         input_count=n,
     )
