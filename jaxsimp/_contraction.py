@@ -51,7 +51,10 @@ def plane_quadrics(points: Points, normals: Float[ArrayLike, "N 3"], neighbours:
     plane = np.concatenate([n, -np.sum(n * x, axis=1, keepdims=True)], axis=1)
     k = np.einsum("ni,nj->nij", plane, plane)
     nb = np.asarray(neighbours)
-    return (k + k[nb].sum(axis=1)) / (nb.shape[1] + 1)
+    q = k.copy()
+    for col in nb.T:  # one neighbour column at a time: no [N, k, 4, 4] temporary
+        q += k[col]
+    return q / (nb.shape[1] + 1)
 
 
 @functools.partial(jax.jit, static_argnames=("num_nodes",))

@@ -14,6 +14,8 @@ from scipy.spatial import cKDTree
 
 from ._types import ArrayLike, Points
 
+_BLOCK = 1 << 17
+
 
 def knn(points: Points, *, k: int) -> tuple[Int[np.ndarray, "N k"], Float[np.ndarray, "N k"]]:
     """Indices and distances of the `k` nearest other points of every point, nearest first.
@@ -30,16 +32,22 @@ def knn(points: Points, *, k: int) -> tuple[Int[np.ndarray, "N k"], Float[np.nda
     n = x.shape[0]
     if not 1 <= k < n:
         raise ValueError(f"k must be in [1, {n - 1}] for {n} points, got {k}")
-    dist, idx = cKDTree(x).query(x, k=k + 1, workers=-1)
-    # Usually column 0 is the point itself; with duplicates it may be a twin, so drop the
-    # self entry wherever it is (or the farthest one where self was not returned).
-    is_self = idx == np.arange(n)[:, None]
-    no_self = ~is_self.any(axis=1)
-    is_self[no_self, -1] = True
-    drop_first = np.argmax(is_self, axis=1)
-    keep = np.ones_like(is_self)
-    keep[np.arange(n), drop_first] = False
-    return idx[keep].reshape(n, k).astype(np.int32), dist[keep].reshape(n, k)
+    tree = cKDTree(x)
+    out_idx = np.empty((n, k), np.int32)
+    out_dist = np.empty((n, k), np.float64)
+    # Blocks of queries bound the float64/int64 temporaries at millions of points.
+    for s in range(0, n, _BLOCK):
+        rows = np.arange(s, min(n, s + _BLOCK))
+        dist, idx = tree.query(x[rows], k=k + 1, workers=-1)
+        # Usually column 0 is the point itself; with duplicates it may be a twin, so drop
+        # the self entry wherever it is (or the farthest one where self was not returned).
+        is_self = idx == rows[:, None]
+        is_self[~is_self.any(axis=1), -1] = True
+        keep = np.ones_like(is_self)
+        keep[np.arange(rows.size), np.argmax(is_self, axis=1)] = False
+        out_idx[rows] = idx[keep].reshape(rows.size, k)
+        out_dist[rows] = dist[keep].reshape(rows.size, k)
+    return out_idx, out_dist
 
 
 def adaptive_radius(points: Points, *, scale: float = 2.0, rank: int = 4) -> Float[np.ndarray, "N"]:

@@ -17,14 +17,16 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components, mini
 
 from ._eigh3 import eigh3_smallest
 from ._neighbours import knn
-from ._padding import bucket, pad_rows
+from ._padding import bucket, map_rows, pad_rows
 from ._types import ArrayLike, Points
 
-_ORIENT_K = 8
+_ORIENT_K = 6
 
 
-def _covariances(x: Array, neighbours: Array) -> Array:
-    hood = jnp.concatenate([x[:, None, :], x[neighbours]], axis=1)
+def _covariances(x: Array, neighbours: Array, at: Array | None = None) -> Array:
+    own = x if at is None else x[at]
+    nb = neighbours if at is None else neighbours[at]
+    hood = jnp.concatenate([own[:, None, :], x[nb]], axis=1)
     centred = hood - hood.mean(axis=1, keepdims=True)
     return jnp.einsum("nki,nkj->nij", centred, centred) / hood.shape[1]
 
@@ -49,10 +51,11 @@ def surface_variation(eigenvalues: Float[ArrayLike, "*B 3"]) -> Float[Array, "*B
 
 @jax.jit
 def pca_normals(
-    points: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]
-) -> tuple[Float[Array, "N 3"], Float[Array, "N"]]:
-    """Unoriented unit normals and surface variation σ of every point (closed-form eigh)."""
-    lam, vec = eigh3_smallest(_covariances(jnp.asarray(points), neighbours))
+    points: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"], at: Int[ArrayLike, "M"] | None = None
+) -> tuple[Float[Array, "M 3"], Float[Array, "M"]]:
+    """Unoriented unit normals and surface variation σ of every point, or of the points
+    `at` (closed-form eigh)."""
+    lam, vec = eigh3_smallest(_covariances(jnp.asarray(points), jnp.asarray(neighbours), at))
     return vec, surface_variation(lam)
 
 
@@ -61,7 +64,7 @@ def orient_normals(
 ) -> Float[np.ndarray, "N"]:
     """Signs (±1 per point) that make `normals` consistent, by MST propagation (Hoppe 1992).
 
-    Edge weight 1 − |n_i · n_j| over the symmetrised graph of the first 8 neighbours, so that propagation follows
+    Edge weight 1 − |n_i · n_j| over the symmetrised graph of the first 6 neighbours, so that propagation follows
     nearly parallel normals first. Each connected component is rooted at its highest point
     (max z), whose normal is made to point up (+z), as in Hoppe et al.; the sign of every
     other point is the product of the sign flips along its tree path, computed by pointer
@@ -72,8 +75,8 @@ def orient_normals(
     # The nearest few neighbours make a connected enough graph; more only slow the MST.
     nb = np.asarray(neighbours)[:, :_ORIENT_K]
     n, k = nb.shape
-    rows = np.repeat(np.arange(n), k)
-    cols = nb.reshape(-1)
+    rows = np.repeat(np.arange(n, dtype=np.int32), k)
+    cols = nb.reshape(-1).astype(np.int32)
     off = rows != cols
     rows, cols = rows[off], cols[off]
     # csgraph drops explicit zeros, so every weight is kept strictly positive.
@@ -121,8 +124,9 @@ def estimate_normals(
     nb, _ = knn(x, k=k)
     n = x.shape[0]
     size = bucket(n)
-    nrm, sigma = pca_normals(pad_rows(x, size), pad_rows(nb, size))
-    nrm, sigma = np.asarray(nrm, dtype=np.float64)[:n], np.asarray(sigma)[:n]
+    xp, nbp = pad_rows(x, size), pad_rows(nb, size)
+    nrm, sigma = map_rows(lambda at: pca_normals(xp, nbp, at), np.arange(n))
+    nrm = nrm.astype(np.float64)
     if orient:
         nrm = nrm * orient_normals(x, nrm, nb)[:, None]
     return nrm.astype(np.float32), np.asarray(sigma, dtype=np.float32), nb

@@ -18,7 +18,7 @@ from ._dso import shape_operator
 from ._errors import JaxsimpError
 from ._normals import estimate_normals
 from ._octree import OctreeCells, octree_simplify
-from ._padding import bucket, pad_rows
+from ._padding import bucket, map_rows, pad_rows
 from ._types import ArrayLike
 
 METHODS = ("octree", "dso")
@@ -136,6 +136,16 @@ def _octree_for_target(x, normals, target: int, *, base_share: float, **options)
     return best
 
 
+def _dso_at(padded: tuple, rows: np.ndarray) -> tuple[np.ndarray, ...]:
+    """DSO strength, k1, k2 (float32) at `rows`, in blocks of a fixed size."""
+
+    def block(at):
+        so = shape_operator(*padded, at=at)
+        return so.strength, so.k1, so.k2
+
+    return tuple(a.astype(np.float32) for a in map_rows(block, rows))
+
+
 def simplify(
     points: ArrayLike,
     *,
@@ -222,14 +232,10 @@ def simplify(
                 )
         indices, dummy, cells = res.indices, res.dummy, res.cells
         # The octree needs no DSO: compute it at the kept points only.
-        m = indices.size
-        at = pad_rows(indices.astype(np.int32), bucket(m))
-        so = shape_operator(*padded, at=at)
-        strength, k1, k2 = (np.asarray(a, dtype=np.float32)[:m] for a in (so.strength, so.k1, so.k2))
+        strength, k1, k2 = _dso_at(padded, indices)
     else:
         note(f"DSO of {n} points")
-        so = shape_operator(*padded)
-        strength, k1, k2 = (np.asarray(a, dtype=np.float32)[:n] for a in (so.strength, so.k1, so.k2))
+        strength, k1, k2 = _dso_at(padded, np.arange(n))
         note(f"pair contraction to {count if count is not None else 'cost ' + format(max_cost, 'g')}")
         res = contract(
             x, normals, strength, target=count, max_cost=max_cost, k=8,
