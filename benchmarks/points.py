@@ -188,16 +188,18 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
 
 
 def calibration():
-    x, _, _ = load("bunny")
-    print(f"### bunny calibration ({x.shape[0]} points; thesis fig. 4.4 on its 34,838-point bunny)")
-    print("| flatness f | thesis | leaves (relevant points) | + near-surface splits | + dummy vertices |")
-    print("|---|---|---|---|---|")
-    nrm, _, _ = jaxsimp.estimate_normals(x, k=16)
-    for f, thesis in ((0.005, 5616), (0.001, 12307)):
-        plain = jaxsimp.octree_simplify(x, nrm, flatness=f, near_surface=False, dummies=False).indices.size
-        near = jaxsimp.octree_simplify(x, nrm, flatness=f, dummies=False).indices.size
-        full = jaxsimp.octree_simplify(x, nrm, flatness=f)
-        print(f"| {f} | {thesis} | {plain} | {near} | {full.indices.size} ({int(full.dummy.sum())} dummies) |")
+    x, _, faces = load("bunny")
+    print("### bunny calibration (thesis fig. 4.4 on its 34,838-point bunny)")
+    print("| input | flatness f | thesis | leaves (relevant points) | + near-surface splits | + dummy vertices |")
+    print("|---|---|---|---|---|---|")
+    # bun_zipper has 1,113 vertices no face uses; without them it is the 34,834-point variant.
+    for label, pts in (("all 35,947", x), ("referenced 34,834", x[np.unique(faces)])):
+        nrm, _, _ = jaxsimp.estimate_normals(pts, k=16)
+        for f, thesis in ((0.005, 5616), (0.001, 12307)):
+            plain = jaxsimp.octree_simplify(pts, nrm, flatness=f, near_surface=False, dummies=False).indices.size
+            near = jaxsimp.octree_simplify(pts, nrm, flatness=f, dummies=False).indices.size
+            full = jaxsimp.octree_simplify(pts, nrm, flatness=f)
+            print(f"| {label} | {f} | {thesis} | {plain} | {near} | {full.indices.size} ({int(full.dummy.sum())} dummies) |")
 
 
 def scaling_child(n: int, method: str):

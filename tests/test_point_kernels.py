@@ -128,3 +128,15 @@ def test_dso_is_per_point_and_differentiable_in_positions():
             h = 1e-6
             fd = (float(loss(xd + h * d)) - float(loss(xd - h * d))) / (2 * h)
             np.testing.assert_allclose(np.sum(g * d), fd, rtol=1e-4)
+
+
+def test_blocked_kernels_match_one_block(monkeypatch):
+    import jaxsimp._padding as padding
+
+    x = np.random.default_rng(8).random((2500, 3)) * [1, 1, 0.1]
+    nrm, sigma, nb = jaxsimp.estimate_normals(x, k=8, orient=False)
+    monkeypatch.setattr(padding, "CHUNK", 1024)  # three blocks, the last one padded
+    nrm_b, sigma_b, nb_b = jaxsimp.estimate_normals(x, k=8, orient=False)
+    np.testing.assert_array_equal(nb, nb_b)
+    np.testing.assert_allclose(nrm_b, nrm, atol=1e-6)
+    np.testing.assert_allclose(sigma_b, sigma, atol=1e-7)
