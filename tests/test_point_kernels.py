@@ -138,5 +138,7 @@ def test_blocked_kernels_match_one_block(monkeypatch):
     monkeypatch.setattr(padding, "CHUNK", 1024)  # three blocks, the last one padded
     nrm_b, sigma_b, nb_b = jaxsimp.estimate_normals(x, k=8, orient=False)
     np.testing.assert_array_equal(nb, nb_b)
-    np.testing.assert_allclose(nrm_b, nrm, atol=1e-6)
-    np.testing.assert_allclose(sigma_b, sigma, atol=1e-7)
+    # Another block size is another compiled shape: float32 rounding differs a little on
+    # near-degenerate neighbourhoods, a wrong row would differ by O(1).
+    assert np.abs(np.sum(nrm_b * nrm, axis=1)).min() > 1 - 1e-4
+    np.testing.assert_allclose(sigma_b, sigma, atol=1e-5)
