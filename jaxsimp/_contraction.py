@@ -33,6 +33,8 @@ from ._neighbours import knn
 from ._padding import bucket
 from ._types import ArrayLike, Points
 
+_PAIR_BATCH = 1 << 15
+
 
 @dataclasses.dataclass(frozen=True)
 class ContractionResult:
@@ -71,10 +73,16 @@ def _round(
     num_nodes: int,
 ) -> tuple[Array, Array, Array]:
     """One round: (selected edges [E] bool, survivor per edge [E], cost per edge [E])."""
-    q = quadric[edge_i] + quadric[edge_j]
+
+    def pair_costs(ij: tuple[Array, Array]) -> tuple[Array, Array]:
+        q = quadric[ij[0]] + quadric[ij[1]]
+        a, b = homog[ij[0]], homog[ij[1]]
+        return a @ q @ a, b @ q @ b
+
+    # In batches: the summed quadrics of all pairs at once would be E·128 bytes (1 GB at a
+    # million points).
+    ci, cj = jax.lax.map(pair_costs, (edge_i, edge_j), batch_size=_PAIR_BATCH)
     pi, pj = homog[edge_i], homog[edge_j]
-    ci = jnp.einsum("ei,eij,ej->e", pi, q, pi)
-    cj = jnp.einsum("ei,eij,ej->e", pj, q, pj)
     fi, fj = feature[edge_i], feature[edge_j]
     # A feature point survives its pair; otherwise the cheaper position does.
     keep_i = jnp.where(jnp.abs(fi - fj) > 0.25, fi > fj, ci <= cj)
