@@ -33,6 +33,8 @@ from ._neighbours import knn
 from ._padding import bucket
 from ._types import ArrayLike, Points
 
+_PAIR_BATCH = 1 << 15
+
 
 @dataclasses.dataclass(frozen=True)
 class ContractionResult:
@@ -51,7 +53,10 @@ def plane_quadrics(points: Points, normals: Float[ArrayLike, "N 3"], neighbours:
     plane = np.concatenate([n, -np.sum(n * x, axis=1, keepdims=True)], axis=1)
     k = np.einsum("ni,nj->nij", plane, plane)
     nb = np.asarray(neighbours)
-    return (k + k[nb].sum(axis=1)) / (nb.shape[1] + 1)
+    q = k.copy()
+    for col in nb.T:  # one neighbour column at a time: no [N, k, 4, 4] temporary
+        q += k[col]
+    return q / (nb.shape[1] + 1)
 
 
 @functools.partial(jax.jit, static_argnames=("num_nodes",))
@@ -68,10 +73,16 @@ def _round(
     num_nodes: int,
 ) -> tuple[Array, Array, Array]:
     """One round: (selected edges [E] bool, survivor per edge [E], cost per edge [E])."""
-    q = quadric[edge_i] + quadric[edge_j]
+
+    def pair_costs(ij: tuple[Array, Array]) -> tuple[Array, Array]:
+        q = quadric[ij[0]] + quadric[ij[1]]
+        a, b = homog[ij[0]], homog[ij[1]]
+        return a @ q @ a, b @ q @ b
+
+    # In batches: the summed quadrics of all pairs at once would be E·128 bytes (1 GB at a
+    # million points).
+    ci, cj = jax.lax.map(pair_costs, (edge_i, edge_j), batch_size=_PAIR_BATCH)
     pi, pj = homog[edge_i], homog[edge_j]
-    ci = jnp.einsum("ei,eij,ej->e", pi, q, pi)
-    cj = jnp.einsum("ei,eij,ej->e", pj, q, pj)
     fi, fj = feature[edge_i], feature[edge_j]
     # A feature point survives its pair; otherwise the cheaper position does.
     keep_i = jnp.where(jnp.abs(fi - fj) > 0.25, fi > fj, ci <= cj)
@@ -96,7 +107,7 @@ def contract(
     max_cost: float | None = None,
     k: int = 8,
     uniformity: float = 0.05,
-    feature_weight: float = 10.0,
+    feature_weight: float = 1.0,
     progress: Callable[[int], None] | None = None,
 ) -> ContractionResult:
     """Contract point pairs until `target` points remain or no pair costs ≤ `max_cost`.
@@ -109,7 +120,7 @@ def contract(
             e.g. 1e-6; with `target` too, whichever stops first.
         k: candidate partners per point per round, e.g. 8.
         uniformity: β ≥ 0, weight of the squared pair distance, e.g. 0.05.
-        feature_weight: w ≥ 0, how strongly feature points are postponed, e.g. 10.
+        feature_weight: w ≥ 0, how strongly feature points are postponed, e.g. 1.
         progress: called with the number of points alive after each round.
     """
     x = np.asarray(points, dtype=np.float64)
@@ -142,16 +153,17 @@ def contract(
         _, nbr = cKDTree(sub).query(sub, k=min(k, alive.size - 1) + 1, workers=-1)
         i = np.repeat(np.arange(alive.size), nbr.shape[1] - 1)
         j = nbr[:, 1:].reshape(-1)
-        lo, hi = np.minimum(i, j), np.maximum(i, j)
-        pair = np.unique(lo.astype(np.int64) * alive.size + hi)
-        pair = pair[pair // alive.size != pair % alive.size]
-        e = pair.size
+        # A pair listed twice (each is the other's neighbour) needs no dedup: only its
+        # lower-ranked copy can be the cheapest pair of both points.
+        distinct = i != j
+        i, j = i[distinct], j[distinct]
+        e = i.size
         # Powers of two: the sizes shrink every round, and each new size would cost a compile.
         eb, pb = bucket(e, steps_log2=0), bucket(alive.size, steps_log2=0)
         ei = np.zeros(eb, np.int32)
         ej = np.zeros(eb, np.int32)
         ok = np.zeros(eb, bool)
-        ei[:e], ej[:e], ok[:e] = pair // alive.size, pair % alive.size, True
+        ei[:e], ej[:e], ok[:e] = i, j, True
         pad = pb - alive.size
         # vᵀQv of nearby planes cancels to ~1e-7 of |Q| in float32: the costs need float64.
         with jax.enable_x64(True):
