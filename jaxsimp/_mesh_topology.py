@@ -1,0 +1,199 @@
+"""Topology of triangle meshes: directed-edge checks, boundary loops, small-hole filling.
+
+The reconstruction (thesis 3.4, 4.1.7) promises an oriented 2-manifold-with-boundary: every
+directed edge is used by at most one face. That single invariant gives both properties the
+issue asks for: an undirected edge then has at most two faces (no non-manifold edges) and two
+faces sharing an edge traverse it in opposite directions (consistent orientation).
+
+Boundary loops are the cycles of the boundary half-edges (those without a twin); at a vertex
+where several open fans meet, incoming and outgoing boundary half-edges are paired in a fixed
+order so that the successor map is a permutation and the loops are its cycles.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+
+from jaxtyping import Float, Int
+
+from ._types import ArrayLike, Faces
+
+Vertices = Float[ArrayLike, "V 3"]
+
+
+class Mesh(NamedTuple):
+    """A triangle mesh: `vertices` float [V, 3] and `faces` int32 [T, 3] (counter-clockwise
+    seen from outside, i.e. along the oriented normals the mesh was built from)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+class TopologyReport(NamedTuple):
+    """Counts that say whether a mesh is a clean oriented manifold (all 0 but `boundary_loops`)."""
+
+    boundary_loops: int
+    boundary_edges: int
+    non_manifold_edges: int
+    inconsistent_edges: int
+    non_manifold_vertices: int
+    euler_characteristic: int
+
+
+def _half_edges(faces: np.ndarray) -> np.ndarray:
+    return np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2)
+
+
+def _edge_keys(edges: np.ndarray, n_vertices: int) -> np.ndarray:
+    return edges[:, 0].astype(np.int64) * n_vertices + edges[:, 1]
+
+
+def boundary_half_edges(faces: Faces, n_vertices: int) -> Int[np.ndarray, "B 2"]:
+    """Directed edges (a, b) of `faces` whose twin (b, a) is not used by any face."""
+    he = _half_edges(np.asarray(faces, dtype=np.int64))
+    keys = _edge_keys(he, n_vertices)
+    twin = _edge_keys(he[:, ::-1], n_vertices)
+    return he[~np.isin(twin, keys)]
+
+
+def _loop_successor(boundary: np.ndarray) -> np.ndarray:
+    """successor[i]: the boundary half-edge that leaves the head of half-edge i."""
+    by_tail = np.lexsort((boundary[:, 1], boundary[:, 0]))
+    by_head = np.lexsort((boundary[:, 0], boundary[:, 1]))
+    # Each vertex has as many incoming as outgoing boundary half-edges (one per open fan), so
+    # the k-th incoming edge of a vertex is paired with its k-th outgoing edge.
+    successor = np.empty(len(boundary), dtype=np.int64)
+    successor[by_head] = by_tail
+    return successor
+
+
+def boundary_loops(faces: Faces, n_vertices: int) -> list[np.ndarray]:
+    """Boundary loops as vertex-index arrays, each in the direction of its half-edges."""
+    boundary = boundary_half_edges(faces, n_vertices)
+    if len(boundary) == 0:
+        return []
+    successor = _loop_successor(boundary)
+    if not np.array_equal(boundary[successor, 0], boundary[:, 1]):
+        # Only a mesh with a used directed edge twice can unbalance in- and out-degrees.
+        raise ValueError("faces reuse a directed edge; boundary loops are undefined")
+    n = len(boundary)
+    graph = scipy.sparse.coo_matrix((np.ones(n), (np.arange(n), successor)), shape=(n, n))
+    n_loops, label = scipy.sparse.csgraph.connected_components(graph, directed=True, connection="weak")
+    loops = []
+    for loop_id in range(n_loops):
+        start = int(np.flatnonzero(label == loop_id)[0])
+        order = [start]
+        while (nxt := int(successor[order[-1]])) != start:
+            order.append(nxt)
+        loops.append(boundary[order, 0])
+    return loops
+
+
+def topology_report(faces: Faces, n_vertices: int) -> TopologyReport:
+    """Boundary loops and edges, non-manifold edges (> 2 faces), edges traversed twice in the
+    same direction, non-manifold vertices (> 1 fan) and V - E + F over referenced vertices."""
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    he = _half_edges(f)
+    undirected = np.sort(he, axis=1)
+    _, und_count = np.unique(_edge_keys(undirected, n_vertices), return_counts=True)
+    _, dir_count = np.unique(_edge_keys(he, n_vertices), return_counts=True)
+    boundary = boundary_half_edges(f, n_vertices)
+    consistent = np.all(dir_count == 1)
+    loops = len(boundary_loops(f, n_vertices)) if consistent else -1
+    used = np.unique(f)
+    return TopologyReport(
+        boundary_loops=loops,
+        boundary_edges=int(np.sum(und_count == 1)),
+        non_manifold_edges=int(np.sum(und_count > 2)),
+        inconsistent_edges=int(np.sum(dir_count > 1)),
+        non_manifold_vertices=_count_non_manifold_vertices(f, n_vertices) if consistent else -1,
+        euler_characteristic=int(len(used) - len(und_count) + len(f)),
+    )
+
+
+def _count_non_manifold_vertices(faces: np.ndarray, n_vertices: int) -> int:
+    """Vertices whose faces form more than one fan (edge-connected group around the vertex)."""
+    if len(faces) == 0:
+        return 0
+    # Corner i of a face sits at v = f[i], leaves along (v, f[i+1]) and arrives from f[i-1].
+    # Two corners at v are neighbours in a fan when one leaves along (v, w) and the other's
+    # face arrives along (w, v): match out-edge keys with reversed in-edge keys.
+    n_faces = len(faces)
+    corner_vertex = faces.reshape(-1)
+    out_key = _edge_keys(np.stack([faces, np.roll(faces, -1, 1)], -1).reshape(-1, 2), n_vertices)
+    in_rev_key = _edge_keys(np.stack([faces, np.roll(faces, 1, 1)], -1).reshape(-1, 2), n_vertices)
+    order = np.argsort(out_key)
+    pos = np.minimum(np.searchsorted(out_key[order], in_rev_key), len(order) - 1)
+    hit = out_key[order][pos] == in_rev_key
+    src = np.flatnonzero(hit)
+    dst = order[pos[hit]]
+    n = 3 * n_faces
+    graph = scipy.sparse.coo_matrix((np.ones(len(src)), (src, dst)), shape=(n, n))
+    _, label = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    fans = np.unique(np.stack([corner_vertex, label], 1), axis=0)
+    fans_per_vertex = np.bincount(fans[:, 0], minlength=n_vertices)
+    return int(np.sum(fans_per_vertex > 1))
+
+
+def fill_small_holes(
+    vertices: Vertices, faces: Faces, *, max_edges: int, max_width: float = 2.0
+) -> np.ndarray:
+    """Close the boundary loops that are artefacts or below the sampling resolution.
+
+    A loop of at most `max_edges` edges (e.g. 64) is closed when its width, 2 · area /
+    perimeter (area: the norm of the loop's vector area), is at most `max_width` (e.g. 2.0)
+    times its mean edge length: cracks of any length and round holes of up to about 4π·max_width/2
+    edges. Wider loops are left open: they are holes of the input. Ears are cut smallest 3D
+    angle first; an ear whose new edge already exists is skipped, so every directed edge stays
+    unique. Returns the new face array (old faces first)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    existing = set(_edge_keys(np.sort(_half_edges(f), axis=1), len(v)).tolist())
+    new_faces = []
+    # A Python loop over loops and their few vertices, never over the mesh's vertices.
+    for loop in boundary_loops(f, len(v)):
+        if len(loop) > max_edges or _loop_width(v[loop]) > max_width:
+            continue
+        new_faces.extend(_cut_ears(v, list(loop), existing))
+    if not new_faces:
+        return f.astype(np.int32)
+    return np.concatenate([f, np.asarray(new_faces, dtype=np.int64)]).astype(np.int32)
+
+
+def _loop_width(ring: np.ndarray) -> float:
+    """2 · |vector area| / perimeter, in units of the mean edge length."""
+    edges = np.roll(ring, -1, axis=0) - ring
+    lengths = np.linalg.norm(edges, axis=1)
+    centred = ring - ring.mean(axis=0)
+    area = 0.5 * np.linalg.norm(np.cross(centred, np.roll(centred, -1, axis=0)).sum(axis=0))
+    perimeter = lengths.sum()
+    return float(2.0 * area / perimeter / (perimeter / len(ring))) if perimeter > 0 else 0.0
+
+
+def _cut_ears(v: np.ndarray, loop: list[int], existing: set[int]) -> list[tuple[int, int, int]]:
+    n_vertices = len(v)
+    out = []
+    while len(loop) > 3:
+        m = len(loop)
+        prev = v[np.roll(loop, 1)] - v[loop]
+        nxt = v[np.roll(loop, -1)] - v[loop]
+        cos = np.einsum("ij,ij->i", prev, nxt) / (
+            np.linalg.norm(prev, axis=1) * np.linalg.norm(nxt, axis=1) + 1e-300
+        )
+        for i in np.argsort(-cos):
+            a, c = loop[(i - 1) % m], loop[(i + 1) % m]
+            key = min(a, c) * n_vertices + max(a, c)
+            if key not in existing:
+                break
+        else:
+            return out  # no ear can be cut without a duplicate edge: leave the rest open
+        existing.add(key)
+        out.append((c, loop[i], a))
+        del loop[i]
+    a, b, c = loop
+    out.append((c, b, a))
+    return out
