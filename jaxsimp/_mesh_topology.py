@@ -158,7 +158,7 @@ def fill_small_holes(
     for loop in boundary_loops(f, len(v)):
         if len(loop) > max_edges or _loop_width(v[loop]) > max_width:
             continue
-        new_faces.extend(_cut_ears(v, list(loop), existing))
+        new_faces.extend(_cut_ears(v, loop.tolist(), existing))
     if not new_faces:
         return f.astype(np.int32)
     return np.concatenate([f, np.asarray(new_faces, dtype=np.int64)]).astype(np.int32)

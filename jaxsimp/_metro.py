@@ -19,12 +19,13 @@ import numpy as np
 import scipy.spatial
 import trimesh
 
-from jaxtyping import Float
+from jaxtyping import Float, Int
 
-from ._mesh_topology import Vertices
-from ._types import ArrayLike, Faces
+from ._types import ArrayLike
 
-Samples = Float[ArrayLike, "S 3"]
+# Two meshes of unrelated sizes: each gets its own dimension names.
+VerticesA, FacesA = Float[ArrayLike, "Va 3"], Int[ArrayLike, "Ta 3"]
+VerticesRef, FacesRef = Float[ArrayLike, "Vr 3"], Int[ArrayLike, "Tr 3"]
 _K = (16, 64)  # nearest tree points tried before a radius query
 
 
@@ -132,10 +133,10 @@ def _samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int) -> 
 
 
 def mesh_error(
-    mesh_a_vertices: Vertices,
-    mesh_a_faces: Faces,
-    ref_vertices: Vertices,
-    ref_faces: Faces,
+    mesh_a_vertices: VerticesA,
+    mesh_a_faces: FacesA,
+    ref_vertices: VerticesRef,
+    ref_faces: FacesRef,
     *,
     samples: int = 100_000,
     seed: int = 0,

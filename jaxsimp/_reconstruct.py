@@ -33,7 +33,8 @@ from ._errors import JaxsimpError
 from ._mesh_topology import Mesh, fill_small_holes
 from ._types import ArrayLike, Points
 
-Normals = Float[ArrayLike, "N 3"]
+# Its own dimension name, so that a length mismatch reaches the message naming both shapes.
+Normals = Float[ArrayLike, "M 3"]
 
 _CHUNK = 2048  # points per kernel call: one compiled shape for every cloud size
 
