@@ -18,7 +18,7 @@ import scipy.sparse
 
 from jaxtyping import Bool
 
-from ._mesh_topology import Mesh
+from ._mesh_topology import Mesh, boundary_loops, cut_ears
 from ._types import ArrayLike
 
 
@@ -64,13 +64,29 @@ def _face_normals(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
 
 
+def _remove_stars(v: np.ndarray, faces: np.ndarray, stuck: np.ndarray) -> np.ndarray:
+    """Delete the faces of each stuck dummy and close the hole its link leaves."""
+    existing = set((_unique_edges(faces) @ np.array([len(v), 1])).tolist())
+    new_faces = []
+    # A loop over the few dummies no collapse could remove, never over the mesh.
+    for d in stuck.tolist():
+        star = faces[np.any(faces == d, axis=1)]
+        loops = boundary_loops(star, len(v))
+        if len(loops) == 1 and d not in loops[0]:
+            # The remaining mesh traverses the link the other way round.
+            new_faces.extend(cut_ears(v, loops[0][::-1].tolist(), existing) or [])
+    faces = faces[~np.isin(faces, stuck).any(axis=1)]
+    return np.concatenate([faces, np.asarray(new_faces, dtype=np.int64).reshape(-1, 3)])
+
+
 def merge_dummy_vertices(mesh: Mesh, is_dummy: Bool[ArrayLike, " V"]) -> tuple[Mesh, np.ndarray]:
     """Collapse every dummy vertex onto its nearest real neighbour that keeps the mesh valid.
 
     mesh: a Mesh from `reconstruct`; is_dummy: bool [V] (e.g. `Simplified.dummy`).
-    Returns (mesh without the merged dummies, kept) where kept int64 [V'] are the indices of
-    the returned vertices in the input mesh (real vertices in their order, then any dummy that
-    no valid collapse could remove, which then stays a vertex)."""
+    A dummy that no valid collapse can remove loses its faces and its link loop is closed by
+    ear cutting instead (a boundary dummy just loses its faces).
+    Returns (mesh without the dummies, kept) where kept int64 [V'] are the indices of the
+    returned vertices in the input mesh: the real vertices in their order."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64).copy()
     dummy = np.asarray(is_dummy, dtype=bool)
@@ -108,6 +124,7 @@ def merge_dummy_vertices(mesh: Mesh, is_dummy: Bool[ArrayLike, " V"]) -> tuple[M
         faces = target[faces]
         faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])]
         pending[cand[:, 0]] = False
+    faces = _remove_stars(v, faces, np.flatnonzero(dummy & np.isin(np.arange(len(v)), faces)))
     used = np.isin(np.arange(len(v)), faces)
     kept = np.concatenate([np.flatnonzero(~dummy), np.flatnonzero(dummy & used)])
     remap = np.full(len(v), -1, dtype=np.int64)

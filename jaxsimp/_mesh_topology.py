@@ -149,19 +149,39 @@ def fill_small_holes(
     times its mean edge length: cracks of any length and round holes of up to about 4π·max_width/2
     edges. Wider loops are left open: they are holes of the input. Ears are cut smallest 3D
     angle first; an ear whose new edge already exists is skipped, so every directed edge stays
-    unique. Returns the new face array (old faces first)."""
+    unique; a loop where every ear would duplicate an edge (a fold on its rim) loses the faces
+    along its rim and is retried as the larger loop. Returns the new face array."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    for _ in range(_EXPANSIONS + 1):
+        f, blocked = _fill_pass(v, f, max_edges=max_edges, max_width=max_width)
+        if len(blocked) == 0:
+            break
+        # Where every ear would duplicate an edge, a fold sits on the rim: drop the faces
+        # along the rim and fill the larger loop on the next pass.
+        f = f[~np.isin(np.arange(len(f)), blocked)]
+    return f.astype(np.int32)
+
+
+_EXPANSIONS = 2  # rim-expansion retries for loops that ear cutting cannot close
+
+
+def _fill_pass(v, f, *, max_edges, max_width):
     existing = set(_edge_keys(np.sort(_half_edges(f), axis=1), len(v)).tolist())
-    new_faces = []
+    he_keys = _edge_keys(_half_edges(f), len(v))
+    new_faces, blocked = [], []
     # A Python loop over loops and their few vertices, never over the mesh's vertices.
     for loop in boundary_loops(f, len(v)):
         if len(loop) > max_edges or _loop_width(v[loop]) > max_width:
             continue
-        new_faces.extend(_cut_ears(v, loop.tolist(), existing))
-    if not new_faces:
-        return f.astype(np.int32)
-    return np.concatenate([f, np.asarray(new_faces, dtype=np.int64)]).astype(np.int32)
+        ears = cut_ears(v, loop.tolist(), existing)
+        if ears is None:
+            rim = _edge_keys(np.stack([loop, np.roll(loop, -1)], 1), len(v))
+            blocked.append(np.flatnonzero(np.isin(he_keys, rim)) // 3)
+        else:
+            new_faces.extend(ears)
+    f = np.concatenate([f, np.asarray(new_faces, dtype=np.int64).reshape(-1, 3)])
+    return f, np.concatenate(blocked) if blocked else np.zeros(0, dtype=np.int64)
 
 
 def _loop_width(ring: np.ndarray) -> float:
@@ -174,7 +194,11 @@ def _loop_width(ring: np.ndarray) -> float:
     return float(2.0 * area / perimeter / (perimeter / len(ring))) if perimeter > 0 else 0.0
 
 
-def _cut_ears(v: np.ndarray, loop: list[int], existing: set[int]) -> list[tuple[int, int, int]]:
+def cut_ears(v: np.ndarray, loop: list[int], existing: set[int]) -> list[tuple[int, int, int]] | None:
+    """Faces closing `loop` (in the direction of the mesh's boundary half-edges), or None
+    when every ear would duplicate an edge. `existing` holds the undirected edge keys
+    min·V + max and receives the new edges (only when the loop closes)."""
+    added = []
     n_vertices = len(v)
     out = []
     while len(loop) > 3:
@@ -190,8 +214,10 @@ def _cut_ears(v: np.ndarray, loop: list[int], existing: set[int]) -> list[tuple[
             if key not in existing:
                 break
         else:
-            return out  # no ear can be cut without a duplicate edge: leave the rest open
+            existing.difference_update(added)
+            return None
         existing.add(key)
+        added.append(key)
         out.append((c, loop[i], a))
         del loop[i]
     a, b, c = loop
