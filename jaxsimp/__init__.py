@@ -6,7 +6,8 @@ from ._dummy_merge import merge_dummy_vertices
 from ._eigh3 import eigh3_smallest
 from ._errors import JaxsimpError
 from ._hierarchy import Hierarchy, depth_first_hierarchy, level_meshes, one_ring_hierarchy, vertex_quadrics
-from ._lod_export import read_lod_usd, write_lod_usd, write_mesh
+from ._lod_export import MESH_SUFFIXES, read_lod_usd, write_lod_usd, write_mesh
+from ._lod_pipeline import LodResult, level_counts, reconstruct_lod
 from ._mesh_topology import Mesh, TopologyReport, boundary_loops, fill_small_holes, topology_report
 from ._metrics import animation_errors, bbox_diagonal, bpvf, kg_error, vertex_errors
 from ._metro import mesh_error
@@ -23,6 +24,8 @@ __all__ = [
     "ContractionResult",
     "Hierarchy",
     "JaxsimpError",
+    "LodResult",
+    "MESH_SUFFIXES",
     "Mesh",
     "OctreeCells",
     "OctreeResult",
@@ -50,6 +53,7 @@ __all__ = [
     "grid_cells",
     "kg_error",
     "knn",
+    "level_counts",
     "level_meshes",
     "merge_dummy_vertices",
     "mesh_error",
@@ -64,6 +68,7 @@ __all__ = [
     "read_lod_usd",
     "read_points",
     "reconstruct",
+    "reconstruct_lod",
     "sample_surface",
     "shape_operator",
     "simplify",

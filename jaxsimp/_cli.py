@@ -14,6 +14,8 @@ import sys
 import time
 from collections.abc import Sequence
 
+from ._cli_mesh import add_mesh_commands
+
 # One OpenBLAS thread: two ran 20-40x slower on small shared machines (DESIGN.md §5).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -54,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_simplify(sub)
+    add_mesh_commands(sub)
     return parser
 
 
