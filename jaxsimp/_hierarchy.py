@@ -156,18 +156,22 @@ def one_ring_hierarchy(base: Mesh, base_index: Int[ArrayLike, " M"], *, min_poin
     dies = np.full(n, never, dtype=np.int64)
     error = np.zeros(n)
     alive, step = n, 0
+    rng = np.random.default_rng(0)
     while alive > min_points and len(edges):
         keep, drop, cost = _cheapest_direction(v, q, w, edges)
+        # Ties (flat regions cost exactly 0) are broken at random: by edge index they would
+        # chain, and only one edge per chain would be a local minimum.
         rank = np.empty(len(edges), dtype=np.int64)
-        rank[np.lexsort((np.arange(len(edges)), cost))] = np.arange(len(edges))
+        rank[np.lexsort((rng.permutation(len(edges)), cost))] = np.arange(len(edges))
         best = np.full(n, never, dtype=np.int64)
         np.minimum.at(best, edges[:, 0], rank)
         np.minimum.at(best, edges[:, 1], rank)
         chosen = np.flatnonzero((best[edges[:, 0]] == rank) & (best[edges[:, 1]] == rank))
         chosen = chosen[np.argsort(rank[chosen])]
-        # A matching has a locally cheapest edge in every region, flat or not; taking only the
-        # cheaper half of all edges keeps features for the later rounds.
-        cheap = chosen[cost[chosen] <= np.median(cost)]
+        # A matching has a locally cheapest edge in every region, flat or not; taking only
+        # those among the cheapest tenth of all edges keeps the order close to the sequential
+        # greedy one (flat regions first, features last).
+        cheap = chosen[cost[chosen] <= np.quantile(cost, 0.1)]
         chosen = (cheap if len(cheap) else chosen[:1])[: alive - min_points]
         keep, drop = keep[chosen], drop[chosen]
         dies[drop] = step + 1 + np.arange(len(chosen))
