@@ -95,7 +95,9 @@ def boundary_loops(faces: Faces, n_vertices: int) -> list[np.ndarray]:
 
 def topology_report(faces: Faces, n_vertices: int) -> TopologyReport:
     """Boundary loops and edges, non-manifold edges (> 2 faces), edges traversed twice in the
-    same direction, non-manifold vertices (> 1 fan) and V - E + F over referenced vertices."""
+    same direction, non-manifold vertices (> 1 fan; -1 when the orientation is inconsistent)
+    and V - E + F over referenced vertices. Without a consistent orientation the loops are
+    counted as connected groups of one-face edges."""
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     he = _half_edges(f)
     undirected = np.sort(he, axis=1)
@@ -103,7 +105,7 @@ def topology_report(faces: Faces, n_vertices: int) -> TopologyReport:
     _, dir_count = np.unique(_edge_keys(he, n_vertices), return_counts=True)
     boundary = boundary_half_edges(f, n_vertices)
     consistent = np.all(dir_count == 1)
-    loops = len(boundary_loops(f, n_vertices)) if consistent else -1
+    loops = len(boundary_loops(f, n_vertices)) if consistent else _undirected_loops(undirected, n_vertices)
     used = np.unique(f)
     return TopologyReport(
         boundary_loops=loops,
@@ -113,6 +115,18 @@ def topology_report(faces: Faces, n_vertices: int) -> TopologyReport:
         non_manifold_vertices=_count_non_manifold_vertices(f, n_vertices) if consistent else -1,
         euler_characteristic=int(len(used) - len(und_count) + len(f)),
     )
+
+
+def _undirected_loops(undirected: np.ndarray, n_vertices: int) -> int:
+    """Loops of a mesh without a consistent orientation: connected groups of edges that have
+    exactly one face (two loops touching at a vertex count once)."""
+    keys, first, count = np.unique(_edge_keys(undirected, n_vertices), return_index=True, return_counts=True)
+    edges = undirected[first[count == 1]]
+    if len(edges) == 0:
+        return 0
+    graph = scipy.sparse.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_vertices, n_vertices))
+    _, label = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    return len(np.unique(label[edges[:, 0]]))
 
 
 def _count_non_manifold_vertices(faces: np.ndarray, n_vertices: int) -> int:

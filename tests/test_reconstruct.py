@@ -86,7 +86,7 @@ def test_topology_report_on_hand_built_faces():
     assert jaxsimp.topology_report(tetra, 4) == jaxsimp.TopologyReport(0, 0, 0, 0, 0, 2)
     same_direction = np.array([[0, 1, 2], [0, 1, 3]])
     report = jaxsimp.topology_report(same_direction, 4)
-    assert report.inconsistent_edges == 1 and report.boundary_loops == -1
+    assert report.inconsistent_edges == 1 and report.boundary_loops == 1
     fin = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]])
     assert jaxsimp.topology_report(fin, 5).non_manifold_edges == 1
     bowtie = np.array([[0, 1, 2], [0, 3, 4]])
