@@ -40,9 +40,9 @@ def voxel_subset(points: np.ndarray, target: int) -> np.ndarray:
     diag = float(np.linalg.norm(points.max(axis=0) - lo))
 
     def pick(h: float) -> np.ndarray:
-        _, cell, count = np.unique(np.floor((points - lo) / h).astype(np.int64), axis=0,
-                                   return_inverse=True, return_counts=True)
-        cell = cell.ravel()
+        g = np.floor((points - lo) / h).astype(np.int64)
+        side = int(g.max()) + 1
+        _, cell, count = np.unique((g[:, 0] * side + g[:, 1]) * side + g[:, 2], return_inverse=True, return_counts=True)
         centroid = np.zeros((len(count), 3))
         np.add.at(centroid, cell, points)
         centroid /= count[:, None]

@@ -49,9 +49,8 @@ def _valid_collapses(v: np.ndarray, faces: np.ndarray, d: np.ndarray, r: np.ndar
     faces_on_edge = np.diff(on_edge.indptr)
     # In a manifold each face on edge d–r adds one distinct opposite vertex to both one-rings.
     link_ok = common == faces_on_edge
-    star = (incidence[d] - on_edge).tocoo()
-    star = star.row[star.data > 0], star.col[star.data > 0]
-    row, face = star
+    rest = (incidence[d] - on_edge).tocoo()
+    row, face = rest.row[rest.data > 0], rest.col[rest.data > 0]
     before = faces[face]
     after = np.where(before == d[row, None], r[row, None], before)
     dots = np.einsum("ij,ij->i", _face_normals(v, after), _face_normals(v, before))
@@ -72,7 +71,7 @@ def _remove_stars(v: np.ndarray, faces: np.ndarray, stuck: np.ndarray) -> np.nda
     for d in stuck.tolist():
         star = faces[np.any(faces == d, axis=1)]
         loops = boundary_loops(star, len(v))
-        if len(loops) == 1 and d not in loops[0]:
+        if len(loops) == 1 and not np.isin(loops[0], stuck).any():
             # The remaining mesh traverses the link the other way round.
             new_faces.extend(cut_ears(v, loops[0][::-1].tolist(), existing) or [])
     faces = faces[~np.isin(faces, stuck).any(axis=1)]

@@ -87,7 +87,7 @@ def reconstruct_lod(
     else:
         hierarchy = one_ring_hierarchy(base, base_index)
     # Coarser levels of the uniform order hold octree points that are not in the base.
-    normals = estimate_normals(points, k=k)[0] if order == "uniform" else _scatter(simplified, base_index, len(points))
+    normals = estimate_normals(points, k=k)[0] if order == "uniform" else _scatter(simplified, len(points))
     note(f"reconstructing levels of {wanted} points")
     coarse = level_meshes(points, normals, hierarchy, [hierarchy.step(count=c) for c in wanted])
     return LodResult(
@@ -95,7 +95,7 @@ def reconstruct_lod(
     )
 
 
-def _scatter(simplified: Simplified, base_index: np.ndarray, n: int) -> np.ndarray:
+def _scatter(simplified: Simplified, n: int) -> np.ndarray:
     """The kept points' normals placed at their input indices (others zero, never read)."""
     normals = np.zeros((n, 3), dtype=np.float32)
     normals[simplified.indices] = simplified.normals

@@ -20,7 +20,6 @@ Triangulation", Eurographics 2000. The input points become the mesh vertices:
 
 from __future__ import annotations
 
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -65,31 +64,30 @@ def _fans(
 def _fan_of_point(q, valid, max_r2):
     """q: neighbours in the point's frame (tangent e1, e2, normal), the point at the origin."""
     k = q.shape[0]
-    a, b = q[:, None, :], q[None, :, :]
+    # Triangles (0, a, b) and (0, b, a) share their circle: test each unordered pair once.
+    jj, ll = np.triu_indices(k, 1)
+    a, b = q[jj], q[ll]
     axb = jnp.cross(a, b)
     axb2 = jnp.sum(axb * axb, axis=-1)
     sq = jnp.sum(q * q, axis=-1)
     # Circumcentre of (0, a, b) in the triangle's own plane: (|a|² b − |b|² a) × (a × b) / 2|a × b|².
     safe = jnp.where(axb2 > 0, axb2, 1.0)
-    c = jnp.cross(sq[:, None, None] * b - sq[None, :, None] * a, axb) / (2 * safe[..., None])
-    r2 = jnp.sum(c * c, axis=-1)
+    c = jnp.cross(sq[jj, None] * b - sq[ll, None] * a, axb) / (2 * safe[:, None])
+    r2_pair = jnp.sum(c * c, axis=-1)
     # In-circle test in the triangle's plane (a cylinder in 3D): the same answer whichever of
     # the three vertices asks, which is what lets their votes agree on near-cocircular quads.
-    unit = axb / jnp.sqrt(safe)[..., None]
-    off = q[None, None, :, :] - c[:, :, None, :]
-    height = jnp.einsum("jlmc,jlc->jlm", q[None, None, :, :] * jnp.ones_like(off), unit)
-    d2 = jnp.sum(off * off, axis=-1) - height**2
+    unit = axb / jnp.sqrt(safe)[:, None]
+    # |q_m − c|² − (q_m · n)², expanded so no [pairs, k, 3] array is formed.
+    d2 = sq[None, :] - 2.0 * (c @ q.T) + r2_pair[:, None] - (unit @ q.T) ** 2
     slot = jnp.arange(k)
-    other = (slot[None, None, :] != slot[:, None, None]) & (slot[None, None, :] != slot[None, :, None])
-    inside = other & valid[None, None, :] & (d2 < r2[..., None] * (1.0 - 1e-5))
+    other = (slot[None, :] != jj[:, None]) & (slot[None, :] != ll[:, None])
+    inside = other & valid[None, :] & (d2 < r2_pair[:, None] * (1.0 - 1e-5))
+    empty_pair = ~jnp.any(inside, axis=-1) & (r2_pair <= max_r2)
+    empty = jnp.zeros((k, k), bool).at[jj, ll].set(empty_pair).at[ll, jj].set(empty_pair)
+    r2 = jnp.zeros((k, k), q.dtype).at[jj, ll].set(r2_pair).at[ll, jj].set(r2_pair)
+    cross_n = q[:, None, 0] * q[None, :, 1] - q[:, None, 1] * q[None, :, 0]
     norm = jnp.sqrt(sq[:, None] * sq[None, :])
-    tri_ok = (
-        (axb[..., 2] > 1e-6 * norm)
-        & valid[:, None]
-        & valid[None, :]
-        & ~jnp.any(inside, axis=-1)
-        & (r2 <= max_r2)
-    )
+    tri_ok = (cross_n > 1e-6 * norm) & valid[:, None] & valid[None, :] & empty
     is_neighbour = jnp.any(tri_ok, axis=1) | jnp.any(tri_ok, axis=0)
     angle = jnp.arctan2(q[:, 1], q[:, 0])
     order = jnp.argsort(jnp.where(is_neighbour, angle, 10.0))
