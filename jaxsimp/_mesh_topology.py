@@ -129,28 +129,60 @@ def _undirected_loops(undirected: np.ndarray, n_vertices: int) -> int:
     return len(np.unique(label[edges[:, 0]]))
 
 
-def _count_non_manifold_vertices(faces: np.ndarray, n_vertices: int) -> int:
-    """Vertices whose faces form more than one fan (edge-connected group around the vertex)."""
-    if len(faces) == 0:
-        return 0
+def _corner_fans(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Fan label of every corner (face-major order): corners at one vertex share a label when
+    their faces are edge-connected around that vertex."""
     # Corner i of a face sits at v = f[i], leaves along (v, f[i+1]) and arrives from f[i-1].
     # Two corners at v are neighbours in a fan when one leaves along (v, w) and the other's
     # face arrives along (w, v): match out-edge keys with reversed in-edge keys.
-    n_faces = len(faces)
-    corner_vertex = faces.reshape(-1)
     out_key = _edge_keys(np.stack([faces, np.roll(faces, -1, 1)], -1).reshape(-1, 2), n_vertices)
     in_rev_key = _edge_keys(np.stack([faces, np.roll(faces, 1, 1)], -1).reshape(-1, 2), n_vertices)
     order = np.argsort(out_key)
     pos = np.minimum(np.searchsorted(out_key[order], in_rev_key), len(order) - 1)
     hit = out_key[order][pos] == in_rev_key
-    src = np.flatnonzero(hit)
-    dst = order[pos[hit]]
-    n = 3 * n_faces
-    graph = scipy.sparse.coo_matrix((np.ones(len(src)), (src, dst)), shape=(n, n))
+    n = 3 * len(faces)
+    graph = scipy.sparse.coo_matrix((np.ones(int(hit.sum())), (np.flatnonzero(hit), order[pos[hit]])), shape=(n, n))
+    return scipy.sparse.csgraph.connected_components(graph, directed=False)[1]
+
+
+def _count_non_manifold_vertices(faces: np.ndarray, n_vertices: int) -> int:
+    """Vertices whose faces form more than one fan (edge-connected group around the vertex)."""
+    if len(faces) == 0:
+        return 0
+    fans = np.unique(np.stack([faces.reshape(-1), _corner_fans(faces, n_vertices)], 1), axis=0)
+    return int(np.sum(np.bincount(fans[:, 0], minlength=n_vertices) > 1))
+
+
+def drop_small_components(faces: Faces, n_vertices: int, *, min_faces: int) -> np.ndarray:
+    """The faces of the edge-connected components that have at least `min_faces` faces (e.g.
+    16): isolated scraps, which hole filling would otherwise close into tiny pillows."""
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return f.astype(np.int32)
+    keys = _edge_keys(np.sort(_half_edges(f), axis=1), n_vertices)
+    order = np.argsort(keys, kind="stable")
+    same = keys[order][1:] == keys[order][:-1]
+    a, b = order[:-1][same] // 3, order[1:][same] // 3
+    graph = scipy.sparse.coo_matrix((np.ones(len(a)), (a, b)), shape=(len(f), len(f)))
     _, label = scipy.sparse.csgraph.connected_components(graph, directed=False)
-    fans = np.unique(np.stack([corner_vertex, label], 1), axis=0)
-    fans_per_vertex = np.bincount(fans[:, 0], minlength=n_vertices)
-    return int(np.sum(fans_per_vertex > 1))
+    return f[np.bincount(label)[label] >= min_faces].astype(np.int32)
+
+
+def minor_fan_faces(faces: Faces, n_vertices: int) -> np.ndarray:
+    """Indices of the faces that make vertices non-manifold: at every vertex with several
+    fans, the faces of all fans but its largest."""
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return np.zeros(0, dtype=np.int64)
+    label = _corner_fans(f, n_vertices)
+    fan, corner_fan, size = np.unique(label, return_inverse=True, return_counts=True)
+    vertex_of_fan = np.zeros(len(fan), dtype=np.int64)
+    vertex_of_fan[corner_fan] = f.reshape(-1)
+    # Largest fan per vertex: sort fans by (vertex, -size) and keep the first of each vertex.
+    order = np.lexsort((-size, vertex_of_fan))
+    largest = np.zeros(len(fan), dtype=bool)
+    largest[order[np.r_[True, vertex_of_fan[order][1:] != vertex_of_fan[order][:-1]]]] = True
+    return np.unique(np.flatnonzero(~largest[corner_fan]) // 3)
 
 
 def fill_small_holes(

@@ -15,11 +15,12 @@ Triangulation", Eurographics 2000. The input points become the mesh vertices:
 4. Every vertex votes for its fan triangles. Triangles are accepted greedily by votes, then by
    circumradius, under the rule that no directed edge and no vertex triple is used twice —
    which makes the result an oriented manifold (see _mesh_topology).
-5. Boundary loops of at most `max_hole_edges` edges are closed by ear cutting.
+5. Scraps (components of fewer than `min_component_faces` faces) are dropped; boundary loops
+   of at most `max_hole_edges` edges are closed by ear cutting; at a vertex where several
+   fans meet only the largest stays, and the holes that leaves are closed the same way.
 """
 
 from __future__ import annotations
-
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +30,7 @@ import scipy.spatial
 from jaxtyping import Bool, Float, Int
 
 from ._errors import JaxsimpError
-from ._mesh_topology import Mesh, fill_small_holes
+from ._mesh_topology import Mesh, drop_small_components, fill_small_holes, minor_fan_faces
 from ._types import ArrayLike, Points
 
 # Its own dimension name, so that a length mismatch reaches the message naming both shapes.
@@ -188,6 +189,22 @@ def _greedy_select(tris: np.ndarray, n_vertices: int) -> np.ndarray:
     return accepted
 
 
+def _split_pinches(p, faces, *, max_edges, max_width):
+    """Where a vertex carries several fans (two sheets touching at a point), keep its largest
+    fan, drop the others' faces and close the small holes that leaves."""
+    for _ in range(_PINCH_PASSES):
+        minor = minor_fan_faces(faces, len(p))
+        if len(minor) == 0:
+            break
+        faces = np.delete(faces, minor, axis=0)
+        if max_edges >= 3:
+            faces = fill_small_holes(p, faces, max_edges=max_edges, max_width=max_width)
+    return faces
+
+
+_PINCH_PASSES = 4
+
+
 def reconstruct(
     points: Points,
     normals: Normals,
@@ -199,6 +216,7 @@ def reconstruct(
     min_votes: int = 2,
     max_hole_edges: int = 64,
     max_hole_width: float = 2.0,
+    min_component_faces: int = 16,
 ) -> Mesh:
     """Triangulate oriented points; the points become the vertices, in the same order.
 
@@ -209,13 +227,17 @@ def reconstruct(
     neighbour on one sheet, e.g. 1.0 (45°). min_votes: vertices of a triangle that must list
     it, 1–3, e.g. 2. max_hole_edges, max_hole_width: boundary loops of at most this many edges
     (e.g. 64; 0 closes none) and at most this width in edge lengths (e.g. 2.0) are closed
-    (see fill_small_holes); wider ones are holes of the input. Returns a Mesh whose faces are counter-clockwise about the normals, with
+    (see fill_small_holes); wider ones are holes of the input. min_component_faces: smaller
+    edge-connected scraps are dropped before filling, e.g. 16 (1 keeps all).
+    Returns a Mesh whose faces are counter-clockwise about the normals, with
     every directed edge used at most once.
     """
     if not 8 <= k <= 64:
         raise ValueError(f"k must be in [8, 64], got {k}")
     if not 0.0 < max_radius <= 1.0:
         raise ValueError(f"max_radius must be in (0, 1], got {max_radius}")
+    if min_component_faces < 1:
+        raise ValueError(f"min_component_faces must be >= 1, got {min_component_faces}")
     if min_votes not in (1, 2, 3):
         raise ValueError(f"min_votes must be 1, 2 or 3, got {min_votes}")
     if max_hole_edges < 0:
@@ -246,6 +268,8 @@ def reconstruct(
     unique, votes, worst_r2 = unique[keep], votes[keep], worst_r2[keep]
     order = np.lexsort((worst_r2, -votes))
     faces = unique[order][_greedy_select(unique[order], len(p))]
+    faces = drop_small_components(faces, len(p), min_faces=min_component_faces)
     if max_hole_edges >= 3:
         faces = fill_small_holes(p, faces, max_edges=max_hole_edges, max_width=max_hole_width)
+    faces = _split_pinches(p, faces, max_edges=max_hole_edges, max_width=max_hole_width)
     return Mesh(vertices=np.asarray(points, dtype=np.float32), faces=faces.astype(np.int32))

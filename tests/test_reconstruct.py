@@ -95,6 +95,18 @@ def test_topology_report_on_hand_built_faces():
     assert jaxsimp.topology_report(tetra[:3], 4).boundary_loops == 1
 
 
+def test_pinches_and_scraps_on_hand_built_faces():
+    from jaxsimp._mesh_topology import drop_small_components, minor_fan_faces
+
+    bowtie = np.array([[0, 1, 2], [0, 3, 4], [0, 4, 5]])  # two fans meet at vertex 0
+    np.testing.assert_array_equal(minor_fan_faces(bowtie, 6), [0])
+    tetra = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    assert len(minor_fan_faces(tetra, 4)) == 0
+    scrap = np.array([[4, 5, 6]])
+    kept = drop_small_components(np.concatenate([tetra, scrap]), 7, min_faces=2)
+    np.testing.assert_array_equal(kept, tetra)
+
+
 def test_merge_dummy_vertices_removes_them_and_keeps_a_closed_manifold():
     real = fibonacci_sphere(900)
     rng = np.random.default_rng(0)
