@@ -15,9 +15,9 @@ Triangulation", Eurographics 2000. The input points become the mesh vertices:
 4. Every vertex votes for its fan triangles. Triangles are accepted greedily by votes, then by
    circumradius, under the rule that no directed edge and no vertex triple is used twice —
    which makes the result an oriented manifold (see _mesh_topology).
-5. Scraps (components of fewer than `min_component_faces` faces) are dropped; boundary loops
-   of at most `max_hole_edges` edges are closed by ear cutting; at a vertex where several
-   fans meet only the largest stays, and the holes that leaves are closed the same way.
+5. Boundary loops of at most `max_hole_edges` edges are closed by ear cutting; at a vertex
+   where several fans meet only the largest stays, and the holes that leaves are closed the
+   same way; last, scraps (components of fewer than `min_component_faces` faces) are dropped.
 """
 
 from __future__ import annotations
@@ -228,7 +228,7 @@ def reconstruct(
     it, 1–3, e.g. 2. max_hole_edges, max_hole_width: boundary loops of at most this many edges
     (e.g. 64; 0 closes none) and at most this width in edge lengths (e.g. 2.0) are closed
     (see fill_small_holes); wider ones are holes of the input. min_component_faces: smaller
-    edge-connected scraps are dropped before filling, e.g. 16 (1 keeps all).
+    edge-connected scraps are dropped at the end, e.g. 16 (1 keeps all).
     Returns a Mesh whose faces are counter-clockwise about the normals, with
     every directed edge used at most once.
     """
@@ -268,8 +268,9 @@ def reconstruct(
     unique, votes, worst_r2 = unique[keep], votes[keep], worst_r2[keep]
     order = np.lexsort((worst_r2, -votes))
     faces = unique[order][_greedy_select(unique[order], len(p))]
-    faces = drop_small_components(faces, len(p), min_faces=min_component_faces)
     if max_hole_edges >= 3:
         faces = fill_small_holes(p, faces, max_edges=max_hole_edges, max_width=max_hole_width)
     faces = _split_pinches(p, faces, max_edges=max_hole_edges, max_width=max_hole_width)
+    # Filling closes a scrap inside a hole into a pillow while the hole's own fill covers it.
+    faces = drop_small_components(faces, len(p), min_faces=min_component_faces)
     return Mesh(vertices=np.asarray(points, dtype=np.float32), faces=faces.astype(np.int32))
