@@ -18,7 +18,7 @@ from ._dso import shape_operator
 from ._errors import JaxsimpError
 from ._normals import estimate_normals
 from ._octree import OctreeCells, octree_simplify
-from ._padding import bucket, pad_rows
+from ._padding import bucket, map_rows, pad_rows
 from ._types import ArrayLike
 
 METHODS = ("octree", "dso")
@@ -41,7 +41,8 @@ class Simplified:
             curvatures (k1 ≥ k2, positive where the surface bends away from the normal).
         dummy bool [M]: dummy vertices of the octree (§4.1.5; always False for "dso").
         cells: the octree (`OctreeCells`) for method "octree", else None.
-        method, flatness (octree: the f used), max_cost (dso: largest accepted pair cost,
+        method, flatness and min_depth (octree: the f and first stopping level used; pass
+        both back to `simplify` to repeat the result without the search), max_cost (dso: largest accepted pair cost,
         squared input units), input_count.
     """
 
@@ -55,6 +56,7 @@ class Simplified:
     cells: OctreeCells | None
     method: str
     flatness: float | None
+    min_depth: int | None
     max_cost: float | None
     input_count: int
 
@@ -95,15 +97,34 @@ def _count_target(n: int, target: int | None, ratio: float | None) -> int | None
     return None
 
 
-def _octree_for_target(x, normals, target: int, **options):
-    """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3])."""
+def _base_depth(x: np.ndarray, budget: float, max_depth: int) -> int:
+    """Deepest level whose occupied cells number at most `budget` (at least 2)."""
+    u = (x - x.min(0)) / (float((x.max(0) - x.min(0)).max()) * (1 + 1e-6) or 1.0)
+    depth = 2
+    for level in range(3, max_depth + 1):
+        g = np.minimum((u * (1 << level)).astype(np.int64), (1 << level) - 1)
+        if np.unique((g[:, 0] << 42) | (g[:, 1] << 21) | g[:, 2]).size > budget:
+            break
+        depth = level
+    return depth
+
+
+def _octree_for_target(x, normals, target: int, *, base_share: float, **options):
+    """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3]).
+
+    No cell stops above the deepest level with at most `base_share`·target occupied cells:
+    a coverage floor (the largest leaf bounds the distance to the nearest kept point), with
+    the rest of the budget spent where the surface is not coplanar.
+    """
+    if options["min_depth"] is None:
+        options["min_depth"] = _base_depth(x, base_share * target, options["max_depth"]) if base_share > 0 else 2
     lo, hi = math.log(1e-7), math.log(1.0 / 3.0)
     best = None
     for _ in range(24):
         f = math.exp(0.5 * (lo + hi))
         res = octree_simplify(x, normals, flatness=f, **options)
-        if best is None or abs(res.indices.size - target) < abs(best[1].indices.size - target):
-            best = (f, res)
+        if best is None or abs(res.indices.size - target) < abs(best[2].indices.size - target):
+            best = (f, options["min_depth"], res)
         if res.indices.size == target:
             break
         if res.indices.size > target:
@@ -113,6 +134,16 @@ def _octree_for_target(x, normals, target: int, **options):
         if hi - lo < 1e-4:
             break
     return best
+
+
+def _dso_at(padded: tuple, rows: np.ndarray) -> tuple[np.ndarray, ...]:
+    """DSO strength, k1, k2 (float32) at `rows`, in blocks of a fixed size."""
+
+    def block(at):
+        so = shape_operator(*padded, at=at)
+        return so.strength, so.k1, so.k2
+
+    return tuple(a.astype(np.float32) for a in map_rows(block, rows))
 
 
 def simplify(
@@ -125,10 +156,12 @@ def simplify(
     max_cost: float | None = None,
     k: int = 16,
     max_depth: int = 12,
+    min_depth: int | None = None,
     near_surface: bool = True,
     dummies: bool = True,
+    base_share: float = 0.9,
     uniformity: float = 0.05,
-    feature_weight: float = 10.0,
+    feature_weight: float = 1.0,
     progress: Callable[[str], None] | None = None,
 ) -> Simplified:
     """Simplify an unorganised point cloud; the kept points are input points.
@@ -146,6 +179,11 @@ def simplify(
             bounding-box diagonal, e.g. 1e-6); alone it gives the "unique simplified model".
         k: neighbourhood size for normals and DSO, 3 ≤ k < N, e.g. 16.
         max_depth, near_surface, dummies: octree options (see `octree_simplify`).
+        min_depth: octree: first level at which a cell may stop, e.g. 2 (the default with a
+            flatness); with a target it defaults to the coverage floor of `base_share`.
+        base_share: octree with a target count only: no cell stops above the deepest level
+            that has at most base_share·target occupied cells, in [0, 1], e.g. 0.9; 0 is the
+            plain thesis octree (flat regions end in few, large cells: worse coverage).
         uniformity, feature_weight: dso options (see `contract`).
         progress: called with a short stage description as the work proceeds.
 
@@ -165,33 +203,39 @@ def simplify(
     if not 3 <= k < n:
         raise ValueError(f"k must be in [3, N-1={n - 1}], got {k}")
     count = _count_target(n, target, ratio)
+    if not 0.0 <= base_share <= 1.0:
+        raise ValueError(f"base_share must be in [0, 1], got {base_share}")
+    if method == "dso" and count is None and max_cost is None:
+        raise ValueError("method='dso' needs target, ratio or max_cost")
     note = progress or (lambda _stage: None)
 
-    note(f"normals and DSO of {n} points (k={k})")
+    note(f"normals of {n} points (k={k})")
     normals, _, nb = estimate_normals(x, k=k)
     size = bucket(n)
-    so = shape_operator(pad_rows(x, size), pad_rows(normals, size), pad_rows(nb, size))
-    strength, k1, k2 = (np.asarray(a, dtype=np.float32)[:n] for a in (so.strength, so.k1, so.k2))
+    padded = (pad_rows(x, size), pad_rows(normals, size), pad_rows(nb, size))
 
-    cells, dummy, used_f, used_cost = None, None, None, None
+    cells, dummy, used_f, used_depth, used_cost = None, None, None, None, None
     if method == "octree":
-        options = dict(max_depth=max_depth, near_surface=near_surface, dummies=dummies)
+        options = dict(max_depth=max_depth, min_depth=min_depth, near_surface=near_surface, dummies=dummies)
         if count is None:
             used_f = 0.005 if flatness is None else float(flatness)
+            used_depth = options["min_depth"] = 2 if min_depth is None else min_depth
             note(f"octree, flatness {used_f:g}")
             res = octree_simplify(x, normals, flatness=used_f, **options)
         else:
             note(f"octree, searching the flatness for {count} points")
-            used_f, res = _octree_for_target(x, normals, count, **options)
+            used_f, used_depth, res = _octree_for_target(x, normals, count, base_share=base_share, **options)
             if not 0.5 * count <= res.indices.size <= 2 * count:
                 raise PointCloudError(
                     f"the octree keeps {res.indices.size} points at best for target {count} on this "
                     f"input (flat cells stop at depth 2 for any flatness); use method='dso'"
                 )
         indices, dummy, cells = res.indices, res.dummy, res.cells
+        # The octree needs no DSO: compute it at the kept points only.
+        strength, k1, k2 = _dso_at(padded, indices)
     else:
-        if count is None and max_cost is None:
-            raise ValueError("method='dso' needs target, ratio or max_cost")
+        note(f"DSO of {n} points")
+        strength, k1, k2 = _dso_at(padded, np.arange(n))
         note(f"pair contraction to {count if count is not None else 'cost ' + format(max_cost, 'g')}")
         res = contract(
             x, normals, strength, target=count, max_cost=max_cost, k=8,
@@ -200,17 +244,19 @@ def simplify(
         )
         indices, used_cost = res.indices, res.max_cost
         dummy = np.zeros(indices.size, bool)
+        strength, k1, k2 = strength[indices], k1[indices], k2[indices]
     return Simplified(
         indices=indices,
         points=x[indices],
         normals=normals[indices],
-        dso=strength[indices],
-        k1=k1[indices],
-        k2=k2[indices],
+        dso=strength,
+        k1=k1,
+        k2=k2,
         dummy=dummy,
         cells=cells,
         method=method,
         flatness=used_f,
+        min_depth=used_depth,
         max_cost=used_cost,
         input_count=n,
     )
