@@ -47,6 +47,7 @@ def _add_common(p: argparse.ArgumentParser, *, default_levels: int | None) -> No
     p.add_argument("--samples", type=int, default=100_000, help="Metro samples per surface for the error report, >= 1")
     p.add_argument("--report", metavar="JSON", help="write a JSON report (per level: points, faces, topology, Metro error)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
 
 
 def add_mesh_commands(sub: argparse._SubParsersAction) -> None:
