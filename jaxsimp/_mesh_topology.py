@@ -215,11 +215,14 @@ _EXPANSIONS = 2  # rim-expansion retries for loops that ear cutting cannot close
 def _fill_pass(v, f, *, max_edges, max_width):
     existing = set(_edge_keys(np.sort(_half_edges(f), axis=1), len(v)).tolist())
     he_keys = _edge_keys(_half_edges(f), len(v))
+    triples = set(map(tuple, np.sort(f, axis=1).tolist()))
     new_faces, blocked = [], []
     # A Python loop over loops and their few vertices, never over the mesh's vertices.
     for loop in boundary_loops(f, len(v)):
         if len(loop) > max_edges or _loop_width(v[loop]) > max_width:
             continue
+        if len(loop) == 3 and tuple(sorted(loop.tolist())) in triples:
+            continue  # the rim of a lone triangle: closing it would make a two-faced pillow
         ears = cut_ears(v, loop.tolist(), existing)
         if ears is None:
             rim = _edge_keys(np.stack([loop, np.roll(loop, -1)], 1), len(v))

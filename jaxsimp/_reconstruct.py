@@ -216,7 +216,7 @@ def reconstruct(
     min_votes: int = 2,
     max_hole_edges: int = 64,
     max_hole_width: float = 2.0,
-    min_component_faces: int = 16,
+    min_component_faces: int = 2,
 ) -> Mesh:
     """Triangulate oriented points; the points become the vertices, in the same order.
 
@@ -228,7 +228,9 @@ def reconstruct(
     it, 1–3, e.g. 2. max_hole_edges, max_hole_width: boundary loops of at most this many edges
     (e.g. 64; 0 closes none) and at most this width in edge lengths (e.g. 2.0) are closed
     (see fill_small_holes); wider ones are holes of the input. min_component_faces: smaller
-    edge-connected scraps are dropped at the end, e.g. 16 (1 keeps all).
+    edge-connected pieces are dropped at the end; the default 2 drops lone triangles only (on
+    the Armadillo at 10 % dropping all pieces under 16 faces, fingertips among them, raised
+    the RMS error by half).
     Returns a Mesh whose faces are counter-clockwise about the normals, with
     every directed edge used at most once.
     """
