@@ -213,24 +213,31 @@ _EXPANSIONS = 2  # rim-expansion retries for loops that ear cutting cannot close
 
 
 def _fill_pass(v, f, *, max_edges, max_width):
-    existing = set(_edge_keys(np.sort(_half_edges(f), axis=1), len(v)).tolist())
     he_keys = _edge_keys(_half_edges(f), len(v))
-    triples = set(map(tuple, np.sort(f, axis=1).tolist()))
+    order = np.argsort(he_keys)
+    existing: set[int] | None = None  # undirected edge keys, built on the first ear cut
     new_faces, blocked = [], []
     # A Python loop over loops and their few vertices, never over the mesh's vertices.
     for loop in boundary_loops(f, len(v)):
+        rim = _edge_keys(np.stack([loop, np.roll(loop, -1)], 1), len(v))
+        owner = order[np.searchsorted(he_keys, rim, sorter=order)] // 3
+        if len(loop) == 3:
+            # A triangle adds no new edge; the rim of a lone triangle is left open, as closing
+            # it would make a two-faced pillow.
+            if not owner[0] == owner[1] == owner[2]:
+                new_faces.append(tuple(loop[::-1].tolist()))
+            continue
         if len(loop) > max_edges or _loop_width(v[loop]) > max_width:
             continue
-        if len(loop) == 3 and tuple(sorted(loop.tolist())) in triples:
-            continue  # the rim of a lone triangle: closing it would make a two-faced pillow
+        if existing is None:
+            existing = set(_edge_keys(np.sort(_half_edges(f), axis=1), len(v)).tolist())
         ears = cut_ears(v, loop.tolist(), existing)
         if ears is None:
-            rim = _edge_keys(np.stack([loop, np.roll(loop, -1)], 1), len(v))
-            blocked.append(np.flatnonzero(np.isin(he_keys, rim)) // 3)
+            blocked.append(owner)
         else:
             new_faces.extend(ears)
     f = np.concatenate([f, np.asarray(new_faces, dtype=np.int64).reshape(-1, 3)])
-    return f, np.concatenate(blocked) if blocked else np.zeros(0, dtype=np.int64)
+    return f, np.unique(np.concatenate(blocked)) if blocked else np.zeros(0, dtype=np.int64)
 
 
 def _loop_width(ring: np.ndarray) -> float:
