@@ -55,17 +55,18 @@ def test_misuse_names_the_value():
 
 
 def test_octree_and_dso_results_are_consistent_input_subsets():
-    x = _sphere()
-    for res in (jaxsimp.simplify(x, target=200), jaxsimp.simplify(x, method="dso", target=200)):
+    x = _sphere(1000)
+    octree, dso = jaxsimp.simplify(x, target=100), jaxsimp.simplify(x, method="dso", target=100)
+    for res in (octree, dso):
         assert np.unique(res.indices).size == res.indices.size
         np.testing.assert_array_equal(res.points, x.astype(np.float32)[res.indices])
         np.testing.assert_allclose(np.linalg.norm(res.normals, axis=1), 1.0, atol=1e-5)
         assert (np.sum(res.normals * res.points, 1) > 0.9).all()  # outward, consistently
         assert abs(np.median(res.k1 + res.k2) / 2 - 1.0) < 0.05 and res.k2.min() > 0.3  # unit sphere
-    dso = jaxsimp.simplify(x, method="dso", target=200)
-    assert dso.indices.size == 200 and dso.cells is None and not dso.dummy.any()
-    octree = jaxsimp.simplify(x, target=200)
-    assert 100 <= octree.indices.size <= 400 and octree.cells is not None
+    assert dso.indices.size == 100 and dso.cells is None and not dso.dummy.any()
+    assert 50 <= octree.indices.size <= 200 and octree.cells is not None
+    again = jaxsimp.simplify(x, flatness=octree.flatness, min_depth=octree.min_depth)
+    np.testing.assert_array_equal(again.indices, octree.indices)
     assert octree.flatness is not None and octree.cells.leaf.sum() == (~octree.dummy).sum()
 
 
