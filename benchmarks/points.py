@@ -10,7 +10,7 @@ offset (output point → reference surface) RMS, coverage (200k reference sample
 output point) RMS and max, Hausdorff = max of both maxima. "recon": every method's points go
 through the same benchmark-only reconstruction (each point takes the oriented normal of its
 nearest input point, from `jaxsimp.estimate_normals` on the whole input; Open3D screened
-Poisson, depth 8) and `jaxsimp.surface_error` of that mesh to the
+Poisson, depth 8) and `jaxsimp.mesh_error` of that mesh to the
 reference (two-sided RMS and Hausdorff, 100k samples each way). Times are steady state
 (median of --repeat runs after a warm-up); "compile" is the first call minus steady state.
 Our times are the whole `simplify()` at the parameter found for the count (normals, MST
@@ -167,7 +167,7 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
         row = dict(count=pts.shape[0], ms=ms, compile=1e3 * compile_s, **err)
         if recon:
             mv, mf = reconstruct(pts, x, x_normals)
-            rec = jaxsimp.surface_error(mv, mf, rv, rf, samples=100_000)
+            rec = jaxsimp.mesh_error(mv, mf, rv, rf, samples=100_000)
             row["rec_rms"], row["rec_hd"] = rec["rms"], rec["hausdorff"]
         rows[method] = row
         line = (f"| {method:30s} | {row['count']:6d} | {ms:9.1f} | {row['compile']:8.0f} | {1e3 * err['offset_rms']:7.2f} | "

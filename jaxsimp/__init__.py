@@ -11,12 +11,12 @@ from ._lod_export import MESH_SUFFIXES, read_lod_usd, write_lod_usd, write_mesh
 from ._lod_pipeline import LodResult, level_counts, reconstruct_lod
 from ._mesh_topology import Mesh, TopologyReport, boundary_loops, fill_small_holes, topology_report
 from ._metrics import animation_errors, bbox_diagonal, bpvf, kg_error, vertex_errors
-from ._metro import mesh_error
+from ._metro import mesh_error, sample_surface
 from ._neighbours import adaptive_radius, ball_neighbours, grid_cells, knn
 from ._normals import covariance_eigh, estimate_normals, orient_normals, pca_normals, surface_variation
 from ._octree import OctreeCells, OctreeResult, octree_simplify
 from ._pca import axis_pca, pca_frames
-from ._point_error import point_set_error, point_to_mesh_distance, sample_surface, surface_error
+from ._point_error import point_set_error, point_to_mesh_distance
 from ._pointio import PointData, PointFileError, read_points, write_points
 from ._reconstruct import ReconstructionError, reconstruct
 from ._simplify import PointCloudError, Simplified, check_points, simplify
@@ -79,7 +79,6 @@ __all__ = [
     "sample_surface",
     "shape_operator",
     "simplify",
-    "surface_error",
     "surface_variation",
     "topology_report",
     "vertex_errors",

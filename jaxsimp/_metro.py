@@ -70,7 +70,7 @@ def _ratio(num, den):
     return np.clip(num / np.where(den != 0, den, 1.0), 0.0, 1.0)
 
 
-class _TriangleIndex:
+class TriangleIndex:
     """Exact nearest-triangle queries over one mesh (see the module docstring)."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
@@ -126,10 +126,18 @@ class _TriangleIndex:
         return np.linalg.norm(x - closest_points_on_triangles(x, t[:, 0], t[:, 1], t[:, 2]), axis=1)
 
 
+def sample_surface(vertices: VerticesA, faces: FacesA, *, count: int, seed: int = 0) -> Float[np.ndarray, "S 3"]:
+    """`count` points drawn uniformly by area on the triangles (fixed `seed`: reproducible)."""
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    tri = v[f]
+    if not np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() > 0:
+        raise ValueError("faces have zero total area")
+    return trimesh.sample.sample_surface(trimesh.Trimesh(v, f, process=False), count, seed=seed)[0]
+
+
 def _samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int) -> np.ndarray:
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    on_faces, _ = trimesh.sample.sample_surface(mesh, count, seed=seed)
-    return np.concatenate([on_faces, vertices[np.unique(faces)]])
+    # Vertices too: the largest deviations of a piecewise-linear surface sit there.
+    return np.concatenate([sample_surface(vertices, faces, count=count, seed=seed), vertices[np.unique(faces)]])
 
 
 def mesh_error(
@@ -163,8 +171,8 @@ def mesh_error(
     used = vr[np.unique(fr)]
     diagonal = float(np.linalg.norm(used.max(axis=0) - used.min(axis=0)))
     scale = 1.0 / diagonal if diagonal > 0 else 1.0
-    a_to_ref = _TriangleIndex(vr, fr).distances(_samples(va, fa, samples, seed)) * scale
-    ref_to_a = _TriangleIndex(va, fa).distances(_samples(vr, fr, samples, seed + 1)) * scale
+    a_to_ref = TriangleIndex(vr, fr).distances(_samples(va, fa, samples, seed)) * scale
+    ref_to_a = TriangleIndex(va, fa).distances(_samples(vr, fr, samples, seed + 1)) * scale
     both = np.concatenate([a_to_ref, ref_to_a])
     out = {"hausdorff": float(both.max()), "rms": float(np.sqrt(np.mean(both**2))), "mean": float(both.mean())}
     for tag, d in (("a_to_ref", a_to_ref), ("ref_to_a", ref_to_a)):

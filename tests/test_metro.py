@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import jaxsimp
-from jaxsimp._metro import _TriangleIndex, closest_points_on_triangles
+from jaxsimp._metro import TriangleIndex, closest_points_on_triangles
 
 SQUARE_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
 SQUARE_F = np.array([[0, 1, 2], [0, 2, 3]])
@@ -49,7 +49,7 @@ def test_triangle_index_equals_brute_force_with_a_skinny_triangle():
     v = np.vstack([v, [[6, 0, 0], [-6, 0.01, 0], [0, 0, 0.02]]])
     f = np.vstack([f, [[60, 61, 62]]])
     x = 1.5 * rng.normal(size=(500, 3))
-    got = _TriangleIndex(v, f).distances(x)
+    got = TriangleIndex(v, f).distances(x)
     xs, tri = np.repeat(x, len(f), axis=0), np.tile(v[f], (len(x), 1, 1))
     brute = np.linalg.norm(xs - closest_points_on_triangles(xs, tri[:, 0], tri[:, 1], tri[:, 2]), axis=1)
     np.testing.assert_allclose(got, brute.reshape(len(x), len(f)).min(axis=1), rtol=0, atol=1e-14)

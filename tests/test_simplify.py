@@ -127,7 +127,7 @@ def _point_triangle(p, a, b, c):
     return best
 
 
-def test_point_set_and_surface_error_on_hand_built_cases():
+def test_point_set_and_mesh_error_on_hand_built_cases():
     v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.0]])
     f = np.array([[0, 1, 2], [0, 2, 3]])
     diag = np.sqrt(2.0)
@@ -137,9 +137,9 @@ def test_point_set_and_surface_error_on_hand_built_cases():
     # Coverage of two points over the unit square: the farthest sample is near a corner.
     assert 0.5 / diag < err["coverage_max"] < np.sqrt(0.5**2 + 0.5**2 + 0.1**2) / diag + 1e-9
     assert err["hausdorff"] == max(err["offset_max"], err["coverage_max"])
-    same = jaxsimp.surface_error(v, f, v, f, samples=2000)
+    same = jaxsimp.mesh_error(v, f, v, f, samples=2000)
     assert same["hausdorff"] < 1e-12
-    lifted = jaxsimp.surface_error(v + [0, 0, 0.05], f, v, f, samples=2000)
+    lifted = jaxsimp.mesh_error(v + [0, 0, 0.05], f, v, f, samples=2000)
     assert lifted["rms"] == pytest.approx(0.05 / diag) and lifted["hausdorff"] == pytest.approx(0.05 / diag)
 
 
