@@ -24,15 +24,15 @@ class Chunk:
     required: bool = True
 
 
-def pack(chunks: list[Chunk]) -> bytes:
-    """Frame `chunks` (in order) into the bytes of a .apca file."""
+def pack(chunks: list[Chunk], *, minor: int = L.MINOR) -> bytes:
+    """Frame `chunks` (in order) into the bytes of a .apca file of version 1.`minor`."""
     table = msgpack.packb(
         [[c.type, L.CHUNK_REQUIRED if c.required else 0, len(c.payload), zlib.crc32(c.payload)] for c in chunks]
     )
     total = L.PREAMBLE_SIZE + len(table) + sum(len(c.payload) for c in chunks)
     if total > L.MAX_FILE_SIZE:
         raise ApcaFormatError(f"file would be {total} bytes, over the format limit of {L.MAX_FILE_SIZE}")
-    head = L.PREAMBLE.pack(L.MAGIC, L.MAJOR, L.MINOR, 0, total, len(table), 0)[:16]
+    head = L.PREAMBLE.pack(L.MAGIC, L.MAJOR, minor, 0, total, len(table), 0)[:16]
     crc = zlib.crc32(table, zlib.crc32(head))
     return head + crc.to_bytes(4, "little") + table + b"".join(c.payload for c in chunks)
 

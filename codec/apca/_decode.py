@@ -20,11 +20,15 @@ from ._container import Chunk, unpack
 from ._entropy import decode_ints
 from ._errors import ApcaError, ApcaFormatError
 from ._quant import dequantise, undelta
+from ._predict import mesh_levels
 from ._record import Record
+from ._streams import dequantise as dequantise_streams
+from ._streams import unpack_streams
 
 _HEAD_MAX = 1 << 16  # bytes of the HEAD msgpack map
 _META_MAX = 1 << 24
 _RATIO = 1 << 16  # implementation limit: decoded bytes per compressed byte of a stream
+_MAX_EXPONENT = 8 * 64  # basis row scale exponents e (row step 2^(-e/8)), format limit
 
 
 def decode(data: bytes) -> Record:
@@ -34,6 +38,8 @@ def decode(data: bytes) -> Record:
     by_type = _index_chunks(chunks, offsets)
     head = _parse_head(by_type[L.HEAD], offsets[0])
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
+    if head["entropy"] == L.ENTROPY_ANS_BLOCKS:
+        return _decode_ans(data, head, by_type, offsets, minor)
     codes = {}
     spans = {L.MEAN: (V, 3), L.BASES: (sum(ks) * V,), L.COEFFS: (F, sum(ks)), L.AFFINE: (F, 12), L.FACES: (T, 3)}
     for ctype, shape in spans.items():
@@ -68,6 +74,46 @@ def decode(data: bytes) -> Record:
     return record_from_parts(
         undelta(codes[L.MEAN]), qbases, qcoeffs, qaffine, head["steps"], faces=faces, fps=head["fps"], metadata=meta, params=params
     )
+
+
+def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int) -> Record:
+    """Format 1.1 streams (entropy codec 2): ANS blocks with mesh or index prediction."""
+    F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
+    need = ["MEAN", "BASES", "COEFFS"] + (["AFFINE"] if head["affine"] else [])
+    payloads = {}
+    for name in need:
+        ctype = getattr(L, name)
+        if ctype not in by_type:
+            raise ApcaFormatError(f"required chunk {name} is missing", offset=len(data))
+        payloads[name] = by_type[ctype]
+    if not head["affine"] and L.AFFINE in by_type:
+        raise ApcaFormatError("AFFINE chunk present but HEAD says affine is false", offset=by_type[L.AFFINE][1])
+    values = V * 3 + (sum(ks) + 1) * V + F * sum(ks) + 12 * F
+    room = sum(len(p) for p, _ in payloads.values())
+    if values > _RATIO * room + (1 << 20):
+        raise ApcaFormatError(f"{values} values cannot come from {room} bytes of streams", offset=offsets[0])
+    faces = None
+    if T:
+        if L.FACES not in by_type:
+            raise ApcaFormatError(f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0])
+        payload, at = by_type[L.FACES]
+        if 12 * T > _RATIO * len(payload) + (1 << 20):
+            raise ApcaFormatError(f"FACES: {3 * T} values cannot come from {len(payload)} bytes", offset=at)
+        faces = decode_ints(payload, 3 * T, what="FACES", offset=at).reshape(T, 3)
+        if faces.size and (faces.min() < 0 or faces.max() >= V):
+            raise ApcaFormatError(f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]", offset=at)
+        faces = faces.astype(np.int32)
+    levels = mesh_levels(faces, V) if head["predict"] == L.PREDICT_MESH else None
+    parts = unpack_streams(payloads, F=F, V=V, ks=ks, affine=head["affine"], levels=levels)
+    for a, e in enumerate(parts[2]):
+        if e.size and (e.min() < 0 or e.max() > _MAX_EXPONENT):
+            raise ApcaFormatError(f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, {e.max()}]", offset=by_type[L.BASES][1])
+    mean, bases, coeffs, affine = dequantise_streams(*parts, head["steps"])
+    if affine is None:
+        affine = np.broadcast_to(np.eye(4), (F, 4, 4)).copy()
+    meta = _parse_meta(*by_type[L.META]) if L.META in by_type else {}
+    params = dict(head.get("encoder") or {}, version=f"{L.MAJOR}.{minor}")
+    return Record(mean=mean, bases=bases, coeffs=coeffs, affine=affine, faces=faces, fps=float(head["fps"]), metadata=meta, params=params)
 
 
 def record_from_parts(qmean, qbases, qcoeffs, qaffine, steps, *, faces=None, fps=24.0, metadata=None, params=None) -> Record:
@@ -205,7 +251,11 @@ def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
     field("k", list, lambda v: len(v) == 3 and all(type(k) is int and 0 <= k <= rank for k in v), f"three integers in [0, {rank}]")
     field("fps", (int, float), lambda v: np.isfinite(v) and v > 0, "a positive number")
     field("affine", bool, lambda v: True, "a boolean")
-    field("entropy", int, lambda v: v == L.ENTROPY_ZSTD_PLANES, f"entropy codec {L.ENTROPY_ZSTD_PLANES}")
+    field("entropy", int, lambda v: v in (L.ENTROPY_ZSTD_PLANES, L.ENTROPY_ANS_BLOCKS), f"entropy codec {L.ENTROPY_ZSTD_PLANES} or {L.ENTROPY_ANS_BLOCKS}")
+    if head["entropy"] == L.ENTROPY_ANS_BLOCKS:
+        field("predict", int, lambda v: v in (L.PREDICT_INDEX, L.PREDICT_MESH), f"predictor {L.PREDICT_INDEX} or {L.PREDICT_MESH}")
+        if head["predict"] == L.PREDICT_MESH and head["T"] == 0:
+            raise ApcaFormatError("HEAD predict 1 (mesh) needs faces, but T is 0", offset=at)
     steps = field("steps", dict, lambda v: True, "a map")
 
     def step(v):

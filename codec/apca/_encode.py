@@ -23,6 +23,7 @@ from . import _layout as L
 from ._container import Chunk, pack
 from ._entropy import encode_ints
 from ._quant import delta, dequantise, quantise
+from ._rd import encode_rd
 
 DEFAULT_KG = 0.5
 DEFAULT_BITS = 12
@@ -53,6 +54,8 @@ def encode(
     fps: float = 24.0,
     bases: tuple[int, int, int] | None = None,
     kg: float | None = None,
+    bpvf: float | None = None,
+    max_error: float | None = None,
     bits: int = DEFAULT_BITS,
     affine: bool = True,
     metadata: dict[str, Any] | None = None,
@@ -65,9 +68,15 @@ def encode(
         faces: optional int [T, 3] triangles (stored losslessly; needed for OBJ and USD meshes).
         fps: playback rate in frames per second, e.g. 24.0 (> 0).
         bases: (k_x, k_y, k_z) PCA bases per axis, each in [0, min(F, V)]; exclusive with `kg`.
-        kg: target KG error in percent, e.g. 0.5 (> 0); the encoder picks the fewest bases (and,
-            if needed, finer quantisation) that meet it. Default 0.5 when `bases` is not given.
-        bits: quantisation precision of bases and coefficients in bits, 4..20 (default 12).
+        kg: target KG error in percent, e.g. 0.5 (> 0): the rate–distortion encoder (format 1.1)
+            writes the smallest file it finds with KG ≤ kg. Default 0.5 when no other target or
+            `bases` is given.
+        bpvf: size budget in bits per vertex per frame, e.g. 2.0 (> 0): the least-error file
+            whose whole size is ≤ bpvf · V · F / 8 bytes (format 1.1).
+        max_error: bound on every vertex's error as a fraction of the bounding-box diagonal of
+            all frames, e.g. 0.001 (> 0), at the fewest bytes (format 1.1).
+        bits: with `bases` (format 1.0 fixed-precision encoder): precision of bases and
+            coefficients in bits, 4..20 (default 12).
         affine: remove a per-frame affine motion before the PCA (default True).
         metadata: user metadata stored verbatim (msgpack types: str keys, numbers, str, lists, maps).
         progress: optional callback that receives the name of each pipeline step.
@@ -76,8 +85,12 @@ def encode(
     tri = _check_faces(faces, x.shape[1])
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive finite number, got {fps}")
-    if bases is not None and kg is not None:
-        raise ValueError("give either bases or kg, not both")
+    given = [n for n, v in (("bases", bases), ("kg", kg), ("bpvf", bpvf), ("max_error", max_error)) if v is not None]
+    if len(given) > 1:
+        raise ValueError(f"give at most one of bases, kg, bpvf, max_error; got {', '.join(given)}")
+    for name, value in (("bpvf", bpvf), ("max_error", max_error)):
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {value}")
     if not 4 <= bits <= _MAX_BITS:
         raise ValueError(f"bits must be in [4, {_MAX_BITS}], got {bits}")
     if kg is not None and not (np.isfinite(kg) and kg > 0):
@@ -90,6 +103,15 @@ def encode(
         bases = tuple(int(k) for k in bases)
         if len(bases) != 3 or any(not 0 <= k <= rank for k in bases):
             raise ValueError(f"bases must be three integers in [0, min(F, V)] = [0, {rank}], got {bases}")
+    if bases is None:
+        say("rate-distortion search")
+        target = None if kg is None else float(kg)
+
+        def assemble(plan, streams, levels, params):
+            return _assemble_rd(plan, streams, levels, faces=tri, fps=float(fps), meta=meta,
+                                params=dict(params, target_kg=target, target_bpvf=bpvf, target_max_error=max_error))
+
+        return encode_rd(x, tri, kg=target, bpvf=bpvf, max_error=max_error, affine=affine, assemble=assemble)
     diag = jaxsimp.bbox_diagonal(x) or 1.0
 
     say("fit affine track")
@@ -258,6 +280,32 @@ def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, met
         chunks.append(Chunk(L.AFFINE, encode_ints(delta(f.qaffine))))
     if faces is not None:
         chunks.append(Chunk(L.FACES, encode_ints(faces), required=False))
+    if meta is not None:
+        chunks.append(Chunk(L.META, meta, required=False))
+    # Entropy codec 1 files are exactly format 1.0: a 1.0 decoder reads them.
+    return pack(chunks, minor=0)
+
+
+def _assemble_rd(plan, streams: dict[str, bytes], levels, *, faces, fps: float, meta, params) -> bytes:
+    """Frame a format-1.1 file (entropy codec 2, spec/apca.md §6.3)."""
+    f, v = plan.q_coeffs[0].shape[0], plan.q_mean.shape[0]
+    head = {
+        "F": f,
+        "V": v,
+        "T": 0 if faces is None else len(faces),
+        "k": [len(b) for b in plan.q_bases],
+        "fps": fps,
+        "affine": plan.q_affine is not None,
+        "entropy": L.ENTROPY_ANS_BLOCKS,
+        "predict": L.PREDICT_MESH if levels is not None else L.PREDICT_INDEX,
+        "steps": plan.steps,
+        "encoder": params,
+    }
+    chunks = [Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True))]
+    chunks += [Chunk(getattr(L, name), streams[name]) for name in ("MEAN", "BASES", "COEFFS", "AFFINE") if name in streams]
+    if faces is not None:
+        # Mesh prediction needs the connectivity: FACES is then required.
+        chunks.append(Chunk(L.FACES, encode_ints(faces), required=levels is not None))
     if meta is not None:
         chunks.append(Chunk(L.META, meta, required=False))
     return pack(chunks)

@@ -4,7 +4,7 @@ import struct
 
 MAGIC = b"APCA"
 MAJOR = 1
-MINOR = 0
+MINOR = 1
 
 # Preamble: magic, major, minor, flags, total length, table length, table CRC-32 (little-endian).
 PREAMBLE = struct.Struct("<4sBBHIII")
@@ -26,6 +26,11 @@ CHUNK_NAMES = {HEAD: "HEAD", MEAN: "MEAN", BASES: "BASES", COEFFS: "COEFFS", AFF
 
 # Lossless-stage codec ids (HEAD key "entropy").
 ENTROPY_ZSTD_PLANES = 1
+ENTROPY_ANS_BLOCKS = 2  # 1.1: rANS blocks with prediction (spec §6.3)
+
+# Spatial predictors of entropy codec 2 (HEAD key "predict").
+PREDICT_INDEX = 0
+PREDICT_MESH = 1
 
 # Implementation limits of this decoder (format limits are those of the u32 fields).
 MAX_FILE_SIZE = 2**32 - 1

@@ -6,8 +6,10 @@ Each block (one context: e.g. one basis row of one axis) is modelled by a two-si
 table, so the model is parameter-adaptive per block at a cost of one or two header bytes.
 Entropy coding is asymmetric numeral systems (Duda 2013) through `constriction` (Bamler 2022).
 
-Block header (spec/apca.md, "ANS blocks"): per block, a LEB128 varint L = max |symbol|; when
-L > 0, one byte j (0 ≤ j < 64) selecting the decay. Then the ANS words, uint32 little-endian.
+Block header (spec/apca.md §6.3): a block of n ≤ 4 values is stored as n zigzag LEB128 varints.
+Otherwise a varint L = max |symbol|; L = 0: all zero; L > 2^14: n zigzag varints follow; else
+three bytes z | j << 12 (P(0) index z < 4096, decay index j < 64). Then the ANS words of all
+model-coded blocks, uint32 little-endian, decoded in block order.
 Frequencies are integers computed exactly (no floating-point transcendental functions), so every
 platform decodes the same symbols:
   ρ_j = RHO[j] / 2^16;  f(m) = max(1, ⌊2^32 · ρ_j^m⌋) by binary powering in 32-bit fixed point;
@@ -32,7 +34,8 @@ RHO = (
     65472, 65482, 65491, 65498, 65504, 65509, 65513, 65517, 65520, 65523, 65525, 65526, 65528,
     65529, 65530, 65531, 65532, 65533, 65533, 65534, 65534, 65534, 65535, 65535,
 )
-MAX_MAGNITUDE = 1 << 20  # largest |symbol| this stage codes (format limit)
+MAX_MAGNITUDE = 1 << 14  # largest |symbol| the ANS model codes; larger blocks are varints
+RAW_SIZE = 4  # blocks this small are varints: a model would cost more than the values
 _ONE = np.uint64((1 << 32) - 1)
 
 
@@ -62,17 +65,22 @@ def _model(z: int, j: int, top: int):
     return constriction.stream.model.Categorical(_probabilities(z, j, top), perfect=False)
 
 
+_LOG_RHO = np.log2(np.maximum(np.array(RHO, np.float64), 1.0) / 65536.0)
+
+
 def _choose(mags: np.ndarray, top: int) -> tuple[int, int]:
-    """(z, j) with the fewest bits for these magnitudes (the encoder's choice only)."""
-    hist = np.bincount(mags, minlength=top + 1).astype(np.float64)
-    z = int(np.clip(np.floor(hist[0] / mags.size * 4096.0), 0, 4095))
-    best, best_bits = 0, np.inf
-    for j in range(64):
-        g = _magnitudes(j, top).astype(np.float64)
-        bits = float(hist[1:] @ -np.log2(g / g.sum()))
-        if bits < best_bits:
-            best, best_bits = j, bits
-    return z, best
+    """(z, j) with about the fewest bits for these magnitudes (the encoder's choice only):
+    the geometric cost in closed form, −Σ(m−1)·log2 ρ + n₁·log2 Σ_{m<top} ρ^m, for all 64 ρ."""
+    n0 = int(np.count_nonzero(mags == 0))
+    z = int(np.clip(np.floor(n0 / mags.size * 4096.0), 0, 4095))
+    nz = mags[mags > 0]
+    s1, n1 = float((nz - 1).sum()), nz.size
+    rho = 2.0**_LOG_RHO
+    with np.errstate(divide="ignore", invalid="ignore"):
+        norm = np.where(rho < 1.0, (1.0 - rho**top) / (1.0 - rho), float(top))
+        bits = -s1 * np.where(rho > 0, _LOG_RHO, -1e9) + n1 * np.log2(np.maximum(norm, 1.0))
+    bits[0] = 0.0 if s1 == 0 else np.inf  # ρ = 0 puts all non-zero mass on ±1
+    return z, int(np.argmin(bits))
 
 
 def _varint(n: int) -> bytes:
@@ -84,16 +92,25 @@ def _varint(n: int) -> bytes:
             return bytes(out)
 
 
+def _zigzag(v: np.ndarray) -> bytes:
+    return b"".join(_varint(int(u)) for u in (v << 1) ^ (v >> 63))
+
+
 def encode_blocks(blocks: Sequence[np.ndarray]) -> bytes:
-    """Code integer blocks (each any shape, values in ±2^20) into one byte string."""
+    """Code integer blocks (each any shape, values within int32) into one byte string."""
     header, coded = bytearray(), []
     for block in blocks:
         v = np.asarray(block, dtype=np.int64).ravel()
-        top = int(np.abs(v).max()) if v.size else 0
-        if top > MAX_MAGNITUDE:
-            raise ValueError(f"block values must lie in ±{MAX_MAGNITUDE}, got magnitude {top}")
+        if v.size and (v.min() < -(2**31) or v.max() > 2**31 - 1):
+            raise ValueError(f"block values must fit in int32, got range [{v.min()}, {v.max()}]")
+        if v.size <= RAW_SIZE:
+            header += _zigzag(v)
+            continue
+        top = int(np.abs(v).max())
         header += _varint(top)
-        if top:
+        if top > MAX_MAGNITUDE:
+            header += _zigzag(v)
+        elif top:
             z, j = _choose(np.abs(v), top)
             header += (z | j << 12).to_bytes(3, "little")
             coded.append((v + top, _model(z, j, top)))
@@ -106,19 +123,37 @@ def encode_blocks(blocks: Sequence[np.ndarray]) -> bytes:
 def decode_blocks(data: bytes, sizes: Sequence[int], *, what: str, offset: int) -> list[np.ndarray]:
     """Inverse of `encode_blocks` for blocks of the given value counts; int64 arrays."""
     pos, plan = 0, []
-    for size in sizes:
-        top, shift = 0, 0
+
+    def varint() -> int:
+        nonlocal pos
+        value, shift = 0, 0
         while True:
-            if pos >= len(data) or shift > 21:
-                raise ApcaFormatError(f"{what}: block header truncated or overlong", offset=offset + pos)
+            if pos >= len(data) or shift > 35:
+                raise ApcaFormatError(f"{what}: block header truncated or overlong varint", offset=offset + pos)
             byte = data[pos]
             pos += 1
-            top |= (byte & 0x7F) << shift
+            value |= (byte & 0x7F) << shift
             shift += 7
             if not byte & 0x80:
-                break
+                return value
+
+    def raw(n: int) -> np.ndarray:
+        u = np.array([varint() for _ in range(n)], dtype=np.int64)
+        if u.size and u.max() >= 2**32:
+            raise ApcaFormatError(f"{what}: varint value {u.max()} exceeds 32 bits", offset=offset + pos)
+        return (u >> 1) ^ -(u & 1)
+
+    for size in sizes:
+        size = int(size)
+        if size <= RAW_SIZE:
+            plan.append(raw(size))
+            continue
+        top = varint()
         if top > MAX_MAGNITUDE:
-            raise ApcaFormatError(f"{what}: block magnitude {top} exceeds {MAX_MAGNITUDE}", offset=offset + pos)
+            if top >= 2**31 or size > len(data) - pos:
+                raise ApcaFormatError(f"{what}: {size} varints of magnitude {top} cannot fit", offset=offset + pos)
+            plan.append(raw(size))
+            continue
         z = j = 0
         if top:
             if pos + 3 > len(data):
@@ -128,20 +163,33 @@ def decode_blocks(data: bytes, sizes: Sequence[int], *, what: str, offset: int) 
             if j >= 64:
                 raise ApcaFormatError(f"{what}: expected decay index < 64, got {j}", offset=offset + pos)
             pos += 3
-        plan.append((int(size), top, z, j))
+        plan.append((size, top, z, j))
     words = data[pos:]
     if len(words) % 4:
         raise ApcaFormatError(f"{what}: ANS stream of {len(words)} bytes is not whole words", offset=offset + pos)
     stream = np.frombuffer(words, "<u4").astype(np.uint32)
     if stream.size and stream[-1] == 0:
         raise ApcaFormatError(f"{what}: ANS stream ends in a zero word", offset=offset + len(data) - 4)
+    try:
+        return _decode_models(plan, stream, what=what, offset=offset + pos)
+    except (ValueError, RuntimeError) as err:  # constriction's report of an invalid stream
+        raise ApcaFormatError(f"{what}: invalid ANS stream ({err})", offset=offset + pos) from err
+
+
+def _decode_models(plan: list, stream: np.ndarray, *, what: str, offset: int) -> list[np.ndarray]:
     decoder = constriction.stream.stack.AnsCoder(stream)
     out = []
-    for size, top, z, j in plan:
-        if top == 0 or size == 0:
+    for item in plan:
+        if isinstance(item, np.ndarray):
+            out.append(item)
+            continue
+        size, top, z, j = item
+        if top == 0:
             out.append(np.zeros(size, dtype=np.int64))
             continue
         out.append(decoder.decode(_model(z, j, top), size).astype(np.int64) - top)
+        if out[-1].size != size:
+            raise ApcaFormatError(f"{what}: ANS stream ended early", offset=offset)
     if not decoder.is_empty():
-        raise ApcaFormatError(f"{what}: ANS stream has data left after the last symbol", offset=offset + pos)
+        raise ApcaFormatError(f"{what}: ANS stream has data left after the last symbol", offset=offset)
     return out

@@ -22,9 +22,9 @@ import dataclasses
 import numpy as np
 
 from . import _predict as P
+from . import _streams as S
 
 AFFINE_ALPHA = 0.25
-E_SCALE = 8.0  # σ exponents in 1/8 octaves
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -45,15 +45,12 @@ class Analysis:
 class Plan:
     """Integers and steps of one encode (what the file stores)."""
 
-    step_c: float
-    step_b: float
-    step_m: float
+    steps: dict
     q_mean: np.ndarray  # int64 [V, 3]
     q_bases: tuple  # per axis int64 [k, V]
     e_sigma: tuple  # per axis int64 [k]
     q_coeffs: tuple  # per axis int64 [F, k]
     q_affine: np.ndarray | None  # int64 [F, 12]
-    steps_affine: tuple[float, float]
 
 
 def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: bool) -> Analysis:
@@ -100,10 +97,10 @@ def _svd(yc):
     return u, s, vt
 
 
-def quantise(an: Analysis, *, step: float, ratio: float, kappa: float) -> tuple[Plan, np.ndarray]:
+def quantise(an: Analysis, *, step: float, ratio: float, kappa: float = 0.0) -> tuple[Plan, np.ndarray]:
     """Quantise at coefficient step `step`, basis step ratio·step, bases with σ ≥ κ·step.
 
-    Returns the plan and the reconstruction float64 [F, V, 3].
+    Returns the plan and the decoder's reconstruction float64 [F, V, 3].
     """
     f, v, _ = an.x.shape
     step_c, step_b, step_m = step, step * ratio, step / np.sqrt(f)
@@ -111,70 +108,154 @@ def quantise(an: Analysis, *, step: float, ratio: float, kappa: float) -> tuple[
         sl, st = step * AFFINE_ALPHA / an.radius, step * AFFINE_ALPHA
         lin = an.affine[:, :, :3] - np.eye(3)
         qa = np.concatenate([np.rint(lin.reshape(f, 9) / sl), np.rint(an.affine[:, :, 3] / st)], 1).astype(np.int64)
-        a_hat = np.concatenate([qa[:, :9].reshape(f, 3, 3) * sl + np.eye(3), (qa[:, 9:] * st)[:, :, None]], 2)
-        y = _normalise(an.x, a_hat)
+        y = _normalise(an.x, S.dequantise_affine(qa, {"lin": sl, "trans": st})[:, :3])
     else:
-        qa, a_hat, y, sl, st = None, None, an.x, 0.0, 0.0
+        qa, y, sl, st = None, an.x, 0.0, 0.0
     q_mean = np.rint(an.mean / step_m).astype(np.int64)
     m_hat = q_mean * step_m
-    y_hat = np.empty_like(y)
     q_bases, e_sigma, q_coeffs = [], [], []
     for i, (u, s, vt) in enumerate(an.svd):
-        k = int(np.sum(s >= kappa * step))
+        k = int(np.sum(s >= max(kappa, 1e-3) * step))
         yc = y[:, :, i] - m_hat[:, i]
         qb = np.rint(s[:k, None] * vt[:k] / step_b).astype(np.int64)
-        e = np.rint(E_SCALE * np.log2(np.maximum(s[:k], step_b) / step_b)).astype(np.int64)
-        b_hat = qb * (step_b / (2.0 ** (e / E_SCALE) * step_b))[:, None]
         live = np.any(qb != 0, axis=1)
-        c = np.zeros((f, k))
-        if live.any():
-            bl = b_hat[live]
-            c[:, live] = np.linalg.solve(bl @ bl.T, bl @ yc.T).T
-        qc = np.rint(c / step_c).astype(np.int64)
-        y_hat[:, :, i] = m_hat[:, i] + (qc * step_c) @ b_hat
+        qb, sk = qb[live], s[:k][live]  # all-zero rows cost bytes and add nothing
+        e = np.rint(S.E_SCALE * np.log2(np.maximum(sk, step_b) / step_b)).astype(np.int64)
+        b_hat = qb * (2.0 ** (-e / S.E_SCALE))[:, None]
+        # Least squares against the dequantised bases (closed loop); lstsq on the k×k normal
+        # equations because coarse rows can be linearly dependent.
+        c = np.linalg.lstsq(b_hat @ b_hat.T, b_hat @ yc.T, rcond=None)[0].T if len(qb) else np.zeros((f, 0))
         q_bases.append(qb)
         e_sigma.append(e)
-        q_coeffs.append(qc)
-    if a_hat is not None:
-        x_hat = np.matmul(y_hat, a_hat[:, :, :3].transpose(0, 2, 1)) + a_hat[:, None, :, 3]
-    else:
-        x_hat = y_hat
-    plan = Plan(step_c, step_b, step_m, q_mean, tuple(q_bases), tuple(e_sigma), tuple(q_coeffs), qa, (sl, st))
-    return plan, x_hat
+        q_coeffs.append(np.rint(c / step_c).astype(np.int64))
+    steps = {"mean": step_m, "bases": [1.0] * 3, "coeffs": [step_c] * 3, "lin": sl, "trans": st}
+    plan = Plan(steps, q_mean, tuple(q_bases), tuple(e_sigma), tuple(q_coeffs), qa)
+    return plan, reconstruct(plan)
 
 
-def blocks(plan: Plan, levels: P.Levels | None) -> list[np.ndarray]:
-    """The predicted integer blocks in coding order (one context each)."""
-    out = []
-    if levels is not None:
-        mean_r = P.spatial_residual(plan.q_mean, levels)
-    else:
-        mean_r = P.delta_residual(plan.q_mean)
-    out += [mean_r[:, i] for i in range(3)]
+def reconstruct(plan: Plan) -> np.ndarray:
+    """Frames float64 [F, V, 3] exactly as the decoder computes them (spec/apca.md §5.1)."""
+    mean, bases, coeffs, affine = S.dequantise(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, plan.steps)
+    y = np.stack([mean[:, a] + coeffs[a] @ bases[a] for a in range(3)], -1)
+    if affine is None:
+        return y
+    return np.matmul(y, affine[:, :3, :3].transpose(0, 2, 1)) + affine[:, None, :3, 3]
+
+
+def rate_bits(plan: Plan, levels: P.Levels | None) -> float:
+    """Empirical zeroth-order entropy of the predicted blocks plus ~3 header bytes per block;
+    the ANS stage codes within a few percent of it (the exact size comes from `pack`)."""
+    bits = 0.0
+    for b in _blocks(plan, levels):
+        b = np.asarray(b).ravel()
+        bits += 24
+        if b.size:
+            _, counts = np.unique(b, return_counts=True)
+            bits -= float(counts @ np.log2(counts / b.size))
+    return bits
+
+
+def _blocks(plan: Plan, levels):
+    out = S._mean_blocks(plan.q_mean, levels)
+    order = None if levels is not None else P.morton_order(plan.q_mean)
     for qb, e, qc in zip(plan.q_bases, plan.e_sigma, plan.q_coeffs):
-        if qb.shape[0] == 0:
-            continue
         out.append(e)
-        if levels is not None:
-            br = P.spatial_residual(qb.T, levels).T
-        else:
-            br = P.delta_residual(qb[:, P.morton_order(plan.q_mean)], axis=1)
-        out += list(br)
+        if len(qb):
+            out += list(P.spatial_residual(qb.T, levels).T) if levels is not None else list(P.delta_residual(qb[:, order], axis=1))
         out += list(P.delta_residual(qc).T)
     if plan.q_affine is not None:
         d = P.delta_residual(plan.q_affine)
-        out += [d[:, :9], d[:, 9:]]
+        out += [plan.q_affine[0], d[1:, :9], d[1:, 9:]]
     return out
 
 
-def entropy_bits(blocks_: list[np.ndarray]) -> float:
-    """Empirical zeroth-order entropy of each block plus ~2 header bytes per block."""
-    bits = 0.0
-    for b in blocks_:
-        b = np.asarray(b).ravel()
-        bits += 16
-        if b.size:
-            _, counts = np.unique(b, return_counts=True)
-            p = counts / b.size
-            bits -= float(counts @ np.log2(p))
-    return bits
+def pack(plan: Plan, levels: P.Levels | None) -> dict[str, bytes]:
+    return S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels)
+
+
+def search(an: Analysis, quality, *, ratios=(1.0, 2.0, 4.0), iters: int = 7) -> tuple[Plan, float]:
+    """The plan of fewest estimated bits whose `quality(x_hat) ≤ 1` (a normalised error).
+
+    For each basis/coefficient step ratio, a secant search in log–log space finds the largest
+    coefficient step that meets the target (error ∝ step near the optimum); returns the best
+    plan and its estimated bits.
+    """
+    f, v, _ = an.x.shape
+    best = None
+    for ratio in ratios:
+        step = an.denom / np.sqrt(3.0 * f * v) * 1e-2
+        passing = None
+        for _ in range(iters):
+            plan, x_hat = quantise(an, step=step, ratio=ratio)
+            q = quality(x_hat)
+            if q <= 1.0 and (passing is None or step > passing[0]):
+                passing = (step, plan)
+            if 0.9 <= q <= 1.0:
+                break
+            step *= float(np.clip(0.95 / max(q, 1e-12), 1 / 16, 16))
+        if passing is None:
+            continue
+        bits = rate_bits(passing[1], an.levels)
+        if best is None or bits < best[1]:
+            best = (passing[1], bits)
+    return best
+
+
+def encode_rd(
+    x: np.ndarray,
+    faces: np.ndarray | None,
+    *,
+    kg: float | None,
+    bpvf: float | None,
+    max_error: float | None,
+    affine: bool,
+    assemble,
+) -> bytes:
+    """The smallest file meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction of
+    the bounding-box diagonal), or size ≤ bpvf (then the least KG). Affine on/off is decided by
+    the same comparison. `assemble(plan, streams, levels, params)` frames the file."""
+    f, v, _ = x.shape
+    diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
+    if max_error is not None:
+        def quality(x_hat):
+            return float(np.sqrt(((x - x_hat) ** 2).sum(-1).max())) / (max_error * diag)
+    else:
+        target = kg if kg is not None else 0.5
+
+        def quality(x_hat):
+            return 100.0 * float(np.linalg.norm(x - x_hat)) / (max(an.denom, 1e-300) * target)
+
+    candidates = []
+    for use_affine in ((True, False) if affine and f > 1 else (False,)):
+        an = analyse(x, faces, affine=use_affine)
+        if bpvf is not None:
+            found = _fit_budget(an, bpvf * f * v / 8.0, assemble)
+            if found is not None:
+                candidates.append((found[1], found[0], an))
+            continue
+        found = search(an, quality)
+        if found is not None:
+            candidates.append((found[1], found[0], an))
+    if not candidates:
+        raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
+    _, plan, an = min(candidates, key=lambda c: c[0])
+    return assemble(plan, pack(plan, an.levels), an.levels, {"affine": plan.q_affine is not None})
+
+
+def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | None:
+    """(plan, squared error) with the least error whose whole file fits `budget` bytes."""
+    best = None
+    for ratio in (1.0, 2.0, 4.0):
+        lo, hi = np.log(an.denom * 1e-7 + 1e-30), np.log(an.denom + 1e-30)
+        fit = None
+        for _ in range(18):
+            mid = 0.5 * (lo + hi)
+            plan, x_hat = quantise(an, step=float(np.exp(mid)), ratio=ratio)
+            size = len(assemble(plan, pack(plan, an.levels), an.levels, {}))
+            if size <= budget:
+                hi, fit = mid, (plan, float(((an.x - x_hat) ** 2).sum()))
+            else:
+                lo = mid
+        if fit is not None and (best is None or fit[1] < best[1]):
+            best = fit
+    return best

@@ -1,0 +1,102 @@
+"""Format 1.1 payloads (entropy codec 2): integer codes <-> ANS blocks, with prediction.
+
+Block order per chunk (spec/apca.md §6.3, §6.4); "level order" is `_predict.mesh_levels` over
+FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0):
+- MEAN, per axis: predict 1: [level-0 codes], [residuals of the other vertices in level order];
+  predict 0: [code of vertex 0], [first differences along the vertex index].
+- BASES, per axis: [e_{a,0..k_a−1}], then per row i: [V residuals] (level order; predict 0: first
+  differences along the Morton order of the decoded mean shape).
+- COEFFS, per axis and column i: [F first differences along time].
+- AFFINE: [12 codes of frame 0], [9·(F−1) differences of L − I], [3·(F−1) differences of u].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _predict as P
+from ._range_coder import decode_blocks, encode_blocks
+
+E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a]
+
+
+def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels | None) -> dict[str, bytes]:
+    """Payloads of MEAN, BASES, COEFFS and (when q_affine is not None) AFFINE."""
+    out = {"MEAN": encode_blocks(_mean_blocks(q_mean, levels))}
+    blocks = []
+    order = None if levels is not None else P.morton_order(q_mean)
+    for qb, e in zip(q_bases, e_sigma):
+        blocks.append(e)
+        if levels is not None:
+            blocks += list(P.spatial_residual(qb.T, levels).T) if len(qb) else []
+        else:
+            blocks += list(P.delta_residual(qb[:, order], axis=1))
+    out["BASES"] = encode_blocks(blocks)
+    out["COEFFS"] = encode_blocks([c for qc in q_coeffs for c in P.delta_residual(qc).T])
+    if q_affine is not None:
+        d = P.delta_residual(q_affine)
+        out["AFFINE"] = encode_blocks([q_affine[0], d[1:, :9], d[1:, 9:]])
+    return out
+
+
+def _mean_blocks(q_mean, levels):
+    if levels is not None:
+        r = P.spatial_residual(q_mean, levels)
+        n0 = int(levels.bounds[1])
+        return [b for a in range(3) for b in (r[:n0, a], r[n0:, a])]
+    d = P.delta_residual(q_mean)
+    return [b for a in range(3) for b in (d[:1, a], d[1:, a])]
+
+
+def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks, affine: bool, levels: P.Levels | None):
+    """Inverse of `pack_streams`: (q_mean [V, 3], q_bases, e_sigma, q_coeffs, q_affine or None)."""
+    n0 = int(levels.bounds[1]) if levels is not None else 1
+    payload, at = payloads["MEAN"]
+    mb = decode_blocks(payload, [n0, V - n0] * 3, what="MEAN", offset=at)
+    r = np.stack([np.concatenate(mb[2 * a : 2 * a + 2]) for a in range(3)], 1)
+    q_mean = P.spatial_reconstruct(r, levels) if levels is not None else P.delta_reconstruct(r)
+    payload, at = payloads["BASES"]
+    sizes = [s for k in ks for s in [k] + [V] * k]
+    bb = decode_blocks(payload, sizes, what="BASES", offset=at)
+    order = None if levels is not None else P.morton_order(q_mean)
+    q_bases, e_sigma, i = [], [], 0
+    for k in ks:
+        e_sigma.append(bb[i])
+        rows = np.stack(bb[i + 1 : i + 1 + k]) if k else np.zeros((0, V), np.int64)
+        if levels is not None:
+            qb = P.spatial_reconstruct(rows.T, levels).T
+        else:
+            qb = np.empty_like(rows)
+            qb[:, order] = P.delta_reconstruct(rows, axis=1)
+        q_bases.append(qb)
+        i += 1 + k
+    payload, at = payloads["COEFFS"]
+    cb = decode_blocks(payload, [F] * sum(ks), what="COEFFS", offset=at)
+    split = np.cumsum([0, *ks])
+    q_coeffs = [P.delta_reconstruct(np.stack(cb[split[a] : split[a + 1]], 1)) if ks[a] else np.zeros((F, 0), np.int64) for a in range(3)]
+    q_affine = None
+    if affine:
+        payload, at = payloads["AFFINE"]
+        ab = decode_blocks(payload, [12, 9 * (F - 1), 3 * (F - 1)], what="AFFINE", offset=at)
+        d = np.concatenate([ab[0][None], np.concatenate([ab[1].reshape(F - 1, 9), ab[2].reshape(F - 1, 3)], 1)])
+        q_affine = P.delta_reconstruct(d)
+    return q_mean, q_bases, e_sigma, q_coeffs, q_affine
+
+
+def dequantise(q_mean, q_bases, e_sigma, q_coeffs, q_affine, steps):
+    """Model arrays of spec/apca.md §5.1: (mean, bases, coeffs, affine [F, 4, 4] or None)."""
+    mean = q_mean * float(steps["mean"])
+    bases = tuple(q * (float(steps["bases"][a]) * 2.0 ** (-np.asarray(e, np.float64) / E_SCALE))[:, None] for a, (q, e) in enumerate(zip(q_bases, e_sigma)))
+    coeffs = tuple(q * float(steps["coeffs"][a]) for a, q in enumerate(q_coeffs))
+    affine = None if q_affine is None else dequantise_affine(q_affine, steps)
+    return mean, bases, coeffs, affine
+
+
+def dequantise_affine(q_affine: np.ndarray, steps) -> np.ndarray:
+    """A_t [F, 4, 4]: L_t = I + q[:, :9] · steps.lin (row-major), u_t = q[:, 9:] · steps.trans."""
+    f = len(q_affine)
+    affine = np.zeros((f, 4, 4))
+    affine[:, :3, :3] = np.eye(3) + (q_affine[:, :9] * float(steps["lin"])).reshape(f, 3, 3)
+    affine[:, :3, 3] = q_affine[:, 9:] * float(steps["trans"])
+    affine[:, 3, 3] = 1.0
+    return affine
