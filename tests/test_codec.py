@@ -90,15 +90,19 @@ def test_single_frame_single_vertex_and_static_clips():
     static = np.repeat(jaxsimp.procedural_animation(n_frames=1)[0], 5, axis=0)
     data = apca.encode(static)
     assert apca.decode(data).n_bases == (0, 0, 0)
-    assert _errors(static, data)["max"] < 1e-2
+    assert 0.85 * 0.5 <= _errors(static, data)["kg"] <= 0.5
+    fixed = apca.encode(static, bases=(0, 0, 0))
+    assert _errors(static, fixed)["max"] < 1e-2
 
 
 def test_flat_mesh_falls_back_to_translation_track():
     grid = np.stack(np.meshgrid(np.arange(5.0), np.arange(4.0)), -1).reshape(-1, 2)
     flat = np.concatenate([grid, np.zeros((20, 1))], 1)[None] + np.arange(6.0)[:, None, None] * [0.3, 0.1, 0.2]
-    data = apca.encode(flat.astype(np.float32))
+    data = apca.encode(flat.astype(np.float32), bases=(1, 1, 1))
     assert apca.decode(data).params["affine"] == "translation"
     assert _errors(flat, data)["kg"] <= 0.5
+    # The rate-distortion encoder skips an affine track it cannot invert.
+    assert _errors(flat, apca.encode(flat.astype(np.float32)))["kg"] <= 0.5
 
 
 @pytest.mark.parametrize(
@@ -111,7 +115,7 @@ def test_flat_mesh_falls_back_to_translation_track():
         (dict(fps=0.0), "fps must be a positive"),
         (dict(bases=(1, 2, 500)), r"\[0, 40\], got \(1, 2, 500\)"),
         (dict(kg=-1.0), "kg must be a positive"),
-        (dict(kg=0.5, bases=(1, 1, 1)), "either bases or kg"),
+        (dict(kg=0.5, bases=(1, 1, 1)), "at most one of bases, kg"),
         (dict(bits=30), r"bits must be in \[4, 20\], got 30"),
     ],
 )

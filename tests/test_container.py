@@ -23,10 +23,11 @@ def test_pack_unpack_round_trip_and_layout():
     chunks = [Chunk(1, b"head"), Chunk(9, b"", required=False), Chunk(3, bytes(range(256)))]
     data = pack(chunks)
     magic, major, minor, flags, total, table_len, crc = L.PREAMBLE.unpack_from(data)
-    assert (magic, major, minor, flags, total) == (b"APCA", 1, 0, 0, len(data))
+    assert (magic, major, minor, flags, total) == (b"APCA", 1, L.MINOR, 0, len(data))
     assert crc == zlib.crc32(data[: 20 + table_len][20:], zlib.crc32(data[:16]))
     assert msgpack.unpackb(data[20 : 20 + table_len]) == [[1, 1, 4, zlib.crc32(b"head")], [9, 0, 0, 0], [3, 1, 256, zlib.crc32(bytes(range(256)))]]
-    assert unpack(data) == (0, chunks)
+    assert unpack(data) == (L.MINOR, chunks)
+    assert unpack(pack(chunks, minor=0)) == (0, chunks)
 
 
 def test_spec_tables_match_layout_constants():

@@ -59,18 +59,23 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: bool) -> An
     ref = x.mean(0)
     radius = float(np.sqrt(((ref - ref.mean(0)) ** 2).sum(1).mean())) or 1.0
     a = _fit_affine(x, ref) if affine else None
+    if a is not None and not (np.isfinite(a).all() and np.linalg.cond(a[:, :, :3]).max() < 1e6):
+        affine, a = False, None
     y = _normalise(x, a) if affine else x
     mean = y.mean(0)
     svd = tuple(_svd(y[:, :, i] - mean[:, i]) for i in range(3))
     levels = P.mesh_levels(faces, v) if faces is not None else None
-    denom = float(np.linalg.norm(x - x.mean(1, keepdims=True)))
+    # A static clip has ‖X − E(X)‖ = 0: aim then at 1e-6 of the diagonal per vertex instead.
+    diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
+    denom = max(float(np.linalg.norm(x - x.mean(1, keepdims=True))), 1e-6 * diag * np.sqrt(f * v))
     return Analysis(x, a, radius, y, mean, svd, levels, denom)
 
 
 def _fit_affine(x, ref):
     c = ref.mean(0)
     h = np.concatenate([ref - c, np.ones((ref.shape[0], 1))], 1)
-    sol = np.linalg.solve(h.T @ h, np.einsum("vi,fvj->fij", h, x))  # F×4×3
+    sol = np.linalg.lstsq(h.T @ h, np.einsum("vi,fvj->ifj", h, x).reshape(4, -1), rcond=None)[0]
+    sol = sol.reshape(4, x.shape[0], 3).transpose(1, 0, 2)  # F×4×3
     lin = sol[:, :3, :].transpose(0, 2, 1)
     trans = sol[:, 3, :] - lin @ c
     return np.concatenate([lin, trans[:, :, None]], 2)
@@ -223,11 +228,13 @@ def encode_rd(
         target = kg if kg is not None else 0.5
 
         def quality(x_hat):
-            return 100.0 * float(np.linalg.norm(x - x_hat)) / (max(an.denom, 1e-300) * target)
+            return 100.0 * float(np.linalg.norm(x - x_hat)) / (an.denom * target)
 
     candidates = []
     for use_affine in ((True, False) if affine and f > 1 else (False,)):
         an = analyse(x, faces, affine=use_affine)
+        if use_affine and an.affine is None:
+            continue  # a flat or collapsing shape has no stable inverse affine
         if bpvf is not None:
             found = _fit_budget(an, bpvf * f * v / 8.0, assemble)
             if found is not None:
