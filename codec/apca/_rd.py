@@ -24,7 +24,7 @@ import numpy as np
 from . import _predict as P
 from . import _streams as S
 
-AFFINE_ALPHA = 0.25
+AFFINE_ALPHA = 0.02
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
