@@ -107,8 +107,8 @@ def encode(
         say("rate-distortion search")
         target = None if kg is None else float(kg)
 
-        def assemble(plan, streams, levels, params):
-            return _assemble_rd(plan, streams, levels, faces=tri, fps=float(fps), meta=meta,
+        def assemble(plan, streams, weights, levels, params):
+            return _assemble_rd(plan, streams, weights, levels, faces=tri, fps=float(fps), meta=meta,
                                 params=dict(params, target_kg=target, target_bpvf=bpvf, target_max_error=max_error))
 
         return encode_rd(x, tri, kg=target, bpvf=bpvf, max_error=max_error, affine=affine, assemble=assemble)
@@ -286,7 +286,7 @@ def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, met
     return pack(chunks, minor=0)
 
 
-def _assemble_rd(plan, streams: dict[str, bytes], levels, *, faces, fps: float, meta, params) -> bytes:
+def _assemble_rd(plan, streams: dict[str, bytes], weights, levels, *, faces, fps: float, meta, params) -> bytes:
     """Frame a format-1.1 file (entropy codec 2, spec/apca.md §6.3)."""
     f, v = plan.q_coeffs[0].shape[0], plan.q_mean.shape[0]
     head = {
@@ -298,6 +298,7 @@ def _assemble_rd(plan, streams: dict[str, bytes], levels, *, faces, fps: float, 
         "affine": plan.q_affine is not None,
         "entropy": L.ENTROPY_ANS_BLOCKS,
         "predict": L.PREDICT_MESH if levels is not None else L.PREDICT_INDEX,
+        "predict_w": list(weights),
         "steps": plan.steps,
         "encoder": params,
     }

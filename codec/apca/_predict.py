@@ -4,7 +4,8 @@
   predicted from its neighbours that the decoder already has, as in COBRA (Váša & Skala 2009).
   Vertices are visited in breadth-first levels over the face connectivity (level 0: the lowest
   index of each connected component); a level-ℓ vertex is predicted by the rounded mean of its
-  level-(ℓ−1) neighbours. Every level decodes at once, so decoding is a loop over levels only.
+  level-(ℓ−1) neighbours, optionally extrapolated by the parents' own trend (w/4 of π1 − π2).
+  Every level decodes at once, so decoding is a loop over levels only.
   Without faces, vertices are visited in Morton order of the decoded mean shape (the mean itself
   in index order) and predicted by the previous vertex.
 - Temporal (coefficients): the previous frame's integer (first difference along time).
@@ -97,23 +98,42 @@ def _predict(m: sp.csr_matrix, n: np.ndarray, q: np.ndarray) -> np.ndarray:
     return (2 * s + n[:, None]) // (2 * n[:, None])
 
 
-def spatial_residual(q: np.ndarray, levels: Levels) -> np.ndarray:
-    """Residuals int64 [V, k] of integer fields q [V, k], rows in level order."""
+def _extrapolate(p1: np.ndarray, p2: np.ndarray, w: int) -> np.ndarray:
+    """p1 + ⌊(w·(p1 − p2) + 2) / 4⌋: linear extrapolation by w/4 of the parents' trend."""
+    return p1 + (w * (p1 - p2) + 2) // 4
+
+
+def spatial_residual(q: np.ndarray, levels: Levels, w: int = 0) -> np.ndarray:
+    """Residuals int64 [V, k] of integer fields q [V, k], rows in level order.
+
+    π1(v) is the rounded mean of v's parents' codes (a seed's own code), π2(v) the rounded mean
+    of its parents' π1; the prediction is π1 + ⌊(w·(π1 − π2) + 2)/4⌋ for w in 0..4 quarters.
+    """
     q = np.asarray(q, dtype=np.int64)
+    pi1 = q.copy()
     r = q[levels.order].copy()
+    b = levels.bounds
     for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
-        r[levels.bounds[ell] : levels.bounds[ell + 1]] -= _predict(m, n, q)
+        rows = levels.order[b[ell] : b[ell + 1]]
+        pi1[rows] = _predict(m, n, q)
+    for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
+        rows = levels.order[b[ell] : b[ell + 1]]
+        r[b[ell] : b[ell + 1]] -= _extrapolate(pi1[rows], _predict(m, n, pi1), w) if w else pi1[rows]
     return r
 
 
-def spatial_reconstruct(r: np.ndarray, levels: Levels) -> np.ndarray:
+def spatial_reconstruct(r: np.ndarray, levels: Levels, w: int = 0) -> np.ndarray:
     """Inverse of `spatial_residual`: integer fields int64 [V, k] in vertex order."""
     q = np.zeros(r.shape, np.int64)
     b = levels.bounds
     if b.size > 1:
         q[levels.order[: b[1]]] = r[: b[1]]
+    pi1 = q.copy()
     for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
-        q[levels.order[b[ell] : b[ell + 1]]] = r[b[ell] : b[ell + 1]] + _predict(m, n, q)
+        rows = levels.order[b[ell] : b[ell + 1]]
+        pi1[rows] = _predict(m, n, q)
+        pred = _extrapolate(pi1[rows], _predict(m, n, pi1), w) if w else pi1[rows]
+        q[rows] = r[b[ell] : b[ell + 1]] + pred
     return q
 
 

@@ -102,13 +102,13 @@ def _svd(yc):
     return u, s, vt
 
 
-def quantise(an: Analysis, *, step: float, ratio: float, kappa: float = 0.0) -> tuple[Plan, np.ndarray]:
+def quantise(an: Analysis, *, step: float, ratio: float, kappa: float = 0.0, mean_ratio: float = 1.0) -> tuple[Plan, np.ndarray]:
     """Quantise at coefficient step `step`, basis step ratio·step, bases with σ ≥ κ·step.
 
     Returns the plan and the decoder's reconstruction float64 [F, V, 3].
     """
     f, v, _ = an.x.shape
-    step_c, step_b, step_m = step, step * ratio, step / np.sqrt(f)
+    step_c, step_b, step_m = step, step * ratio, step * mean_ratio / np.sqrt(f)
     if an.affine is not None:
         sl, st = step * AFFINE_ALPHA / an.radius, step * AFFINE_ALPHA
         lin = an.affine[:, :, :3] - np.eye(3)
@@ -147,38 +147,45 @@ def reconstruct(plan: Plan) -> np.ndarray:
     return np.matmul(y, affine[:, :3, :3].transpose(0, 2, 1)) + affine[:, None, :3, 3]
 
 
-def rate_bits(plan: Plan, levels: P.Levels | None) -> float:
+def _entropy(block: np.ndarray) -> float:
+    b = np.asarray(block).ravel()
+    if not b.size:
+        return 24.0
+    _, counts = np.unique(b, return_counts=True)
+    return 24.0 - float(counts @ np.log2(counts / b.size))
+
+
+def predictor_weights(plan: Plan, levels: P.Levels | None) -> tuple[int, int]:
+    """Extrapolation weights (w_mean, w_bases) in quarters with the fewest estimated bits."""
+    if levels is None:
+        return 0, 0
+
+    def bases_bits(w):
+        return sum(_entropy(b) for qb, e in zip(plan.q_bases, plan.e_sigma) for b in S.basis_blocks(qb, e, plan.q_mean, levels, w))
+
+    wm = min(range(5), key=lambda w: sum(_entropy(b) for b in S.mean_blocks(plan.q_mean, levels, w)))
+    return wm, min(range(5), key=bases_bits)
+
+
+def rate_bits(plan: Plan, levels: P.Levels | None, w=(2, 2)) -> float:
     """Empirical zeroth-order entropy of the predicted blocks plus ~3 header bytes per block;
     the ANS stage codes within a few percent of it (the exact size comes from `pack`)."""
-    bits = 0.0
-    for b in _blocks(plan, levels):
-        b = np.asarray(b).ravel()
-        bits += 24
-        if b.size:
-            _, counts = np.unique(b, return_counts=True)
-            bits -= float(counts @ np.log2(counts / b.size))
-    return bits
-
-
-def _blocks(plan: Plan, levels):
-    out = S._mean_blocks(plan.q_mean, levels)
-    order = None if levels is not None else P.morton_order(plan.q_mean)
+    blocks = S.mean_blocks(plan.q_mean, levels, w[0])
     for qb, e, qc in zip(plan.q_bases, plan.e_sigma, plan.q_coeffs):
-        out.append(e)
-        if len(qb):
-            out += list(P.spatial_residual(qb.T, levels).T) if levels is not None else list(P.delta_residual(qb[:, order], axis=1))
-        out += list(P.delta_residual(qc).T)
+        blocks += S.basis_blocks(qb, e, plan.q_mean, levels, w[1]) + list(P.delta_residual(qc).T)
     if plan.q_affine is not None:
         d = P.delta_residual(plan.q_affine)
-        out += [plan.q_affine[0], d[1:, :9], d[1:, 9:]]
-    return out
+        blocks += [plan.q_affine[0], d[1:, :9], d[1:, 9:]]
+    return sum(_entropy(b) for b in blocks)
 
 
-def pack(plan: Plan, levels: P.Levels | None) -> dict[str, bytes]:
-    return S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels)
+def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], tuple[int, int]]:
+    """The chunk payloads and the predictor weights they use."""
+    w = predictor_weights(plan, levels)
+    return S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels, w), w
 
 
-def search(an: Analysis, quality, *, ratios=(1.0, 2.0, 4.0), iters: int = 7) -> tuple[Plan, float]:
+def search(an: Analysis, quality, *, ratios=(1.0, 2.0, 4.0), iters: int = 10) -> tuple[Plan, float]:
     """The plan of fewest estimated bits whose `quality(x_hat) ≤ 1` (a normalised error).
 
     For each basis/coefficient step ratio, a secant search in log–log space finds the largest
@@ -195,9 +202,9 @@ def search(an: Analysis, quality, *, ratios=(1.0, 2.0, 4.0), iters: int = 7) -> 
             q = quality(x_hat)
             if q <= 1.0 and (passing is None or step > passing[0]):
                 passing = (step, plan)
-            if 0.9 <= q <= 1.0:
+            if 0.97 <= q <= 1.0:
                 break
-            step *= float(np.clip(0.95 / max(q, 1e-12), 1 / 16, 16))
+            step *= float(np.clip(0.985 / max(q, 1e-12), 1 / 16, 16))
         if passing is None:
             continue
         bits = rate_bits(passing[1], an.levels)
@@ -218,7 +225,7 @@ def encode_rd(
 ) -> bytes:
     """The smallest file meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction of
     the bounding-box diagonal), or size ≤ bpvf (then the least KG). Affine on/off is decided by
-    the same comparison. `assemble(plan, streams, levels, params)` frames the file."""
+    the same comparison. `assemble(plan, streams, weights, levels, params)` frames the file."""
     f, v, _ = x.shape
     diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
     if max_error is not None:
@@ -246,7 +253,7 @@ def encode_rd(
     if not candidates:
         raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
     _, plan, an = min(candidates, key=lambda c: c[0])
-    return assemble(plan, pack(plan, an.levels), an.levels, {"affine": plan.q_affine is not None})
+    return assemble(plan, *pack(plan, an.levels), an.levels, {"affine": plan.q_affine is not None})
 
 
 def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | None:
@@ -258,7 +265,7 @@ def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | N
         for _ in range(18):
             mid = 0.5 * (lo + hi)
             plan, x_hat = quantise(an, step=float(np.exp(mid)), ratio=ratio)
-            size = len(assemble(plan, pack(plan, an.levels), an.levels, {}))
+            size = len(assemble(plan, *pack(plan, an.levels), an.levels, {}))
             if size <= budget:
                 hi, fit = mid, (plan, float(((an.x - x_hat) ** 2).sum()))
             else:

@@ -2,9 +2,11 @@
 
 Block order per chunk (spec/apca.md §6.3, §6.4); "level order" is `_predict.mesh_levels` over
 FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0):
-- MEAN, per axis: predict 1: [level-0 codes], [residuals of the other vertices in level order];
+- MEAN, per axis: predict 1: [level-0 codes], [residuals of the other vertices in level order,
+  extrapolation weight HEAD.predict_w[0]];
   predict 0: [code of vertex 0], [first differences along the vertex index].
-- BASES, per axis: [e_{a,0..k_a−1}], then per row i: [V residuals] (level order; predict 0: first
+- BASES, per axis: [e_{a,0..k_a−1}], then per row i: [V residuals] (level order, weight
+  HEAD.predict_w[1]; predict 0: first
   differences along the Morton order of the decoded mean shape).
 - COEFFS, per axis and column i: [F first differences along time].
 - AFFINE: [12 codes of frame 0], [9·(F−1) differences of L − I], [3·(F−1) differences of u].
@@ -20,18 +22,11 @@ from ._range_coder import decode_blocks, encode_blocks
 E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a]
 
 
-def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels | None) -> dict[str, bytes]:
-    """Payloads of MEAN, BASES, COEFFS and (when q_affine is not None) AFFINE."""
-    out = {"MEAN": encode_blocks(_mean_blocks(q_mean, levels))}
-    blocks = []
-    order = None if levels is not None else P.morton_order(q_mean)
-    for qb, e in zip(q_bases, e_sigma):
-        blocks.append(e)
-        if levels is not None:
-            blocks += list(P.spatial_residual(qb.T, levels).T) if len(qb) else []
-        else:
-            blocks += list(P.delta_residual(qb[:, order], axis=1))
-    out["BASES"] = encode_blocks(blocks)
+def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels | None, w=(0, 0)) -> dict[str, bytes]:
+    """Payloads of MEAN, BASES, COEFFS and (when q_affine is not None) AFFINE; w = (w_mean,
+    w_bases) are the extrapolation weights of mesh prediction in quarters."""
+    out = {"MEAN": encode_blocks(mean_blocks(q_mean, levels, w[0]))}
+    out["BASES"] = encode_blocks([b for qb, e in zip(q_bases, e_sigma) for b in basis_blocks(qb, e, q_mean, levels, w[1])])
     out["COEFFS"] = encode_blocks([c for qc in q_coeffs for c in P.delta_residual(qc).T])
     if q_affine is not None:
         d = P.delta_residual(q_affine)
@@ -39,22 +34,29 @@ def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels 
     return out
 
 
-def _mean_blocks(q_mean, levels):
+def basis_blocks(qb, e, q_mean, levels, w):
+    """[e], then one block of predicted codes per basis row."""
     if levels is not None:
-        r = P.spatial_residual(q_mean, levels)
+        return [e, *(P.spatial_residual(qb.T, levels, w).T if len(qb) else [])]
+    return [e, *P.delta_residual(qb[:, P.morton_order(q_mean)], axis=1)]
+
+
+def mean_blocks(q_mean, levels, w):
+    if levels is not None:
+        r = P.spatial_residual(q_mean, levels, w)
         n0 = int(levels.bounds[1])
         return [b for a in range(3) for b in (r[:n0, a], r[n0:, a])]
     d = P.delta_residual(q_mean)
     return [b for a in range(3) for b in (d[:1, a], d[1:, a])]
 
 
-def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks, affine: bool, levels: P.Levels | None):
+def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks, affine: bool, levels: P.Levels | None, w=(0, 0)):
     """Inverse of `pack_streams`: (q_mean [V, 3], q_bases, e_sigma, q_coeffs, q_affine or None)."""
     n0 = int(levels.bounds[1]) if levels is not None else 1
     payload, at = payloads["MEAN"]
     mb = decode_blocks(payload, [n0, V - n0] * 3, what="MEAN", offset=at)
     r = np.stack([np.concatenate(mb[2 * a : 2 * a + 2]) for a in range(3)], 1)
-    q_mean = P.spatial_reconstruct(r, levels) if levels is not None else P.delta_reconstruct(r)
+    q_mean = P.spatial_reconstruct(r, levels, w[0]) if levels is not None else P.delta_reconstruct(r)
     payload, at = payloads["BASES"]
     sizes = [s for k in ks for s in [k] + [V] * k]
     bb = decode_blocks(payload, sizes, what="BASES", offset=at)
@@ -64,7 +66,7 @@ def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks
         e_sigma.append(bb[i])
         rows = np.stack(bb[i + 1 : i + 1 + k]) if k else np.zeros((0, V), np.int64)
         if levels is not None:
-            qb = P.spatial_reconstruct(rows.T, levels).T
+            qb = P.spatial_reconstruct(rows.T, levels, w[1]).T
         else:
             qb = np.empty_like(rows)
             qb[:, order] = P.delta_reconstruct(rows, axis=1)
