@@ -185,7 +185,7 @@ def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], tuple[i
     return S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels, w), w
 
 
-def search(an: Analysis, quality, *, ratios=(1.0, 2.0, 4.0), iters: int = 10) -> tuple[Plan, float]:
+def search(an: Analysis, quality, *, ratios=(1.0,), iters: int = 12) -> tuple[Plan, float]:
     """The plan of fewest estimated bits whose `quality(x_hat) ≤ 1` (a normalised error).
 
     For each basis/coefficient step ratio, a secant search in log–log space finds the largest
@@ -196,15 +196,23 @@ def search(an: Analysis, quality, *, ratios=(1.0, 2.0, 4.0), iters: int = 10) ->
     best = None
     for ratio in ratios:
         step = an.denom / np.sqrt(3.0 * f * v) * 1e-2
-        passing = None
+        passing, lo, hi = None, 0.0, np.inf  # largest passing and smallest failing steps
         for _ in range(iters):
             plan, x_hat = quantise(an, step=step, ratio=ratio)
             q = quality(x_hat)
-            if q <= 1.0 and (passing is None or step > passing[0]):
-                passing = (step, plan)
-            if 0.97 <= q <= 1.0:
-                break
+            if q <= 1.0:
+                lo = max(lo, step)
+                if passing is None or step > passing[0]:
+                    passing = (step, plan)
+                if q >= 0.97:
+                    break
+            else:
+                hi = min(hi, step)
+            # Secant in log–log space (error ∝ step), kept inside the bracket: rounding makes
+            # the error jumpy on small meshes.
             step *= float(np.clip(0.985 / max(q, 1e-12), 1 / 16, 16))
+            if lo > 0 and np.isfinite(hi) and not lo < step < hi:
+                step = float(np.sqrt(lo * hi))
         if passing is None:
             continue
         bits = rate_bits(passing[1], an.levels)
