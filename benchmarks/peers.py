@@ -201,30 +201,37 @@ def cheapest(
 ) -> tuple[int, float, float] | None:
     """(bytes, kg, knob) of the smallest setting with KG ≤ target, or None when out of reach."""
 
-    def kg(knob):
-        n, dec = peer.encode(state, knob)
-        return n, jaxsimp.kg_error(frames, dec)
+    memo = state.setdefault("_memo", {}) if isinstance(state, dict) else {}
 
-    lo, hi = peer.knob
+    def kg(knob):
+        # The same knob recurs across targets; peers such as zstd-19 on big clips are slow.
+        if knob not in memo:
+            n, dec = peer.encode(state, knob)
+            memo[knob] = (n, jaxsimp.kg_error(frames, dec))
+        return memo[knob]
+
+    # Continuous knobs are searched on a grid of 1/16 so that the targets share evaluations.
+    scale = 1 if peer.integer else 16
+    lo, hi = int(peer.knob[0] * scale), int(peer.knob[1] * scale)
     if peer.integer:
         hi = int(min(hi, _max_int_knob(peer, state)))
-    n_hi, kg_hi = kg(hi)
+    n_hi, kg_hi = kg(hi / scale)
     if kg_hi > target_kg:
         return None
-    best = (n_hi, kg_hi, hi)
+    best = (n_hi, kg_hi, hi / scale)
     for _ in range(iters):
-        if peer.integer and hi - lo <= 1:
+        if hi - lo <= 1:
             break
-        mid = (lo + hi) // 2 if peer.integer else 0.5 * (lo + hi)
-        n, e = kg(mid)
+        mid = (lo + hi) // 2
+        n, e = kg(mid / scale)
         if e <= target_kg:
-            hi, best = mid, min(best, (n, e, mid))
+            hi, best = mid, min(best, (n, e, mid / scale))
         else:
             lo = mid
-    if peer.integer and lo == peer.knob[0]:
-        n, e = kg(lo)
+    if lo == int(peer.knob[0] * scale):
+        n, e = kg(lo / scale)
         if e <= target_kg:
-            best = min(best, (n, e, lo))
+            best = min(best, (n, e, lo / scale))
     return best
 
 

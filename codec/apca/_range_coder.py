@@ -117,79 +117,85 @@ def encode_blocks(blocks: Sequence[np.ndarray]) -> bytes:
     coder = constriction.stream.stack.AnsCoder()
     for symbols, model in reversed(coded):
         coder.encode_reverse(symbols.astype(np.int32), model)
-    return bytes(header) + coder.get_compressed().astype("<u4").tobytes()
+    return _varint(len(header)) + bytes(header) + coder.get_compressed().astype("<u4").tobytes()
 
 
 def decode_blocks(data: bytes, sizes: Sequence[int], *, what: str, offset: int) -> list[np.ndarray]:
     """Inverse of `encode_blocks` for blocks of the given value counts; int64 arrays."""
-    pos, plan = 0, []
+    reader = BlockReader(data, what=what, offset=offset)
+    out = [reader.read(n) for n in sizes]
+    reader.finish()
+    return out
 
-    def varint() -> int:
-        nonlocal pos
+
+class BlockReader:
+    """Reads the blocks of one payload in order; a block's size may depend on earlier blocks
+    (context splitting), so headers are parsed as blocks are requested."""
+
+    def __init__(self, data: bytes, *, what: str, offset: int):
+        self.data, self.what, self.offset, self.pos = bytes(data), what, offset, 0
+        n = self._varint()
+        if n > len(self.data) - self.pos:
+            raise ApcaFormatError(f"{what}: block header area of {n} bytes exceeds the payload", offset=offset)
+        self.end = self.pos + n
+        words = self.data[self.end :]
+        if len(words) % 4:
+            raise ApcaFormatError(f"{what}: ANS stream of {len(words)} bytes is not whole words", offset=offset + self.end)
+        stream = np.frombuffer(words, "<u4").astype(np.uint32)
+        if stream.size and stream[-1] == 0:
+            raise ApcaFormatError(f"{what}: ANS stream ends in a zero word", offset=offset + len(self.data) - 4)
+        self.ans = constriction.stream.stack.AnsCoder(stream)
+
+    def _fail(self, message: str):
+        raise ApcaFormatError(f"{self.what}: {message}", offset=self.offset + self.pos)
+
+    def _varint(self) -> int:
         value, shift = 0, 0
+        limit = getattr(self, "end", len(self.data))
         while True:
-            if pos >= len(data) or shift > 35:
-                raise ApcaFormatError(f"{what}: block header truncated or overlong varint", offset=offset + pos)
-            byte = data[pos]
-            pos += 1
+            if self.pos >= limit or shift > 35:
+                self._fail("block header truncated or overlong varint")
+            byte = self.data[self.pos]
+            self.pos += 1
             value |= (byte & 0x7F) << shift
             shift += 7
             if not byte & 0x80:
                 return value
 
-    def raw(n: int) -> np.ndarray:
-        u = np.array([varint() for _ in range(n)], dtype=np.int64)
+    def _raw(self, n: int) -> np.ndarray:
+        if n > self.end - self.pos:
+            self._fail(f"{n} varints cannot fit in {self.end - self.pos} header bytes")
+        u = np.array([self._varint() for _ in range(n)], dtype=np.int64)
         if u.size and u.max() >= 2**32:
-            raise ApcaFormatError(f"{what}: varint value {u.max()} exceeds 32 bits", offset=offset + pos)
+            self._fail(f"varint value {u.max()} exceeds 32 bits")
         return (u >> 1) ^ -(u & 1)
 
-    for size in sizes:
+    def read(self, size: int) -> np.ndarray:
+        """The next block of `size` values (int64)."""
         size = int(size)
         if size <= RAW_SIZE:
-            plan.append(raw(size))
-            continue
-        top = varint()
+            return self._raw(size)
+        top = self._varint()
         if top > MAX_MAGNITUDE:
-            if top >= 2**31 or size > len(data) - pos:
-                raise ApcaFormatError(f"{what}: {size} varints of magnitude {top} cannot fit", offset=offset + pos)
-            plan.append(raw(size))
-            continue
-        z = j = 0
-        if top:
-            if pos + 3 > len(data):
-                raise ApcaFormatError(f"{what}: expected a 3-byte block model, got end of data", offset=offset + pos)
-            word = int.from_bytes(data[pos : pos + 3], "little")
-            z, j = word & 0xFFF, word >> 12
-            if j >= 64:
-                raise ApcaFormatError(f"{what}: expected decay index < 64, got {j}", offset=offset + pos)
-            pos += 3
-        plan.append((size, top, z, j))
-    words = data[pos:]
-    if len(words) % 4:
-        raise ApcaFormatError(f"{what}: ANS stream of {len(words)} bytes is not whole words", offset=offset + pos)
-    stream = np.frombuffer(words, "<u4").astype(np.uint32)
-    if stream.size and stream[-1] == 0:
-        raise ApcaFormatError(f"{what}: ANS stream ends in a zero word", offset=offset + len(data) - 4)
-    try:
-        return _decode_models(plan, stream, what=what, offset=offset + pos)
-    except (ValueError, RuntimeError) as err:  # constriction's report of an invalid stream
-        raise ApcaFormatError(f"{what}: invalid ANS stream ({err})", offset=offset + pos) from err
-
-
-def _decode_models(plan: list, stream: np.ndarray, *, what: str, offset: int) -> list[np.ndarray]:
-    decoder = constriction.stream.stack.AnsCoder(stream)
-    out = []
-    for item in plan:
-        if isinstance(item, np.ndarray):
-            out.append(item)
-            continue
-        size, top, z, j = item
+            return self._raw(size)
         if top == 0:
-            out.append(np.zeros(size, dtype=np.int64))
-            continue
-        out.append(decoder.decode(_model(z, j, top), size).astype(np.int64) - top)
-        if out[-1].size != size:
-            raise ApcaFormatError(f"{what}: ANS stream ended early", offset=offset)
-    if not decoder.is_empty():
-        raise ApcaFormatError(f"{what}: ANS stream has data left after the last symbol", offset=offset)
-    return out
+            return np.zeros(size, dtype=np.int64)
+        if self.pos + 3 > self.end:
+            self._fail("expected a 3-byte block model, got end of header")
+        word = int.from_bytes(self.data[self.pos : self.pos + 3], "little")
+        z, j = word & 0xFFF, word >> 12
+        if j >= 64:
+            self._fail(f"expected decay index < 64, got {j}")
+        self.pos += 3
+        try:
+            out = self.ans.decode(_model(z, j, top), size).astype(np.int64) - top
+        except (ValueError, RuntimeError) as err:  # constriction's report of an invalid stream
+            self._fail(f"invalid ANS stream ({err})")
+        return out
+
+    def finish(self) -> None:
+        """Check that the headers and the ANS stream were consumed exactly."""
+        if self.pos != self.end:
+            self._fail(f"{self.end - self.pos} unread block header bytes")
+        if not self.ans.is_empty():
+            self._fail("ANS stream has data left after the last symbol")

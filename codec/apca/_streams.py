@@ -5,9 +5,9 @@ FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0)
 - MEAN, per axis: predict 1: [level-0 codes], [residuals of the other vertices in level order,
   extrapolation weight HEAD.predict_w[0]];
   predict 0: [code of vertex 0], [first differences along the vertex index].
-- BASES, per axis: [e_{a,0..k_a−1}], then per row i: [V residuals] (level order, weight
-  HEAD.predict_w[1]; predict 0: first
-  differences along the Morton order of the decoded mean shape).
+- BASES, per axis: [e_{a,0..k_a−1}], then per row i its V residuals (level order, weight
+  HEAD.predict_w[1]; predict 0: first differences along the Morton order of the decoded mean
+  shape) split into 5 context blocks by the activity of the earlier rows at each position.
 - COEFFS, per axis and column i: [F first differences along time].
 - AFFINE: [12 codes of frame 0], [9·(F−1) differences of L − I], [3·(F−1) differences of u].
 """
@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _predict as P
-from ._range_coder import decode_blocks, encode_blocks
+from ._range_coder import BlockReader, decode_blocks, encode_blocks
 
 E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a]
 
@@ -34,11 +34,42 @@ def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels 
     return out
 
 
-def basis_blocks(qb, e, q_mean, levels, w):
-    """[e], then one block of predicted codes per basis row."""
+ACTIVITY_EDGES = np.array([1, 3, 8, 20])  # context classes of the decayed |residual| activity
+
+
+def _classes(activity: np.ndarray) -> np.ndarray:
+    return np.searchsorted(ACTIVITY_EDGES, activity, side="right")
+
+
+def basis_residuals(qb, q_mean, levels, w) -> np.ndarray:
+    """Predicted basis codes [k, V], columns in coding order (level or Morton order)."""
     if levels is not None:
-        return [e, *(P.spatial_residual(qb.T, levels, w).T if len(qb) else [])]
-    return [e, *P.delta_residual(qb[:, P.morton_order(q_mean)], axis=1)]
+        return P.spatial_residual(qb.T, levels, w).T if len(qb) else np.zeros((0, len(q_mean)), np.int64)
+    return P.delta_residual(qb[:, P.morton_order(q_mean)], axis=1)
+
+
+def basis_blocks(qb, e, q_mean, levels, w):
+    """[e], then per basis row its residuals split into 5 context blocks by the activity of the
+    rows before it at the same position: a ← ⌊a/2⌋ + |r| (a = 0 before row 0)."""
+    out = [e]
+    activity = np.zeros(len(q_mean), np.int64)
+    for row in basis_residuals(qb, q_mean, levels, w):
+        c = _classes(activity)
+        out += [row[c == k] for k in range(len(ACTIVITY_EDGES) + 1)]
+        activity = (activity >> 1) + np.abs(row)
+    return out
+
+
+def _read_bases(reader, k: int, V: int) -> np.ndarray:
+    rows = np.zeros((k, V), np.int64)
+    activity = np.zeros(V, np.int64)
+    for i in range(k):
+        c = _classes(activity)
+        for cls in range(len(ACTIVITY_EDGES) + 1):
+            at = c == cls
+            rows[i, at] = reader.read(int(at.sum()))
+        activity = (activity >> 1) + np.abs(rows[i])
+    return rows
 
 
 def mean_blocks(q_mean, levels, w):
@@ -58,20 +89,19 @@ def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks
     r = np.stack([np.concatenate(mb[2 * a : 2 * a + 2]) for a in range(3)], 1)
     q_mean = P.spatial_reconstruct(r, levels, w[0]) if levels is not None else P.delta_reconstruct(r)
     payload, at = payloads["BASES"]
-    sizes = [s for k in ks for s in [k] + [V] * k]
-    bb = decode_blocks(payload, sizes, what="BASES", offset=at)
+    reader = BlockReader(payload, what="BASES", offset=at)
     order = None if levels is not None else P.morton_order(q_mean)
-    q_bases, e_sigma, i = [], [], 0
+    q_bases, e_sigma = [], []
     for k in ks:
-        e_sigma.append(bb[i])
-        rows = np.stack(bb[i + 1 : i + 1 + k]) if k else np.zeros((0, V), np.int64)
+        e_sigma.append(reader.read(k))
+        rows = _read_bases(reader, k, V)
         if levels is not None:
             qb = P.spatial_reconstruct(rows.T, levels, w[1]).T
         else:
             qb = np.empty_like(rows)
             qb[:, order] = P.delta_reconstruct(rows, axis=1)
         q_bases.append(qb)
-        i += 1 + k
+    reader.finish()
     payload, at = payloads["COEFFS"]
     cb = decode_blocks(payload, [F] * sum(ks), what="COEFFS", offset=at)
     split = np.cumsum([0, *ks])
