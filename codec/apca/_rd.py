@@ -39,6 +39,7 @@ class Analysis:
     svd: tuple  # per axis (U [F, r], s [r], Vt [r, V])
     levels: P.Levels | None
     denom: float  # ‖X − E(X)‖_F
+    track: str | None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -53,14 +54,17 @@ class Plan:
     q_affine: np.ndarray | None  # int64 [F, 12]
 
 
-def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: bool) -> Analysis:
+def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None) -> Analysis:
+    """PCA of the frames normalised by the track `affine`: None, "similarity" (rotation, uniform
+    scale, translation: Umeyama 1991) or "full" (least-squares affine, thesis §5.4)."""
     x = np.asarray(frames, dtype=np.float64)
     f, v, _ = x.shape
     ref = x.mean(0)
     radius = float(np.sqrt(((ref - ref.mean(0)) ** 2).sum(1).mean())) or 1.0
-    a = _fit_affine(x, ref) if affine else None
+    fits = {None: lambda x, ref: None, "similarity": _fit_similarity, "full": _fit_affine}
+    a = fits[affine](x, ref)
     if a is not None and not (np.isfinite(a).all() and np.linalg.cond(a[:, :, :3]).max() < 1e6):
-        affine, a = False, None
+        a = None
     y = _normalise(x, a) if affine else x
     mean = y.mean(0)
     svd = tuple(_svd(y[:, :, i] - mean[:, i]) for i in range(3))
@@ -68,7 +72,19 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: bool) -> An
     # A static clip has ‖X − E(X)‖ = 0: aim then at 1e-6 of the diagonal per vertex instead.
     diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
     denom = max(float(np.linalg.norm(x - x.mean(1, keepdims=True))), 1e-6 * diag * np.sqrt(f * v))
-    return Analysis(x, a, radius, y, mean, svd, levels, denom)
+    return Analysis(x, a, radius, y, mean, svd, levels, denom, affine if a is not None else None)
+
+
+def _fit_similarity(x, ref):
+    """Per-frame s·R, t minimising ‖X_t − (s R ref + t)‖ (Umeyama 1991), as [F, 3, 4]."""
+    c = ref.mean(0)
+    r0 = ref - c
+    xc = x.mean(1)
+    u, sv, vt = np.linalg.svd(np.einsum("vi,fvj->fji", r0, x - xc[:, None]))
+    d = np.ones((len(x), 3))
+    d[:, 2] = np.sign(np.linalg.det(u @ vt))
+    lin = u @ (d[:, :, None] * vt) * ((sv * d).sum(1) / max(float((r0**2).sum()), 1e-300))[:, None, None]
+    return np.concatenate([lin, (xc - lin @ c)[:, :, None]], 2)
 
 
 def _fit_affine(x, ref):
@@ -246,9 +262,9 @@ def encode_rd(
             return 100.0 * float(np.linalg.norm(x - x_hat)) / (an.denom * target)
 
     candidates = []
-    for use_affine in ((True, False) if affine and f > 1 else (False,)):
-        an = analyse(x, faces, affine=use_affine)
-        if use_affine and an.affine is None:
+    for track in (("similarity", None) if affine and f > 1 else (None,)):
+        an = analyse(x, faces, affine=track)
+        if track and an.affine is None:
             continue  # a flat or collapsing shape has no stable inverse affine
         if bpvf is not None:
             found = _fit_budget(an, bpvf * f * v / 8.0, assemble)
@@ -261,7 +277,7 @@ def encode_rd(
     if not candidates:
         raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
     _, plan, an = min(candidates, key=lambda c: c[0])
-    return assemble(plan, *pack(plan, an.levels), an.levels, {"affine": plan.q_affine is not None})
+    return assemble(plan, *pack(plan, an.levels), an.levels, {"affine": an.track or "none"})
 
 
 def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | None:
