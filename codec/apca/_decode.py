@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import pathlib
-import tempfile
 from typing import Any
 
 import msgpack
@@ -19,6 +18,7 @@ from . import _layout as L
 from ._container import Chunk, unpack
 from ._entropy import decode_ints
 from ._errors import ApcaError, ApcaFormatError
+from ._io import atomic_write
 from ._quant import dequantise, undelta
 from ._predict import mesh_levels
 from ._record import Record
@@ -148,7 +148,8 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     for a in range(3):
         y[:, :, a] = record.mean[:, a] + record.coeffs[a][start:stop] @ record.bases[a]
     a = record.affine[start:stop]
-    return (np.einsum("fij,fvj->fvi", a[:, :3, :3], y) + a[:, None, :3, 3]).astype(np.float32)
+    # Batched matmul with row vectors (y Lᵀ): ~10x faster than the equivalent einsum here.
+    return (np.matmul(y, np.swapaxes(a[:, :3, :3], 1, 2)) + a[:, None, :3, 3]).astype(np.float32)
 
 
 def read(path: str | os.PathLike) -> Record:
@@ -166,20 +167,7 @@ def read(path: str | os.PathLike) -> Record:
 
 def write(path: str | os.PathLike, data: bytes) -> None:
     """Write `data` atomically: a temporary file in the same folder, then a rename."""
-    path = pathlib.Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as err:
-        raise ApcaError(f"{path}: cannot write ({err.strerror or err})") from err
-    done = False
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-        done = True
-    finally:
-        if not done:
-            pathlib.Path(tmp).unlink(missing_ok=True)
+    atomic_write(pathlib.Path(path), lambda fh: fh.write(data))
 
 
 def info(data: bytes) -> dict[str, Any]:
