@@ -53,8 +53,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", required=True, metavar="OUT.apca")
     q = e.add_mutually_exclusive_group()
     q.add_argument("--bases", type=_bases, metavar="KX,KY,KZ", help="PCA bases per axis, each in [0, min(F, V)] (default: chosen by --kg)")
-    q.add_argument("--kg", type=_positive, metavar="T", help=f"target KG error in percent, > 0 (default {apca._encode.DEFAULT_KG} when --bases is not given)")
-    e.add_argument("--bits", type=int, default=apca._encode.DEFAULT_BITS, metavar="B", help="quantisation precision of bases and coefficients, 4..20")
+    q.add_argument("--kg", type=_positive, metavar="T", help=f"target KG error in percent, > 0: the smallest file with KG <= T (default {apca._encode.DEFAULT_KG} when no other target is given)")
+    q.add_argument("--bpvf", type=_positive, metavar="B", help="size budget in bits per vertex per frame, > 0, e.g. 2: the least KG whose whole file fits")
+    q.add_argument("--max-error", type=_positive, metavar="E", help="bound on every vertex's error as a fraction of the bounding-box diagonal, > 0, e.g. 0.001")
+    e.add_argument("--bits", type=int, default=apca._encode.DEFAULT_BITS, metavar="B", help="with --bases: quantisation precision of bases and coefficients, 4..20")
     e.add_argument("--no-affine", action="store_true", help="skip the per-frame affine normalisation")
     e.add_argument("--fps", type=_positive, metavar="N", help="frame rate, > 0 (default: from the input, else 24)")
     e.add_argument("--report", metavar="R.json", help="write a JSON report")
@@ -145,7 +147,8 @@ def _encode(args) -> int:
     fps = args.fps or anim.fps or 24.0
     t0 = time.perf_counter()
     with _steps(7) as step:
-        data = apca.encode(anim.frames, faces=anim.faces, fps=fps, bases=args.bases, kg=args.kg, bits=args.bits, affine=not args.no_affine, progress=step)
+        data = apca.encode(anim.frames, faces=anim.faces, fps=fps, bases=args.bases, kg=args.kg, bpvf=args.bpvf, max_error=args.max_error,
+                           bits=args.bits, affine=not args.no_affine, progress=step)
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
     summary = apca.info(data)

@@ -277,23 +277,45 @@ def encode_rd(
     if not candidates:
         raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
     _, plan, an = min(candidates, key=lambda c: c[0])
-    return assemble(plan, *pack(plan, an.levels), an.levels, {"affine": an.track or "none"})
+    return assemble(plan, *pack(plan, an.levels), an.levels, _params(an))
+
+
+def _params(an: Analysis) -> dict:
+    return {"affine": an.track or "none"}
 
 
 def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | None:
-    """(plan, squared error) with the least error whose whole file fits `budget` bytes."""
-    best = None
-    for ratio in (1.0, 2.0, 4.0):
-        lo, hi = np.log(an.denom * 1e-7 + 1e-30), np.log(an.denom + 1e-30)
-        fit = None
-        for _ in range(18):
-            mid = 0.5 * (lo + hi)
-            plan, x_hat = quantise(an, step=float(np.exp(mid)), ratio=ratio)
-            size = len(assemble(plan, *pack(plan, an.levels), an.levels, {}))
-            if size <= budget:
-                hi, fit = mid, (plan, float(((an.x - x_hat) ** 2).sum()))
-            else:
-                lo = mid
-        if fit is not None and (best is None or fit[1] < best[1]):
-            best = fit
-    return best
+    """(plan, squared error) with the least error whose whole file fits `budget` bytes.
+
+    Bisection on log step with the estimated rate, then exact sizes: the step grows by 2 %
+    until the assembled file fits."""
+
+    def size(plan):
+        streams, w = pack(plan, an.levels)
+        return len(assemble(plan, streams, w, an.levels, _params(an))), sum(map(len, streams.values()))
+
+    lo, hi = np.log(an.denom * 1e-9 + 1e-30), np.log(an.denom + 1e-30)
+    plan, _ = quantise(an, step=float(np.exp(hi)), ratio=1.0)
+    total, streams = size(plan)
+    overhead = total - streams  # HEAD, table, FACES, META
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        plan, _ = quantise(an, step=float(np.exp(mid)), ratio=1.0)
+        if rate_bits(plan, an.levels) / 8.0 <= budget - overhead:
+            hi = mid
+        else:
+            lo = mid
+    step, fit = float(np.exp(hi)), None
+    for _ in range(30):
+        plan, x_hat = quantise(an, step=step, ratio=1.0)
+        n = size(plan)[0]
+        if n <= budget:
+            fit = (plan, float(((an.x - x_hat) ** 2).sum()))
+            if n >= 0.99 * budget:
+                break
+            step /= 1.01
+        else:
+            if fit is not None:
+                break
+            step *= float(np.clip(n / budget, 1.01, 2.0))
+    return fit

@@ -36,19 +36,25 @@ def _with_unknown_chunk(data: bytes) -> bytes:
 
 
 def vectors() -> dict[str, bytes]:
+    """The vectors that `main` writes when absent (the 1.0 ones came from the 1.0 encoder, whose
+    `kg` path was the fixed-precision search; they are frozen and never regenerated)."""
     tiny, tiny_faces = _tiny()
     proc, proc_faces = jaxsimp.procedural_animation(n_frames=16, rings=6, segments=5, shear=0.1)
     return {
         "tiny": apca.encode(tiny, faces=tiny_faces, fps=30.0, bases=(1, 1, 1)),
         "no_affine": apca.encode(proc, affine=False, bases=(2, 0, 3), fps=24.0),
-        "procedural": apca.encode(proc, faces=proc_faces, kg=0.5, metadata={"name": "tube", "take": 3}),
         "unknown_chunk": _with_unknown_chunk(apca.encode(tiny, bases=(0, 1, 0))),
+        # 1.1: entropy codec 2 with mesh prediction (FACES required), and with Morton order.
+        "rd_mesh": apca.encode(proc, faces=proc_faces, kg=0.5, metadata={"name": "tube"}),
+        "rd_index": apca.encode(proc, kg=0.2, affine=False),
     }
 
 
 def main() -> None:
-    index = {}
+    index = json.loads((HERE / "vectors.json").read_text()) if (HERE / "vectors.json").exists() else {}
     for name, data in vectors().items():
+        if name in index:
+            continue  # frozen
         (HERE / f"{name}.apca").write_bytes(data)
         rec = apca.decode(data)
         np.savez(HERE / f"{name}.npz", frames=apca.decode_frames(rec), mean=rec.mean, affine=rec.affine,
