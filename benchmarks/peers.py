@@ -57,17 +57,8 @@ class Peer:
 # ---- plain PCA (Alexa & Müller 2000) -----------------------------------------------------
 
 def _pca_prepare(frames, faces):
-    f = frames.shape[0]
-    x = frames.reshape(f, -1).astype(np.float64)
-    mean = x.mean(0)
-    xc = x - mean
-    w, u = np.linalg.eigh(xc @ xc.T)
-    order = np.argsort(w)[::-1]
-    w, u = np.clip(w[order], 0, None), u[:, order]
-    s = np.sqrt(w)
-    keep = s > s[0] * 1e-9 if s[0] > 0 else np.zeros_like(s, bool)
-    vt = (u[:, keep].T @ xc) / s[keep, None]
-    return dict(shape=frames.shape, mean=mean, coeff=u[:, keep] * s[keep], vt=vt)
+    mean, coeff, vt, _ = _axis_pca(frames.reshape(frames.shape[0], -1).astype(np.float64))
+    return dict(shape=frames.shape, mean=mean, coeff=coeff, vt=vt)
 
 
 def _pca_encode(st, k):

@@ -260,18 +260,23 @@ def _search_bases(x, pcas, fit, target: float, bits: int, rank: int):
     return ks(len(order)), _MAX_BITS
 
 
-def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, meta, params) -> bytes:
-    head = {
+def _head(n_frames: int, n_vertices: int, faces, ks, fps: float, affine: bool, entropy: int, steps, params, **extra) -> dict:
+    return {
         "F": n_frames,
         "V": n_vertices,
         "T": 0 if faces is None else len(faces),
-        "k": [len(b) for b in f.qbases],
+        "k": list(ks),
         "fps": fps,
-        "affine": f.qaffine is not None,
-        "entropy": L.ENTROPY_ZSTD_PLANES,
-        "steps": f.steps,
+        "affine": affine,
+        "entropy": entropy,
+        **extra,
+        "steps": steps,
         "encoder": params,
     }
+
+
+def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, meta, params) -> bytes:
+    head = _head(n_frames, n_vertices, faces, [len(b) for b in f.qbases], fps, f.qaffine is not None, L.ENTROPY_ZSTD_PLANES, f.steps, params)
     coeffs = np.concatenate(f.qcoeffs, axis=1)
     chunks = [
         Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True)),
@@ -292,19 +297,9 @@ def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, met
 def _assemble_rd(plan, streams: dict[str, bytes], weights, levels, *, faces, fps: float, meta, params) -> bytes:
     """Frame a format-1.1 file (entropy codec 2, spec/apca.md §6.3)."""
     f, v = plan.q_coeffs[0].shape[0], plan.q_mean.shape[0]
-    head = {
-        "F": f,
-        "V": v,
-        "T": 0 if faces is None else len(faces),
-        "k": [len(b) for b in plan.q_bases],
-        "fps": fps,
-        "affine": plan.q_affine is not None,
-        "entropy": L.ENTROPY_ANS_BLOCKS,
-        "predict": L.PREDICT_MESH if levels is not None else L.PREDICT_INDEX,
-        "predict_w": list(weights),
-        "steps": plan.steps,
-        "encoder": params,
-    }
+    predict = L.PREDICT_MESH if levels is not None else L.PREDICT_INDEX
+    head = _head(f, v, faces, [len(b) for b in plan.q_bases], fps, plan.q_affine is not None, L.ENTROPY_ANS_BLOCKS, plan.steps, params,
+                 predict=predict, predict_w=list(weights))
     chunks = [Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True))]
     chunks += [Chunk(getattr(L, name), streams[name]) for name in ("MEAN", "BASES", "COEFFS", "AFFINE") if name in streams]
     if faces is not None:

@@ -1,19 +1,19 @@
 """The adaptive lossless stage of format 1.1: signed integer blocks <-> bytes with rANS.
 
-Each block (one context: e.g. one basis row of one axis) is modelled by a two-sided geometric
-(discrete Laplace) distribution over [−L, L] whose decay the encoder picks from a fixed table of
-64 values by the block's exact code length; the decoder rebuilds the same integer frequency
-table, so the model is parameter-adaptive per block at a cost of one or two header bytes.
+Each block (one context: e.g. one activity class of one basis row) is modelled by its own
+probability of zero and a two-sided geometric tail over [−L, L] whose decay the encoder picks
+from a fixed table of 64 values; the decoder rebuilds the same table from three header bytes.
+(The zero-probability parameter closed most of the 16 % gap of a pure discrete Laplace to the
+blocks' empirical entropy: 4 % left on horse-gallop.)
 Entropy coding is asymmetric numeral systems (Duda 2013) through `constriction` (Bamler 2022).
 
 Block header (spec/apca.md §6.3): a block of n ≤ 4 values is stored as n zigzag LEB128 varints.
 Otherwise a varint L = max |symbol|; L = 0: all zero; L > 2^14: n zigzag varints follow; else
 three bytes z | j << 12 (P(0) index z < 4096, decay index j < 64). Then the ANS words of all
 model-coded blocks, uint32 little-endian, decoded in block order.
-Frequencies are integers computed exactly (no floating-point transcendental functions), so every
-platform decodes the same symbols:
-  ρ_j = RHO[j] / 2^16;  f(m) = max(1, ⌊2^32 · ρ_j^m⌋) by binary powering in 32-bit fixed point;
-  P(s) = f(|s|) / Σ_{s'=−L..L} f(|s'|).
+The model is exact on every platform (integer tables, no transcendental functions):
+  P(0) = (z + 1/2)/4096;  g(m) = max(1, ⌊2^31 · ρ_j^(m−1)⌋) by binary powering in 32-bit fixed
+  point, ρ_j = RHO[j]/2^16;  P(±m) = (1 − P(0)) · g(m) / (2 Σ g).
 """
 
 from __future__ import annotations

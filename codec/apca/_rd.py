@@ -1,18 +1,18 @@
-"""Rate–distortion encoder policy of format 1.1: σ-scaled two-step quantisation of both PCA
-factors, a Lagrangian search over (k, steps), closed-loop integer prediction.
+"""Rate–distortion encoder policy of format 1.1 (issue "apca rate–distortion").
 
-Model per axis a (thesis ch. 5, Lee et al. 2007): Y_a = m_a + Σ_i c_{a,i} b_{a,i} in the frames
-normalised by a per-frame affine A_t (optional). With the SVD Y_a − m̂_a = U Σ Vᵀ:
-- bases are quantised σ-scaled, B_{a,i,v} = round(σ_i V_{v,i} / Δ_b), and dequantised as
-  b_{a,i} = Δ_b B_{a,i} / s_{a,i} with s_{a,i} = 2^(e_{a,i}/8) Δ_b (e an integer ≈ 8 log2(σ_i/Δ_b));
-- coefficients are refit to the dequantised bases by least squares, then quantised with one
-  step Δ_c: C_{a,t,i} = round(c*_{a,t,i} / Δ_c). A component whose σ_i is below the step codes
-  to (nearly) all zeros at no cost, so k follows from the steps; k is still searched.
-- mean shape: M = round(m / Δ_m) with Δ_m = Δ_c / √F (it is paid in every frame).
-- affine: L_t − I and t_t quantised with steps Δ_c·α/r and Δ_c·α (r the reference's RMS radius).
-The rate is the empirical entropy of the predicted integers (spatial over the mesh for bases and
-mean, temporal for coefficients and affine), which the ANS stage (``_range_coder``) codes within
-a few percent; the distortion is the exact KG of the dequantised reconstruction.
+Model per axis a (thesis ch. 5, Lee et al. 2007): Y_a = M_a + Σ_i c_{a,i} B_{a,i} in the frames
+normalised by a per-frame track A_t (none, or a similarity fit: Umeyama 1991). With the SVD
+Y_a − M_a = U Σ Vᵀ both factors are quantised σ-scaled:
+- bases: codes rint(σ_i V_i / Δ_b), dequantised with the row step 2^(−e_i/8), e_i = rint(8 log2(σ_i/Δ_b)),
+  so a row holds σ_i/Δ_b levels; rows that quantise to all zeros are dropped, so k follows from
+  the step (k = 0 is allowed);
+- coefficients: refit by least squares to the dequantised bases (closed loop), one step Δ_c;
+- mean shape: step Δ_c/√F, because its error is paid in every frame;
+- track: L_t − I and u_t with steps α·Δ_c/r and α·Δ_c (r the reference's RMS radius).
+Measured on the shared sequences: Δ_b = Δ_c beat ratios 0.5–8, mean steps Δ_c·{0.5, 2, 4}/√F,
+a dead zone, and the full affine track (which lost 9–67 %). The search finds the largest Δ_c that
+meets the target; the rate is the empirical entropy of the predicted integers, the distortion the
+exact error of the decoder's reconstruction; the file is then coded for real (``_streams``).
 """
 
 from __future__ import annotations
@@ -118,8 +118,8 @@ def _svd(yc):
     return u, s, vt
 
 
-def quantise(an: Analysis, *, step: float, ratio: float, kappa: float = 0.0, mean_ratio: float = 1.0) -> tuple[Plan, np.ndarray]:
-    """Quantise at coefficient step `step`, basis step ratio·step, bases with σ ≥ κ·step.
+def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float = 1.0) -> tuple[Plan, np.ndarray]:
+    """Quantise at coefficient step `step`, basis step ratio·step, mean step mean_ratio·step/√F.
 
     Returns the plan and the decoder's reconstruction float64 [F, V, 3].
     """
@@ -136,7 +136,7 @@ def quantise(an: Analysis, *, step: float, ratio: float, kappa: float = 0.0, mea
     m_hat = q_mean * step_m
     q_bases, e_sigma, q_coeffs = [], [], []
     for i, (u, s, vt) in enumerate(an.svd):
-        k = int(np.sum(s >= max(kappa, 1e-3) * step))
+        k = int(np.sum(s >= 1e-3 * step))
         yc = y[:, :, i] - m_hat[:, i]
         qb = np.rint(s[:k, None] * vt[:k] / step_b).astype(np.int64)
         live = np.any(qb != 0, axis=1)
