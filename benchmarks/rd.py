@@ -66,7 +66,8 @@ def similarity_horse(frames):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default=str(pathlib.Path(__file__).parents[2] / "shared" / "data" / "anim"))
+    default = pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data")) / "anim"
+    ap.add_argument("--data", default=str(default), help="folder of animation .npz files (default: %(default)s)")
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--no-draco", action="store_true")
     ap.add_argument("--targets", nargs="*", type=float, default=[1.0, 0.5, 0.1])
@@ -76,6 +77,8 @@ def main() -> None:
     print("BLAS threads:", sorted({i["num_threads"] for i in threadpool_info()}))
     files = sorted(pathlib.Path(args.data).glob("*.npz"))
     names = [p.stem for p in files if args.only is None or p.stem in args.only]
+    if not names:
+        ap.error(f"no animation .npz files in {args.data}")
     use = [p for p in peers.PEERS if not (args.no_draco and p.name == "draco")]
     header = f"{'sequence':16s} {'KG%':>5s} {'ours':>6s} {'-faces':>6s} " + " ".join(f"{p.name:>10s}" for p in use)
     header += f" {'best':>6s} {'ratio':>6s} {'r-faces':>7s} {'issue':>6s} {'enc s':>6s} {'dec s':>6s}"
