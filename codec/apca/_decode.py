@@ -144,12 +144,20 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     stop = n if stop is None else stop
     if not 0 <= start <= stop <= n:
         raise ValueError(f"frame range [{start}, {stop}) must lie within [0, {n}]")
-    y = np.empty((stop - start, record.n_vertices, 3))
+    # One GEMM per axis into contiguous planes (the mean folded in as a constant coefficient),
+    # then a single interleaving copy; the affine is skipped where it is the identity.
+    n, v = stop - start, record.n_vertices
+    planes = np.empty((3, n, v))
     for a in range(3):
-        y[:, :, a] = record.mean[:, a] + record.coeffs[a][start:stop] @ record.bases[a]
+        c = np.concatenate([record.coeffs[a][start:stop], np.ones((n, 1))], axis=1)
+        np.matmul(c, np.concatenate([record.bases[a], record.mean[None, :, a]]), out=planes[a])
     a = record.affine[start:stop]
-    # Batched matmul with row vectors (y Lᵀ): ~10x faster than the equivalent einsum here.
-    return (np.matmul(y, np.swapaxes(a[:, :3, :3], 1, 2)) + a[:, None, :3, 3]).astype(np.float32)
+    if np.array_equal(a, np.broadcast_to(np.eye(4), a.shape)):
+        out = np.empty((n, v, 3), np.float32)
+        out[...] = planes.transpose(1, 2, 0)
+        return out
+    y = planes.transpose(1, 2, 0)
+    return (np.matmul(y, a[:, :3, :3].transpose(0, 2, 1)) + a[:, None, :3, 3]).astype(np.float32)
 
 
 def read(path: str | os.PathLike) -> Record:
