@@ -34,7 +34,6 @@ class Analysis:
     x: np.ndarray  # float64 [F, V, 3]
     affine: np.ndarray | None  # float64 [F, 3, 4] unquantised
     radius: float
-    y: np.ndarray  # normalised frames (unquantised affine) [F, V, 3]
     mean: np.ndarray  # [V, 3]
     svd: tuple  # per axis (U [F, r], s [r], Vt [r, V])
     levels: P.Levels | None
@@ -72,7 +71,7 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None)
     # A static clip has ‖X − E(X)‖ = 0: aim then at 1e-6 of the diagonal per vertex instead.
     diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
     denom = max(float(np.linalg.norm(x - x.mean(1, keepdims=True))), 1e-6 * diag * np.sqrt(f * v))
-    return Analysis(x, a, radius, y, mean, svd, levels, denom, affine if a is not None else None)
+    return Analysis(x, a, radius, mean, svd, levels, denom, affine if a is not None else None)
 
 
 def _fit_similarity(x, ref):
@@ -261,22 +260,18 @@ def encode_rd(
         def quality(x_hat):
             return 100.0 * float(np.linalg.norm(x - x_hat)) / (an.denom * target)
 
-    candidates = []
+    best = None  # (cost, plan, analysis): only the best candidate is kept, to bound memory
     for track in (("similarity", None) if affine and f > 1 else (None,)):
         an = analyse(x, faces, affine=track)
         if track and an.affine is None:
             continue  # a flat or collapsing shape has no stable inverse affine
-        if bpvf is not None:
-            found = _fit_budget(an, bpvf * f * v / 8.0, assemble)
-            if found is not None:
-                candidates.append((found[1], found[0], an))
-            continue
-        found = search(an, quality)
-        if found is not None:
-            candidates.append((found[1], found[0], an))
-    if not candidates:
+        found = _fit_budget(an, bpvf * f * v / 8.0, assemble) if bpvf is not None else search(an, quality)
+        if found is not None and (best is None or found[1] < best[0]):
+            best = (found[1], found[0], an)
+        del an
+    if best is None:
         raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
-    _, plan, an = min(candidates, key=lambda c: c[0])
+    _, plan, an = best
     return assemble(plan, *pack(plan, an.levels), an.levels, _params(an))
 
 
