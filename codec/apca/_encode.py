@@ -106,10 +106,12 @@ def encode(
     if bases is None:
         say("rate-distortion search")
         target = None if kg is None else float(kg)
+        # Only the target that was given: header bytes count on small clips.
+        targets = {k: v for k, v in (("target_kg", target), ("target_bpvf", bpvf), ("target_max_error", max_error)) if v is not None}
 
         def assemble(plan, streams, weights, levels, params):
             return _assemble_rd(plan, streams, weights, levels, faces=tri, fps=float(fps), meta=meta,
-                                params=dict(params, target_kg=target, target_bpvf=bpvf, target_max_error=max_error))
+                                params=dict(params, **targets))
 
         return encode_rd(x, tri, kg=target, bpvf=bpvf, max_error=max_error, affine=affine, assemble=assemble)
     diag = jaxsimp.bbox_diagonal(x) or 1.0
