@@ -1,0 +1,72 @@
+"""What each lossless tool of format 1.1 buys, at equal distortion (the same quantised plan).
+
+For each sequence, the R-D search at KG 0.5 % (no affine track) gives one plan; its integers are
+then coded with each tool removed in turn and the bpvf (without FACES) is printed.
+
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/rd_ablation.py [--data DIR] [--kg 0.5]
+"""
+
+import argparse
+import os
+import pathlib
+import sys
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path[:0] = [str(pathlib.Path(__file__).parents[1]), str(pathlib.Path(__file__).parents[1] / "codec")]
+
+import numpy as np  # noqa: E402
+
+import jaxsimp  # noqa: E402
+from apca import _predict as P  # noqa: E402
+from apca import _rd as R  # noqa: E402
+from apca import _streams as S  # noqa: E402
+from apca._entropy import encode_ints  # noqa: E402
+from apca._range_coder import encode_blocks  # noqa: E402
+
+
+def coded(plan, levels, *, w, contexts=True, coder=encode_blocks, temporal=True):
+    edges = S.ACTIVITY_EDGES
+    if not contexts:
+        S.ACTIVITY_EDGES = np.array([], np.int64)
+    try:
+        chunks = [S.mean_blocks(plan.q_mean, levels, w[0]),
+                  [b for qb, e in zip(plan.q_bases, plan.e_sigma) for b in S.basis_blocks(qb, e, plan.q_mean, levels, w[1])],
+                  [c for qc in plan.q_coeffs for c in (P.delta_residual(qc) if temporal else qc).T]]
+    finally:
+        S.ACTIVITY_EDGES = edges
+    return sum(len(coder(blocks)) for blocks in chunks)
+
+
+def zstd_planes(blocks):
+    return encode_ints(np.concatenate([np.ravel(b) for b in blocks]))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--data", default=str(pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data")) / "anim"))
+    ap.add_argument("--kg", type=float, default=0.5)
+    args = ap.parse_args()
+    cols = ["1.1 (all)", "no ctx", "w=0", "Morton", "no t-delta", "zstd", "zstd+w=0,noctx"]
+    print(f"bpvf without FACES at KG {args.kg} %, same quantised plan per row")
+    print(f"{'sequence':16s} " + " ".join(f"{c:>14s}" for c in cols))
+    for path in sorted(pathlib.Path(args.data).glob("*.npz")):
+        d = np.load(path)
+        x, faces = d["vertices"].astype(np.float64), d["faces"]
+        f, v = x.shape[:2]
+        an = R.analyse(x, faces, affine=None)
+        plan, _ = R.search(an, lambda xh: jaxsimp.kg_error(x, xh) / args.kg)
+        w = R.predictor_weights(plan, an.levels)
+        sizes = [
+            coded(plan, an.levels, w=w),
+            coded(plan, an.levels, w=w, contexts=False),
+            coded(plan, an.levels, w=(0, 0)),
+            coded(plan, None, w=(0, 0)),
+            coded(plan, an.levels, w=w, temporal=False),
+            coded(plan, an.levels, w=w, coder=zstd_planes),
+            coded(plan, an.levels, w=(0, 0), contexts=False, coder=zstd_planes),
+        ]
+        print(f"{path.stem:16s} " + " ".join(f"{8 * n / (f * v):14.3f}" for n in sizes), flush=True)
+
+
+if __name__ == "__main__":
+    main()
