@@ -14,6 +14,7 @@ time-varying similarity transform (its fig. 5.5), PCA vs affine + PCA.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import pathlib
 import sys
@@ -71,6 +72,8 @@ def main() -> None:
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--no-draco", action="store_true")
     ap.add_argument("--targets", nargs="*", type=float, default=[1.0, 0.5, 0.1])
+    ap.add_argument("--peers-from", metavar="DIR", help="reuse the peer results a previous run saved in DIR/peers_NAME.json "
+                    "(the table then says so); by default the peers run here")
     args = ap.parse_args()
     from threadpoolctl import threadpool_info
 
@@ -86,7 +89,10 @@ def main() -> None:
     for name in names:
         d = np.load(pathlib.Path(args.data) / f"{name}.npz")
         x, faces = d["vertices"], d["faces"]
-        states = {p.name: p.prepare(x, faces) for p in use}
+        cache = pathlib.Path(args.peers_from or OUT) / f"peers_{name}.json"
+        saved = json.loads(cache.read_text()) if args.peers_from else {}
+        states = {} if args.peers_from else {p.name: p.prepare(x, faces) for p in use}
+        results = {}
         curves[name] = {"ours": [], "ours -faces": [], **{p.name: [] for p in use}}
         for t in args.targets:
             o = ours(x, faces, t)
@@ -95,7 +101,9 @@ def main() -> None:
             curves[name]["ours -faces"].append((o["kg"], o["bpvf_nf"]))
             cells, best = [], np.inf
             for p in use:
-                r = peers.cheapest(p, states[p.name], x, t, iters=10)
+                key = f"{p.name}@{t}"
+                r = saved[key] if args.peers_from else peers.cheapest(p, states[p.name], x, t, iters=10)
+                results[key] = r
                 bp = np.inf if r is None else 8 * r[0] / (x.shape[0] * x.shape[1])
                 if r is not None:
                     curves[name][p.name].append((r[1], bp))
@@ -106,7 +114,11 @@ def main() -> None:
             rows.append(f"{name:16s} {t:5.2f} {o['bpvf']:6.2f} {o['bpvf_nf']:6.2f} " + " ".join(cells)
                         + f" {best:6.2f} {o['bpvf_nf'] / ref:6.2f} {o['bpvf'] / ref:7.2f} {issue:6.2f} {o['enc']:6.1f} {o['dec']:6.2f}")
             print(rows[-1], f"  (kg {o['kg']:.3f}, affine {o['affine']}, k {o['k']})", flush=True)
-    print("\n".join(["", "ratio: ours without FACES / min(best peer here, issue's best); r-faces: whole file"] + rows))
+        if not args.peers_from:
+            OUT.mkdir(exist_ok=True)
+            cache.write_text(json.dumps(results))
+    note = f" (peers reused from {args.peers_from})" if args.peers_from else " (peers run in this process)"
+    print("\n".join(["", "ratio: ours without FACES / min(best peer here, issue's best); r-faces: whole file" + note] + rows))
     if "horse-gallop" in names:
         headline(pathlib.Path(args.data) / "horse-gallop.npz")
     plot(curves)

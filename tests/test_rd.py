@@ -158,6 +158,7 @@ def test_rd_file_is_version_1_1_and_needs_its_faces(clip):
     data = apca.encode(frames, faces=faces, kg=0.5)
     minor, chunks = unpack(data)
     assert minor == 1
+    np.testing.assert_array_equal(apca.decode(data).faces, faces)
     info = apca.info(data)
     assert info["version"] == "1.1" and {c["type"]: c["required"] for c in info["chunks"]}["FACES"]
     without = pack([c for c in chunks if c.type != L.FACES])

@@ -23,7 +23,7 @@ from ._quant import dequantise, undelta
 from ._predict import mesh_levels
 from ._record import Record
 from ._streams import dequantise as dequantise_streams
-from ._streams import unpack_streams
+from ._streams import face_unchain, unpack_streams
 
 _HEAD_MAX = 1 << 16  # bytes of the HEAD msgpack map
 _META_MAX = 1 << 24
@@ -99,7 +99,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
         payload, at = by_type[L.FACES]
         if 12 * T > _RATIO * len(payload) + (1 << 20):
             raise ApcaFormatError(f"FACES: {3 * T} values cannot come from {len(payload)} bytes", offset=at)
-        faces = decode_ints(payload, 3 * T, what="FACES", offset=at).reshape(T, 3)
+        faces = face_unchain(decode_ints(payload, 3 * T, what="FACES", offset=at).reshape(T, 3))
         if faces.size and (faces.min() < 0 or faces.max() >= V):
             raise ApcaFormatError(f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]", offset=at)
         faces = faces.astype(np.int32)

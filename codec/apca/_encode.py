@@ -24,6 +24,7 @@ from ._container import Chunk, pack
 from ._entropy import encode_ints
 from ._quant import delta, dequantise, quantise
 from ._rd import encode_rd
+from ._streams import face_chain
 
 DEFAULT_KG = 0.5
 DEFAULT_BITS = 12
@@ -306,7 +307,7 @@ def _assemble_rd(plan, streams: dict[str, bytes], weights, levels, *, faces, fps
     chunks += [Chunk(getattr(L, name), streams[name]) for name in ("MEAN", "BASES", "COEFFS", "AFFINE") if name in streams]
     if faces is not None:
         # Mesh prediction needs the connectivity: FACES is then required.
-        chunks.append(Chunk(L.FACES, encode_ints(faces), required=levels is not None))
+        chunks.append(Chunk(L.FACES, encode_ints(face_chain(faces)), required=levels is not None))
     if meta is not None:
         chunks.append(Chunk(L.META, meta, required=False))
     return pack(chunks)

@@ -132,3 +132,18 @@ def dequantise_affine(q_affine: np.ndarray, steps) -> np.ndarray:
     affine[:, :3, 3] = q_affine[:, 9:] * float(steps["trans"])
     affine[:, 3, 3] = 1.0
     return affine
+
+
+def face_chain(faces: np.ndarray) -> np.ndarray:
+    """FACES codes of entropy codec 2: (a_t − a_{t−1}, b_t − a_t, c_t − b_t), a_{−1} = 0.
+
+    Meshes list neighbouring triangles together, so the differences repeat; zstd (codec 1)
+    then codes them in 0.4–0.8 of the bytes of the raw indices on the shared sequences."""
+    f = np.asarray(faces, dtype=np.int64)
+    return np.stack([np.diff(f[:, 0], prepend=0), f[:, 1] - f[:, 0], f[:, 2] - f[:, 1]], 1)
+
+
+def face_unchain(codes: np.ndarray) -> np.ndarray:
+    a = np.cumsum(codes[:, 0])
+    b = a + codes[:, 1]
+    return np.stack([a, b, b + codes[:, 2]], 1)
