@@ -30,7 +30,7 @@ def coded(plan, levels, *, w, contexts=True, coder=encode_blocks, temporal=True)
         S.ACTIVITY_EDGES = np.array([], np.int64)
     try:
         chunks = [S.mean_blocks(plan.q_mean, levels, w[0]),
-                  [b for qb, e in zip(plan.q_bases, plan.e_sigma) for b in S.basis_blocks(qb, e, plan.q_mean, levels, w[1])],
+                  [b for qb, e, wr in zip(plan.q_bases, plan.e_sigma, w[1]) for b in S.basis_blocks(qb, e, wr, plan.q_mean, levels)],
                   [c for qc in plan.q_coeffs for c in (P.delta_residual(qc) if temporal else qc).T]]
     finally:
         S.ACTIVITY_EDGES = edges
@@ -56,14 +56,15 @@ def main():
         an = R.analyse(x, faces, affine=None)
         plan, _ = R.search(an, lambda xh: jaxsimp.kg_error(x, xh) / args.kg)
         w = R.predictor_weights(plan, an.levels)
+        zero = (0, tuple(np.zeros_like(r) for r in w[1]))
         sizes = [
             coded(plan, an.levels, w=w),
             coded(plan, an.levels, w=w, contexts=False),
-            coded(plan, an.levels, w=(0, 0)),
-            coded(plan, None, w=(0, 0)),
+            coded(plan, an.levels, w=zero),
+            coded(plan, None, w=zero),
             coded(plan, an.levels, w=w, temporal=False),
             coded(plan, an.levels, w=w, coder=zstd_planes),
-            coded(plan, an.levels, w=(0, 0), contexts=False, coder=zstd_planes),
+            coded(plan, an.levels, w=zero, contexts=False, coder=zstd_planes),
         ]
         print(f"{path.stem:16s} " + " ".join(f"{8 * n / (f * v):14.3f}" for n in sizes), flush=True)
 

@@ -104,7 +104,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
             raise ApcaFormatError(f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]", offset=at)
         faces = faces.astype(np.int32)
     levels = mesh_levels(faces, V) if head["predict"] == L.PREDICT_MESH else None
-    parts = unpack_streams(payloads, F=F, V=V, ks=ks, affine=head["affine"], levels=levels, w=head["predict_w"])
+    parts = unpack_streams(payloads, F=F, V=V, ks=ks, affine=head["affine"], levels=levels, w_mean=head["predict_w"])
     for a, e in enumerate(parts[2]):
         if e.size and (e.min() < 0 or e.max() > _MAX_EXPONENT):
             raise ApcaFormatError(f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, {e.max()}]", offset=by_type[L.BASES][1])
@@ -250,7 +250,7 @@ def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
     field("entropy", int, lambda v: v in (L.ENTROPY_ZSTD_PLANES, L.ENTROPY_ANS_BLOCKS), f"entropy codec {L.ENTROPY_ZSTD_PLANES} or {L.ENTROPY_ANS_BLOCKS}")
     if head["entropy"] == L.ENTROPY_ANS_BLOCKS:
         field("predict", int, lambda v: v in (L.PREDICT_INDEX, L.PREDICT_MESH), f"predictor {L.PREDICT_INDEX} or {L.PREDICT_MESH}")
-        field("predict_w", list, lambda v: len(v) == 2 and all(type(w) is int and 0 <= w <= 4 for w in v), "two integers in [0, 4]")
+        field("predict_w", int, lambda v: 0 <= v <= 4, "an integer in [0, 4]")
         if head["predict"] == L.PREDICT_MESH and head["T"] == 0:
             raise ApcaFormatError("HEAD predict 1 (mesh) needs faces, but T is 0", offset=at)
     steps = field("steps", dict, lambda v: True, "a map")

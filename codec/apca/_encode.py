@@ -302,7 +302,7 @@ def _assemble_rd(plan, streams: dict[str, bytes], weights, levels, *, faces, fps
     f, v = plan.q_coeffs[0].shape[0], plan.q_mean.shape[0]
     predict = L.PREDICT_MESH if levels is not None else L.PREDICT_INDEX
     head = _head(f, v, faces, [len(b) for b in plan.q_bases], fps, plan.q_affine is not None, L.ENTROPY_ANS_BLOCKS, plan.steps, params,
-                 predict=predict, predict_w=list(weights))
+                 predict=predict, predict_w=int(weights))
     chunks = [Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True))]
     chunks += [Chunk(getattr(L, name), streams[name]) for name in ("MEAN", "BASES", "COEFFS", "AFFINE") if name in streams]
     if faces is not None:

@@ -170,34 +170,35 @@ def _entropy(block: np.ndarray) -> float:
     return 24.0 - float(counts @ np.log2(counts / b.size))
 
 
-def predictor_weights(plan: Plan, levels: P.Levels | None) -> tuple[int, int]:
-    """Extrapolation weights (w_mean, w_bases) in quarters with the fewest estimated bits."""
+def predictor_weights(plan: Plan, levels: P.Levels | None) -> tuple[int, tuple]:
+    """Extrapolation weights in quarters with the fewest estimated bits: one for the mean, one
+    per basis row (per axis an int64 [k] array); all 0 without mesh levels."""
     if levels is None:
-        return 0, 0
-
-    def bases_bits(w):
-        return sum(_entropy(b) for qb, e in zip(plan.q_bases, plan.e_sigma) for b in S.basis_blocks(qb, e, plan.q_mean, levels, w))
-
+        return 0, tuple(np.zeros(len(qb), np.int64) for qb in plan.q_bases)
     wm = min(range(5), key=lambda w: sum(_entropy(b) for b in S.mean_blocks(plan.q_mean, levels, w)))
-    return wm, min(range(5), key=bases_bits)
+    rows = []
+    for qb in plan.q_bases:
+        bits = np.array([[_entropy(r) for r in P.spatial_residual(qb.T, levels, w).T] for w in range(5)]).reshape(5, len(qb))
+        rows.append(np.argmin(bits, axis=0).astype(np.int64))
+    return wm, tuple(rows)
 
 
-def rate_bits(plan: Plan, levels: P.Levels | None, w=(2, 2)) -> float:
-    """Empirical zeroth-order entropy of the predicted blocks plus ~3 header bytes per block;
-    the ANS stage codes within a few percent of it (the exact size comes from `pack`)."""
-    blocks = S.mean_blocks(plan.q_mean, levels, w[0])
+def rate_bits(plan: Plan, levels: P.Levels | None) -> float:
+    """Empirical zeroth-order entropy of the predicted blocks (weights 2/4) plus ~3 header bytes
+    per block; the ANS stage codes within a few percent of it (the exact size comes from `pack`)."""
+    blocks = S.mean_blocks(plan.q_mean, levels, 2)
     for qb, e, qc in zip(plan.q_bases, plan.e_sigma, plan.q_coeffs):
-        blocks += S.basis_blocks(qb, e, plan.q_mean, levels, w[1]) + list(P.delta_residual(qc).T)
+        blocks += [e, *S.basis_residuals(qb, plan.q_mean, levels, np.full(len(qb), 2))] + list(P.delta_residual(qc).T)
     if plan.q_affine is not None:
         d = P.delta_residual(plan.q_affine)
         blocks += [plan.q_affine[0], d[1:, :9], d[1:, 9:]]
     return sum(_entropy(b) for b in blocks)
 
 
-def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], tuple[int, int]]:
-    """The chunk payloads and the predictor weights they use."""
-    w = predictor_weights(plan, levels)
-    return S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels, w), w
+def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], int]:
+    """The chunk payloads and the mean's predictor weight (HEAD.predict_w)."""
+    wm, rows = predictor_weights(plan, levels)
+    return S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels, wm, rows), wm
 
 
 def search(an: Analysis, quality, *, ratios=(1.0,), iters: int = 12) -> tuple[Plan, float]:

@@ -3,10 +3,10 @@
 Block order per chunk (spec/apca.md §6.3, §6.4); "level order" is `_predict.mesh_levels` over
 FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0):
 - MEAN, per axis: predict 1: [level-0 codes], [residuals of the other vertices in level order,
-  extrapolation weight HEAD.predict_w[0]];
+  extrapolation weight HEAD.predict_w];
   predict 0: [code of vertex 0], [first differences along the vertex index].
-- BASES, per axis: [e_{a,0..k_a−1}], then per row i its V residuals (level order, weight
-  HEAD.predict_w[1]; predict 0: first differences along the Morton order of the decoded mean
+- BASES, per axis: [e_{a,0..k_a−1}], [w_{a,0..k_a−1}], then per row i its V residuals (level
+  order, extrapolation weight w_{a,i}; predict 0: first differences along the Morton order of the decoded mean
   shape) split into 5 context blocks by the activity of the earlier rows at each position.
 - COEFFS, per axis and column i: [F first differences along time].
 - AFFINE: [12 codes of frame 0], [9·(F−1) differences of L − I], [3·(F−1) differences of u].
@@ -17,16 +17,17 @@ from __future__ import annotations
 import numpy as np
 
 from . import _predict as P
+from ._errors import ApcaFormatError
 from ._range_coder import BlockReader, decode_blocks, encode_blocks
 
 E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a]
 
 
-def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels | None, w=(0, 0)) -> dict[str, bytes]:
-    """Payloads of MEAN, BASES, COEFFS and (when q_affine is not None) AFFINE; w = (w_mean,
-    w_bases) are the extrapolation weights of mesh prediction in quarters."""
-    out = {"MEAN": encode_blocks(mean_blocks(q_mean, levels, w[0]))}
-    out["BASES"] = encode_blocks([b for qb, e in zip(q_bases, e_sigma) for b in basis_blocks(qb, e, q_mean, levels, w[1])])
+def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels | None, w_mean: int, w_rows) -> dict[str, bytes]:
+    """Payloads of MEAN, BASES, COEFFS and (when q_affine is not None) AFFINE; w_mean and the
+    per-axis per-row w_rows are the extrapolation weights of mesh prediction in quarters."""
+    out = {"MEAN": encode_blocks(mean_blocks(q_mean, levels, w_mean))}
+    out["BASES"] = encode_blocks([b for qb, e, wr in zip(q_bases, e_sigma, w_rows) for b in basis_blocks(qb, e, wr, q_mean, levels)])
     out["COEFFS"] = encode_blocks([c for qc in q_coeffs for c in P.delta_residual(qc).T])
     if q_affine is not None:
         d = P.delta_residual(q_affine)
@@ -41,19 +42,24 @@ def _classes(activity: np.ndarray) -> np.ndarray:
     return np.searchsorted(ACTIVITY_EDGES, activity, side="right")
 
 
-def basis_residuals(qb, q_mean, levels, w) -> np.ndarray:
-    """Predicted basis codes [k, V], columns in coding order (level or Morton order)."""
-    if levels is not None:
-        return P.spatial_residual(qb.T, levels, w).T if len(qb) else np.zeros((0, len(q_mean)), np.int64)
-    return P.delta_residual(qb[:, P.morton_order(q_mean)], axis=1)
+def basis_residuals(qb, q_mean, levels, w_rows) -> np.ndarray:
+    """Predicted basis codes [k, V], columns in coding order (level or Morton order); row i
+    extrapolates by w_rows[i] quarters (mesh levels only)."""
+    if levels is None:
+        return P.delta_residual(qb[:, P.morton_order(q_mean)], axis=1)
+    r = np.zeros(qb.shape, np.int64)
+    for w in np.unique(w_rows):
+        rows = np.asarray(w_rows) == w
+        r[rows] = P.spatial_residual(qb[rows].T, levels, int(w)).T
+    return r
 
 
-def basis_blocks(qb, e, q_mean, levels, w):
-    """[e], then per basis row its residuals split into 5 context blocks by the activity of the
-    rows before it at the same position: a ← ⌊a/2⌋ + |r| (a = 0 before row 0)."""
-    out = [e]
+def basis_blocks(qb, e, w_rows, q_mean, levels):
+    """[e], [w_rows], then per basis row its residuals split into 5 context blocks by the
+    activity of the rows before it at the same position: a ← ⌊a/2⌋ + |r| (a = 0 before row 0)."""
+    out = [e, np.asarray(w_rows, np.int64)]
     activity = np.zeros(len(q_mean), np.int64)
-    for row in basis_residuals(qb, q_mean, levels, w):
+    for row in basis_residuals(qb, q_mean, levels, w_rows):
         c = _classes(activity)
         out += [row[c == k] for k in range(len(ACTIVITY_EDGES) + 1)]
         activity = (activity >> 1) + np.abs(row)
@@ -81,22 +87,28 @@ def mean_blocks(q_mean, levels, w):
     return [b for a in range(3) for b in (d[:1, a], d[1:, a])]
 
 
-def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks, affine: bool, levels: P.Levels | None, w=(0, 0)):
+def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks, affine: bool, levels: P.Levels | None, w_mean: int = 0):
     """Inverse of `pack_streams`: (q_mean [V, 3], q_bases, e_sigma, q_coeffs, q_affine or None)."""
     n0 = int(levels.bounds[1]) if levels is not None else 1
     payload, at = payloads["MEAN"]
     mb = decode_blocks(payload, [n0, V - n0] * 3, what="MEAN", offset=at)
     r = np.stack([np.concatenate(mb[2 * a : 2 * a + 2]) for a in range(3)], 1)
-    q_mean = P.spatial_reconstruct(r, levels, w[0]) if levels is not None else P.delta_reconstruct(r)
+    q_mean = P.spatial_reconstruct(r, levels, w_mean) if levels is not None else P.delta_reconstruct(r)
     payload, at = payloads["BASES"]
     reader = BlockReader(payload, what="BASES", offset=at)
     order = None if levels is not None else P.morton_order(q_mean)
     q_bases, e_sigma = [], []
     for k in ks:
         e_sigma.append(reader.read(k))
+        w_rows = reader.read(k)
+        if w_rows.size and (w_rows.min() < 0 or w_rows.max() > 4):
+            raise ApcaFormatError(f"BASES: extrapolation weights must lie in [0, 4], got [{w_rows.min()}, {w_rows.max()}]", offset=at)
         rows = _read_bases(reader, k, V)
         if levels is not None:
-            qb = P.spatial_reconstruct(rows.T, levels, w[1]).T
+            qb = np.zeros_like(rows)
+            for w in np.unique(w_rows):
+                sel = w_rows == w
+                qb[sel] = P.spatial_reconstruct(rows[sel].T, levels, int(w)).T
         else:
             qb = np.empty_like(rows)
             qb[:, order] = P.delta_reconstruct(rows, axis=1)
