@@ -1,0 +1,317 @@
+"""Rate–distortion encoder policy of format 1.1 (issue "apca rate–distortion").
+
+Model per axis a (thesis ch. 5, Lee et al. 2007): Y_a = M_a + Σ_i c_{a,i} B_{a,i} in the frames
+normalised by a per-frame track A_t (none, or a similarity fit: Umeyama 1991). With the SVD
+Y_a − M_a = U Σ Vᵀ both factors are quantised σ-scaled:
+- bases: codes rint(σ_i V_i / Δ_b), dequantised with the row step 2^(−e_i/8), e_i = rint(8 log2(σ_i/Δ_b)),
+  so a row holds σ_i/Δ_b levels; rows that quantise to all zeros are dropped, so k follows from
+  the step (k = 0 is allowed);
+- coefficients: refit by least squares to the dequantised bases (closed loop), one step Δ_c;
+- mean shape: step Δ_c/√F, because its error is paid in every frame;
+- track: L_t − I and u_t with steps α·Δ_c/r and α·Δ_c (r the reference's RMS radius).
+Measured on the shared sequences: Δ_b = Δ_c beat ratios 0.5–8, mean steps Δ_c·{0.5, 2, 4}/√F,
+a dead zone, and the full affine track (which lost 9–67 %). The search finds the largest Δ_c that
+meets the target; the rate is the empirical entropy of the predicted integers, the distortion the
+exact error of the decoder's reconstruction; the file is then coded for real (``_streams``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from . import _predict as P
+from . import _streams as S
+
+AFFINE_ALPHA = 0.02
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Analysis:
+    """Everything the search reuses across step sizes."""
+
+    x: np.ndarray  # float64 [F, V, 3]
+    affine: np.ndarray | None  # float64 [F, 3, 4] unquantised
+    radius: float
+    mean: np.ndarray  # [V, 3]
+    svd: tuple  # per axis (U [F, r], s [r], Vt [r, V])
+    levels: P.Levels | None
+    denom: float  # ‖X − E(X)‖_F
+    track: str | None
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Plan:
+    """Integers and steps of one encode (what the file stores)."""
+
+    steps: dict
+    q_mean: np.ndarray  # int64 [V, 3]
+    q_bases: tuple  # per axis int64 [k, V]
+    e_sigma: tuple  # per axis int64 [k]
+    q_coeffs: tuple  # per axis int64 [F, k]
+    q_affine: np.ndarray | None  # int64 [F, 12]
+
+
+def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None) -> Analysis:
+    """PCA of the frames normalised by the track `affine`: None, "similarity" (rotation, uniform
+    scale, translation: Umeyama 1991) or "full" (least-squares affine, thesis §5.4)."""
+    x = np.asarray(frames, dtype=np.float64)
+    f, v, _ = x.shape
+    ref = x.mean(0)
+    radius = float(np.sqrt(((ref - ref.mean(0)) ** 2).sum(1).mean())) or 1.0
+    fits = {None: lambda x, ref: None, "similarity": _fit_similarity, "full": _fit_affine}
+    a = fits[affine](x, ref)
+    if a is not None and not (np.isfinite(a).all() and np.linalg.cond(a[:, :, :3]).max() < 1e6):
+        a = None
+    y = _normalise(x, a) if affine else x
+    mean = y.mean(0)
+    svd = tuple(_svd(y[:, :, i] - mean[:, i]) for i in range(3))
+    levels = P.mesh_levels(faces, v) if faces is not None else None
+    # A static clip has ‖X − E(X)‖ = 0: aim then at 1e-6 of the diagonal per vertex instead.
+    diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
+    denom = max(float(np.linalg.norm(x - x.mean(1, keepdims=True))), 1e-6 * diag * np.sqrt(f * v))
+    return Analysis(x, a, radius, mean, svd, levels, denom, affine if a is not None else None)
+
+
+def _fit_similarity(x, ref):
+    """Per-frame s·R, t minimising ‖X_t − (s R ref + t)‖ (Umeyama 1991), as [F, 3, 4]."""
+    c = ref.mean(0)
+    r0 = ref - c
+    xc = x.mean(1)
+    u, sv, vt = np.linalg.svd(np.einsum("vi,fvj->fji", r0, x - xc[:, None]))
+    d = np.ones((len(x), 3))
+    d[:, 2] = np.sign(np.linalg.det(u @ vt))
+    lin = u @ (d[:, :, None] * vt) * ((sv * d).sum(1) / max(float((r0**2).sum()), 1e-300))[:, None, None]
+    return np.concatenate([lin, (xc - lin @ c)[:, :, None]], 2)
+
+
+def _fit_affine(x, ref):
+    c = ref.mean(0)
+    h = np.concatenate([ref - c, np.ones((ref.shape[0], 1))], 1)
+    sol = np.linalg.lstsq(h.T @ h, np.einsum("vi,fvj->ifj", h, x).reshape(4, -1), rcond=None)[0]
+    sol = sol.reshape(4, x.shape[0], 3).transpose(1, 0, 2)  # F×4×3
+    lin = sol[:, :3, :].transpose(0, 2, 1)
+    trans = sol[:, 3, :] - lin @ c
+    return np.concatenate([lin, trans[:, :, None]], 2)
+
+
+def _normalise(x, a):
+    # Row-vector form: Y_t = (X_t − t_t) L_t⁻ᵀ, one 3×3 inverse per frame.
+    return np.matmul(x - a[:, None, :, 3], np.linalg.inv(a[:, :, :3]).transpose(0, 2, 1))
+
+
+def _svd(yc):
+    f, v = yc.shape
+    if f <= v:
+        w, u = np.linalg.eigh(yc @ yc.T)
+        w, u = w[::-1], u[:, ::-1]
+        s = np.sqrt(np.clip(w, 0, None))
+        keep = s > max(s[0] * 1e-10, 1e-300) if s.size else s > 0
+        u, s = u[:, keep], s[keep]
+        vt = (u.T @ yc) / s[:, None]
+    else:
+        u, s, vt = np.linalg.svd(yc, full_matrices=False)
+        keep = s > max(s[0] * 1e-10, 1e-300) if s.size else s > 0
+        u, s, vt = u[:, keep], s[keep], vt[keep]
+    return u, s, vt
+
+
+def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float = 1.0) -> tuple[Plan, np.ndarray]:
+    """Quantise at coefficient step `step`, basis step ratio·step, mean step mean_ratio·step/√F.
+
+    Returns the plan and the decoder's reconstruction float64 [F, V, 3].
+    """
+    f, v, _ = an.x.shape
+    step_c, step_b, step_m = step, step * ratio, step * mean_ratio / np.sqrt(f)
+    if an.affine is not None:
+        sl, st = step * AFFINE_ALPHA / an.radius, step * AFFINE_ALPHA
+        lin = an.affine[:, :, :3] - np.eye(3)
+        qa = np.concatenate([np.rint(lin.reshape(f, 9) / sl), np.rint(an.affine[:, :, 3] / st)], 1).astype(np.int64)
+        y = _normalise(an.x, S.dequantise_affine(qa, {"lin": sl, "trans": st})[:, :3])
+    else:
+        qa, y, sl, st = None, an.x, 0.0, 0.0
+    q_mean = np.rint(an.mean / step_m).astype(np.int64)
+    m_hat = q_mean * step_m
+    q_bases, e_sigma, q_coeffs = [], [], []
+    for i, (u, s, vt) in enumerate(an.svd):
+        k = int(np.sum(s >= 1e-3 * step))
+        yc = y[:, :, i] - m_hat[:, i]
+        qb = np.rint(s[:k, None] * vt[:k] / step_b).astype(np.int64)
+        live = np.any(qb != 0, axis=1)
+        qb, sk = qb[live], s[:k][live]  # all-zero rows cost bytes and add nothing
+        e = np.rint(S.E_SCALE * np.log2(np.maximum(sk, step_b) / step_b)).astype(np.int64)
+        b_hat = qb * (2.0 ** (-e / S.E_SCALE))[:, None]
+        # Least squares against the dequantised bases (closed loop); lstsq on the k×k normal
+        # equations because coarse rows can be linearly dependent.
+        c = np.linalg.lstsq(b_hat @ b_hat.T, b_hat @ yc.T, rcond=None)[0].T if len(qb) else np.zeros((f, 0))
+        q_bases.append(qb)
+        e_sigma.append(e)
+        q_coeffs.append(np.rint(c / step_c).astype(np.int64))
+    steps = {"mean": step_m, "bases": [1.0] * 3, "coeffs": [step_c] * 3, "lin": sl, "trans": st}
+    plan = Plan(steps, q_mean, tuple(q_bases), tuple(e_sigma), tuple(q_coeffs), qa)
+    return plan, reconstruct(plan)
+
+
+def reconstruct(plan: Plan) -> np.ndarray:
+    """Frames float64 [F, V, 3] exactly as the decoder computes them (spec/apca.md §5.1)."""
+    mean, bases, coeffs, affine = S.dequantise(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, plan.steps)
+    y = np.stack([mean[:, a] + coeffs[a] @ bases[a] for a in range(3)], -1)
+    if affine is None:
+        return y
+    return np.matmul(y, affine[:, :3, :3].transpose(0, 2, 1)) + affine[:, None, :3, 3]
+
+
+def _entropy(block: np.ndarray) -> float:
+    b = np.asarray(block).ravel()
+    if not b.size:
+        return 24.0
+    _, counts = np.unique(b, return_counts=True)
+    return 24.0 - float(counts @ np.log2(counts / b.size))
+
+
+def predictor_weights(plan: Plan, levels: P.Levels | None) -> tuple[int, tuple]:
+    """Extrapolation weights in quarters with the fewest estimated bits: one for the mean, one
+    per basis row (per axis an int64 [k] array); all 0 without mesh levels."""
+    if levels is None:
+        return 0, tuple(np.zeros(len(qb), np.int64) for qb in plan.q_bases)
+    wm = min(range(5), key=lambda w: sum(_entropy(b) for b in S.mean_blocks(plan.q_mean, levels, w)))
+    rows = []
+    for qb in plan.q_bases:
+        bits = np.array([[_entropy(r) for r in P.spatial_residual(qb.T, levels, w).T] for w in range(5)]).reshape(5, len(qb))
+        rows.append(np.argmin(bits, axis=0).astype(np.int64))
+    return wm, tuple(rows)
+
+
+def rate_bits(plan: Plan, levels: P.Levels | None) -> float:
+    """Empirical zeroth-order entropy of the predicted blocks (weights 2/4) plus ~3 header bytes
+    per block; the ANS stage codes within a few percent of it (the exact size comes from `pack`)."""
+    blocks = S.mean_blocks(plan.q_mean, levels, 2)
+    for qb, e, qc in zip(plan.q_bases, plan.e_sigma, plan.q_coeffs):
+        blocks += [e, *S.basis_residuals(qb, plan.q_mean, levels, np.full(len(qb), 2))] + list(P.delta_residual(qc).T)
+    if plan.q_affine is not None:
+        d = P.delta_residual(plan.q_affine)
+        blocks += [plan.q_affine[0], d[1:, :9], d[1:, 9:]]
+    return sum(_entropy(b) for b in blocks)
+
+
+def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], int]:
+    """The chunk payloads and the mean's predictor weight (HEAD.predict_w)."""
+    wm, rows = predictor_weights(plan, levels)
+    return S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels, wm, rows), wm
+
+
+def search(an: Analysis, quality, *, ratios=(1.0,), iters: int = 12) -> tuple[Plan, float]:
+    """The plan of fewest estimated bits whose `quality(x_hat) ≤ 1` (a normalised error).
+
+    For each basis/coefficient step ratio, a secant search in log–log space finds the largest
+    coefficient step that meets the target (error ∝ step near the optimum); returns the best
+    plan and its estimated bits.
+    """
+    f, v, _ = an.x.shape
+    best = None
+    for ratio in ratios:
+        step = an.denom / np.sqrt(3.0 * f * v) * 1e-2
+        passing, lo, hi = None, 0.0, np.inf  # largest passing and smallest failing steps
+        for _ in range(iters):
+            plan, x_hat = quantise(an, step=step, ratio=ratio)
+            q = quality(x_hat)
+            if q <= 1.0:
+                lo = max(lo, step)
+                if passing is None or step > passing[0]:
+                    passing = (step, plan)
+                if q >= 0.97:
+                    break
+            else:
+                hi = min(hi, step)
+            # Secant in log–log space (error ∝ step), kept inside the bracket: rounding makes
+            # the error jumpy on small meshes.
+            step *= float(np.clip(0.985 / max(q, 1e-12), 1 / 16, 16))
+            if lo > 0 and np.isfinite(hi) and not lo < step < hi:
+                step = float(np.sqrt(lo * hi))
+        if passing is None:
+            continue
+        bits = rate_bits(passing[1], an.levels)
+        if best is None or bits < best[1]:
+            best = (passing[1], bits)
+    return best
+
+
+def encode_rd(
+    x: np.ndarray,
+    faces: np.ndarray | None,
+    *,
+    kg: float | None,
+    bpvf: float | None,
+    max_error: float | None,
+    affine: bool,
+    assemble,
+) -> bytes:
+    """The smallest file meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction of
+    the bounding-box diagonal), or size ≤ bpvf (then the least KG). Affine on/off is decided by
+    the same comparison. `assemble(plan, streams, weights, levels, params)` frames the file."""
+    f, v, _ = x.shape
+    diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
+    if max_error is not None:
+        def quality(x_hat):
+            return float(np.sqrt(((x - x_hat) ** 2).sum(-1).max())) / (max_error * diag)
+    else:
+        target = kg if kg is not None else 0.5
+
+        def quality(x_hat):
+            return 100.0 * float(np.linalg.norm(x - x_hat)) / (an.denom * target)
+
+    best = None  # (cost, plan, analysis): only the best candidate is kept, to bound memory
+    for track in (("similarity", None) if affine and f > 1 else (None,)):
+        an = analyse(x, faces, affine=track)
+        if track and an.affine is None:
+            continue  # a flat or collapsing shape has no stable inverse affine
+        found = _fit_budget(an, bpvf * f * v / 8.0, assemble) if bpvf is not None else search(an, quality)
+        if found is not None and (best is None or found[1] < best[0]):
+            best = (found[1], found[0], an)
+        del an
+    if best is None:
+        raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
+    _, plan, an = best
+    return assemble(plan, *pack(plan, an.levels), an.levels, _params(an))
+
+
+def _params(an: Analysis) -> dict:
+    return {"affine": an.track or "none"}
+
+
+def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | None:
+    """(plan, squared error) with the least error whose whole file fits `budget` bytes.
+
+    Bisection on log step with the estimated rate, then exact sizes: the step grows by 2 %
+    until the assembled file fits."""
+
+    def size(plan):
+        streams, w = pack(plan, an.levels)
+        return len(assemble(plan, streams, w, an.levels, _params(an))), sum(map(len, streams.values()))
+
+    lo, hi = np.log(an.denom * 1e-9 + 1e-30), np.log(an.denom + 1e-30)
+    plan, _ = quantise(an, step=float(np.exp(hi)), ratio=1.0)
+    total, streams = size(plan)
+    overhead = total - streams  # HEAD, table, FACES, META
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        plan, _ = quantise(an, step=float(np.exp(mid)), ratio=1.0)
+        if rate_bits(plan, an.levels) / 8.0 <= budget - overhead:
+            hi = mid
+        else:
+            lo = mid
+    step, fit = float(np.exp(hi)), None
+    for _ in range(30):
+        plan, x_hat = quantise(an, step=step, ratio=1.0)
+        n = size(plan)[0]
+        if n <= budget:
+            fit = (plan, float(((an.x - x_hat) ** 2).sum()))
+            if n >= 0.99 * budget:
+                break
+            step /= 1.01
+        else:
+            if fit is not None:
+                break
+            step *= float(np.clip(n / budget, 1.01, 2.0))
+    return fit

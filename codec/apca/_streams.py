@@ -1,0 +1,161 @@
+"""Format 1.1 payloads (entropy codec 2): integer codes <-> ANS blocks, with prediction.
+
+Block order per chunk (spec/apca.md §6.3, §6.4); "level order" is `_predict.mesh_levels` over
+FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0):
+- MEAN, per axis: predict 1: [level-0 codes], [residuals of the other vertices in level order,
+  extrapolation weight HEAD.predict_w];
+  predict 0: [code of vertex 0], [first differences along the vertex index].
+- BASES, per axis: [e_{a,0..k_a−1}], [w_{a,0..k_a−1}], then per row i its V residuals (level
+  order, extrapolation weight w_{a,i}; predict 0: first differences along the Morton order of the decoded mean
+  shape) split into 5 context blocks by the activity of the earlier rows at each position.
+- COEFFS, per axis and column i: [F first differences along time].
+- AFFINE: [12 codes of frame 0], [9·(F−1) differences of L − I], [3·(F−1) differences of u].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _predict as P
+from ._errors import ApcaFormatError
+from ._range_coder import BlockReader, decode_blocks, encode_blocks
+
+E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a]
+
+
+def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels | None, w_mean: int, w_rows) -> dict[str, bytes]:
+    """Payloads of MEAN, BASES, COEFFS and (when q_affine is not None) AFFINE; w_mean and the
+    per-axis per-row w_rows are the extrapolation weights of mesh prediction in quarters."""
+    out = {"MEAN": encode_blocks(mean_blocks(q_mean, levels, w_mean))}
+    out["BASES"] = encode_blocks([b for qb, e, wr in zip(q_bases, e_sigma, w_rows) for b in basis_blocks(qb, e, wr, q_mean, levels)])
+    out["COEFFS"] = encode_blocks([c for qc in q_coeffs for c in P.delta_residual(qc).T])
+    if q_affine is not None:
+        d = P.delta_residual(q_affine)
+        out["AFFINE"] = encode_blocks([q_affine[0], d[1:, :9], d[1:, 9:]])
+    return out
+
+
+ACTIVITY_EDGES = np.array([1, 3, 8, 20])  # context classes of the decayed |residual| activity
+
+
+def _classes(activity: np.ndarray) -> np.ndarray:
+    return np.searchsorted(ACTIVITY_EDGES, activity, side="right")
+
+
+def basis_residuals(qb, q_mean, levels, w_rows) -> np.ndarray:
+    """Predicted basis codes [k, V], columns in coding order (level or Morton order); row i
+    extrapolates by w_rows[i] quarters (mesh levels only)."""
+    if levels is None:
+        return P.delta_residual(qb[:, P.morton_order(q_mean)], axis=1)
+    r = np.zeros(qb.shape, np.int64)
+    for w in np.unique(w_rows):
+        rows = np.asarray(w_rows) == w
+        r[rows] = P.spatial_residual(qb[rows].T, levels, int(w)).T
+    return r
+
+
+def basis_blocks(qb, e, w_rows, q_mean, levels):
+    """[e], [w_rows], then per basis row its residuals split into 5 context blocks by the
+    activity of the rows before it at the same position: a ← ⌊a/2⌋ + |r| (a = 0 before row 0)."""
+    out = [e, np.asarray(w_rows, np.int64)]
+    activity = np.zeros(len(q_mean), np.int64)
+    for row in basis_residuals(qb, q_mean, levels, w_rows):
+        c = _classes(activity)
+        out += [row[c == k] for k in range(len(ACTIVITY_EDGES) + 1)]
+        activity = (activity >> 1) + np.abs(row)
+    return out
+
+
+def _read_bases(reader, k: int, V: int) -> np.ndarray:
+    rows = np.zeros((k, V), np.int64)
+    activity = np.zeros(V, np.int64)
+    for i in range(k):
+        c = _classes(activity)
+        for cls in range(len(ACTIVITY_EDGES) + 1):
+            at = c == cls
+            rows[i, at] = reader.read(int(at.sum()))
+        activity = (activity >> 1) + np.abs(rows[i])
+    return rows
+
+
+def mean_blocks(q_mean, levels, w):
+    if levels is not None:
+        r = P.spatial_residual(q_mean, levels, w)
+        n0 = int(levels.bounds[1])
+        return [b for a in range(3) for b in (r[:n0, a], r[n0:, a])]
+    d = P.delta_residual(q_mean)
+    return [b for a in range(3) for b in (d[:1, a], d[1:, a])]
+
+
+def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks, affine: bool, levels: P.Levels | None, w_mean: int = 0):
+    """Inverse of `pack_streams`: (q_mean [V, 3], q_bases, e_sigma, q_coeffs, q_affine or None)."""
+    n0 = int(levels.bounds[1]) if levels is not None else 1
+    payload, at = payloads["MEAN"]
+    mb = decode_blocks(payload, [n0, V - n0] * 3, what="MEAN", offset=at)
+    r = np.stack([np.concatenate(mb[2 * a : 2 * a + 2]) for a in range(3)], 1)
+    q_mean = P.spatial_reconstruct(r, levels, w_mean) if levels is not None else P.delta_reconstruct(r)
+    payload, at = payloads["BASES"]
+    reader = BlockReader(payload, what="BASES", offset=at)
+    order = None if levels is not None else P.morton_order(q_mean)
+    q_bases, e_sigma = [], []
+    for k in ks:
+        e_sigma.append(reader.read(k))
+        w_rows = reader.read(k)
+        if w_rows.size and (w_rows.min() < 0 or w_rows.max() > 4):
+            raise ApcaFormatError(f"BASES: extrapolation weights must lie in [0, 4], got [{w_rows.min()}, {w_rows.max()}]", offset=at)
+        rows = _read_bases(reader, k, V)
+        if levels is not None:
+            qb = np.zeros_like(rows)
+            for w in np.unique(w_rows):
+                sel = w_rows == w
+                qb[sel] = P.spatial_reconstruct(rows[sel].T, levels, int(w)).T
+        else:
+            qb = np.empty_like(rows)
+            qb[:, order] = P.delta_reconstruct(rows, axis=1)
+        q_bases.append(qb)
+    reader.finish()
+    payload, at = payloads["COEFFS"]
+    cb = decode_blocks(payload, [F] * sum(ks), what="COEFFS", offset=at)
+    split = np.cumsum([0, *ks])
+    q_coeffs = [P.delta_reconstruct(np.stack(cb[split[a] : split[a + 1]], 1)) if ks[a] else np.zeros((F, 0), np.int64) for a in range(3)]
+    q_affine = None
+    if affine:
+        payload, at = payloads["AFFINE"]
+        ab = decode_blocks(payload, [12, 9 * (F - 1), 3 * (F - 1)], what="AFFINE", offset=at)
+        d = np.concatenate([ab[0][None], np.concatenate([ab[1].reshape(F - 1, 9), ab[2].reshape(F - 1, 3)], 1)])
+        q_affine = P.delta_reconstruct(d)
+    return q_mean, q_bases, e_sigma, q_coeffs, q_affine
+
+
+def dequantise(q_mean, q_bases, e_sigma, q_coeffs, q_affine, steps):
+    """Model arrays of spec/apca.md §5.1: (mean, bases, coeffs, affine [F, 4, 4] or None)."""
+    mean = q_mean * float(steps["mean"])
+    bases = tuple(q * (float(steps["bases"][a]) * 2.0 ** (-np.asarray(e, np.float64) / E_SCALE))[:, None] for a, (q, e) in enumerate(zip(q_bases, e_sigma)))
+    coeffs = tuple(q * float(steps["coeffs"][a]) for a, q in enumerate(q_coeffs))
+    affine = None if q_affine is None else dequantise_affine(q_affine, steps)
+    return mean, bases, coeffs, affine
+
+
+def dequantise_affine(q_affine: np.ndarray, steps) -> np.ndarray:
+    """A_t [F, 4, 4]: L_t = I + q[:, :9] · steps.lin (row-major), u_t = q[:, 9:] · steps.trans."""
+    f = len(q_affine)
+    affine = np.zeros((f, 4, 4))
+    affine[:, :3, :3] = np.eye(3) + (q_affine[:, :9] * float(steps["lin"])).reshape(f, 3, 3)
+    affine[:, :3, 3] = q_affine[:, 9:] * float(steps["trans"])
+    affine[:, 3, 3] = 1.0
+    return affine
+
+
+def face_chain(faces: np.ndarray) -> np.ndarray:
+    """FACES codes of entropy codec 2: (a_t − a_{t−1}, b_t − a_t, c_t − b_t), a_{−1} = 0.
+
+    Meshes list neighbouring triangles together, so the differences repeat; zstd (codec 1)
+    then codes them in 0.4–0.8 of the bytes of the raw indices on the shared sequences."""
+    f = np.asarray(faces, dtype=np.int64)
+    return np.stack([np.diff(f[:, 0], prepend=0), f[:, 1] - f[:, 0], f[:, 2] - f[:, 1]], 1)
+
+
+def face_unchain(codes: np.ndarray) -> np.ndarray:
+    a = np.cumsum(codes[:, 0])
+    b = a + codes[:, 1]
+    return np.stack([a, b, b + codes[:, 2]], 1)
