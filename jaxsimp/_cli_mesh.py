@@ -52,10 +52,11 @@ def _add_common(p: argparse.ArgumentParser, *, default_levels: int | None) -> No
 
 def add_mesh_commands(sub: argparse._SubParsersAction) -> None:
     """Register `reconstruct` and `lod` on the `jaxsimp` subparsers."""
+    from ._cli import _Help  # _cli imports this module: take its formatter at call time
     p = sub.add_parser(
         "reconstruct", help="simplify points and reconstruct a triangle mesh (optionally levels of detail)",
         description="Octree-simplify a point cloud, triangulate the kept points (they become the vertices) and write the mesh.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_Help,
     )
     _add_common(p, default_levels=None)
     p.add_argument("-o", "--output", metavar="OUT", required=True, help="output .ply, .obj, .glb or .usd")
@@ -63,7 +64,7 @@ def add_mesh_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "lod", help="write levels of detail as one USD file (variant set 'lod')",
         description="Like reconstruct, with the levels written as variants of one USD mesh.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_Help,
     )
     _add_common(p, default_levels=4)
     p.add_argument("-o", "--output", metavar="OUT.usd", required=True, help="output .usd, .usda or .usdc")
