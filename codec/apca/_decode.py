@@ -138,26 +138,39 @@ def record_from_parts(qmean, qbases, qcoeffs, qaffine, steps, *, faces=None, fps
     )
 
 
+# Per-axis floats of one interleaving block (64 KiB): measured fastest on chickenCrossing.
+_INTERLEAVE_FLOATS = 1 << 14
+
+
 def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np.ndarray:
     """Frames [start, stop) as float32 [stop − start, V, 3]; only those frames are computed."""
     n = record.n_frames
     stop = n if stop is None else stop
     if not 0 <= start <= stop <= n:
         raise ValueError(f"frame range [{start}, {stop}) must lie within [0, {n}]")
-    # One GEMM per axis into contiguous planes (the mean folded in as a constant coefficient),
-    # then a single interleaving copy; the affine is skipped where it is the identity.
+    # Float32 GEMMs (twice the speed of float64; the result is float32 anyway) into contiguous
+    # planes, one per output axis, then an interleaving copy in blocks of frames small enough
+    # for the three strided writes to hit the cache. The mean rides along as a constant
+    # coefficient; a non-identity affine is folded into the coefficients: output axis r is
+    # sum_a A_ra (c_a B_a + M_a) + b_r, one GEMM against [B_x; B_y; B_z; M^T; 1].
     n, v = stop - start, record.n_vertices
-    planes = np.empty((3, n, v))
-    for a in range(3):
-        c = np.concatenate([record.coeffs[a][start:stop], np.ones((n, 1))], axis=1)
-        np.matmul(c, np.concatenate([record.bases[a], record.mean[None, :, a]]), out=planes[a])
     a = record.affine[start:stop]
+    coeffs = [c[start:stop] for c in record.coeffs]
     if np.array_equal(a, np.broadcast_to(np.eye(4), a.shape)):
-        out = np.empty((n, v, 3), np.float32)
-        out[...] = planes.transpose(1, 2, 0)
-        return out
-    y = planes.transpose(1, 2, 0)
-    return (np.matmul(y, a[:, :3, :3].transpose(0, 2, 1)) + a[:, None, :3, 3]).astype(np.float32)
+        g = [np.concatenate([record.bases[r], record.mean[None, :, r]]).astype(np.float32) for r in range(3)]
+        w = [np.concatenate([coeffs[r], np.ones((n, 1))], axis=1).astype(np.float32) for r in range(3)]
+    else:
+        g = [np.concatenate([*record.bases, record.mean.T, np.ones((1, v))]).astype(np.float32)] * 3
+        w = [np.concatenate([*(coeffs[i] * a[:, r, i, None] for i in range(3)), a[:, r, :4]], axis=1).astype(np.float32) for r in range(3)]
+    planes = np.empty((3, n, v), np.float32)
+    for r in range(3):
+        np.matmul(w[r], g[r], out=planes[r])
+    out = np.empty((n, v, 3), np.float32)
+    block = max(1, _INTERLEAVE_FLOATS // max(v, 1))
+    for s in range(0, n, block):
+        for r in range(3):
+            out[s : s + block, :, r] = planes[r, s : s + block]
+    return out
 
 
 def read(path: str | os.PathLike) -> Record:
