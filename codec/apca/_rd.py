@@ -25,6 +25,7 @@ from . import _predict as P
 from . import _streams as S
 
 AFFINE_ALPHA = 0.02
+_BLOCK = 16  # frames per block where an [F, V, 3] temporary would otherwise be made
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -70,8 +71,13 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None)
     levels = P.mesh_levels(faces, v) if faces is not None else None
     # A static clip has ‖X − E(X)‖ = 0: aim then at 1e-6 of the diagonal per vertex instead.
     diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
-    denom = max(float(np.linalg.norm(x - x.mean(1, keepdims=True))), 1e-6 * diag * np.sqrt(f * v))
+    spread = np.sqrt(sum(float(np.linalg.norm(b - b.mean(1, keepdims=True))) ** 2 for b in _blocks(x)))
+    denom = max(spread, 1e-6 * diag * np.sqrt(f * v))
     return Analysis(x, a, radius, mean, svd, levels, denom, affine if a is not None else None)
+
+
+def _blocks(x):
+    return (x[s : s + _BLOCK] for s in range(0, len(x), _BLOCK))
 
 
 def _fit_similarity(x, ref):
@@ -79,7 +85,8 @@ def _fit_similarity(x, ref):
     c = ref.mean(0)
     r0 = ref - c
     xc = x.mean(1)
-    u, sv, vt = np.linalg.svd(np.einsum("vi,fvj->fji", r0, x - xc[:, None]))
+    # Σ_v r0_v (x_v − x̄)ᵀ without the centred [F, V, 3] copy.
+    u, sv, vt = np.linalg.svd(np.einsum("vi,fvj->fji", r0, x) - r0.sum(0)[None, None, :] * xc[:, :, None])
     d = np.ones((len(x), 3))
     d[:, 2] = np.sign(np.linalg.det(u @ vt))
     lin = u @ (d[:, :, None] * vt) * ((sv * d).sum(1) / max(float((r0**2).sum()), 1e-300))[:, None, None]
@@ -97,8 +104,13 @@ def _fit_affine(x, ref):
 
 
 def _normalise(x, a):
-    # Row-vector form: Y_t = (X_t − t_t) L_t⁻ᵀ, one 3×3 inverse per frame.
-    return np.matmul(x - a[:, None, :, 3], np.linalg.inv(a[:, :, :3]).transpose(0, 2, 1))
+    # Row-vector form: Y_t = (X_t − t_t) L_t⁻ᵀ, one 3×3 inverse per frame; in blocks of frames,
+    # so that the output is the only [F, V, 3] array made.
+    inv_t = np.linalg.inv(a[:, :, :3]).transpose(0, 2, 1)
+    out = np.empty(x.shape)
+    for s in range(0, len(x), _BLOCK):
+        np.matmul(x[s : s + _BLOCK] - a[s : s + _BLOCK, None, :, 3], inv_t[s : s + _BLOCK], out=out[s : s + _BLOCK])
+    return out
 
 
 def _svd(yc):
@@ -109,7 +121,8 @@ def _svd(yc):
         s = np.sqrt(np.clip(w, 0, None))
         keep = s > max(s[0] * 1e-10, 1e-300) if s.size else s > 0
         u, s = u[:, keep], s[keep]
-        vt = (u.T @ yc) / s[:, None]
+        vt = u.T @ yc
+        vt /= s[:, None]
     else:
         u, s, vt = np.linalg.svd(yc, full_matrices=False)
         keep = s > max(s[0] * 1e-10, 1e-300) if s.size else s > 0
@@ -137,9 +150,13 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
     for i, (u, s, vt) in enumerate(an.svd):
         k = int(np.sum(s >= 1e-3 * step))
         yc = y[:, :, i] - m_hat[:, i]
-        qb = np.rint(s[:k, None] * vt[:k] / step_b).astype(np.int64)
-        live = np.any(qb != 0, axis=1)
-        qb, sk = qb[live], s[:k][live]  # all-zero rows cost bytes and add nothing
+        # In place: at fine steps k is the full rank, and each k × V temporary is large.
+        scaled = s[:k, None] * vt[:k]
+        scaled /= step_b
+        np.rint(scaled, out=scaled)
+        live = np.any(scaled != 0, axis=1)
+        qb, sk = scaled[live].astype(np.int64), s[:k][live]  # all-zero rows cost bytes and add nothing
+        del scaled
         e = np.rint(S.E_SCALE * np.log2(np.maximum(sk, step_b) / step_b)).astype(np.int64)
         b_hat = qb * (2.0 ** (-e / S.E_SCALE))[:, None]
         # Least squares against the dequantised bases (closed loop); lstsq on the k×k normal
@@ -148,6 +165,7 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
         q_bases.append(qb)
         e_sigma.append(e)
         q_coeffs.append(np.rint(c / step_c).astype(np.int64))
+    del y, yc  # the normalised frames, before the reconstruction allocates its own
     steps = {"mean": step_m, "bases": [1.0] * 3, "coeffs": [step_c] * 3, "lin": sl, "trans": st}
     plan = Plan(steps, q_mean, tuple(q_bases), tuple(e_sigma), tuple(q_coeffs), qa)
     return plan, reconstruct(plan)
@@ -156,10 +174,18 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
 def reconstruct(plan: Plan) -> np.ndarray:
     """Frames float64 [F, V, 3] exactly as the decoder computes them (spec/apca.md §5.1)."""
     mean, bases, coeffs, affine = S.dequantise(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, plan.steps)
-    y = np.stack([mean[:, a] + coeffs[a] @ bases[a] for a in range(3)], -1)
-    if affine is None:
-        return y
-    return np.matmul(y, affine[:, :3, :3].transpose(0, 2, 1)) + affine[:, None, :3, 3]
+    # Built in place (one [F, V] plane and one block of frames as temporaries): the search runs
+    # this once per candidate step, and full-size temporaries dominated the encoder's memory.
+    y = np.empty((len(coeffs[0]), len(mean), 3))
+    for a in range(3):
+        y[:, :, a] = coeffs[a] @ bases[a]
+        y[:, :, a] += mean[:, a]
+    if affine is not None:
+        lin_t = affine[:, :3, :3].transpose(0, 2, 1)
+        for s in range(0, len(y), _BLOCK):
+            block = y[s : s + _BLOCK]
+            block[...] = np.matmul(block, lin_t[s : s + _BLOCK]) + affine[s : s + _BLOCK, None, :3, 3]
+    return y
 
 
 def _entropy(block: np.ndarray) -> float:
@@ -216,6 +242,7 @@ def search(an: Analysis, quality, *, ratios=(1.0,), iters: int = 12) -> tuple[Pl
         for _ in range(iters):
             plan, x_hat = quantise(an, step=step, ratio=ratio)
             q = quality(x_hat)
+            del x_hat  # before the next candidate is reconstructed
             if q <= 1.0:
                 lo = max(lo, step)
                 if passing is None or step > passing[0]:
@@ -252,28 +279,30 @@ def encode_rd(
     the same comparison. `assemble(plan, streams, weights, levels, params)` frames the file."""
     f, v, _ = x.shape
     diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
+    # Each quality measure overwrites x_hat with the residual: no [F, V, 3] temporary.
     if max_error is not None:
         def quality(x_hat):
-            return float(np.sqrt(((x - x_hat) ** 2).sum(-1).max())) / (max_error * diag)
+            d = np.subtract(x_hat, x, out=x_hat)
+            return float(np.sqrt(np.einsum("fvi,fvi->fv", d, d).max())) / (max_error * diag)
     else:
         target = kg if kg is not None else 0.5
 
         def quality(x_hat):
-            return 100.0 * float(np.linalg.norm(x - x_hat)) / (an.denom * target)
+            return 100.0 * float(np.linalg.norm(np.subtract(x_hat, x, out=x_hat))) / (an.denom * target)
 
-    best = None  # (cost, plan, analysis): only the best candidate is kept, to bound memory
+    best = None  # (cost, plan, levels, params): only what the file needs, to bound memory
     for track in (("similarity", None) if affine and f > 1 else (None,)):
         an = analyse(x, faces, affine=track)
         if track and an.affine is None:
             continue  # a flat or collapsing shape has no stable inverse affine
         found = _fit_budget(an, bpvf * f * v / 8.0, assemble) if bpvf is not None else search(an, quality)
         if found is not None and (best is None or found[1] < best[0]):
-            best = (found[1], found[0], an)
-        del an
+            best = (found[1], found[0], an.levels, _params(an))
+        del an, found
     if best is None:
         raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
-    _, plan, an = best
-    return assemble(plan, *pack(plan, an.levels), an.levels, _params(an))
+    _, plan, levels, params = best
+    return assemble(plan, *pack(plan, levels), levels, params)
 
 
 def _params(an: Analysis) -> dict:
@@ -306,7 +335,8 @@ def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | N
         plan, x_hat = quantise(an, step=step, ratio=1.0)
         n = size(plan)[0]
         if n <= budget:
-            fit = (plan, float(((an.x - x_hat) ** 2).sum()))
+            d = np.subtract(x_hat, an.x, out=x_hat)
+            fit = (plan, float(np.vdot(d, d)))
             if n >= 0.99 * budget:
                 break
             step /= 1.01
