@@ -10,7 +10,10 @@ Y_a − M_a = U Σ Vᵀ both factors are quantised σ-scaled:
 - mean shape: step Δ_c/√F, because its error is paid in every frame;
 - track: L_t − I and u_t with steps α·Δ_c/r and α·Δ_c (r the reference's RMS radius).
 Measured on the shared sequences: Δ_b = Δ_c beat ratios 0.5–8, mean steps Δ_c·{0.5, 2, 4}/√F,
-a dead zone, and the full affine track (which lost 9–67 %). The search finds the largest Δ_c that
+a dead zone on the codes, per-axis steps (±15 %), and the full affine track (which lost 9–67 %).
+With faces, the basis codes are chosen in the decoder's prediction loop with a dead zone of
+0.1 step on the residual (what is entropy-coded): 1–5 % fewer bytes at the same KG on horse,
+cow, dance and chicken (0.15 ties, 0.2 loses). The search finds the largest Δ_c that
 meets the target; the rate is the empirical entropy of the predicted integers, the distortion the
 exact error of the decoder's reconstruction; the file is then coded for real (``_streams``).
 """
@@ -25,6 +28,7 @@ from . import _predict as P
 from . import _streams as S
 
 AFFINE_ALPHA = 0.02
+RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
 _BLOCK = 16  # frames per block where an [F, V, 3] temporary would otherwise be made
 
 
@@ -153,7 +157,10 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
         # In place: at fine steps k is the full rank, and each k × V temporary is large.
         scaled = s[:k, None] * vt[:k]
         scaled /= step_b
-        np.rint(scaled, out=scaled)
+        if an.levels is not None:
+            scaled = _deadzone_levels(scaled, an.levels, RESIDUAL_DEADZONE)
+        else:
+            np.rint(scaled, out=scaled)
         live = np.any(scaled != 0, axis=1)
         qb, sk = scaled[live].astype(np.int64), s[:k][live]  # all-zero rows cost bytes and add nothing
         del scaled
@@ -169,6 +176,22 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
     steps = {"mean": step_m, "bases": [1.0] * 3, "coeffs": [step_c] * 3, "lin": sl, "trans": st}
     plan = Plan(steps, q_mean, tuple(q_bases), tuple(e_sigma), tuple(q_coeffs), qa)
     return plan, reconstruct(plan)
+
+
+def _deadzone_levels(t, levels, theta):
+    """Integer codes for the real rows t [k, V]: in the decoder's level order, each vertex is its
+    prediction (the rounded mean of its parents' codes) plus the residual rounded with a dead zone θ."""
+    q = np.zeros(t.shape[::-1])
+    tt = t.T
+    b = levels.bounds
+    seeds = levels.order[: b[1]]
+    q[seeds] = np.rint(tt[seeds])
+    for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
+        rows = levels.order[b[ell] : b[ell + 1]]
+        pred = (2 * (m @ q) + n[:, None]) // (2 * n[:, None])
+        d = tt[rows] - pred
+        q[rows] = pred + np.copysign(np.maximum(np.floor(np.abs(d) + (0.5 - theta)), 0.0), d)
+    return q.T
 
 
 def reconstruct(plan: Plan) -> np.ndarray:
