@@ -80,6 +80,19 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None)
     return Analysis(x, a, radius, mean, svd, levels, denom, affine if a is not None else None)
 
 
+def _axis_plane(x, a, i):
+    """Axis i of the normalised frames, [F, V] (x itself without a track), built in blocks of
+    frames so that the whole normalised [F, V, 3] array is never made."""
+    if a is None:
+        return x[:, :, i].copy()
+    col = np.linalg.inv(a[:, :, :3])[:, i, :]  # row i of L_t⁻¹: y_i = (x − t) · col
+    out = np.empty(x.shape[:2])
+    for s in range(0, len(x), _BLOCK):
+        e = s + _BLOCK
+        np.einsum("fvj,fj->fv", x[s:e] - a[s:e, None, :, 3], col[s:e], out=out[s:e])
+    return out
+
+
 def _blocks(x):
     return (x[s : s + _BLOCK] for s in range(0, len(x), _BLOCK))
 
@@ -145,15 +158,16 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
         sl, st = step * AFFINE_ALPHA / an.radius, step * AFFINE_ALPHA
         lin = an.affine[:, :, :3] - np.eye(3)
         qa = np.concatenate([np.rint(lin.reshape(f, 9) / sl), np.rint(an.affine[:, :, 3] / st)], 1).astype(np.int64)
-        y = _normalise(an.x, S.dequantise_affine(qa, {"lin": sl, "trans": st})[:, :3])
+        a_hat = S.dequantise_affine(qa, {"lin": sl, "trans": st})[:, :3]
     else:
-        qa, y, sl, st = None, an.x, 0.0, 0.0
+        qa, a_hat, sl, st = None, None, 0.0, 0.0
     q_mean = np.rint(an.mean / step_m).astype(np.int64)
     m_hat = q_mean * step_m
     q_bases, e_sigma, q_coeffs = [], [], []
     for i, (u, s, vt) in enumerate(an.svd):
         k = int(np.sum(s >= 1e-3 * step))
-        yc = y[:, :, i] - m_hat[:, i]
+        yc = _axis_plane(an.x, a_hat, i)
+        yc -= m_hat[:, i]
         # In place: at fine steps k is the full rank, and each k × V temporary is large.
         scaled = s[:k, None] * vt[:k]
         scaled /= step_b
@@ -172,7 +186,7 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
         q_bases.append(qb)
         e_sigma.append(e)
         q_coeffs.append(np.rint(c / step_c).astype(np.int64))
-    del y, yc  # the normalised frames, before the reconstruction allocates its own
+    del yc  # before the reconstruction allocates its frames
     steps = {"mean": step_m, "bases": [1.0] * 3, "coeffs": [step_c] * 3, "lin": sl, "trans": st}
     plan = Plan(steps, q_mean, tuple(q_bases), tuple(e_sigma), tuple(q_coeffs), qa)
     return plan, reconstruct(plan)
@@ -197,12 +211,12 @@ def _deadzone_levels(t, levels, theta):
 def reconstruct(plan: Plan) -> np.ndarray:
     """Frames float64 [F, V, 3] exactly as the decoder computes them (spec/apca.md §5.1)."""
     mean, bases, coeffs, affine = S.dequantise(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, plan.steps)
-    # Built in place (one [F, V] plane and one block of frames as temporaries): the search runs
+    # Built in place (blocks of frames as the only temporaries): the search runs
     # this once per candidate step, and full-size temporaries dominated the encoder's memory.
     y = np.empty((len(coeffs[0]), len(mean), 3))
     for a in range(3):
-        y[:, :, a] = coeffs[a] @ bases[a]
-        y[:, :, a] += mean[:, a]
+        for s in range(0, len(y), _BLOCK):
+            y[s : s + _BLOCK, :, a] = coeffs[a][s : s + _BLOCK] @ bases[a] + mean[:, a]
     if affine is not None:
         lin_t = affine[:, :3, :3].transpose(0, 2, 1)
         for s in range(0, len(y), _BLOCK):
