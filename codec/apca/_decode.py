@@ -157,11 +157,11 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     a = record.affine[start:stop]
     coeffs = [c[start:stop] for c in record.coeffs]
     if np.array_equal(a, np.broadcast_to(np.eye(4), a.shape)):
-        g = [np.concatenate([record.bases[r], record.mean[None, :, r]]).astype(np.float32) for r in range(3)]
-        w = [np.concatenate([coeffs[r], np.ones((n, 1))], axis=1).astype(np.float32) for r in range(3)]
+        g = [_stack32([record.bases[r], record.mean[None, :, r]]) for r in range(3)]
+        w = [_stack32([coeffs[r].T, np.ones((1, n))]).T for r in range(3)]
     else:
-        g = [np.concatenate([*record.bases, record.mean.T, np.ones((1, v))]).astype(np.float32)] * 3
-        w = [np.concatenate([*(coeffs[i] * a[:, r, i, None] for i in range(3)), a[:, r, :4]], axis=1).astype(np.float32) for r in range(3)]
+        g = [_stack32([*record.bases, record.mean.T, np.ones((1, v))])] * 3
+        w = [_stack32([*(coeffs[i].T * a[:, r, i] for i in range(3)), a[:, r, :4].T]).T for r in range(3)]
     planes = np.empty((3, n, v), np.float32)
     for r in range(3):
         np.matmul(w[r], g[r], out=planes[r])
@@ -170,6 +170,16 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     for s in range(0, n, block):
         for r in range(3):
             out[s : s + block, :, r] = planes[r, s : s + block]
+    return out
+
+
+def _stack32(rows) -> np.ndarray:
+    """Row blocks stacked straight into one float32 array (no float64 temporary)."""
+    out = np.empty((sum(len(r) for r in rows), rows[0].shape[1]), np.float32)
+    at = 0
+    for r in rows:
+        out[at : at + len(r)] = r
+        at += len(r)
     return out
 
 
