@@ -171,12 +171,16 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
         # In place: at fine steps k is the full rank, and each k × V temporary is large.
         scaled = s[:k, None] * vt[:k]
         scaled /= step_b
+        # Rows whose values all round to 0 stay 0 in the prediction loop too (every prediction is
+        # then 0): drop them first, since the loop's cost grows with the rows.
+        rows = np.flatnonzero(np.any(np.abs(scaled) > 0.5, axis=1))
+        scaled, sk = scaled[rows], s[rows]
         if an.levels is not None:
             scaled = _deadzone_levels(scaled, an.levels, RESIDUAL_DEADZONE)
         else:
             np.rint(scaled, out=scaled)
         live = np.any(scaled != 0, axis=1)
-        qb, sk = scaled[live].astype(np.int64), s[:k][live]  # all-zero rows cost bytes and add nothing
+        qb, sk = scaled[live].astype(np.int64), sk[live]  # all-zero rows cost bytes and add nothing
         del scaled
         e = np.rint(S.E_SCALE * np.log2(np.maximum(sk, step_b) / step_b)).astype(np.int64)
         b_hat = qb * (2.0 ** (-e / S.E_SCALE))[:, None]
