@@ -1,6 +1,8 @@
-"""The v1.0 encoder policy: affine track, per-axis PCA, uniform quantisation, entropy coding.
+"""The encoder entry point. Quality or size targets (`kg`, `bpvf`, `max_error`) go to the
+rate–distortion encoder of format 1.1 (`_rd.py`); explicit `bases` keep the v1.0 fixed-precision
+policy below: affine track, per-axis PCA, uniform quantisation, entropy coding.
 
-Pipeline (thesis ch. 5): fit the affine track → normalise the frames → per-axis PCA → choose
+Pipeline of the v1.0 policy (thesis ch. 5): fit the affine track → normalise the frames → per-axis PCA → choose
 the bases → quantise closed-loop (each stage sees the dequantised output of the one before, so
 quantisation errors are corrected downstream, not accumulated) → predict on the integers →
 entropy-code. The same input and options always give the same bytes.
