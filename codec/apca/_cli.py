@@ -62,7 +62,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", required=True, metavar="OUT.apca")
     q = e.add_mutually_exclusive_group()
     q.add_argument("--bases", type=_bases, metavar="KX,KY,KZ", help="PCA bases per axis, each in [0, min(F, V)] (default: chosen by --kg)")
-    q.add_argument("--kg", type=_positive, metavar="T", help=f"target KG error in percent, > 0: the smallest file with KG <= T (default {apca._encode.DEFAULT_KG} when no other target is given)")
+    q.add_argument("--kg", type=_positive, metavar="T", help=f"target KG error in percent, > 0: the smallest file with KG <= T (default {apca._rd.DEFAULT_KG} when no other target is given)")
     q.add_argument("--bpvf", type=_positive, metavar="B", help="size budget in bits per vertex per frame, > 0, e.g. 2: the least KG whose whole file fits")
     q.add_argument("--max-error", type=_positive, metavar="E", help="bound on every vertex's error as a fraction of the bounding-box diagonal, > 0, e.g. 0.001")
     e.add_argument("--bits", type=int, default=apca._encode.DEFAULT_BITS, metavar="B", help="with --bases: quantisation precision of bases and coefficients, 4..20")

@@ -2,8 +2,8 @@
 rate–distortion encoder of format 1.1 (`_rd.py`); explicit `bases` keep the v1.0 fixed-precision
 policy below: affine track, per-axis PCA, uniform quantisation, entropy coding.
 
-Pipeline of the v1.0 policy (thesis ch. 5): fit the affine track → normalise the frames → per-axis PCA → choose
-the bases → quantise closed-loop (each stage sees the dequantised output of the one before, so
+Pipeline of the v1.0 policy (thesis ch. 5): fit the affine track → normalise the frames →
+per-axis PCA → keep the requested bases → quantise closed-loop (each stage sees the dequantised output of the one before, so
 quantisation errors are corrected downstream, not accumulated) → predict on the integers →
 entropy-code. The same input and options always give the same bytes.
 """
@@ -28,7 +28,6 @@ from ._quant import delta, dequantise, quantise
 from ._rd import encode_rd
 from ._streams import face_chain
 
-DEFAULT_KG = 0.5
 DEFAULT_BITS = 12
 _MAX_BITS = 20
 _LIN_STEP = 2.0**-18  # linear part of A_t (dimensionless), times its power-of-two scale
@@ -140,14 +139,8 @@ def encode(
         steps = {"mean": mean_step, "bases": bsteps, "coeffs": csteps, "lin": lin_step, "trans": trans_step}
         return _Fit(qmean, qb, qc, qaffine, steps)
 
-    say("choose bases")
-    if bases is None:
-        target = DEFAULT_KG if kg is None else float(kg)
-        chosen, nbits = _search_bases(x, pcas, fit, target, bits, rank)
-    else:
-        chosen, nbits = bases, bits
-    result = fit(chosen, nbits)
-    params = {"bits": nbits, "affine": affine_mode, "target_kg": kg if bases is None else None, "reference": "temporal mean"}
+    result = fit(bases, bits)
+    params = {"bits": bits, "affine": affine_mode, "target_kg": None, "reference": "temporal mean"}
     say("entropy coding")
     return _assemble(result, n_frames=n_frames, n_vertices=n_vertices, faces=tri, fps=float(fps), meta=meta, params=params)
 
@@ -233,36 +226,6 @@ def _quantise_axis(basis: np.ndarray, d: np.ndarray, bits: int):
     coeffs = np.linalg.solve(b @ b.T + 1e-12 * np.eye(len(b)), b @ d.T).T
     cstep = _pow2_step(np.abs(coeffs).max() or 1.0, bits - 1)
     return qb, bstep, quantise(coeffs, cstep, what="coeffs"), cstep
-
-
-def _search_bases(x, pcas, fit, target: float, bits: int, rank: int):
-    """Fewest bases (in order of decreasing normalised variance over all axes) with KG <= target."""
-    from ._decode import decode_frames, record_from_parts
-
-    order = sorted(((-float(pcas[a][1][i]), a, i) for a in range(3) for i in range(rank) if pcas[a][1][i] > 0))
-
-    def ks(m: int) -> tuple[int, int, int]:
-        counts = [0, 0, 0]
-        for _, a, _ in order[:m]:
-            counts[a] += 1
-        return tuple(counts)
-
-    def error(m: int, nbits: int) -> float:
-        f = fit(ks(m), nbits)
-        rec = record_from_parts(f.qmean, f.qbases, f.qcoeffs, f.qaffine, f.steps)
-        return jaxsimp.kg_error(x, decode_frames(rec))
-
-    for nbits in range(bits, _MAX_BITS + 1, 2):
-        if error(len(order), nbits) <= target:
-            lo, hi = 0, len(order)  # invariant: error(hi) <= target
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if error(mid, nbits) <= target:
-                    hi = mid
-                else:
-                    lo = mid + 1
-            return ks(hi), nbits
-    return ks(len(order)), _MAX_BITS
 
 
 def _head(n_frames: int, n_vertices: int, faces, ks, fps: float, affine: bool, entropy: int, steps, params, **extra) -> dict:

@@ -29,6 +29,7 @@ from . import _streams as S
 
 AFFINE_ALPHA = 0.02
 RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
+DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
 _BLOCK = 16  # frames per block where an [F, V, 3] temporary would otherwise be made
 
 
@@ -326,7 +327,7 @@ def encode_rd(
             d = np.subtract(x_hat, x, out=x_hat)
             return float(np.sqrt(np.einsum("fvi,fvi->fv", d, d).max())) / (max_error * diag)
     else:
-        target = kg if kg is not None else 0.5
+        target = kg if kg is not None else DEFAULT_KG
 
         def quality(x_hat):
             return 100.0 * float(np.linalg.norm(np.subtract(x_hat, x, out=x_hat))) / (an.denom * target)
