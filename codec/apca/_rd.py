@@ -24,6 +24,8 @@ import dataclasses
 
 import numpy as np
 
+import jaxsimp
+
 from . import _predict as P
 from . import _streams as S
 
@@ -75,7 +77,7 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None)
     svd = tuple(_svd(y[:, :, i] - mean[:, i]) for i in range(3))
     levels = P.mesh_levels(faces, v) if faces is not None else None
     # A static clip has ‖X − E(X)‖ = 0: aim then at 1e-6 of the diagonal per vertex instead.
-    diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
+    diag = jaxsimp.bbox_diagonal(x) or 1.0
     spread = np.sqrt(sum(float(np.linalg.norm(b - b.mean(1, keepdims=True))) ** 2 for b in _blocks(x)))
     denom = max(spread, 1e-6 * diag * np.sqrt(f * v))
     return Analysis(x, a, radius, mean, svd, levels, denom, affine if a is not None else None)
@@ -320,7 +322,7 @@ def encode_rd(
     the bounding-box diagonal), or size ≤ bpvf (then the least KG). Affine on/off is decided by
     the same comparison. `assemble(plan, streams, weights, levels, params)` frames the file."""
     f, v, _ = x.shape
-    diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0))) or 1.0
+    diag = jaxsimp.bbox_diagonal(x) or 1.0
     # Each quality measure overwrites x_hat with the residual: no [F, V, 3] temporary.
     if max_error is not None:
         def quality(x_hat):
