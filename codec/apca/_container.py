@@ -17,11 +17,12 @@ from ._errors import ApcaFormatError, ApcaVersionError
 
 @dataclasses.dataclass(frozen=True)
 class Chunk:
-    """One chunk: type id, required flag and payload bytes."""
+    """One chunk: type id, required flag and payload bytes (and, once parsed, its file offset)."""
 
     type: int
     payload: bytes
     required: bool = True
+    offset: int = dataclasses.field(default=0, compare=False)
 
 
 def pack(chunks: list[Chunk], *, minor: int = L.MINOR) -> bytes:
@@ -73,7 +74,7 @@ def unpack(data: bytes) -> tuple[int, list[Chunk]]:
         payload = data[offset : offset + length]
         if zlib.crc32(payload) != ccrc:
             raise ApcaFormatError(f"chunk {i} (type {ctype}) CRC-32 mismatch: stored {ccrc:#010x}, computed {zlib.crc32(payload):#010x}", offset=offset)
-        chunks.append(Chunk(ctype, payload, bool(cflags & L.CHUNK_REQUIRED)))
+        chunks.append(Chunk(ctype, payload, bool(cflags & L.CHUNK_REQUIRED), offset))
         offset += length
     if offset != len(data):
         raise ApcaFormatError(f"{len(data) - offset} trailing bytes after the last chunk", offset=offset)

@@ -34,7 +34,7 @@ _MAX_EXPONENT = 8 * 64  # basis row scale exponents e (row step 2^(-e/8)), forma
 def decode(data: bytes) -> Record:
     """Parse and dequantise a .apca file held in memory; raises `ApcaFormatError` on bad bytes."""
     minor, chunks = unpack(data)
-    offsets = _chunk_offsets(data, chunks)
+    offsets = [c.offset for c in chunks]
     by_type = _index_chunks(chunks, offsets)
     head = _parse_head(by_type[L.HEAD], offsets[0])
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
@@ -204,7 +204,7 @@ def write(path: str | os.PathLike, data: bytes) -> None:
 def info(data: bytes) -> dict[str, Any]:
     """Header fields, chunk sizes and rate of a .apca file, as a JSON-ready dict."""
     minor, chunks = unpack(data)
-    offsets = _chunk_offsets(data, chunks)
+    offsets = [c.offset for c in chunks]
     by_type = _index_chunks(chunks, offsets)
     head = _parse_head(by_type[L.HEAD], offsets[0])
     return {
@@ -224,12 +224,6 @@ def info(data: bytes) -> dict[str, Any]:
         ],
         "encoder": head.get("encoder"),
     }
-
-
-def _chunk_offsets(data: bytes, chunks: list[Chunk]) -> list[int]:
-    table_len = int.from_bytes(data[12:16], "little")
-    starts = np.cumsum([L.PREAMBLE_SIZE + table_len] + [len(c.payload) for c in chunks])
-    return [int(s) for s in starts[:-1]]
 
 
 def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[bytes, int]]:
