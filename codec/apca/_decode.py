@@ -38,7 +38,7 @@ def decode(data: bytes) -> Record:
     by_type = _index_chunks(chunks, offsets)
     head = _parse_head(by_type[L.HEAD], offsets[0])
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
-    if head["entropy"] == L.ENTROPY_ANS_BLOCKS:
+    if head["entropy"] in L.ANS_CODECS:
         return _decode_ans(data, head, by_type, offsets, minor)
     codes = {}
     spans = {L.MEAN: (V, 3), L.BASES: (sum(ks) * V,), L.COEFFS: (F, sum(ks)), L.AFFINE: (F, 12), L.FACES: (T, 3)}
@@ -77,7 +77,7 @@ def decode(data: bytes) -> Record:
 
 
 def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int) -> Record:
-    """Format 1.1 streams (entropy codec 2): ANS blocks with mesh or index prediction."""
+    """Format 1.1/1.2 streams (entropy codec 2 or 3): ANS blocks with mesh or index prediction."""
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
     need = ["MEAN", "BASES", "COEFFS"] + (["AFFINE"] if head["affine"] else [])
     payloads = {}
@@ -104,7 +104,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
             raise ApcaFormatError(f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]", offset=at)
         faces = faces.astype(np.int32)
     levels = mesh_levels(faces, V) if head["predict"] == L.PREDICT_MESH else None
-    parts = unpack_streams(payloads, F=F, V=V, ks=ks, affine=head["affine"], levels=levels, w_mean=head["predict_w"])
+    parts = unpack_streams(payloads, F=F, V=V, ks=ks, affine=head["affine"], levels=levels, w_mean=head["predict_w"], entropy=head["entropy"])
     for a, e in enumerate(parts[2]):
         if e.size and (e.min() < 0 or e.max() > _MAX_EXPONENT):
             raise ApcaFormatError(f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, {e.max()}]", offset=by_type[L.BASES][1])
@@ -264,12 +264,14 @@ def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
     field("k", list, lambda v: len(v) == 3 and all(type(k) is int and 0 <= k <= rank for k in v), f"three integers in [0, {rank}]")
     field("fps", (int, float), lambda v: np.isfinite(v) and v > 0, "a positive number")
     field("affine", bool, lambda v: True, "a boolean")
-    field("entropy", int, lambda v: v in (L.ENTROPY_ZSTD_PLANES, L.ENTROPY_ANS_BLOCKS), f"entropy codec {L.ENTROPY_ZSTD_PLANES} or {L.ENTROPY_ANS_BLOCKS}")
-    if head["entropy"] == L.ENTROPY_ANS_BLOCKS:
+    field("entropy", int, lambda v: v in (L.ENTROPY_ZSTD_PLANES, *L.ANS_CODECS), "entropy codec 1, 2 or 3")
+    if head["entropy"] in L.ANS_CODECS:
         field("predict", int, lambda v: v in (L.PREDICT_INDEX, L.PREDICT_MESH), f"predictor {L.PREDICT_INDEX} or {L.PREDICT_MESH}")
         field("predict_w", int, lambda v: 0 <= v <= 4, "an integer in [0, 4]")
         if head["predict"] == L.PREDICT_MESH and head["T"] == 0:
             raise ApcaFormatError("HEAD predict 1 (mesh) needs faces, but T is 0", offset=at)
+        if head["entropy"] == L.ENTROPY_ANS_CONTEXT and head["predict"] != L.PREDICT_MESH:
+            raise ApcaFormatError(f"HEAD entropy 3 needs predict 1 (mesh), got predict {head['predict']}", offset=at)
     steps = field("steps", dict, lambda v: True, "a map")
 
     def step(v):

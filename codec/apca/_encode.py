@@ -111,9 +111,9 @@ def encode(
         # Only the target that was given: header bytes count on small clips.
         targets = {k: v for k, v in (("target_kg", target), ("target_bpvf", bpvf), ("target_max_error", max_error)) if v is not None}
 
-        def assemble(plan, streams, weights, levels, params):
+        def assemble(plan, streams, weights, levels, params, entropy):
             return _assemble_rd(plan, streams, weights, levels, faces=tri, fps=float(fps), meta=meta,
-                                params=dict(params, **targets))
+                                params=dict(params, **targets), entropy=entropy)
 
         return encode_rd(x, tri, kg=target, bpvf=bpvf, max_error=max_error, affine=affine, assemble=assemble)
     diag = jaxsimp.bbox_diagonal(x) or 1.0
@@ -262,11 +262,12 @@ def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, met
     return pack(chunks, minor=0)
 
 
-def _assemble_rd(plan, streams: dict[str, bytes], weights, levels, *, faces, fps: float, meta, params) -> bytes:
-    """Frame a format-1.1 file (entropy codec 2, spec/apca.md §6.3)."""
+def _assemble_rd(plan, streams: dict[str, bytes], weights, levels, *, faces, fps: float, meta, params, entropy: int = L.ENTROPY_ANS_BLOCKS) -> bytes:
+    """Frame a format-1.1 file (entropy codec 2, spec/apca.md §6.3) or, with entropy codec 3
+    (§6.5), a format-1.2 file."""
     f, v = plan.q_coeffs[0].shape[0], plan.q_mean.shape[0]
     predict = L.PREDICT_MESH if levels is not None else L.PREDICT_INDEX
-    head = _head(f, v, faces, [len(b) for b in plan.q_bases], fps, plan.q_affine is not None, L.ENTROPY_ANS_BLOCKS, plan.steps, params,
+    head = _head(f, v, faces, [len(b) for b in plan.q_bases], fps, plan.q_affine is not None, entropy, plan.steps, params,
                  predict=predict, predict_w=int(weights))
     chunks = [Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True))]
     chunks += [Chunk(getattr(L, name), streams[name]) for name in ("MEAN", "BASES", "COEFFS", "AFFINE") if name in streams]
@@ -275,4 +276,5 @@ def _assemble_rd(plan, streams: dict[str, bytes], weights, levels, *, faces, fps
         chunks.append(Chunk(L.FACES, encode_ints(face_chain(faces)), required=levels is not None))
     if meta is not None:
         chunks.append(Chunk(L.META, meta, required=False))
-    return pack(chunks)
+    # Codec 2 files stay 1.1, so that a 1.1 decoder still reads them.
+    return pack(chunks, minor=2 if entropy == L.ENTROPY_ANS_CONTEXT else 1)

@@ -4,7 +4,7 @@ import struct
 
 MAGIC = b"APCA"
 MAJOR = 1
-MINOR = 1
+MINOR = 2
 
 # Preamble: magic, major, minor, flags, total length, table length, table CRC-32 (little-endian).
 PREAMBLE = struct.Struct("<4sBBHIII")
@@ -27,6 +27,8 @@ CHUNK_NAMES = {HEAD: "HEAD", MEAN: "MEAN", BASES: "BASES", COEFFS: "COEFFS", AFF
 # Lossless-stage codec ids (HEAD key "entropy").
 ENTROPY_ZSTD_PLANES = 1
 ENTROPY_ANS_BLOCKS = 2  # 1.1: rANS blocks with prediction (spec §6.3)
+ENTROPY_ANS_CONTEXT = 3  # 1.2: codec 2 with parent contexts and sign-skewed models (spec §6.5)
+ANS_CODECS = (ENTROPY_ANS_BLOCKS, ENTROPY_ANS_CONTEXT)
 
 # Spatial predictors of entropy codec 2 (HEAD key "predict").
 PREDICT_INDEX = 0

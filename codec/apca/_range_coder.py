@@ -9,8 +9,10 @@ Entropy coding is asymmetric numeral systems (Duda 2013) through `constriction` 
 
 Block header (spec/apca.md §6.3): a block of n ≤ 4 values is stored as n zigzag LEB128 varints.
 Otherwise a varint L = max |symbol|; L = 0: all zero; L > 2^14: n zigzag varints follow; else
-three bytes z | j << 12 (P(0) index z < 4096, decay index j < 64). Then the ANS words of all
-model-coded blocks, uint32 little-endian, decoded in block order.
+three bytes z | j << 12 (P(0) index z < 4096, decay index j < 64; entropy codec 3 adds a sign
+index s << 18, P(+m)/P(±m) = (2s + 1)/128). Then the ANS words of all model-coded blocks,
+uint32 little-endian, decoded in block order. Codec 3's context rows (`_context.py`) write model
+headers alone (`BlockWriter.model`) and push their symbols in their own order.
 The model is exact on every platform (integer tables, no transcendental functions):
   P(0) = (z + 1/2)/4096;  g(m) = max(1, ⌊2^31 · ρ_j^(m−1)⌋) by binary powering in 32-bit fixed
   point, ρ_j = RHO[j]/2^16;  P(±m) = (1 − P(0)) · g(m) / (2 Σ g).
@@ -52,17 +54,22 @@ def _magnitudes(j: int, top: int) -> np.ndarray:
     return np.maximum(acc, np.uint64(1))
 
 
-def _probabilities(z: int, j: int, top: int) -> np.ndarray:
-    """P(s) for s = −top..top: P(0) = (z + 1/2)/4096, P(±m) = (1 − P(0)) · g(m) / (2 Σ g)."""
+def _probabilities(z: int, j: int, top: int, s: int | None = None) -> np.ndarray:
+    """P(v) for v = −top..top: P(0) = (z + 1/2)/4096, P(±m) = (1 − P(0)) · g(m) / (2 Σ g);
+    with a sign index s (codec 3), P(+m) = (1 − P(0)) · g(m) · (2s + 1) / (128 Σ g) and
+    P(−m) = (1 − P(0)) · g(m) · (127 − 2s) / (128 Σ g)."""
     g = _magnitudes(j, top)
-    total = 2 * int(g.sum(dtype=np.uint64))
     p0 = (z + 0.5) / 4096.0
-    side = (g.astype(np.float64) * (1.0 - p0)) / float(total)
-    return np.concatenate([side[::-1], [p0], side])
+    if s is None:
+        side = (g.astype(np.float64) * (1.0 - p0)) / float(2 * int(g.sum(dtype=np.uint64)))
+        return np.concatenate([side[::-1], [p0], side])
+    total = 128 * int(g.sum(dtype=np.uint64))
+    lift = g.astype(np.float64) * (1.0 - p0)
+    return np.concatenate([(lift * (127 - 2 * s) / float(total))[::-1], [p0], lift * (2 * s + 1) / float(total)])
 
 
-def _model(z: int, j: int, top: int):
-    return constriction.stream.model.Categorical(_probabilities(z, j, top), perfect=False)
+def _model(z: int, j: int, top: int, s: int | None = None):
+    return constriction.stream.model.Categorical(_probabilities(z, j, top, s), perfect=False)
 
 
 _LOG_RHO = np.log2(np.maximum(np.array(RHO, np.float64), 1.0) / 65536.0)
@@ -83,6 +90,12 @@ def _choose(mags: np.ndarray, top: int) -> tuple[int, int]:
     return z, int(np.argmin(bits))
 
 
+def _sign_index(v: np.ndarray) -> int:
+    """s with (2s + 1)/128 closest below the share of positive values among the non-zero ones."""
+    nz = np.count_nonzero(v)
+    return int(np.clip(np.floor(np.count_nonzero(v > 0) / nz * 64.0), 0, 63)) if nz else 32
+
+
 def _varint(n: int) -> bytes:
     out = bytearray()
     while True:
@@ -96,33 +109,63 @@ def _zigzag(v: np.ndarray) -> bytes:
     return b"".join(_varint(int(u)) for u in (v << 1) ^ (v >> 63))
 
 
-def encode_blocks(blocks: Sequence[np.ndarray]) -> bytes:
-    """Code integer blocks (each any shape, values within int32) into one byte string."""
-    header, coded = bytearray(), []
-    for block in blocks:
+class BlockWriter:
+    """Builds one payload: block headers in call order, then the ANS words of every pushed
+    symbol run, which the decoder pops in push order. `skew` selects codec 3's model words."""
+
+    def __init__(self, *, skew: bool = False):
+        self.skew, self.header, self.coded = skew, bytearray(), []
+
+    def block(self, block: np.ndarray) -> None:
+        """One block of integers (any shape, values within int32), coded in full."""
         v = np.asarray(block, dtype=np.int64).ravel()
         if v.size and (v.min() < -(2**31) or v.max() > 2**31 - 1):
             raise ValueError(f"block values must fit in int32, got range [{v.min()}, {v.max()}]")
         if v.size <= RAW_SIZE:
-            header += _zigzag(v)
-            continue
+            self.header += _zigzag(v)
+            return
         top = int(np.abs(v).max())
-        header += _varint(top)
         if top > MAX_MAGNITUDE:
-            header += _zigzag(v)
-        elif top:
-            z, j = _choose(np.abs(v), top)
-            header += (z | j << 12).to_bytes(3, "little")
-            coded.append((v + top, _model(z, j, top)))
-    coder = constriction.stream.stack.AnsCoder()
-    for symbols, model in reversed(coded):
-        coder.encode_reverse(symbols.astype(np.int32), model)
-    return _varint(len(header)) + bytes(header) + coder.get_compressed().astype("<u4").tobytes()
+            self.header += _varint(top) + _zigzag(v)
+            return
+        model = self.model(v)
+        if model is not None:
+            self.push(v, *model)
+
+    def model(self, v: np.ndarray):
+        """Header of a model fitted to v (|v| ≤ 2^14): varint L, then the model word when L > 0.
+        Returns (L, model) for `push`, or None when v is all zero."""
+        top = int(np.abs(v).max()) if v.size else 0
+        self.header += _varint(top)
+        if not top:
+            return None
+        z, j = _choose(np.abs(v), top)
+        s = _sign_index(v) if self.skew else None
+        self.header += (z | j << 12 | (s or 0) << 18).to_bytes(3, "little")
+        return top, _model(z, j, top, s)
+
+    def push(self, v: np.ndarray, top: int, model) -> None:
+        """Queue symbols v (|v| ≤ top) for the ANS stream under `model`."""
+        self.coded.append((np.asarray(v, np.int64) + top, model))
+
+    def finish(self) -> bytes:
+        coder = constriction.stream.stack.AnsCoder()
+        for symbols, model in reversed(self.coded):
+            coder.encode_reverse(symbols.astype(np.int32), model)
+        return _varint(len(self.header)) + bytes(self.header) + coder.get_compressed().astype("<u4").tobytes()
 
 
-def decode_blocks(data: bytes, sizes: Sequence[int], *, what: str, offset: int) -> list[np.ndarray]:
+def encode_blocks(blocks: Sequence[np.ndarray], *, skew: bool = False) -> bytes:
+    """Code integer blocks (each any shape, values within int32) into one byte string."""
+    writer = BlockWriter(skew=skew)
+    for block in blocks:
+        writer.block(block)
+    return writer.finish()
+
+
+def decode_blocks(data: bytes, sizes: Sequence[int], *, what: str, offset: int, skew: bool = False) -> list[np.ndarray]:
     """Inverse of `encode_blocks` for blocks of the given value counts; int64 arrays."""
-    reader = BlockReader(data, what=what, offset=offset)
+    reader = BlockReader(data, what=what, offset=offset, skew=skew)
     out = [reader.read(n) for n in sizes]
     reader.finish()
     return out
@@ -132,8 +175,8 @@ class BlockReader:
     """Reads the blocks of one payload in order; a block's size may depend on earlier blocks
     (context splitting), so headers are parsed as blocks are requested."""
 
-    def __init__(self, data: bytes, *, what: str, offset: int):
-        self.data, self.what, self.offset, self.pos = bytes(data), what, offset, 0
+    def __init__(self, data: bytes, *, what: str, offset: int, skew: bool = False):
+        self.data, self.what, self.offset, self.pos, self.skew = bytes(data), what, offset, 0, skew
         n = self._varint()
         if n > len(self.data) - self.pos:
             raise ApcaFormatError(f"{what}: block header area of {n} bytes exceeds the payload", offset=offset)
@@ -180,18 +223,34 @@ class BlockReader:
             return self._raw(size)
         if top == 0:
             return np.zeros(size, dtype=np.int64)
+        return self.decode(top, self._model_word(top), size)
+
+    def model(self):
+        """A model header (`BlockWriter.model`): (L, model), or None for an all-zero run."""
+        top = self._varint()
+        if top > MAX_MAGNITUDE:
+            self._fail(f"expected a model bound ≤ {MAX_MAGNITUDE}, got {top}")
+        return (top, self._model_word(top)) if top else None
+
+    def _model_word(self, top: int):
         if self.pos + 3 > self.end:
             self._fail("expected a 3-byte block model, got end of header")
         word = int.from_bytes(self.data[self.pos : self.pos + 3], "little")
         z, j = word & 0xFFF, word >> 12
+        s = None
+        if self.skew:
+            j, s = j & 63, word >> 18
         if j >= 64:
             self._fail(f"expected decay index < 64, got {j}")
         self.pos += 3
+        return _model(z, j, top, s)
+
+    def decode(self, top: int, model, size: int) -> np.ndarray:
+        """`size` symbols of one model from the ANS stream, as int64 values in [−top, top]."""
         try:
-            out = self.ans.decode(_model(z, j, top), size).astype(np.int64) - top
+            return self.ans.decode(model, int(size)).astype(np.int64) - top
         except (ValueError, RuntimeError) as err:  # constriction's report of an invalid stream
             self._fail(f"invalid ANS stream ({err})")
-        return out
 
     def finish(self) -> None:
         """Check that the headers and the ANS stream were consumed exactly."""

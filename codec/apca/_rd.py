@@ -32,6 +32,7 @@ from . import _streams as S
 AFFINE_ALPHA = 0.02
 RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
 DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
+CODECS = (2, 3)  # entropy codecs tried with mesh levels (the conformance vectors pin one)
 _BLOCK = 16  # frames per block where an [F, V, 3] temporary would otherwise be made
 
 
@@ -265,10 +266,17 @@ def rate_bits(plan: Plan, levels: P.Levels | None) -> float:
     return sum(_entropy(b) for b in blocks)
 
 
-def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], int]:
-    """The chunk payloads and the mean's predictor weight (HEAD.predict_w)."""
+def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], int, int]:
+    """The chunk payloads, the mean's predictor weight (HEAD.predict_w) and the entropy codec:
+    with mesh levels, codec 3 or 2, whichever is smaller (codec 3's contexts lose on a few
+    small or noisy clips, by header bytes)."""
     wm, rows = predictor_weights(plan, levels)
-    return S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels, wm, rows), wm
+    best = None
+    for entropy in CODECS if levels is not None else (2,):
+        streams = S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels, wm, rows, entropy=entropy)
+        if best is None or sum(map(len, streams.values())) < sum(map(len, best[0].values())):
+            best = (streams, wm, entropy)
+    return best
 
 
 def search(an: Analysis, quality, *, ratios=(1.0,), iters: int = 12) -> tuple[Plan, float]:
@@ -320,7 +328,7 @@ def encode_rd(
 ) -> bytes:
     """The smallest file meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction of
     the bounding-box diagonal), or size ≤ bpvf (then the least KG). Affine on/off is decided by
-    the same comparison. `assemble(plan, streams, weights, levels, params)` frames the file."""
+    the same comparison. `assemble(plan, streams, weights, levels, params, entropy)` frames the file."""
     f, v, _ = x.shape
     diag = jaxsimp.bbox_diagonal(x) or 1.0
     # Each quality measure overwrites x_hat with the residual: no [F, V, 3] temporary.
@@ -346,7 +354,8 @@ def encode_rd(
     if best is None:
         raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
     _, plan, levels, params = best
-    return assemble(plan, *pack(plan, levels), levels, params)
+    streams, weight, entropy = pack(plan, levels)
+    return assemble(plan, streams, weight, levels, params, entropy)
 
 
 def _params(an: Analysis) -> dict:
@@ -360,8 +369,8 @@ def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | N
     until the assembled file fits."""
 
     def size(plan):
-        streams, w = pack(plan, an.levels)
-        return len(assemble(plan, streams, w, an.levels, _params(an))), sum(map(len, streams.values()))
+        streams, w, entropy = pack(plan, an.levels)
+        return len(assemble(plan, streams, w, an.levels, _params(an), entropy)), sum(map(len, streams.values()))
 
     lo, hi = np.log(an.denom * 1e-9 + 1e-30), np.log(an.denom + 1e-30)
     plan, _ = quantise(an, step=float(np.exp(hi)), ratio=1.0)

@@ -10,29 +10,50 @@ FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0)
   shape) split into 5 context blocks by the activity of the earlier rows at each position.
 - COEFFS, per axis and column i: [F first differences along time].
 - AFFINE: [12 codes of frame 0], [9·(F−1) differences of L − I], [3·(F−1) differences of u].
+Entropy codec 3 (1.2, mesh levels only) has the same blocks with sign-skewed models, except
+that each basis row is one context row of `_context` (§6.5).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from . import _context as C
 from . import _predict as P
 from ._errors import ApcaFormatError
-from ._range_coder import BlockReader, decode_blocks, encode_blocks
+from ._range_coder import BlockReader, BlockWriter, decode_blocks, encode_blocks
 
 E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a]
 
 
-def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels | None, w_mean: int, w_rows) -> dict[str, bytes]:
-    """Payloads of MEAN, BASES, COEFFS and (when q_affine is not None) AFFINE; w_mean and the
-    per-axis per-row w_rows are the extrapolation weights of mesh prediction in quarters."""
-    out = {"MEAN": encode_blocks(mean_blocks(q_mean, levels, w_mean))}
-    out["BASES"] = encode_blocks([b for qb, e, wr in zip(q_bases, e_sigma, w_rows) for b in basis_blocks(qb, e, wr, q_mean, levels)])
-    out["COEFFS"] = encode_blocks([c for qc in q_coeffs for c in P.delta_residual(qc).T])
+def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels | None, w_mean: int, w_rows, *, entropy: int = 2) -> dict[str, bytes]:
+    """Payloads of MEAN, BASES, COEFFS and (when q_affine is not None) AFFINE in entropy codec
+    2 or 3 (3 needs mesh levels); w_mean and the per-axis per-row w_rows are the extrapolation
+    weights of mesh prediction in quarters."""
+    skew = entropy == 3
+    out = {"MEAN": encode_blocks(mean_blocks(q_mean, levels, w_mean), skew=skew)}
+    if skew:
+        out["BASES"] = context_bases(q_bases, e_sigma, w_rows, q_mean, levels)
+    else:
+        out["BASES"] = encode_blocks([b for qb, e, wr in zip(q_bases, e_sigma, w_rows) for b in basis_blocks(qb, e, wr, q_mean, levels)])
+    out["COEFFS"] = encode_blocks([c for qc in q_coeffs for c in P.delta_residual(qc).T], skew=skew)
     if q_affine is not None:
         d = P.delta_residual(q_affine)
-        out["AFFINE"] = encode_blocks([q_affine[0], d[1:, :9], d[1:, 9:]])
+        out["AFFINE"] = encode_blocks([q_affine[0], d[1:, :9], d[1:, 9:]], skew=skew)
     return out
+
+
+def context_bases(q_bases, e_sigma, w_rows, q_mean, levels: P.Levels) -> bytes:
+    """BASES of entropy codec 3: per axis [e], [w], then each row as a context row."""
+    writer, table = BlockWriter(skew=True), C.parent_table(levels)
+    for qb, e, wr in zip(q_bases, e_sigma, w_rows):
+        writer.block(e)
+        writer.block(np.asarray(wr, np.int64))
+        activity = np.zeros(len(q_mean), np.int64)
+        for row in basis_residuals(qb, q_mean, levels, wr):
+            C.write_row(writer, row, activity, levels, table)
+            activity[levels.order] = (activity[levels.order] >> 1) + np.abs(row)
+    return writer.finish()
 
 
 ACTIVITY_EDGES = np.array([1, 3, 8, 20])  # context classes of the decayed |residual| activity
@@ -78,6 +99,15 @@ def _read_bases(reader, k: int, V: int) -> np.ndarray:
     return rows
 
 
+def _read_context_bases(reader, k: int, levels: P.Levels, table) -> np.ndarray:
+    rows = np.zeros((k, levels.order.size), np.int64)
+    activity = np.zeros(levels.order.size, np.int64)
+    for i in range(k):
+        rows[i] = C.read_row(reader, activity, levels, table)
+        activity[levels.order] = (activity[levels.order] >> 1) + np.abs(rows[i])
+    return rows
+
+
 def mean_blocks(q_mean, levels, w):
     if levels is not None:
         r = P.spatial_residual(q_mean, levels, w)
@@ -87,23 +117,25 @@ def mean_blocks(q_mean, levels, w):
     return [b for a in range(3) for b in (d[:1, a], d[1:, a])]
 
 
-def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks, affine: bool, levels: P.Levels | None, w_mean: int = 0):
+def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks, affine: bool, levels: P.Levels | None, w_mean: int = 0, entropy: int = 2):
     """Inverse of `pack_streams`: (q_mean [V, 3], q_bases, e_sigma, q_coeffs, q_affine or None)."""
+    skew = entropy == 3
     n0 = int(levels.bounds[1]) if levels is not None else 1
     payload, at = payloads["MEAN"]
-    mb = decode_blocks(payload, [n0, V - n0] * 3, what="MEAN", offset=at)
+    mb = decode_blocks(payload, [n0, V - n0] * 3, what="MEAN", offset=at, skew=skew)
     r = np.stack([np.concatenate(mb[2 * a : 2 * a + 2]) for a in range(3)], 1)
     q_mean = P.spatial_reconstruct(r, levels, w_mean) if levels is not None else P.delta_reconstruct(r)
     payload, at = payloads["BASES"]
-    reader = BlockReader(payload, what="BASES", offset=at)
+    reader = BlockReader(payload, what="BASES", offset=at, skew=skew)
     order = None if levels is not None else P.morton_order(q_mean)
+    table = C.parent_table(levels) if skew else None
     q_bases, e_sigma = [], []
     for k in ks:
         e_sigma.append(reader.read(k))
         w_rows = reader.read(k)
         if w_rows.size and (w_rows.min() < 0 or w_rows.max() > 4):
             raise ApcaFormatError(f"BASES: extrapolation weights must lie in [0, 4], got [{w_rows.min()}, {w_rows.max()}]", offset=at)
-        rows = _read_bases(reader, k, V)
+        rows = _read_context_bases(reader, k, levels, table) if skew else _read_bases(reader, k, V)
         if levels is not None:
             qb = np.zeros_like(rows)
             for w in np.unique(w_rows):
@@ -115,13 +147,13 @@ def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks
         q_bases.append(qb)
     reader.finish()
     payload, at = payloads["COEFFS"]
-    cb = decode_blocks(payload, [F] * sum(ks), what="COEFFS", offset=at)
+    cb = decode_blocks(payload, [F] * sum(ks), what="COEFFS", offset=at, skew=skew)
     split = np.cumsum([0, *ks])
     q_coeffs = [P.delta_reconstruct(np.stack(cb[split[a] : split[a + 1]], 1)) if ks[a] else np.zeros((F, 0), np.int64) for a in range(3)]
     q_affine = None
     if affine:
         payload, at = payloads["AFFINE"]
-        ab = decode_blocks(payload, [12, 9 * (F - 1), 3 * (F - 1)], what="AFFINE", offset=at)
+        ab = decode_blocks(payload, [12, 9 * (F - 1), 3 * (F - 1)], what="AFFINE", offset=at, skew=skew)
         d = np.concatenate([ab[0][None], np.concatenate([ab[1].reshape(F - 1, 9), ab[2].reshape(F - 1, 3)], 1)])
         q_affine = P.delta_reconstruct(d)
     return q_mean, q_bases, e_sigma, q_coeffs, q_affine

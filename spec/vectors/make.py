@@ -47,7 +47,17 @@ def vectors() -> dict[str, bytes]:
         # 1.1: entropy codec 2 with mesh prediction (FACES required), and with Morton order.
         "rd_mesh": apca.encode(proc, faces=proc_faces, kg=0.5, metadata={"name": "tube"}),
         "rd_index": apca.encode(proc, kg=0.2, affine=False),
+        # 1.2: entropy codec 3 (parent contexts), pinned: on a clip this small codec 2 is smaller.
+        "rd_context": _pinned_codec(3, proc, faces=proc_faces, kg=0.2),
     }
+
+
+def _pinned_codec(entropy: int, frames, **options) -> bytes:
+    saved, apca._rd.CODECS = apca._rd.CODECS, (entropy,)
+    try:
+        return apca.encode(frames, **options)
+    finally:
+        apca._rd.CODECS = saved
 
 
 def main() -> None:
@@ -60,7 +70,7 @@ def main() -> None:
         np.savez(HERE / f"{name}.npz", frames=apca.decode_frames(rec), mean=rec.mean, affine=rec.affine,
                  **{f"bases_{a}": rec.bases[i] for i, a in enumerate("xyz")}, **{f"coeffs_{a}": rec.coeffs[i] for i, a in enumerate("xyz")})
         index[name] = {"file": f"{name}.apca", "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(),
-                       "version": f"{_layout.MAJOR}.{_layout.MINOR}", "preamble_hex": data[:20].hex(" ")}
+                       "version": f"{_layout.MAJOR}.{unpack(data)[0]}", "preamble_hex": data[:20].hex(" ")}
     (HERE / "vectors.json").write_text(json.dumps(index, indent=2) + "\n")
 
 

@@ -1,0 +1,107 @@
+"""Basis rows of entropy codec 3 (format 1.2): contexts from the parents already decoded.
+
+A basis residual is large where its parents' residuals in the same row are large (detail is
+local), and it tends to share the sign of their sum (the parents' rounded mean lags the field).
+So each residual r of a level-ℓ vertex v is coded with a model chosen by the class of
+t = a(v) + 2 · max |r(parent)|, a(v) the decayed activity of the earlier rows at v (as in codec
+2), after multiplying it by σ(v) = −1 if the parents' residuals sum below 0, else +1; codec 3's
+sign-skewed models then learn the sign. Measured against codec 2's activity-only contexts on
+the shared sequences: bases −5 to −6 % on horse-gallop, −4 to −7 % on pdance, −0.3 to −2 % on
+chickenCrossing and pcow.
+
+Parents are decoded a level earlier, so the decoder walks each row level by level; within a
+level the symbols are ordered by class, then position (spec/apca.md §6.5).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _predict as P
+from ._range_coder import MAX_MAGNITUDE, BlockReader, BlockWriter, _varint, _zigzag
+
+EDGES = np.array([1, 2, 4, 7, 11, 17, 28])  # class of t: the number of edges ≤ t (0..7)
+N_CLASSES = len(EDGES) + 1
+
+
+def parent_table(levels: P.Levels) -> np.ndarray:
+    """int64 [V, d]: each vertex's parents (level-0 vertices have none), padded with V."""
+    v = levels.order.size
+    rows, cols = [], []
+    b = levels.bounds
+    for ell, m in enumerate(levels.parents, start=1):
+        coo = m.tocoo()
+        rows.append(levels.order[b[ell] : b[ell + 1]][coo.row])
+        cols.append(coo.col)
+    rows = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    cols = np.concatenate(cols) if cols else np.zeros(0, np.int64)
+    srt = np.lexsort((cols, rows))
+    rows, cols = rows[srt], cols[srt]
+    count = np.bincount(rows, minlength=v)
+    table = np.full((v, max(int(count.max(initial=0)), 1)), v, np.int64)
+    slot = np.arange(rows.size) - np.repeat(np.cumsum(count) - count, count)
+    table[rows, slot] = cols
+    return table
+
+
+def _context(rv: np.ndarray, activity: np.ndarray, table: np.ndarray):
+    """(class, sign) of the vertices in `table`'s rows from the residual row rv [V + 1]
+    (rv[V] = 0 pads), activity of the same vertices."""
+    pr = rv[table]
+    t = activity + 2 * np.abs(pr).max(1)
+    return np.searchsorted(EDGES, t, side="right"), np.where(pr.sum(1) < 0, -1, 1)
+
+
+def write_row(writer: BlockWriter, r: np.ndarray, activity: np.ndarray, levels: P.Levels, table: np.ndarray) -> None:
+    """Code one basis row: residuals r int64 [V] in level order, activity int64 [V] by vertex."""
+    v = r.size
+    rv = np.zeros(v + 1, np.int64)
+    rv[levels.order] = r
+    top = int(np.abs(r).max(initial=0))
+    writer.header += _varint(top)
+    if top > MAX_MAGNITUDE:
+        writer.header += _zigzag(r)
+    if not top or top > MAX_MAGNITUDE:
+        return
+    cls, sign = _context(rv, activity, table)
+    sym = rv[:v] * sign
+    models = [writer.model(sym[cls == c]) for c in range(N_CLASSES)]
+    # Symbols in decoding order: by level, then class, then position.
+    level = np.repeat(np.arange(levels.bounds.size - 1), np.diff(levels.bounds))
+    key = (level * N_CLASSES + cls[levels.order]) * v + np.arange(v)
+    srt = np.argsort(key)
+    group = key[srt] // v
+    cuts = np.flatnonzero(np.diff(group)) + 1
+    for run, g in zip(np.split(srt, cuts), group[np.r_[0, cuts]]):
+        model = models[int(g) % N_CLASSES]
+        if model is not None:  # an all-zero class has no model and no symbols
+            writer.push(sym[levels.order[run]], *model)
+
+
+def read_row(reader: BlockReader, activity: np.ndarray, levels: P.Levels, table: np.ndarray) -> np.ndarray:
+    """Inverse of `write_row`: the residuals int64 [V] in level order."""
+    v = levels.order.size
+    top = reader._varint()
+    if top > MAX_MAGNITUDE:
+        return reader._raw(v)
+    if not top:
+        return np.zeros(v, np.int64)
+    models = [reader.model() for _ in range(N_CLASSES)]
+    rv = np.zeros(v + 1, np.int64)
+    b = levels.bounds
+    for ell in range(b.size - 1):
+        verts = levels.order[b[ell] : b[ell + 1]]
+        cls, sign = _context(rv, activity[verts], table[verts])
+        srt = np.argsort(cls, kind="stable")
+        counts = np.bincount(cls, minlength=N_CLASSES)
+        vals = np.zeros(verts.size, np.int64)
+        at = 0
+        for c in np.flatnonzero(counts):
+            n = int(counts[c])
+            if models[c] is not None:
+                vals[at : at + n] = reader.decode(*models[c], n)
+            at += n
+        out = np.empty(verts.size, np.int64)
+        out[srt] = vals
+        rv[verts] = out * sign
+    return rv[levels.order]
