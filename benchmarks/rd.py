@@ -112,7 +112,7 @@ def main() -> None:
             issue = dict(zip((0.5, 0.1), ISSUE_BEST.get(name, (np.nan, np.nan)))).get(t, np.nan)
             ref = np.nanmin([best, issue])
             rows.append(f"{name:16s} {t:5.2f} {o['bpvf']:6.2f} {o['bpvf_nf']:6.2f} " + " ".join(cells)
-                        + f" {best:6.2f} {o['bpvf_nf'] / ref:6.2f} {o['bpvf'] / ref:7.2f} {issue:6.2f} {o['enc']:6.1f} {o['dec']:6.2f}")
+                        + f" {best:6.2f} {o['bpvf_nf'] / ref:6.3f} {o['bpvf'] / ref:7.3f} {issue:6.2f} {o['enc']:6.1f} {o['dec']:6.2f}")
             print(rows[-1], f"  (kg {o['kg']:.3f}, affine {o['affine']}, k {o['k']})", flush=True)
         if not args.peers_from:
             OUT.mkdir(exist_ok=True)

@@ -10,9 +10,10 @@ postponed: the cost is multiplied by 1 + w·F̃, where F̃ ∈ [0, 1] is the lar
 DSO feature strengths made dimensionless by the local point spacing and scaled by their 90th
 percentile, and a pair that touches a feature keeps its feature point.
 
-Contraction runs in parallel rounds: the candidate pairs are the kNN edges among the points
-still alive; a pair is contracted when it is the cheapest pair of both its points, an
-independent set (a matching), so one vectorised kernel decides a whole round. Rounds stop at
+Contraction runs in parallel rounds: the candidate pairs are the edges of the kNN graph, each
+contraction handing the lost point's edges to its survivor (so a cluster's partners are the
+clusters next to it); a pair is contracted when it is the cheapest pair of both its points, an
+independent set (a matching), so one vectorised NumPy pass decides a whole round. Rounds stop at
 the target count, or when no pair is cheaper than the cost threshold (the thesis' "unique
 simplified model": one result per threshold, whatever the order of the input).
 """
@@ -20,17 +21,12 @@ simplified model": one result per threshold, whatever the order of the input).
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 
-import jax
-import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int
-from scipy.spatial import cKDTree
+from jaxtyping import Float, Int
 
 from ._neighbours import knn
-from ._padding import bucket
 from ._types import ArrayLike, Points
 
 _PAIR_BATCH = 1 << 15
@@ -59,43 +55,43 @@ def plane_quadrics(points: Points, normals: Float[ArrayLike, "N 3"], neighbours:
     return q / (nb.shape[1] + 1)
 
 
-@functools.partial(jax.jit, static_argnames=("num_nodes",))
-def _round(
-    homog: Float[Array, "P 4"],
-    quadric: Float[Array, "P 4 4"],
-    feature: Float[Array, "P"],
-    edge_i: Int[Array, "E"],
-    edge_j: Int[Array, "E"],
-    edge_ok: Array,
-    uniformity: Array,
-    feature_weight: Array,
-    *,
-    num_nodes: int,
-) -> tuple[Array, Array, Array]:
-    """One round: (selected edges [E] bool, survivor per edge [E], cost per edge [E])."""
+# The 10 distinct entries of a symmetric 4×4 matrix, and their weights in vᵀQv.
+_UPPER = np.triu_indices(4)
+_WEIGHT = np.where(_UPPER[0] == _UPPER[1], 1.0, 2.0)
 
-    def pair_costs(ij: tuple[Array, Array]) -> tuple[Array, Array]:
-        q = quadric[ij[0]] + quadric[ij[1]]
-        a, b = homog[ij[0]], homog[ij[1]]
-        return a @ q @ a, b @ q @ b
 
-    # In batches: the summed quadrics of all pairs at once would be E·128 bytes (1 GB at a
-    # million points).
-    ci, cj = jax.lax.map(pair_costs, (edge_i, edge_j), batch_size=_PAIR_BATCH)
-    pi, pj = homog[edge_i], homog[edge_j]
+def _round(homog, quadric, feature, edge_i, edge_j, uniformity: float, feature_weight: float):
+    """One round over candidate edges: (selected [E] bool, survivor [E], cost [E]).
+
+    NumPy, not jit: measured on the bunny this is 3× faster than the earlier jitted round
+    (XLA's 512k-element argsort and batched 4×4 gathers dominated it), and it compiles nothing.
+    """
+    # vᵀ(Q_i + Q_j)v = o(v) · (q_i + q_j), o(v) the weighted upper triangle of vvᵀ and q the
+    # upper triangle of Q: ten numbers per point, so no [E, 4, 4] gather.
+    q = quadric[:, _UPPER[0], _UPPER[1]]
+    o = homog[:, _UPPER[0]] * homog[:, _UPPER[1]] * _WEIGHT
+    own = np.einsum("nk,nk->n", o, q)
+    ci, cj = np.empty(edge_i.size), np.empty(edge_i.size)
+    for s in range(0, edge_i.size, _PAIR_BATCH):
+        a, b = edge_i[s : s + _PAIR_BATCH], edge_j[s : s + _PAIR_BATCH]
+        ci[s : s + _PAIR_BATCH] = own[a] + np.einsum("ek,ek->e", o[a], q[b])
+        cj[s : s + _PAIR_BATCH] = own[b] + np.einsum("ek,ek->e", o[b], q[a])
     fi, fj = feature[edge_i], feature[edge_j]
     # A feature point survives its pair; otherwise the cheaper position does.
-    keep_i = jnp.where(jnp.abs(fi - fj) > 0.25, fi > fj, ci <= cj)
-    plane = jnp.maximum(jnp.where(keep_i, ci, cj), 0.0)
-    dist2 = jnp.sum((pi - pj) ** 2, axis=1)
-    cost = plane + uniformity * dist2
-    prio = jnp.where(edge_ok, cost * (1.0 + feature_weight * jnp.maximum(fi, fj)), jnp.inf)
-    # Unique integer ranks make "cheapest pair of both its points" a proper matching.
-    rank = jnp.zeros(prio.shape, jnp.int32).at[jnp.argsort(prio)].set(jnp.arange(prio.shape[0], dtype=jnp.int32))
-    best = jnp.full(num_nodes, jnp.iinfo(jnp.int32).max, jnp.int32)
-    best = best.at[edge_i].min(rank).at[edge_j].min(rank)
-    selected = edge_ok & (best[edge_i] == rank) & (best[edge_j] == rank)
-    return selected, jnp.where(keep_i, edge_i, edge_j), cost
+    keep_i = np.where(np.abs(fi - fj) > 0.25, fi > fj, ci <= cj)
+    cost = np.maximum(np.where(keep_i, ci, cj), 0.0) + uniformity * np.sum((homog[edge_i] - homog[edge_j]) ** 2, axis=1)
+    prio = cost * (1.0 + feature_weight * np.maximum(fi, fj))
+    # A matching: each selected edge is the cheapest of both its points (ties: lowest edge).
+    best = np.full(homog.shape[0], np.inf)
+    np.minimum.at(best, edge_i, prio)
+    np.minimum.at(best, edge_j, prio)
+    cand = np.flatnonzero((prio == best[edge_i]) & (prio == best[edge_j]))
+    first = np.full(homog.shape[0], edge_i.size)
+    np.minimum.at(first, edge_i[cand], cand)
+    np.minimum.at(first, edge_j[cand], cand)
+    selected = np.zeros(edge_i.size, bool)
+    selected[cand[(first[edge_i[cand]] == cand) & (first[edge_j[cand]] == cand)]] = True
+    return selected, np.where(keep_i, edge_i, edge_j), cost
 
 
 def contract(
@@ -146,49 +142,36 @@ def contract(
     feature = np.clip(dimless / ref, 0.0, 1.0)
     homog = np.concatenate([xs, np.ones((n, 1))], axis=1)
     threshold = np.inf if max_cost is None else max_cost
-    alive = np.arange(n)
+    # Candidate pairs: the kNN graph, each contraction moving the lost point's edges to its
+    # survivor, so a cluster's partners are the clusters next to it.
+    edge_i, edge_j = _dedup(np.repeat(np.arange(n), nb.shape[1]), nb.reshape(-1), n)
+    alive = np.ones(n, bool)
     rounds, worst = 0, 0.0
-    while alive.size > target:
-        sub = xs[alive]
-        _, nbr = cKDTree(sub).query(sub, k=min(k, alive.size - 1) + 1, workers=-1)
-        i = np.repeat(np.arange(alive.size), nbr.shape[1] - 1)
-        j = nbr[:, 1:].reshape(-1)
-        # A pair listed twice (each is the other's neighbour) needs no dedup: only its
-        # lower-ranked copy can be the cheapest pair of both points.
-        distinct = i != j
-        i, j = i[distinct], j[distinct]
-        e = i.size
-        # Powers of two: the sizes shrink every round, and each new size would cost a compile.
-        eb, pb = bucket(e, steps_log2=0), bucket(alive.size, steps_log2=0)
-        ei = np.zeros(eb, np.int32)
-        ej = np.zeros(eb, np.int32)
-        ok = np.zeros(eb, bool)
-        ei[:e], ej[:e], ok[:e] = i, j, True
-        pad = pb - alive.size
-        # vᵀQv of nearby planes cancels to ~1e-7 of |Q| in float32: the costs need float64.
-        with jax.enable_x64(True):
-            selected, survivor, cost = _round(
-                np.pad(homog[alive], ((0, pad), (0, 0))),
-                np.pad(quadric[alive], ((0, pad), (0, 0), (0, 0))),
-                np.pad(feature[alive], (0, pad)),
-                ei, ej, ok, np.float64(uniformity), np.float64(feature_weight), num_nodes=pb,
-            )
-        selected, survivor, cost = np.asarray(selected)[:e], np.asarray(survivor)[:e], np.asarray(cost)[:e]
-        sel = np.nonzero(selected & (cost <= threshold))[0]
+    while alive.sum() > target and edge_i.size:
+        selected, survivor, cost = _round(homog, quadric, feature, edge_i, edge_j, uniformity, feature_weight)
+        sel = np.flatnonzero(selected & (cost <= threshold))
         if sel.size == 0:
             break
-        excess = alive.size - target
+        excess = int(alive.sum()) - target
         if sel.size > excess:
             sel = sel[np.argsort(cost[sel], kind="stable")[:excess]]
-        si, sj, sv = ei[sel], ej[sel], survivor[sel]
-        lost = np.where(sv == si, sj, si)
-        quadric[alive[sv]] += quadric[alive[lost]]
-        feature[alive[sv]] = np.maximum(feature[alive[sv]], feature[alive[lost]])
+        sv = survivor[sel]
+        lost = np.where(sv == edge_i[sel], edge_j[sel], edge_i[sel])
+        quadric[sv] += quadric[lost]
+        feature[sv] = np.maximum(feature[sv], feature[lost])
         worst = max(worst, float(cost[sel].max()))
-        mask = np.ones(alive.size, bool)
-        mask[lost] = False
-        alive = alive[mask]
+        to = np.arange(n)
+        to[lost] = sv
+        edge_i, edge_j = _dedup(to[edge_i], to[edge_j], n)
+        alive[lost] = False
         rounds += 1
         if progress is not None:
-            progress(int(alive.size))
-    return ContractionResult(indices=np.sort(alive), rounds=rounds, max_cost=worst * diag2)
+            progress(int(alive.sum()))
+    return ContractionResult(indices=np.flatnonzero(alive), rounds=rounds, max_cost=worst * diag2)
+
+
+def _dedup(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Undirected edges (i < j) without self loops or repeats, in key order."""
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    key = np.unique(lo[lo != hi] * n + hi[lo != hi])
+    return key // n, key % n
