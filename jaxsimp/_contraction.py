@@ -4,8 +4,12 @@ simplification using quadric error metrics").
 Every point starts with the plane quadric Q_i = mean over its neighbourhood (itself and its
 k nearest neighbours j) of K_j = [n_j; −n_j·p_j][n_j; −n_j·p_j]ᵀ, the squared distance to the
 local tangent planes. Contracting a pair (i, j) keeps one of the two input points, v, and
-gives it Q_i + Q_j; its cost is vᵀ(Q_i + Q_j)v + β·|p_i − p_j|² (β = `uniformity`: on flat
-parts the plane term is 0 and the distance term keeps the density even). Feature points are
+gives it Q_i + Q_j; its cost is vᵀ(Q_i + Q_j)v + β·R² (β = `uniformity`), R the merged cluster's
+reach: max(r_v, |p_i − p_j| + r_lost), a bound on the distance from v to every input point it
+stands for. On flat parts the plane term is 0 and the reach keeps the density even; on thin
+parts (toes, ears) the plane term is small too, and the reach stops one point from swallowing
+the whole feature (against the pair distance alone: Armadillo 10 % RMS 9.3e-4 → 9.1e-4, Hausdorff
+1.8e-2 → 1.5e-2; bunny 3 % RMS 2.7e-3 → 2.3e-3, with β 0.05 → 0.2). Feature points are
 postponed: the cost is multiplied by 1 + w·F̃, where F̃ ∈ [0, 1] is the larger of the pair's
 DSO feature strengths made dimensionless by the local point spacing and scaled by their 90th
 percentile, and a pair that touches a feature keeps its feature point.
@@ -60,7 +64,7 @@ _UPPER = np.triu_indices(4)
 _WEIGHT = np.where(_UPPER[0] == _UPPER[1], 1.0, 2.0)
 
 
-def _round(homog, quadric, feature, edge_i, edge_j, uniformity: float, feature_weight: float):
+def _round(homog, quadric, feature, radius, edge_i, edge_j, uniformity: float, feature_weight: float):
     """One round over candidate edges: (selected [E] bool, survivor [E], cost [E]).
 
     NumPy, not jit: measured on the bunny this is 3× faster than the earlier jitted round
@@ -79,7 +83,9 @@ def _round(homog, quadric, feature, edge_i, edge_j, uniformity: float, feature_w
     fi, fj = feature[edge_i], feature[edge_j]
     # A feature point survives its pair; otherwise the cheaper position does.
     keep_i = np.where(np.abs(fi - fj) > 0.25, fi > fj, ci <= cj)
-    cost = np.maximum(np.where(keep_i, ci, cj), 0.0) + uniformity * np.sum((homog[edge_i] - homog[edge_j]) ** 2, axis=1)
+    gap = np.sqrt(np.sum((homog[edge_i] - homog[edge_j]) ** 2, axis=1))
+    reach = np.where(keep_i, np.maximum(radius[edge_i], gap + radius[edge_j]), np.maximum(radius[edge_j], gap + radius[edge_i]))
+    cost = np.maximum(np.where(keep_i, ci, cj), 0.0) + uniformity * reach**2
     prio = cost * (1.0 + feature_weight * np.maximum(fi, fj))
     # A matching: each selected edge is the cheapest of both its points (ties: lowest edge).
     best = np.full(homog.shape[0], np.inf)
@@ -91,7 +97,7 @@ def _round(homog, quadric, feature, edge_i, edge_j, uniformity: float, feature_w
     np.minimum.at(first, edge_j[cand], cand)
     selected = np.zeros(edge_i.size, bool)
     selected[cand[(first[edge_i[cand]] == cand) & (first[edge_j[cand]] == cand)]] = True
-    return selected, np.where(keep_i, edge_i, edge_j), cost
+    return selected, np.where(keep_i, edge_i, edge_j), cost, reach
 
 
 def contract(
@@ -102,7 +108,7 @@ def contract(
     target: int | None = None,
     max_cost: float | None = None,
     k: int = 8,
-    uniformity: float = 0.05,
+    uniformity: float = 0.2,
     feature_weight: float = 1.0,
     progress: Callable[[int], None] | None = None,
 ) -> ContractionResult:
@@ -115,7 +121,7 @@ def contract(
         max_cost: cost threshold as a fraction of the squared bounding-box diagonal, ≥ 0,
             e.g. 1e-6; with `target` too, whichever stops first.
         k: candidate partners per point per round, e.g. 8.
-        uniformity: β ≥ 0, weight of the squared pair distance, e.g. 0.05.
+        uniformity: β ≥ 0, weight of the squared reach of the merged cluster, e.g. 0.2.
         feature_weight: w ≥ 0, how strongly feature points are postponed, e.g. 1.
         progress: called with the number of points alive after each round.
     """
@@ -146,9 +152,10 @@ def contract(
     # survivor, so a cluster's partners are the clusters next to it.
     edge_i, edge_j = _dedup(np.repeat(np.arange(n), nb.shape[1]), nb.reshape(-1), n)
     alive = np.ones(n, bool)
+    radius = np.zeros(n)
     rounds, worst = 0, 0.0
     while alive.sum() > target and edge_i.size:
-        selected, survivor, cost = _round(homog, quadric, feature, edge_i, edge_j, uniformity, feature_weight)
+        selected, survivor, cost, reach = _round(homog, quadric, feature, radius, edge_i, edge_j, uniformity, feature_weight)
         sel = np.flatnonzero(selected & (cost <= threshold))
         if sel.size == 0:
             break
@@ -159,6 +166,7 @@ def contract(
         lost = np.where(sv == edge_i[sel], edge_j[sel], edge_i[sel])
         quadric[sv] += quadric[lost]
         feature[sv] = np.maximum(feature[sv], feature[lost])
+        radius[sv] = reach[sel]
         worst = max(worst, float(cost[sel].max()))
         to = np.arange(n)
         to[lost] = sv

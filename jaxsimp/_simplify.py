@@ -160,7 +160,7 @@ def simplify(
     near_surface: bool = True,
     dummies: bool = True,
     base_share: float = 0.9,
-    uniformity: float = 0.05,
+    uniformity: float = 0.2,
     feature_weight: float = 1.0,
     progress: Callable[[str], None] | None = None,
 ) -> Simplified:

@@ -87,13 +87,17 @@ def test_contraction_postpones_features():
     so = jaxsimp.shape_operator(x, nrm, nb)
     strength = np.asarray(so.strength)
     near_edge = lambda p: (np.sort(np.abs(p), axis=1)[:, 1] > 0.9)  # noqa: E731
-    plain = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=0.0)
-    aware = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=10.0)
+    plain = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=0.0, uniformity=0.05)
+    aware = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=10.0, uniformity=0.05)
     assert plain.indices.size == aware.indices.size == 250
-    # 19 % of the cube's area is in the edge band; the plane quadrics alone keep edges, and
-    # postponing feature points keeps more.
+    # 19 % of the cube's area is in the edge band; with a weak reach term the plane quadrics
+    # alone keep edges, and postponing feature points keeps more.
     assert near_edge(x).mean() < 0.21
     assert near_edge(x[aware.indices]).mean() >= near_edge(x[plain.indices]).mean() > 2 * near_edge(x).mean()
+    # The default reach weight evens the density out, and feature points still win.
+    plain = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=0.0)
+    aware = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=10.0)
+    assert near_edge(x[aware.indices]).mean() > near_edge(x[plain.indices]).mean() > 1.5 * near_edge(x).mean()
     # Cost threshold alone: a smaller threshold keeps more, and no accepted cost exceeds it.
     loose = jaxsimp.contract(x, nrm, strength, max_cost=1e-4)
     tight = jaxsimp.contract(x, nrm, strength, max_cost=1e-6)
