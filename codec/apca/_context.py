@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _predict as P
-from ._range_coder import MAX_MAGNITUDE, BlockReader, BlockWriter, _varint, _zigzag
+from ._range_coder import MAX_MAGNITUDE, BlockReader, BlockWriter
 
 EDGES = np.array([1, 2, 4, 7, 11, 17, 28])  # class of t: the number of edges ≤ t (0..7)
 N_CLASSES = len(EDGES) + 1
@@ -58,9 +58,9 @@ def write_row(writer: BlockWriter, r: np.ndarray, activity: np.ndarray, levels: 
     rv = np.zeros(v + 1, np.int64)
     rv[levels.order] = r
     top = int(np.abs(r).max(initial=0))
-    writer.header += _varint(top)
+    writer.varint(top)
     if top > MAX_MAGNITUDE:
-        writer.header += _zigzag(r)
+        writer.raw(r)
     if not top or top > MAX_MAGNITUDE:
         return
     cls, sign = _context(rv, activity, table)
@@ -81,9 +81,9 @@ def write_row(writer: BlockWriter, r: np.ndarray, activity: np.ndarray, levels: 
 def read_row(reader: BlockReader, activity: np.ndarray, levels: P.Levels, table: np.ndarray) -> np.ndarray:
     """Inverse of `write_row`: the residuals int64 [V] in level order."""
     v = levels.order.size
-    top = reader._varint()
+    top = reader.varint()
     if top > MAX_MAGNITUDE:
-        return reader._raw(v)
+        return reader.raw(v)
     if not top:
         return np.zeros(v, np.int64)
     models = [reader.model() for _ in range(N_CLASSES)]

@@ -144,6 +144,13 @@ class BlockWriter:
         self.header += (z | j << 12 | (s or 0) << 18).to_bytes(3, "little")
         return top, _model(z, j, top, s)
 
+    def varint(self, n: int) -> None:
+        self.header += _varint(n)
+
+    def raw(self, v: np.ndarray) -> None:
+        """Values as zigzag varints in the header area (no model)."""
+        self.header += _zigzag(np.asarray(v, np.int64))
+
     def push(self, v: np.ndarray, top: int, model) -> None:
         """Queue symbols v (|v| ≤ top) for the ANS stream under `model`."""
         self.coded.append((np.asarray(v, np.int64) + top, model))
@@ -177,7 +184,7 @@ class BlockReader:
 
     def __init__(self, data: bytes, *, what: str, offset: int, skew: bool = False):
         self.data, self.what, self.offset, self.pos, self.skew = bytes(data), what, offset, 0, skew
-        n = self._varint()
+        n = self.varint()
         if n > len(self.data) - self.pos:
             raise ApcaFormatError(f"{what}: block header area of {n} bytes exceeds the payload", offset=offset)
         self.end = self.pos + n
@@ -192,7 +199,7 @@ class BlockReader:
     def _fail(self, message: str):
         raise ApcaFormatError(f"{self.what}: {message}", offset=self.offset + self.pos)
 
-    def _varint(self) -> int:
+    def varint(self) -> int:
         value, shift = 0, 0
         limit = getattr(self, "end", len(self.data))
         while True:
@@ -205,10 +212,11 @@ class BlockReader:
             if not byte & 0x80:
                 return value
 
-    def _raw(self, n: int) -> np.ndarray:
+    def raw(self, n: int) -> np.ndarray:
+        """n zigzag varints from the header area."""
         if n > self.end - self.pos:
             self._fail(f"{n} varints cannot fit in {self.end - self.pos} header bytes")
-        u = np.array([self._varint() for _ in range(n)], dtype=np.int64)
+        u = np.array([self.varint() for _ in range(n)], dtype=np.int64)
         if u.size and u.max() >= 2**32:
             self._fail(f"varint value {u.max()} exceeds 32 bits")
         return (u >> 1) ^ -(u & 1)
@@ -217,17 +225,17 @@ class BlockReader:
         """The next block of `size` values (int64)."""
         size = int(size)
         if size <= RAW_SIZE:
-            return self._raw(size)
-        top = self._varint()
+            return self.raw(size)
+        top = self.varint()
         if top > MAX_MAGNITUDE:
-            return self._raw(size)
+            return self.raw(size)
         if top == 0:
             return np.zeros(size, dtype=np.int64)
         return self.decode(top, self._model_word(top), size)
 
     def model(self):
         """A model header (`BlockWriter.model`): (L, model), or None for an all-zero run."""
-        top = self._varint()
+        top = self.varint()
         if top > MAX_MAGNITUDE:
             self._fail(f"expected a model bound ≤ {MAX_MAGNITUDE}, got {top}")
         return (top, self._model_word(top)) if top else None
