@@ -54,7 +54,7 @@ def main():
         x, faces = d["vertices"].astype(np.float64), d["faces"]
         f, v = x.shape[:2]
         an = R.analyse(x, faces, affine=None)
-        plan, _ = R.search(an, lambda xh: jaxsimp.kg_error(x, xh) / args.kg)
+        plan, _ = R.search(an, R.kg_quality(args.kg))
         w = R.predictor_weights(plan, an.levels)
         zero = (0, tuple(np.zeros_like(r) for r in w[1]))
         sizes = [

@@ -1,7 +1,7 @@
 """apca: the .apca compressed-animation file format, its encoder, decoders and tools."""
 
 from ._decode import decode, decode_frames, info, read, write
-from ._encode import encode
+from ._encode import encode, encode_chunks
 from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
 from ._io import Animation, iter_animation_chunks, read_animation, write_animation
 from ._jax import jax_frames
@@ -18,6 +18,7 @@ __all__ = [
     "decode",
     "decode_frames",
     "encode",
+    "encode_chunks",
     "info",
     "iter_animation_chunks",
     "jax_frames",

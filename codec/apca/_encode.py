@@ -11,7 +11,7 @@ entropy-code. The same input and options always give the same bytes.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import msgpack
@@ -22,10 +22,11 @@ from jaxsimp._affine import fit_affine, normalise_frames
 from jaxsimp._pca import axis_pca
 
 from . import _layout as L
+from . import _rd_stream
 from ._container import Chunk, pack
 from ._entropy import encode_ints
 from ._quant import delta, dequantise, quantise
-from ._rd import encode_rd
+from ._rd import analyse, encode_rd
 from ._streams import face_chain
 
 DEFAULT_BITS = 12
@@ -85,18 +86,9 @@ def encode(
     """
     x = _check_frames(frames)
     tri = _check_faces(faces, x.shape[1])
-    if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"fps must be a positive finite number, got {fps}")
-    given = [n for n, v in (("bases", bases), ("kg", kg), ("bpvf", bpvf), ("max_error", max_error)) if v is not None]
-    if len(given) > 1:
-        raise ValueError(f"give at most one of bases, kg, bpvf, max_error; got {', '.join(given)}")
-    for name, value in (("bpvf", bpvf), ("max_error", max_error)):
-        if value is not None and not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive finite number, got {value}")
+    _check_targets(fps=fps, bases=bases, kg=kg, bpvf=bpvf, max_error=max_error)
     if not 4 <= bits <= _MAX_BITS:
         raise ValueError(f"bits must be in [4, {_MAX_BITS}], got {bits}")
-    if kg is not None and not (np.isfinite(kg) and kg > 0):
-        raise ValueError(f"kg must be a positive finite percentage, got {kg}")
     meta = _pack_metadata(metadata)
     say = progress or (lambda step: None)
     n_frames, n_vertices, _ = x.shape
@@ -107,15 +99,8 @@ def encode(
             raise ValueError(f"bases must be three integers in [0, min(F, V)] = [0, {rank}], got {bases}")
     if bases is None:
         say("rate-distortion search")
-        target = None if kg is None else float(kg)
-        # Only the target that was given: header bytes count on small clips.
-        targets = {k: v for k, v in (("target_kg", target), ("target_bpvf", bpvf), ("target_max_error", max_error)) if v is not None}
-
-        def assemble(plan, streams, weights, levels, params, entropy):
-            return _assemble_rd(plan, streams, weights, levels, faces=tri, fps=float(fps), meta=meta,
-                                params=dict(params, **targets), entropy=entropy)
-
-        return encode_rd(x, tri, kg=target, bpvf=bpvf, max_error=max_error, affine=affine, assemble=assemble)
+        return encode_rd(lambda track, rank: analyse(x, tri, affine=track), n_frames, kg=None if kg is None else float(kg), bpvf=bpvf,
+                         max_error=max_error, affine=affine, assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error))
     diag = jaxsimp.bbox_diagonal(x) or 1.0
 
     say("fit affine track")
@@ -143,6 +128,93 @@ def encode(
     params = {"bits": bits, "affine": affine_mode, "target_kg": None, "reference": "temporal mean"}
     say("entropy coding")
     return _assemble(result, n_frames=n_frames, n_vertices=n_vertices, faces=tri, fps=float(fps), meta=meta, params=params)
+
+
+def encode_chunks(
+    open_chunks: Callable[[], Iterable[np.ndarray]],
+    *,
+    n_frames: int | None = None,
+    faces=None,
+    fps: float = 24.0,
+    kg: float | None = None,
+    bpvf: float | None = None,
+    max_error: float | None = None,
+    affine: bool = True,
+    metadata: dict[str, Any] | None = None,
+    rank: int | None = None,
+    power_iters: int = _rd_stream.DEFAULT_POWER_ITERS,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> bytes:
+    """Compress an animation streamed in chunks of frames, for inputs larger than memory.
+
+    The same rate–distortion encoder as `encode` with a quality or size target, in sequential
+    passes over the chunks: peak memory O((k + 8)·(V + F) + chunk) for k bases per axis, against
+    a few float64 copies of [F, V, 3] in memory. The file is an ordinary format-1.2 file and
+    does not depend on the chunk sizes; the per-axis PCA is exact when min(F, V) ≤ rank + 8,
+    else a randomized subspace iteration (within a fraction of a percent of `encode`'s bytes).
+
+    Args:
+        open_chunks: a callable that returns a fresh iterable of float [f_i, V, 3] chunks in
+            frame order, the same frames on every call (it is called once per pass), e.g.
+            ``lambda: apca.iter_animation_chunks("clip.pc2", 64)``.
+        n_frames: the total frame count when known (checked on every pass; shows progress).
+        faces, fps, kg, bpvf, max_error, affine, metadata: as in `encode` (affine True tries the
+            similarity track and none, and keeps the smaller file). Default target KG 0.5 %.
+        rank: first number of singular triplets per axis, e.g. 96 (>= 1; doubled while the
+            search uses all of them); None: 96.
+        power_iters: subspace iterations of the randomized PCA after its first pass, 0..10
+            (default 2: one extra pass each).
+        progress: optional callback (pass name, frames done, total frames or 0 when unknown).
+
+    Each pass is one sweep: 1 for the extent, 1 for the similarity track, 1 + power_iters for
+    the PCA (1 when exact), then one per candidate step of the search (about 3–12 per track;
+    about 45 with bpvf).
+    """
+    _check_targets(fps=fps, bases=None, kg=kg, bpvf=bpvf, max_error=max_error)
+    if n_frames is not None and (isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1):
+        raise ValueError(f"n_frames must be an integer >= 1 or None, got {n_frames!r}")
+    if rank is not None and (isinstance(rank, bool) or not isinstance(rank, (int, np.integer)) or rank < 1):
+        raise ValueError(f"rank must be an integer >= 1 or None, got {rank!r}")
+    if isinstance(power_iters, bool) or not isinstance(power_iters, (int, np.integer)) or not 0 <= power_iters <= 10:
+        raise ValueError(f"power_iters must be an integer in [0, 10], got {power_iters!r}")
+    meta = _pack_metadata(metadata)
+    source = _rd_stream.Source(open_chunks, n_frames=None if n_frames is None else int(n_frames), progress=progress)
+    stats = _rd_stream.Stats(source)
+    if stats.n_frames > L.MAX_FRAMES or stats.n_vertices > L.MAX_VERTICES:
+        raise ValueError(f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}")
+    tri = _check_faces(faces, stats.n_vertices)
+    levels = _rd_stream.P.mesh_levels(tri, stats.n_vertices) if tri is not None else None
+
+    def analyse_stream(track, at_least):
+        return _rd_stream.analyse(source, stats, tri, affine=track, rank=at_least or rank, power_iters=power_iters, levels=levels)
+
+    return encode_rd(analyse_stream, stats.n_frames, kg=None if kg is None else float(kg), bpvf=bpvf, max_error=max_error,
+                     affine=affine, assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error))
+
+
+def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive finite number, got {fps}")
+    given = [n for n, v in (("bases", bases), ("kg", kg), ("bpvf", bpvf), ("max_error", max_error)) if v is not None]
+    if len(given) > 1:
+        raise ValueError(f"give at most one of bases, kg, bpvf, max_error; got {', '.join(given)}")
+    for name, value in (("bpvf", bpvf), ("max_error", max_error)):
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {value}")
+    if kg is not None and not (np.isfinite(kg) and kg > 0):
+        raise ValueError(f"kg must be a positive finite percentage, got {kg}")
+
+
+def _rd_assembler(faces, fps, meta, kg, bpvf, max_error):
+    """`assemble` of `encode_rd`: frames a format-1.1/1.2 file with the given target stored."""
+    target = None if kg is None else float(kg)
+    # Only the target that was given: header bytes count on small clips.
+    targets = {k: v for k, v in (("target_kg", target), ("target_bpvf", bpvf), ("target_max_error", max_error)) if v is not None}
+
+    def assemble(plan, streams, weights, levels, params, entropy):
+        return _assemble_rd(plan, streams, weights, levels, faces=faces, fps=float(fps), meta=meta, params=dict(params, **targets), entropy=entropy)
+
+    return assemble
 
 
 def _check_frames(frames) -> np.ndarray:

@@ -21,6 +21,7 @@ exact error of the decoder's reconstruction; the file is then coded for real (``
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -33,21 +34,38 @@ AFFINE_ALPHA = 0.02
 RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
 DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
 CODECS = (2, 3)  # entropy codecs tried with mesh levels (the conformance vectors pin one)
-_BLOCK = 16  # frames per block where an [F, V, 3] temporary would otherwise be made
+# Frames per block of every sweep over the input: blocks start at multiples of it, so that the
+# arithmetic (and so the file) does not depend on how a streamed input is chunked.
+_BLOCK = 32
+
+
+Blocks = Callable[[], Iterator[tuple[int, np.ndarray]]]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Analysis:
     """Everything the search reuses across step sizes."""
 
-    x: np.ndarray  # float64 [F, V, 3]
+    blocks: Blocks  # a fresh sweep over the input: (first frame, float64 [b, V, 3]) in frame order
+    n_frames: int
+    n_vertices: int
+    diag: float  # bounding-box diagonal of all frames
     affine: np.ndarray | None  # float64 [F, 3, 4] unquantised
     radius: float
     mean: np.ndarray  # [V, 3]
-    svd: tuple  # per axis (U [F, r], s [r], Vt [r, V])
+    svd: tuple  # per axis (s [r], Vt [r, V]): the leading singular triplets of Y_a − M_a
     levels: P.Levels | None
     denom: float  # ‖X − E(X)‖_F
     track: str | None
+    truncated: tuple = (False, False, False)  # per axis: svd holds only the leading triplets
+
+
+@dataclasses.dataclass(frozen=True)
+class Error:
+    """Distortion of one quantisation against the input."""
+
+    sse: float  # Σ over frames and vertices of ‖x̂ − x‖²
+    max_sq: float  # the largest ‖x̂_v − x_v‖² of any vertex in any frame
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -62,43 +80,61 @@ class Plan:
     q_affine: np.ndarray | None  # int64 [F, 12]
 
 
-def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None) -> Analysis:
+def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None) -> Analysis | None:
     """PCA of the frames normalised by the track `affine`: None, "similarity" (rotation, uniform
-    scale, translation: Umeyama 1991) or "full" (least-squares affine, thesis §5.4)."""
+    scale, translation: Umeyama 1991) or "full" (least-squares affine, thesis §5.4); None when
+    the track has no stable inverse (a flat or collapsing shape)."""
     x = np.asarray(frames, dtype=np.float64)
     f, v, _ = x.shape
     ref = x.mean(0)
-    radius = float(np.sqrt(((ref - ref.mean(0)) ** 2).sum(1).mean())) or 1.0
     fits = {None: lambda x, ref: None, "similarity": _fit_similarity, "full": _fit_affine}
     a = fits[affine](x, ref)
-    if a is not None and not (np.isfinite(a).all() and np.linalg.cond(a[:, :, :3]).max() < 1e6):
-        a = None
-    y = _normalise(x, a) if affine else x
+    if affine and not stable_track(a):
+        return None
+    y = normalise(x, a) if affine else x
     mean = y.mean(0)
     svd = tuple(_svd(y[:, :, i] - mean[:, i]) for i in range(3))
-    levels = P.mesh_levels(faces, v) if faces is not None else None
-    # A static clip has ‖X − E(X)‖ = 0: aim then at 1e-6 of the diagonal per vertex instead.
+    del y
+    blocks = array_blocks(x)
     diag = jaxsimp.bbox_diagonal(x) or 1.0
-    spread = np.sqrt(sum(float(np.linalg.norm(b - b.mean(1, keepdims=True))) ** 2 for b in _blocks(x)))
-    denom = max(spread, 1e-6 * diag * np.sqrt(f * v))
-    return Analysis(x, a, radius, mean, svd, levels, denom, affine if a is not None else None)
+    denom = kg_denominator(sum(frame_spread(b) for _, b in blocks()), x.shape, diag)
+    levels = P.mesh_levels(faces, v) if faces is not None else None
+    return Analysis(blocks, f, v, diag, a, ref_radius(ref), mean, svd, levels, denom, affine)
 
 
-def _axis_plane(x, a, i):
-    """Axis i of the normalised frames, [F, V] (x itself without a track), built in blocks of
-    frames so that the whole normalised [F, V, 3] array is never made."""
+def array_blocks(x: np.ndarray) -> Blocks:
+    """The sweeps over an in-memory float64 [F, V, 3] array: views, no copies."""
+    return lambda: ((s, x[s : s + _BLOCK]) for s in range(0, len(x), _BLOCK))
+
+
+def stable_track(a: np.ndarray | None) -> bool:
+    return a is not None and bool(np.isfinite(a).all() and np.linalg.cond(a[:, :, :3]).max() < 1e6)
+
+
+def ref_radius(ref: np.ndarray) -> float:
+    """RMS radius of the reference shape [V, 3] about its centroid (1 when it is a point)."""
+    return float(np.sqrt(((ref - ref.mean(0)) ** 2).sum(1).mean())) or 1.0
+
+
+def frame_spread(block: np.ndarray) -> float:
+    """Σ ‖x_v − x̄‖² of a block of frames [b, V, 3] about each frame's centroid (KG's denominator)."""
+    c = block - block.mean(1, keepdims=True)
+    return float(np.vdot(c, c))
+
+
+def kg_denominator(spread: float, shape, diag: float) -> float:
+    """‖X − E(X)‖ from the summed spread; a static clip has 0: aim then at 1e-6 of the diagonal
+    per vertex instead."""
+    f, v, _ = shape
+    return max(float(np.sqrt(spread)), 1e-6 * diag * np.sqrt(f * v))
+
+
+def _axis_plane(x, a, inv, i):
+    """Axis i of a block of normalised frames, [b, V] (x itself without a track): row i of
+    inv = L_t⁻¹ [b, 3, 3] gives y_i = (x − t) · inv_i."""
     if a is None:
         return x[:, :, i].copy()
-    col = np.linalg.inv(a[:, :, :3])[:, i, :]  # row i of L_t⁻¹: y_i = (x − t) · col
-    out = np.empty(x.shape[:2])
-    for s in range(0, len(x), _BLOCK):
-        e = s + _BLOCK
-        np.einsum("fvj,fj->fv", x[s:e] - a[s:e, None, :, 3], col[s:e], out=out[s:e])
-    return out
-
-
-def _blocks(x):
-    return (x[s : s + _BLOCK] for s in range(0, len(x), _BLOCK))
+    return np.einsum("fvj,fj->fv", x - a[:, None, :, 3], inv[:, i, :])
 
 
 def _fit_similarity(x, ref):
@@ -124,9 +160,9 @@ def _fit_affine(x, ref):
     return np.concatenate([lin, trans[:, :, None]], 2)
 
 
-def _normalise(x, a):
-    # Row-vector form: Y_t = (X_t − t_t) L_t⁻ᵀ, one 3×3 inverse per frame; in blocks of frames,
-    # so that the output is the only [F, V, 3] array made.
+def normalise(x, a):
+    """Y_t = (X_t − t_t) L_t⁻ᵀ (row-vector form), one 3×3 inverse per frame; in blocks of frames,
+    so that the output is the only [F, V, 3] array made."""
     inv_t = np.linalg.inv(a[:, :, :3]).transpose(0, 2, 1)
     out = np.empty(x.shape)
     for s in range(0, len(x), _BLOCK):
@@ -134,7 +170,17 @@ def _normalise(x, a):
     return out
 
 
+def canonical_signs(vt: np.ndarray) -> np.ndarray:
+    """Vᵀ [r, V] with each row's largest-magnitude entry positive (in place): singular vectors
+    have no sign of their own, and the file should not depend on which one LAPACK returns."""
+    if vt.size:
+        peak = np.abs(vt).argmax(1)
+        vt *= np.where(vt[np.arange(len(vt)), peak] < 0, -1.0, 1.0)[:, None]
+    return vt
+
+
 def _svd(yc):
+    """(σ [r], Vᵀ [r, V]) of yc [F, V], singular values below 1e-10 σ_max dropped."""
     f, v = yc.shape
     if f <= v:
         w, u = np.linalg.eigh(yc @ yc.T)
@@ -144,60 +190,75 @@ def _svd(yc):
         u, s = u[:, keep], s[keep]
         vt = u.T @ yc
         vt /= s[:, None]
+        return s, canonical_signs(vt)
     else:
         u, s, vt = np.linalg.svd(yc, full_matrices=False)
         keep = s > max(s[0] * 1e-10, 1e-300) if s.size else s > 0
-        u, s, vt = u[:, keep], s[keep], vt[keep]
-    return u, s, vt
+        return s[keep], canonical_signs(vt[keep])
 
 
-def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float = 1.0) -> tuple[Plan, np.ndarray]:
+def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float = 1.0) -> tuple[Plan, Error]:
     """Quantise at coefficient step `step`, basis step ratio·step, mean step mean_ratio·step/√F.
 
-    Returns the plan and the decoder's reconstruction float64 [F, V, 3].
+    One sweep over the input: the coefficients are refit per block of frames and the decoder's
+    reconstruction of the block is compared with it there. Returns the plan and its error.
     """
-    f, v, _ = an.x.shape
+    f = an.n_frames
     step_c, step_b, step_m = step, step * ratio, step * mean_ratio / np.sqrt(f)
     if an.affine is not None:
         sl, st = step * AFFINE_ALPHA / an.radius, step * AFFINE_ALPHA
         lin = an.affine[:, :, :3] - np.eye(3)
         qa = np.concatenate([np.rint(lin.reshape(f, 9) / sl), np.rint(an.affine[:, :, 3] / st)], 1).astype(np.int64)
         a_hat = S.dequantise_affine(qa, {"lin": sl, "trans": st})[:, :3]
+        inv = np.linalg.inv(a_hat[:, :, :3])
     else:
-        qa, a_hat, sl, st = None, None, 0.0, 0.0
+        qa, a_hat, inv, sl, st = None, None, None, 0.0, 0.0
     q_mean = np.rint(an.mean / step_m).astype(np.int64)
     m_hat = q_mean * step_m
-    q_bases, e_sigma, q_coeffs = [], [], []
-    for i, (u, s, vt) in enumerate(an.svd):
-        k = int(np.sum(s >= 1e-3 * step))
-        yc = _axis_plane(an.x, a_hat, i)
-        yc -= m_hat[:, i]
-        # In place: at fine steps k is the full rank, and each k × V temporary is large.
-        scaled = s[:k, None] * vt[:k]
-        scaled /= step_b
-        # Rows whose values all round to 0 stay 0 in the prediction loop too (every prediction is
-        # then 0): drop them first, since the loop's cost grows with the rows.
-        rows = np.flatnonzero(np.any(np.abs(scaled) > 0.5, axis=1))
-        scaled, sk = scaled[rows], s[rows]
-        if an.levels is not None:
-            scaled = _deadzone_levels(scaled, an.levels, RESIDUAL_DEADZONE)
-        else:
-            np.rint(scaled, out=scaled)
-        live = np.any(scaled != 0, axis=1)
-        qb, sk = scaled[live].astype(np.int64), sk[live]  # all-zero rows cost bytes and add nothing
-        del scaled
-        e = np.rint(S.E_SCALE * np.log2(np.maximum(sk, step_b) / step_b)).astype(np.int64)
+    q_bases, e_sigma, solvers = [], [], []
+    for s, vt in an.svd:
+        qb, e = _quantise_bases(s, vt, step, step_b, an.levels)
         b_hat = qb * (2.0 ** (-e / S.E_SCALE))[:, None]
         # Least squares against the dequantised bases (closed loop); lstsq on the k×k normal
-        # equations because coarse rows can be linearly dependent.
-        c = np.linalg.lstsq(b_hat @ b_hat.T, b_hat @ yc.T, rcond=None)[0].T if len(qb) else np.zeros((f, 0))
+        # equations because coarse rows can be linearly dependent: c = yc (G⁺ B̂)ᵀ.
+        solvers.append(np.linalg.lstsq(b_hat @ b_hat.T, b_hat, rcond=None)[0].T if len(qb) else np.zeros((an.n_vertices, 0)))
         q_bases.append(qb)
         e_sigma.append(e)
-        q_coeffs.append(np.rint(c / step_c).astype(np.int64))
-    del yc  # before the reconstruction allocates its frames
     steps = {"mean": step_m, "bases": [1.0] * 3, "coeffs": [step_c] * 3, "lin": sl, "trans": st}
-    plan = Plan(steps, q_mean, tuple(q_bases), tuple(e_sigma), tuple(q_coeffs), qa)
-    return plan, reconstruct(plan)
+    q_coeffs = tuple(np.empty((f, len(qb)), np.int64) for qb in q_bases)
+    model = S.dequantise(q_mean, q_bases, e_sigma, [c[:0] for c in q_coeffs], qa, steps)
+    sse, max_sq = 0.0, 0.0
+    for first, block in an.blocks():
+        rows = slice(first, first + len(block))
+        for i, solver in enumerate(solvers):
+            yc = _axis_plane(block, None if a_hat is None else a_hat[rows], None if inv is None else inv[rows], i)
+            yc -= m_hat[:, i]
+            q_coeffs[i][rows] = np.rint(yc @ solver / step_c)
+        d = reconstruct_block(model, [q[rows] for q in q_coeffs], steps, rows)
+        d -= block
+        sse += float(np.vdot(d, d))
+        max_sq = max(max_sq, float(np.einsum("fvi,fvi->fv", d, d).max()))
+    return Plan(steps, q_mean, tuple(q_bases), tuple(e_sigma), q_coeffs, qa), Error(sse, max_sq)
+
+
+def _quantise_bases(s, vt, step, step_b, levels):
+    """Codes int64 [k, V] and exponents int64 [k] of the σ-scaled basis rows at step step_b."""
+    k = int(np.sum(s >= 1e-3 * step))
+    # In place: at fine steps k is the full rank, and each k × V temporary is large.
+    scaled = s[:k, None] * vt[:k]
+    scaled /= step_b
+    # Rows whose values all round to 0 stay 0 in the prediction loop too (every prediction is
+    # then 0): drop them first, since the loop's cost grows with the rows.
+    rows = np.flatnonzero(np.any(np.abs(scaled) > 0.5, axis=1))
+    scaled, sk = scaled[rows], s[rows]
+    if levels is not None:
+        scaled = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE)
+    else:
+        np.rint(scaled, out=scaled)
+    live = np.any(scaled != 0, axis=1)
+    qb, sk = scaled[live].astype(np.int64), sk[live]  # all-zero rows cost bytes and add nothing
+    e = np.rint(S.E_SCALE * np.log2(np.maximum(sk, step_b) / step_b)).astype(np.int64)
+    return qb, e
 
 
 def _deadzone_levels(t, levels, theta):
@@ -218,18 +279,24 @@ def _deadzone_levels(t, levels, theta):
 
 def reconstruct(plan: Plan) -> np.ndarray:
     """Frames float64 [F, V, 3] exactly as the decoder computes them (spec/apca.md §5.1)."""
-    mean, bases, coeffs, affine = S.dequantise(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, plan.steps)
-    # Built in place (blocks of frames as the only temporaries): the search runs
-    # this once per candidate step, and full-size temporaries dominated the encoder's memory.
-    y = np.empty((len(coeffs[0]), len(mean), 3))
+    model = S.dequantise(plan.q_mean, plan.q_bases, plan.e_sigma, [c[:0] for c in plan.q_coeffs], plan.q_affine, plan.steps)
+    f = len(plan.q_coeffs[0])
+    y = np.empty((f, len(plan.q_mean), 3))
+    for s in range(0, f, _BLOCK):
+        rows = slice(s, s + _BLOCK)
+        y[rows] = reconstruct_block(model, [q[rows] for q in plan.q_coeffs], plan.steps, rows)
+    return y
+
+
+def reconstruct_block(model, q_coeffs, steps, rows: slice) -> np.ndarray:
+    """The decoder's frames `rows` [b, V, 3] from `model` = S.dequantise(...) without coefficients
+    and the block's coefficient codes (per axis int64 [b, k])."""
+    mean, bases, _, affine = model
+    y = np.empty((len(q_coeffs[0]), len(mean), 3))
     for a in range(3):
-        for s in range(0, len(y), _BLOCK):
-            y[s : s + _BLOCK, :, a] = coeffs[a][s : s + _BLOCK] @ bases[a] + mean[:, a]
+        y[:, :, a] = (q_coeffs[a] * float(steps["coeffs"][a])) @ bases[a] + mean[:, a]
     if affine is not None:
-        lin_t = affine[:, :3, :3].transpose(0, 2, 1)
-        for s in range(0, len(y), _BLOCK):
-            block = y[s : s + _BLOCK]
-            block[...] = np.matmul(block, lin_t[s : s + _BLOCK]) + affine[s : s + _BLOCK, None, :3, 3]
+        y = np.matmul(y, affine[rows, :3, :3].transpose(0, 2, 1)) + affine[rows, None, :3, 3]
     return y
 
 
@@ -279,22 +346,21 @@ def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], int, in
     return best
 
 
-def search(an: Analysis, quality, *, ratios=(1.0,), iters: int = 12) -> tuple[Plan, float]:
-    """The plan of fewest estimated bits whose `quality(x_hat) ≤ 1` (a normalised error).
+def search(an: Analysis, quality: Callable[[Analysis, Error], float], *, ratios=(1.0,), iters: int = 12) -> tuple[Plan, float] | None:
+    """The plan of fewest estimated bits whose `quality(an, error) ≤ 1` (a normalised error).
 
     For each basis/coefficient step ratio, a secant search in log–log space finds the largest
     coefficient step that meets the target (error ∝ step near the optimum); returns the best
     plan and its estimated bits.
     """
-    f, v, _ = an.x.shape
+    f, v = an.n_frames, an.n_vertices
     best = None
     for ratio in ratios:
         step = an.denom / np.sqrt(3.0 * f * v) * 1e-2
         passing, lo, hi = None, 0.0, np.inf  # largest passing and smallest failing steps
         for _ in range(iters):
-            plan, x_hat = quantise(an, step=step, ratio=ratio)
-            q = quality(x_hat)
-            del x_hat  # before the next candidate is reconstructed
+            plan, err = quantise(an, step=step, ratio=ratio)
+            q = quality(an, err)
             if q <= 1.0:
                 lo = max(lo, step)
                 if passing is None or step > passing[0]:
@@ -316,9 +382,19 @@ def search(an: Analysis, quality, *, ratios=(1.0,), iters: int = 12) -> tuple[Pl
     return best
 
 
+def kg_quality(target: float) -> Callable[[Analysis, Error], float]:
+    """KG (percent, DESIGN.md) over `target`."""
+    return lambda an, err: 100.0 * np.sqrt(err.sse) / (an.denom * target)
+
+
+def max_error_quality(bound: float) -> Callable[[Analysis, Error], float]:
+    """Largest vertex error over `bound` times the bounding-box diagonal."""
+    return lambda an, err: float(np.sqrt(err.max_sq)) / (bound * an.diag)
+
+
 def encode_rd(
-    x: np.ndarray,
-    faces: np.ndarray | None,
+    analyse: Callable[[str | None, int | None], Analysis | None],
+    n_frames: int,
     *,
     kg: float | None,
     bpvf: float | None,
@@ -328,26 +404,22 @@ def encode_rd(
 ) -> bytes:
     """The smallest file meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction of
     the bounding-box diagonal), or size ≤ bpvf (then the least KG). Affine on/off is decided by
-    the same comparison. `assemble(plan, streams, weights, levels, params, entropy)` frames the file."""
-    f, v, _ = x.shape
-    diag = jaxsimp.bbox_diagonal(x) or 1.0
-    # Each quality measure overwrites x_hat with the residual: no [F, V, 3] temporary.
-    if max_error is not None:
-        def quality(x_hat):
-            d = np.subtract(x_hat, x, out=x_hat)
-            return float(np.sqrt(np.einsum("fvi,fvi->fv", d, d).max())) / (max_error * diag)
-    else:
-        target = kg if kg is not None else DEFAULT_KG
-
-        def quality(x_hat):
-            return 100.0 * float(np.linalg.norm(np.subtract(x_hat, x, out=x_hat))) / (an.denom * target)
-
+    the same comparison. `analyse(track, rank)` gives the analysis of the input under a track
+    (None where the track is unstable) with at least `rank` singular triplets per axis (None: its
+    default); a search whose plan uses every triplet of a truncated analysis is redone with twice
+    the rank. `assemble(plan, streams, weights, levels, params, entropy)` frames the file."""
+    quality = max_error_quality(max_error) if max_error is not None else kg_quality(kg if kg is not None else DEFAULT_KG)
     best = None  # (cost, plan, levels, params): only what the file needs, to bound memory
-    for track in (("similarity", None) if affine and f > 1 else (None,)):
-        an = analyse(x, faces, affine=track)
-        if track and an.affine is None:
+    for track in (("similarity", None) if affine and n_frames > 1 else (None,)):
+        an = analyse(track, None)
+        while an is not None:
+            budget = bpvf * an.n_frames * an.n_vertices / 8.0 if bpvf is not None else None
+            found = _fit_budget(an, budget, assemble) if budget is not None else search(an, quality)
+            if found is None or not _rank_binds(an, found[0]):
+                break
+            an = analyse(track, 2 * max(len(s) for s, _ in an.svd))
+        if an is None:
             continue  # a flat or collapsing shape has no stable inverse affine
-        found = _fit_budget(an, bpvf * f * v / 8.0, assemble) if bpvf is not None else search(an, quality)
         if found is not None and (best is None or found[1] < best[0]):
             best = (found[1], found[0], an.levels, _params(an))
         del an, found
@@ -356,6 +428,12 @@ def encode_rd(
     _, plan, levels, params = best
     streams, weight, entropy = pack(plan, levels)
     return assemble(plan, streams, weight, levels, params, entropy)
+
+
+def _rank_binds(an: Analysis, plan: Plan) -> bool:
+    """Whether the plan keeps every row of an axis whose SVD was truncated: more rows might
+    have paid off."""
+    return any(t and len(qb) >= len(s) for t, qb, (s, _) in zip(an.truncated, plan.q_bases, an.svd))
 
 
 def _params(an: Analysis) -> dict:
@@ -385,11 +463,10 @@ def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | N
             lo = mid
     step, fit = float(np.exp(hi)), None
     for _ in range(30):
-        plan, x_hat = quantise(an, step=step, ratio=1.0)
+        plan, err = quantise(an, step=step, ratio=1.0)
         n = size(plan)[0]
         if n <= budget:
-            d = np.subtract(x_hat, an.x, out=x_hat)
-            fit = (plan, float(np.vdot(d, d)))
+            fit = (plan, err.sse)
             if n >= 0.99 * budget:
                 break
             step /= 1.01

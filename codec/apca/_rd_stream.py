@@ -1,0 +1,201 @@
+"""The rate–distortion encoder (``_rd``) over an input streamed in chunks of frames.
+
+Peak memory is O((k + l)·V + F·l + chunk) instead of the in-memory encoder's few float64 copies
+of [F, V, 3]: every stage is a sequential sweep ("pass") over a re-iterable source of chunks,
+re-blocked into blocks that start at multiples of ``_rd._BLOCK`` frames, so the arithmetic, and
+the file, do not depend on the chunk sizes.
+
+Passes: (1) count, check, sum (reference shape), bounding box, KG denominator; (2) with the
+similarity track, its per-frame fit against the reference (Umeyama 1991) and the mean of the
+normalised frames; (3) the per-axis PCA, a randomized subspace iteration (Halko, Martinsson &
+Tropp 2011, alg. 4.4) with l = rank + 8 columns, one pass per iteration: W = Y Z and
+G = Yᵀ W are accumulated together, and Yᵀ Q = G V_W Σ_W⁻¹ follows from the SVD of W without a
+second sweep; when l ≥ min(F, V) one pass is exact (Y Ω spans Y's column space); (4) one pass
+per candidate step of ``_rd.search`` (coefficient refit and error per block). The searched k
+follows from the step; when it uses every computed triplet, ``_rd.encode_rd`` redoes the PCA
+with twice the rank.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+
+import numpy as np
+
+from . import _predict as P
+from . import _rd as R
+
+OVERSAMPLE = 8  # extra columns of the range finder (Halko et al. §4.2: 5–10)
+DEFAULT_RANK = 96  # first rank per axis; doubled while the search uses all of it
+DEFAULT_POWER_ITERS = 2  # subspace iterations after the first pass (Halko et al. §4.5)
+
+Chunks = Callable[[], Iterable[np.ndarray]]
+Progress = Callable[[str, int, int], None]
+
+
+class Source:
+    """Sweeps over `open_chunks()`: checked, counted, re-blocked to ``_rd._BLOCK`` frames."""
+
+    def __init__(self, open_chunks: Chunks, *, n_frames: int | None, progress: Progress | None):
+        if not callable(open_chunks):
+            raise TypeError(f"open_chunks must be a callable returning an iterable of [f, V, 3] chunks, got {type(open_chunks).__name__}")
+        self._open = open_chunks
+        self.n_frames = n_frames
+        self.n_vertices: int | None = None
+        self.passes = 0
+        self._say = progress or (lambda name, done, total: None)
+
+    def sweep(self, name: str) -> Iterator[tuple[int, np.ndarray]]:
+        """(first frame, float64 [b, V, 3]) blocks of one pass, every chunk checked."""
+        self.passes += 1
+        label = f"pass {self.passes}: {name}"
+        total = self.n_frames or 0
+        self._say(label, 0, total)
+        pending, first, seen = [], 0, 0
+        for index, chunk in enumerate(self._open()):
+            pending.append(self._check(chunk, index, seen))
+            seen += len(pending[-1])
+            while seen - first >= R._BLOCK:
+                block, pending = _take(pending, R._BLOCK)
+                yield first, block
+                first += R._BLOCK
+                self._say(label, first, total)
+        if seen == 0:
+            raise ValueError("open_chunks() yielded no frames")
+        if pending:
+            yield first, np.concatenate(pending) if len(pending) > 1 else pending[0]
+        if self.n_frames is not None and seen != self.n_frames:
+            raise ValueError(f"open_chunks() yielded {seen} frames on pass {self.passes}, expected {self.n_frames} "
+                             "(it must return the same frames on every call)")
+        self.n_frames = seen
+        self._say(label, seen, seen)
+
+    def blocks(self, name: str) -> R.Blocks:
+        return lambda: self.sweep(name)
+
+    def _check(self, chunk, index: int, first: int) -> np.ndarray:
+        where = f"chunk {index} (frames from {first})"
+        if not isinstance(chunk, np.ndarray):
+            raise TypeError(f"{where}: expected a NumPy array [f, V, 3], got {type(chunk).__name__}")
+        if chunk.ndim != 3 or chunk.shape[2] != 3:
+            raise ValueError(f"{where}: expected shape [f, V, 3], got {chunk.shape}")
+        if not np.issubdtype(chunk.dtype, np.number):
+            raise TypeError(f"{where}: expected numbers, got dtype {chunk.dtype}")
+        if chunk.shape[0] == 0:
+            raise ValueError(f"{where}: empty chunk (0 frames)")
+        if self.n_vertices is None:
+            if chunk.shape[1] < 1:
+                raise ValueError(f"{where}: frames must hold at least one vertex, got shape {chunk.shape}")
+            self.n_vertices = chunk.shape[1]
+        elif chunk.shape[1] != self.n_vertices:
+            raise ValueError(f"{where}: {chunk.shape[1]} vertices, but the first chunk has {self.n_vertices}")
+        x = chunk.astype(np.float64)
+        bad = ~np.isfinite(x).all(axis=(1, 2))
+        if bad.any():
+            raise ValueError(f"{where}: NaN or Inf at frame {first + int(np.argmax(bad))}")
+        return x
+
+
+def _take(pending: list[np.ndarray], n: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The first n frames of the pending chunks, and what is left."""
+    out, left, need = [], [], n
+    for i, c in enumerate(pending):
+        if need == 0:
+            left = pending[i:]
+            break
+        out.append(c[:need])
+        if len(c) > need:
+            left = [c[need:], *pending[i + 1 :]]
+            need = 0
+            break
+        need -= len(c)
+    return (np.concatenate(out) if len(out) > 1 else out[0]), left
+
+
+class Stats:
+    """What the first pass learns: frame count, reference shape, extent, KG's denominator."""
+
+    def __init__(self, source: Source):
+        total, lo, hi, spread = None, None, None, 0.0
+        for _, block in source.sweep("mean and extent"):
+            total = block.sum(0) if total is None else total + block.sum(0)
+            b_lo, b_hi = block.min((0, 1)), block.max((0, 1))
+            lo = b_lo if lo is None else np.minimum(lo, b_lo)
+            hi = b_hi if hi is None else np.maximum(hi, b_hi)
+            spread += R.frame_spread(block)
+        self.n_frames, self.n_vertices = source.n_frames, source.n_vertices
+        self.ref = total / self.n_frames
+        self.diag = float(np.linalg.norm(hi - lo)) or 1.0
+        self.denom = R.kg_denominator(spread, (self.n_frames, self.n_vertices, 3), self.diag)
+
+
+def analyse(source: Source, stats: Stats, faces: np.ndarray | None, *, affine: str | None, rank: int | None,
+            power_iters: int = DEFAULT_POWER_ITERS, levels: P.Levels | None = None) -> R.Analysis | None:
+    """The analysis of ``_rd.analyse`` in sweeps over the source; None when the track is unstable."""
+    f, v = stats.n_frames, stats.n_vertices
+    a, mean = None, stats.ref
+    if affine == "similarity":
+        a = np.empty((f, 3, 4))
+        total = np.zeros((v, 3))
+        for first, block in source.sweep("similarity track"):
+            rows = slice(first, first + len(block))
+            a[rows] = R._fit_similarity(block, stats.ref)
+            if R.stable_track(a[rows]):
+                total += R.normalise(block, a[rows]).sum(0)
+        if not R.stable_track(a):
+            return None
+        mean = total / f
+    elif affine is not None:
+        raise ValueError(f"streaming supports affine None or 'similarity', got {affine!r}")
+    full = min(f, v)
+    rank = min(full, DEFAULT_RANK if rank is None else rank)
+    cols = min(full, rank + OVERSAMPLE)
+    planes = _centred_planes(source, a, mean)
+    svd = range_svd(planes, f, v, cols=cols, passes=1 if cols >= full else 1 + power_iters)
+    svd = tuple((s[:rank], vt[:rank]) for s, vt in svd)
+    truncated = tuple(rank < full and len(s) == rank for s, _ in svd)
+    if levels is None and faces is not None:
+        levels = P.mesh_levels(faces, v)
+    return R.Analysis(source.blocks("quantise"), f, v, stats.diag, a, R.ref_radius(stats.ref), mean, svd, levels,
+                      stats.denom, affine, truncated)
+
+
+def _centred_planes(source: Source, a: np.ndarray | None, mean: np.ndarray):
+    """Sweeps of (first frame, per-axis [b, V] planes of the normalised frames minus their mean)."""
+
+    def sweep(name):
+        for first, block in source.sweep(name):
+            y = block if a is None else R.normalise(block, a[first : first + len(block)])
+            yield first, [y[:, :, i] - mean[:, i] for i in range(3)]
+
+    return sweep
+
+
+def range_svd(planes, f: int, v: int, *, cols: int, passes: int, seed: int = 0) -> tuple:
+    """Per axis (σ [r], Vᵀ [r, V]) of the leading singular triplets of the [F, V] planes that
+    `planes(name)` sweeps, by `passes` sweeps of randomized subspace iteration with `cols` columns."""
+    rng = np.random.default_rng(seed)
+    z = [rng.standard_normal((v, cols)) for _ in range(3)]
+    out = None
+    for p in range(passes):
+        w = [np.empty((f, cols)) for _ in range(3)]
+        g = [np.zeros((v, cols)) for _ in range(3)]
+        for first, axes in planes(f"PCA, sweep {p + 1}/{passes}"):
+            for i, y in enumerate(axes):
+                wb = y @ z[i]
+                w[i][first : first + len(y)] = wb
+                g[i] += y.T @ wb
+        yq = []
+        for i in range(3):
+            _, sw, vwt = np.linalg.svd(w[i], full_matrices=False)
+            keep = sw > max(sw[0] * 1e-13, 1e-300) if sw.size else sw > 0
+            yq.append(g[i] @ (vwt[keep].T / sw[keep]))  # Yᵀ Q, Q the orthonormal basis of W
+        if p + 1 < passes:
+            z = [np.linalg.qr(m)[0] if m.shape[1] else m for m in yq]
+            continue
+        out = []
+        for m in yq:
+            _, s, vt = np.linalg.svd(m.T, full_matrices=False)  # B = Qᵀ Y = Ũ Σ Vᵀ
+            keep = s > max(s[0] * 1e-10, 1e-300) if s.size else s > 0
+            out.append((s[keep], R.canonical_signs(vt[keep])))
+    return tuple(out)
