@@ -3,7 +3,7 @@
 from ._decode import decode, decode_frames, info, read, write
 from ._encode import encode, encode_chunks
 from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
-from ._io import Animation, iter_animation_chunks, read_animation, write_animation
+from ._io import Animation, AnimationHeader, iter_animation_chunks, read_animation, read_animation_header, write_animation
 from ._jax import jax_frames
 from ._record import Record
 from ._usd_export import reference_usd, to_usd
@@ -11,6 +11,7 @@ from ._usd_import import read_usd_animation
 
 __all__ = [
     "Animation",
+    "AnimationHeader",
     "ApcaError",
     "ApcaFormatError",
     "ApcaVersionError",
@@ -24,6 +25,7 @@ __all__ = [
     "jax_frames",
     "read",
     "read_animation",
+    "read_animation_header",
     "read_usd_animation",
     "reference_usd",
     "to_usd",

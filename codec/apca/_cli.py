@@ -14,6 +14,7 @@ import sys
 import time
 from typing import Any, Iterator
 
+import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -21,6 +22,7 @@ from rich.table import Table
 import apca
 import jaxsimp
 
+_STREAM_BYTES = 2 << 30  # float32 frames above this are streamed even without --stream
 _err = Console(stderr=True)  # progress bars
 _out = Console()
 
@@ -71,6 +73,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--report", metavar="R.json", help="write a JSON report")
     e.add_argument("--prim", metavar="PATH", help="USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's only one)")
     e.add_argument("--frames", type=_frame_range, metavar="A:B", help="USD input: time codes [A, B), B may be empty (default: the stage's time range)")
+    e.add_argument("--stream", action="store_true", help=f"read the input in chunks of frames, in several passes (apca.encode_chunks): memory stays flat as F grows; automatic above {_STREAM_BYTES >> 30} GiB of float32 frames")
+    e.add_argument("--chunk", type=_count, default=64, metavar="N", help="with --stream: frames per chunk, >= 1")
     e.set_defaults(run=_encode)
 
     d = sub.add_parser("decode", help="decode to a point cache or meshes", formatter_class=fmt, description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).")
@@ -108,6 +112,12 @@ def _positive(text: str) -> float:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
     return value
+
+
+def _count(text: str) -> int:
+    if not text.strip().isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return int(text)
 
 
 def _bases(text: str) -> tuple[int, int, int]:
@@ -150,6 +160,8 @@ def _read_input(path: str, *, prim: str | None = None, frames: tuple[int, int | 
 
 
 def _encode(args) -> int:
+    if args.stream or (not _is_usd(args.input) and args.bases is None and _frame_bytes(args.input) > _STREAM_BYTES):
+        return _encode_stream(args)
     t0 = time.perf_counter()
     anim = _read_input(args.input, prim=args.prim, frames=args.frames)
     t_read = time.perf_counter() - t0
@@ -170,6 +182,68 @@ def _encode(args) -> int:
         f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s)"
     )
     return 0
+
+
+def _frame_bytes(path: str) -> int:
+    head = apca.read_animation_header(path)
+    return 12 * head.n_frames * head.n_vertices
+
+
+def _encode_stream(args) -> int:
+    if _is_usd(args.input) or args.prim or args.frames:
+        raise ValueError("--stream reads .npz, PC2, MDD or OBJ input (no USD, --prim or --frames)")
+    if args.bases is not None:
+        raise ValueError("--stream needs a quality or size target (--kg, --bpvf, --max-error), not --bases")
+    head = apca.read_animation_header(args.input)
+    t0 = time.perf_counter()
+    with _passes() as (progress, names):
+        data = apca.encode_chunks(lambda: apca.iter_animation_chunks(args.input, args.chunk), n_frames=head.n_frames, faces=head.faces,
+                                  fps=args.fps or head.fps or 24.0, kg=args.kg, bpvf=args.bpvf, max_error=args.max_error,
+                                  affine=not args.no_affine, progress=progress)
+    t_encode = time.perf_counter() - t0
+    apca.write(args.output, data)
+    summary = apca.info(data)
+    errors = _streamed_errors(args.input, apca.decode(data), args.chunk)
+    report = {"input": args.input, "output": args.output, **summary, "errors_percent": errors, "passes": len(names), "chunk_frames": args.chunk,
+              "seconds": {"encode": t_encode}}
+    _write_report(args.report, report)
+    b = summary["bases"]
+    print(
+        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases {b['x']},{b['y']},{b['z']}, "
+        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s, {len(names)} passes of {args.chunk}-frame chunks)"
+    )
+    return 0
+
+
+@contextlib.contextmanager
+def _passes() -> Iterator[Any]:
+    """A progress bar per pass of apca.encode_chunks, and the names of the passes seen."""
+    with Progress(TextColumn("{task.description:<32}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"), TimeElapsedColumn(),
+                  console=_err, transient=True) as bar:
+        tasks: dict[str, Any] = {}
+
+        def update(name: str, done: int, total: int) -> None:
+            if name not in tasks:
+                tasks[name] = bar.add_task(name, total=total or None)
+            bar.update(tasks[name], completed=done, total=total or None)
+
+        yield update, tasks
+
+
+def _streamed_errors(path: str, record: apca.Record, chunk: int) -> dict[str, float]:
+    """jaxsimp.animation_errors (KG, RMS, max in percent) in one more sweep over the input."""
+    sq, worst, spread, lo, hi, start = 0.0, 0.0, 0.0, np.inf, -np.inf, 0
+    for block in apca.iter_animation_chunks(path, chunk):
+        x = block.astype(np.float64)
+        d2 = ((apca.decode_frames(record, start, start + len(x)) - x) ** 2).sum(-1)
+        sq, worst = sq + float(d2.sum()), max(worst, float(d2.max()))
+        centred = x - x.mean(1, keepdims=True)
+        spread += float(np.vdot(centred, centred))
+        lo, hi = np.minimum(lo, x.min((0, 1))), np.maximum(hi, x.max((0, 1)))
+        start += len(x)
+    diag = float(np.linalg.norm(hi - lo)) or 1.0
+    kg = 100.0 * np.sqrt(sq / spread) if spread > 0 else (0.0 if sq == 0 else float("inf"))
+    return {"kg": float(kg), "rms": float(100.0 * np.sqrt(sq / (start * record.n_vertices)) / diag), "max": float(100.0 * np.sqrt(worst) / diag)}
 
 
 def _decode(args) -> int:

@@ -163,6 +163,42 @@ def iter_animation_chunks(path: PathLike, chunk_frames: int) -> Iterator[Float[n
             yield block
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class AnimationHeader:
+    """What an animation file says about itself, read without its frames.
+
+    Attributes:
+        n_frames: F >= 1; n_vertices: V >= 1.
+        faces: int32 [T, 3] 0-based triangles, or None; fps: frames per second, or None.
+    """
+
+    n_frames: int
+    n_vertices: int
+    faces: Int[np.ndarray, "T 3"] | None = None
+    fps: float | None = None
+
+
+def read_animation_header(path: PathLike) -> AnimationHeader:
+    """Frame and vertex counts, faces and rate of any input of ``read_animation``, reading
+    only headers (the first frame of an OBJ sequence): to pair with ``iter_animation_chunks``."""
+    kind = _kind(path)
+    source = pathlib.Path(path)
+    if kind == "obj":
+        from ._io_obj import frame_files, parse_obj
+
+        files = frame_files(path)
+        mesh = parse_obj(files[0])
+        return AnimationHeader(len(files), int(mesh.vertices.shape[0]), mesh.faces, None)
+    if kind == "npz":
+        with _npz_open(source) as zf:
+            member = _npz_vertices(source, zf)
+            member.fp.close()
+            faces, fps = _npz_extras(source, zf, member.n_vertices)
+        return AnimationHeader(member.n_frames, member.n_vertices, faces, fps)
+    n_frames, n_vertices, _, _, fps = _cache_layout(source, kind)
+    return AnimationHeader(n_frames, n_vertices, None, fps)
+
+
 def write_animation(
     path: PathLike,
     frames: Frames,
