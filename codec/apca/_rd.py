@@ -407,7 +407,7 @@ def encode_rd(
     the same comparison. `analyse(track, rank)` gives the analysis of the input under a track
     (None where the track is unstable) with at least `rank` singular triplets per axis (None: its
     default); a search whose plan uses every triplet of a truncated analysis is redone with twice
-    the rank. `assemble(plan, streams, weights, levels, params, entropy)` frames the file."""
+    the rank, and so is one that found no plan. `assemble(plan, streams, weights, levels, params, entropy)` frames the file."""
     quality = max_error_quality(max_error) if max_error is not None else kg_quality(kg if kg is not None else DEFAULT_KG)
     best = None  # (cost, plan, levels, params): only what the file needs, to bound memory
     for track in (("similarity", None) if affine and n_frames > 1 else (None,)):
@@ -415,7 +415,7 @@ def encode_rd(
         while an is not None:
             budget = bpvf * an.n_frames * an.n_vertices / 8.0 if bpvf is not None else None
             found = _fit_budget(an, budget, assemble) if budget is not None else search(an, quality)
-            if found is None or not _rank_binds(an, found[0]):
+            if not (any(an.truncated) and (found is None or _rank_binds(an, found[0]))):
                 break
             an = analyse(track, 2 * max(len(s) for s, _ in an.svd))
         if an is None:
