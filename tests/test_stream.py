@@ -141,3 +141,18 @@ def test_cli_stream_writes_the_in_memory_file_and_counts_passes(tmp_path, tube):
     with pytest.raises(SystemExit) as exit_:
         main(["encode", str(src), "-o", str(tmp_path / "b.apca"), "--stream", "--chunk", "0"])
     assert exit_.value.code == 2
+
+
+def test_read_animation_header_matches_read_animation(tmp_path, tube):
+    x, faces = tube
+    for name in ("a.npz", "a.pc2", "a.mdd", "objs/"):
+        path = tmp_path / name
+        apca.write_animation(path, x[:5], faces=faces, fps=30.0)
+        head, anim = apca.read_animation_header(path), apca.read_animation(path)
+        assert (head.n_frames, head.n_vertices, head.fps) == (anim.n_frames, anim.n_vertices, anim.fps)
+        assert (head.faces is None) == (anim.faces is None)
+        if head.faces is not None:
+            np.testing.assert_array_equal(head.faces, anim.faces)
+    with pytest.raises(apca.ApcaError, match="truncated"):
+        (tmp_path / "cut.pc2").write_bytes((tmp_path / "a.pc2").read_bytes()[:-4])
+        apca.read_animation_header(tmp_path / "cut.pc2")

@@ -1,5 +1,6 @@
 """The encoder entry point. Quality or size targets (`kg`, `bpvf`, `max_error`) go to the
-rate–distortion encoder of format 1.1 (`_rd.py`); explicit `bases` keep the v1.0 fixed-precision
+rate–distortion encoder of format 1.1 (`_rd.py`), which `encode_chunks` runs over an input
+streamed in chunks of frames (`_rd_stream.py`); explicit `bases` keep the v1.0 fixed-precision
 policy below: affine track, per-axis PCA, uniform quantisation, entropy coding.
 
 Pipeline of the v1.0 policy (thesis ch. 5): fit the affine track → normalise the frames →
@@ -227,10 +228,9 @@ def _check_frames(frames) -> np.ndarray:
         raise ValueError(f"frames shape {x.shape} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}")
     if not np.issubdtype(x.dtype, np.number):
         raise TypeError(f"frames must be numeric, got dtype {x.dtype}")
-    x = x.astype(np.float64)
-    bad = ~np.isfinite(x).all(axis=(1, 2))
-    if bad.any():
-        raise ValueError(f"frames contain NaN or Inf (first at frame {int(np.argmax(bad))})")
+    x, bad = _rd_stream.float_frames(x)
+    if bad is not None:
+        raise ValueError(f"frames contain NaN or Inf (first at frame {bad})")
     return x
 
 

@@ -16,6 +16,9 @@ With faces, the basis codes are chosen in the decoder's prediction loop with a d
 cow, dance and chicken (0.15 ties, 0.2 loses). The search finds the largest Δ_c that
 meets the target; the rate is the empirical entropy of the predicted integers, the distortion the
 exact error of the decoder's reconstruction; the file is then coded for real (``_streams``).
+Every use of the frames after the analysis is a sweep over blocks of frames (``Analysis.blocks``):
+the coefficient refit and the error of a candidate step are computed block by block, so the
+same search runs over an array in memory and over a stream of chunks (``_rd_stream``).
 """
 
 from __future__ import annotations
@@ -87,7 +90,7 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None)
     x = np.asarray(frames, dtype=np.float64)
     f, v, _ = x.shape
     ref = x.mean(0)
-    fits = {None: lambda x, ref: None, "similarity": _fit_similarity, "full": _fit_affine}
+    fits = {None: lambda x, ref: None, "similarity": fit_similarity, "full": _fit_affine}
     a = fits[affine](x, ref)
     if affine and not stable_track(a):
         return None
@@ -137,7 +140,7 @@ def _axis_plane(x, a, inv, i):
     return np.einsum("fvj,fj->fv", x - a[:, None, :, 3], inv[:, i, :])
 
 
-def _fit_similarity(x, ref):
+def fit_similarity(x, ref):
     """Per-frame s·R, t minimising ‖X_t − (s R ref + t)‖ (Umeyama 1991), as [F, 3, 4]."""
     c = ref.mean(0)
     r0 = ref - c

@@ -89,11 +89,17 @@ class Source:
             self.n_vertices = chunk.shape[1]
         elif chunk.shape[1] != self.n_vertices:
             raise ValueError(f"{where}: {chunk.shape[1]} vertices, but the first chunk has {self.n_vertices}")
-        x = chunk.astype(np.float64)
-        bad = ~np.isfinite(x).all(axis=(1, 2))
-        if bad.any():
-            raise ValueError(f"{where}: NaN or Inf at frame {first + int(np.argmax(bad))}")
+        x, bad = float_frames(chunk)
+        if bad is not None:
+            raise ValueError(f"{where}: NaN or Inf at frame {first + bad}")
         return x
+
+
+def float_frames(x: np.ndarray) -> tuple[np.ndarray, int | None]:
+    """x [f, V, 3] as float64, and its first frame holding NaN or Inf (None when all finite)."""
+    x = x.astype(np.float64)
+    bad = ~np.isfinite(x).all(axis=(1, 2))
+    return x, int(np.argmax(bad)) if bad.any() else None
 
 
 def _take(pending: list[np.ndarray], n: int) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -139,7 +145,7 @@ def analyse(source: Source, stats: Stats, faces: np.ndarray | None, *, affine: s
         total = np.zeros((v, 3))
         for first, block in source.sweep("similarity track"):
             rows = slice(first, first + len(block))
-            a[rows] = R._fit_similarity(block, stats.ref)
+            a[rows] = R.fit_similarity(block, stats.ref)
             if R.stable_track(a[rows]):
                 total += R.normalise(block, a[rows]).sum(0)
         if not R.stable_track(a):
