@@ -110,6 +110,9 @@ def test_bad_chunks_name_the_chunk_and_frame(tube):
         apca.encode_chunks(iter([x]))
     with pytest.raises(ValueError, match="yielded 40 frames on pass 1, expected 41"):
         apca.encode_chunks(_chunks(x, 8), n_frames=41)
+    once = iter([x])
+    with pytest.raises(ValueError, match="no frames on pass 2 .*fresh iterator"):
+        apca.encode_chunks(lambda: once)
     calls = []
 
     def shrinking():  # a one-shot generator passed where a re-iterable source is needed

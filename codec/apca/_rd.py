@@ -222,9 +222,11 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
     for s, vt in an.svd:
         qb, e = _quantise_bases(s, vt, step, step_b, an.levels)
         b_hat = qb * (2.0 ** (-e / S.E_SCALE))[:, None]
-        # Least squares against the dequantised bases (closed loop); lstsq on the k×k normal
-        # equations because coarse rows can be linearly dependent: c = yc (G⁺ B̂)ᵀ.
-        solvers.append(np.linalg.lstsq(b_hat @ b_hat.T, b_hat, rcond=None)[0].T if len(qb) else np.zeros((an.n_vertices, 0)))
+        # Least squares against the dequantised bases (closed loop): c = yc (G⁺ B̂)ᵀ with the
+        # pseudo-inverse of the k×k normal matrix G, because coarse rows can be linearly dependent
+        # (G⁺ by lstsq on k right-hand sides: on V of them it cost 10 % of the encode).
+        pinv = np.linalg.lstsq(b_hat @ b_hat.T, np.eye(len(qb)), rcond=None)[0]
+        solvers.append((pinv @ b_hat).T)
         q_bases.append(qb)
         e_sigma.append(e)
     steps = {"mean": step_m, "bases": [1.0] * 3, "coeffs": [step_c] * 3, "lin": sl, "trans": st}

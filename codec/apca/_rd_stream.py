@@ -61,7 +61,8 @@ class Source:
                 first += R._BLOCK
                 self._say(label, first, total)
         if seen == 0:
-            raise ValueError("open_chunks() yielded no frames")
+            again = f" on pass {self.passes} (it must return a fresh iterator on every call)" if self.passes > 1 else ""
+            raise ValueError(f"open_chunks() yielded no frames{again}")
         if pending:
             yield first, np.concatenate(pending) if len(pending) > 1 else pending[0]
         if self.n_frames is not None and seen != self.n_frames:
