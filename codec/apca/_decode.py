@@ -138,10 +138,6 @@ def record_from_parts(qmean, qbases, qcoeffs, qaffine, steps, *, faces=None, fps
     )
 
 
-# Per-axis floats of one interleaving block (64 KiB): measured fastest on chickenCrossing.
-_INTERLEAVE_FLOATS = 1 << 14
-
-
 def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np.ndarray:
     """Frames [start, stop) as float32 [stop − start, V, 3]; only those frames are computed."""
     n = record.n_frames
@@ -149,29 +145,18 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     if not 0 <= start <= stop <= n:
         raise ValueError(f"frame range [{start}, {stop}) must lie within [0, {n}]")
     # Float32 GEMMs (twice the speed of float64; the result is float32 anyway) into contiguous
-    # planes, one per output axis, then an interleaving copy in blocks of frames small enough
-    # for the three strided writes to hit the cache. The mean rides along as a constant
-    # coefficient; a non-identity affine is folded into the coefficients: output axis r is
-    # sum_a A_ra (c_a B_a + M_a) + b_r, one GEMM against [B_x; B_y; B_z; M^T; 1].
+    # planes, one per axis, the mean riding along as a constant coefficient; then one compiled
+    # pass applies A_t and interleaves (see _interleave: in NumPy that pass cost more than the
+    # GEMMs).
+    from ._interleave import interleave
+
     n, v = stop - start, record.n_vertices
     a = record.affine[start:stop]
-    coeffs = [c[start:stop] for c in record.coeffs]
     planes = np.empty((3, n, v), np.float32)
-    if np.array_equal(a, np.broadcast_to(np.eye(4), a.shape)):
-        for r in range(3):
-            g = _stack32([record.bases[r], record.mean[None, :, r]])
-            np.matmul(_stack32([coeffs[r].T, np.ones((1, n))]).T, g, out=planes[r])
-    else:
-        # One GEMM for the three output axes: the shared operand is packed once (10–15 %).
-        g = _stack32([*record.bases, record.mean.T, np.ones((1, v))])
-        w = _stack32([_stack32([*(coeffs[i].T * a[:, r, i] for i in range(3)), a[:, r, :4].T]).T for r in range(3)])
-        np.matmul(w, g, out=planes.reshape(3 * n, v))
-    out = np.empty((n, v, 3), np.float32)
-    block = max(1, _INTERLEAVE_FLOATS // max(v, 1))
-    for s in range(0, n, block):
-        for r in range(3):
-            out[s : s + block, :, r] = planes[r, s : s + block]
-    return out
+    for r in range(3):
+        g = _stack32([record.bases[r], record.mean[None, :, r]])
+        np.matmul(_stack32([record.coeffs[r][start:stop].T, np.ones((1, n))]).T, g, out=planes[r])
+    return interleave(planes, None if np.array_equal(a, np.broadcast_to(np.eye(4), a.shape)) else a)
 
 
 def _stack32(rows) -> np.ndarray:

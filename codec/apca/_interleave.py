@@ -1,0 +1,49 @@
+"""Per-frame affine and interleave of the decoded axis planes, as one compiled loop (numba).
+
+The decoder's GEMMs give three contiguous planes Y_a [F, V] (axis a of the normalised frames);
+the output is interleaved [F, V, 3] with X_t = A_t Y_t + b_t applied per vertex. In NumPy the
+strided interleave and the 3 × 3 mix take 3–6 passes over memory and made a tracked decode
+1.4–1.9× a float64 GEMM of the same bases; this loop reads each plane value once and writes
+each output once (float32 arithmetic: 2× faster than float64 here, and the output is float32;
+error ≤ 3e-7 of the bounding-box diagonal on the shared sequences). `decode_frames` imports
+this module on first use, so `import apca` does not pay numba's import (compiled code is cached
+on disk after the first run).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def _plain(planes, out):
+    for f in range(planes.shape[1]):
+        for j in range(planes.shape[2]):
+            out[f, j, 0] = planes[0, f, j]
+            out[f, j, 1] = planes[1, f, j]
+            out[f, j, 2] = planes[2, f, j]
+
+
+@numba.njit(cache=True, nogil=True)
+def _mixed(planes, a, out):
+    for f in range(planes.shape[1]):
+        m = a[f]
+        m00, m01, m02, m03 = m[0, 0], m[0, 1], m[0, 2], m[0, 3]
+        m10, m11, m12, m13 = m[1, 0], m[1, 1], m[1, 2], m[1, 3]
+        m20, m21, m22, m23 = m[2, 0], m[2, 1], m[2, 2], m[2, 3]
+        for j in range(planes.shape[2]):
+            y0, y1, y2 = planes[0, f, j], planes[1, f, j], planes[2, f, j]
+            out[f, j, 0] = m00 * y0 + m01 * y1 + m02 * y2 + m03
+            out[f, j, 1] = m10 * y0 + m11 * y1 + m12 * y2 + m13
+            out[f, j, 2] = m20 * y0 + m21 * y1 + m22 * y2 + m23
+
+
+def interleave(planes: np.ndarray, affine: np.ndarray | None) -> np.ndarray:
+    """float32 [F, V, 3] from planes float32 [3, F, V] and, if given, affine [F, 3|4, 4]."""
+    out = np.empty((planes.shape[1], planes.shape[2], 3), np.float32)
+    if affine is None:
+        _plain(planes, out)
+    else:
+        _mixed(planes, np.ascontiguousarray(affine[:, :3, :], dtype=np.float32), out)
+    return out
