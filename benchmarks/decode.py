@@ -4,8 +4,10 @@
 
 Per sequence, encoded at the KG target: best of 20 wall times of the three per-axis GEMMs
 coeffs[a] @ bases[a] in float64 (the record's dtype) and in float32, and of decode_frames (mean,
-affine and the interleaved float32 [F, V, 3] output included); the same with a random per-frame
-affine put into the record. The decode is verified against the record's formula in float64.
+affine and the interleaved float32 [F, V, 3] output included), and of the JAX decoder
+`jaxsimp.pca_frames` on the record's arrays already on the device as float32 (the ML use; its
+compile time apart, output fetched with np.asarray); the same with a random per-frame affine put
+into the record. Both decodes are verified against the record's formula in float64.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "codec")]
 
 import apca  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 import jaxsimp  # noqa: E402
 
 
@@ -47,7 +50,8 @@ def main() -> None:
     files = sorted(pathlib.Path(args.data).glob("*.npz"))
     if not files:
         sys.exit(f"no .npz animations under {args.data}")
-    header = f"{'sequence':<26} {'k':>15} {'gemm f64 s':>10} {'gemm f32 s':>10} {'decode s':>9} {'dec/f64':>7} {'err/diag':>9}"
+    header = (f"{'sequence':<26} {'k':>15} {'gemm f64 s':>10} {'gemm f32 s':>10} {'decode s':>9} {'dec/f64':>7} {'err/diag':>9}"
+              f" {'jax s':>8} {'jax/f64':>7} {'compile s':>9}")
     print(header)
     print("-" * len(header))
     rng = np.random.default_rng(0)
@@ -66,7 +70,17 @@ def main() -> None:
             err = float(np.abs(apca.decode_frames(r) - ref).max()) / jaxsimp.bbox_diagonal(ref)
             if err > 1e-6:
                 sys.exit(f"{label}: decode_frames is {err:.2e} of the diagonal off the record's formula")
-            print(f"{label:<26} {str(r.n_bases):>15} {g64:>10.4f} {g32:>10.4f} {dec:>9.4f} {dec / g64:>7.2f} {err:>9.2e}")
+            dev = [jnp.asarray(r.mean, jnp.float32), tuple(jnp.asarray(b, jnp.float32) for b in r.bases),
+                   tuple(jnp.asarray(c, jnp.float32) for c in r.coeffs), jnp.asarray(r.affine, jnp.float32)]
+            t0 = time.perf_counter()
+            jaxsimp.pca_frames(*dev).block_until_ready()
+            compile_s = time.perf_counter() - t0
+            jx = _best(lambda: np.asarray(jaxsimp.pca_frames(*dev)))
+            jerr = float(np.abs(np.asarray(jaxsimp.pca_frames(*dev)) - ref).max()) / jaxsimp.bbox_diagonal(ref)
+            if jerr > 1e-6:
+                sys.exit(f"{label}: pca_frames is {jerr:.2e} of the diagonal off the record's formula")
+            print(f"{label:<26} {str(r.n_bases):>15} {g64:>10.4f} {g32:>10.4f} {dec:>9.4f} {dec / g64:>7.2f} {err:>9.2e}"
+                  f" {jx:>8.4f} {jx / g64:>7.2f} {compile_s:>9.2f}")
 
 
 if __name__ == "__main__":
