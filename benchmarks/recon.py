@@ -20,9 +20,11 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
+import sys
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_info  # noqa: E402
