@@ -208,7 +208,7 @@ def _info(args) -> int:
     b = summary["bases"]
     print(
         f"{args.input}: .apca {summary['version']}, {summary['frames']} frames × {summary['vertices']} vertices, "
-        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}"
+        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}, entropy codec {summary['entropy']}"
     )
     table = Table("chunk", "offset", "bytes", "required")
     for c in summary["chunks"]:

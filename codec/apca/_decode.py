@@ -202,6 +202,7 @@ def info(data: bytes) -> dict[str, Any]:
         "fps": head["fps"],
         "bases": dict(zip("xyz", head["k"])),
         "affine": head["affine"],
+        "entropy": head["entropy"],
         "bpvf": 8.0 * len(data) / (head["F"] * head["V"]),
         "bpvf_without_faces": 8.0 * (len(data) - len(by_type[L.FACES][0]) if L.FACES in by_type else len(data)) / (head["F"] * head["V"]),
         "chunks": [
