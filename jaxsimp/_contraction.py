@@ -65,39 +65,46 @@ _WEIGHT = np.where(_UPPER[0] == _UPPER[1], 1.0, 2.0)
 
 
 def _round(homog, quadric, feature, radius, edge_i, edge_j, uniformity: float, feature_weight: float):
-    """One round over candidate edges: (selected [E] bool, survivor [E], cost [E]).
+    """One round over candidate edges: (selected [E] bool, survivor [E], cost [E], reach [E]).
 
     NumPy, not jit: measured on the bunny this is 3× faster than the earlier jitted round
     (XLA's 512k-element argsort and batched 4×4 gathers dominated it), and it compiles nothing.
+    Edges go in batches, so that the only [E] arrays are the four results and the priorities
+    (at 2M points E ≈ 12M: every [E, 4] temporary would be 400 MB).
     """
     # vᵀ(Q_i + Q_j)v = o(v) · (q_i + q_j), o(v) the weighted upper triangle of vvᵀ and q the
     # upper triangle of Q: ten numbers per point, so no [E, 4, 4] gather.
     q = quadric[:, _UPPER[0], _UPPER[1]]
     o = homog[:, _UPPER[0]] * homog[:, _UPPER[1]] * _WEIGHT
     own = np.einsum("nk,nk->n", o, q)
-    ci, cj = np.empty(edge_i.size), np.empty(edge_i.size)
-    for s in range(0, edge_i.size, _PAIR_BATCH):
+    e = edge_i.size
+    cost, reach, prio = np.empty(e), np.empty(e), np.empty(e)
+    survivor = np.empty(e, edge_i.dtype)
+    for s in range(0, e, _PAIR_BATCH):
         a, b = edge_i[s : s + _PAIR_BATCH], edge_j[s : s + _PAIR_BATCH]
-        ci[s : s + _PAIR_BATCH] = own[a] + np.einsum("ek,ek->e", o[a], q[b])
-        cj[s : s + _PAIR_BATCH] = own[b] + np.einsum("ek,ek->e", o[b], q[a])
-    fi, fj = feature[edge_i], feature[edge_j]
-    # A feature point survives its pair; otherwise the cheaper position does.
-    keep_i = np.where(np.abs(fi - fj) > 0.25, fi > fj, ci <= cj)
-    gap = np.sqrt(np.sum((homog[edge_i] - homog[edge_j]) ** 2, axis=1))
-    reach = np.where(keep_i, np.maximum(radius[edge_i], gap + radius[edge_j]), np.maximum(radius[edge_j], gap + radius[edge_i]))
-    cost = np.maximum(np.where(keep_i, ci, cj), 0.0) + uniformity * reach**2
-    prio = cost * (1.0 + feature_weight * np.maximum(fi, fj))
+        ci = own[a] + np.einsum("ek,ek->e", o[a], q[b])
+        cj = own[b] + np.einsum("ek,ek->e", o[b], q[a])
+        fi, fj = feature[a], feature[b]
+        # A feature point survives its pair; otherwise the cheaper position does.
+        keep_a = np.where(np.abs(fi - fj) > 0.25, fi > fj, ci <= cj)
+        gap = np.sqrt(np.sum((homog[a, :3] - homog[b, :3]) ** 2, axis=1))
+        r = np.where(keep_a, np.maximum(radius[a], gap + radius[b]), np.maximum(radius[b], gap + radius[a]))
+        c = np.maximum(np.where(keep_a, ci, cj), 0.0) + uniformity * r**2
+        cost[s : s + _PAIR_BATCH], reach[s : s + _PAIR_BATCH] = c, r
+        prio[s : s + _PAIR_BATCH] = c * (1.0 + feature_weight * np.maximum(fi, fj))
+        survivor[s : s + _PAIR_BATCH] = np.where(keep_a, a, b)
     # A matching: each selected edge is the cheapest of both its points (ties: lowest edge).
     best = np.full(homog.shape[0], np.inf)
     np.minimum.at(best, edge_i, prio)
     np.minimum.at(best, edge_j, prio)
     cand = np.flatnonzero((prio == best[edge_i]) & (prio == best[edge_j]))
-    first = np.full(homog.shape[0], edge_i.size)
+    del prio
+    first = np.full(homog.shape[0], e)
     np.minimum.at(first, edge_i[cand], cand)
     np.minimum.at(first, edge_j[cand], cand)
-    selected = np.zeros(edge_i.size, bool)
+    selected = np.zeros(e, bool)
     selected[cand[(first[edge_i[cand]] == cand) & (first[edge_j[cand]] == cand)]] = True
-    return selected, np.where(keep_i, edge_i, edge_j), cost, reach
+    return selected, survivor, cost, reach
 
 
 def contract(
@@ -168,7 +175,7 @@ def contract(
         feature[sv] = np.maximum(feature[sv], feature[lost])
         radius[sv] = reach[sel]
         worst = max(worst, float(cost[sel].max()))
-        to = np.arange(n)
+        to = np.arange(n, dtype=np.int32)
         to[lost] = sv
         edge_i, edge_j = _dedup(to[edge_i], to[edge_j], n)
         alive[lost] = False
@@ -181,5 +188,6 @@ def contract(
 def _dedup(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Undirected edges (i < j) without self loops or repeats, in key order."""
     lo, hi = np.minimum(i, j), np.maximum(i, j)
-    key = np.unique(lo[lo != hi] * n + hi[lo != hi])
-    return key // n, key % n
+    key = np.unique(lo[lo != hi].astype(np.int64) * n + hi[lo != hi])
+    # int32 halves the largest arrays of a round (n < 2^31 always here).
+    return (key // n).astype(np.int32), (key % n).astype(np.int32)
