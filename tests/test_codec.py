@@ -1,5 +1,7 @@
 """Encoder and decoders: round-trip error bounds, determinism, options, random access."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -82,6 +84,21 @@ def test_decoder_matches_the_spec_formula(clip):
     y = np.stack([rec.mean[:, a] + sum(rec.coeffs[a][t, i] * rec.bases[a][i] for i in range(rec.n_bases[a])) for a in range(3)], -1)
     expect = y @ rec.affine[t, :3, :3].T + rec.affine[t, :3, 3]
     np.testing.assert_allclose(apca.decode_frames(rec, t, t + 1)[0], expect, rtol=0, atol=1e-5)
+
+
+def test_decode_frames_applies_any_affine_and_identity_exactly(clip):
+    frames, _ = clip
+    rec = apca.decode(apca.encode(frames, bases=(2, 1, 3), affine=False))
+    y = np.stack([rec.mean[:, a] + rec.coeffs[a] @ rec.bases[a] for a in range(3)], -1)
+    np.testing.assert_allclose(apca.decode_frames(rec), y, rtol=0, atol=1e-6 * np.abs(y).max())
+    rng = np.random.default_rng(5)
+    affine = np.tile(np.eye(4), (rec.n_frames, 1, 1))
+    affine[:, :3, :] += rng.standard_normal((rec.n_frames, 3, 4))
+    tracked = dataclasses.replace(rec, affine=affine)
+    expect = np.einsum("fij,fvj->fvi", affine[:, :3, :3], y) + affine[:, None, :3, 3]
+    got = apca.decode_frames(tracked, 4, 9)
+    assert got.dtype == np.float32 and got.flags.c_contiguous and got.flags.writeable
+    np.testing.assert_allclose(got, expect[4:9], rtol=0, atol=1e-5 * np.abs(expect).max())
 
 
 def test_single_frame_single_vertex_and_static_clips():
