@@ -3,7 +3,7 @@
 Table 1: per input and KG target, for each mode: bytes, bpvf, KG of the decoded file, encode
 time, passes over the input, and the peak RSS of a child process that only reads and encodes
 (/usr/bin/time -v). Inputs: chickenCrossing and longer clips made from it (ping-pong repeats
-with a slow drift and 1e-4-diagonal noise, so no two frames repeat), written as uncompressed
+with a slow drift and 1e-5-diagonal noise, so no two frames repeat), written as uncompressed
 .npz to a temporary folder and streamed from there in chunks of 64 frames.
 Table 2: accuracy of the streaming PCA (randomized subspace iteration, rank 96 + 8) against
 NumPy's exact SVD of each axis: largest relative error of the leading singular values, and the
@@ -47,43 +47,54 @@ def long_clip(x: np.ndarray, repeats: int, seed: int = 0) -> np.ndarray:
     out = np.concatenate([x if r % 2 == 0 else x[::-1] for r in range(repeats)])
     t = np.arange(len(out)) / len(out)
     out += (0.2 * diag * np.stack([np.sin(2 * np.pi * t), t, 0 * t], 1))[:, None, :].astype(np.float32)
-    out += rng.normal(0, 1e-4 * diag, out.shape).astype(np.float32)
+    out += rng.normal(0, 1e-5 * diag, out.shape).astype(np.float32)
     return out
 
 
-def child(mode: str, path: str, kg: float) -> None:
+def child(mode: str, path: str, kg: float, out: str) -> None:
+    """Read and encode only (so that its peak RSS is the encoder's); the parent checks the file."""
     passes: set[str] = set()
     t0 = time.perf_counter()
     if mode == "memory":
         anim = apca.read_animation(path)
         data = apca.encode(anim.frames, faces=anim.faces, kg=kg)
-        del anim
-    else:
+    elif mode == "stream":
         head = apca.read_animation_header(path)
         data = apca.encode_chunks(lambda: apca.iter_animation_chunks(path, CHUNK), n_frames=head.n_frames, faces=head.faces, kg=kg,
                                   progress=lambda name, done, total: passes.add(name))
+    else:  # "import": the interpreter, NumPy, JAX and apca alone
+        data = b""
     secs = time.perf_counter() - t0
-    errors = _streamed_errors(path, apca.decode(data), CHUNK)
-    print("RESULT " + json.dumps({"bytes": len(data), "bpvf": apca.info(data)["bpvf"], "kg": errors["kg"], "secs": secs, "passes": len(passes),
-                                  "bases": apca.info(data)["bases"], "hash": hashlib.sha256(data).hexdigest()}))
+    pathlib.Path(out).write_bytes(data)
+    print("RESULT " + json.dumps({"secs": secs, "passes": len(passes)}))
 
 
 def run_child(mode: str, path: pathlib.Path, kg: float) -> dict:
-    proc = subprocess.run(["/usr/bin/time", "-v", sys.executable, __file__, "--child", mode, str(path), str(kg)], capture_output=True, text=True)
+    out = path.with_suffix(f".{mode}.apca")
+    proc = subprocess.run(["/usr/bin/time", "-v", sys.executable, __file__, "--child", mode, str(path), str(kg), str(out)], capture_output=True, text=True)
     res = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     if not res:
         raise RuntimeError(f"{mode} {path}: {proc.stderr.strip()[-2000:]}")
     rss = [ln for ln in proc.stderr.splitlines() if "Maximum resident set size" in ln]
-    return dict(json.loads(res[0][7:]), rss_mb=int(rss[0].split(":")[1]) / 1024 if rss else float("nan"))
+    result = dict(json.loads(res[0][7:]), rss_mb=int(rss[0].split(":")[1]) / 1024 if rss else float("nan"))
+    data = out.read_bytes()
+    out.unlink()
+    if mode != "import":
+        # Verified here, in chunks, with the decoder: KG of the file as written.
+        result.update(bytes=len(data), bpvf=apca.info(data)["bpvf"], kg=_streamed_errors(str(path), apca.decode(data), CHUNK)["kg"],
+                      hash=hashlib.sha256(data).hexdigest())
+    return result
 
 
 def table(data: pathlib.Path, repeats, memory_max: int, targets) -> None:
     src = np.load(data / "chickenCrossing.npz")
     x, faces = src["vertices"].astype(np.float32), src["faces"]
-    print(f"### streaming vs in-memory encode (chunks of {CHUNK} frames; peak RSS of a child that reads + encodes)")
-    print("| input | F × V | float32 MB | KG target % | mode | bytes | bpvf | KG % | encode s | passes | peak RSS MB |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory(prefix="apca_stream_") as tmp:
+        base = run_child("import", pathlib.Path(tmp) / "none.npz", 0.0)["rss_mb"]
+        print(f"### streaming vs in-memory encode (chunks of {CHUNK} frames); peak RSS of a child that only reads and encodes, "
+              f"and that minus the {base:.0f} MB of a child that only imports")
+        print("| input | F × V | float32 MB | KG target % | mode | bytes | bpvf | KG % | encode s | passes | peak RSS MB | above import MB |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in repeats:
             clip = long_clip(x, r)
             path = pathlib.Path(tmp) / f"chicken_x{r}.npz"
@@ -97,11 +108,11 @@ def table(data: pathlib.Path, repeats, memory_max: int, targets) -> None:
                     rows[mode] = res = run_child(mode, path, kg)
                     passes = res["passes"] if mode == "stream" else "–"
                     print(f"| {name} | {len(x) * r} × {x.shape[1]} | {mb:.0f} | {kg:g} | {mode} | {res['bytes']} | {res['bpvf']:.3f} | {res['kg']:.4f} "
-                          f"| {res['secs']:.1f} | {passes} | {res['rss_mb']:.0f} |", flush=True)
+                          f"| {res['secs']:.1f} | {passes} | {res['rss_mb']:.0f} | {res['rss_mb'] - base:.0f} |", flush=True)
                 if len(rows) == 2:
                     m, s = rows["memory"], rows["stream"]
                     print(f"|  |  |  |  | stream / memory | {s['bytes'] / m['bytes']:.4f}{' (identical)' if s['hash'] == m['hash'] else ''} |  |  "
-                          f"| {s['secs'] / m['secs']:.2f} |  | {s['rss_mb'] / m['rss_mb']:.2f} |", flush=True)
+                          f"| {s['secs'] / m['secs']:.2f} |  | {s['rss_mb'] / m['rss_mb']:.2f} | {(s['rss_mb'] - base) / (m['rss_mb'] - base):.2f} |", flush=True)
             path.unlink()
 
 
@@ -132,7 +143,7 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
-        child(sys.argv[2], sys.argv[3], float(sys.argv[4]))
+        child(sys.argv[2], sys.argv[3], float(sys.argv[4]), sys.argv[5])
         return
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data")) / "anim"))

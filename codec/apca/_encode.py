@@ -150,7 +150,8 @@ def encode_chunks(
 
     The same rate–distortion encoder as `encode` with a quality or size target, in sequential
     passes over the chunks: peak memory O((k + 8)·(V + F) + chunk) for k bases per axis, against
-    a few float64 copies of [F, V, 3] in memory. The file is an ordinary format-1.2 file and
+    a few float64 copies of [F, V, 3] in memory (so noise-like content that needs k near
+    min(F, V) bases per axis costs O(F·V) here too). The file is an ordinary format-1.2 file and
     does not depend on the chunk sizes; the per-axis PCA is exact when min(F, V) ≤ rank + 8,
     else a randomized subspace iteration (within a fraction of a percent of `encode`'s bytes).
 
