@@ -187,8 +187,14 @@ def encode_chunks(
     tri = _check_faces(faces, stats.n_vertices)
     levels = _rd_stream.P.mesh_levels(tri, stats.n_vertices) if tri is not None else None
 
+    fits = {}  # per track: a larger rank redoes only the PCA
+
     def analyse_stream(track, at_least):
-        return _rd_stream.analyse(source, stats, tri, affine=track, rank=at_least or rank, power_iters=power_iters, levels=levels)
+        if track not in fits:
+            fits[track] = _rd_stream.fit_track(source, stats, track)
+        if fits[track] is None:
+            return None
+        return _rd_stream.analyse(source, stats, fits[track], levels, rank=at_least or rank, power_iters=power_iters)
 
     return encode_rd(analyse_stream, stats.n_frames, kg=None if kg is None else float(kg), bpvf=bpvf, max_error=max_error,
                      affine=affine, assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error))

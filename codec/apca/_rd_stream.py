@@ -136,35 +136,37 @@ class Stats:
         self.denom = R.kg_denominator(spread, (self.n_frames, self.n_vertices, 3), self.diag)
 
 
-def analyse(source: Source, stats: Stats, faces: np.ndarray | None, *, affine: str | None, rank: int | None,
-            power_iters: int = DEFAULT_POWER_ITERS, levels: P.Levels | None = None) -> R.Analysis | None:
-    """The analysis of ``_rd.analyse`` in sweeps over the source; None when the track is unstable."""
-    f, v = stats.n_frames, stats.n_vertices
-    a, mean = None, stats.ref
-    if affine == "similarity":
-        a = np.empty((f, 3, 4))
-        total = np.zeros((v, 3))
-        for first, block in source.sweep("similarity track"):
-            rows = slice(first, first + len(block))
-            a[rows] = R.fit_similarity(block, stats.ref)
-            if R.stable_track(a[rows]):
-                total += R.normalise(block, a[rows]).sum(0)
-        if not R.stable_track(a):
-            return None
-        mean = total / f
-    elif affine is not None:
+def fit_track(source: Source, stats: Stats, affine: str | None) -> tuple[np.ndarray | None, np.ndarray] | None:
+    """(track [F, 3, 4] or None, mean [V, 3] of the normalised frames) of ``_rd.analyse``, in one
+    sweep with the similarity track (none without); None when the track is unstable."""
+    if affine is None:
+        return None, stats.ref
+    if affine != "similarity":
         raise ValueError(f"streaming supports affine None or 'similarity', got {affine!r}")
+    a = np.empty((stats.n_frames, 3, 4))
+    total = np.zeros((stats.n_vertices, 3))
+    for first, block in source.sweep("similarity track"):
+        rows = slice(first, first + len(block))
+        a[rows] = R.fit_similarity(block, stats.ref)
+        if R.stable_track(a[rows]):
+            total += R.normalise(block, a[rows]).sum(0)
+    return (a, total / stats.n_frames) if R.stable_track(a) else None
+
+
+def analyse(source: Source, stats: Stats, fit: tuple[np.ndarray | None, np.ndarray], levels: P.Levels | None, *,
+            rank: int | None, power_iters: int = DEFAULT_POWER_ITERS) -> R.Analysis:
+    """The analysis of ``_rd.analyse`` in sweeps over the source, under the track `fit` of
+    `fit_track`, with `rank` singular triplets per axis (None: DEFAULT_RANK)."""
+    f, v = stats.n_frames, stats.n_vertices
+    a, mean = fit
     full = min(f, v)
     rank = min(full, DEFAULT_RANK if rank is None else rank)
     cols = min(full, rank + OVERSAMPLE)
-    planes = _centred_planes(source, a, mean)
-    svd = range_svd(planes, f, v, cols=cols, passes=1 if cols >= full else 1 + power_iters)
+    svd = range_svd(_centred_planes(source, a, mean), f, v, cols=cols, passes=1 if cols >= full else 1 + power_iters)
     svd = tuple((s[:rank], vt[:rank]) for s, vt in svd)
     truncated = tuple(rank < full and len(s) == rank for s, _ in svd)
-    if levels is None and faces is not None:
-        levels = P.mesh_levels(faces, v)
     return R.Analysis(source.blocks("quantise"), f, v, stats.diag, a, R.ref_radius(stats.ref), mean, svd, levels,
-                      stats.denom, affine, truncated)
+                      stats.denom, None if a is None else "similarity", truncated)
 
 
 def _centred_planes(source: Source, a: np.ndarray | None, mean: np.ndarray):
@@ -192,13 +194,16 @@ def range_svd(planes, f: int, v: int, *, cols: int, passes: int, seed: int = 0) 
                 wb = y @ z[i]
                 w[i][first : first + len(y)] = wb
                 g[i] += y.T @ wb
+        del z  # V × cols per axis: the peak of this stage is g, the test matrix and Yᵀ Q
         yq = []
         for i in range(3):
             _, sw, vwt = np.linalg.svd(w[i], full_matrices=False)
             keep = sw > max(sw[0] * 1e-13, 1e-300) if sw.size else sw > 0
             yq.append(g[i] @ (vwt[keep].T / sw[keep]))  # Yᵀ Q, Q the orthonormal basis of W
+            g[i] = w[i] = None
         if p + 1 < passes:
             z = [np.linalg.qr(m)[0] if m.shape[1] else m for m in yq]
+            del yq
             continue
         out = []
         for m in yq:
