@@ -159,3 +159,16 @@ def test_read_animation_header_matches_read_animation(tmp_path, tube):
     with pytest.raises(apca.ApcaError, match="truncated"):
         (tmp_path / "cut.pc2").write_bytes((tmp_path / "a.pc2").read_bytes()[:-4])
         apca.read_animation_header(tmp_path / "cut.pc2")
+
+
+def test_cli_streams_automatically_above_the_size_threshold(tmp_path, tube, monkeypatch):
+    x, faces = tube
+    src = tmp_path / "tube.pc2"
+    apca.write_animation(src, x)
+    monkeypatch.setattr(apca._cli, "_STREAM_BYTES", x.nbytes - 1)
+    assert main(["encode", str(src), "-o", str(tmp_path / "a.apca"), "--kg", "0.4", "--report", str(tmp_path / "r.json")]) == 0
+    assert "passes" in json.loads((tmp_path / "r.json").read_text())
+    monkeypatch.setattr(apca._cli, "_STREAM_BYTES", x.nbytes)
+    assert main(["encode", str(src), "-o", str(tmp_path / "b.apca"), "--kg", "0.4", "--report", str(tmp_path / "r.json")]) == 0
+    assert "passes" not in json.loads((tmp_path / "r.json").read_text())
+    assert (tmp_path / "a.apca").read_bytes() == (tmp_path / "b.apca").read_bytes()

@@ -160,7 +160,8 @@ def _read_input(path: str, *, prim: str | None = None, frames: tuple[int, int | 
 
 
 def _encode(args) -> int:
-    if args.stream or (not _is_usd(args.input) and args.bases is None and _frame_bytes(args.input) > _STREAM_BYTES):
+    plain = not (_is_usd(args.input) or args.prim or args.frames or args.bases)  # what --stream can read
+    if args.stream or (plain and _frame_bytes(args.input) > _STREAM_BYTES):
         return _encode_stream(args)
     t0 = time.perf_counter()
     anim = _read_input(args.input, prim=args.prim, frames=args.frames)
