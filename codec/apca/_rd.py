@@ -374,6 +374,7 @@ def search(an: Analysis, quality: Callable[[Analysis, Error], float], *, ratios=
                     break
             else:
                 hi = min(hi, step)
+            del plan  # O(F·k + k·V): not alive beside the next candidate's
             # Secant in log–log space (error ∝ step), kept inside the bracket: rounding makes
             # the error jumpy on small meshes.
             step *= float(np.clip(0.985 / max(q, 1e-12), 1 / 16, 16))
