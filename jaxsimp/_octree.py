@@ -1,21 +1,27 @@
 """Octree point-cloud simplification by coplanarity (thesis §4.1).
 
-The bounding cube is subdivided level by level. At each level one jitted kernel treats every
-cell at once: segment sums over the active points grouped by cell give each cell's count,
-centroid and covariance; a closed-form 3×3 eigen-solve gives the surface variation
-σ = λ0/(λ0+λ1+λ2) (Pauly et al. 2002). A cell is *coplanar* when σ ≤ flatness f. A coplanar
-cell stops and emits its *relevant point*, the input point closest to the centroid of the
-cell's points (fig. 4.5b), unless it is a *near-surface* cell (§4.1.4): two sheets of the
-surface (a thin part such as an ear) inside one cell. Those are found with auxiliary points
-at the cell centre and its 8 corners: over a single sheet the sign of n_p · (q − p) is the
-same for all points p of the cell for every auxiliary point q; over two facing sheets some q
-sees both signs (and the oriented normals point both ways). Such
-cells split further.
+The bounding cube is subdivided level by level. Each cell's count, centroid and covariance
+give its surface variation σ = λ0/(λ0+λ1+λ2) (Pauly et al. 2002). A cell is *coplanar* when
+σ ≤ flatness f. A coplanar cell stops and emits its *relevant point*, the input point closest
+to the centroid of the cell's points (fig. 4.5b), unless it is a *near-surface* cell (§4.1.4):
+two sheets of the surface (a thin part such as an ear) inside one cell. Those are found with
+auxiliary points at the cell centre and its 8 corners: over a single sheet the sign of
+n_p · (q − p) is the same for all points p of the cell for every auxiliary point q; over two
+facing sheets some q sees both signs (and the oriented normals point both ways). Such cells
+split further.
 
 Dummy vertices (§4.1.5): a leaf much larger than its neighbours (a neighbour region that is
 still subdivided two levels below it) would leave a hole in an interpolating reconstruction,
 so each child of the leaf that touches such a region adds the relevant point of that child
 as a dummy vertex (flagged, so a reconstruction can merge it away, §4.1.6).
+
+None of a cell's statistics depends on f, so the subdivision is computed once for every
+flatness: the points are sorted by Morton code, so that every cell at every level is a run of
+them, and each level's sums are `np.add.reduceat` over those runs (NumPy, no padding or
+compile; faster here than the jitted segment sums it replaced). A cell c then stops for
+f ≥ t_c (t_c = σ_c, −∞ for forced stops, +∞ where it may not stop) and is visited for
+f < m_c = min of t over its ancestors, so the points kept at any f — and the flatness that
+keeps a target count — are read from those thresholds without subdividing again.
 
 Cells are returned in level order with their parent, so the octree is the LOD hierarchy of
 §4.1.8 (depth-first and one-ring coplanar reduction).
@@ -24,20 +30,14 @@ Cells are returned in level order with their parent, so the octree is the LOD hi
 from __future__ import annotations
 
 import dataclasses
-import functools
 
-import jax
-import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Bool, Float, Int
 
-from ._eigh3 import eigh3_smallest
-from ._normals import surface_variation
-from ._padding import bucket
 from ._types import ArrayLike, Points
 
 MAX_DEPTH = 21  # three 21-bit coordinates fill the 63 bits of an int64 key
-_AUX = np.array([[0.5, 0.5, 0.5]] + [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.float32)
+_AUX = np.array([[0.5, 0.5, 0.5]] + [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.float64)
 # |n·(q − p)| below this (in cell widths) is "on the plane" and carries no sign.
 _SIGN_MARGIN = 0.1
 # A sheet must hold at least this fraction of a cell's points (and one) to count.
@@ -101,73 +101,235 @@ def _unpack(key: np.ndarray) -> np.ndarray:
     return np.stack([(key >> 42) & mask, (key >> 21) & mask, key & mask], axis=-1)
 
 
-@functools.partial(jax.jit, static_argnames=("num_cells",))
-def _cell_stats(
-    local: Float[Array, "B 3"],
-    normals: Float[Array, "B 3"],
-    seg: Int[Array, "B"],
-    index: Int[Array, "B"],
-    *,
-    num_cells: int,
-) -> tuple[Array, Array, Array, Array]:
-    """Per cell: count, σ, relevant point (index) and near-surface flag.
-
-    `local` holds each point in its own cell's unit cube (no float32 cancellation at depth);
-    padded rows carry seg = num_cells − 1, a cell of their own that the caller drops.
-    """
-    count = jax.ops.segment_sum(jnp.ones(seg.shape, local.dtype), seg, num_cells)
-    safe = jnp.maximum(count, 1.0)
-    mean = jax.ops.segment_sum(local, seg, num_cells) / safe[:, None]
-    c = local - mean[seg]
-    cov = jax.ops.segment_sum(c[:, :, None] * c[:, None, :], seg, num_cells) / safe[:, None, None]
-    lam, _ = eigh3_smallest(cov)
-    sigma = surface_variation(lam)
-    d2 = jnp.sum(c * c, axis=1)
-    nearest = d2 <= jax.ops.segment_min(d2, seg, num_cells)[seg]
-    relevant = jax.ops.segment_min(jnp.where(nearest, index, jnp.iinfo(index.dtype).max), seg, num_cells)
-    side = normals @ jnp.asarray(_AUX).T - jnp.sum(normals * local, axis=1, keepdims=True)
-    pos = jax.ops.segment_sum((side > _SIGN_MARGIN).astype(local.dtype), seg, num_cells)
-    neg = jax.ops.segment_sum((side < -_SIGN_MARGIN).astype(local.dtype), seg, num_cells)
-    # Facing sheets: normals on both sides of one point's normal (a PCA normal would not
-    # do: a few nearly collinear points have an arbitrary one).
-    row = jnp.arange(seg.shape[0], dtype=seg.dtype)
-    first = jax.ops.segment_min(row, seg, num_cells)
-    along = jnp.sum(normals * normals[first[seg]], axis=1)
-    up = jax.ops.segment_sum((along > 0.5).astype(local.dtype), seg, num_cells)
-    down = jax.ops.segment_sum((along < -0.5).astype(local.dtype), seg, num_cells)
-    need = jnp.maximum(1.0, _SHEET_FRACTION * count)
-    mixed = jnp.any((pos >= need[:, None]) & (neg >= need[:, None]), axis=1)
-    near = mixed & (up >= need) & (down >= need)
-    return count, sigma, relevant, near
-
-
-def _stats(u: np.ndarray, normals: np.ndarray, members: np.ndarray, coords: np.ndarray, seg: np.ndarray, n_cells: int, level: int):
-    """Run `_cell_stats` on padded copies; returns NumPy arrays of length n_cells."""
-    n = members.shape[0]
-    # One padded size for points and cells (there are never more cells than points, plus
-    # the padding cell), so each level size costs one compile, shared by all inputs.
-    b = nc = bucket(n + 1)
-    local = np.zeros((b, 3), np.float32)
-    local[:n] = u[members] * float(1 << level) - coords[seg]
-    nrm = np.zeros((b, 3), np.float32)
-    nrm[:n] = normals[members]
-    s = np.full(b, nc - 1, np.int32)
-    s[:n] = seg
-    idx = np.zeros(b, np.int32)
-    idx[:n] = members
-    out = _cell_stats(local, nrm, s, idx, num_cells=nc)
-    return [np.asarray(a)[:n_cells] for a in out]
-
-
-def _group(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unique cells of integer coords g [n, 3]: (keys [C], coords [C, 3], inverse [n])."""
-    keys, first, inv = np.unique(_pack(g), return_index=True, return_inverse=True)
-    return keys, g[first], inv.reshape(-1)
+def _spread(v: np.ndarray) -> np.ndarray:
+    """21-bit integers with two zero bits inserted after every bit (Morton interleave)."""
+    v = v.astype(np.uint64) & np.uint64(0x1FFFFF)
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
+                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
 
 
 def _coords_at(u: np.ndarray, level: int) -> np.ndarray:
     side = 1 << level
     return np.minimum((u * side).astype(np.int64), side - 1)
+
+
+def _unit_cube(points: Points) -> tuple[np.ndarray, np.ndarray, float]:
+    """Points in the root cube's unit coordinates [0, 1)³, with its origin and edge."""
+    x = np.asarray(points, dtype=np.float64)
+    lo = x.min(axis=0)
+    size = float((x.max(axis=0) - lo).max()) * (1 + 1e-6) or 1.0
+    return (x - lo) / size, lo, size
+
+
+def _variation(cov: np.ndarray) -> np.ndarray:
+    """σ = λ0 / trace of symmetric 3×3 matrices given as [C, 6] (xx, yy, zz, xy, xz, yz),
+    λ0 from the trigonometric solution of the characteristic cubic (Smith 1961)."""
+    xx, yy, zz, xy, xz, yz = cov.T
+    q = (xx + yy + zz) / 3.0
+    p1 = xy * xy + xz * xz + yz * yz
+    p = np.sqrt(((xx - q) ** 2 + (yy - q) ** 2 + (zz - q) ** 2 + 2.0 * p1) / 6.0)
+    s = np.where(p > 0, p, 1.0)
+    a, b, c, d, e, f = (xx - q) / s, (yy - q) / s, (zz - q) / s, xy / s, xz / s, yz / s
+    r = np.clip(0.5 * (a * (b * c - f * f) - d * (d * c - f * e) + e * (d * f - b * e)), -1.0, 1.0)
+    lam0 = np.where(p > 0, q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0 * np.pi / 3.0), q)
+    total = 3.0 * q
+    return np.where(total > 0, np.clip(lam0, 0.0, None) / np.where(total > 0, total, 1.0), 0.0)
+
+
+def _level_stats(local: np.ndarray, nrm: np.ndarray | None, normals: np.ndarray | None, idx: np.ndarray,
+                 starts: np.ndarray, count: np.ndarray):
+    """σ, relevant point and near-surface flag of cells that are runs `starts` (≥ 2 points
+    each) of points with cell-local coordinates `local`, input indices `idx`, normals `nrm`
+    (`normals`: all input normals, for each cell's lowest-index point; None: no test)."""
+    cnt = count.astype(np.float64)[:, None]
+    c = local - np.repeat(np.add.reduceat(local, starts) / cnt, count, axis=0)
+    prods = np.stack([c[:, 0] * c[:, 0], c[:, 1] * c[:, 1], c[:, 2] * c[:, 2],
+                      c[:, 0] * c[:, 1], c[:, 0] * c[:, 2], c[:, 1] * c[:, 2]], axis=1)
+    sigma = _variation(np.add.reduceat(prods, starts) / cnt)
+    d2 = prods[:, :3].sum(axis=1)
+    # Equidistant points (a two-point cell) go to the lower index, not to rounding.
+    nearest = d2 <= np.repeat(np.minimum.reduceat(d2, starts), count) * (1 + 1e-9)
+    relevant = np.minimum.reduceat(np.where(nearest, idx, np.iinfo(idx.dtype).max), starts)
+    if nrm is None:
+        return sigma, relevant, np.zeros(starts.size, bool)
+    side = nrm @ _AUX.T - np.sum(nrm * local, axis=1, keepdims=True)
+    # Facing sheets: normals on both sides of one point's normal (a PCA normal would not
+    # do: a few nearly collinear points have an arbitrary one).
+    first = normals[np.minimum.reduceat(idx, starts)]
+    along = np.sum(nrm * np.repeat(first, count, axis=0), axis=1)
+    flags = np.concatenate([side > _SIGN_MARGIN, side < -_SIGN_MARGIN, (along > 0.5)[:, None], (along < -0.5)[:, None]], axis=1)
+    sums = np.add.reduceat(flags.astype(np.int32), starts)
+    need = np.maximum(1.0, _SHEET_FRACTION * count)[:, None]
+    k = _AUX.shape[0]
+    mixed = np.any((sums[:, :k] >= need) & (sums[:, k : 2 * k] >= need), axis=1)
+    return sigma, relevant, mixed & (sums[:, -2] >= need[:, 0]) & (sums[:, -1] >= need[:, 0])
+
+
+@dataclasses.dataclass(frozen=True)
+class _Tree:
+    """Cells of the subdivision (level order, Morton order within a level), not yet cut at
+    a flatness; fields as in `OctreeCells` (parent indexes this tree). `singles[L]`: cells
+    at level L with one point (not subdivided, but occupied at every deeper level)."""
+
+    level: np.ndarray
+    key: np.ndarray
+    parent: np.ndarray
+    relevant: np.ndarray
+    count: np.ndarray
+    variation: np.ndarray
+    near_surface: np.ndarray
+    singles: np.ndarray
+    origin: np.ndarray
+    size: float
+    max_depth: int
+
+    def occupied(self, level: int) -> int:
+        """Occupied cells of the uniform grid at `level` (≤ the deepest level built)."""
+        return int(np.sum(self.level == level) + self.singles[:level].sum())
+
+
+def _build(u: np.ndarray, lo: np.ndarray, size: float, normals: np.ndarray | None, *, max_depth: int,
+           stop_at: tuple[float, int] | None = None, children_of_leaves: bool = True) -> _Tree:
+    """Subdivide every cell of ≥ 2 points down to `max_depth`; with `stop_at` = (f, min_depth)
+    only cells visited at that flatness are subdivided (and, with `children_of_leaves`, the
+    leaves one level further, for the dummy vertices)."""
+    n = u.shape[0]
+    code = _spread(_coords_at(u[:, 0], max_depth)) << np.uint64(2)
+    code |= _spread(_coords_at(u[:, 1], max_depth)) << np.uint64(1)
+    code |= _spread(_coords_at(u[:, 2], max_depth))
+    idx = np.argsort(code, kind="stable")
+    code, pos = code[idx], u[idx]
+    nrm = None if normals is None else normals[idx]
+    up = np.full(n, -1, np.int64)  # each point's cell at the previous level
+    alive = np.ones(n, bool)  # points whose ancestors all continue at `stop_at`
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "key", "parent", "relevant", "count", "variation", "near")}
+    singles = np.zeros(max_depth + 1, np.int64)
+    offset = 0
+    for level in range(max_depth + 1):
+        c = code >> np.uint64(3 * (max_depth - level))
+        starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+        count = np.diff(np.r_[starts, c.size])
+        coords = _coords_at(pos[starts], level)
+        sigma = np.zeros(starts.size)
+        relevant = idx[starts].astype(np.int64)
+        near = np.zeros(starts.size, bool)
+        multi = count >= 2
+        if multi.any():
+            rows = np.repeat(multi, count)
+            sub_count = count[multi]
+            sub_starts = np.r_[0, np.cumsum(sub_count)[:-1]]
+            local = pos[rows] * float(1 << level) - np.repeat(coords[multi], sub_count, axis=0)
+            sigma[multi], relevant[multi], near[multi] = _level_stats(
+                local, None if nrm is None else nrm[rows], normals, idx[rows], sub_starts, sub_count)
+        for name, value in (("level", np.full(starts.size, level, np.int8)), ("key", _pack(coords)), ("parent", up[starts]),
+                            ("relevant", relevant), ("count", count), ("variation", sigma), ("near", near)):
+            columns[name].append(value)
+        singles[level] = np.sum(~multi)
+        go = multi & (level < max_depth)
+        if stop_at is not None:
+            f, min_depth = stop_at
+            cell_alive = alive[starts]
+            stops = (sigma <= f) & ~near & (level >= min_depth)
+            go &= cell_alive & (~stops | children_of_leaves)
+            alive = np.repeat(cell_alive & ~stops, count)
+        keep = np.repeat(go, count)
+        up = np.repeat(offset + np.arange(starts.size), count)[keep]
+        offset += starts.size
+        code, pos, idx, alive = code[keep], pos[keep], idx[keep], alive[keep]
+        if nrm is not None:
+            nrm = nrm[keep]
+        if code.size == 0:
+            break
+    cat = {k: np.concatenate(v) for k, v in columns.items()}
+    return _Tree(level=cat["level"], key=cat["key"], parent=cat["parent"], relevant=cat["relevant"], count=cat["count"],
+                 variation=cat["variation"], near_surface=cat["near"], singles=singles, origin=lo, size=size,
+                 max_depth=max_depth)
+
+
+class _Cut:
+    """The octree of a `_Tree` at any flatness f: cell c is a leaf for t_c ≤ f < m_c, and the
+    kept count (leaves plus dummy vertices) is a difference of two sorted searches."""
+
+    def __init__(self, tree: _Tree, *, min_depth: int, dummies: bool):
+        self.tree = tree
+        t = np.where(tree.near_surface | (tree.level < min_depth), np.inf, tree.variation)
+        t[(tree.count <= 1) | (tree.level == tree.max_depth)] = -np.inf
+        m = np.full(t.shape, np.inf)
+        for level in range(1, int(tree.level.max()) + 1):
+            at = np.flatnonzero(tree.level == level)
+            p = tree.parent[at]
+            m[at] = np.minimum(t[p], m[p])
+        self.t, self.m = t, m
+        starts, ends = [t], [m]
+        # Child d of a leaf p is a dummy for t_p ≤ f < min(m_p, reach_d), where reach_d is the
+        # largest f at which a face neighbour of d (same level) is still an inner cell.
+        self.dummy_cells = np.zeros(0, np.int64)
+        self.reach = np.zeros(0)
+        if dummies:
+            d = np.flatnonzero(tree.parent >= 0)
+            p = tree.parent[d]
+            d = d[(t[p] < m[p]) & (tree.relevant[d] != tree.relevant[p])]
+            self.dummy_cells, self.reach = d, self._reach(d, np.minimum(t, m))
+            p = tree.parent[d]
+            starts.append(t[p])
+            ends.append(np.minimum(m[p], self.reach))
+        a, b = np.concatenate(starts), np.concatenate(ends)
+        ok = a < b
+        self.a, self.b = np.sort(a[ok]), np.sort(b[ok])
+
+    def _reach(self, d: np.ndarray, inner_until: np.ndarray) -> np.ndarray:
+        tree = self.tree
+        reach = np.full(d.size, -np.inf)
+        for level in np.unique(tree.level[d]):
+            here = np.flatnonzero(tree.level == level)
+            order = np.argsort(tree.key[here])
+            keys = tree.key[here][order]
+            sel = np.flatnonzero(tree.level[d] == level)
+            nb = _unpack(tree.key[d[sel]])[:, None, :] + _FACE_STEPS[None]
+            side = 1 << int(level)
+            ok = np.all((nb >= 0) & (nb < side), axis=2)
+            nb_keys = _pack(np.clip(nb, 0, side - 1))
+            at = np.minimum(np.searchsorted(keys, nb_keys), keys.size - 1)
+            hit = ok & (keys[at] == nb_keys)
+            value = np.where(hit, inner_until[here[order[at]]], -np.inf)
+            reach[sel] = value.max(axis=1)
+        return reach
+
+    def count(self, flatness: float) -> int:
+        """Points kept at `flatness` (leaves and dummy vertices)."""
+        return int(np.searchsorted(self.a, flatness, side="right") - np.searchsorted(self.b, flatness, side="right"))
+
+    def result(self, flatness: float) -> OctreeResult:
+        tree, f = self.tree, flatness
+        visited = np.flatnonzero(f < self.m)
+        visited = visited[np.lexsort((tree.key[visited], tree.level[visited]))]
+        new = np.full(tree.level.size, -1, np.int64)
+        new[visited] = np.arange(visited.size)
+        parent = tree.parent[visited]
+        leaf = f >= self.t[visited]
+        cells = OctreeCells(
+            level=tree.level[visited],
+            key=tree.key[visited],
+            parent=np.where(parent >= 0, new[np.maximum(parent, 0)], -1).astype(np.int32),
+            relevant=tree.relevant[visited].astype(np.int32),
+            count=tree.count[visited].astype(np.int32),
+            variation=tree.variation[visited].astype(np.float32),
+            near_surface=tree.near_surface[visited],
+            leaf=leaf,
+            origin=tree.origin,
+            size=tree.size,
+        )
+        kept = cells.relevant[leaf].astype(np.int64)
+        d, p = self.dummy_cells, tree.parent[self.dummy_cells]
+        extra = tree.relevant[d[(self.t[p] <= f) & (f < self.m[p]) & (f < self.reach)]]
+        extra = np.setdiff1d(extra, kept)
+        return OctreeResult(
+            indices=np.concatenate([kept, extra]),
+            dummy=np.r_[np.zeros(kept.shape[0], bool), np.ones(extra.shape[0], bool)],
+            cells=cells,
+        )
 
 
 def octree_simplify(
@@ -195,89 +357,15 @@ def octree_simplify(
     """
     if not 0.0 <= flatness <= 1.0 / 3.0:
         raise ValueError(f"flatness must be in [0, 1/3], got {flatness}")
+    _check_depths(max_depth, min_depth)
+    u, lo, size = _unit_cube(points)
+    nrm = np.asarray(normals, dtype=np.float64) if near_surface else None
+    tree = _build(u, lo, size, nrm, max_depth=max_depth, stop_at=(flatness, min_depth), children_of_leaves=dummies)
+    return _Cut(tree, min_depth=min_depth, dummies=dummies).result(flatness)
+
+
+def _check_depths(max_depth: int, min_depth: int) -> None:
     if not 1 <= max_depth <= MAX_DEPTH:
         raise ValueError(f"max_depth must be in [1, {MAX_DEPTH}], got {max_depth}")
     if not 0 <= min_depth <= max_depth:
         raise ValueError(f"min_depth must be in [0, max_depth={max_depth}], got {min_depth}")
-    x = np.asarray(points, dtype=np.float64)
-    lo = x.min(axis=0)
-    size = float((x.max(axis=0) - lo).max()) * (1 + 1e-6) or 1.0
-    u = (x - lo) / size
-    nrm = np.asarray(normals, dtype=np.float32)
-    if not near_surface:
-        nrm = np.zeros_like(nrm)
-
-    members = np.arange(x.shape[0])
-    keys, coords, seg = np.zeros(1, np.int64), np.zeros((1, 3), np.int64), np.zeros(x.shape[0], np.int64)
-    parent = np.full(1, -1, np.int64)
-    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "key", "parent", "relevant", "count", "variation", "near", "leaf")}
-    leaf_members: list[tuple[int, np.ndarray]] = []  # (level, ids of the points in its leaves)
-    offset = 0
-    for level in range(max_depth + 1):
-        n_cells = keys.shape[0]
-        count, sigma, relevant, near = _stats(u, nrm, members, coords, seg, n_cells, level)
-        stop = (sigma <= flatness) & ~near & (level >= min_depth)
-        stop |= (count <= 1) | (level == max_depth)
-        for name, value in (("level", np.full(n_cells, level, np.int8)), ("key", keys), ("parent", parent),
-                            ("relevant", relevant), ("count", count), ("variation", sigma),
-                            ("near", near), ("leaf", stop)):
-            columns[name].append(value)
-        in_leaf = stop[seg]
-        leaf_members.append((level, members[in_leaf]))
-        members = members[~in_leaf]
-        if members.size == 0:
-            break
-        parent_of_point = offset + seg[~in_leaf]
-        offset += n_cells
-        keys, coords, seg = _group(_coords_at(u[members], level + 1))
-        parent = np.zeros(keys.shape[0], np.int64)
-        parent[seg] = parent_of_point
-
-    cells = OctreeCells(
-        level=np.concatenate(columns["level"]),
-        key=np.concatenate(columns["key"]),
-        parent=np.concatenate(columns["parent"]).astype(np.int32),
-        relevant=np.concatenate(columns["relevant"]).astype(np.int32),
-        count=np.concatenate(columns["count"]).astype(np.int32),
-        variation=np.concatenate(columns["variation"]).astype(np.float32),
-        near_surface=np.concatenate(columns["near"]),
-        leaf=np.concatenate(columns["leaf"]),
-        origin=lo,
-        size=size,
-    )
-    kept = cells.relevant[cells.leaf].astype(np.int64)
-    extra = _dummy_vertices(u, nrm, cells, leaf_members) if dummies else np.zeros(0, np.int64)
-    extra = np.setdiff1d(extra, kept)
-    return OctreeResult(
-        indices=np.concatenate([kept, extra]),
-        dummy=np.r_[np.zeros(kept.shape[0], bool), np.ones(extra.shape[0], bool)],
-        cells=cells,
-    )
-
-
-def _dummy_vertices(u: np.ndarray, nrm: np.ndarray, cells: OctreeCells, leaf_members) -> np.ndarray:
-    """Relevant points of the children of leaves that touch a region subdivided ≥ 2 levels deeper."""
-    inner = ~cells.leaf
-    out = []
-    for level, pts in leaf_members:
-        finer = np.sort(cells.key[inner & (cells.level == level + 1)])
-        if finer.size == 0 or pts.size == 0:
-            continue
-        child = _coords_at(u[pts], level + 1)
-        # Face neighbours of a point's child cell, outside the leaf itself (inside it every
-        # child is empty or would have been a deeper leaf, never an inner cell).
-        nb = child[:, None, :] + _FACE_STEPS[None]
-        side = 1 << (level + 1)
-        ok = np.all((nb >= 0) & (nb < side), axis=2)
-        nb_keys = _pack(np.clip(nb, 0, side - 1))
-        pos = np.minimum(np.searchsorted(finer, nb_keys), finer.size - 1)
-        hit = ok & (finer[pos] == nb_keys)
-        touching = hit.any(axis=1)
-        if not touching.any():
-            continue
-        pts, child = pts[touching], child[touching]
-        # Child cells are grouped per leaf by their level-(L+1) keys (unique across leaves).
-        keys, coords, seg = _group(child)
-        _, _, relevant, _ = _stats(u, nrm, pts, coords, seg, keys.shape[0], level + 1)
-        out.append(relevant.astype(np.int64))
-    return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)

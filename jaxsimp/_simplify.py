@@ -17,7 +17,7 @@ from ._contraction import contract
 from ._dso import shape_operator
 from ._errors import JaxsimpError
 from ._normals import estimate_normals
-from ._octree import OctreeCells, octree_simplify
+from ._octree import OctreeCells, _build, _Cut, _Tree, _unit_cube, octree_simplify
 from ._padding import bucket, map_rows, pad_rows
 from ._types import ArrayLike
 
@@ -97,43 +97,46 @@ def _count_target(n: int, target: int | None, ratio: float | None) -> int | None
     return None
 
 
-def _base_depth(x: np.ndarray, budget: float, max_depth: int) -> int:
+def _base_depth(tree: _Tree, budget: float) -> int:
     """Deepest level whose occupied cells number at most `budget` (at least 2)."""
-    u = (x - x.min(0)) / (float((x.max(0) - x.min(0)).max()) * (1 + 1e-6) or 1.0)
     depth = 2
-    for level in range(3, max_depth + 1):
-        g = np.minimum((u * (1 << level)).astype(np.int64), (1 << level) - 1)
-        if np.unique((g[:, 0] << 42) | (g[:, 1] << 21) | g[:, 2]).size > budget:
+    for level in range(3, tree.max_depth + 1):
+        if tree.occupied(level) > budget:
             break
         depth = level
     return depth
 
 
-def _octree_for_target(x, normals, target: int, *, base_share: float, **options):
+def _octree_for_target(x, normals, target: int, *, base_share: float, max_depth: int, min_depth: int | None,
+                       near_surface: bool, dummies: bool):
     """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3]).
 
     No cell stops above the deepest level with at most `base_share`·target occupied cells:
     a coverage floor (the largest leaf bounds the distance to the nearest kept point), with
-    the rest of the budget spent where the surface is not coplanar.
+    the rest of the budget spent where the surface is not coplanar. The subdivision is built
+    once; each step of the bisection only reads the count at f from its thresholds.
     """
-    if options["min_depth"] is None:
-        options["min_depth"] = _base_depth(x, base_share * target, options["max_depth"]) if base_share > 0 else 2
-    lo, hi = math.log(1e-7), math.log(1.0 / 3.0)
-    best = None
+    u, lo, size = _unit_cube(x)
+    tree = _build(u, lo, size, np.asarray(normals, np.float64) if near_surface else None, max_depth=max_depth)
+    if min_depth is None:
+        min_depth = _base_depth(tree, base_share * target) if base_share > 0 else 2
+    cut = _Cut(tree, min_depth=min_depth, dummies=dummies)
+    lo_f, hi_f = math.log(1e-7), math.log(1.0 / 3.0)
+    best_f, best_n = None, None
     for _ in range(24):
-        f = math.exp(0.5 * (lo + hi))
-        res = octree_simplify(x, normals, flatness=f, **options)
-        if best is None or abs(res.indices.size - target) < abs(best[2].indices.size - target):
-            best = (f, options["min_depth"], res)
-        if res.indices.size == target:
+        f = math.exp(0.5 * (lo_f + hi_f))
+        kept = cut.count(f)
+        if best_n is None or abs(kept - target) < abs(best_n - target):
+            best_f, best_n = f, kept
+        if kept == target:
             break
-        if res.indices.size > target:
-            lo = math.log(f)
+        if kept > target:
+            lo_f = math.log(f)
         else:
-            hi = math.log(f)
-        if hi - lo < 1e-4:
+            hi_f = math.log(f)
+        if hi_f - lo_f < 1e-4:
             break
-    return best
+    return best_f, min_depth, cut.result(best_f)
 
 
 def _dso_at(padded: tuple, rows: np.ndarray) -> tuple[np.ndarray, ...]:
