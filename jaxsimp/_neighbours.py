@@ -39,6 +39,9 @@ def knn(points: Points, *, k: int) -> tuple[Int[np.ndarray, "N k"], Float[np.nda
     for s in range(0, n, _BLOCK):
         rows = np.arange(s, min(n, s + _BLOCK))
         dist, idx = tree.query(x[rows], k=k + 1, workers=-1)
+        if (idx[:, 0] == rows).all():
+            out_idx[rows], out_dist[rows] = idx[:, 1:], dist[:, 1:]
+            continue
         # Usually column 0 is the point itself; with duplicates it may be a twin, so drop
         # the self entry wherever it is (or the farthest one where self was not returned).
         is_self = idx == rows[:, None]

@@ -138,11 +138,10 @@ def _variation(cov: np.ndarray) -> np.ndarray:
     return np.where(total > 0, np.clip(lam0, 0.0, None) / np.where(total > 0, total, 1.0), 0.0)
 
 
-def _level_stats(local: np.ndarray, nrm: np.ndarray | None, normals: np.ndarray | None, idx: np.ndarray,
-                 starts: np.ndarray, count: np.ndarray):
-    """σ, relevant point and near-surface flag of cells that are runs `starts` (≥ 2 points
-    each) of points with cell-local coordinates `local`, input indices `idx`, normals `nrm`
-    (`normals`: all input normals, for each cell's lowest-index point; None: no test)."""
+def _level_stats(local: np.ndarray, idx: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """σ and relevant point of cells that are consecutive runs of `count` (≥ 2) points with
+    cell-local coordinates `local` and input indices `idx`."""
+    starts = np.r_[0, np.cumsum(count)[:-1]]
     cnt = count.astype(np.float64)[:, None]
     c = local - np.repeat(np.add.reduceat(local, starts) / cnt, count, axis=0)
     prods = np.stack([c[:, 0] * c[:, 0], c[:, 1] * c[:, 1], c[:, 2] * c[:, 2],
@@ -151,117 +150,145 @@ def _level_stats(local: np.ndarray, nrm: np.ndarray | None, normals: np.ndarray 
     d2 = prods[:, :3].sum(axis=1)
     # Equidistant points (a two-point cell) go to the lower index, not to rounding.
     nearest = d2 <= np.repeat(np.minimum.reduceat(d2, starts), count) * (1 + 1e-9)
-    relevant = np.minimum.reduceat(np.where(nearest, idx, np.iinfo(idx.dtype).max), starts)
-    if nrm is None:
-        return sigma, relevant, np.zeros(starts.size, bool)
+    return sigma, np.minimum.reduceat(np.where(nearest, idx, np.iinfo(idx.dtype).max), starts)
+
+
+def _two_sheets(local: np.ndarray, nrm: np.ndarray, normals: np.ndarray, idx: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Near-surface flag of cells laid out as in `_level_stats`, from the points' oriented
+    normals `nrm` (`normals`: all input normals, for each cell's lowest-index point)."""
+    starts = np.r_[0, np.cumsum(count)[:-1]]
     side = nrm @ _AUX.T - np.sum(nrm * local, axis=1, keepdims=True)
     # Facing sheets: normals on both sides of one point's normal (a PCA normal would not
     # do: a few nearly collinear points have an arbitrary one).
     first = normals[np.minimum.reduceat(idx, starts)]
     along = np.sum(nrm * np.repeat(first, count, axis=0), axis=1)
     flags = np.concatenate([side > _SIGN_MARGIN, side < -_SIGN_MARGIN, (along > 0.5)[:, None], (along < -0.5)[:, None]], axis=1)
-    sums = np.add.reduceat(flags.astype(np.int32), starts)
+    sums = np.add.reduceat(flags, starts, dtype=np.int32)
     need = np.maximum(1.0, _SHEET_FRACTION * count)[:, None]
     k = _AUX.shape[0]
     mixed = np.any((sums[:, :k] >= need) & (sums[:, k : 2 * k] >= need), axis=1)
-    return sigma, relevant, mixed & (sums[:, -2] >= need[:, 0]) & (sums[:, -1] >= need[:, 0])
+    return mixed & (sums[:, -2] >= need[:, 0]) & (sums[:, -1] >= need[:, 0])
+
+
+def _morton_order(u: np.ndarray, max_depth: int) -> tuple[np.ndarray, np.ndarray]:
+    """Morton codes at `max_depth` (uint64), sorted, and the order of the points they sort."""
+    code = _spread(_coords_at(u[:, 0], max_depth)) << np.uint64(2)
+    code |= _spread(_coords_at(u[:, 1], max_depth)) << np.uint64(1)
+    code |= _spread(_coords_at(u[:, 2], max_depth))
+    order = np.argsort(code, kind="stable")
+    return code[order], order
+
+
+def occupancy(code: np.ndarray, max_depth: int) -> Int[np.ndarray, "D"]:
+    """Occupied cells of the uniform grid at each level 0…max_depth, from sorted codes."""
+    return np.array([1 + np.count_nonzero(np.diff(code >> np.uint64(3 * (max_depth - lv)))) for lv in range(max_depth + 1)])
 
 
 @dataclasses.dataclass(frozen=True)
 class _Tree:
     """Cells of the subdivision (level order, Morton order within a level), not yet cut at
-    a flatness; fields as in `OctreeCells` (parent indexes this tree). `singles[L]`: cells
-    at level L with one point (not subdivided, but occupied at every deeper level)."""
+    a flatness; fields as in `OctreeCells` (parent indexes this tree), plus each cell's
+    Morton `code` at its level and the thresholds t (stops for f ≥ t) and m (visited for
+    f < m) of the module docstring."""
 
     level: np.ndarray
     key: np.ndarray
+    code: np.ndarray
     parent: np.ndarray
     relevant: np.ndarray
     count: np.ndarray
     variation: np.ndarray
     near_surface: np.ndarray
-    singles: np.ndarray
+    t: np.ndarray
+    m: np.ndarray
     origin: np.ndarray
     size: float
-    max_depth: int
-
-    def occupied(self, level: int) -> int:
-        """Occupied cells of the uniform grid at `level` (≤ the deepest level built)."""
-        return int(np.sum(self.level == level) + self.singles[:level].sum())
 
 
-def _build(u: np.ndarray, lo: np.ndarray, size: float, normals: np.ndarray | None, *, max_depth: int,
-           stop_at: tuple[float, int] | None = None, children_of_leaves: bool = True) -> _Tree:
-    """Subdivide every cell of ≥ 2 points down to `max_depth`; with `stop_at` = (f, min_depth)
-    only cells visited at that flatness are subdivided (and, with `children_of_leaves`, the
-    leaves one level further, for the dummy vertices)."""
+def _build(u: np.ndarray, lo: np.ndarray, size: float, normals: np.ndarray | None, code: np.ndarray, idx: np.ndarray, *,
+           max_depth: int, min_depth: int, flatness: float | None = None, children_of_leaves: bool = True) -> _Tree:
+    """Subdivide every cell of ≥ 2 points down to `max_depth` (`code`, `idx` from
+    `_morton_order`); with a `flatness` only cells visited at it are subdivided (and, with
+    `children_of_leaves`, the leaves one level further, for the dummy vertices).
+
+    The near-surface test runs only where it decides something: in a cell that could stop
+    by coplanarity for some f (σ_c < m_c, at a level in [min_depth, max_depth)), or at
+    `flatness`.
+    """
     n = u.shape[0]
-    code = _spread(_coords_at(u[:, 0], max_depth)) << np.uint64(2)
-    code |= _spread(_coords_at(u[:, 1], max_depth)) << np.uint64(1)
-    code |= _spread(_coords_at(u[:, 2], max_depth))
-    idx = np.argsort(code, kind="stable")
-    code, pos = code[idx], u[idx]
+    pos = u[idx]
     nrm = None if normals is None else normals[idx]
     up = np.full(n, -1, np.int64)  # each point's cell at the previous level
-    alive = np.ones(n, bool)  # points whose ancestors all continue at `stop_at`
-    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "key", "parent", "relevant", "count", "variation", "near")}
-    singles = np.zeros(max_depth + 1, np.int64)
+    bound = np.full(n, np.inf)  # min(t, m) of that cell: the m of its children
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "key", "code", "parent", "relevant", "count", "variation", "near", "t", "m")}
     offset = 0
     for level in range(max_depth + 1):
         c = code >> np.uint64(3 * (max_depth - level))
         starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
         count = np.diff(np.r_[starts, c.size])
         coords = _coords_at(pos[starts], level)
+        m = bound[starts]
         sigma = np.zeros(starts.size)
         relevant = idx[starts].astype(np.int64)
         near = np.zeros(starts.size, bool)
         multi = count >= 2
         if multi.any():
             rows = np.repeat(multi, count)
-            sub_count = count[multi]
-            sub_starts = np.r_[0, np.cumsum(sub_count)[:-1]]
-            local = pos[rows] * float(1 << level) - np.repeat(coords[multi], sub_count, axis=0)
-            sigma[multi], relevant[multi], near[multi] = _level_stats(
-                local, None if nrm is None else nrm[rows], normals, idx[rows], sub_starts, sub_count)
-        for name, value in (("level", np.full(starts.size, level, np.int8)), ("key", _pack(coords)), ("parent", up[starts]),
-                            ("relevant", relevant), ("count", count), ("variation", sigma), ("near", near)):
+            local = pos[rows] * float(1 << level) - np.repeat(coords[multi], count[multi], axis=0)
+            sigma[multi], relevant[multi] = _level_stats(local, idx[rows], count[multi])
+            test = multi & (level >= min_depth) & (level < max_depth) & (sigma < m)
+            if flatness is not None:
+                test &= (sigma <= flatness) & (flatness < m)
+            if nrm is not None and test.any():
+                rows = np.repeat(test, count)
+                local = pos[rows] * float(1 << level) - np.repeat(coords[test], count[test], axis=0)
+                near[test] = _two_sheets(local, nrm[rows], normals, idx[rows], count[test])
+        t = np.where(near | (level < min_depth), np.inf, sigma)
+        t[~multi | (level == max_depth)] = -np.inf
+        for name, value in (("level", np.full(starts.size, level, np.int8)), ("key", _pack(coords)), ("code", c[starts]),
+                            ("parent", up[starts]), ("relevant", relevant), ("count", count), ("variation", sigma),
+                            ("near", near), ("t", t), ("m", m)):
             columns[name].append(value)
-        singles[level] = np.sum(~multi)
         go = multi & (level < max_depth)
-        if stop_at is not None:
-            f, min_depth = stop_at
-            cell_alive = alive[starts]
-            stops = (sigma <= f) & ~near & (level >= min_depth)
-            go &= cell_alive & (~stops | children_of_leaves)
-            alive = np.repeat(cell_alive & ~stops, count)
+        if flatness is not None:
+            go &= (flatness < m) & ((flatness < t) | children_of_leaves)
         keep = np.repeat(go, count)
         up = np.repeat(offset + np.arange(starts.size), count)[keep]
+        bound = np.repeat(np.minimum(t, m), count)[keep]
         offset += starts.size
-        code, pos, idx, alive = code[keep], pos[keep], idx[keep], alive[keep]
+        code, pos, idx = code[keep], pos[keep], idx[keep]
         if nrm is not None:
             nrm = nrm[keep]
         if code.size == 0:
             break
     cat = {k: np.concatenate(v) for k, v in columns.items()}
-    return _Tree(level=cat["level"], key=cat["key"], parent=cat["parent"], relevant=cat["relevant"], count=cat["count"],
-                 variation=cat["variation"], near_surface=cat["near"], singles=singles, origin=lo, size=size,
-                 max_depth=max_depth)
+    return _Tree(level=cat["level"], key=cat["key"], code=cat["code"], parent=cat["parent"], relevant=cat["relevant"],
+                 count=cat["count"], variation=cat["variation"], near_surface=cat["near"], t=cat["t"], m=cat["m"],
+                 origin=lo, size=size)
+
+
+def _neighbour_codes(code: np.ndarray, level: int) -> tuple[np.ndarray, np.ndarray]:
+    """Morton codes of the 6 face neighbours [K, 6] at `level` and whether each is inside
+    the root cube, by dilated-integer arithmetic on the interleaved bits."""
+    ones = _spread(np.array([(1 << level) - 1]))[0]
+    out, inside = [], []
+    for axis in range(3):
+        mask = ones << np.uint64(2 - axis)
+        part, rest = code & mask, code & ~mask
+        out.append((((part | ~mask) + np.uint64(1)) & mask) | rest)
+        inside.append(part != mask)
+        out.append(((part - np.uint64(1)) & mask) | rest)
+        inside.append(part != 0)
+    return np.stack(out, axis=1), np.stack(inside, axis=1)
 
 
 class _Cut:
     """The octree of a `_Tree` at any flatness f: cell c is a leaf for t_c ≤ f < m_c, and the
     kept count (leaves plus dummy vertices) is a difference of two sorted searches."""
 
-    def __init__(self, tree: _Tree, *, min_depth: int, dummies: bool):
+    def __init__(self, tree: _Tree, *, dummies: bool):
         self.tree = tree
-        t = np.where(tree.near_surface | (tree.level < min_depth), np.inf, tree.variation)
-        t[(tree.count <= 1) | (tree.level == tree.max_depth)] = -np.inf
-        m = np.full(t.shape, np.inf)
-        for level in range(1, int(tree.level.max()) + 1):
-            at = np.flatnonzero(tree.level == level)
-            p = tree.parent[at]
-            m[at] = np.minimum(t[p], m[p])
-        self.t, self.m = t, m
+        self.t, self.m = t, m = tree.t, tree.m
         starts, ends = [t], [m]
         # Child d of a leaf p is a dummy for t_p ≤ f < min(m_p, reach_d), where reach_d is the
         # largest f at which a face neighbour of d (same level) is still an inner cell.
@@ -282,19 +309,16 @@ class _Cut:
     def _reach(self, d: np.ndarray, inner_until: np.ndarray) -> np.ndarray:
         tree = self.tree
         reach = np.full(d.size, -np.inf)
+        # Cells of one level are a contiguous run of the tree, sorted by code.
+        first = np.searchsorted(tree.level, np.arange(int(tree.level.max()) + 2))
         for level in np.unique(tree.level[d]):
-            here = np.flatnonzero(tree.level == level)
-            order = np.argsort(tree.key[here])
-            keys = tree.key[here][order]
+            lo, hi = first[level], first[level + 1]
+            codes = tree.code[lo:hi]
             sel = np.flatnonzero(tree.level[d] == level)
-            nb = _unpack(tree.key[d[sel]])[:, None, :] + _FACE_STEPS[None]
-            side = 1 << int(level)
-            ok = np.all((nb >= 0) & (nb < side), axis=2)
-            nb_keys = _pack(np.clip(nb, 0, side - 1))
-            at = np.minimum(np.searchsorted(keys, nb_keys), keys.size - 1)
-            hit = ok & (keys[at] == nb_keys)
-            value = np.where(hit, inner_until[here[order[at]]], -np.inf)
-            reach[sel] = value.max(axis=1)
+            nb, inside = _neighbour_codes(tree.code[d[sel]], int(level))
+            at = np.minimum(np.searchsorted(codes, nb), codes.size - 1)
+            hit = inside & (codes[at] == nb)
+            reach[sel] = np.where(hit, inner_until[lo + at], -np.inf).max(axis=1)
         return reach
 
     def count(self, flatness: float) -> int:
@@ -360,8 +384,10 @@ def octree_simplify(
     _check_depths(max_depth, min_depth)
     u, lo, size = _unit_cube(points)
     nrm = np.asarray(normals, dtype=np.float64) if near_surface else None
-    tree = _build(u, lo, size, nrm, max_depth=max_depth, stop_at=(flatness, min_depth), children_of_leaves=dummies)
-    return _Cut(tree, min_depth=min_depth, dummies=dummies).result(flatness)
+    code, idx = _morton_order(u, max_depth)
+    tree = _build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth, flatness=flatness,
+                  children_of_leaves=dummies)
+    return _Cut(tree, dummies=dummies).result(flatness)
 
 
 def _check_depths(max_depth: int, min_depth: int) -> None:

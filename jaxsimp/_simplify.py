@@ -17,7 +17,7 @@ from ._contraction import contract
 from ._dso import shape_operator
 from ._errors import JaxsimpError
 from ._normals import estimate_normals
-from ._octree import OctreeCells, _build, _Cut, _Tree, _unit_cube, octree_simplify
+from ._octree import OctreeCells, _build, _Cut, _morton_order, _unit_cube, occupancy, octree_simplify
 from ._padding import bucket, map_rows, pad_rows
 from ._types import ArrayLike
 
@@ -97,11 +97,12 @@ def _count_target(n: int, target: int | None, ratio: float | None) -> int | None
     return None
 
 
-def _base_depth(tree: _Tree, budget: float) -> int:
-    """Deepest level whose occupied cells number at most `budget` (at least 2)."""
+def _base_depth(occupied: np.ndarray, budget: float) -> int:
+    """Deepest level whose occupied cells (`occupied[L]` at level L) number at most `budget`
+    (at least 2)."""
     depth = 2
-    for level in range(3, tree.max_depth + 1):
-        if tree.occupied(level) > budget:
+    for level in range(3, occupied.size):
+        if occupied[level] > budget:
             break
         depth = level
     return depth
@@ -117,10 +118,11 @@ def _octree_for_target(x, normals, target: int, *, base_share: float, max_depth:
     once; each step of the bisection only reads the count at f from its thresholds.
     """
     u, lo, size = _unit_cube(x)
-    tree = _build(u, lo, size, np.asarray(normals, np.float64) if near_surface else None, max_depth=max_depth)
+    code, idx = _morton_order(u, max_depth)
     if min_depth is None:
-        min_depth = _base_depth(tree, base_share * target) if base_share > 0 else 2
-    cut = _Cut(tree, min_depth=min_depth, dummies=dummies)
+        min_depth = _base_depth(occupancy(code, max_depth), base_share * target) if base_share > 0 else 2
+    nrm = np.asarray(normals, np.float64) if near_surface else None
+    cut = _Cut(_build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth), dummies=dummies)
     lo_f, hi_f = math.log(1e-7), math.log(1.0 / 3.0)
     best_f, best_n = None, None
     for _ in range(24):
