@@ -119,3 +119,67 @@ def test_bunny_calibration_trend(data_dir):
     counts = [jaxsimp.octree_simplify(x, nrm, flatness=f, dummies=False).indices.size for f in (0.005, 0.001)]
     # Thesis fig. 4.4: 5,616 and 12,307 on its 34,838-point bunny; the trend must hold.
     assert 3000 < counts[0] < counts[1] < 16000
+
+
+def test_one_subdivision_serves_every_flatness():
+    # The target search reads counts from the thresholds of one subdivision; at each f they
+    # must equal what a subdivision stopped at f keeps (leaves, dummies and cells).
+    from jaxsimp._octree import _build, _Cut, _morton_order, _unit_cube
+
+    x = _wavy(4000, seed=4)
+    nrm, _, _ = jaxsimp.estimate_normals(x, k=12)
+    u, lo, size = _unit_cube(x)
+    code, idx = _morton_order(u, 10)
+    cut = _Cut(_build(u, lo, size, nrm.astype(np.float64), code, idx, max_depth=10, min_depth=3), dummies=True)
+    counts = []
+    for f in (1e-5, 3e-4, 2e-3, 1e-2, 0.05):
+        direct = jaxsimp.octree_simplify(x, nrm, flatness=f, max_depth=10, min_depth=3)
+        read = cut.result(f)
+        assert cut.count(f) == read.indices.size == direct.indices.size
+        np.testing.assert_array_equal(read.indices, direct.indices)
+        np.testing.assert_array_equal(read.dummy, direct.dummy)
+        for name in ("level", "key", "parent", "relevant", "count", "leaf"):
+            np.testing.assert_array_equal(getattr(read.cells, name), getattr(direct.cells, name))
+        counts.append(read.indices.size)
+    assert counts == sorted(counts, reverse=True) and counts[0] > counts[-1]
+
+
+def test_search_result_is_repeated_by_its_flatness():
+    x = _wavy(3000, seed=5)
+    found = jaxsimp.simplify(x, target=300)
+    again = jaxsimp.simplify(x, flatness=found.flatness, min_depth=found.min_depth)
+    np.testing.assert_array_equal(found.indices, again.indices)
+    assert abs(found.indices.size - 300) < 30
+
+
+def test_two_point_cells_keep_the_lower_index():
+    # 16 level-2 cells of a flat square, two points each, mirrored about the cell centre:
+    # both are equally close to the centroid, so the lower input index must win.
+    centres = (np.stack(np.meshgrid(np.arange(4), np.arange(4)), -1).reshape(-1, 2) + 0.5) / 4
+    d = np.array([0.05, 0.03])
+    pairs = np.r_[centres + d, centres - d]
+    x = np.c_[pairs, np.zeros(32)]
+    x = np.r_[x, [[0, 0, 0], [1, 1, 0]]][np.random.default_rng(6).permutation(34)]
+    res = jaxsimp.octree_simplify(x, np.tile([0, 0, 1.0], (34, 1)), flatness=0.01, min_depth=2, dummies=False)
+    c = res.cells
+    u = (x - c.origin) / c.size
+    two = np.nonzero(c.leaf & (c.count == 2))[0]
+    assert two.size >= 14
+    for cell in two:
+        inside = np.all(np.minimum((u * 4).astype(int), 3) == c.coords()[cell], axis=1)
+        assert c.relevant[cell] == np.nonzero(inside)[0].min()
+
+
+def test_morton_face_neighbours_match_integer_coordinates():
+    from jaxsimp._octree import _neighbour_codes, _spread
+
+    rng = np.random.default_rng(7)
+    level = 5
+    g = np.r_[rng.integers(0, 32, (200, 3)), [[0, 0, 0], [31, 31, 31], [0, 31, 7]]]
+    code = lambda h: (_spread(h[..., 0]) << np.uint64(2)) | (_spread(h[..., 1]) << np.uint64(1)) | _spread(h[..., 2])
+    nb, inside = _neighbour_codes(code(g), level)
+    steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+    want = g[:, None, :] + steps[None]
+    ok = np.all((want >= 0) & (want < 32), axis=2)
+    np.testing.assert_array_equal(inside, ok)
+    np.testing.assert_array_equal(nb[ok], code(want[ok]))
