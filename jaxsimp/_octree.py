@@ -157,17 +157,24 @@ def _two_sheets(local: np.ndarray, nrm: np.ndarray, normals: np.ndarray, idx: np
     """Near-surface flag of cells laid out as in `_level_stats`, from the points' oriented
     normals `nrm` (`normals`: all input normals, for each cell's lowest-index point)."""
     starts = np.r_[0, np.cumsum(count)[:-1]]
-    side = nrm @ _AUX.T - np.sum(nrm * local, axis=1, keepdims=True)
+    need = np.maximum(1.0, _SHEET_FRACTION * count)
     # Facing sheets: normals on both sides of one point's normal (a PCA normal would not
-    # do: a few nearly collinear points have an arbitrary one).
+    # do: a few nearly collinear points have an arbitrary one). Over one sheet no normal
+    # turns back, so the auxiliary-point test below runs only where some do.
     first = normals[np.minimum.reduceat(idx, starts)]
     along = np.sum(nrm * np.repeat(first, count, axis=0), axis=1)
-    flags = np.concatenate([side > _SIGN_MARGIN, side < -_SIGN_MARGIN, (along > 0.5)[:, None], (along < -0.5)[:, None]], axis=1)
-    sums = np.add.reduceat(flags, starts, dtype=np.int32)
-    need = np.maximum(1.0, _SHEET_FRACTION * count)[:, None]
-    k = _AUX.shape[0]
-    mixed = np.any((sums[:, :k] >= need) & (sums[:, k : 2 * k] >= need), axis=1)
-    return mixed & (sums[:, -2] >= need[:, 0]) & (sums[:, -1] >= need[:, 0])
+    sums = np.add.reduceat(np.stack([along > 0.5, along < -0.5], axis=1), starts, dtype=np.int32)
+    both = (sums[:, 0] >= need) & (sums[:, 1] >= need)
+    near = np.zeros(count.size, bool)
+    if both.any():
+        rows = np.repeat(both, count)
+        side = nrm[rows] @ _AUX.T - np.sum(nrm[rows] * local[rows], axis=1, keepdims=True)
+        k = _AUX.shape[0]
+        sub = np.add.reduceat(np.concatenate([side > _SIGN_MARGIN, side < -_SIGN_MARGIN], axis=1),
+                              np.r_[0, np.cumsum(count[both])[:-1]], dtype=np.int32)
+        enough = need[both][:, None]
+        near[both] = np.any((sub[:, :k] >= enough) & (sub[:, k:] >= enough), axis=1)
+    return near
 
 
 def _morton_order(u: np.ndarray, max_depth: int) -> tuple[np.ndarray, np.ndarray]:
