@@ -30,6 +30,7 @@ Cells are returned in level order with their parent, so the octree is the LOD hi
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from jaxtyping import Bool, Float, Int
@@ -402,3 +403,50 @@ def _check_depths(max_depth: int, min_depth: int) -> None:
         raise ValueError(f"max_depth must be in [1, {MAX_DEPTH}], got {max_depth}")
     if not 0 <= min_depth <= max_depth:
         raise ValueError(f"min_depth must be in [0, max_depth={max_depth}], got {min_depth}")
+
+
+def _base_depth(occupied: np.ndarray, budget: float) -> int:
+    """Deepest level whose occupied cells (`occupied[L]` at level L) number at most `budget`
+    (at least 2)."""
+    depth = 2
+    for level in range(3, occupied.size):
+        if occupied[level] > budget:
+            break
+        depth = level
+    return depth
+
+
+def octree_for_target(points: Points, normals: Float[ArrayLike, "N 3"], *, target: int, base_share: float, max_depth: int,
+                      min_depth: int | None, near_surface: bool, dummies: bool) -> tuple[float, int, OctreeResult]:
+    """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3]).
+
+    No cell stops above the deepest level with at most `base_share`·target occupied cells:
+    a coverage floor (the largest leaf bounds the distance to the nearest kept point), with
+    the rest of the budget spent where the surface is not coplanar. The subdivision is built
+    once; each step of the bisection only reads the count at f from its thresholds.
+    Returns (f, min_depth, result); options as in `octree_simplify`.
+    """
+    _check_depths(max_depth, 0)
+    u, lo, size = _unit_cube(points)
+    code, idx = _morton_order(u, max_depth)
+    if min_depth is None:
+        min_depth = _base_depth(occupancy(code, max_depth), base_share * target) if base_share > 0 else 2
+    _check_depths(max_depth, min_depth)
+    nrm = np.asarray(normals, np.float64) if near_surface else None
+    cut = _Cut(_build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth), dummies=dummies)
+    lo_f, hi_f = math.log(1e-7), math.log(1.0 / 3.0)
+    best_f, best_n = None, None
+    for _ in range(24):
+        f = math.exp(0.5 * (lo_f + hi_f))
+        kept = cut.count(f)
+        if best_n is None or abs(kept - target) < abs(best_n - target):
+            best_f, best_n = f, kept
+        if kept == target:
+            break
+        if kept > target:
+            lo_f = math.log(f)
+        else:
+            hi_f = math.log(f)
+        if hi_f - lo_f < 1e-4:
+            break
+    return best_f, min_depth, cut.result(best_f)

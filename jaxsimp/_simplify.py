@@ -1,13 +1,14 @@
 """Public point-cloud simplification: `simplify(points, method="octree" | "dso", ...)`.
 
-Pipeline: check the cloud → kNN → PCA normals and MST orientation → DSO → the chosen method
-(octree coplanarity, thesis §4.1, or DSO-aware pair contraction, §4.2) → a frozen result.
+Pipeline: check the cloud → kNN → PCA normals and MST orientation (every point: the octree's
+near-surface test reads them in every cell it tests) → the chosen method (octree coplanarity,
+thesis §4.1, whose flatness search builds the subdivision once; or DSO of every point and
+DSO-aware pair contraction, §4.2) → the DSO of the kept points → a frozen result.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 
 import numpy as np
@@ -17,7 +18,7 @@ from ._contraction import contract
 from ._dso import shape_operator
 from ._errors import JaxsimpError
 from ._normals import estimate_normals
-from ._octree import OctreeCells, _build, _Cut, _morton_order, _unit_cube, occupancy, octree_simplify
+from ._octree import OctreeCells, octree_for_target, octree_simplify
 from ._padding import bucket, map_rows, pad_rows
 from ._types import ArrayLike
 
@@ -95,50 +96,6 @@ def _count_target(n: int, target: int | None, ratio: float | None) -> int | None
             raise ValueError(f"ratio must be in (0, 1], got {ratio}")
         return max(1, round(ratio * n))
     return None
-
-
-def _base_depth(occupied: np.ndarray, budget: float) -> int:
-    """Deepest level whose occupied cells (`occupied[L]` at level L) number at most `budget`
-    (at least 2)."""
-    depth = 2
-    for level in range(3, occupied.size):
-        if occupied[level] > budget:
-            break
-        depth = level
-    return depth
-
-
-def _octree_for_target(x, normals, target: int, *, base_share: float, max_depth: int, min_depth: int | None,
-                       near_surface: bool, dummies: bool):
-    """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3]).
-
-    No cell stops above the deepest level with at most `base_share`·target occupied cells:
-    a coverage floor (the largest leaf bounds the distance to the nearest kept point), with
-    the rest of the budget spent where the surface is not coplanar. The subdivision is built
-    once; each step of the bisection only reads the count at f from its thresholds.
-    """
-    u, lo, size = _unit_cube(x)
-    code, idx = _morton_order(u, max_depth)
-    if min_depth is None:
-        min_depth = _base_depth(occupancy(code, max_depth), base_share * target) if base_share > 0 else 2
-    nrm = np.asarray(normals, np.float64) if near_surface else None
-    cut = _Cut(_build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth), dummies=dummies)
-    lo_f, hi_f = math.log(1e-7), math.log(1.0 / 3.0)
-    best_f, best_n = None, None
-    for _ in range(24):
-        f = math.exp(0.5 * (lo_f + hi_f))
-        kept = cut.count(f)
-        if best_n is None or abs(kept - target) < abs(best_n - target):
-            best_f, best_n = f, kept
-        if kept == target:
-            break
-        if kept > target:
-            lo_f = math.log(f)
-        else:
-            hi_f = math.log(f)
-        if hi_f - lo_f < 1e-4:
-            break
-    return best_f, min_depth, cut.result(best_f)
 
 
 def _dso_at(padded: tuple, rows: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -229,7 +186,7 @@ def simplify(
             res = octree_simplify(x, normals, flatness=used_f, **options)
         else:
             note(f"octree, searching the flatness for {count} points")
-            used_f, used_depth, res = _octree_for_target(x, normals, count, base_share=base_share, **options)
+            used_f, used_depth, res = octree_for_target(x, normals, target=count, base_share=base_share, **options)
             if not 0.5 * count <= res.indices.size <= 2 * count:
                 raise PointCloudError(
                     f"the octree keeps {res.indices.size} points at best for target {count} on this "
