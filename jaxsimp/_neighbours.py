@@ -17,12 +17,14 @@ from ._types import ArrayLike, Points
 _BLOCK = 1 << 17
 
 
-def knn(points: Points, *, k: int) -> tuple[Int[np.ndarray, "N k"], Float[np.ndarray, "N k"]]:
+def knn(points: Points, *, k: int, distances: bool = True) -> tuple[Int[np.ndarray, "N k"], Float[np.ndarray, "N k"] | None]:
     """Indices and distances of the `k` nearest other points of every point, nearest first.
 
     Args:
         points: [N, 3] positions.
         k: neighbours per point, 1 ≤ k < N, e.g. 16.
+        distances: also return the distances (False: None in their place, and 8·N·k bytes
+            less memory, e.g. 256 MB at 2 million points and k = 16).
 
     Returns:
         (indices int32 [N, k], distances float64 [N, k]); a point is never its own neighbour
@@ -34,13 +36,15 @@ def knn(points: Points, *, k: int) -> tuple[Int[np.ndarray, "N k"], Float[np.nda
         raise ValueError(f"k must be in [1, {n - 1}] for {n} points, got {k}")
     tree = cKDTree(x)
     out_idx = np.empty((n, k), np.int32)
-    out_dist = np.empty((n, k), np.float64)
+    out_dist = np.empty((n, k) if distances else (0, k), np.float64)
     # Blocks of queries bound the float64/int64 temporaries at millions of points.
     for s in range(0, n, _BLOCK):
         rows = np.arange(s, min(n, s + _BLOCK))
         dist, idx = tree.query(x[rows], k=k + 1, workers=-1)
         if (idx[:, 0] == rows).all():
-            out_idx[rows], out_dist[rows] = idx[:, 1:], dist[:, 1:]
+            out_idx[rows] = idx[:, 1:]
+            if distances:
+                out_dist[rows] = dist[:, 1:]
             continue
         # Usually column 0 is the point itself; with duplicates it may be a twin, so drop
         # the self entry wherever it is (or the farthest one where self was not returned).
@@ -49,8 +53,9 @@ def knn(points: Points, *, k: int) -> tuple[Int[np.ndarray, "N k"], Float[np.nda
         keep = np.ones_like(is_self)
         keep[np.arange(rows.size), np.argmax(is_self, axis=1)] = False
         out_idx[rows] = idx[keep].reshape(rows.size, k)
-        out_dist[rows] = dist[keep].reshape(rows.size, k)
-    return out_idx, out_dist
+        if distances:
+            out_dist[rows] = dist[keep].reshape(rows.size, k)
+    return out_idx, out_dist if distances else None
 
 
 def adaptive_radius(points: Points, *, scale: float = 2.0, rank: int = 4) -> Float[np.ndarray, "N"]:

@@ -121,7 +121,7 @@ def estimate_normals(
     if k < 3:
         raise ValueError(f"k must be ≥ 3 for a plane fit, got {k}")
     x = np.asarray(points, dtype=np.float32)
-    nb, _ = knn(x, k=k)
+    nb, _ = knn(x, k=k, distances=False)
     n = x.shape[0]
     size = bucket(n)
     xp, nbp = pad_rows(x, size), pad_rows(nb, size)

@@ -23,6 +23,16 @@ def test_knn_matches_brute_force_and_skips_self():
     np.testing.assert_allclose(dist, np.sort(d, axis=1)[:, :5], atol=1e-12)
     assert not (idx == np.arange(200)[:, None]).any()
     assert idx[3, 0] == 7 and idx[7, 0] == 3
+    plain, none = jaxsimp.knn(x, k=5, distances=False)
+    np.testing.assert_array_equal(plain, idx)
+    assert none is None
+    # Without duplicates every query returns the point itself first (the fast path).
+    y = np.random.default_rng(1).random((200, 3))
+    iy, dy = jaxsimp.knn(y, k=5)
+    e = np.linalg.norm(y[:, None] - y[None], axis=2)
+    np.fill_diagonal(e, np.inf)
+    np.testing.assert_array_equal(iy, np.argsort(e, axis=1)[:, :5])
+    np.testing.assert_allclose(dy, np.sort(e, axis=1)[:, :5], atol=1e-12)
     with pytest.raises(ValueError, match="k must be in"):
         jaxsimp.knn(x, k=200)
 
