@@ -57,7 +57,9 @@ class OctreeCells:
         level int8; key int64; parent int32 (index of the parent cell, −1 for the root);
         relevant int32 (index into the input points of the point closest to the centroid of
         the cell's points, defined for inner cells too: the LOD representative); count int32
-        (input points in the cell); variation float32 (σ); near_surface bool; leaf bool.
+        (input points in the cell); variation float32 (σ); near_surface bool (two sheets;
+        tested only in cells coplanar at the flatness used, the only ones it can split);
+        leaf bool.
     Scalars: origin float64 [3] and size (edge of the root cube, input units).
     """
 
