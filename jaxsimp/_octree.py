@@ -58,8 +58,8 @@ class OctreeCells:
         relevant int32 (index into the input points of the point closest to the centroid of
         the cell's points, defined for inner cells too: the LOD representative); count int32
         (input points in the cell); variation float32 (σ); near_surface bool (two sheets;
-        tested only in cells coplanar at the flatness used, the only ones it can split);
-        leaf bool.
+        tested in every cell coplanar at the flatness used, the only ones it can split, and
+        False where not tested); leaf bool.
     Scalars: origin float64 [3] and size (edge of the root cube, input units).
     """
 
