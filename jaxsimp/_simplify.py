@@ -1,13 +1,14 @@
 """Public point-cloud simplification: `simplify(points, method="octree" | "dso", ...)`.
 
-Pipeline: check the cloud → kNN → PCA normals and MST orientation → DSO → the chosen method
-(octree coplanarity, thesis §4.1, or DSO-aware pair contraction, §4.2) → a frozen result.
+Pipeline: check the cloud → kNN → PCA normals and MST orientation (every point: the octree's
+near-surface test reads them in every cell it tests) → the chosen method (octree coplanarity,
+thesis §4.1, whose flatness search builds the subdivision once; or DSO of every point and
+DSO-aware pair contraction, §4.2) → the DSO of the kept points → a frozen result.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 
 import numpy as np
@@ -17,7 +18,7 @@ from ._contraction import contract
 from ._dso import shape_operator
 from ._errors import JaxsimpError
 from ._normals import estimate_normals
-from ._octree import OctreeCells, octree_simplify
+from ._octree import OctreeCells, octree_for_target, octree_simplify
 from ._padding import bucket, map_rows, pad_rows
 from ._types import ArrayLike
 
@@ -95,45 +96,6 @@ def _count_target(n: int, target: int | None, ratio: float | None) -> int | None
             raise ValueError(f"ratio must be in (0, 1], got {ratio}")
         return max(1, round(ratio * n))
     return None
-
-
-def _base_depth(x: np.ndarray, budget: float, max_depth: int) -> int:
-    """Deepest level whose occupied cells number at most `budget` (at least 2)."""
-    u = (x - x.min(0)) / (float((x.max(0) - x.min(0)).max()) * (1 + 1e-6) or 1.0)
-    depth = 2
-    for level in range(3, max_depth + 1):
-        g = np.minimum((u * (1 << level)).astype(np.int64), (1 << level) - 1)
-        if np.unique((g[:, 0] << 42) | (g[:, 1] << 21) | g[:, 2]).size > budget:
-            break
-        depth = level
-    return depth
-
-
-def _octree_for_target(x, normals, target: int, *, base_share: float, **options):
-    """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3]).
-
-    No cell stops above the deepest level with at most `base_share`·target occupied cells:
-    a coverage floor (the largest leaf bounds the distance to the nearest kept point), with
-    the rest of the budget spent where the surface is not coplanar.
-    """
-    if options["min_depth"] is None:
-        options["min_depth"] = _base_depth(x, base_share * target, options["max_depth"]) if base_share > 0 else 2
-    lo, hi = math.log(1e-7), math.log(1.0 / 3.0)
-    best = None
-    for _ in range(24):
-        f = math.exp(0.5 * (lo + hi))
-        res = octree_simplify(x, normals, flatness=f, **options)
-        if best is None or abs(res.indices.size - target) < abs(best[2].indices.size - target):
-            best = (f, options["min_depth"], res)
-        if res.indices.size == target:
-            break
-        if res.indices.size > target:
-            lo = math.log(f)
-        else:
-            hi = math.log(f)
-        if hi - lo < 1e-4:
-            break
-    return best
 
 
 def _dso_at(padded: tuple, rows: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -224,7 +186,7 @@ def simplify(
             res = octree_simplify(x, normals, flatness=used_f, **options)
         else:
             note(f"octree, searching the flatness for {count} points")
-            used_f, used_depth, res = _octree_for_target(x, normals, count, base_share=base_share, **options)
+            used_f, used_depth, res = octree_for_target(x, normals, target=count, base_share=base_share, **options)
             if not 0.5 * count <= res.indices.size <= 2 * count:
                 raise PointCloudError(
                     f"the octree keeps {res.indices.size} points at best for target {count} on this "
