@@ -1,21 +1,27 @@
 """Octree point-cloud simplification by coplanarity (thesis §4.1).
 
-The bounding cube is subdivided level by level. At each level one jitted kernel treats every
-cell at once: segment sums over the active points grouped by cell give each cell's count,
-centroid and covariance; a closed-form 3×3 eigen-solve gives the surface variation
-σ = λ0/(λ0+λ1+λ2) (Pauly et al. 2002). A cell is *coplanar* when σ ≤ flatness f. A coplanar
-cell stops and emits its *relevant point*, the input point closest to the centroid of the
-cell's points (fig. 4.5b), unless it is a *near-surface* cell (§4.1.4): two sheets of the
-surface (a thin part such as an ear) inside one cell. Those are found with auxiliary points
-at the cell centre and its 8 corners: over a single sheet the sign of n_p · (q − p) is the
-same for all points p of the cell for every auxiliary point q; over two facing sheets some q
-sees both signs (and the oriented normals point both ways). Such
-cells split further.
+The bounding cube is subdivided level by level. Each cell's count, centroid and covariance
+give its surface variation σ = λ0/(λ0+λ1+λ2) (Pauly et al. 2002). A cell is *coplanar* when
+σ ≤ flatness f. A coplanar cell stops and emits its *relevant point*, the input point closest
+to the centroid of the cell's points (fig. 4.5b), unless it is a *near-surface* cell (§4.1.4):
+two sheets of the surface (a thin part such as an ear) inside one cell. Those are found with
+auxiliary points at the cell centre and its 8 corners: over a single sheet the sign of
+n_p · (q − p) is the same for all points p of the cell for every auxiliary point q; over two
+facing sheets some q sees both signs (and the oriented normals point both ways). Such cells
+split further.
 
 Dummy vertices (§4.1.5): a leaf much larger than its neighbours (a neighbour region that is
 still subdivided two levels below it) would leave a hole in an interpolating reconstruction,
 so each child of the leaf that touches such a region adds the relevant point of that child
 as a dummy vertex (flagged, so a reconstruction can merge it away, §4.1.6).
+
+None of a cell's statistics depends on f, so the subdivision is computed once for every
+flatness: the points are sorted by Morton code, so that every cell at every level is a run of
+them, and each level's sums are `np.add.reduceat` over those runs (NumPy, no padding or
+compile; faster here than the jitted segment sums it replaced). A cell c then stops for
+f ≥ t_c (t_c = σ_c, −∞ for forced stops, +∞ where it may not stop) and is visited for
+f < m_c = min of t over its ancestors, so the points kept at any f — and the flatness that
+keeps a target count — are read from those thresholds without subdividing again.
 
 Cells are returned in level order with their parent, so the octree is the LOD hierarchy of
 §4.1.8 (depth-first and one-ring coplanar reduction).
@@ -24,20 +30,15 @@ Cells are returned in level order with their parent, so the octree is the LOD hi
 from __future__ import annotations
 
 import dataclasses
-import functools
+import math
 
-import jax
-import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Bool, Float, Int
 
-from ._eigh3 import eigh3_smallest
-from ._normals import surface_variation
-from ._padding import bucket
 from ._types import ArrayLike, Points
 
 MAX_DEPTH = 21  # three 21-bit coordinates fill the 63 bits of an int64 key
-_AUX = np.array([[0.5, 0.5, 0.5]] + [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.float32)
+_AUX = np.array([[0.5, 0.5, 0.5]] + [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.float64)
 # |n·(q − p)| below this (in cell widths) is "on the plane" and carries no sign.
 _SIGN_MARGIN = 0.1
 # A sheet must hold at least this fraction of a cell's points (and one) to count.
@@ -56,7 +57,9 @@ class OctreeCells:
         level int8; key int64; parent int32 (index of the parent cell, −1 for the root);
         relevant int32 (index into the input points of the point closest to the centroid of
         the cell's points, defined for inner cells too: the LOD representative); count int32
-        (input points in the cell); variation float32 (σ); near_surface bool; leaf bool.
+        (input points in the cell); variation float32 (σ); near_surface bool (two sheets;
+        tested in every cell coplanar at the flatness used, the only ones it can split, and
+        False where not tested); leaf bool.
     Scalars: origin float64 [3] and size (edge of the root cube, input units).
     """
 
@@ -101,73 +104,266 @@ def _unpack(key: np.ndarray) -> np.ndarray:
     return np.stack([(key >> 42) & mask, (key >> 21) & mask, key & mask], axis=-1)
 
 
-@functools.partial(jax.jit, static_argnames=("num_cells",))
-def _cell_stats(
-    local: Float[Array, "B 3"],
-    normals: Float[Array, "B 3"],
-    seg: Int[Array, "B"],
-    index: Int[Array, "B"],
-    *,
-    num_cells: int,
-) -> tuple[Array, Array, Array, Array]:
-    """Per cell: count, σ, relevant point (index) and near-surface flag.
-
-    `local` holds each point in its own cell's unit cube (no float32 cancellation at depth);
-    padded rows carry seg = num_cells − 1, a cell of their own that the caller drops.
-    """
-    count = jax.ops.segment_sum(jnp.ones(seg.shape, local.dtype), seg, num_cells)
-    safe = jnp.maximum(count, 1.0)
-    mean = jax.ops.segment_sum(local, seg, num_cells) / safe[:, None]
-    c = local - mean[seg]
-    cov = jax.ops.segment_sum(c[:, :, None] * c[:, None, :], seg, num_cells) / safe[:, None, None]
-    lam, _ = eigh3_smallest(cov)
-    sigma = surface_variation(lam)
-    d2 = jnp.sum(c * c, axis=1)
-    nearest = d2 <= jax.ops.segment_min(d2, seg, num_cells)[seg]
-    relevant = jax.ops.segment_min(jnp.where(nearest, index, jnp.iinfo(index.dtype).max), seg, num_cells)
-    side = normals @ jnp.asarray(_AUX).T - jnp.sum(normals * local, axis=1, keepdims=True)
-    pos = jax.ops.segment_sum((side > _SIGN_MARGIN).astype(local.dtype), seg, num_cells)
-    neg = jax.ops.segment_sum((side < -_SIGN_MARGIN).astype(local.dtype), seg, num_cells)
-    # Facing sheets: normals on both sides of one point's normal (a PCA normal would not
-    # do: a few nearly collinear points have an arbitrary one).
-    row = jnp.arange(seg.shape[0], dtype=seg.dtype)
-    first = jax.ops.segment_min(row, seg, num_cells)
-    along = jnp.sum(normals * normals[first[seg]], axis=1)
-    up = jax.ops.segment_sum((along > 0.5).astype(local.dtype), seg, num_cells)
-    down = jax.ops.segment_sum((along < -0.5).astype(local.dtype), seg, num_cells)
-    need = jnp.maximum(1.0, _SHEET_FRACTION * count)
-    mixed = jnp.any((pos >= need[:, None]) & (neg >= need[:, None]), axis=1)
-    near = mixed & (up >= need) & (down >= need)
-    return count, sigma, relevant, near
-
-
-def _stats(u: np.ndarray, normals: np.ndarray, members: np.ndarray, coords: np.ndarray, seg: np.ndarray, n_cells: int, level: int):
-    """Run `_cell_stats` on padded copies; returns NumPy arrays of length n_cells."""
-    n = members.shape[0]
-    # One padded size for points and cells (there are never more cells than points, plus
-    # the padding cell), so each level size costs one compile, shared by all inputs.
-    b = nc = bucket(n + 1)
-    local = np.zeros((b, 3), np.float32)
-    local[:n] = u[members] * float(1 << level) - coords[seg]
-    nrm = np.zeros((b, 3), np.float32)
-    nrm[:n] = normals[members]
-    s = np.full(b, nc - 1, np.int32)
-    s[:n] = seg
-    idx = np.zeros(b, np.int32)
-    idx[:n] = members
-    out = _cell_stats(local, nrm, s, idx, num_cells=nc)
-    return [np.asarray(a)[:n_cells] for a in out]
-
-
-def _group(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unique cells of integer coords g [n, 3]: (keys [C], coords [C, 3], inverse [n])."""
-    keys, first, inv = np.unique(_pack(g), return_index=True, return_inverse=True)
-    return keys, g[first], inv.reshape(-1)
+def _spread(v: np.ndarray) -> np.ndarray:
+    """21-bit integers with two zero bits inserted after every bit (Morton interleave)."""
+    v = v.astype(np.uint64) & np.uint64(0x1FFFFF)
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
+                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
 
 
 def _coords_at(u: np.ndarray, level: int) -> np.ndarray:
     side = 1 << level
     return np.minimum((u * side).astype(np.int64), side - 1)
+
+
+def _unit_cube(points: Points) -> tuple[np.ndarray, np.ndarray, float]:
+    """Points in the root cube's unit coordinates [0, 1)³, with its origin and edge."""
+    x = np.asarray(points, dtype=np.float64)
+    lo = x.min(axis=0)
+    size = float((x.max(axis=0) - lo).max()) * (1 + 1e-6) or 1.0
+    return (x - lo) / size, lo, size
+
+
+def _variation(cov: np.ndarray) -> np.ndarray:
+    """σ = λ0 / trace of symmetric 3×3 matrices given as [C, 6] (xx, yy, zz, xy, xz, yz),
+    λ0 from the trigonometric solution of the characteristic cubic (Smith 1961)."""
+    xx, yy, zz, xy, xz, yz = cov.T
+    q = (xx + yy + zz) / 3.0
+    p1 = xy * xy + xz * xz + yz * yz
+    p = np.sqrt(((xx - q) ** 2 + (yy - q) ** 2 + (zz - q) ** 2 + 2.0 * p1) / 6.0)
+    s = np.where(p > 0, p, 1.0)
+    a, b, c, d, e, f = (xx - q) / s, (yy - q) / s, (zz - q) / s, xy / s, xz / s, yz / s
+    r = np.clip(0.5 * (a * (b * c - f * f) - d * (d * c - f * e) + e * (d * f - b * e)), -1.0, 1.0)
+    lam0 = np.where(p > 0, q + 2.0 * p * np.cos(np.arccos(r) / 3.0 + 2.0 * np.pi / 3.0), q)
+    total = 3.0 * q
+    return np.where(total > 0, np.clip(lam0, 0.0, None) / np.where(total > 0, total, 1.0), 0.0)
+
+
+def _level_stats(local: np.ndarray, idx: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """σ and relevant point of cells that are consecutive runs of `count` (≥ 2) points with
+    cell-local coordinates `local` and input indices `idx`."""
+    starts = np.r_[0, np.cumsum(count)[:-1]]
+    cnt = count.astype(np.float64)[:, None]
+    c = local - np.repeat(np.add.reduceat(local, starts) / cnt, count, axis=0)
+    prods = np.stack([c[:, 0] * c[:, 0], c[:, 1] * c[:, 1], c[:, 2] * c[:, 2],
+                      c[:, 0] * c[:, 1], c[:, 0] * c[:, 2], c[:, 1] * c[:, 2]], axis=1)
+    sigma = _variation(np.add.reduceat(prods, starts) / cnt)
+    d2 = prods[:, :3].sum(axis=1)
+    # Equidistant points (a two-point cell) go to the lower index, not to rounding.
+    nearest = d2 <= np.repeat(np.minimum.reduceat(d2, starts), count) * (1 + 1e-9)
+    return sigma, np.minimum.reduceat(np.where(nearest, idx, np.iinfo(idx.dtype).max), starts)
+
+
+def _two_sheets(local: np.ndarray, nrm: np.ndarray, normals: np.ndarray, idx: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Near-surface flag of cells laid out as in `_level_stats`, from the points' oriented
+    normals `nrm` (`normals`: all input normals, for each cell's lowest-index point)."""
+    starts = np.r_[0, np.cumsum(count)[:-1]]
+    need = np.maximum(1.0, _SHEET_FRACTION * count)
+    # Facing sheets: normals on both sides of one point's normal (a PCA normal would not
+    # do: a few nearly collinear points have an arbitrary one). Over one sheet no normal
+    # turns back, so the auxiliary-point test below runs only where some do.
+    first = normals[np.minimum.reduceat(idx, starts)]
+    along = np.sum(nrm * np.repeat(first, count, axis=0), axis=1)
+    sums = np.add.reduceat(np.stack([along > 0.5, along < -0.5], axis=1), starts, dtype=np.int32)
+    both = (sums[:, 0] >= need) & (sums[:, 1] >= need)
+    near = np.zeros(count.size, bool)
+    if both.any():
+        rows = np.repeat(both, count)
+        side = nrm[rows] @ _AUX.T - np.sum(nrm[rows] * local[rows], axis=1, keepdims=True)
+        k = _AUX.shape[0]
+        sub = np.add.reduceat(np.concatenate([side > _SIGN_MARGIN, side < -_SIGN_MARGIN], axis=1),
+                              np.r_[0, np.cumsum(count[both])[:-1]], dtype=np.int32)
+        enough = need[both][:, None]
+        near[both] = np.any((sub[:, :k] >= enough) & (sub[:, k:] >= enough), axis=1)
+    return near
+
+
+def _morton_order(u: np.ndarray, max_depth: int) -> tuple[np.ndarray, np.ndarray]:
+    """Morton codes at `max_depth` (uint64), sorted, and the order of the points they sort."""
+    code = _spread(_coords_at(u[:, 0], max_depth)) << np.uint64(2)
+    code |= _spread(_coords_at(u[:, 1], max_depth)) << np.uint64(1)
+    code |= _spread(_coords_at(u[:, 2], max_depth))
+    order = np.argsort(code, kind="stable")
+    return code[order], order
+
+
+def occupancy(code: np.ndarray, max_depth: int) -> Int[np.ndarray, "D"]:
+    """Occupied cells of the uniform grid at each level 0…max_depth, from sorted codes."""
+    return np.array([1 + np.count_nonzero(np.diff(code >> np.uint64(3 * (max_depth - lv)))) for lv in range(max_depth + 1)])
+
+
+@dataclasses.dataclass(frozen=True)
+class _Tree:
+    """Cells of the subdivision (level order, Morton order within a level), not yet cut at
+    a flatness; fields as in `OctreeCells` (parent indexes this tree), plus each cell's
+    Morton `code` at its level and the thresholds t (stops for f ≥ t) and m (visited for
+    f < m) of the module docstring."""
+
+    level: np.ndarray
+    key: np.ndarray
+    code: np.ndarray
+    parent: np.ndarray
+    relevant: np.ndarray
+    count: np.ndarray
+    variation: np.ndarray
+    near_surface: np.ndarray
+    t: np.ndarray
+    m: np.ndarray
+    origin: np.ndarray
+    size: float
+
+
+def _build(u: np.ndarray, lo: np.ndarray, size: float, normals: np.ndarray | None, code: np.ndarray, idx: np.ndarray, *,
+           max_depth: int, min_depth: int, flatness: float | None = None, children_of_leaves: bool = True) -> _Tree:
+    """Subdivide every cell of ≥ 2 points down to `max_depth` (`code`, `idx` from
+    `_morton_order`); with a `flatness` only cells visited at it are subdivided (and, with
+    `children_of_leaves`, the leaves one level further, for the dummy vertices).
+
+    The near-surface test runs only where it decides something: in a cell that could stop
+    by coplanarity for some f (σ_c < m_c, at a level in [min_depth, max_depth)), or at
+    `flatness`.
+    """
+    n = u.shape[0]
+    pos = u[idx]
+    nrm = None if normals is None else normals[idx]
+    up = np.full(n, -1, np.int64)  # each point's cell at the previous level
+    bound = np.full(n, np.inf)  # min(t, m) of that cell: the m of its children
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "key", "code", "parent", "relevant", "count", "variation", "near", "t", "m")}
+    offset = 0
+    for level in range(max_depth + 1):
+        c = code >> np.uint64(3 * (max_depth - level))
+        starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
+        count = np.diff(np.r_[starts, c.size])
+        coords = _coords_at(pos[starts], level)
+        m = bound[starts]
+        sigma = np.zeros(starts.size)
+        relevant = idx[starts].astype(np.int64)
+        near = np.zeros(starts.size, bool)
+        multi = count >= 2
+        if multi.any():
+            rows = np.repeat(multi, count)
+            local = pos[rows] * float(1 << level) - np.repeat(coords[multi], count[multi], axis=0)
+            sigma[multi], relevant[multi] = _level_stats(local, idx[rows], count[multi])
+            test = multi & (level >= min_depth) & (level < max_depth) & (sigma < m)
+            if flatness is not None:
+                test &= (sigma <= flatness) & (flatness < m)
+            if nrm is not None and test.any():
+                rows = np.repeat(test, count)
+                local = pos[rows] * float(1 << level) - np.repeat(coords[test], count[test], axis=0)
+                near[test] = _two_sheets(local, nrm[rows], normals, idx[rows], count[test])
+        t = np.where(near | (level < min_depth), np.inf, sigma)
+        t[~multi | (level == max_depth)] = -np.inf
+        for name, value in (("level", np.full(starts.size, level, np.int8)), ("key", _pack(coords)), ("code", c[starts]),
+                            ("parent", up[starts]), ("relevant", relevant), ("count", count), ("variation", sigma),
+                            ("near", near), ("t", t), ("m", m)):
+            columns[name].append(value)
+        go = multi & (level < max_depth)
+        if flatness is not None:
+            go &= (flatness < m) & ((flatness < t) | children_of_leaves)
+        keep = np.repeat(go, count)
+        up = np.repeat(offset + np.arange(starts.size), count)[keep]
+        bound = np.repeat(np.minimum(t, m), count)[keep]
+        offset += starts.size
+        code, pos, idx = code[keep], pos[keep], idx[keep]
+        if nrm is not None:
+            nrm = nrm[keep]
+        if code.size == 0:
+            break
+    cat = {k: np.concatenate(v) for k, v in columns.items()}
+    return _Tree(level=cat["level"], key=cat["key"], code=cat["code"], parent=cat["parent"], relevant=cat["relevant"],
+                 count=cat["count"], variation=cat["variation"], near_surface=cat["near"], t=cat["t"], m=cat["m"],
+                 origin=lo, size=size)
+
+
+def _neighbour_codes(code: np.ndarray, level: int) -> tuple[np.ndarray, np.ndarray]:
+    """Morton codes of the 6 face neighbours [K, 6] at `level` and whether each is inside
+    the root cube, by dilated-integer arithmetic on the interleaved bits."""
+    ones = _spread(np.array([(1 << level) - 1]))[0]
+    out, inside = [], []
+    for axis in range(3):
+        mask = ones << np.uint64(2 - axis)
+        part, rest = code & mask, code & ~mask
+        out.append((((part | ~mask) + np.uint64(1)) & mask) | rest)
+        inside.append(part != mask)
+        out.append(((part - np.uint64(1)) & mask) | rest)
+        inside.append(part != 0)
+    return np.stack(out, axis=1), np.stack(inside, axis=1)
+
+
+class _Cut:
+    """The octree of a `_Tree` at any flatness f: cell c is a leaf for t_c ≤ f < m_c, and the
+    kept count (leaves plus dummy vertices) is a difference of two sorted searches."""
+
+    def __init__(self, tree: _Tree, *, dummies: bool):
+        self.tree = tree
+        self.t, self.m = t, m = tree.t, tree.m
+        starts, ends = [t], [m]
+        # Child d of a leaf p is a dummy for t_p ≤ f < min(m_p, reach_d), where reach_d is the
+        # largest f at which a face neighbour of d (same level) is still an inner cell.
+        self.dummy_cells = np.zeros(0, np.int64)
+        self.reach = np.zeros(0)
+        if dummies:
+            d = np.flatnonzero(tree.parent >= 0)
+            p = tree.parent[d]
+            d = d[(t[p] < m[p]) & (tree.relevant[d] != tree.relevant[p])]
+            self.dummy_cells, self.reach = d, self._reach(d, np.minimum(t, m))
+            p = tree.parent[d]
+            starts.append(t[p])
+            ends.append(np.minimum(m[p], self.reach))
+        a, b = np.concatenate(starts), np.concatenate(ends)
+        ok = a < b
+        self.a, self.b = np.sort(a[ok]), np.sort(b[ok])
+
+    def _reach(self, d: np.ndarray, inner_until: np.ndarray) -> np.ndarray:
+        tree = self.tree
+        reach = np.full(d.size, -np.inf)
+        # Cells of one level are a contiguous run of the tree, sorted by code.
+        first = np.searchsorted(tree.level, np.arange(int(tree.level.max()) + 2))
+        for level in np.unique(tree.level[d]):
+            lo, hi = first[level], first[level + 1]
+            codes = tree.code[lo:hi]
+            sel = np.flatnonzero(tree.level[d] == level)
+            nb, inside = _neighbour_codes(tree.code[d[sel]], int(level))
+            at = np.minimum(np.searchsorted(codes, nb), codes.size - 1)
+            hit = inside & (codes[at] == nb)
+            reach[sel] = np.where(hit, inner_until[lo + at], -np.inf).max(axis=1)
+        return reach
+
+    def count(self, flatness: float) -> int:
+        """Points kept at `flatness` (leaves and dummy vertices)."""
+        return int(np.searchsorted(self.a, flatness, side="right") - np.searchsorted(self.b, flatness, side="right"))
+
+    def result(self, flatness: float) -> OctreeResult:
+        tree, f = self.tree, flatness
+        visited = np.flatnonzero(f < self.m)
+        visited = visited[np.lexsort((tree.key[visited], tree.level[visited]))]
+        new = np.full(tree.level.size, -1, np.int64)
+        new[visited] = np.arange(visited.size)
+        parent = tree.parent[visited]
+        leaf = f >= self.t[visited]
+        cells = OctreeCells(
+            level=tree.level[visited],
+            key=tree.key[visited],
+            parent=np.where(parent >= 0, new[np.maximum(parent, 0)], -1).astype(np.int32),
+            relevant=tree.relevant[visited].astype(np.int32),
+            count=tree.count[visited].astype(np.int32),
+            variation=tree.variation[visited].astype(np.float32),
+            near_surface=tree.near_surface[visited],
+            leaf=leaf,
+            origin=tree.origin,
+            size=tree.size,
+        )
+        kept = cells.relevant[leaf].astype(np.int64)
+        d, p = self.dummy_cells, tree.parent[self.dummy_cells]
+        extra = tree.relevant[d[(self.t[p] <= f) & (f < self.m[p]) & (f < self.reach)]]
+        extra = np.setdiff1d(extra, kept)
+        return OctreeResult(
+            indices=np.concatenate([kept, extra]),
+            dummy=np.r_[np.zeros(kept.shape[0], bool), np.ones(extra.shape[0], bool)],
+            cells=cells,
+        )
 
 
 def octree_simplify(
@@ -195,89 +391,64 @@ def octree_simplify(
     """
     if not 0.0 <= flatness <= 1.0 / 3.0:
         raise ValueError(f"flatness must be in [0, 1/3], got {flatness}")
+    _check_depths(max_depth, min_depth)
+    u, lo, size = _unit_cube(points)
+    nrm = np.asarray(normals, dtype=np.float64) if near_surface else None
+    code, idx = _morton_order(u, max_depth)
+    tree = _build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth, flatness=flatness,
+                  children_of_leaves=dummies)
+    return _Cut(tree, dummies=dummies).result(flatness)
+
+
+def _check_depths(max_depth: int, min_depth: int) -> None:
     if not 1 <= max_depth <= MAX_DEPTH:
         raise ValueError(f"max_depth must be in [1, {MAX_DEPTH}], got {max_depth}")
     if not 0 <= min_depth <= max_depth:
         raise ValueError(f"min_depth must be in [0, max_depth={max_depth}], got {min_depth}")
-    x = np.asarray(points, dtype=np.float64)
-    lo = x.min(axis=0)
-    size = float((x.max(axis=0) - lo).max()) * (1 + 1e-6) or 1.0
-    u = (x - lo) / size
-    nrm = np.asarray(normals, dtype=np.float32)
-    if not near_surface:
-        nrm = np.zeros_like(nrm)
 
-    members = np.arange(x.shape[0])
-    keys, coords, seg = np.zeros(1, np.int64), np.zeros((1, 3), np.int64), np.zeros(x.shape[0], np.int64)
-    parent = np.full(1, -1, np.int64)
-    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "key", "parent", "relevant", "count", "variation", "near", "leaf")}
-    leaf_members: list[tuple[int, np.ndarray]] = []  # (level, ids of the points in its leaves)
-    offset = 0
-    for level in range(max_depth + 1):
-        n_cells = keys.shape[0]
-        count, sigma, relevant, near = _stats(u, nrm, members, coords, seg, n_cells, level)
-        stop = (sigma <= flatness) & ~near & (level >= min_depth)
-        stop |= (count <= 1) | (level == max_depth)
-        for name, value in (("level", np.full(n_cells, level, np.int8)), ("key", keys), ("parent", parent),
-                            ("relevant", relevant), ("count", count), ("variation", sigma),
-                            ("near", near), ("leaf", stop)):
-            columns[name].append(value)
-        in_leaf = stop[seg]
-        leaf_members.append((level, members[in_leaf]))
-        members = members[~in_leaf]
-        if members.size == 0:
+
+def _base_depth(occupied: np.ndarray, budget: float) -> int:
+    """Deepest level whose occupied cells (`occupied[L]` at level L) number at most `budget`
+    (at least 2)."""
+    depth = 2
+    for level in range(3, occupied.size):
+        if occupied[level] > budget:
             break
-        parent_of_point = offset + seg[~in_leaf]
-        offset += n_cells
-        keys, coords, seg = _group(_coords_at(u[members], level + 1))
-        parent = np.zeros(keys.shape[0], np.int64)
-        parent[seg] = parent_of_point
-
-    cells = OctreeCells(
-        level=np.concatenate(columns["level"]),
-        key=np.concatenate(columns["key"]),
-        parent=np.concatenate(columns["parent"]).astype(np.int32),
-        relevant=np.concatenate(columns["relevant"]).astype(np.int32),
-        count=np.concatenate(columns["count"]).astype(np.int32),
-        variation=np.concatenate(columns["variation"]).astype(np.float32),
-        near_surface=np.concatenate(columns["near"]),
-        leaf=np.concatenate(columns["leaf"]),
-        origin=lo,
-        size=size,
-    )
-    kept = cells.relevant[cells.leaf].astype(np.int64)
-    extra = _dummy_vertices(u, nrm, cells, leaf_members) if dummies else np.zeros(0, np.int64)
-    extra = np.setdiff1d(extra, kept)
-    return OctreeResult(
-        indices=np.concatenate([kept, extra]),
-        dummy=np.r_[np.zeros(kept.shape[0], bool), np.ones(extra.shape[0], bool)],
-        cells=cells,
-    )
+        depth = level
+    return depth
 
 
-def _dummy_vertices(u: np.ndarray, nrm: np.ndarray, cells: OctreeCells, leaf_members) -> np.ndarray:
-    """Relevant points of the children of leaves that touch a region subdivided ≥ 2 levels deeper."""
-    inner = ~cells.leaf
-    out = []
-    for level, pts in leaf_members:
-        finer = np.sort(cells.key[inner & (cells.level == level + 1)])
-        if finer.size == 0 or pts.size == 0:
-            continue
-        child = _coords_at(u[pts], level + 1)
-        # Face neighbours of a point's child cell, outside the leaf itself (inside it every
-        # child is empty or would have been a deeper leaf, never an inner cell).
-        nb = child[:, None, :] + _FACE_STEPS[None]
-        side = 1 << (level + 1)
-        ok = np.all((nb >= 0) & (nb < side), axis=2)
-        nb_keys = _pack(np.clip(nb, 0, side - 1))
-        pos = np.minimum(np.searchsorted(finer, nb_keys), finer.size - 1)
-        hit = ok & (finer[pos] == nb_keys)
-        touching = hit.any(axis=1)
-        if not touching.any():
-            continue
-        pts, child = pts[touching], child[touching]
-        # Child cells are grouped per leaf by their level-(L+1) keys (unique across leaves).
-        keys, coords, seg = _group(child)
-        _, _, relevant, _ = _stats(u, nrm, pts, coords, seg, keys.shape[0], level + 1)
-        out.append(relevant.astype(np.int64))
-    return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
+def octree_for_target(points: Points, normals: Float[ArrayLike, "N 3"], *, target: int, base_share: float, max_depth: int,
+                      min_depth: int | None, near_surface: bool, dummies: bool) -> tuple[float, int, OctreeResult]:
+    """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3]).
+
+    No cell stops above the deepest level with at most `base_share`·target occupied cells:
+    a coverage floor (the largest leaf bounds the distance to the nearest kept point), with
+    the rest of the budget spent where the surface is not coplanar. The subdivision is built
+    once; each step of the bisection only reads the count at f from its thresholds.
+    Returns (f, min_depth, result); options as in `octree_simplify`.
+    """
+    _check_depths(max_depth, 0)
+    u, lo, size = _unit_cube(points)
+    code, idx = _morton_order(u, max_depth)
+    if min_depth is None:
+        min_depth = _base_depth(occupancy(code, max_depth), base_share * target) if base_share > 0 else 2
+    _check_depths(max_depth, min_depth)
+    nrm = np.asarray(normals, np.float64) if near_surface else None
+    cut = _Cut(_build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth), dummies=dummies)
+    lo_f, hi_f = math.log(1e-7), math.log(1.0 / 3.0)
+    best_f, best_n = None, None
+    for _ in range(24):
+        f = math.exp(0.5 * (lo_f + hi_f))
+        kept = cut.count(f)
+        if best_n is None or abs(kept - target) < abs(best_n - target):
+            best_f, best_n = f, kept
+        if kept == target:
+            break
+        if kept > target:
+            lo_f = math.log(f)
+        else:
+            hi_f = math.log(f)
+        if hi_f - lo_f < 1e-4:
+            break
+    return best_f, min_depth, cut.result(best_f)
