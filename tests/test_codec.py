@@ -76,6 +76,18 @@ def test_random_access_equals_full_decode(clip):
         apca.decode_frames(rec, 3, 50)
 
 
+def test_any_frame_range_decodes_to_the_same_bits():
+    """Chunked decodes (CLI eval, --stream errors, USD export) equal the whole decode bit for bit,
+    across the decoder's 64-frame blocks, with and without a track."""
+    frames, _ = jaxsimp.procedural_animation(n_frames=150, rings=10, segments=8, shear=0.2)
+    for affine in (True, False):
+        rec = apca.decode(apca.encode(frames, kg=0.2, affine=affine))
+        full = apca.decode_frames(rec)
+        for start, stop in ((0, 1), (5, 9), (60, 70), (63, 129), (127, 150), (149, 150)):
+            np.testing.assert_array_equal(apca.decode_frames(rec, start, stop), full[start:stop])
+        np.testing.assert_array_equal(np.concatenate([apca.decode_frames(rec, t, min(t + 6, 150)) for t in range(0, 150, 6)]), full)
+
+
 def test_decoder_matches_the_spec_formula(clip):
     """Independent evaluation of spec/apca.md §5 against the decoder."""
     frames, _ = clip

@@ -139,7 +139,11 @@ def record_from_parts(qmean, qbases, qcoeffs, qaffine, steps, *, faces=None, fps
 
 
 def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np.ndarray:
-    """Frames [start, stop) as float32 [stop − start, V, 3]; only those frames are computed."""
+    """Frames [start, stop) as float32 [stop − start, V, 3]; only those frames are computed.
+
+    A frame decodes to the same bits whatever range it is asked for in (a chunked decode
+    equals the whole one), and at most 2 × 63 frames beyond the range are computed.
+    """
     n = record.n_frames
     stop = n if stop is None else stop
     if not 0 <= start <= stop <= n:
@@ -150,13 +154,26 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     # GEMMs).
     from ._interleave import interleave
 
-    n, v = stop - start, record.n_vertices
-    a = record.affine[start:stop]
-    planes = np.empty((3, n, v), np.float32)
-    for r in range(3):
-        g = _stack32([record.bases[r], record.mean[None, :, r]])
-        np.matmul(_stack32([record.coeffs[r][start:stop].T, np.ones((1, n))]).T, g, out=planes[r])
-    return interleave(planes, None if np.array_equal(a, np.broadcast_to(np.eye(4), a.shape)) else a)
+    v = record.n_vertices
+    out = np.empty((stop - start, v, 3), np.float32)
+    g = [_stack32([record.bases[r], record.mean[None, :, r]]) for r in range(3)]
+    affine = record.affine[start:stop]
+    if np.array_equal(affine, np.broadcast_to(np.eye(4), affine.shape)):
+        affine = None
+    # Blocks aligned to frame multiples of _BLOCK, each computed whole: BLAS rounding depends on
+    # the GEMM's shape, so the same block shape for a frame gives the same bits in any range;
+    # a block's planes also stay in cache for the interleave.
+    for b0 in range(start - start % _BLOCK, stop, _BLOCK):
+        b1 = min(b0 + _BLOCK, n)
+        planes = np.empty((3, b1 - b0, v), np.float32)
+        for r in range(3):
+            np.matmul(_stack32([record.coeffs[r][b0:b1].T, np.ones((1, b1 - b0))]).T, g[r], out=planes[r])
+        lo, hi = max(start, b0), min(stop, b1)
+        interleave(planes, lo - b0, None if affine is None else affine[lo - start : hi - start], out[lo - start : hi - start])
+    return out
+
+
+_BLOCK = 64
 
 
 def _stack32(rows) -> np.ndarray:

@@ -17,33 +17,31 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def _plain(planes, out):
-    for f in range(planes.shape[1]):
-        for j in range(planes.shape[2]):
-            out[f, j, 0] = planes[0, f, j]
-            out[f, j, 1] = planes[1, f, j]
-            out[f, j, 2] = planes[2, f, j]
+def _plain(planes, f0, out):
+    for f in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[f, j, 0] = planes[0, f0 + f, j]
+            out[f, j, 1] = planes[1, f0 + f, j]
+            out[f, j, 2] = planes[2, f0 + f, j]
 
 
 @numba.njit(cache=True, nogil=True)
-def _mixed(planes, a, out):
-    for f in range(planes.shape[1]):
+def _mixed(planes, f0, a, out):
+    for f in range(out.shape[0]):
         m = a[f]
         m00, m01, m02, m03 = m[0, 0], m[0, 1], m[0, 2], m[0, 3]
         m10, m11, m12, m13 = m[1, 0], m[1, 1], m[1, 2], m[1, 3]
         m20, m21, m22, m23 = m[2, 0], m[2, 1], m[2, 2], m[2, 3]
-        for j in range(planes.shape[2]):
-            y0, y1, y2 = planes[0, f, j], planes[1, f, j], planes[2, f, j]
+        for j in range(out.shape[1]):
+            y0, y1, y2 = planes[0, f0 + f, j], planes[1, f0 + f, j], planes[2, f0 + f, j]
             out[f, j, 0] = m00 * y0 + m01 * y1 + m02 * y2 + m03
             out[f, j, 1] = m10 * y0 + m11 * y1 + m12 * y2 + m13
             out[f, j, 2] = m20 * y0 + m21 * y1 + m22 * y2 + m23
 
 
-def interleave(planes: np.ndarray, affine: np.ndarray | None) -> np.ndarray:
-    """float32 [F, V, 3] from planes float32 [3, F, V] and, if given, affine [F, 3|4, 4]."""
-    out = np.empty((planes.shape[1], planes.shape[2], 3), np.float32)
+def interleave(planes: np.ndarray, f0: int, affine: np.ndarray | None, out: np.ndarray) -> None:
+    """out float32 [n, V, 3] ← planes float32 [3, ≥ f0 + n, V] from row f0, through affine [n, 3|4, 4] if given."""
     if affine is None:
-        _plain(planes, out)
+        _plain(planes, f0, out)
     else:
-        _mixed(planes, np.ascontiguousarray(affine[:, :3, :], dtype=np.float32), out)
-    return out
+        _mixed(planes, f0, np.ascontiguousarray(affine[:, :3, :], dtype=np.float32), out)
