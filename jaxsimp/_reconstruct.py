@@ -13,8 +13,9 @@ Triangulation", Eurographics 2000. The input points become the mesh vertices:
    whose triangle failed the test leave a gap (a boundary). Each fan triangle is written
    counter-clockwise about p's normal, so orientation comes from the normals.
 4. Every vertex votes for its fan triangles. Triangles are accepted greedily by votes, then by
-   circumradius, under the rule that no directed edge and no vertex triple is used twice —
-   which makes the result an oriented manifold (see _mesh_topology).
+   circumradius (so a one-vote triangle only gets edges no better one wanted), under the rule
+   that no directed edge and no vertex triple is used twice — which makes the result an
+   oriented manifold (see _mesh_topology).
 5. Boundary loops of at most `max_hole_edges` edges are closed by ear cutting; at a vertex
    where several fans meet only the largest stays, and the holes that leaves are closed the
    same way; last, scraps (components of fewer than `min_component_faces` faces) are dropped.
@@ -213,7 +214,7 @@ def reconstruct(
     max_radius: float = 0.6,
     max_normal_angle: float = 90.0,
     max_plane_slope: float = 1.0,
-    min_votes: int = 2,
+    min_votes: int = 1,
     max_hole_edges: int = 64,
     max_hole_width: float = 2.0,
     min_component_faces: int = 2,
@@ -225,7 +226,10 @@ def reconstruct(
     fraction of the neighbourhood radius, (0, 1], e.g. 0.6. max_normal_angle: degrees between
     normals of points on one sheet, e.g. 90. max_plane_slope: |height| / tangent distance of a
     neighbour on one sheet, e.g. 1.0 (45°). min_votes: vertices of a triangle that must list
-    it, 1–3, e.g. 2. max_hole_edges, max_hole_width: boundary loops of at most this many edges
+    it, 1–3, e.g. 1: triangles listed by more vertices are accepted first, so a one-vote
+    triangle only takes edges no better one wanted; against 2, the holes it closes would
+    otherwise be ear-cut (Armadillo RMS 10 % 8.9e-4 → 7.5e-4, 3 % 2.5e-3 → 2.0e-3; bunny 3 %
+    2.3e-3 → 2.0e-3). max_hole_edges, max_hole_width: boundary loops of at most this many edges
     (e.g. 64; 0 closes none) and at most this width in edge lengths (e.g. 2.0) are closed
     (see fill_small_holes); wider ones are holes of the input. min_component_faces: smaller
     edge-connected pieces are dropped at the end; the default 2 drops lone triangles only (on
