@@ -21,6 +21,7 @@ from ._pointio import PointData, PointFileError, read_points, write_points
 from ._reconstruct import ReconstructionError, reconstruct
 from ._simplify import PointCloudError, Simplified, check_points, simplify
 from ._synthetic import procedural_animation
+from ._vertex_fit import fit_vertices
 
 __all__ = [
     "ContractionResult",
@@ -55,6 +56,7 @@ __all__ = [
     "estimate_normals",
     "fill_small_holes",
     "fit_affine",
+    "fit_vertices",
     "grid_cells",
     "kg_error",
     "knn",

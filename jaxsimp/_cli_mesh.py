@@ -43,6 +43,8 @@ def _add_common(p: argparse.ArgumentParser, *, default_levels: int | None) -> No
                    help="uniform: depth-first octree reduction; feature: one-ring coplanar reduction (keeps features)")
     p.add_argument("--method", choices=("octree", "dso"), default="octree",
                    help="finest level by octree coplanarity (4.1) or DSO pair contraction (4.2; needs --target/--ratio, feature order for levels)")
+    p.add_argument("--fit", action="store_true",
+                   help="move the vertices to their plane-quadric optimum over the input points (jaxsimp.fit_vertices): lower error, vertices no longer input points")
     p.add_argument("-k", type=int, default=16, help="neighbours for normals and reconstruction, 8..64")
     p.add_argument("--samples", type=int, default=100_000, help="Metro samples per surface for the error report, >= 1")
     p.add_argument("--report", metavar="JSON", help="write a JSON report (per level: points, faces, topology, Metro error)")
@@ -99,7 +101,7 @@ def _run(args: argparse.Namespace) -> int:
     with console.status("simplifying") as status:
         result = jaxsimp.reconstruct_lod(
             data.points, flatness=args.flatness, target=args.target, ratio=args.ratio,
-            counts=args.counts, levels=args.levels, order=args.order, method=args.method, k=args.k,
+            counts=args.counts, levels=args.levels, order=args.order, method=args.method, k=args.k, fit=args.fit,
             progress=lambda stage: status.update(stage),
         )
     seconds = time.perf_counter() - start
@@ -125,7 +127,7 @@ def _run(args: argparse.Namespace) -> int:
         console.print(f"  lod{i}: {row['points']} points, {row['faces']} faces, {row['boundary_loops']} boundary loops, "
                       f"{row['non_manifold_edges']} non-manifold edges{figures}")
     if args.report:
-        report = {"input": str(args.input), "output": written, "order": args.order, "seconds": seconds,
+        report = {"input": str(args.input), "output": written, "order": args.order, "fit": args.fit, "seconds": seconds,
                   "flatness": result.simplified.flatness, "levels": rows}
         with open(args.report, "w") as fh:
             json.dump(report, fh, indent=2)

@@ -8,6 +8,8 @@
    vertices (`merge_dummy_vertices`): the base level, lod0.
 3. A hierarchy over the base ("uniform": depth-first octree reduction; "feature": one-ring
    coplanar reduction) and one reconstruction per coarser level.
+4. Optionally (`fit`), every level's vertices move to their plane-quadric optimum over the
+   input points (`fit_vertices`): the mesh no longer interpolates, and its error drops.
 """
 
 from __future__ import annotations
@@ -24,12 +26,14 @@ from ._normals import estimate_normals
 from ._reconstruct import reconstruct
 from ._simplify import Simplified, simplify
 from ._types import Points
+from ._vertex_fit import fit_vertices
 
 
 @dataclasses.dataclass(frozen=True)
 class LodResult:
     """Levels finest first: `meshes[i]` is over input points `indices[i]` (its vertex j is
-    input point indices[i][j]). `hierarchy` is None when only the base was asked for."""
+    input point indices[i][j]; with `fit` it stands for that point, moved). `hierarchy` is None
+    when only the base was asked for."""
 
     simplified: Simplified
     hierarchy: Hierarchy | None
@@ -55,6 +59,7 @@ def reconstruct_lod(
     order: str = "uniform",
     method: str = "octree",
     k: int = 16,
+    fit: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> LodResult:
     """Simplify `points` [N, 3] by the octree (flatness / target / ratio as in `simplify`),
@@ -62,7 +67,8 @@ def reconstruct_lod(
     [2000, 500]) or `levels` (total levels, halving, e.g. 4) is given, the coarser levels in
     `order` "uniform" or "feature". method: "octree" or "dso" for the base (the uniform order
     needs the octree; dso takes target or ratio). k: neighbours for normals and
-    reconstruction, e.g. 16."""
+    reconstruction, e.g. 16. fit: move each level's vertices by `fit_vertices` (lower error,
+    vertices no longer input points)."""
     if order not in ORDERS:
         raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
     if method == "dso" and order == "uniform" and (counts is not None or levels is not None):
@@ -79,7 +85,7 @@ def reconstruct_lod(
     base, kept = merge_dummy_vertices(raw, simplified.dummy)
     base_index = simplified.indices[kept]
     if counts is None and levels is None:
-        return LodResult(simplified, None, [base], [base_index])
+        return LodResult(simplified, None, [_fit(base, points, k)] if fit else [base], [base_index])
     wanted = level_counts(len(base_index), levels)[1:] if levels is not None else list(counts)
     note(f"{order} hierarchy over {len(base_index)} points")
     if order == "uniform":
@@ -90,9 +96,15 @@ def reconstruct_lod(
     normals = estimate_normals(points, k=k)[0] if order == "uniform" else _scatter(simplified, len(points))
     note(f"reconstructing levels of {wanted} points")
     coarse = level_meshes(points, normals, hierarchy, [hierarchy.step(count=c) for c in wanted])
-    return LodResult(
-        simplified, hierarchy, [base] + [m for _, m in coarse], [base_index] + [i for i, _ in coarse]
-    )
+    meshes = [base] + [m for _, m in coarse]
+    if fit:
+        note(f"fitting the vertices of {len(meshes)} levels")
+        meshes = [_fit(m, points, k) for m in meshes]
+    return LodResult(simplified, hierarchy, meshes, [base_index] + [i for i, _ in coarse])
+
+
+def _fit(mesh: Mesh, points: Points, k: int) -> Mesh:
+    return Mesh(vertices=fit_vertices(mesh.vertices, points, k=k), faces=mesh.faces)
 
 
 def _scatter(simplified: Simplified, n: int) -> np.ndarray:
