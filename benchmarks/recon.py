@@ -3,6 +3,8 @@
 For the bunny and the Armadillo at 10 % and 3 % of the points:
   a-octree  jaxsimp.simplify(method="octree", ratio) + reconstruct + merge_dummy_vertices
   a-dso     jaxsimp.simplify(method="dso", ratio) + reconstruct
+  a-dso+fit the same + jaxsimp.fit_vertices (vertices moved to their plane-quadric optimum over
+            the input points; the mesh no longer interpolates)
   a-voxel   voxel subset (input point nearest each voxel centroid; numpy) + jaxsimp normals
             + reconstruct: the reconstruction alone on a uniform subset
   b         Open3D normals + orientation, Poisson (depth 9) of all points, then QEM
@@ -65,6 +67,11 @@ def ours(x, frac, method):
     return mesh
 
 
+def ours_fit(x, frac):
+    mesh = ours(x, frac, "dso")
+    return jaxsimp.Mesh(jaxsimp.fit_vertices(mesh.vertices, x), mesh.faces)
+
+
 def ours_voxel(x, frac):
     normals = jaxsimp.estimate_normals(x, k=16)[0]
     idx = voxel_subset(x.astype(np.float64), int(round(frac * len(x))))
@@ -113,6 +120,7 @@ def voxel_bpa(x, frac):
 PIPELINES = {
     "a-octree": lambda x, f: ours(x, f, "octree"),
     "a-dso": lambda x, f: ours(x, f, "dso"),
+    "a-dso+fit": ours_fit,
     "a-voxel": ours_voxel,
     "b Poisson+QEM": poisson_qem,
     "c voxel+BPA": voxel_bpa,

@@ -58,6 +58,16 @@ def test_bases_and_no_affine_options(tmp_path, clip):
     assert rec.n_bases == (3, 0, 2) and rec.fps == 30.0 and np.array_equal(rec.affine[3], np.eye(4))
 
 
+def test_no_faces_leaves_out_the_faces_and_still_meets_the_target(tmp_path, clip):
+    src, frames, faces = clip
+    for stream in ([], ["--stream"]):
+        out = tmp_path / "n.apca"
+        assert main(["encode", str(src), "-o", str(out), "--kg", "0.4", "--no-faces"] + stream) == 0
+        rec = apca.read(out)
+        assert apca.info(out.read_bytes())["faces"] == 0 and rec.faces is None
+        assert 0.85 * 0.4 <= _independent_kg(frames, apca.decode_frames(rec).astype(np.float64)) <= 0.4
+
+
 @pytest.mark.parametrize(
     "argv, code, message",
     [

@@ -69,6 +69,7 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--max-error", type=_positive, metavar="E", help="bound on every vertex's error as a fraction of the bounding-box diagonal, > 0, e.g. 0.001")
     e.add_argument("--bits", type=int, default=apca._encode.DEFAULT_BITS, metavar="B", help="with --bases: quantisation precision of bases and coefficients, 4..20")
     e.add_argument("--no-affine", action="store_true", help="skip the per-frame affine normalisation")
+    e.add_argument("--no-faces", action="store_true", help="leave out the input's faces (the optional FACES chunk): a vertex cache whose mesh lives elsewhere, as with .pc2/.mdd input")
     e.add_argument("--fps", type=_positive, metavar="N", help="frame rate, > 0 (default: from the input, else 24)")
     e.add_argument("--report", metavar="R.json", help="write a JSON report")
     e.add_argument("--prim", metavar="PATH", help="USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's only one)")
@@ -169,7 +170,7 @@ def _encode(args) -> int:
     fps = args.fps or anim.fps or 24.0
     t0 = time.perf_counter()
     with _steps(7) as step:
-        data = apca.encode(anim.frames, faces=anim.faces, fps=fps, bases=args.bases, kg=args.kg, bpvf=args.bpvf, max_error=args.max_error,
+        data = apca.encode(anim.frames, faces=None if args.no_faces else anim.faces, fps=fps, bases=args.bases, kg=args.kg, bpvf=args.bpvf, max_error=args.max_error,
                            bits=args.bits, affine=not args.no_affine, progress=step)
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
@@ -198,7 +199,7 @@ def _encode_stream(args) -> int:
     head = apca.read_animation_header(args.input)
     t0 = time.perf_counter()
     with _passes() as (progress, names):
-        data = apca.encode_chunks(lambda: apca.iter_animation_chunks(args.input, args.chunk), n_frames=head.n_frames, faces=head.faces,
+        data = apca.encode_chunks(lambda: apca.iter_animation_chunks(args.input, args.chunk), n_frames=head.n_frames, faces=None if args.no_faces else head.faces,
                                   fps=args.fps or head.fps or 24.0, kg=args.kg, bpvf=args.bpvf, max_error=args.max_error,
                                   affine=not args.no_affine, progress=progress)
     t_encode = time.perf_counter() - t0
