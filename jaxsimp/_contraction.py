@@ -30,6 +30,7 @@ from collections.abc import Callable
 import numpy as np
 from jaxtyping import Float, Int
 
+from ._keys import unique_keys
 from ._neighbours import knn
 from ._types import ArrayLike, Points
 
@@ -188,6 +189,6 @@ def contract(
 def _dedup(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Undirected edges (i < j) without self loops or repeats, in key order."""
     lo, hi = np.minimum(i, j), np.maximum(i, j)
-    key = np.unique(lo[lo != hi].astype(np.int64) * n + hi[lo != hi])
+    key = unique_keys(lo[lo != hi].astype(np.int64) * n + hi[lo != hi])
     # int32 halves the largest arrays of a round (n < 2^31 always here).
     return (key // n).astype(np.int32), (key % n).astype(np.int32)

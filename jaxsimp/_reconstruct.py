@@ -31,6 +31,7 @@ import scipy.spatial
 from jaxtyping import Bool, Float, Int
 
 from ._errors import JaxsimpError
+from ._keys import row_keys, unique_keys
 from ._mesh_topology import Mesh, drop_small_components, fill_small_holes, minor_fan_faces
 from ._types import ArrayLike, Points
 
@@ -160,22 +161,25 @@ def _canonical(tris: np.ndarray) -> np.ndarray:
     return np.take_along_axis(tris, idx, axis=1)
 
 
+def _unique_rows(rows: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """np.unique(rows, axis=0, return_inverse=True, return_counts=True), by 1-D keys."""
+    key = row_keys(rows, n)
+    if key is None:
+        return np.unique(rows, axis=0, return_inverse=True, return_counts=True)
+    values, inverse, counts = unique_keys(key, return_inverse=True, return_counts=True)
+    return np.stack([values // (n * n), values // n % n, values % n], axis=1), inverse, counts
+
+
 def _greedy_select(tris: np.ndarray, n_vertices: int) -> np.ndarray:
     """Accept triangles in the given priority order unless one of their directed edges or
     their vertex set is already taken; parallel rounds, same result as the sequential greedy."""
     m = len(tris)
     directed = np.stack([tris, np.roll(tris, -1, axis=1)], -1).reshape(-1, 2).astype(np.int64)
     edge_keys = (directed[:, 0] * n_vertices + directed[:, 1]).reshape(m, 3)
-    sorted_tris = np.sort(tris, axis=1).astype(np.int64)
-    triple_keys = (sorted_tris[:, 0] * n_vertices + sorted_tris[:, 1]) * n_vertices + sorted_tris[:, 2]
-    _, resources = np.unique(
-        np.concatenate([np.stack([np.zeros_like(edge_keys.ravel()), edge_keys.ravel()], 1),
-                        np.stack([np.ones_like(triple_keys), triple_keys], 1)]),
-        axis=0, return_inverse=True,
-    )
-    resources = resources.ravel()
-    res = np.concatenate([resources[: 3 * m].reshape(m, 3), resources[3 * m :, None]], axis=1)
-    n_res = int(resources.max()) + 1
+    _, edge_res = unique_keys(edge_keys.ravel(), return_inverse=True)
+    _, triple_res, _ = _unique_rows(np.sort(tris, axis=1), n_vertices)
+    res = np.concatenate([edge_res.reshape(m, 3), edge_res.max() + 1 + triple_res[:, None]], axis=1)
+    n_res = int(res.max()) + 1
     alive = np.ones(m, dtype=bool)
     accepted = np.zeros(m, dtype=bool)
     while alive.any():
@@ -267,7 +271,7 @@ def reconstruct(
     if len(tris) == 0:
         raise ReconstructionError("no locally Delaunay triangle found; are the normals right?")
     canon = _canonical(tris)
-    unique, inverse, votes = np.unique(canon, axis=0, return_inverse=True, return_counts=True)
+    unique, inverse, votes = _unique_rows(canon, len(p))
     worst_r2 = np.zeros(len(unique))
     np.maximum.at(worst_r2, inverse.ravel(), r2)
     keep = votes >= min_votes

@@ -21,8 +21,7 @@ import numpy as np
 import scipy.spatial
 from jaxtyping import Float
 
-from ._neighbours import knn
-from ._normals import pca_normals
+from ._normals import estimate_normals
 from ._types import ArrayLike, Points
 
 
@@ -54,7 +53,7 @@ def fit_vertices(
     if not max_shift >= 0:
         raise ValueError(f"max_shift must be >= 0, got {max_shift}")
     if normals is None:
-        n = np.asarray(pca_normals(x, knn(x, k=k, distances=False)[0])[0], dtype=np.float64)
+        n = estimate_normals(x, k=k, orient=False)[0].astype(np.float64)
     else:
         n = np.asarray(normals, dtype=np.float64)
         if n.shape != x.shape:
@@ -62,11 +61,14 @@ def fit_vertices(
     tree = scipy.spatial.cKDTree(v0)
     region = tree.query(x)[1]
     m = len(v0)
-    # Σ n nᵀ and Σ n (n · p) per region, accumulated without an [N, 3, 3] temporary per vertex.
-    a = np.zeros((m, 3, 3))
-    np.add.at(a, region, n[:, :, None] * n[:, None, :])
-    c = np.zeros((m, 3))
-    np.add.at(c, region, n * np.sum(n * x, axis=1, keepdims=True))
+    # Σ n nᵀ and Σ n (n · p) per region: one bincount per entry (np.add.at on [N, 3, 3] was
+    # most of the time).
+    d = np.sum(n * x, axis=1)
+    a = np.empty((m, 3, 3))
+    for r in range(3):
+        for c in range(r, 3):
+            a[:, r, c] = a[:, c, r] = np.bincount(region, weights=n[:, r] * n[:, c], minlength=m)
+    c = np.stack([np.bincount(region, weights=n[:, r] * d, minlength=m) for r in range(3)], axis=1)
     lam = regularization * np.bincount(region, minlength=m).astype(np.float64)
     held = lam == 0
     lam[held] = 1.0

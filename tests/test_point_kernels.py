@@ -152,3 +152,20 @@ def test_blocked_kernels_match_one_block(monkeypatch):
     # near-degenerate neighbourhoods, a wrong row would differ by O(1).
     assert np.abs(np.sum(nrm_b * nrm, axis=1)).min() > 1 - 1e-4
     np.testing.assert_allclose(sigma_b, sigma, atol=1e-5)
+
+
+def test_unique_keys_and_row_keys_match_numpy():
+    from jaxsimp._keys import row_keys, unique_keys
+
+    rng = np.random.default_rng(3)
+    keys = rng.integers(0, 50, 1000)
+    np.testing.assert_array_equal(unique_keys(keys), np.unique(keys))
+    for got, want in zip(unique_keys(keys, return_inverse=True, return_counts=True),
+                         np.unique(keys, return_inverse=True, return_counts=True)):
+        np.testing.assert_array_equal(got, want)
+    assert unique_keys(np.zeros(0, np.int64)).size == 0
+    rows = rng.integers(0, 7, (200, 3))
+    k = row_keys(rows, 7)
+    np.testing.assert_array_equal(k, (rows[:, 0] * 7 + rows[:, 1]) * 7 + rows[:, 2])
+    assert np.array_equal(np.argsort(k, kind="stable"), np.lexsort(rows.T[::-1]))
+    assert row_keys(rows, 3_000_000) is None  # 3e6³ overflows int64
