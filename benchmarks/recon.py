@@ -69,7 +69,7 @@ def ours(x, frac, method):
 
 def ours_fit(x, frac):
     mesh = ours(x, frac, "dso")
-    return jaxsimp.Mesh(jaxsimp.fit_vertices(mesh.vertices, x), mesh.faces)
+    return jaxsimp.Mesh(jaxsimp.fit_vertices(mesh.vertices, x, faces=mesh.faces), mesh.faces)
 
 
 def ours_voxel(x, frac):

@@ -104,7 +104,7 @@ def reconstruct_lod(
 
 
 def _fit(mesh: Mesh, points: Points, k: int) -> Mesh:
-    return Mesh(vertices=fit_vertices(mesh.vertices, points, k=k), faces=mesh.faces)
+    return Mesh(vertices=fit_vertices(mesh.vertices, points, faces=mesh.faces, k=k), faces=mesh.faces)
 
 
 def _scatter(simplified: Simplified, n: int) -> np.ndarray:

@@ -21,7 +21,7 @@ def test_vertex_between_two_planes_moves_to_their_edge_by_the_closed_form():
     normals = np.concatenate([np.tile([1.0, 0, 0], (21, 1)), np.tile([0, 1.0, 0], (30, 1))])
     v0 = np.array([[0.05, 0.04, 0.1], [50.0, 50.0, 50.0]])
     r = 0.01
-    got = jaxsimp.fit_vertices(v0, points, normals=normals, regularization=r, max_shift=1e9)
+    got = jaxsimp.fit_vertices(v0, points, normals=normals, regularization=r, max_shift=1e9, iterations=1)
     lam = r * 51
     expect = [lam * 0.05 / (21 + lam), lam * 0.04 / (30 + lam), 0.1]
     np.testing.assert_allclose(got[0], expect, rtol=1e-5, atol=1e-7)
@@ -35,14 +35,31 @@ def test_flat_cloud_keeps_vertices_on_the_plane_and_shift_is_clamped():
     g = np.linspace(-0.9, 0.9, 10)  # vertex spacing 0.2
     grid = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
     v0 = np.concatenate([grid, np.full((100, 1), 0.05)], 1)
-    got = jaxsimp.fit_vertices(v0, points, normals=normals)
-    # λ / (1 + λ) of the lift is left (λ = 0.01 per point), and no tangential drift on a plane.
-    np.testing.assert_allclose(got[:, 2], 0.05 * 0.01 / 1.01, rtol=1e-4)
-    np.testing.assert_allclose(got[:, :2], v0[:, :2], atol=1e-6)
-    # A lift of 0.5 would move 0.5: clamped to max_shift · spacing = 0.5 · 0.2.
+    for iterations in (1, 2, 3):
+        got = jaxsimp.fit_vertices(v0, points, normals=normals, regularization=0.01, iterations=iterations)
+        # Each pass leaves λ / (1 + λ) of the lift (λ = 0.01 per point); no tangential drift on a plane.
+        np.testing.assert_allclose(got[:, 2], 0.05 * (0.01 / 1.01) ** iterations, rtol=1e-4)
+        np.testing.assert_allclose(got[:, :2], v0[:, :2], atol=1e-6)
+    # A lift of 0.5 would move 0.5: the total move is clamped to max_shift · spacing = 0.5 · 0.2.
     v0[:, 2] = 0.5
-    np.testing.assert_allclose(jaxsimp.fit_vertices(v0, points, normals=normals)[:, 2], 0.4, rtol=1e-5)
+    np.testing.assert_allclose(jaxsimp.fit_vertices(v0, points, normals=normals, max_shift=0.5)[:, 2], 0.4, rtol=1e-5)
     np.testing.assert_array_equal(jaxsimp.fit_vertices(v0, points, normals=normals, max_shift=0.0), v0.astype(np.float32))
+
+
+def test_moves_that_turn_a_face_over_are_backed_off():
+    from jaxsimp._vertex_fit import _unfold
+
+    # A fan of four triangles around vertex 0 at the origin, counter-clockwise seen from +z.
+    v0 = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], float)
+    faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1]])
+    v = v0.copy()
+    v[0] = [1.6, 0.0, 0.0]  # past the rim edge (1, 0)–(0, 1): faces turn over
+    got = _unfold(v0, v, faces)
+    normals = np.cross(got[faces[:, 1]] - got[faces[:, 0]], got[faces[:, 2]] - got[faces[:, 0]])
+    assert np.all(normals[:, 2] > 0)
+    np.testing.assert_allclose(got[0], [0.8, 0, 0])  # halved once: inside the rim diamond again
+    np.testing.assert_array_equal(got[1:], v0[1:] * 1.0)  # the rim never moved: its scale is irrelevant
+    np.testing.assert_array_equal(_unfold(v0, v0 + [0, 0, 0.1], faces), v0 + [0, 0, 0.1])  # nothing turns
 
 
 def test_fitted_sphere_mesh_is_closer_to_the_surface():
@@ -62,6 +79,7 @@ def test_fitted_sphere_mesh_is_closer_to_the_surface():
     "kwargs, message",
     [({"regularization": 0.0}, "regularization must be > 0, got 0.0"),
      ({"max_shift": -1.0}, "max_shift must be >= 0, got -1.0"),
+     ({"iterations": 0}, "iterations must be >= 1, got 0"),
      ({"normals": np.ones((5, 3))}, r"normals shape \(5, 3\) differs from points shape \(10, 3\)")],
 )
 def test_misuse_names_the_parameter(kwargs, message):
