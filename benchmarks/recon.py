@@ -68,8 +68,9 @@ def ours(x, frac, method):
 
 
 def ours_fit(x, frac):
-    mesh = ours(x, frac, "dso")
-    return jaxsimp.Mesh(jaxsimp.fit_vertices(mesh.vertices, x, faces=mesh.faces), mesh.faces)
+    s = jaxsimp.simplify(x, method="dso", ratio=frac)
+    mesh = jaxsimp.reconstruct(s.points, s.normals)
+    return jaxsimp.Mesh(jaxsimp.fit_vertices(mesh.vertices, x, faces=mesh.faces, normals=s.input_normals), mesh.faces)
 
 
 def ours_voxel(x, frac):

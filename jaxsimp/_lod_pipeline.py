@@ -85,7 +85,7 @@ def reconstruct_lod(
     base, kept = merge_dummy_vertices(raw, simplified.dummy)
     base_index = simplified.indices[kept]
     if counts is None and levels is None:
-        return LodResult(simplified, None, [_fit(base, points, k)] if fit else [base], [base_index])
+        return LodResult(simplified, None, [_fit(base, points, simplified)] if fit else [base], [base_index])
     wanted = level_counts(len(base_index), levels)[1:] if levels is not None else list(counts)
     note(f"{order} hierarchy over {len(base_index)} points")
     if order == "uniform":
@@ -99,12 +99,13 @@ def reconstruct_lod(
     meshes = [base] + [m for _, m in coarse]
     if fit:
         note(f"fitting the vertices of {len(meshes)} levels")
-        meshes = [_fit(m, points, k) for m in meshes]
+        meshes = [_fit(m, points, simplified) for m in meshes]
     return LodResult(simplified, hierarchy, meshes, [base_index] + [i for i, _ in coarse])
 
 
-def _fit(mesh: Mesh, points: Points, k: int) -> Mesh:
-    return Mesh(vertices=fit_vertices(mesh.vertices, points, faces=mesh.faces, k=k), faces=mesh.faces)
+def _fit(mesh: Mesh, points: Points, simplified: Simplified) -> Mesh:
+    v = fit_vertices(mesh.vertices, points, faces=mesh.faces, normals=simplified.input_normals)
+    return Mesh(vertices=v, faces=mesh.faces)
 
 
 def _scatter(simplified: Simplified, n: int) -> np.ndarray:

@@ -42,6 +42,8 @@ class Simplified:
             curvatures (k1 ≥ k2, positive where the surface bends away from the normal).
         dummy bool [M]: dummy vertices of the octree (§4.1.5; always False for "dso").
         cells: the octree (`OctreeCells`) for method "octree", else None.
+        input_normals float32 [N, 3]: the oriented unit normals of every input point (e.g. for
+            `fit_vertices`, so it estimates none).
         method, flatness and min_depth (octree: the f and first stopping level used; pass
         both back to `simplify` to repeat the result without the search), max_cost (dso: largest accepted pair cost,
         squared input units), input_count.
@@ -55,6 +57,7 @@ class Simplified:
     k2: Float[np.ndarray, "M"]
     dummy: Bool[np.ndarray, "M"]
     cells: OctreeCells | None
+    input_normals: Float[np.ndarray, "N 3"]
     method: str
     flatness: float | None
     min_depth: int | None
@@ -216,6 +219,7 @@ def simplify(
         k2=k2,
         dummy=dummy,
         cells=cells,
+        input_normals=normals,
         method=method,
         flatness=used_f,
         min_depth=used_depth,
