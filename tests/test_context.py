@@ -38,7 +38,7 @@ def _round_trip(rows, levels):
     activity = np.zeros(levels.order.size, np.int64)
     out = []
     for _ in rows:
-        out.append(C.read_row(reader, activity, levels, table))
+        out.append(C.read_row(reader, activity, levels, C.level_plan(levels, table)))
         activity[levels.order] = (activity[levels.order] >> 1) + np.abs(out[-1])
     reader.finish()
     return out
@@ -118,7 +118,8 @@ def test_hostile_context_payloads_raise_format_errors(data, k):
     levels = _strip()
     try:
         reader = RC.BlockReader(data, what="BASES", offset=0, skew=True)
-        rows = [C.read_row(reader, np.zeros(12, np.int64), levels, C.parent_table(levels)) for _ in range(k)]
+        plan = C.level_plan(levels, C.parent_table(levels))
+        rows = [C.read_row(reader, np.zeros(12, np.int64), levels, plan) for _ in range(k)]
         reader.finish()
     except apca.ApcaFormatError:
         return
@@ -170,3 +171,26 @@ def test_codec_3_wins_on_horse_gallop():
     data = apca.encode(frames, faces=faces, kg=0.5)
     head = msgpack.unpackb(unpack(data)[1][0].payload)
     assert head["entropy"] == 3 and jaxsimp.kg_error(frames, apca.decode_frames(apca.decode(data))) <= 0.5
+
+
+def test_compiled_level_contexts_match_the_numpy_reference():
+    from apca._context_kernel import level_contexts, place
+
+    rng = np.random.default_rng(7)
+    v = 200
+    rv = np.r_[rng.integers(-40, 41, v), 0]
+    table = rng.integers(0, v + 1, (v, 5))  # index v: the zero pad
+    activity = rng.integers(0, 30, v)
+    verts = rng.permutation(v)[:70]
+    cls, sign = C._context(rv, activity[verts], table[verts])
+    got_cls, got_sign, order, counts = level_contexts(rv, activity, verts, np.ascontiguousarray(table[verts]), C.EDGES)
+    np.testing.assert_array_equal(got_cls, cls)
+    np.testing.assert_array_equal(got_sign, sign)
+    np.testing.assert_array_equal(order, np.argsort(cls, kind="stable"))
+    np.testing.assert_array_equal(counts, np.bincount(cls, minlength=C.N_CLASSES))
+    out = np.zeros(v + 1, np.int64)
+    vals = rng.integers(-9, 10, verts.size)
+    place(out, verts, order, sign, vals)
+    expect = np.zeros(v + 1, np.int64)
+    expect[verts[order]] = sign[order] * vals
+    np.testing.assert_array_equal(out, expect)

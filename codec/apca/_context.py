@@ -78,8 +78,20 @@ def write_row(writer: BlockWriter, r: np.ndarray, activity: np.ndarray, levels: 
             writer.push(sym[levels.order[run]], *model)
 
 
-def read_row(reader: BlockReader, activity: np.ndarray, levels: P.Levels, table: np.ndarray) -> np.ndarray:
-    """Inverse of `write_row`: the residuals int64 [V] in level order."""
+def level_plan(levels: P.Levels, table: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per level: its vertices and their parent rows of `table`, the same for every row."""
+    b = levels.bounds
+    out = []
+    for ell in range(b.size - 1):
+        verts = levels.order[b[ell] : b[ell + 1]]
+        out.append((verts, np.ascontiguousarray(table[verts])))
+    return out
+
+
+def read_row(reader: BlockReader, activity: np.ndarray, levels: P.Levels, plan: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Inverse of `write_row`: the residuals int64 [V] in level order (plan: `level_plan`)."""
+    from ._context_kernel import level_contexts, place
+
     v = levels.order.size
     top = reader.varint()
     if top > MAX_MAGNITUDE:
@@ -88,20 +100,13 @@ def read_row(reader: BlockReader, activity: np.ndarray, levels: P.Levels, table:
         return np.zeros(v, np.int64)
     models = [reader.model() for _ in range(N_CLASSES)]
     rv = np.zeros(v + 1, np.int64)
-    b = levels.bounds
-    for ell in range(b.size - 1):
-        verts = levels.order[b[ell] : b[ell + 1]]
-        cls, sign = _context(rv, activity[verts], table[verts])
-        srt = np.argsort(cls, kind="stable")
-        counts = np.bincount(cls, minlength=N_CLASSES)
+    for verts, parents in plan:
+        _, sign, srt, counts = level_contexts(rv, activity, verts, parents, EDGES)
         vals = np.zeros(verts.size, np.int64)
         at = 0
-        for c in np.flatnonzero(counts):
-            n = int(counts[c])
-            if models[c] is not None:
+        for c, n in enumerate(counts.tolist()):
+            if n and models[c] is not None:
                 vals[at : at + n] = reader.decode(*models[c], n)
             at += n
-        out = np.empty(verts.size, np.int64)
-        out[srt] = vals
-        rv[verts] = out * sign
+        place(rv, verts, srt, sign, vals)
     return rv[levels.order]

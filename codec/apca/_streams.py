@@ -102,8 +102,9 @@ def _read_bases(reader, k: int, V: int) -> np.ndarray:
 def _read_context_bases(reader, k: int, levels: P.Levels, table) -> np.ndarray:
     rows = np.zeros((k, levels.order.size), np.int64)
     activity = np.zeros(levels.order.size, np.int64)
+    plan = C.level_plan(levels, table)
     for i in range(k):
-        rows[i] = C.read_row(reader, activity, levels, table)
+        rows[i] = C.read_row(reader, activity, levels, plan)
         activity[levels.order] = (activity[levels.order] >> 1) + np.abs(rows[i])
     return rows
 
