@@ -12,6 +12,8 @@ order so that the successor map is a permutation and the loops are its cycles.
 
 from __future__ import annotations
 
+import math
+
 from typing import NamedTuple
 
 import numpy as np
@@ -254,17 +256,16 @@ def cut_ears(v: np.ndarray, loop: list[int], existing: set[int]) -> list[tuple[i
     """Faces closing `loop` (in the direction of the mesh's boundary half-edges), or None
     when every ear would duplicate an edge. `existing` holds the undirected edge keys
     min·V + max and receives the new edges (only when the loop closes)."""
+    # Plain Python floats: loops are a few to 64 vertices, where NumPy's per-call cost was
+    # most of the hole filling. Only the two corners next to a cut ear change their angle.
+    pts = {i: tuple(v[i].tolist()) for i in loop}
+    cos = [_corner_cos(pts[loop[i - 1]], pts[loop[i]], pts[loop[(i + 1) % len(loop)]]) for i in range(len(loop))]
     added = []
     n_vertices = len(v)
     out = []
     while len(loop) > 3:
         m = len(loop)
-        prev = v[np.roll(loop, 1)] - v[loop]
-        nxt = v[np.roll(loop, -1)] - v[loop]
-        cos = np.einsum("ij,ij->i", prev, nxt) / (
-            np.linalg.norm(prev, axis=1) * np.linalg.norm(nxt, axis=1) + 1e-300
-        )
-        for i in np.argsort(-cos):
+        for i in sorted(range(m), key=cos.__getitem__, reverse=True):
             a, c = loop[(i - 1) % m], loop[(i + 1) % m]
             key = min(a, c) * n_vertices + max(a, c)
             if key not in existing:
@@ -275,7 +276,18 @@ def cut_ears(v: np.ndarray, loop: list[int], existing: set[int]) -> list[tuple[i
         existing.add(key)
         added.append(key)
         out.append((c, loop[i], a))
-        del loop[i]
+        del loop[i], cos[i]
+        m -= 1
+        for at in ((i - 1) % m, i % m):
+            cos[at] = _corner_cos(pts[loop[at - 1]], pts[loop[at]], pts[loop[(at + 1) % m]])
     a, b, c = loop
     out.append((c, b, a))
     return out
+
+
+def _corner_cos(p: tuple, q: tuple, r: tuple) -> float:
+    """Cosine of the angle at q between q→p and q→r."""
+    ax, ay, az = p[0] - q[0], p[1] - q[1], p[2] - q[2]
+    bx, by, bz = r[0] - q[0], r[1] - q[1], r[2] - q[2]
+    den = math.sqrt(ax * ax + ay * ay + az * az) * math.sqrt(bx * bx + by * by + bz * bz) + 1e-300
+    return (ax * bx + ay * by + az * bz) / den
