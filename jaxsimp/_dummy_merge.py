@@ -18,7 +18,7 @@ import scipy.sparse
 
 from jaxtyping import Bool
 
-from ._mesh_topology import Mesh, boundary_loops, cut_ears
+from ._mesh_topology import Mesh, boundary_loops, cut_ears, face_normals
 from ._types import ArrayLike
 
 
@@ -53,14 +53,10 @@ def _valid_collapses(v: np.ndarray, faces: np.ndarray, d: np.ndarray, r: np.ndar
     row, face = rest.row[rest.data > 0], rest.col[rest.data > 0]
     before = faces[face]
     after = np.where(before == d[row, None], r[row, None], before)
-    dots = np.einsum("ij,ij->i", _face_normals(v, after), _face_normals(v, before))
+    dots = np.einsum("ij,ij->i", face_normals(v, after), face_normals(v, before))
     flipped = np.zeros(len(d), dtype=bool)
     np.logical_or.at(flipped, row, dots <= 0)
     return link_ok & ~flipped
-
-
-def _face_normals(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    return np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
 
 
 def _remove_stars(v: np.ndarray, faces: np.ndarray, stuck: np.ndarray) -> np.ndarray:

@@ -26,7 +26,7 @@ import numpy as np
 
 from jaxtyping import Float, Int
 
-from ._mesh_topology import Mesh
+from ._mesh_topology import Mesh, face_normals
 from ._octree import OctreeCells
 from ._reconstruct import Normals, reconstruct
 from ._types import ArrayLike, Points
@@ -76,7 +76,7 @@ def vertex_quadrics(vertices: Float[ArrayLike, "V 3"], faces: Int[ArrayLike, "T 
     [V, 4, 4], and the number of planes per vertex [V]."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    normal = face_normals(v, f)
     length = np.linalg.norm(normal, axis=1)
     ok = length > 0
     f, normal = f[ok], normal[ok] / length[ok, None]

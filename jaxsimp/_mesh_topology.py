@@ -46,6 +46,12 @@ class TopologyReport(NamedTuple):
     euler_characteristic: int
 
 
+def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unnormalised face normals (b − a) × (c − a), twice the area long, [T, 3]."""
+    v, f = vertices, faces
+    return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+
+
 def _half_edges(faces: np.ndarray) -> np.ndarray:
     return np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2)
 

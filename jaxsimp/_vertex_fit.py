@@ -23,6 +23,7 @@ import numpy as np
 import scipy.spatial
 from jaxtyping import Float, Int
 
+from ._mesh_topology import face_normals
 from ._normals import estimate_normals
 from ._types import ArrayLike, Points
 
@@ -88,11 +89,11 @@ def _unfold(v0: np.ndarray, v: np.ndarray, faces: np.ndarray) -> np.ndarray:
     face's normal points against its normal at v0 (with every vertex back at v0 none does)."""
     if faces.size and (faces.min() < 0 or faces.max() >= len(v0)):
         raise ValueError(f"faces index outside [0, {len(v0)}): {faces.min()}..{faces.max()}")
-    before = _face_normals(v0, faces)
+    before = face_normals(v0, faces)
     scale = np.ones(len(v0))
     for attempt in range(_BACKTRACKS + len(v0)):
         moved = v0 + scale[:, None] * (v - v0)
-        turned = np.einsum("ij,ij->i", before, _face_normals(moved, faces)) <= 0
+        turned = np.einsum("ij,ij->i", before, face_normals(moved, faces)) <= 0
         turned &= np.any(scale[faces] > 0, axis=1)  # a face of unmoved vertices is as it was
         if not turned.any():
             return moved
@@ -102,10 +103,6 @@ def _unfold(v0: np.ndarray, v: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 
 _BACKTRACKS = 4
-
-
-def _face_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
 
 
 def _solve(v0: np.ndarray, x: np.ndarray, n: np.ndarray, d: np.ndarray, regularization: float) -> np.ndarray:
