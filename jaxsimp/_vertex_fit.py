@@ -63,6 +63,9 @@ def fit_vertices(
         raise ValueError(f"max_shift must be >= 0, got {max_shift}")
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
+    f = None if faces is None else np.asarray(faces, dtype=np.int64)
+    if f is not None and f.size and (f.ndim != 2 or f.shape[1] != 3 or f.min() < 0 or f.max() >= len(v0)):
+        raise ValueError(f"faces must be [T, 3] indices in [0, {len(v0)}), got shape {f.shape}, range {f.min()}..{f.max()}")
     if normals is None:
         n = estimate_normals(x, k=k, orient=False)[0].astype(np.float64)
     else:
@@ -79,16 +82,14 @@ def fit_vertices(
         step = _solve(v, x, n, d, regularization) - v0
         shift = np.linalg.norm(step, axis=1)
         v = v0 + np.where(shift > limit, limit / np.where(shift > 0, shift, 1.0), 1.0)[:, None] * step
-    if faces is not None:
-        v = _unfold(v0, v, np.asarray(faces, dtype=np.int64))
+    if f is not None:
+        v = _unfold(v0, v, f.reshape(-1, 3))
     return v.astype(np.float32)
 
 
 def _unfold(v0: np.ndarray, v: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """v with the moves of the vertices of turned-over faces halved, then undone, until no
     face's normal points against its normal at v0 (with every vertex back at v0 none does)."""
-    if faces.size and (faces.min() < 0 or faces.max() >= len(v0)):
-        raise ValueError(f"faces index outside [0, {len(v0)}): {faces.min()}..{faces.max()}")
     before = face_normals(v0, faces)
     scale = np.ones(len(v0))
     for attempt in range(_BACKTRACKS + len(v0)):

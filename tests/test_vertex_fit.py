@@ -80,6 +80,7 @@ def test_fitted_sphere_mesh_is_closer_to_the_surface():
     [({"regularization": 0.0}, "regularization must be > 0, got 0.0"),
      ({"max_shift": -1.0}, "max_shift must be >= 0, got -1.0"),
      ({"iterations": 0}, "iterations must be >= 1, got 0"),
+     ({"faces": np.array([[0, 1, 3]])}, r"faces must be \[T, 3\] indices in \[0, 3\), got shape \(1, 3\), range 0..3"),
      ({"normals": np.ones((5, 3))}, r"normals shape \(5, 3\) differs from points shape \(10, 3\)")],
 )
 def test_misuse_names_the_parameter(kwargs, message):
