@@ -22,7 +22,6 @@ import numpy as np
 from ._dummy_merge import merge_dummy_vertices
 from ._hierarchy import ORDERS, Hierarchy, depth_first_hierarchy, level_meshes, one_ring_hierarchy
 from ._mesh_topology import Mesh
-from ._normals import estimate_normals
 from ._reconstruct import reconstruct
 from ._simplify import Simplified, simplify
 from ._types import Points
@@ -92,8 +91,9 @@ def reconstruct_lod(
         hierarchy = depth_first_hierarchy(points, simplified.cells, base, base_index)
     else:
         hierarchy = one_ring_hierarchy(base, base_index)
-    # Coarser levels of the uniform order hold octree points that are not in the base.
-    normals = estimate_normals(points, k=k)[0] if order == "uniform" else _scatter(simplified, len(points))
+    # Coarser levels of the uniform order hold octree points that are not in the base: they take
+    # the normals simplify estimated for every input point.
+    normals = simplified.input_normals
     note(f"reconstructing levels of {wanted} points")
     coarse = level_meshes(points, normals, hierarchy, [hierarchy.step(count=c) for c in wanted])
     meshes = [base] + [m for _, m in coarse]
@@ -106,10 +106,3 @@ def reconstruct_lod(
 def _fit(mesh: Mesh, points: Points, simplified: Simplified) -> Mesh:
     v = fit_vertices(mesh.vertices, points, faces=mesh.faces, normals=simplified.input_normals)
     return Mesh(vertices=v, faces=mesh.faces)
-
-
-def _scatter(simplified: Simplified, n: int) -> np.ndarray:
-    """The kept points' normals placed at their input indices (others zero, never read)."""
-    normals = np.zeros((n, 3), dtype=np.float32)
-    normals[simplified.indices] = simplified.normals
-    return normals
