@@ -17,9 +17,10 @@ percentile, and a pair that touches a feature keeps its feature point.
 Contraction runs in parallel rounds: the candidate pairs are the edges of the kNN graph, each
 contraction handing the lost point's edges to its survivor (so a cluster's partners are the
 clusters next to it); a pair is contracted when it is the cheapest pair of both its points, an
-independent set (a matching), so one vectorised NumPy pass decides a whole round. Rounds stop at
-the target count, or when no pair is cheaper than the cost threshold (the thesis' "unique
-simplified model": one result per threshold, whatever the order of the input).
+independent set (a matching), so one compiled pass over the edges decides a whole round
+(`_contraction_kernel`). Rounds stop at the target count, or when no pair is cheaper than the
+cost threshold (the thesis' "unique simplified model": one result per threshold, whatever the
+order of the input).
 """
 
 from __future__ import annotations
@@ -33,9 +34,6 @@ from jaxtyping import Float, Int
 from ._keys import unique_keys
 from ._neighbours import knn
 from ._types import ArrayLike, Points
-
-_PAIR_BATCH = 1 << 15
-
 
 @dataclasses.dataclass(frozen=True)
 class ContractionResult:
@@ -60,52 +58,9 @@ def plane_quadrics(points: Points, normals: Float[ArrayLike, "N 3"], neighbours:
     return q / (nb.shape[1] + 1)
 
 
-# The 10 distinct entries of a symmetric 4×4 matrix, and their weights in vᵀQv.
+# The 10 distinct entries of a symmetric 4×4 matrix: ten numbers per point, so no [E, 4, 4]
+# gather in a round (see _contraction_kernel).
 _UPPER = np.triu_indices(4)
-_WEIGHT = np.where(_UPPER[0] == _UPPER[1], 1.0, 2.0)
-
-
-def _round(homog, quadric, feature, radius, edge_i, edge_j, uniformity: float, feature_weight: float):
-    """One round over candidate edges: (selected [E] bool, survivor [E], cost [E], reach [E]).
-
-    NumPy, not jit: measured on the bunny this is 3× faster than the earlier jitted round
-    (XLA's 512k-element argsort and batched 4×4 gathers dominated it), and it compiles nothing.
-    Edges go in batches, so that the only [E] arrays are the four results and the priorities
-    (at 2M points E ≈ 12M: every [E, 4] temporary would be 400 MB).
-    """
-    # vᵀ(Q_i + Q_j)v = o(v) · (q_i + q_j), o(v) the weighted upper triangle of vvᵀ and q the
-    # upper triangle of Q: ten numbers per point, so no [E, 4, 4] gather.
-    q = quadric[:, _UPPER[0], _UPPER[1]]
-    o = homog[:, _UPPER[0]] * homog[:, _UPPER[1]] * _WEIGHT
-    own = np.einsum("nk,nk->n", o, q)
-    e = edge_i.size
-    cost, reach, prio = np.empty(e), np.empty(e), np.empty(e)
-    survivor = np.empty(e, edge_i.dtype)
-    for s in range(0, e, _PAIR_BATCH):
-        a, b = edge_i[s : s + _PAIR_BATCH], edge_j[s : s + _PAIR_BATCH]
-        ci = own[a] + np.einsum("ek,ek->e", o[a], q[b])
-        cj = own[b] + np.einsum("ek,ek->e", o[b], q[a])
-        fi, fj = feature[a], feature[b]
-        # A feature point survives its pair; otherwise the cheaper position does.
-        keep_a = np.where(np.abs(fi - fj) > 0.25, fi > fj, ci <= cj)
-        gap = np.sqrt(np.sum((homog[a, :3] - homog[b, :3]) ** 2, axis=1))
-        r = np.where(keep_a, np.maximum(radius[a], gap + radius[b]), np.maximum(radius[b], gap + radius[a]))
-        c = np.maximum(np.where(keep_a, ci, cj), 0.0) + uniformity * r**2
-        cost[s : s + _PAIR_BATCH], reach[s : s + _PAIR_BATCH] = c, r
-        prio[s : s + _PAIR_BATCH] = c * (1.0 + feature_weight * np.maximum(fi, fj))
-        survivor[s : s + _PAIR_BATCH] = np.where(keep_a, a, b)
-    # A matching: each selected edge is the cheapest of both its points (ties: lowest edge).
-    best = np.full(homog.shape[0], np.inf)
-    np.minimum.at(best, edge_i, prio)
-    np.minimum.at(best, edge_j, prio)
-    cand = np.flatnonzero((prio == best[edge_i]) & (prio == best[edge_j]))
-    del prio
-    first = np.full(homog.shape[0], e)
-    np.minimum.at(first, edge_i[cand], cand)
-    np.minimum.at(first, edge_j[cand], cand)
-    selected = np.zeros(e, bool)
-    selected[cand[(first[edge_i[cand]] == cand) & (first[edge_j[cand]] == cand)]] = True
-    return selected, survivor, cost, reach
 
 
 def contract(
@@ -116,6 +71,7 @@ def contract(
     target: int | None = None,
     max_cost: float | None = None,
     k: int = 8,
+    neighbours: Int[ArrayLike, "N K"] | None = None,
     uniformity: float = 0.2,
     feature_weight: float = 1.0,
     progress: Callable[[int], None] | None = None,
@@ -129,6 +85,8 @@ def contract(
         max_cost: cost threshold as a fraction of the squared bounding-box diagonal, ≥ 0,
             e.g. 1e-6; with `target` too, whichever stops first.
         k: candidate partners per point per round, e.g. 8.
+        neighbours: each point's nearest other points, nearest first, K ≥ k (e.g. the third
+            output of `estimate_normals`; its first k columns are used), or None to search them.
         uniformity: β ≥ 0, weight of the squared reach of the merged cluster, e.g. 0.2.
         feature_weight: w ≥ 0, how strongly feature points are postponed, e.g. 1.
         progress: called with the number of points alive after each round.
@@ -144,13 +102,23 @@ def contract(
     if uniformity < 0 or feature_weight < 0:
         raise ValueError(f"uniformity and feature_weight must be ≥ 0, got {uniformity}, {feature_weight}")
     target = 1 if target is None else target
+    # Imported on first use: `import jaxsimp` does not pay numba's import.
+    from ._contraction_kernel import contraction_round
+
     diag2 = float(np.sum((x.max(0) - x.min(0)) ** 2)) or 1.0
     centre = 0.5 * (x.max(0) + x.min(0))
     # Work in units of the diagonal so that costs and β are scale free.
     unit = np.sqrt(diag2)
     xs = (x - centre) / unit
-    nb, dist = knn(xs, k=min(k, n - 1))
-    quadric = plane_quadrics(xs, normals, nb)
+    if neighbours is None:
+        nb, dist = knn(xs, k=min(k, n - 1))
+    else:
+        nb = np.asarray(neighbours)
+        if nb.ndim != 2 or nb.shape[0] != n or nb.shape[1] < min(k, n - 1):
+            raise ValueError(f"neighbours must be [N={n}, K >= {min(k, n - 1)}], got shape {nb.shape}")
+        nb = nb[:, : min(k, n - 1)]
+        dist = np.linalg.norm(xs[nb] - xs[:, None], axis=2)
+    q10 = plane_quadrics(xs, normals, nb)[:, _UPPER[0], _UPPER[1]]
     dimless = np.asarray(strength, dtype=np.float64) * unit * dist.mean(axis=1)
     ref = np.quantile(dimless, 0.9) or 1.0
     feature = np.clip(dimless / ref, 0.0, 1.0)
@@ -163,7 +131,7 @@ def contract(
     radius = np.zeros(n)
     rounds, worst = 0, 0.0
     while alive.sum() > target and edge_i.size:
-        selected, survivor, cost, reach = _round(homog, quadric, feature, radius, edge_i, edge_j, uniformity, feature_weight)
+        selected, survivor, cost, reach = contraction_round(homog, q10, feature, radius, edge_i, edge_j, uniformity, feature_weight)
         sel = np.flatnonzero(selected & (cost <= threshold))
         if sel.size == 0:
             break
@@ -172,7 +140,7 @@ def contract(
             sel = sel[np.argsort(cost[sel], kind="stable")[:excess]]
         sv = survivor[sel]
         lost = np.where(sv == edge_i[sel], edge_j[sel], edge_i[sel])
-        quadric[sv] += quadric[lost]
+        q10[sv] += q10[lost]
         feature[sv] = np.maximum(feature[sv], feature[lost])
         radius[sv] = reach[sel]
         worst = max(worst, float(cost[sel].max()))

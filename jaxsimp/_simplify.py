@@ -203,7 +203,8 @@ def simplify(
         strength, k1, k2 = _dso_at(padded, np.arange(n))
         note(f"pair contraction to {count if count is not None else 'cost ' + format(max_cost, 'g')}")
         res = contract(
-            x, normals, strength, target=count, max_cost=max_cost, k=8,
+            # The normals' kNN holds the contraction's: no second search.
+            x, normals, strength, target=count, max_cost=max_cost, k=min(8, k), neighbours=nb,
             uniformity=uniformity, feature_weight=feature_weight,
             progress=lambda alive: note(f"pair contraction: {alive} points left"),
         )

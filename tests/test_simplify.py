@@ -106,6 +106,22 @@ def test_contraction_postpones_features():
     assert tight.max_cost <= 1e-6 * diag2 * (1 + 1e-9)
 
 
+def test_contraction_takes_the_normals_neighbours():
+    # simplify hands contract the normals' 16-NN: its first 8 columns are the search's result.
+    x = _cube_surface()
+    nrm, _, nb = jaxsimp.estimate_normals(x, k=16)
+    strength = np.asarray(jaxsimp.shape_operator(x, nrm, nb).strength)
+    searched = jaxsimp.contract(x, nrm, strength, target=300)
+    given = jaxsimp.contract(x, nrm, strength, target=300, neighbours=nb)
+    np.testing.assert_array_equal(given.indices, searched.indices)
+    assert given.rounds == searched.rounds
+    # ... and they are the ones used: other partners, another result.
+    farther = jaxsimp.contract(x, nrm, strength, target=300, neighbours=nb[:, 8:])
+    assert not np.array_equal(farther.indices, searched.indices)
+    with pytest.raises(ValueError, match=r"neighbours must be \[N=2500, K >= 8\], got shape \(2500, 4\)"):
+        jaxsimp.contract(x, nrm, strength, target=300, neighbours=nb[:, :4])
+
+
 def test_point_to_mesh_distance_is_exact():
     mesh = trimesh.creation.icosphere(subdivisions=2)
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
