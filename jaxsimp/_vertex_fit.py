@@ -108,7 +108,7 @@ _BACKTRACKS = 4
 
 def _solve(v0: np.ndarray, x: np.ndarray, n: np.ndarray, d: np.ndarray, regularization: float) -> np.ndarray:
     """One regularised plane-quadric solve per vertex over the points nearest it."""
-    region = scipy.spatial.cKDTree(v0).query(x)[1]
+    region = scipy.spatial.cKDTree(v0).query(x, workers=-1)[1]
     m = len(v0)
     # Σ n nᵀ and Σ n (n · p) per region: one bincount per entry (np.add.at on [N, 3, 3] was
     # most of the time).
