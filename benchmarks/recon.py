@@ -4,7 +4,8 @@ For the bunny and the Armadillo at 10 % and 3 % of the points:
   a-octree  jaxsimp.simplify(method="octree", ratio) + reconstruct + merge_dummy_vertices
   a-dso     jaxsimp.simplify(method="dso", ratio) + reconstruct
   a-dso+fit the same + jaxsimp.fit_vertices (vertices moved to their plane-quadric optimum over
-            the input points; the mesh no longer interpolates)
+            the input points; the mesh no longer interpolates) + jaxsimp.flip_edges (edges
+            flipped where the input points lie closer to the flipped pair of faces)
   a-voxel   voxel subset (input point nearest each voxel centroid; numpy) + jaxsimp normals
             + reconstruct: the reconstruction alone on a uniform subset
   b         Open3D normals + orientation, Poisson (depth 9) of all points, then QEM
@@ -70,7 +71,8 @@ def ours(x, frac, method):
 def ours_fit(x, frac):
     s = jaxsimp.simplify(x, method="dso", ratio=frac)
     mesh = jaxsimp.reconstruct(s.points, s.normals)
-    return jaxsimp.Mesh(jaxsimp.fit_vertices(mesh.vertices, x, faces=mesh.faces, normals=s.input_normals), mesh.faces)
+    v = jaxsimp.fit_vertices(mesh.vertices, x, faces=mesh.faces, normals=s.input_normals)
+    return jaxsimp.Mesh(v, jaxsimp.flip_edges(v, mesh.faces, x))
 
 
 def ours_voxel(x, frac):

@@ -6,6 +6,7 @@ from ._dso import ShapeOperator, dso_from_points, shape_operator
 from ._dummy_merge import merge_dummy_vertices
 from ._eigh3 import eigh3_smallest
 from ._errors import JaxsimpError
+from ._flip import flip_edges
 from ._hierarchy import Hierarchy, depth_first_hierarchy, level_meshes, one_ring_hierarchy, vertex_quadrics
 from ._lod_export import MESH_SUFFIXES, read_lod_usd, write_lod_usd, write_mesh
 from ._lod_pipeline import LodResult, level_counts, reconstruct_lod
@@ -57,6 +58,7 @@ __all__ = [
     "fill_small_holes",
     "fit_affine",
     "fit_vertices",
+    "flip_edges",
     "grid_cells",
     "kg_error",
     "knn",

@@ -44,7 +44,7 @@ def _add_common(p: argparse.ArgumentParser, *, default_levels: int | None) -> No
     p.add_argument("--method", choices=("octree", "dso"), default="octree",
                    help="finest level by octree coplanarity (4.1) or DSO pair contraction (4.2; needs --target/--ratio, feature order for levels)")
     p.add_argument("--fit", action="store_true",
-                   help="move the vertices to their plane-quadric optimum over the input points (jaxsimp.fit_vertices): lower error, vertices no longer input points")
+                   help="move the vertices to their plane-quadric optimum over the input points (jaxsimp.fit_vertices), then flip edges towards them (jaxsimp.flip_edges): lower error, vertices no longer input points")
     p.add_argument("-k", type=int, default=16, help="neighbours for normals and reconstruction, 8..64")
     p.add_argument("--samples", type=int, default=100_000, help="Metro samples per surface for the error report, >= 1")
     p.add_argument("--report", metavar="JSON", help="write a JSON report (per level: points, faces, topology, Metro error)")

@@ -9,7 +9,8 @@
 3. A hierarchy over the base ("uniform": depth-first octree reduction; "feature": one-ring
    coplanar reduction) and one reconstruction per coarser level.
 4. Optionally (`fit`), every level's vertices move to their plane-quadric optimum over the
-   input points (`fit_vertices`): the mesh no longer interpolates, and its error drops.
+   input points (`fit_vertices`) and its edges flip where that brings the surface closer to
+   them (`flip_edges`): the mesh no longer interpolates, and its error drops.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ._dummy_merge import merge_dummy_vertices
+from ._flip import flip_edges
 from ._hierarchy import ORDERS, Hierarchy, depth_first_hierarchy, level_meshes, one_ring_hierarchy
 from ._mesh_topology import Mesh
 from ._reconstruct import reconstruct
@@ -66,8 +68,8 @@ def reconstruct_lod(
     [2000, 500]) or `levels` (total levels, halving, e.g. 4) is given, the coarser levels in
     `order` "uniform" or "feature". method: "octree" or "dso" for the base (the uniform order
     needs the octree; dso takes target or ratio). k: neighbours for normals and
-    reconstruction, e.g. 16. fit: move each level's vertices by `fit_vertices` (lower error,
-    vertices no longer input points)."""
+    reconstruction, e.g. 16. fit: move each level's vertices by `fit_vertices`, then flip its
+    edges by `flip_edges` (lower error, vertices no longer input points)."""
     if order not in ORDERS:
         raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
     if method == "dso" and order == "uniform" and (counts is not None or levels is not None):
@@ -105,4 +107,5 @@ def reconstruct_lod(
 
 def _fit(mesh: Mesh, points: Points, simplified: Simplified) -> Mesh:
     v = fit_vertices(mesh.vertices, points, faces=mesh.faces, normals=simplified.input_normals)
-    return Mesh(vertices=v, faces=mesh.faces)
+    # Flips after the fit: the edges are judged against the vertices as they end up.
+    return Mesh(vertices=v, faces=flip_edges(v, mesh.faces, points))
