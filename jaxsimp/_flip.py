@@ -9,11 +9,11 @@ connectivity's 9.6e-4). Every input point is assigned to its nearest vertex; eac
 measures for every interior edge how much flipping it lowers the squared distance of the points of its two vertices to the quad's two faces
 (`_flip_kernel`), and flips the best edges, each face at most once a pass, where the new
 diagonal is not an edge yet and neither new face turns more than `max_turn` from the old pair
-(a larger turn lets a flip fold the surface where the points do not see it: at 90° the
-Armadillo 3 % RMS is 1.52e-3, at 60° 1.40e-3). Measured after `fit_vertices`, RMS of the
-diagonal (DSO simplification, reconstruct, fit): Armadillo 3 % 1.66e-3 → 1.41e-3, 10 %
-5.97e-4 → 5.07e-4; bunny 3 % 1.58e-3 → 1.37e-3, 10 % 9.66e-4 → 8.99e-4. Before the fit
-instead, the gain is smaller (Armadillo 3 %: 1.53e-3 after flip, then fit).
+(a larger turn lets a flip fold the surface where the points do not see it: Armadillo 3 %,
+RMS 1.39e-3 at 60°, 1.52e-3 at 90°, 1.81e-3 at 120°). Measured after `fit_vertices`, RMS of
+the diagonal (DSO simplification, reconstruct, fit): Armadillo 3 % 1.66e-3 → 1.41e-3, 10 %
+5.97e-4 → 5.07e-4; bunny 3 % 1.58e-3 → 1.37e-3, 10 % 9.66e-4 → 8.99e-4. Flipping before the
+fit gained less (1.53e-3 on the Armadillo at 3 %, in an earlier variant).
 """
 
 from __future__ import annotations
