@@ -131,7 +131,9 @@ def contract(
     radius = np.zeros(n)
     rounds, worst = 0, 0.0
     while alive.sum() > target and edge_i.size:
-        selected, survivor, cost, reach = contraction_round(homog, q10, feature, radius, edge_i, edge_j, uniformity, feature_weight)
+        selected, survivor, cost, reach = contraction_round(
+            homog, q10, feature, radius, edge_i, edge_j, uniformity, feature_weight
+        )
         sel = np.flatnonzero(selected & (cost <= threshold))
         if sel.size == 0:
             break

@@ -3,7 +3,8 @@
 As a dozen NumPy passes over the candidate edges (batched gathers, einsums, three ufunc.at
 scatters) a round was 23 ms on the bunny's 170k edges and the ten rounds a quarter of the
 simplify + reconstruct pipeline; one compiled loop over the edges computes the same costs and
-the same matching in a few ms, with no [E, 10] temporaries at any size. `contract` imports this module on first use.
+the same matching in a few ms, with no [E, 10] temporaries at any size. `contract` imports
+this module on first use.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ def contraction_round(homog, q10, feature, radius, edge_i, edge_j, uniformity, f
         fi, fj = feature[a], feature[b]
         # A feature point survives its pair; otherwise the cheaper position does.
         keep_a = fi > fj if abs(fi - fj) > 0.25 else ci <= cj
-        gap = math.sqrt((homog[a, 0] - homog[b, 0]) ** 2 + (homog[a, 1] - homog[b, 1]) ** 2 + (homog[a, 2] - homog[b, 2]) ** 2)
+        dx, dy, dz = homog[a, 0] - homog[b, 0], homog[a, 1] - homog[b, 1], homog[a, 2] - homog[b, 2]
+        gap = math.sqrt(dx * dx + dy * dy + dz * dz)
         if keep_a:
             r, c, survivor[t] = max(radius[a], gap + radius[b]), ci, a
         else:

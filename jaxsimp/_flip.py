@@ -6,8 +6,8 @@ triangulation of sparse points is isotropic; on a curved patch (a limb, a toe) t
 follow the direction of least curvature cut far less through the surface (given Poisson + QEM's
 own 1,500 Armadillo vertices, the reconstruction's triangles have RMS 2.0e-3 against QEM's
 connectivity's 9.6e-4). Every input point is assigned to its nearest vertex; each pass
-measures for every interior edge how much flipping it lowers the squared distance of the points of its two vertices to the quad's two faces
-(`_flip_kernel`), and flips the best edges, each face at most once a pass, where the new
+measures for every interior edge how much flipping it lowers the squared distance of the
+points of its two vertices to the quad's two faces (`_flip_kernel`), and flips the best edges, each face at most once a pass, where the new
 diagonal is not an edge yet and neither new face turns more than `max_turn` from the old pair
 (a larger turn lets a flip fold the surface where the points do not see it: Armadillo 3 %,
 RMS 1.39e-3 at 60°, 1.52e-3 at 90°, 1.81e-3 at 120°). Measured after `fit_vertices`, RMS of
@@ -22,6 +22,8 @@ import numpy as np
 import scipy.spatial
 from jaxtyping import Float, Int
 
+from ._keys import unique_keys
+from ._mesh_topology import _edge_keys, _half_edges
 from ._types import ArrayLike, Points
 
 
@@ -70,7 +72,7 @@ def flip_edges(
         quads, face_pair = _interior_quads(f, m)
         if len(quads) == 0:
             break
-        keys = quads[:, 0] * m + quads[:, 1]
+        keys = _edge_keys(quads[:, :2], m)
         # An edge whose two faces no flip rewrote has the same quad and points: its gain stands.
         todo = touched[face_pair].any(axis=1)
         gains = np.empty(len(quads))
@@ -79,7 +81,7 @@ def flip_edges(
         # Where both diagonals fit the points equally (a planar quad) the gain is rounding noise.
         gains[gains <= noise] = 0.0
         order = np.argsort(-gains, kind="stable")
-        edge_keys = np.unique(np.sort(np.stack([f, np.roll(f, -1, axis=1)], 2).reshape(-1, 2), axis=1) @ np.array([m, 1]))
+        edge_keys = unique_keys(_edge_keys(np.sort(_half_edges(f), axis=1), m))
         touched = apply_flips(v, f, quads, face_pair, gains, order, edge_keys, min_cos)
         if not touched.any():
             break
@@ -91,12 +93,11 @@ def flip_edges(
 def _interior_quads(f: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
     """(a, b, c, d) and (face of a→b, face of b→a) for every edge with a face on each side:
     faces (a, b, c) and (b, a, d)."""
-    t = np.arange(len(f))
-    tail, head, far = f.reshape(-1), np.roll(f, -1, axis=1).reshape(-1), np.roll(f, -2, axis=1).reshape(-1)
-    owner = np.repeat(t, 3)
-    key = tail * m + head
+    he = _half_edges(f)
+    tail, head, far = he[:, 0], he[:, 1], np.roll(f, -2, axis=1).reshape(-1)
+    owner = np.repeat(np.arange(len(f)), 3)
+    key, twin_key = _edge_keys(he, m), _edge_keys(he[:, ::-1], m)
     order = np.argsort(key)
-    twin_key = head * m + tail
     at = np.clip(np.searchsorted(key, twin_key, sorter=order), 0, len(key) - 1)
     twin = order[at]
     ok = (key[twin] == twin_key) & (tail < head)
