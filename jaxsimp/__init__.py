@@ -13,7 +13,7 @@ from ._lod_pipeline import LodResult, level_counts, reconstruct_lod
 from ._mesh_topology import Mesh, TopologyReport, boundary_loops, fill_small_holes, topology_report
 from ._metrics import animation_errors, bbox_diagonal, bpvf, kg_error, vertex_errors
 from ._metro import mesh_error, sample_surface
-from ._neighbours import adaptive_radius, ball_neighbours, grid_cells, knn
+from ._neighbours import adaptive_radius, ball_neighbours, grid_cells, isolated_points, knn
 from ._normals import covariance_eigh, estimate_normals, orient_normals, pca_normals, surface_variation
 from ._octree import OctreeCells, OctreeResult, octree_simplify
 from ._pca import axis_pca, pca_frames
@@ -60,6 +60,7 @@ __all__ = [
     "fit_vertices",
     "flip_edges",
     "grid_cells",
+    "isolated_points",
     "kg_error",
     "knn",
     "level_counts",

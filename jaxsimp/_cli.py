@@ -63,6 +63,8 @@ def _add_simplify(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-cost", type=float, metavar="C",
                    help="dso: stop when no pair costs ≤ C (fraction of the squared bbox diagonal, e.g. 1e-6)")
     p.add_argument("-k", type=int, default=16, help="neighbours for normals and DSO, 3..N_in-1")
+    p.add_argument("--isolation", type=float, default=10.0, metavar="F",
+                   help="drop outliers: points whose k-th neighbour is over F x the median k-th-neighbour distance away, F > 1; 0 keeps every point")
     p.add_argument("--report", metavar="JSON", help="write a JSON report (counts, time, options; errors vs the input mesh when IN has faces)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(run=_run_simplify)
@@ -90,17 +92,18 @@ def _run_simplify(args: argparse.Namespace) -> int:
     with console.status("simplifying") as status:
         result = jaxsimp.simplify(
             data.points, method=args.method, flatness=args.flatness, target=args.target,
-            ratio=args.ratio, max_cost=args.max_cost, k=args.k,
+            ratio=args.ratio, max_cost=args.max_cost, k=args.k, isolation=args.isolation or None,
             progress=lambda stage: status.update(stage),
         )
     seconds = time.perf_counter() - start
     jaxsimp.write_points(args.output, result.points, normals=result.normals)
-    console.print(f"{args.input}: {result.input_count} → {result.indices.size} points ({args.method}) in {seconds:.2f} s → {args.output}")
+    dropped = f", {result.isolated.size} outliers dropped" if result.isolated.size else ""
+    console.print(f"{args.input}: {result.input_count} → {result.indices.size} points ({args.method}{dropped}) in {seconds:.2f} s → {args.output}")
     if args.report:
         report = {
             "input": str(args.input), "output": str(args.output), "method": args.method,
             "input_points": result.input_count, "output_points": int(result.indices.size),
-            "dummy_points": int(result.dummy.sum()), "flatness": result.flatness,
+            "dummy_points": int(result.dummy.sum()), "isolated_points": int(result.isolated.size), "flatness": result.flatness,
             "max_cost": result.max_cost, "k": args.k, "seconds": seconds,
         }
         if data.faces is not None:

@@ -17,6 +17,7 @@ from jaxtyping import Bool, Float, Int
 from ._contraction import contract
 from ._dso import shape_operator
 from ._errors import JaxsimpError
+from ._neighbours import isolated_points, knn
 from ._normals import estimate_normals
 from ._octree import OctreeCells, octree_for_target, octree_simplify
 from ._padding import bucket, map_rows, pad_rows
@@ -44,6 +45,8 @@ class Simplified:
         cells: the octree (`OctreeCells`) for method "octree", else None.
         input_normals float32 [N, 3]: the oriented unit normals of every input point (e.g. for
             `fit_vertices`, so it estimates none).
+        isolated int64 [K]: input points dropped as outliers before either method ran
+            (`isolation`); never kept.
         method, flatness and min_depth (octree: the f and first stopping level used; pass
         both back to `simplify` to repeat the result without the search), max_cost (dso: largest accepted pair cost,
         squared input units), input_count.
@@ -58,6 +61,7 @@ class Simplified:
     dummy: Bool[np.ndarray, "M"]
     cells: OctreeCells | None
     input_normals: Float[np.ndarray, "N 3"]
+    isolated: Int[np.ndarray, "K"]
     method: str
     flatness: float | None
     min_depth: int | None
@@ -127,6 +131,7 @@ def simplify(
     base_share: float = 0.9,
     uniformity: float = 0.2,
     feature_weight: float = 1.0,
+    isolation: float | None = 10.0,
     progress: Callable[[str], None] | None = None,
 ) -> Simplified:
     """Simplify an unorganised point cloud; the kept points are input points.
@@ -150,6 +155,9 @@ def simplify(
             that has at most base_share·target occupied cells, in [0, 1], e.g. 0.9; 0 is the
             plain thesis octree (flat regions end in few, large cells: worse coverage).
         uniformity, feature_weight: dso options (see `contract`).
+        isolation: drop outliers first: points whose k-th neighbour is farther than
+            isolation × the median k-th-neighbour distance (`isolated_points`), > 1, e.g. 10.0;
+            None keeps every point.
         progress: called with a short stage description as the work proceeds.
 
     Give at most one of flatness / target / ratio (and max_cost only with "dso").
@@ -168,6 +176,8 @@ def simplify(
     if not 3 <= k < n:
         raise ValueError(f"k must be in [3, N-1={n - 1}], got {k}")
     count = _count_target(n, target, ratio)
+    if isolation is not None and not isolation > 1:
+        raise ValueError(f"isolation must be > 1 or None, got {isolation}")
     if not 0.0 <= base_share <= 1.0:
         raise ValueError(f"base_share must be in [0, 1], got {base_share}")
     if method == "dso" and count is None and max_cost is None:
@@ -175,7 +185,23 @@ def simplify(
     note = progress or (lambda _stage: None)
 
     note(f"normals of {n} points (k={k})")
-    normals, _, nb = estimate_normals(x, k=k)
+    all_normals, _, nb = estimate_normals(x, k=k)
+    # A stray point would be kept (its own octree cell, or no pair to contract) and set the
+    # Hausdorff error: both methods run on the rest.
+    kept = np.arange(n)
+    if isolation is not None:
+        kept = np.flatnonzero(~isolated_points(x, nb, factor=isolation))
+    x_all, normals = x, all_normals
+    if kept.size < n:
+        if kept.size <= k:
+            raise PointCloudError(
+                f"only {kept.size} of {n} points are not isolated (isolation={isolation}), not more than k={k}; "
+                "pass isolation=None to keep them all"
+            )
+        x, normals, nb = x[kept], all_normals[kept], _without(nb, kept, x)
+        n = kept.size
+        if count is not None:
+            count = min(count, n)
     size = bucket(n)
     padded = (pad_rows(x, size), pad_rows(normals, size), pad_rows(nb, size))
 
@@ -211,19 +237,35 @@ def simplify(
         indices, used_cost = res.indices, res.max_cost
         dummy = np.zeros(indices.size, bool)
         strength, k1, k2 = strength[indices], k1[indices], k2[indices]
+    if kept.size < x_all.shape[0]:
+        indices = kept[indices]
+        if cells is not None:
+            cells = dataclasses.replace(cells, relevant=kept[cells.relevant].astype(cells.relevant.dtype))
     return Simplified(
         indices=indices,
-        points=x[indices],
-        normals=normals[indices],
+        points=x_all[indices],
+        normals=all_normals[indices],
         dso=strength,
         k1=k1,
         k2=k2,
         dummy=dummy,
         cells=cells,
-        input_normals=normals,
+        input_normals=all_normals,
+        isolated=np.setdiff1d(np.arange(x_all.shape[0]), kept),
         method=method,
         flatness=used_f,
         min_depth=used_depth,
         max_cost=used_cost,
-        input_count=n,
+        input_count=x_all.shape[0],
     )
+
+
+def _without(neighbours: np.ndarray, kept: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The kNN lists of the `kept` points renumbered into them; searched again only where a
+    kept point lists a dropped one (possible only within 2× of the isolation distance)."""
+    renumber = np.full(neighbours.shape[0], -1, np.int64)
+    renumber[kept] = np.arange(kept.size)
+    nb = renumber[neighbours[kept]]
+    if (nb < 0).any():
+        nb, _ = knn(x[kept], k=neighbours.shape[1], distances=False)
+    return nb.astype(neighbours.dtype)

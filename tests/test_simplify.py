@@ -81,6 +81,30 @@ def test_coplanar_input_is_handled():
     assert jaxsimp.simplify(plane, flatness=0.01).indices.size >= 16
 
 
+def test_stray_points_are_dropped_before_either_method():
+    x = _sphere(1500)
+    strays = np.array([[30.0, 0.0, 0.0], [0.0, -25.0, 4.0]])
+    cloud = np.r_[x[:700], strays[:1], x[700:], strays[1:]]
+    at = np.array([700, 1501])
+    far = jaxsimp.isolated_points(cloud, jaxsimp.knn(cloud, k=16, distances=False)[0])
+    np.testing.assert_array_equal(np.flatnonzero(far), at)
+    for method in ("octree", "dso"):
+        res = jaxsimp.simplify(cloud, method=method, target=150)
+        np.testing.assert_array_equal(res.isolated, at)
+        assert not np.isin(at, res.indices).any() and res.input_count == 1502
+        assert res.input_normals.shape == (1502, 3)
+        np.testing.assert_array_equal(res.points, cloud.astype(np.float32)[res.indices])
+        if res.cells is not None:
+            # The octree's cells name input points of the whole cloud, not of the rest.
+            np.testing.assert_array_equal(res.cells.relevant[res.cells.leaf], res.indices[~res.dummy])
+        kept_all = jaxsimp.simplify(cloud, method=method, target=150, isolation=None)
+        assert kept_all.isolated.size == 0 and np.isin(at, kept_all.indices).all()
+    with pytest.raises(ValueError, match="isolation must be > 1 or None, got 0.5"):
+        jaxsimp.simplify(cloud, isolation=0.5)
+    with pytest.raises(ValueError, match="factor must be > 1, got 1.0"):
+        jaxsimp.isolated_points(cloud, np.zeros((1502, 1), np.int64), factor=1.0)
+
+
 def test_contraction_postpones_features():
     x = _cube_surface()
     nrm, _, nb = jaxsimp.estimate_normals(x, k=16)
