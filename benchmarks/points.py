@@ -7,11 +7,12 @@ meshoptimizer and point-cloud-utils, in one process, at equal output counts.
 
 Quality (DESIGN.md §2, `jaxsimp.point_set_error`), ×1e-3 of the reference bbox diagonal:
 offset (output point → reference surface) RMS, coverage (200k reference samples → nearest
-output point) RMS and max, Hausdorff = max of both maxima. "recon": every method's points go
+output point) RMS and max, Hausdorff = max of both maxima. "rec": every method's points go
 through the same benchmark-only reconstruction (each point takes the oriented normal of its
 nearest input point, from `jaxsimp.estimate_normals` on the whole input; Open3D screened
 Poisson, depth 8) and `jaxsimp.mesh_error` of that mesh to the
-reference (two-sided RMS and Hausdorff, 100k samples each way). Times are steady state
+reference (two-sided RMS and Hausdorff, 100k samples each way). "int": the same points and
+normals through `jaxsimp.reconstruct`, which interpolates them (no vertex fit, no flips). Times are steady state
 (median of --repeat runs after a warm-up); "compile" is the first call minus steady state.
 Our times are the whole `simplify()` at the parameter found for the count (normals, MST
 orientation, octree or DSO + contraction). Peers that take a size parameter (CGAL, voxel) are
@@ -145,6 +146,16 @@ def reconstruct(points, x, x_normals):
     return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
 
 
+def interpolate(points, x, x_normals):
+    """`jaxsimp.reconstruct` of `points` (the points become the vertices), normals as in
+    `reconstruct`: an interpolating surface, so the error shows where the points are; Poisson
+    at depth 8 smooths that difference away (all methods within ±5 % on the bunny)."""
+    from scipy.spatial import cKDTree
+
+    mesh = jaxsimp.reconstruct(points, x_normals[cKDTree(x).query(points)[1]])
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
 def table(name: str, fraction: float, repeat: int, recon: bool):
     x, rv, rf = load(name)
     target = max(1, round(fraction * x.shape[0]))
@@ -155,7 +166,7 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
     print("errors x1e-3 of the reference bbox diagonal; times in ms (steady; compile apart)")
     head = f"| {'method':30s} | {'count':>6s} | {'ms':>9s} | {'compile':>8s} | {'off rms':>7s} | {'cov rms':>7s} | {'cov max':>7s} | {'Hausd.':>7s} |"
     if recon:
-        head += f" {'rec rms':>7s} | {'rec Hd':>7s} |"
+        head += f" {'rec rms':>7s} | {'rec Hd':>7s} | {'int rms':>7s} | {'int Hd':>7s} |"
     print(head)
     print("|" + "|".join("-" * (len(c)) for c in head.split("|")[1:-1]) + "|")
     rows = {}
@@ -169,14 +180,20 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
             mv, mf = reconstruct(pts, x, x_normals)
             rec = jaxsimp.mesh_error(mv, mf, rv, rf, samples=100_000)
             row["rec_rms"], row["rec_hd"] = rec["rms"], rec["hausdorff"]
+            mv, mf = interpolate(pts, x, x_normals)
+            rec = jaxsimp.mesh_error(mv, mf, rv, rf, samples=100_000)
+            row["int_rms"], row["int_hd"] = rec["rms"], rec["hausdorff"]
         rows[method] = row
         line = (f"| {method:30s} | {row['count']:6d} | {ms:9.1f} | {row['compile']:8.0f} | {1e3 * err['offset_rms']:7.2f} | "
                 f"{1e3 * err['coverage_rms']:7.2f} | {1e3 * err['coverage_max']:7.2f} | {1e3 * err['hausdorff']:7.2f} |")
         if recon:
-            line += f" {1e3 * row['rec_rms']:7.2f} | {1e3 * row['rec_hd']:7.2f} |"
+            line += (f" {1e3 * row['rec_rms']:7.2f} | {1e3 * row['rec_hd']:7.2f} |"
+                     f" {1e3 * row['int_rms']:7.2f} | {1e3 * row['int_hd']:7.2f} |")
         print(line, flush=True)
     peers = {k: v for k, v in rows.items() if not k.startswith("jaxsimp")}
-    keys = [("coverage_rms", "cov rms"), ("hausdorff", "Hausdorff")] + ([("rec_rms", "recon rms"), ("rec_hd", "recon Hausdorff")] if recon else [])
+    keys = [("coverage_rms", "cov rms"), ("hausdorff", "Hausdorff")]
+    if recon:
+        keys += [("rec_rms", "Poisson rms"), ("rec_hd", "Poisson Hausdorff"), ("int_rms", "interpolating rms"), ("int_hd", "interpolating Hausdorff")]
     for ours_name in ("jaxsimp octree", "jaxsimp dso"):
         parts = []
         for key, label in keys:

@@ -226,6 +226,7 @@ def test_cli_simplify_report_and_exit_codes(tmp_path, capsys):
     assert main(["simplify", str(src), "-o", str(out), "--method", "dso", "--ratio", "0.25", "--report", str(report), "--quiet"]) == 0
     rep = json.loads(report.read_text())
     assert rep["output_points"] == round(0.25 * 642) == jaxsimp.read_points(out).points.shape[0]
+    assert rep["isolated_points"] == 0
     assert 0 < rep["error"]["coverage_rms"] < rep["error"]["hausdorff"] < 0.2 and rep["error"]["offset_max"] < 1e-6
     bad = tmp_path / "nan.xyz"
     bad.write_text("0 0 0\n1 0 0\nnan 1 0\n0 0 1\n1 1 1\n")
