@@ -12,8 +12,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
 from ._eigh3 import eigh3_smallest
 from ._neighbours import knn
@@ -64,48 +62,20 @@ def orient_normals(
 ) -> Float[np.ndarray, "N"]:
     """Signs (±1 per point) that make `normals` consistent, by MST propagation (Hoppe 1992).
 
-    Edge weight 1 − |n_i · n_j| over the symmetrised graph of the first 6 neighbours, so that propagation follows
-    nearly parallel normals first. Each connected component is rooted at its highest point
-    (max z), whose normal is made to point up (+z), as in Hoppe et al.; the sign of every
-    other point is the product of the sign flips along its tree path, computed by pointer
-    jumping (log₂ depth vectorised steps, no loop over points).
+    Edge weight 1 − |n_i · n_j| over the symmetrised graph of the first 6 neighbours, so that
+    propagation follows nearly parallel normals first. Each connected component is rooted at
+    its highest point (max z), whose normal is made to point up (+z), as in Hoppe et al.; every
+    other point takes its tree parent's sign, flipped where their normals disagree (Prim's
+    algorithm, compiled: `_orient_kernel`).
     """
+    # Imported on first use: `import jaxsimp` does not pay numba's import.
+    from ._orient_kernel import mst_signs
+
     x = np.asarray(points, dtype=np.float64)
-    nrm = np.asarray(normals, dtype=np.float64)
-    # The nearest few neighbours make a connected enough graph; more only slow the MST.
-    nb = np.asarray(neighbours)[:, :_ORIENT_K]
-    n, k = nb.shape
-    rows = np.repeat(np.arange(n, dtype=np.int32), k)
-    cols = nb.reshape(-1).astype(np.int32)
-    off = rows != cols
-    rows, cols = rows[off], cols[off]
-    # csgraph drops explicit zeros, so every weight is kept strictly positive.
-    w = 1.0 - np.abs(np.einsum("ij,ij->i", nrm[rows], nrm[cols])) + 1e-9
-    graph = coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
-    graph = graph.maximum(graph.T)
-    tree = minimum_spanning_tree(graph)
-    n_comp, label = connected_components(tree, directed=False)
-    # A virtual node n joins the root (highest point) of every component, so one BFS covers all.
-    order = np.lexsort((x[:, 2], label))
-    last = np.r_[np.nonzero(np.diff(label[order]))[0], n - 1]
-    roots = order[last]
-    tree = tree.tocoo()
-    full = coo_matrix(
-        (np.r_[tree.data, np.ones(n_comp)], (np.r_[tree.row, roots], np.r_[tree.col, np.full(n_comp, n)])),
-        shape=(n + 1, n + 1),
-    )
-    _, parent = breadth_first_order(full, n, directed=False, return_predecessors=True)
-    parent = parent.astype(np.int64)
-    parent[n] = n
-    up = np.r_[nrm, [[0.0, 0.0, 1.0]]]
-    flip = np.where(np.einsum("ij,ij->i", up, up[parent]) < 0, -1.0, 1.0)
-    flip[n] = 1.0
-    # flip[n] = 1 and parent[n] = n, so finished paths stop changing.
-    hop = parent
-    while (hop != n).any():
-        flip = flip * flip[hop]
-        hop = hop[hop]
-    return flip[:n]
+    nrm = np.ascontiguousarray(normals, dtype=np.float64)
+    # The nearest few neighbours make a connected enough graph; more only slow the tree.
+    nb = np.ascontiguousarray(np.asarray(neighbours)[:, :_ORIENT_K], dtype=np.int32)
+    return mst_signs(nrm, x[:, 2].copy(), nb).astype(np.float64)
 
 
 def estimate_normals(
