@@ -189,6 +189,12 @@ def _morton_order(u: np.ndarray, max_depth: int) -> tuple[np.ndarray, np.ndarray
     return code[order], order
 
 
+def spatial_order(points: Points, *, depth: int = 10) -> Int[np.ndarray, "N"]:
+    """A permutation that puts the points in Morton order of a 2^depth grid over their
+    bounding cube, so that points near in space are near in memory."""
+    return _morton_order(_unit_cube(points)[0], depth)[1]
+
+
 def occupancy(code: np.ndarray, max_depth: int) -> Int[np.ndarray, "D"]:
     """Occupied cells of the uniform grid at each level 0…max_depth, from sorted codes."""
     return np.array([1 + np.count_nonzero(np.diff(code >> np.uint64(3 * (max_depth - lv)))) for lv in range(max_depth + 1)])

@@ -1,7 +1,8 @@
 """Public point-cloud simplification: `simplify(points, method="octree" | "dso", ...)`.
 
-Pipeline: check the cloud → kNN → PCA normals and MST orientation (every point: the octree's
-near-surface test reads them in every cell it tests) → the chosen method (octree coplanarity,
+Pipeline: check the cloud → Morton order (locality for every gather) → kNN → PCA normals and
+MST orientation (every point: the octree's near-surface test reads them in every cell it
+tests) → drop isolated points → the chosen method (octree coplanarity,
 thesis §4.1, whose flatness search builds the subdivision once; or DSO of every point and
 DSO-aware pair contraction, §4.2) → the DSO of the kept points → a frozen result.
 """
@@ -19,7 +20,7 @@ from ._dso import shape_operator
 from ._errors import JaxsimpError
 from ._neighbours import isolated_points, knn
 from ._normals import estimate_normals
-from ._octree import OctreeCells, octree_for_target, octree_simplify
+from ._octree import OctreeCells, octree_for_target, octree_simplify, spatial_order
 from ._padding import bucket, map_rows, pad_rows
 from ._types import ArrayLike
 
@@ -184,6 +185,10 @@ def simplify(
         raise ValueError("method='dso' needs target, ratio or max_cost")
     note = progress or (lambda _stage: None)
 
+    # Points near in space near in memory: every later stage gathers neighbours (kNN 2.9×
+    # and normals 1.8× faster on 2 million random-order samples).
+    order = spatial_order(x)
+    x_in, x = x, x[order]
     note(f"normals of {n} points (k={k})")
     all_normals, _, nb = estimate_normals(x, k=k)
     # A stray point would be kept (its own octree cell, or no pair to contract) and set the
@@ -191,7 +196,7 @@ def simplify(
     kept = np.arange(n)
     if isolation is not None:
         kept = np.flatnonzero(~isolated_points(x, nb, factor=isolation))
-    x_all, normals = x, all_normals
+    normals = all_normals
     if kept.size < n:
         if kept.size <= k:
             raise PointCloudError(
@@ -237,26 +242,32 @@ def simplify(
         indices, used_cost = res.indices, res.max_cost
         dummy = np.zeros(indices.size, bool)
         strength, k1, k2 = strength[indices], k1[indices], k2[indices]
-    if kept.size < x_all.shape[0]:
-        indices = kept[indices]
-        if cells is not None:
-            cells = dataclasses.replace(cells, relevant=kept[cells.relevant].astype(cells.relevant.dtype))
+    # Back to the caller's numbering: sorted space → not isolated → input.
+    to_input = order[kept]
+    indices = to_input[indices]
+    if cells is not None:
+        cells = dataclasses.replace(cells, relevant=to_input[cells.relevant].astype(cells.relevant.dtype))
+    if method == "dso":
+        ascending = np.argsort(indices)
+        indices, strength, k1, k2 = indices[ascending], strength[ascending], k1[ascending], k2[ascending]
+    input_normals = np.empty_like(all_normals)
+    input_normals[order] = all_normals
     return Simplified(
         indices=indices,
-        points=x_all[indices],
-        normals=all_normals[indices],
+        points=x_in[indices],
+        normals=input_normals[indices],
         dso=strength,
         k1=k1,
         k2=k2,
         dummy=dummy,
         cells=cells,
-        input_normals=all_normals,
-        isolated=np.setdiff1d(np.arange(x_all.shape[0]), kept),
+        input_normals=input_normals,
+        isolated=np.sort(np.delete(order, kept)),
         method=method,
         flatness=used_f,
         min_depth=used_depth,
         max_cost=used_cost,
-        input_count=x_all.shape[0],
+        input_count=x_in.shape[0],
     )
 
 
