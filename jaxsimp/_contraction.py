@@ -31,7 +31,6 @@ from collections.abc import Callable
 import numpy as np
 from jaxtyping import Float, Int
 
-from ._keys import unique_keys
 from ._neighbours import knn
 from ._types import ArrayLike, Points
 
@@ -45,22 +44,32 @@ class ContractionResult:
     max_cost: float
 
 
-def plane_quadrics(points: Points, normals: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]) -> Float[np.ndarray, "N 4 4"]:
-    """Q_i: mean plane quadric of the tangent planes of point i and its neighbours."""
-    x = np.asarray(points, dtype=np.float64)
-    n = np.asarray(normals, dtype=np.float64)
-    plane = np.concatenate([n, -np.sum(n * x, axis=1, keepdims=True)], axis=1)
-    k = np.einsum("ni,nj->nij", plane, plane)
-    nb = np.asarray(neighbours)
-    q = k.copy()
-    for col in nb.T:  # one neighbour column at a time: no [N, k, 4, 4] temporary
-        q += k[col]
-    return q / (nb.shape[1] + 1)
-
-
 # The 10 distinct entries of a symmetric 4×4 matrix: ten numbers per point, so no [E, 4, 4]
 # gather in a round (see _contraction_kernel).
 _UPPER = np.triu_indices(4)
+
+
+def plane_quadrics(points: Points, normals: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]) -> Float[np.ndarray, "N 4 4"]:
+    """Q_i: mean plane quadric of the tangent planes of point i and its neighbours."""
+    upper = _plane_quadrics10(points, normals, neighbours)
+    q = np.empty((upper.shape[0], 4, 4))
+    q[:, _UPPER[0], _UPPER[1]] = upper
+    q[:, _UPPER[1], _UPPER[0]] = upper
+    return q
+
+
+def _plane_quadrics10(points: Points, normals: ArrayLike, neighbours: ArrayLike) -> Float[np.ndarray, "N 10"]:
+    """The upper triangles of `plane_quadrics`: 80 bytes a point, not the 128 of a 4×4 (and
+    of its full-size temporaries: 0.8 GB at 2 million points)."""
+    x = np.asarray(points, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    plane = np.concatenate([n, -np.sum(n * x, axis=1, keepdims=True)], axis=1)
+    k = plane[:, _UPPER[0]] * plane[:, _UPPER[1]]
+    nb = np.asarray(neighbours)
+    q = k.copy()
+    for col in nb.T:  # one neighbour column at a time: no [N, k, 10] temporary
+        q += k[col]
+    return q / (nb.shape[1] + 1)
 
 
 def contract(
@@ -117,8 +126,10 @@ def contract(
         if nb.ndim != 2 or nb.shape[0] != n or nb.shape[1] < min(k, n - 1):
             raise ValueError(f"neighbours must be [N={n}, K >= {min(k, n - 1)}], got shape {nb.shape}")
         nb = nb[:, : min(k, n - 1)]
-        dist = np.linalg.norm(xs[nb] - xs[:, None], axis=2)
-    q10 = plane_quadrics(xs, normals, nb)[:, _UPPER[0], _UPPER[1]]
+        dist = np.empty(nb.shape)
+        for c, col in enumerate(nb.T):  # no [N, k, 3] temporary
+            dist[:, c] = np.linalg.norm(xs[col] - xs, axis=1)
+    q10 = _plane_quadrics10(xs, normals, nb)
     dimless = np.asarray(strength, dtype=np.float64) * unit * dist.mean(axis=1)
     ref = np.quantile(dimless, 0.9) or 1.0
     feature = np.clip(dimless / ref, 0.0, 1.0)
@@ -126,26 +137,28 @@ def contract(
     threshold = np.inf if max_cost is None else max_cost
     # Candidate pairs: the kNN graph, each contraction moving the lost point's edges to its
     # survivor, so a cluster's partners are the clusters next to it.
-    edge_i, edge_j = _dedup(np.repeat(np.arange(n), nb.shape[1]), nb.reshape(-1), n)
+    edge_i, edge_j = _dedup(np.repeat(np.arange(n, dtype=np.int32), nb.shape[1]), nb.reshape(-1).astype(np.int32), n)
     alive = np.ones(n, bool)
     radius = np.zeros(n)
     rounds, worst = 0, 0.0
     while alive.sum() > target and edge_i.size:
-        selected, survivor, cost, reach = contraction_round(
+        sel, survivor, cost, reach = contraction_round(
             homog, q10, feature, radius, edge_i, edge_j, uniformity, feature_weight
         )
-        sel = np.flatnonzero(selected & (cost <= threshold))
+        cheap = cost <= threshold
+        sel, survivor, cost, reach = sel[cheap], survivor[cheap], cost[cheap], reach[cheap]
         if sel.size == 0:
             break
         excess = int(alive.sum()) - target
         if sel.size > excess:
-            sel = sel[np.argsort(cost[sel], kind="stable")[:excess]]
-        sv = survivor[sel]
+            first = np.argsort(cost, kind="stable")[:excess]
+            sel, survivor, cost, reach = sel[first], survivor[first], cost[first], reach[first]
+        sv = survivor
         lost = np.where(sv == edge_i[sel], edge_j[sel], edge_i[sel])
         q10[sv] += q10[lost]
         feature[sv] = np.maximum(feature[sv], feature[lost])
-        radius[sv] = reach[sel]
-        worst = max(worst, float(cost[sel].max()))
+        radius[sv] = reach
+        worst = max(worst, float(cost.max()))
         to = np.arange(n, dtype=np.int32)
         to[lost] = sv
         edge_i, edge_j = _dedup(to[edge_i], to[edge_j], n)
@@ -157,8 +170,16 @@ def contract(
 
 
 def _dedup(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Undirected edges (i < j) without self loops or repeats, in key order."""
+    """Undirected edges (i < j) without self loops or repeats, in key order (int32 in, one
+    int64 key array, sorted in place: 2 million points' 16 million edges in ~0.4 GB)."""
     lo, hi = np.minimum(i, j), np.maximum(i, j)
-    key = unique_keys(lo[lo != hi].astype(np.int64) * n + hi[lo != hi])
+    loop = lo == hi
+    key = lo[~loop].astype(np.int64)
+    del lo
+    key *= n
+    key += hi[~loop]
+    del hi, loop
+    key.sort()
+    key = key[np.r_[True, key[1:] != key[:-1]]] if key.size else key
     # int32 halves the largest arrays of a round (n < 2^31 always here).
     return (key // n).astype(np.int32), (key % n).astype(np.int32)
