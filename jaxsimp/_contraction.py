@@ -32,6 +32,7 @@ import numpy as np
 from jaxtyping import Float, Int
 
 from ._neighbours import knn
+from ._padding import CHUNK
 from ._types import ArrayLike, Points
 
 @dataclasses.dataclass(frozen=True)
@@ -64,12 +65,20 @@ def _plane_quadrics10(points: Points, normals: ArrayLike, neighbours: ArrayLike)
     x = np.asarray(points, dtype=np.float64)
     n = np.asarray(normals, dtype=np.float64)
     plane = np.concatenate([n, -np.sum(n * x, axis=1, keepdims=True)], axis=1)
-    k = plane[:, _UPPER[0]] * plane[:, _UPPER[1]]
+    k = np.empty((plane.shape[0], 10))
+    for m, (r, c) in enumerate(zip(*_UPPER)):
+        np.multiply(plane[:, r], plane[:, c], out=k[:, m])
+    del plane
     nb = np.asarray(neighbours)
-    q = k.copy()
-    for col in nb.T:  # one neighbour column at a time: no [N, k, 10] temporary
-        q += k[col]
-    return q / (nb.shape[1] + 1)
+    q = np.empty_like(k)
+    for s in range(0, k.shape[0], CHUNK):  # row blocks, a neighbour column at a time: no [N, 10] temporary
+        rows = slice(s, s + CHUNK)
+        acc = k[rows].copy()
+        for col in nb[rows].T:
+            acc += k[col]
+        q[rows] = acc
+    q /= nb.shape[1] + 1
+    return q
 
 
 def contract(
@@ -121,23 +130,26 @@ def contract(
     xs = (x - centre) / unit
     if neighbours is None:
         nb, dist = knn(xs, k=min(k, n - 1))
+        spacing = dist.mean(axis=1)
+        del dist
     else:
         nb = np.asarray(neighbours)
         if nb.ndim != 2 or nb.shape[0] != n or nb.shape[1] < min(k, n - 1):
             raise ValueError(f"neighbours must be [N={n}, K >= {min(k, n - 1)}], got shape {nb.shape}")
         nb = nb[:, : min(k, n - 1)]
-        dist = np.empty(nb.shape)
-        for c, col in enumerate(nb.T):  # no [N, k, 3] temporary
-            dist[:, c] = np.linalg.norm(xs[col] - xs, axis=1)
+        spacing = np.empty(n)
+        for s in range(0, n, CHUNK):  # row blocks: no [N, k, 3] temporary
+            rows = slice(s, s + CHUNK)
+            spacing[rows] = np.linalg.norm(xs[nb[rows]] - xs[rows, None], axis=2).mean(axis=1)
     q10 = _plane_quadrics10(xs, normals, nb)
-    dimless = np.asarray(strength, dtype=np.float64) * unit * dist.mean(axis=1)
+    dimless = np.asarray(strength, dtype=np.float64) * unit * spacing
     ref = np.quantile(dimless, 0.9) or 1.0
     feature = np.clip(dimless / ref, 0.0, 1.0)
     homog = np.concatenate([xs, np.ones((n, 1))], axis=1)
     threshold = np.inf if max_cost is None else max_cost
     # Candidate pairs: the kNN graph, each contraction moving the lost point's edges to its
     # survivor, so a cluster's partners are the clusters next to it.
-    edge_i, edge_j = _dedup(np.repeat(np.arange(n, dtype=np.int32), nb.shape[1]), nb.reshape(-1).astype(np.int32), n)
+    edge_i, edge_j = _dedup(np.arange(n, dtype=np.int32)[:, None], nb.astype(np.int32, copy=False), n)
     alive = np.ones(n, bool)
     radius = np.zeros(n)
     rounds, worst = 0, 0.0
@@ -170,8 +182,8 @@ def contract(
 
 
 def _dedup(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Undirected edges (i < j) without self loops or repeats, in key order (int32 in, one
-    int64 key array, sorted in place: 2 million points' 16 million edges in ~0.4 GB)."""
+    """Undirected edges (i < j) without self loops or repeats, in key order (int32 in, any
+    broadcastable shapes; one int64 key array, sorted in place)."""
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     loop = lo == hi
     key = lo[~loop].astype(np.int64)
