@@ -81,6 +81,17 @@ def test_coplanar_input_is_handled():
     assert jaxsimp.simplify(plane, flatness=0.01).indices.size >= 16
 
 
+def test_input_order_does_not_change_the_kept_points():
+    x = _sphere(1200, seed=4)
+    perm = np.random.default_rng(5).permutation(len(x))
+    for method in ("octree", "dso"):
+        a = jaxsimp.simplify(x, method=method, target=150)
+        b = jaxsimp.simplify(x[perm], method=method, target=150)
+        np.testing.assert_array_equal(np.sort(perm[b.indices]), np.sort(a.indices))
+        np.testing.assert_array_equal(b.input_normals[np.argsort(perm)], a.input_normals)
+    assert np.all(np.diff(b.indices) > 0)  # dso: ascending, as documented
+
+
 def test_stray_points_are_dropped_before_either_method():
     x = _sphere(1500)
     strays = np.array([[30.0, 0.0, 0.0], [0.0, -25.0, 4.0]])
