@@ -86,6 +86,8 @@ def _run_simplify(args: argparse.Namespace) -> int:
         raise ValueError("--flatness applies to --method octree")
     if args.method == "dso" and args.target is None and args.ratio is None and args.max_cost is None:
         raise ValueError("--method dso needs --target, --ratio or --max-cost")
+    if args.isolation != 0 and not args.isolation > 1:
+        raise ValueError(f"--isolation must be > 1, or 0 to keep every point; got {args.isolation:g}")
     data = jaxsimp.read_points(args.input)
     console = Console(stderr=True, quiet=args.quiet)
     start = time.perf_counter()

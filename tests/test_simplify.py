@@ -254,3 +254,7 @@ def test_cli_simplify_report_and_exit_codes(tmp_path, capsys):
     with pytest.raises(SystemExit) as usage:
         main(["simplify", str(src), "-o", str(out), "--target", "100000", "--quiet"])
     assert usage.value.code == 2 and "target must be in" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as usage:
+        main(["simplify", str(src), "-o", str(out), "--isolation", "0.5", "--quiet"])
+    assert usage.value.code == 2 and "--isolation must be > 1, or 0 to keep every point; got 0.5" in capsys.readouterr().err
+    assert main(["simplify", str(src), "-o", str(out), "--isolation", "0", "--ratio", "0.5", "--quiet"]) == 0
