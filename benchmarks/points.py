@@ -32,6 +32,7 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from scipy.spatial import cKDTree  # noqa: E402
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import jaxsimp  # noqa: E402
@@ -133,26 +134,24 @@ def our_runs(x, target: int):
     }, (f, depth)
 
 
-def reconstruct(points, x, x_normals):
+def reconstruct(points, normals):
     """Screened Poisson (Open3D, depth 8) of `points`, each with the oriented normal of its
-    nearest input point: the same normals for every method, so that the reconstruction
-    measures where the points are, not how well normals were re-estimated on few points."""
+    nearest input point (`normals`): the same normals for every method, so that the
+    reconstruction measures where the points are, not how well normals were re-estimated on
+    few points."""
     import open3d as o3d
-    from scipy.spatial import cKDTree
 
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    pc.normals = o3d.utility.Vector3dVector(x_normals[cKDTree(x).query(points)[1]].astype(np.float64))
+    pc.normals = o3d.utility.Vector3dVector(normals.astype(np.float64))
     mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pc, depth=8)
     return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
 
 
-def interpolate(points, x, x_normals):
+def interpolate(points, normals):
     """`jaxsimp.reconstruct` of `points` (the points become the vertices), normals as in
     `reconstruct`: an interpolating surface, so the error shows where the points are; Poisson
     at depth 8 smooths that difference away (all methods within ±5 % on the bunny)."""
-    from scipy.spatial import cKDTree
-
-    mesh = jaxsimp.reconstruct(points, x_normals[cKDTree(x).query(points)[1]])
+    mesh = jaxsimp.reconstruct(points, normals)
     return np.asarray(mesh.vertices), np.asarray(mesh.faces)
 
 
@@ -162,6 +161,7 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
     ours, (f, depth) = our_runs(x, target)
     runs = {**ours, **peer_runs(x, target)}
     x_normals = jaxsimp.estimate_normals(x, k=16)[0] if recon else None
+    x_tree = cKDTree(x) if recon else None
     print(f"\n### {name}: {x.shape[0]} points -> ~{target} ({fraction:.0%}); octree flatness found f = {f:.3g}, min_depth {depth}")
     print("errors x1e-3 of the reference bbox diagonal; times in ms (steady; compile apart)")
     head = f"| {'method':30s} | {'count':>6s} | {'ms':>9s} | {'compile':>8s} | {'off rms':>7s} | {'cov rms':>7s} | {'cov max':>7s} | {'Hausd.':>7s} |"
@@ -177,10 +177,12 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
         err = jaxsimp.point_set_error(pts, rv, rf, samples=200_000)
         row = dict(count=pts.shape[0], ms=ms, compile=1e3 * compile_s, **err)
         if recon:
-            mv, mf = reconstruct(pts, x, x_normals)
+            # Each point takes its nearest input point's normal, for both reconstructions.
+            normals = x_normals[x_tree.query(pts)[1]]
+            mv, mf = reconstruct(pts, normals)
             rec = jaxsimp.mesh_error(mv, mf, rv, rf, samples=100_000)
             row["rec_rms"], row["rec_hd"] = rec["rms"], rec["hausdorff"]
-            mv, mf = interpolate(pts, x, x_normals)
+            mv, mf = interpolate(pts, normals)
             rec = jaxsimp.mesh_error(mv, mf, rv, rf, samples=100_000)
             row["int_rms"], row["int_hd"] = rec["rms"], rec["hausdorff"]
         rows[method] = row

@@ -31,6 +31,7 @@ from collections.abc import Callable
 import numpy as np
 from jaxtyping import Float, Int
 
+from ._keys import unique_keys
 from ._neighbours import knn
 from ._padding import CHUNK
 from ._types import ArrayLike, Points
@@ -165,14 +166,13 @@ def contract(
         if sel.size > excess:
             first = np.argsort(cost, kind="stable")[:excess]
             sel, survivor, cost, reach = sel[first], survivor[first], cost[first], reach[first]
-        sv = survivor
-        lost = np.where(sv == edge_i[sel], edge_j[sel], edge_i[sel])
-        q10[sv] += q10[lost]
-        feature[sv] = np.maximum(feature[sv], feature[lost])
-        radius[sv] = reach
+        lost = np.where(survivor == edge_i[sel], edge_j[sel], edge_i[sel])
+        q10[survivor] += q10[lost]
+        feature[survivor] = np.maximum(feature[survivor], feature[lost])
+        radius[survivor] = reach
         worst = max(worst, float(cost.max()))
         to = np.arange(n, dtype=np.int32)
-        to[lost] = sv
+        to[lost] = survivor
         edge_i, edge_j = _dedup(to[edge_i], to[edge_j], n)
         alive[lost] = False
         rounds += 1
@@ -183,7 +183,7 @@ def contract(
 
 def _dedup(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Undirected edges (i < j) without self loops or repeats, in key order (int32 in, any
-    broadcastable shapes; one int64 key array, sorted in place)."""
+    broadcastable shapes; one int64 key array, deduplicated in place)."""
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     loop = lo == hi
     key = lo[~loop].astype(np.int64)
@@ -191,7 +191,6 @@ def _dedup(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray
     key *= n
     key += hi[~loop]
     del hi, loop
-    key.sort()
-    key = key[np.r_[True, key[1:] != key[:-1]]] if key.size else key
+    key = unique_keys(key, in_place=True)
     # int32 halves the largest arrays of a round (n < 2^31 always here).
     return (key // n).astype(np.int32), (key % n).astype(np.int32)

@@ -16,10 +16,10 @@ import numba
 import numpy as np
 
 
-# Row, column and weight of the 10 upper-triangle entries, in the order of `_contraction._UPPER`.
-_ROW = np.array([0, 0, 0, 0, 1, 1, 1, 2, 2, 3])
-_COL = np.array([0, 1, 2, 3, 1, 2, 3, 2, 3, 3])
-_TWICE = np.array([1.0, 2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 1.0, 2.0, 1.0])
+# Row, column and weight of the 10 upper-triangle entries, in the order of `_contraction._UPPER`
+# (an off-diagonal entry stands for its mirror too).
+_ROW, _COL = np.triu_indices(4)
+_TWICE = np.where(_ROW == _COL, 1.0, 2.0)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

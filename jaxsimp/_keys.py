@@ -11,12 +11,18 @@ import numpy as np
 
 
 def unique_keys(
-    keys: np.ndarray, *, return_inverse: bool = False, return_counts: bool = False
+    keys: np.ndarray, *, return_inverse: bool = False, return_counts: bool = False, in_place: bool = False
 ) -> np.ndarray | tuple[np.ndarray, ...]:
-    """As `np.unique(keys, return_inverse=, return_counts=)` for a 1-D integer array."""
+    """As `np.unique(keys, return_inverse=, return_counts=)` for a 1-D integer array.
+
+    in_place: without inverse or counts, sort `keys` itself (a temporary the caller drops)
+    instead of a copy: one array less at the peak, e.g. 128 MB for 16 million int64 keys.
+    """
     keys = np.asarray(keys).ravel()
     if not (return_inverse or return_counts):
-        s = np.sort(keys)
+        s = keys if in_place else np.sort(keys)
+        if in_place:
+            s.sort()
         return s[np.r_[True, s[1:] != s[:-1]]] if len(s) else s
     order = np.argsort(keys, kind="stable")
     s = keys[order]

@@ -71,11 +71,11 @@ def orient_normals(
     # Imported on first use: `import jaxsimp` does not pay numba's import.
     from ._orient_kernel import mst_signs
 
-    x = np.asarray(points, dtype=np.float64)
+    height = np.asarray(points)[:, 2].astype(np.float64)
     nrm = np.ascontiguousarray(normals, dtype=np.float64)
     # The nearest few neighbours make a connected enough graph; more only slow the tree.
     nb = np.ascontiguousarray(np.asarray(neighbours)[:, :_ORIENT_K], dtype=np.int32)
-    return mst_signs(nrm, x[:, 2].copy(), nb).astype(np.float64)
+    return mst_signs(nrm, height, nb).astype(np.float64)
 
 
 def estimate_normals(
