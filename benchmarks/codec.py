@@ -34,9 +34,13 @@ def _time(fn, repeat: int = 1):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "anim"))
-    parser.add_argument("--kg", type=float, nargs="+", default=[0.5], help="target KG errors in percent")
+    parser.add_argument(
+        "--kg", type=float, nargs="+", default=[0.5], help="target KG errors in percent"
+    )
     args = parser.parse_args()
     files = sorted(pathlib.Path(args.data).glob("*.npz"))
     if not files:
@@ -44,7 +48,9 @@ def main() -> None:
     try:
         from threadpoolctl import threadpool_info
 
-        blas = ", ".join(f"{i['internal_api']} {i['num_threads']} thread(s)" for i in threadpool_info())
+        blas = ", ".join(
+            f"{i['internal_api']} {i['num_threads']} thread(s)" for i in threadpool_info()
+        )
     except ImportError:
         blas = "threadpoolctl not installed"
     print(f"BLAS: {blas}")
@@ -55,7 +61,9 @@ def main() -> None:
         anim = apca.read_animation(path)
         frames = anim.frames
         n_frames, n_vertices = frames.shape[:2]
-        zstd_bytes = len(zstandard.ZstdCompressor(level=19).compress(frames.astype("<f4").tobytes()))
+        zstd_bytes = len(
+            zstandard.ZstdCompressor(level=19).compress(frames.astype("<f4").tobytes())
+        )
         for kg in args.kg:
             data, first = _time(lambda: apca.encode(frames, faces=anim.faces, kg=kg))
             again, steady = _time(lambda: apca.encode(frames, faces=anim.faces, kg=kg))

@@ -18,7 +18,9 @@ import trimesh
 
 import apca
 
-DATA = pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data"))
+DATA = pathlib.Path(
+    os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data")
+)
 
 
 def best(fn, repeat):
@@ -41,15 +43,19 @@ def trimesh_folder(folder: pathlib.Path) -> np.ndarray:
 
 
 def main(paths):
-    print(f"{'sequence':<16} {'format':<7} {'MB':>7} {'write s':>8} {'read s':>7} {'chunks s':>8} "
-          f"{'peer':<16} {'peer s':>7} {'peer/ours':>9}")
+    print(
+        f"{'sequence':<16} {'format':<7} {'MB':>7} {'write s':>8} {'read s':>7} {'chunks s':>8} "
+        f"{'peer':<16} {'peer s':>7} {'peer/ours':>9}"
+    )
     for source in paths:
         anim = apca.read_animation(source)
         with tempfile.TemporaryDirectory() as tmp:
             for name in ("a.npz", "a.pc2", "a.mdd", "objs/"):
                 target = pathlib.Path(tmp) / name
                 n = 2 if name == "objs/" else 7
-                write_s, _ = best(lambda: apca.write_animation(target, anim.frames, faces=anim.faces, fps=24), n)
+                write_s, _ = best(
+                    lambda: apca.write_animation(target, anim.frames, faces=anim.faces, fps=24), n
+                )
                 read_s, back = best(lambda: apca.read_animation(target), n)
                 assert np.array_equal(back.frames, anim.frames), name
                 chunk_s, chunks = best(lambda: list(apca.iter_animation_chunks(target, 32)), n)
@@ -57,15 +63,19 @@ def main(paths):
                 peer, peer_s = "", float("nan")
                 if name == "a.npz":
                     peer = "np.load"
-                    peer_s, theirs = best(lambda: (lambda d: (d["vertices"], d["faces"]))(np.load(target)), n)
+                    peer_s, theirs = best(
+                        lambda: (lambda d: (d["vertices"], d["faces"]))(np.load(target)), n
+                    )
                     assert np.array_equal(theirs[0], anim.frames)
                 elif name == "objs/":
                     peer = "trimesh.load"
                     peer_s, theirs = best(lambda: trimesh_folder(target), n)
                     assert np.array_equal(theirs, anim.frames)
-                print(f"{pathlib.Path(source).stem:<16} {name.strip('a./'):<7} {size(target) / 1e6:>7.2f} "
-                      f"{write_s:>8.3f} {read_s:>7.3f} {chunk_s:>8.3f} {peer:<16} {peer_s:>7.3f} "
-                      f"{peer_s / read_s:>9.2f}")
+                print(
+                    f"{pathlib.Path(source).stem:<16} {name.strip('a./'):<7} {size(target) / 1e6:>7.2f} "
+                    f"{write_s:>8.3f} {read_s:>7.3f} {chunk_s:>8.3f} {peer:<16} {peer_s:>7.3f} "
+                    f"{peer_s / read_s:>9.2f}"
+                )
 
 
 if __name__ == "__main__":

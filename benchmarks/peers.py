@@ -56,6 +56,7 @@ class Peer:
 
 # ---- plain PCA (Alexa & Müller 2000) -----------------------------------------------------
 
+
 def _pca_prepare(frames, faces):
     mean, coeff, vt, _ = _axis_pca(frames.reshape(frames.shape[0], -1).astype(np.float64))
     return dict(shape=frames.shape, mean=mean, coeff=coeff, vt=vt)
@@ -71,6 +72,7 @@ def _pca_encode(st, k):
 
 
 # ---- thesis: affine + per-axis PCA ----------------------------------------------------------
+
 
 def affine_track(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Closed-form least-squares affine maps from the mean shape to each frame.
@@ -130,6 +132,7 @@ def _thesis_encode(st, log_tau):
 
 # ---- quantised temporal deltas: zstd, meshoptimizer, and Draco per frame ---------------------
 
+
 def _grid_prepare(frames, faces):
     x = frames.astype(np.float64)
     lo = x.reshape(-1, 3).min(0)
@@ -180,7 +183,13 @@ def _draco_encode(st, bits):
 PEERS = (
     Peer("pca", _pca_prepare, _pca_encode, (1, 400), True),
     Peer("affine_pca", _thesis_prepare, _thesis_encode, (1.0, 12.0), False),
-    Peer("axis_pca", lambda f, t: _thesis_prepare(f, t, affine=False), _thesis_encode, (1.0, 12.0), False),
+    Peer(
+        "axis_pca",
+        lambda f, t: _thesis_prepare(f, t, affine=False),
+        _thesis_encode,
+        (1.0, 12.0),
+        False,
+    ),
     Peer("delta_zstd", _grid_prepare, _delta_encode, (4.0, 24.0), False),
     Peer("meshopt", _grid_prepare, _meshopt_encode, (4.0, 24.0), False),
     Peer("draco", _grid_prepare, _draco_encode, (4, 20), True),

@@ -37,7 +37,11 @@ from scipy.spatial import cKDTree  # noqa: E402
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 import jaxsimp  # noqa: E402
 
-DATA = pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data"))
+DATA = pathlib.Path(
+    os.environ.get(
+        "JAXSIMP_DATA", pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+    )
+)
 if not DATA.is_dir():
     DATA = pathlib.Path("/work/shared/data")
 
@@ -81,15 +85,21 @@ def bisect(make, target: int, lo: float, hi: float, *, increasing: bool, iters: 
 
 # ---- peers: each returns the output points (float64 [M, 3]) ----
 
+
 def cgal_points(x, method: str, param: float):
     from CGAL.CGAL_Point_set_3 import Point_set_3
-    from CGAL.CGAL_Point_set_processing_3 import grid_simplify_point_set, hierarchy_simplify_point_set
+    from CGAL.CGAL_Point_set_processing_3 import (
+        grid_simplify_point_set,
+        hierarchy_simplify_point_set,
+    )
 
     ps = Point_set_3()
     ps.insert_range(x.ravel())
     t0 = time.perf_counter()
     if method == "hierarchy":
-        hierarchy_simplify_point_set(ps, size=max(1, int(round(param))), maximum_variation=1.0 / 3.0)
+        hierarchy_simplify_point_set(
+            ps, size=max(1, int(round(param))), maximum_variation=1.0 / 3.0
+        )
     else:
         grid_simplify_point_set(ps, param)
     dt = time.perf_counter() - t0
@@ -106,13 +116,35 @@ def peer_runs(x, target: int):
     diag = float(np.linalg.norm(x.max(0) - x.min(0)))
     runs = {}
 
-    size = bisect(lambda s: len(cgal_points(x, "hierarchy", s)[0]), target, 1.0, 2000.0, increasing=False, iters=16)
+    size = bisect(
+        lambda s: len(cgal_points(x, "hierarchy", s)[0]),
+        target,
+        1.0,
+        2000.0,
+        increasing=False,
+        iters=16,
+    )
     runs["CGAL hierarchy"] = lambda: cgal_points(x, "hierarchy", size)
-    eps = bisect(lambda e: len(cgal_points(x, "grid", e)[0]), target, diag * 1e-4, diag * 0.5, increasing=False)
+    eps = bisect(
+        lambda e: len(cgal_points(x, "grid", e)[0]),
+        target,
+        diag * 1e-4,
+        diag * 0.5,
+        increasing=False,
+    )
     runs["CGAL grid"] = lambda: cgal_points(x, "grid", eps)
-    vox = bisect(lambda v: len(pc.voxel_down_sample(v).points), target, diag * 1e-4, diag * 0.5, increasing=False)
+    vox = bisect(
+        lambda v: len(pc.voxel_down_sample(v).points),
+        target,
+        diag * 1e-4,
+        diag * 0.5,
+        increasing=False,
+    )
     runs["Open3D voxel"] = lambda: (np.asarray(pc.voxel_down_sample(vox).points), None)
-    runs["Open3D farthest-point"] = lambda: (np.asarray(pc.farthest_point_down_sample(target).points), None)
+    runs["Open3D farthest-point"] = lambda: (
+        np.asarray(pc.farthest_point_down_sample(target).points),
+        None,
+    )
     x32 = x.astype(np.float32)
 
     def meshopt():
@@ -121,7 +153,14 @@ def peer_runs(x, target: int):
         return x[dest[:n]], None
 
     runs["meshoptimizer simplifyPoints"] = meshopt
-    runs["pcu Poisson-disk"] = lambda: (x[pcu.downsample_point_cloud_poisson_disk(x, -1.0, target_num_samples=target, random_seed=1)], None)
+    runs["pcu Poisson-disk"] = lambda: (
+        x[
+            pcu.downsample_point_cloud_poisson_disk(
+                x, -1.0, target_num_samples=target, random_seed=1
+            )
+        ],
+        None,
+    )
     return runs
 
 
@@ -129,8 +168,14 @@ def our_runs(x, target: int):
     oct_target = jaxsimp.simplify(x, target=target)
     f, depth = oct_target.flatness, oct_target.min_depth
     return {
-        "jaxsimp octree": lambda: (jaxsimp.simplify(x, flatness=f, min_depth=depth).points.astype(np.float64), None),
-        "jaxsimp dso": lambda: (jaxsimp.simplify(x, method="dso", target=target).points.astype(np.float64), None),
+        "jaxsimp octree": lambda: (
+            jaxsimp.simplify(x, flatness=f, min_depth=depth).points.astype(np.float64),
+            None,
+        ),
+        "jaxsimp dso": lambda: (
+            jaxsimp.simplify(x, method="dso", target=target).points.astype(np.float64),
+            None,
+        ),
     }, (f, depth)
 
 
@@ -162,7 +207,9 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
     runs = {**ours, **peer_runs(x, target)}
     x_normals = jaxsimp.estimate_normals(x, k=16)[0] if recon else None
     x_tree = cKDTree(x) if recon else None
-    print(f"\n### {name}: {x.shape[0]} points -> ~{target} ({fraction:.0%}); octree flatness found f = {f:.3g}, min_depth {depth}")
+    print(
+        f"\n### {name}: {x.shape[0]} points -> ~{target} ({fraction:.0%}); octree flatness found f = {f:.3g}, min_depth {depth}"
+    )
     print("errors x1e-3 of the reference bbox diagonal; times in ms (steady; compile apart)")
     head = f"| {'method':30s} | {'count':>6s} | {'ms':>9s} | {'compile':>8s} | {'off rms':>7s} | {'cov rms':>7s} | {'cov max':>7s} | {'Hausd.':>7s} |"
     if recon:
@@ -186,46 +233,68 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
             rec = jaxsimp.mesh_error(mv, mf, rv, rf, samples=100_000)
             row["int_rms"], row["int_hd"] = rec["rms"], rec["hausdorff"]
         rows[method] = row
-        line = (f"| {method:30s} | {row['count']:6d} | {ms:9.1f} | {row['compile']:8.0f} | {1e3 * err['offset_rms']:7.2f} | "
-                f"{1e3 * err['coverage_rms']:7.2f} | {1e3 * err['coverage_max']:7.2f} | {1e3 * err['hausdorff']:7.2f} |")
+        line = (
+            f"| {method:30s} | {row['count']:6d} | {ms:9.1f} | {row['compile']:8.0f} | {1e3 * err['offset_rms']:7.2f} | "
+            f"{1e3 * err['coverage_rms']:7.2f} | {1e3 * err['coverage_max']:7.2f} | {1e3 * err['hausdorff']:7.2f} |"
+        )
         if recon:
-            line += (f" {1e3 * row['rec_rms']:7.2f} | {1e3 * row['rec_hd']:7.2f} |"
-                     f" {1e3 * row['int_rms']:7.2f} | {1e3 * row['int_hd']:7.2f} |")
+            line += (
+                f" {1e3 * row['rec_rms']:7.2f} | {1e3 * row['rec_hd']:7.2f} |"
+                f" {1e3 * row['int_rms']:7.2f} | {1e3 * row['int_hd']:7.2f} |"
+            )
         print(line, flush=True)
     peers = {k: v for k, v in rows.items() if not k.startswith("jaxsimp")}
     keys = [("coverage_rms", "cov rms"), ("hausdorff", "Hausdorff")]
     if recon:
-        keys += [("rec_rms", "Poisson rms"), ("rec_hd", "Poisson Hausdorff"), ("int_rms", "interpolating rms"), ("int_hd", "interpolating Hausdorff")]
+        keys += [
+            ("rec_rms", "Poisson rms"),
+            ("rec_hd", "Poisson Hausdorff"),
+            ("int_rms", "interpolating rms"),
+            ("int_hd", "interpolating Hausdorff"),
+        ]
     for ours_name in ("jaxsimp octree", "jaxsimp dso"):
         parts = []
         for key, label in keys:
             best = min(peers, key=lambda k: peers[k][key])
-            parts.append(f"{label} {rows[ours_name][key] / peers[best][key]:.2f}x best peer ({best})")
+            parts.append(
+                f"{label} {rows[ours_name][key] / peers[best][key]:.2f}x best peer ({best})"
+            )
         print(f"{ours_name}: " + "; ".join(parts))
     hier = rows["CGAL hierarchy"]["ms"]
-    print(f"time: octree {rows['jaxsimp octree']['ms'] / hier:.2f}x, dso {rows['jaxsimp dso']['ms'] / hier:.2f}x CGAL hierarchy")
+    print(
+        f"time: octree {rows['jaxsimp octree']['ms'] / hier:.2f}x, dso {rows['jaxsimp dso']['ms'] / hier:.2f}x CGAL hierarchy"
+    )
 
 
 def calibration():
     x, _, faces = load("bunny")
     print("### bunny calibration (thesis fig. 4.4 on its 34,838-point bunny)")
-    print("| input | flatness f | thesis | leaves (relevant points) | + near-surface splits | + dummy vertices |")
+    print(
+        "| input | flatness f | thesis | leaves (relevant points) | + near-surface splits | + dummy vertices |"
+    )
     print("|---|---|---|---|---|---|")
     # bun_zipper has 1,113 vertices no face uses; without them it is the 34,834-point variant.
     for label, pts in (("all 35,947", x), ("referenced 34,834", x[np.unique(faces)])):
         nrm, _, _ = jaxsimp.estimate_normals(pts, k=16)
         for f, thesis in ((0.005, 5616), (0.001, 12307)):
-            plain = jaxsimp.octree_simplify(pts, nrm, flatness=f, near_surface=False, dummies=False).indices.size
+            plain = jaxsimp.octree_simplify(
+                pts, nrm, flatness=f, near_surface=False, dummies=False
+            ).indices.size
             near = jaxsimp.octree_simplify(pts, nrm, flatness=f, dummies=False).indices.size
             full = jaxsimp.octree_simplify(pts, nrm, flatness=f)
-            print(f"| {label} | {f} | {thesis} | {plain} | {near} | {full.indices.size} ({int(full.dummy.sum())} dummies) |")
+            print(
+                f"| {label} | {f} | {thesis} | {plain} | {near} | {full.indices.size} ({int(full.dummy.sum())} dummies) |"
+            )
 
 
 def scaling_child(n: int, method: str):
     x, rv, rf = load("armadillo_50k")
     pts = jaxsimp.sample_surface(rv, rf, count=n, seed=3)
     kw = dict(flatness=0.005) if method == "octree" else dict(method="dso", ratio=0.03)
-    jaxsimp.simplify(pts[:20000], **({"flatness": 0.005} if method == "octree" else {"method": "dso", "ratio": 0.03}))
+    jaxsimp.simplify(
+        pts[:20000],
+        **({"flatness": 0.005} if method == "octree" else {"method": "dso", "ratio": 0.03}),
+    )
     t0 = time.perf_counter()
     res = jaxsimp.simplify(pts, **kw)
     dt = time.perf_counter() - t0
@@ -233,17 +302,24 @@ def scaling_child(n: int, method: str):
 
 
 def scaling(sizes, methods):
-    print("### scaling: area-uniform samples of the Armadillo mesh; octree f = 0.005, dso ratio 0.03")
+    print(
+        "### scaling: area-uniform samples of the Armadillo mesh; octree f = 0.005, dso ratio 0.03"
+    )
     print("| method | N | kept | time s (after a 20k warm-up) | peak RSS MB |")
     print("|---|---|---|---|---|")
     for method in methods:
         for n in sizes:
-            proc = subprocess.run(["/usr/bin/time", "-v", sys.executable, __file__, "--child", str(n), method],
-                                  capture_output=True, text=True)
+            proc = subprocess.run(
+                ["/usr/bin/time", "-v", sys.executable, __file__, "--child", str(n), method],
+                capture_output=True,
+                text=True,
+            )
             res = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT")]
             rss = [ln for ln in proc.stderr.splitlines() if "Maximum resident set size" in ln]
             if not res:
-                print(f"| {method} | {n} | failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else proc.returncode} | | |")
+                print(
+                    f"| {method} | {n} | failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else proc.returncode} | | |"
+                )
                 continue
             kept, secs = res[0].split()[1:]
             mb = int(rss[0].split(":")[1]) / 1024 if rss else float("nan")
@@ -251,7 +327,9 @@ def scaling(sizes, methods):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--inputs", default="bunny,armadillo_50k,bunny_rangescans")
     ap.add_argument("--fractions", default="0.1,0.03")
     ap.add_argument("--repeat", type=int, default=3)
@@ -267,7 +345,12 @@ def main():
         return
     from threadpoolctl import threadpool_info
 
-    print("BLAS threads:", sorted({i["num_threads"] for i in threadpool_info()}), "| load:", os.getloadavg())
+    print(
+        "BLAS threads:",
+        sorted({i["num_threads"] for i in threadpool_info()}),
+        "| load:",
+        os.getloadavg(),
+    )
     if args.scaling:
         scaling([int(s) for s in args.sizes.split(",")], args.methods.split(","))
         return

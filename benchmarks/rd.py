@@ -21,19 +21,28 @@ import sys
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path[:0] = [str(pathlib.Path(__file__).parent), str(pathlib.Path(__file__).parents[1]), str(pathlib.Path(__file__).parents[1] / "codec")]
+sys.path[:0] = [
+    str(pathlib.Path(__file__).parent),
+    str(pathlib.Path(__file__).parents[1]),
+    str(pathlib.Path(__file__).parents[1] / "codec"),
+]
 
 import numpy as np  # noqa: E402
+import peers  # noqa: E402
 
 import apca  # noqa: E402
 import jaxsimp  # noqa: E402
-import peers  # noqa: E402
 from apca import _layout  # noqa: E402
 from apca._container import unpack  # noqa: E402
 
 OUT = pathlib.Path(__file__).parent / "out"
 # The issue's measured best peer (bpvf at KG 0.5 %, 0.1 %), for comparison with our harness.
-ISSUE_BEST = {"chickenCrossing": (2.90, 4.84), "pdance": (3.25, 5.23), "pcow": (6.70, 13.3), "horse-gallop": (3.61, 5.86)}
+ISSUE_BEST = {
+    "chickenCrossing": (2.90, 4.84),
+    "pdance": (3.25, 5.23),
+    "pcow": (6.70, 13.3),
+    "horse-gallop": (3.61, 5.86),
+}
 
 
 def ours(frames, faces, target):
@@ -47,8 +56,15 @@ def ours(frames, faces, target):
     _, chunks = unpack(data)
     face_bytes = sum(len(c.payload) + 10 for c in chunks if c.type == _layout.FACES)
     f, v = frames.shape[:2]
-    return dict(bpvf=8 * len(data) / (f * v), bpvf_nf=8 * (len(data) - face_bytes) / (f * v), kg=kg,
-                enc=t1 - t0, dec=t2 - t1, affine=rec.params.get("affine"), k=rec.n_bases)
+    return dict(
+        bpvf=8 * len(data) / (f * v),
+        bpvf_nf=8 * (len(data) - face_bytes) / (f * v),
+        kg=kg,
+        enc=t1 - t0,
+        dec=t2 - t1,
+        affine=rec.params.get("affine"),
+        k=rec.n_bases,
+    )
 
 
 def similarity_horse(frames):
@@ -62,18 +78,37 @@ def similarity_horse(frames):
     scale = 1.0 + 0.4 * np.sin(np.pi * t)
     shift = np.stack([3.0 * t, 0.5 * np.sin(2 * np.pi * t), -2.0 * t], 1)
     centre = frames.mean((0, 1))
-    return (np.einsum("fij,fvj->fvi", rot * scale[:, None, None], frames - centre) + centre + shift[:, None]).astype(np.float32)
+    return (
+        np.einsum("fij,fvj->fvi", rot * scale[:, None, None], frames - centre)
+        + centre
+        + shift[:, None]
+    ).astype(np.float32)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    default = pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data")) / "anim"
-    ap.add_argument("--data", default=str(default), help="folder of animation .npz files (default: %(default)s)")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    default = (
+        pathlib.Path(
+            os.environ.get(
+                "JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data"
+            )
+        )
+        / "anim"
+    )
+    ap.add_argument(
+        "--data", default=str(default), help="folder of animation .npz files (default: %(default)s)"
+    )
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--no-draco", action="store_true")
     ap.add_argument("--targets", nargs="*", type=float, default=[1.0, 0.5, 0.1])
-    ap.add_argument("--peers-from", metavar="DIR", help="reuse the peer results a previous run saved in DIR/peers_NAME.json "
-                    "(the table then says so); by default the peers run here")
+    ap.add_argument(
+        "--peers-from",
+        metavar="DIR",
+        help="reuse the peer results a previous run saved in DIR/peers_NAME.json "
+        "(the table then says so); by default the peers run here",
+    )
     args = ap.parse_args()
     from threadpoolctl import threadpool_info
 
@@ -83,8 +118,12 @@ def main() -> None:
     if not names:
         ap.error(f"no animation .npz files in {args.data}")
     use = [p for p in peers.PEERS if not (args.no_draco and p.name == "draco")]
-    header = f"{'sequence':16s} {'KG%':>5s} {'ours':>6s} {'-faces':>6s} " + " ".join(f"{p.name:>10s}" for p in use)
-    header += f" {'best':>6s} {'ratio':>6s} {'r-faces':>7s} {'issue':>6s} {'enc s':>6s} {'dec s':>6s}"
+    header = f"{'sequence':16s} {'KG%':>5s} {'ours':>6s} {'-faces':>6s} " + " ".join(
+        f"{p.name:>10s}" for p in use
+    )
+    header += (
+        f" {'best':>6s} {'ratio':>6s} {'r-faces':>7s} {'issue':>6s} {'enc s':>6s} {'dec s':>6s}"
+    )
     rows, curves = [header], {}
     for name in names:
         d = np.load(pathlib.Path(args.data) / f"{name}.npz")
@@ -102,7 +141,11 @@ def main() -> None:
             cells, best = [], np.inf
             for p in use:
                 key = f"{p.name}@{t}"
-                r = saved[key] if args.peers_from else peers.cheapest(p, states[p.name], x, t, iters=10)
+                r = (
+                    saved[key]
+                    if args.peers_from
+                    else peers.cheapest(p, states[p.name], x, t, iters=10)
+                )
                 results[key] = r
                 bp = np.inf if r is None else 8 * r[0] / (x.shape[0] * x.shape[1])
                 if r is not None:
@@ -111,14 +154,30 @@ def main() -> None:
                 best = min(best, bp)
             issue = dict(zip((0.5, 0.1), ISSUE_BEST.get(name, (np.nan, np.nan)))).get(t, np.nan)
             ref = np.nanmin([best, issue])
-            rows.append(f"{name:16s} {t:5.2f} {o['bpvf']:6.2f} {o['bpvf_nf']:6.2f} " + " ".join(cells)
-                        + f" {best:6.2f} {o['bpvf_nf'] / ref:6.3f} {o['bpvf'] / ref:7.3f} {issue:6.2f} {o['enc']:6.1f} {o['dec']:6.2f}")
+            rows.append(
+                f"{name:16s} {t:5.2f} {o['bpvf']:6.2f} {o['bpvf_nf']:6.2f} "
+                + " ".join(cells)
+                + f" {best:6.2f} {o['bpvf_nf'] / ref:6.3f} {o['bpvf'] / ref:7.3f} {issue:6.2f} {o['enc']:6.1f} {o['dec']:6.2f}"
+            )
             print(rows[-1], f"  (kg {o['kg']:.3f}, affine {o['affine']}, k {o['k']})", flush=True)
         if not args.peers_from:
             OUT.mkdir(exist_ok=True)
             cache.write_text(json.dumps(results))
-    note = f" (peers reused from {args.peers_from})" if args.peers_from else " (peers run in this process)"
-    print("\n".join(["", "ratio: ours without FACES / min(best peer here, issue's best); r-faces: whole file" + note] + rows))
+    note = (
+        f" (peers reused from {args.peers_from})"
+        if args.peers_from
+        else " (peers run in this process)"
+    )
+    print(
+        "\n".join(
+            [
+                "",
+                "ratio: ours without FACES / min(best peer here, issue's best); r-faces: whole file"
+                + note,
+            ]
+            + rows
+        )
+    )
     if "horse-gallop" in names:
         headline(pathlib.Path(args.data) / "horse-gallop.npz")
     plot(curves)
@@ -129,14 +188,19 @@ def headline(path):
     d = np.load(path)
     x = similarity_horse(d["vertices"])
     print("\nhorse-gallop + similarity transform (thesis fig. 5.5), bpvf at KG 0.5 %:")
-    for label, peer in (("per-axis PCA, 12 bit + zstd", peers.PEERS[2]), ("affine + per-axis PCA, 12 bit + zstd", peers.PEERS[1])):
+    for label, peer in (
+        ("per-axis PCA, 12 bit + zstd", peers.PEERS[2]),
+        ("affine + per-axis PCA, 12 bit + zstd", peers.PEERS[1]),
+    ):
         r = peers.cheapest(peer, peer.prepare(x, d["faces"]), x, 0.5)
         print(f"  {label:40s} {'-' if r is None else f'{8 * r[0] / x.shape[0] / x.shape[1]:6.2f}'}")
     for label, aff in (("apca, affine off", False), ("apca, affine decided by R-D", True)):
         data = apca.encode(x, faces=d["faces"], kg=0.5, affine=aff)
         rec = apca.decode(data)
         kg = jaxsimp.kg_error(x, apca.decode_frames(rec))
-        print(f"  {label:40s} {8 * len(data) / x.shape[0] / x.shape[1]:6.2f}  (kg {kg:.3f}, affine {rec.params.get('affine')})")
+        print(
+            f"  {label:40s} {8 * len(data) / x.shape[0] / x.shape[1]:6.2f}  (kg {kg:.3f}, affine {rec.params.get('affine')})"
+        )
 
 
 def plot(curves):

@@ -12,11 +12,13 @@ import pathlib
 import sys
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path[:0] = [str(pathlib.Path(__file__).parents[1]), str(pathlib.Path(__file__).parents[1] / "codec")]
+sys.path[:0] = [
+    str(pathlib.Path(__file__).parents[1]),
+    str(pathlib.Path(__file__).parents[1] / "codec"),
+]
 
 import numpy as np  # noqa: E402
 
-import jaxsimp  # noqa: E402
 from apca import _predict as P  # noqa: E402
 from apca import _rd as R  # noqa: E402
 from apca import _streams as S  # noqa: E402
@@ -29,9 +31,15 @@ def coded(plan, levels, *, w, contexts=True, coder=encode_blocks, temporal=True)
     if not contexts:
         S.ACTIVITY_EDGES = np.array([], np.int64)
     try:
-        chunks = [S.mean_blocks(plan.q_mean, levels, w[0]),
-                  [b for qb, e, wr in zip(plan.q_bases, plan.e_sigma, w[1]) for b in S.basis_blocks(qb, e, wr, plan.q_mean, levels)],
-                  [c for qc in plan.q_coeffs for c in (P.delta_residual(qc) if temporal else qc).T]]
+        chunks = [
+            S.mean_blocks(plan.q_mean, levels, w[0]),
+            [
+                b
+                for qb, e, wr in zip(plan.q_bases, plan.e_sigma, w[1])
+                for b in S.basis_blocks(qb, e, wr, plan.q_mean, levels)
+            ],
+            [c for qc in plan.q_coeffs for c in (P.delta_residual(qc) if temporal else qc).T],
+        ]
     finally:
         S.ACTIVITY_EDGES = edges
     return sum(len(coder(blocks)) for blocks in chunks)
@@ -43,7 +51,17 @@ def zstd_planes(blocks):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--data", default=str(pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data")) / "anim"))
+    ap.add_argument(
+        "--data",
+        default=str(
+            pathlib.Path(
+                os.environ.get(
+                    "JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data"
+                )
+            )
+            / "anim"
+        ),
+    )
     ap.add_argument("--kg", type=float, default=0.5)
     args = ap.parse_args()
     cols = ["1.1 (all)", "no ctx", "w=0", "Morton", "no t-delta", "zstd", "zstd+w=0,noctx"]

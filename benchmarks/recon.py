@@ -34,7 +34,9 @@ from threadpoolctl import threadpool_info  # noqa: E402
 
 import jaxsimp  # noqa: E402
 
-DATA = pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data"))
+DATA = pathlib.Path(
+    os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data")
+)
 OUT = pathlib.Path(__file__).parent / "out"
 
 
@@ -47,7 +49,9 @@ def voxel_subset(points: np.ndarray, target: int) -> np.ndarray:
     def pick(h: float) -> np.ndarray:
         g = np.floor((points - lo) / h).astype(np.int64)
         side = int(g.max()) + 1
-        _, cell, count = np.unique((g[:, 0] * side + g[:, 1]) * side + g[:, 2], return_inverse=True, return_counts=True)
+        _, cell, count = np.unique(
+            (g[:, 0] * side + g[:, 1]) * side + g[:, 2], return_inverse=True, return_counts=True
+        )
         centroid = np.zeros((len(count), 3))
         np.add.at(centroid, cell, points)
         centroid /= count[:, None]
@@ -131,16 +135,20 @@ PIPELINES = {
 
 
 def run_table(models, fractions, samples):
-    header = (f"{'model':<14}{'frac':>5} {'pipeline':<15}{'first s':>9}{'steady s':>9}{'verts':>7}{'faces':>7}"
-              f"{'RMS':>10}{'Hausdorff':>11}{'loops':>6}{'nm-edge':>8}{'orient':>7}{'t/b':>7}{'RMS/b':>7}")
+    header = (
+        f"{'model':<14}{'frac':>5} {'pipeline':<15}{'first s':>9}{'steady s':>9}{'verts':>7}{'faces':>7}"
+        f"{'RMS':>10}{'Hausdorff':>11}{'loops':>6}{'nm-edge':>8}{'orient':>7}{'t/b':>7}{'RMS/b':>7}"
+    )
     print(header)
     print("-" * len(header))
     for name in models:
         data = np.load(DATA / "points" / f"{name}.npz")
         x, ref_faces = data["points"], data["faces"]
         ref = jaxsimp.topology_report(ref_faces, len(x))
-        print(f"{name:<14}  reference: {len(x)} points, {len(ref_faces)} faces, {ref.boundary_loops} boundary loops, "
-              f"{ref.non_manifold_edges} non-manifold edges")
+        print(
+            f"{name:<14}  reference: {len(x)} points, {len(ref_faces)} faces, {ref.boundary_loops} boundary loops, "
+            f"{ref.non_manifold_edges} non-manifold edges"
+        )
         for frac in fractions:
             rows = {}
             for label, fn in PIPELINES.items():
@@ -156,10 +164,12 @@ def run_table(models, fractions, samples):
                 rows[label] = (first, steady, used, len(mesh.faces), err, topo)
             b_time, b_rms = rows["b Poisson+QEM"][1], rows["b Poisson+QEM"][4]["rms"]
             for label, (first, steady, used, n_faces, err, topo) in rows.items():
-                print(f"{name:<14}{frac:>5.2f} {label:<15}{first:>9.3f}{steady:>9.3f}{used:>7d}{n_faces:>7d}"
-                      f"{err['rms']:>10.2e}{err['hausdorff']:>11.2e}{topo.boundary_loops:>6d}"
-                      f"{topo.non_manifold_edges:>8d}{topo.inconsistent_edges:>7d}"
-                      f"{steady / b_time:>7.3f}{err['rms'] / b_rms:>7.2f}")
+                print(
+                    f"{name:<14}{frac:>5.2f} {label:<15}{first:>9.3f}{steady:>9.3f}{used:>7d}{n_faces:>7d}"
+                    f"{err['rms']:>10.2e}{err['hausdorff']:>11.2e}{topo.boundary_loops:>6d}"
+                    f"{topo.non_manifold_edges:>8d}{topo.inconsistent_edges:>7d}"
+                    f"{steady / b_time:>7.3f}{err['rms'] / b_rms:>7.2f}"
+                )
 
 
 def render_lods(path: pathlib.Path, counts: list[int]):
@@ -182,10 +192,18 @@ def render_lods(path: pathlib.Path, counts: list[int]):
             n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-30
             # Orientation flips with the axis swap: light the faces from the viewer's side.
             shade = 0.25 + 0.75 * np.clip(-n @ np.array([0.3, -0.8, 0.5]), 0, 1)
-            ax.add_collection3d(Poly3DCollection(tri, facecolors=plt.cm.gray(shade), edgecolor=(0, 0, 0, 0.15), linewidths=0.1))
+            ax.add_collection3d(
+                Poly3DCollection(
+                    tri, facecolors=plt.cm.gray(shade), edgecolor=(0, 0, 0, 0.15), linewidths=0.1
+                )
+            )
             lo, hi = v.min(0), v.max(0)
             c, r = (lo + hi) / 2, (hi - lo).max() / 2
-            ax.set_xlim(c[0] - r, c[0] + r), ax.set_ylim(c[1] - r, c[1] + r), ax.set_zlim(c[2] - r, c[2] + r)
+            (
+                ax.set_xlim(c[0] - r, c[0] + r),
+                ax.set_ylim(c[1] - r, c[1] + r),
+                ax.set_zlim(c[2] - r, c[2] + r),
+            )
             ax.view_init(elev=10, azim=-80)
             ax.set_axis_off()
             err = jaxsimp.mesh_error(mesh.vertices, mesh.faces, x, data["faces"], samples=30000)
@@ -201,7 +219,9 @@ def main():
     parser.add_argument("--no-render", action="store_true")
     args = parser.parse_args()
     blas = [f"{i['internal_api']}:{i['num_threads']}" for i in threadpool_info()]
-    print(f"BLAS threads: {', '.join(blas)}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+    print(
+        f"BLAS threads: {', '.join(blas)}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}"
+    )
     if args.quick:
         run_table(["bunny"], [0.1], 30_000)
     else:

@@ -26,7 +26,10 @@ import tempfile
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-sys.path[:0] = [str(pathlib.Path(__file__).parents[1]), str(pathlib.Path(__file__).parents[1] / "codec")]
+sys.path[:0] = [
+    str(pathlib.Path(__file__).parents[1]),
+    str(pathlib.Path(__file__).parents[1] / "codec"),
+]
 
 import numpy as np  # noqa: E402
 
@@ -46,7 +49,9 @@ def long_clip(x: np.ndarray, repeats: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     out = np.concatenate([x if r % 2 == 0 else x[::-1] for r in range(repeats)])
     t = np.arange(len(out)) / len(out)
-    out += (0.2 * diag * np.stack([np.sin(2 * np.pi * t), t, 0 * t], 1))[:, None, :].astype(np.float32)
+    out += (0.2 * diag * np.stack([np.sin(2 * np.pi * t), t, 0 * t], 1))[:, None, :].astype(
+        np.float32
+    )
     out += rng.normal(0, 1e-5 * diag, out.shape).astype(np.float32)
     return out
 
@@ -60,8 +65,13 @@ def child(mode: str, path: str, kg: float, out: str) -> None:
         data = apca.encode(anim.frames, faces=anim.faces, kg=kg)
     elif mode == "stream":
         head = apca.read_animation_header(path)
-        data = apca.encode_chunks(lambda: apca.iter_animation_chunks(path, CHUNK), n_frames=head.n_frames, faces=head.faces, kg=kg,
-                                  progress=lambda name, done, total: passes.add(name))
+        data = apca.encode_chunks(
+            lambda: apca.iter_animation_chunks(path, CHUNK),
+            n_frames=head.n_frames,
+            faces=head.faces,
+            kg=kg,
+            progress=lambda name, done, total: passes.add(name),
+        )
     else:  # "import": the interpreter, NumPy, JAX and apca alone
         data = b""
     secs = time.perf_counter() - t0
@@ -71,18 +81,38 @@ def child(mode: str, path: str, kg: float, out: str) -> None:
 
 def run_child(mode: str, path: pathlib.Path, kg: float) -> dict:
     out = path.with_suffix(f".{mode}.apca")
-    proc = subprocess.run(["/usr/bin/time", "-v", sys.executable, __file__, "--child", mode, str(path), str(kg), str(out)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            "/usr/bin/time",
+            "-v",
+            sys.executable,
+            __file__,
+            "--child",
+            mode,
+            str(path),
+            str(kg),
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     res = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     if not res:
         raise RuntimeError(f"{mode} {path}: {proc.stderr.strip()[-2000:]}")
     rss = [ln for ln in proc.stderr.splitlines() if "Maximum resident set size" in ln]
-    result = dict(json.loads(res[0][7:]), rss_mb=int(rss[0].split(":")[1]) / 1024 if rss else float("nan"))
+    result = dict(
+        json.loads(res[0][7:]), rss_mb=int(rss[0].split(":")[1]) / 1024 if rss else float("nan")
+    )
     data = out.read_bytes()
     out.unlink()
     if mode != "import":
         # Verified here, in chunks, with the decoder: KG of the file as written.
-        result.update(bytes=len(data), bpvf=apca.info(data)["bpvf"], kg=_streamed_errors(str(path), apca.decode(data), CHUNK)["kg"],
-                      hash=hashlib.sha256(data).hexdigest())
+        result.update(
+            bytes=len(data),
+            bpvf=apca.info(data)["bpvf"],
+            kg=_streamed_errors(str(path), apca.decode(data), CHUNK)["kg"],
+            hash=hashlib.sha256(data).hexdigest(),
+        )
     return result
 
 
@@ -91,9 +121,13 @@ def table(data: pathlib.Path, repeats, memory_max: int, targets) -> None:
     x, faces = src["vertices"].astype(np.float32), src["faces"]
     with tempfile.TemporaryDirectory(prefix="apca_stream_") as tmp:
         base = run_child("import", pathlib.Path(tmp) / "none.npz", 0.0)["rss_mb"]
-        print(f"### streaming vs in-memory encode (chunks of {CHUNK} frames); peak RSS of a child that only reads and encodes, "
-              f"and that minus the {base:.0f} MB of a child that only imports")
-        print("| input | F × V | float32 MB | KG target % | mode | bytes | bpvf | KG % | encode s | passes | peak RSS MB | above import MB |")
+        print(
+            f"### streaming vs in-memory encode (chunks of {CHUNK} frames); peak RSS of a child that only reads and encodes, "
+            f"and that minus the {base:.0f} MB of a child that only imports"
+        )
+        print(
+            "| input | F × V | float32 MB | KG target % | mode | bytes | bpvf | KG % | encode s | passes | peak RSS MB | above import MB |"
+        )
         print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in repeats:
             clip = long_clip(x, r)
@@ -107,12 +141,18 @@ def table(data: pathlib.Path, repeats, memory_max: int, targets) -> None:
                 for mode in ("memory", "stream") if r <= memory_max else ("stream",):
                     rows[mode] = res = run_child(mode, path, kg)
                     passes = res["passes"] if mode == "stream" else "–"
-                    print(f"| {name} | {len(x) * r} × {x.shape[1]} | {mb:.0f} | {kg:g} | {mode} | {res['bytes']} | {res['bpvf']:.3f} | {res['kg']:.4f} "
-                          f"| {res['secs']:.1f} | {passes} | {res['rss_mb']:.0f} | {res['rss_mb'] - base:.0f} |", flush=True)
+                    print(
+                        f"| {name} | {len(x) * r} × {x.shape[1]} | {mb:.0f} | {kg:g} | {mode} | {res['bytes']} | {res['bpvf']:.3f} | {res['kg']:.4f} "
+                        f"| {res['secs']:.1f} | {passes} | {res['rss_mb']:.0f} | {res['rss_mb'] - base:.0f} |",
+                        flush=True,
+                    )
                 if len(rows) == 2:
                     m, s = rows["memory"], rows["stream"]
-                    print(f"|  |  |  |  | stream / memory | {s['bytes'] / m['bytes']:.4f}{' (identical)' if s['hash'] == m['hash'] else ''} |  |  "
-                          f"| {s['secs'] / m['secs']:.2f} |  | {s['rss_mb'] / m['rss_mb']:.2f} | {(s['rss_mb'] - base) / (m['rss_mb'] - base):.2f} |", flush=True)
+                    print(
+                        f"|  |  |  |  | stream / memory | {s['bytes'] / m['bytes']:.4f}{' (identical)' if s['hash'] == m['hash'] else ''} |  |  "
+                        f"| {s['secs'] / m['secs']:.2f} |  | {s['rss_mb'] / m['rss_mb']:.2f} | {(s['rss_mb'] - base) / (m['rss_mb'] - base):.2f} |",
+                        flush=True,
+                    )
             path.unlink()
 
 
@@ -120,7 +160,9 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
     src = np.load(data / "chickenCrossing.npz")
     x = src["vertices"].astype(np.float32)
     print("\n### streaming PCA against the exact SVD (no track; per axis, worst of x, y, z)")
-    print("| input | F × V | power iterations | passes | max rel. error σ_1..σ_60 | residual / optimal, k = 30 | k = 60 | seconds |")
+    print(
+        "| input | F × V | power iterations | passes | max rel. error σ_1..σ_60 | residual / optimal, k = 30 | k = 60 | seconds |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for r in repeats:
         clip = long_clip(x, r).astype(np.float64)
@@ -128,7 +170,9 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
         mean = clip.mean(0)
         ys = [clip[:, :, i] - mean[:, i] for i in range(3)]
         exact = [np.linalg.svd(y, compute_uv=False) for y in ys]
-        planes = lambda name: ((s, [y[s : s + R._BLOCK] for y in ys]) for s in range(0, f, R._BLOCK))  # noqa: E731
+        planes = lambda name: (
+            (s, [y[s : s + R._BLOCK] for y in ys]) for s in range(0, f, R._BLOCK)
+        )  # noqa: E731
         for q in (0, 1, 2, 3):
             t0 = time.perf_counter()
             svd = RS.range_svd(planes, f, v, cols=RS.DEFAULT_RANK + RS.OVERSAMPLE, passes=1 + q)
@@ -136,19 +180,49 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
             err_s = max(float(np.max(np.abs(s[:60] / e[:60] - 1))) for (s, _), e in zip(svd, exact))
             ratios = []
             for k in (30, 60):
-                ratios.append(max(float(np.linalg.norm(y - (y @ vt[:k].T) @ vt[:k]) / np.sqrt((e[k:] ** 2).sum()))
-                                  for y, (_, vt), e in zip(ys, svd, exact)))
-            print(f"| {'chickenCrossing' if r == 1 else f'chicken ×{r}'} | {f} × {v} | {q} | {1 + q} | {err_s:.2e} | {ratios[0]:.6f} | {ratios[1]:.6f} | {secs:.2f} |", flush=True)
+                ratios.append(
+                    max(
+                        float(
+                            np.linalg.norm(y - (y @ vt[:k].T) @ vt[:k])
+                            / np.sqrt((e[k:] ** 2).sum())
+                        )
+                        for y, (_, vt), e in zip(ys, svd, exact)
+                    )
+                )
+            print(
+                f"| {'chickenCrossing' if r == 1 else f'chicken ×{r}'} | {f} × {v} | {q} | {1 + q} | {err_s:.2e} | {ratios[0]:.6f} | {ratios[1]:.6f} | {secs:.2f} |",
+                flush=True,
+            )
 
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
         child(sys.argv[2], sys.argv[3], float(sys.argv[4]), sys.argv[5])
         return
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default=str(pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data")) / "anim"))
-    ap.add_argument("--repeats", type=int, nargs="+", default=[1, 5, 10], help="clip lengths in multiples of chickenCrossing's 400 frames")
-    ap.add_argument("--memory-max", type=int, default=5, help="largest repeat also encoded in memory")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--data",
+        default=str(
+            pathlib.Path(
+                os.environ.get(
+                    "JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data"
+                )
+            )
+            / "anim"
+        ),
+    )
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        nargs="+",
+        default=[1, 5, 10],
+        help="clip lengths in multiples of chickenCrossing's 400 frames",
+    )
+    ap.add_argument(
+        "--memory-max", type=int, default=5, help="largest repeat also encoded in memory"
+    )
     ap.add_argument("--targets", type=float, nargs="+", default=[0.5, 0.1])
     ap.add_argument("--no-pca", action="store_true", help="skip the PCA accuracy table")
     args = ap.parse_args()

@@ -49,7 +49,9 @@ def blender_worker(usd_path: str, out_path: str, frames: list[int], fps: float) 
     meshes = [ob for ob in bpy.data.objects if ob.type == "MESH"]
     roots = [ob for ob in bpy.data.objects if ob.parent is None]
     if len(meshes) != 1 or len(roots) != 1:
-        raise RuntimeError(f"expected one mesh and one root, got {[ob.name for ob in bpy.data.objects]}")
+        raise RuntimeError(
+            f"expected one mesh and one root, got {[ob.name for ob in bpy.data.objects]}"
+        )
     mesh, root = meshes[0], roots[0]
     keys = mesh.data.shape_keys
     out = []
@@ -61,7 +63,9 @@ def blender_worker(usd_path: str, out_path: str, frames: list[int], fps: float) 
         co = np.empty(len(data.vertices) * 3, dtype=np.float32)
         data.vertices.foreach_get("co", co)
         evaluated.to_mesh_clear()
-        to_root = np.array(root.evaluated_get(depsgraph).matrix_world.inverted() @ evaluated.matrix_world)
+        to_root = np.array(
+            root.evaluated_get(depsgraph).matrix_world.inverted() @ evaluated.matrix_world
+        )
         co = co.reshape(-1, 3).astype(np.float64)
         out.append(co @ to_root[:3, :3].T + to_root[:3, 3])
     np.savez(
@@ -104,8 +108,11 @@ def _clips():
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--blender-python", default="/work/venvs/blender/bin/python",
-                        help="interpreter with bpy==5.0.1 (default %(default)s); '' skips Blender")
+    parser.add_argument(
+        "--blender-python",
+        default="/work/venvs/blender/bin/python",
+        help="interpreter with bpy==5.0.1 (default %(default)s); '' skips Blender",
+    )
     parser.add_argument("--fps", type=float, default=24.0, help="frame rate written (default 24)")
     parser.add_argument("--worker", nargs=2, metavar=("USD", "NPZ"), help=argparse.SUPPRESS)
     parser.add_argument("--frames", default="", help=argparse.SUPPRESS)
@@ -120,9 +127,11 @@ def main() -> None:
     import jaxsimp
 
     threadpoolctl.threadpool_limits(1)
-    header = (f"{'sequence':<17} {'F':>4} {'V':>5} {'bases':>9} {'KG %':>6} {'shapes':>6} {'write s':>7} "
-              f"{'bake/diag':>9} {'reread/diag':>11} {'blender/diag':>12} {'.usdc MB':>8} {'.apca MB':>8} "
-              f"{'usdc/apca':>9} {'raw MB':>7}")
+    header = (
+        f"{'sequence':<17} {'F':>4} {'V':>5} {'bases':>9} {'KG %':>6} {'shapes':>6} {'write s':>7} "
+        f"{'bake/diag':>9} {'reread/diag':>11} {'blender/diag':>12} {'.usdc MB':>8} {'.apca MB':>8} "
+        f"{'usdc/apca':>9} {'raw MB':>7}"
+    )
     print(header)
     print("-" * len(header))
     worst = {"bake": 0.0, "reread": 0.0, "blender": 0.0}
@@ -142,11 +151,32 @@ def main() -> None:
             reread = float(np.abs(apca.read_usd_animation(path).frames - want).max() / diag)
             blender = float("nan")
             if args.blender_python:
-                picks = sorted({0, 1, record.n_frames // 3, record.n_frames // 2, (2 * record.n_frames) // 3,
-                                record.n_frames - 1})
+                picks = sorted(
+                    {
+                        0,
+                        1,
+                        record.n_frames // 3,
+                        record.n_frames // 2,
+                        (2 * record.n_frames) // 3,
+                        record.n_frames - 1,
+                    }
+                )
                 out = pathlib.Path(tmp) / f"{name}.blender.npz"
-                subprocess.run([args.blender_python, __file__, "--worker", str(path), str(out), "--fps", str(args.fps),
-                                "--frames", ",".join(map(str, picks))], check=True, capture_output=True)
+                subprocess.run(
+                    [
+                        args.blender_python,
+                        __file__,
+                        "--worker",
+                        str(path),
+                        str(out),
+                        "--fps",
+                        str(args.fps),
+                        "--frames",
+                        ",".join(map(str, picks)),
+                    ],
+                    check=True,
+                    capture_output=True,
+                )
                 with np.load(out) as got:
                     blender = float(np.abs(got["frames"] - want[picks]).max() / diag)
             for key, value in (("bake", bake), ("reread", reread), ("blender", blender)):
@@ -156,11 +186,17 @@ def main() -> None:
             bases = ",".join(map(str, record.n_bases))
             kg = jaxsimp.kg_error(frames, want)
             raw = want.shape[0] * want.shape[1] * 12
-            print(f"{name:<17} {record.n_frames:>4} {record.n_vertices:>5} {bases:>9} {kg:>6.3f} {shapes:>6} "
-                  f"{statistics.median(writes):>7.3f} {bake:>9.2e} {reread:>11.2e} {blender:>12.2e} "
-                  f"{usdc / 1e6:>8.2f} {len(data) / 1e6:>8.3f} {usdc / len(data):>9.1f} {raw / 1e6:>7.2f}")
-    print("write s: median of 3 apca.to_usd calls; deviations: max |x - NumPy decoder| / bbox diagonal of the decoded clip;")
-    print("KG: of the .apca against the input (the USD adds nothing to it); raw: float32 F*V*12 bytes")
+            print(
+                f"{name:<17} {record.n_frames:>4} {record.n_vertices:>5} {bases:>9} {kg:>6.3f} {shapes:>6} "
+                f"{statistics.median(writes):>7.3f} {bake:>9.2e} {reread:>11.2e} {blender:>12.2e} "
+                f"{usdc / 1e6:>8.2f} {len(data) / 1e6:>8.3f} {usdc / len(data):>9.1f} {raw / 1e6:>7.2f}"
+            )
+    print(
+        "write s: median of 3 apca.to_usd calls; deviations: max |x - NumPy decoder| / bbox diagonal of the decoded clip;"
+    )
+    print(
+        "KG: of the .apca against the input (the USD adds nothing to it); raw: float32 F*V*12 bytes"
+    )
     print("worst: " + json.dumps({k: float(f"{v:.3g}") for k, v in worst.items()}))
 
 

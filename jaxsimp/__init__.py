@@ -7,14 +7,26 @@ from ._dummy_merge import merge_dummy_vertices
 from ._eigh3 import eigh3_smallest
 from ._errors import JaxsimpError
 from ._flip import flip_edges
-from ._hierarchy import Hierarchy, depth_first_hierarchy, level_meshes, one_ring_hierarchy, vertex_quadrics
+from ._hierarchy import (
+    Hierarchy,
+    depth_first_hierarchy,
+    level_meshes,
+    one_ring_hierarchy,
+    vertex_quadrics,
+)
 from ._lod_export import MESH_SUFFIXES, read_lod_usd, write_lod_usd, write_mesh
 from ._lod_pipeline import LodResult, level_counts, reconstruct_lod
 from ._mesh_topology import Mesh, TopologyReport, boundary_loops, fill_small_holes, topology_report
 from ._metrics import animation_errors, bbox_diagonal, bpvf, kg_error, vertex_errors
 from ._metro import mesh_error, sample_surface
 from ._neighbours import adaptive_radius, ball_neighbours, grid_cells, isolated_points, knn
-from ._normals import covariance_eigh, estimate_normals, orient_normals, pca_normals, surface_variation
+from ._normals import (
+    covariance_eigh,
+    estimate_normals,
+    orient_normals,
+    pca_normals,
+    surface_variation,
+)
 from ._octree import OctreeCells, OctreeResult, octree_simplify
 from ._pca import axis_pca, pca_frames
 from ._point_error import point_set_error, point_to_mesh_distance

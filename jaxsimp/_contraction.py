@@ -36,12 +36,13 @@ from ._neighbours import knn
 from ._padding import CHUNK
 from ._types import ArrayLike, Points
 
+
 @dataclasses.dataclass(frozen=True)
 class ContractionResult:
     """Kept input indices `indices` int64 [M] (ascending), the number of `rounds` run and the
     largest contraction cost accepted (`max_cost`, in squared input units)."""
 
-    indices: Int[np.ndarray, "M"]
+    indices: Int[np.ndarray, M]
     rounds: int
     max_cost: float
 
@@ -51,7 +52,9 @@ class ContractionResult:
 _UPPER = np.triu_indices(4)
 
 
-def plane_quadrics(points: Points, normals: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]) -> Float[np.ndarray, "N 4 4"]:
+def plane_quadrics(
+    points: Points, normals: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]
+) -> Float[np.ndarray, "N 4 4"]:
     """Q_i: mean plane quadric of the tangent planes of point i and its neighbours."""
     upper = _plane_quadrics10(points, normals, neighbours)
     q = np.empty((upper.shape[0], 4, 4))
@@ -60,7 +63,9 @@ def plane_quadrics(points: Points, normals: Float[ArrayLike, "N 3"], neighbours:
     return q
 
 
-def _plane_quadrics10(points: Points, normals: ArrayLike, neighbours: ArrayLike) -> Float[np.ndarray, "N 10"]:
+def _plane_quadrics10(
+    points: Points, normals: ArrayLike, neighbours: ArrayLike
+) -> Float[np.ndarray, "N 10"]:
     """The upper triangles of `plane_quadrics`: 80 bytes a point, not the 128 of a 4×4 (and
     of its full-size temporaries: 0.8 GB at 2 million points)."""
     x = np.asarray(points, dtype=np.float64)
@@ -72,7 +77,9 @@ def _plane_quadrics10(points: Points, normals: ArrayLike, neighbours: ArrayLike)
     del plane
     nb = np.asarray(neighbours)
     q = np.empty_like(k)
-    for s in range(0, k.shape[0], CHUNK):  # row blocks, a neighbour column at a time: no [N, 10] temporary
+    for s in range(
+        0, k.shape[0], CHUNK
+    ):  # row blocks, a neighbour column at a time: no [N, 10] temporary
         rows = slice(s, s + CHUNK)
         acc = k[rows].copy()
         for col in nb[rows].T:
@@ -85,7 +92,7 @@ def _plane_quadrics10(points: Points, normals: ArrayLike, neighbours: ArrayLike)
 def contract(
     points: Points,
     normals: Float[ArrayLike, "N 3"],
-    strength: Float[ArrayLike, "N"],
+    strength: Float[ArrayLike, N],
     *,
     target: int | None = None,
     max_cost: float | None = None,
@@ -119,7 +126,9 @@ def contract(
     if max_cost is not None and not max_cost >= 0:
         raise ValueError(f"max_cost must be ≥ 0, got {max_cost}")
     if uniformity < 0 or feature_weight < 0:
-        raise ValueError(f"uniformity and feature_weight must be ≥ 0, got {uniformity}, {feature_weight}")
+        raise ValueError(
+            f"uniformity and feature_weight must be ≥ 0, got {uniformity}, {feature_weight}"
+        )
     target = 1 if target is None else target
     # Imported on first use: `import jaxsimp` does not pay numba's import.
     from ._contraction_kernel import contraction_round
@@ -136,7 +145,9 @@ def contract(
     else:
         nb = np.asarray(neighbours)
         if nb.ndim != 2 or nb.shape[0] != n or nb.shape[1] < min(k, n - 1):
-            raise ValueError(f"neighbours must be [N={n}, K >= {min(k, n - 1)}], got shape {nb.shape}")
+            raise ValueError(
+                f"neighbours must be [N={n}, K >= {min(k, n - 1)}], got shape {nb.shape}"
+            )
         nb = nb[:, : min(k, n - 1)]
         spacing = np.empty(n)
         for s in range(0, n, CHUNK):  # row blocks: no [N, k, 3] temporary
@@ -150,7 +161,9 @@ def contract(
     threshold = np.inf if max_cost is None else max_cost
     # Candidate pairs: the kNN graph, each contraction moving the lost point's edges to its
     # survivor, so a cluster's partners are the clusters next to it.
-    edge_i, edge_j = _dedup(np.arange(n, dtype=np.int32)[:, None], nb.astype(np.int32, copy=False), n)
+    edge_i, edge_j = _dedup(
+        np.arange(n, dtype=np.int32)[:, None], nb.astype(np.int32, copy=False), n
+    )
     alive = np.ones(n, bool)
     radius = np.zeros(n)
     rounds, worst = 0, 0.0

@@ -15,7 +15,6 @@ import math
 import numba
 import numpy as np
 
-
 # Row, column and weight of the 10 upper-triangle entries, in the order of `_contraction._UPPER`
 # (an off-diagonal entry stands for its mirror too).
 _ROW, _COL = np.triu_indices(4)
@@ -85,6 +84,8 @@ def contraction_round(homog, q10, feature, radius, edge_i, edge_j, uniformity, f
         a, b = edge_i[t], edge_j[t]
         if first[a] == t and first[b] == t:
             edges[count] = t
-            survivor[count], cost[count], reach[count] = _pair(homog, q10, own, feature, radius, a, b, uniformity)
+            survivor[count], cost[count], reach[count] = _pair(
+                homog, q10, own, feature, radius, a, b, uniformity
+            )
             count += 1
     return edges, survivor, cost, reach

@@ -36,9 +36,9 @@ class ShapeOperator(NamedTuple):
 
     S: Float[Array, "N 2 2"]
     basis: Float[Array, "N 2 3"]
-    k1: Float[Array, "N"]
-    k2: Float[Array, "N"]
-    strength: Float[Array, "N"]
+    k1: Float[Array, N]
+    k2: Float[Array, N]
+    strength: Float[Array, N]
 
 
 def _safe_sqrt(x: Array) -> Array:
@@ -96,7 +96,7 @@ def shape_operator(
     normals: Float[ArrayLike, "N 3"],
     neighbours: Int[ArrayLike, "N k"],
     valid: Shaped[ArrayLike, "N k"] | None = None,
-    at: Int[ArrayLike, "M"] | None = None,
+    at: Int[ArrayLike, M] | None = None,
 ) -> ShapeOperator:
     """DSO of every point from oriented unit `normals` and its `neighbours` (kNN indices).
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse
-
 from jaxtyping import Bool
 
 from ._mesh_topology import Mesh, boundary_loops, cut_ears, face_normals
@@ -39,7 +38,9 @@ def _valid_collapses(v: np.ndarray, faces: np.ndarray, d: np.ndarray, r: np.ndar
     """For candidate collapses d[i] → r[i]: link condition and no flipped face."""
     n, m = len(v), len(faces)
     corner_face = np.repeat(np.arange(m), 3)
-    incidence = scipy.sparse.csr_matrix((np.ones(3 * m), (faces.ravel(), corner_face)), shape=(n, m))
+    incidence = scipy.sparse.csr_matrix(
+        (np.ones(3 * m), (faces.ravel(), corner_face)), shape=(n, m)
+    )
     edges = _unique_edges(faces)
     adjacency = scipy.sparse.csr_matrix(
         (np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n)
@@ -117,7 +118,11 @@ def merge_dummy_vertices(mesh: Mesh, is_dummy: Bool[ArrayLike, " V"]) -> tuple[M
         target = np.arange(len(v))
         target[cand[:, 0]] = cand[:, 1]
         faces = target[faces]
-        faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])]
+        faces = faces[
+            (faces[:, 0] != faces[:, 1])
+            & (faces[:, 1] != faces[:, 2])
+            & (faces[:, 2] != faces[:, 0])
+        ]
         pending[cand[:, 0]] = False
     faces = _remove_stars(v, faces, np.flatnonzero(dummy & np.isin(np.arange(len(v)), faces)))
     used = np.isin(np.arange(len(v)), faces)

@@ -45,7 +45,8 @@ def eigh3_smallest(
     lam = jnp.where(p[:, None] > 0, jnp.stack([lo, mid, hi], axis=1), q[:, None])
     m = a - lo[:, None, None] * jnp.eye(3, dtype=a.dtype)
     crosses = jnp.stack(
-        [jnp.cross(m[:, 0], m[:, 1]), jnp.cross(m[:, 0], m[:, 2]), jnp.cross(m[:, 1], m[:, 2])], axis=1
+        [jnp.cross(m[:, 0], m[:, 1]), jnp.cross(m[:, 0], m[:, 2]), jnp.cross(m[:, 1], m[:, 2])],
+        axis=1,
     )
     norms = jnp.sum(crosses * crosses, axis=-1)
     best = jnp.argmax(norms, axis=1)
@@ -58,6 +59,8 @@ def eigh3_smallest(
     z = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0], a.dtype), v.shape)
     thresh = 1e-10
     vec = jnp.where(
-        vn > thresh, v / jnp.where(vn > thresh, vn, 1.0), jnp.where(altn > thresh, alt / jnp.where(altn > thresh, altn, 1.0), z)
+        vn > thresh,
+        v / jnp.where(vn > thresh, vn, 1.0),
+        jnp.where(altn > thresh, alt / jnp.where(altn > thresh, altn, 1.0), z),
     )
     return lam * s[:, None], vec

@@ -45,12 +45,20 @@ def _closest_sq(px, py, pz, a, b, c):
         elif va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
             den = (d4 - d3) + (d5 - d6)
             t = (d4 - d3) / den if den != 0 else 0.0
-            qx, qy, qz = b[0] + t * (c[0] - b[0]), b[1] + t * (c[1] - b[1]), b[2] + t * (c[2] - b[2])
+            qx, qy, qz = (
+                b[0] + t * (c[0] - b[0]),
+                b[1] + t * (c[1] - b[1]),
+                b[2] + t * (c[2] - b[2]),
+            )
         else:
             den = va + vb + vc
             v = vb / den if den != 0 else 0.0
             w = vc / den if den != 0 else 0.0
-            qx, qy, qz = a[0] + abx * v + acx * w, a[1] + aby * v + acy * w, a[2] + abz * v + acz * w
+            qx, qy, qz = (
+                a[0] + abx * v + acx * w,
+                a[1] + aby * v + acy * w,
+                a[2] + abz * v + acz * w,
+            )
     return (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
 
 
@@ -99,7 +107,11 @@ def apply_flips(v, faces, quads, face_pair, gains, order, edge_keys, min_cos):
             continue
         key = min(c, d) * m + max(c, d)
         at = np.searchsorted(edge_keys, key)
-        if (at < edge_keys.size and edge_keys[at] == key) or count[c] == _ADDED or count[d] == _ADDED:
+        if (
+            (at < edge_keys.size and edge_keys[at] == key)
+            or count[c] == _ADDED
+            or count[d] == _ADDED
+        ):
             continue
         if d in added[c, : count[c]]:
             continue

@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-
 from jaxtyping import Float, Int
 
 from ._mesh_topology import Mesh, face_normals
@@ -58,10 +57,18 @@ class Hierarchy:
         if count is not None:
             if count < 1:
                 raise ValueError(f"count must be >= 1, got {count}")
-            return int(np.argmax(self.counts <= count)) if np.any(self.counts <= count) else len(self.counts) - 1
+            return (
+                int(np.argmax(self.counts <= count))
+                if np.any(self.counts <= count)
+                else len(self.counts) - 1
+            )
         if max_error < 0:
             raise ValueError(f"max_error must be >= 0, got {max_error}")
-        return int(np.searchsorted(self.errors, max_error, side="right") - 1) if self.errors[0] <= max_error else 0
+        return (
+            int(np.searchsorted(self.errors, max_error, side="right") - 1)
+            if self.errors[0] <= max_error
+            else 0
+        )
 
     def indices(self, step: int) -> Int[np.ndarray, " M"]:
         """Input-point indices of level `step`, sorted."""
@@ -71,7 +78,9 @@ class Hierarchy:
         return np.unique(self.point_index[alive])
 
 
-def vertex_quadrics(vertices: Float[ArrayLike, "V 3"], faces: Int[ArrayLike, "T 3"]) -> tuple[np.ndarray, np.ndarray]:
+def vertex_quadrics(
+    vertices: Float[ArrayLike, "V 3"], faces: Int[ArrayLike, "T 3"]
+) -> tuple[np.ndarray, np.ndarray]:
     """Sum of the unit plane quadrics K = p pᵀ (p = [n, −n·x]) of each vertex's faces, float64
     [V, 4, 4], and the number of planes per vertex [V]."""
     v = np.asarray(vertices, dtype=np.float64)
@@ -105,8 +114,14 @@ def _finish(order, point_index, born, dies, event_step, event_error) -> Hierarch
     )
     step_error = np.zeros(n_steps)
     np.maximum.at(step_error, event_step, event_error)
-    return Hierarchy(order, point_index.astype(np.int64), born.astype(np.int64), dies.astype(np.int64),
-                     counts.astype(np.int64), np.maximum.accumulate(step_error))
+    return Hierarchy(
+        order,
+        point_index.astype(np.int64),
+        born.astype(np.int64),
+        dies.astype(np.int64),
+        counts.astype(np.int64),
+        np.maximum.accumulate(step_error),
+    )
 
 
 def depth_first_hierarchy(
@@ -121,7 +136,9 @@ def depth_first_hierarchy(
     base_index = np.asarray(base_index, dtype=np.int64)
     leaf = np.flatnonzero(cells.leaf)
     if len(leaf) != len(base_index) or not np.array_equal(cells.relevant[leaf], base_index):
-        raise ValueError("base_index must be the relevant points of the octree leaves, in cell order")
+        raise ValueError(
+            "base_index must be the relevant points of the octree leaves, in cell order"
+        )
     n_cells = len(cells.level)
     q = np.zeros((n_cells, 4, 4))
     w = np.zeros(n_cells)
@@ -142,7 +159,9 @@ def depth_first_hierarchy(
     return _finish("uniform", cells.relevant, collapse_step, dies, collapse_step, error)
 
 
-def one_ring_hierarchy(base: Mesh, base_index: Int[ArrayLike, " M"], *, min_points: int = 4) -> Hierarchy:
+def one_ring_hierarchy(
+    base: Mesh, base_index: Int[ArrayLike, " M"], *, min_points: int = 4
+) -> Hierarchy:
     """One-ring coplanar reduction of the base mesh; point i is input point base_index[i].
     Stops at `min_points` points (≥ 4, e.g. 4) or when no edge is left."""
     if min_points < 4:
@@ -186,8 +205,14 @@ def one_ring_hierarchy(base: Mesh, base_index: Int[ArrayLike, " M"], *, min_poin
         edges = np.unique(edges[edges[:, 0] != edges[:, 1]], axis=0)
     dropped = dies < never
     # Dropping q into p is the step where p's region grows by q's: its cost counts there.
-    return _finish("feature", np.asarray(base_index, dtype=np.int64), np.zeros(n, dtype=np.int64),
-                   dies, np.r_[0, dies[dropped]], np.r_[0.0, error[dropped]])
+    return _finish(
+        "feature",
+        np.asarray(base_index, dtype=np.int64),
+        np.zeros(n, dtype=np.int64),
+        dies,
+        np.r_[0, dies[dropped]],
+        np.r_[0.0, error[dropped]],
+    )
 
 
 def _cheapest_direction(v, q, w, edges):
@@ -197,7 +222,11 @@ def _cheapest_direction(v, q, w, edges):
     cost_keep_a = _rms_plane_distance(v[a], merged, weight)
     cost_keep_b = _rms_plane_distance(v[b], merged, weight)
     keep_a = cost_keep_a <= cost_keep_b
-    return np.where(keep_a, a, b), np.where(keep_a, b, a), np.where(keep_a, cost_keep_a, cost_keep_b)
+    return (
+        np.where(keep_a, a, b),
+        np.where(keep_a, b, a),
+        np.where(keep_a, cost_keep_a, cost_keep_b),
+    )
 
 
 def level_meshes(

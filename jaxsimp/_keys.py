@@ -11,7 +11,11 @@ import numpy as np
 
 
 def unique_keys(
-    keys: np.ndarray, *, return_inverse: bool = False, return_counts: bool = False, in_place: bool = False
+    keys: np.ndarray,
+    *,
+    return_inverse: bool = False,
+    return_counts: bool = False,
+    in_place: bool = False,
 ) -> np.ndarray | tuple[np.ndarray, ...]:
     """As `np.unique(keys, return_inverse=, return_counts=)` for a 1-D integer array.
 

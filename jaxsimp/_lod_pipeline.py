@@ -73,20 +73,25 @@ def reconstruct_lod(
     if order not in ORDERS:
         raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
     if method == "dso" and order == "uniform" and (counts is not None or levels is not None):
-        raise ValueError("order='uniform' reduces the octree: use method='octree' or order='feature'")
+        raise ValueError(
+            "order='uniform' reduces the octree: use method='octree' or order='feature'"
+        )
     if counts is not None and levels is not None:
         raise ValueError("give at most one of counts and levels")
     if counts is not None and any(c < 4 for c in counts):
         raise ValueError(f"counts must all be >= 4, got {counts}")
     note = progress or (lambda _stage: None)
-    simplified = simplify(points, method=method, flatness=flatness, target=target, ratio=ratio, k=k,
-                          progress=note)
+    simplified = simplify(
+        points, method=method, flatness=flatness, target=target, ratio=ratio, k=k, progress=note
+    )
     note(f"reconstructing {simplified.indices.size} points")
     raw = reconstruct(simplified.points, simplified.normals)
     base, kept = merge_dummy_vertices(raw, simplified.dummy)
     base_index = simplified.indices[kept]
     if counts is None and levels is None:
-        return LodResult(simplified, None, [_fit(base, points, simplified)] if fit else [base], [base_index])
+        return LodResult(
+            simplified, None, [_fit(base, points, simplified)] if fit else [base], [base_index]
+        )
     wanted = level_counts(len(base_index), levels)[1:] if levels is not None else list(counts)
     note(f"{order} hierarchy over {len(base_index)} points")
     if order == "uniform":

@@ -13,13 +13,11 @@ order so that the successor map is a permutation and the loops are its cycles.
 from __future__ import annotations
 
 import math
-
 from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
-
 from jaxtyping import Float, Int
 
 from ._types import ArrayLike, Faces
@@ -90,7 +88,9 @@ def boundary_loops(faces: Faces, n_vertices: int) -> list[np.ndarray]:
         raise ValueError("faces reuse a directed edge; boundary loops are undefined")
     n = len(boundary)
     graph = scipy.sparse.coo_matrix((np.ones(n), (np.arange(n), successor)), shape=(n, n))
-    n_loops, label = scipy.sparse.csgraph.connected_components(graph, directed=True, connection="weak")
+    n_loops, label = scipy.sparse.csgraph.connected_components(
+        graph, directed=True, connection="weak"
+    )
     loops = []
     for loop_id in range(n_loops):
         start = int(np.flatnonzero(label == loop_id)[0])
@@ -113,7 +113,11 @@ def topology_report(faces: Faces, n_vertices: int) -> TopologyReport:
     _, dir_count = np.unique(_edge_keys(he, n_vertices), return_counts=True)
     boundary = boundary_half_edges(f, n_vertices)
     consistent = np.all(dir_count == 1)
-    loops = len(boundary_loops(f, n_vertices)) if consistent else _undirected_loops(undirected, n_vertices)
+    loops = (
+        len(boundary_loops(f, n_vertices))
+        if consistent
+        else _undirected_loops(undirected, n_vertices)
+    )
     used = np.unique(f)
     return TopologyReport(
         boundary_loops=loops,
@@ -128,11 +132,15 @@ def topology_report(faces: Faces, n_vertices: int) -> TopologyReport:
 def _undirected_loops(undirected: np.ndarray, n_vertices: int) -> int:
     """Loops of a mesh without a consistent orientation: connected groups of edges that have
     exactly one face (two loops touching at a vertex count once)."""
-    keys, first, count = np.unique(_edge_keys(undirected, n_vertices), return_index=True, return_counts=True)
+    keys, first, count = np.unique(
+        _edge_keys(undirected, n_vertices), return_index=True, return_counts=True
+    )
     edges = undirected[first[count == 1]]
     if len(edges) == 0:
         return 0
-    graph = scipy.sparse.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_vertices, n_vertices))
+    graph = scipy.sparse.coo_matrix(
+        (np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_vertices, n_vertices)
+    )
     _, label = scipy.sparse.csgraph.connected_components(graph, directed=False)
     return len(np.unique(label[edges[:, 0]]))
 
@@ -149,7 +157,9 @@ def _corner_fans(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     pos = np.minimum(np.searchsorted(out_key[order], in_rev_key), len(order) - 1)
     hit = out_key[order][pos] == in_rev_key
     n = 3 * len(faces)
-    graph = scipy.sparse.coo_matrix((np.ones(int(hit.sum())), (np.flatnonzero(hit), order[pos[hit]])), shape=(n, n))
+    graph = scipy.sparse.coo_matrix(
+        (np.ones(int(hit.sum())), (np.flatnonzero(hit), order[pos[hit]])), shape=(n, n)
+    )
     return scipy.sparse.csgraph.connected_components(graph, directed=False)[1]
 
 
@@ -258,14 +268,19 @@ def _loop_width(ring: np.ndarray) -> float:
     return float(2.0 * area / perimeter / (perimeter / len(ring))) if perimeter > 0 else 0.0
 
 
-def cut_ears(v: np.ndarray, loop: list[int], existing: set[int]) -> list[tuple[int, int, int]] | None:
+def cut_ears(
+    v: np.ndarray, loop: list[int], existing: set[int]
+) -> list[tuple[int, int, int]] | None:
     """Faces closing `loop` (in the direction of the mesh's boundary half-edges), or None
     when every ear would duplicate an edge. `existing` holds the undirected edge keys
     min·V + max and receives the new edges (only when the loop closes)."""
     # Plain Python floats: loops are a few to 64 vertices, where NumPy's per-call cost was
     # most of the hole filling. Only the two corners next to a cut ear change their angle.
     pts = {i: tuple(v[i].tolist()) for i in loop}
-    cos = [_corner_cos(pts[loop[i - 1]], pts[loop[i]], pts[loop[(i + 1) % len(loop)]]) for i in range(len(loop))]
+    cos = [
+        _corner_cos(pts[loop[i - 1]], pts[loop[i]], pts[loop[(i + 1) % len(loop)]])
+        for i in range(len(loop))
+    ]
     added = []
     n_vertices = len(v)
     out = []

@@ -9,7 +9,6 @@
 from __future__ import annotations
 
 import numpy as np
-
 from jaxtyping import Float
 
 from ._types import ArrayLike, Frames

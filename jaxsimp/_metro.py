@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 import scipy.spatial
 import trimesh
-
 from jaxtyping import Float, Int
 
 from ._types import ArrayLike
@@ -30,7 +29,9 @@ _K = (16, 64)  # nearest tree points tried before a radius query
 
 
 def closest_points_on_triangles(
-    x: Float[np.ndarray, "S 3"], a: Float[np.ndarray, "S 3"], b: Float[np.ndarray, "S 3"],
+    x: Float[np.ndarray, "S 3"],
+    a: Float[np.ndarray, "S 3"],
+    b: Float[np.ndarray, "S 3"],
     c: Float[np.ndarray, "S 3"],
 ) -> Float[np.ndarray, "S 3"]:
     """Closest point of triangle (a_i, b_i, c_i) to x_i, row by row (Ericson, Real-Time
@@ -126,7 +127,9 @@ class TriangleIndex:
         return np.linalg.norm(x - closest_points_on_triangles(x, t[:, 0], t[:, 1], t[:, 2]), axis=1)
 
 
-def sample_surface(vertices: VerticesA, faces: FacesA, *, count: int, seed: int = 0) -> Float[np.ndarray, "S 3"]:
+def sample_surface(
+    vertices: VerticesA, faces: FacesA, *, count: int, seed: int = 0
+) -> Float[np.ndarray, "S 3"]:
     """`count` points drawn uniformly by area on the triangles (fixed `seed`: reproducible)."""
     v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
     tri = v[f]
@@ -137,7 +140,9 @@ def sample_surface(vertices: VerticesA, faces: FacesA, *, count: int, seed: int 
 
 def _samples(vertices: np.ndarray, faces: np.ndarray, count: int, seed: int) -> np.ndarray:
     # Vertices too: the largest deviations of a piecewise-linear surface sit there.
-    return np.concatenate([sample_surface(vertices, faces, count=count, seed=seed), vertices[np.unique(faces)]])
+    return np.concatenate(
+        [sample_surface(vertices, faces, count=count, seed=seed), vertices[np.unique(faces)]]
+    )
 
 
 def mesh_error(
@@ -174,8 +179,16 @@ def mesh_error(
     a_to_ref = TriangleIndex(vr, fr).distances(_samples(va, fa, samples, seed)) * scale
     ref_to_a = TriangleIndex(va, fa).distances(_samples(vr, fr, samples, seed + 1)) * scale
     both = np.concatenate([a_to_ref, ref_to_a])
-    out = {"hausdorff": float(both.max()), "rms": float(np.sqrt(np.mean(both**2))), "mean": float(both.mean())}
+    out = {
+        "hausdorff": float(both.max()),
+        "rms": float(np.sqrt(np.mean(both**2))),
+        "mean": float(both.mean()),
+    }
     for tag, d in (("a_to_ref", a_to_ref), ("ref_to_a", ref_to_a)):
-        out |= {f"max_{tag}": float(d.max()), f"rms_{tag}": float(np.sqrt(np.mean(d**2))), f"mean_{tag}": float(d.mean())}
+        out |= {
+            f"max_{tag}": float(d.max()),
+            f"rms_{tag}": float(np.sqrt(np.mean(d**2))),
+            f"mean_{tag}": float(d.mean()),
+        }
     out["diagonal"] = diagonal
     return out

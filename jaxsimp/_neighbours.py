@@ -17,7 +17,9 @@ from ._types import ArrayLike, Points
 _BLOCK = 1 << 17
 
 
-def knn(points: Points, *, k: int, distances: bool = True) -> tuple[Int[np.ndarray, "N k"], Float[np.ndarray, "N k"] | None]:
+def knn(
+    points: Points, *, k: int, distances: bool = True
+) -> tuple[Int[np.ndarray, "N k"], Float[np.ndarray, "N k"] | None]:
     """Indices and distances of the `k` nearest other points of every point, nearest first.
 
     Args:
@@ -58,7 +60,7 @@ def knn(points: Points, *, k: int, distances: bool = True) -> tuple[Int[np.ndarr
     return out_idx, out_dist if distances else None
 
 
-def adaptive_radius(points: Points, *, scale: float = 2.0, rank: int = 4) -> Float[np.ndarray, "N"]:
+def adaptive_radius(points: Points, *, scale: float = 2.0, rank: int = 4) -> Float[np.ndarray, N]:
     """Radius of each point's sphere of influence: `scale` × distance to its `rank`-th closest point.
 
     Args:
@@ -73,7 +75,9 @@ def adaptive_radius(points: Points, *, scale: float = 2.0, rank: int = 4) -> Flo
     return scale * dist[:, rank - 1]
 
 
-def isolated_points(points: Points, neighbours: Int[ArrayLike, "N k"], *, factor: float = 10.0) -> Bool[np.ndarray, "N"]:
+def isolated_points(
+    points: Points, neighbours: Int[ArrayLike, "N k"], *, factor: float = 10.0
+) -> Bool[np.ndarray, N]:
     """Outliers: points whose farthest listed neighbour is more than `factor` × the median of
     that distance over the cloud away (e.g. a stray scanner return, 92× on the bunny's range
     scans; the clean bunny and Armadillo peak at 1.5× and 2.0×, the range scans' next at 3.7×).
@@ -93,7 +97,9 @@ def isolated_points(points: Points, neighbours: Int[ArrayLike, "N k"], *, factor
     return far > factor * typical if typical > 0 else np.zeros(x.shape[0], bool)
 
 
-def ball_neighbours(points: Points, radius: ArrayLike, *, k_max: int) -> tuple[Int[np.ndarray, "N k"], np.ndarray]:
+def ball_neighbours(
+    points: Points, radius: ArrayLike, *, k_max: int
+) -> tuple[Int[np.ndarray, "N k"], np.ndarray]:
     """Neighbours of each point inside its own sphere (per-point `radius`), padded to `k_max`.
 
     Returns (indices int32 [N, k_max], valid bool [N, k_max]); invalid slots hold the point's
@@ -106,7 +112,9 @@ def ball_neighbours(points: Points, radius: ArrayLike, *, k_max: int) -> tuple[I
     return idx, valid
 
 
-def grid_cells(points: Points, *, cell_size: float) -> tuple[Int[np.ndarray, "N"], Int[np.ndarray, "N 3"]]:
+def grid_cells(
+    points: Points, *, cell_size: float
+) -> tuple[Int[np.ndarray, N], Int[np.ndarray, "N 3"]]:
     """Uniform-grid cell of every point: (dense cell id int64 [N], integer cell coords [N, 3]).
 
     Cells are `cell_size` wide (same unit as the points, > 0), anchored at the bounding-box

@@ -49,8 +49,10 @@ def surface_variation(eigenvalues: Float[ArrayLike, "*B 3"]) -> Float[Array, "*B
 
 @jax.jit
 def pca_normals(
-    points: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"], at: Int[ArrayLike, "M"] | None = None
-) -> tuple[Float[Array, "M 3"], Float[Array, "M"]]:
+    points: Float[ArrayLike, "N 3"],
+    neighbours: Int[ArrayLike, "N k"],
+    at: Int[ArrayLike, M] | None = None,
+) -> tuple[Float[Array, "M 3"], Float[Array, M]]:
     """Unoriented unit normals and surface variation σ of every point, or of the points
     `at` (closed-form eigh)."""
     lam, vec = eigh3_smallest(_covariances(jnp.asarray(points), jnp.asarray(neighbours), at))
@@ -59,7 +61,7 @@ def pca_normals(
 
 def orient_normals(
     points: Points, normals: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]
-) -> Float[np.ndarray, "N"]:
+) -> Float[np.ndarray, N]:
     """Signs (±1 per point) that make `normals` consistent, by MST propagation (Hoppe 1992).
 
     Edge weight 1 − |n_i · n_j| over the symmetrised graph of the first 6 neighbours, so that
@@ -80,7 +82,7 @@ def orient_normals(
 
 def estimate_normals(
     points: Points, *, k: int = 16, orient: bool = True
-) -> tuple[Float[np.ndarray, "N 3"], Float[np.ndarray, "N"], Int[np.ndarray, "N k"]]:
+) -> tuple[Float[np.ndarray, "N 3"], Float[np.ndarray, N], Int[np.ndarray, "N k"]]:
     """Unit normals (consistently oriented unless `orient=False`), surface variation σ and the
     kNN indices used.
 

@@ -38,12 +38,16 @@ from jaxtyping import Bool, Float, Int
 from ._types import ArrayLike, Points
 
 MAX_DEPTH = 21  # three 21-bit coordinates fill the 63 bits of an int64 key
-_AUX = np.array([[0.5, 0.5, 0.5]] + [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.float64)
+_AUX = np.array(
+    [[0.5, 0.5, 0.5]] + [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.float64
+)
 # |n·(q − p)| below this (in cell widths) is "on the plane" and carries no sign.
 _SIGN_MARGIN = 0.1
 # A sheet must hold at least this fraction of a cell's points (and one) to count.
 _SHEET_FRACTION = 0.05
-_FACE_STEPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.int64)
+_FACE_STEPS = np.array(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.int64
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,15 +67,15 @@ class OctreeCells:
     Scalars: origin float64 [3] and size (edge of the root cube, input units).
     """
 
-    level: Int[np.ndarray, "C"]
-    key: Int[np.ndarray, "C"]
-    parent: Int[np.ndarray, "C"]
-    relevant: Int[np.ndarray, "C"]
-    count: Int[np.ndarray, "C"]
-    variation: Float[np.ndarray, "C"]
-    near_surface: Bool[np.ndarray, "C"]
-    leaf: Bool[np.ndarray, "C"]
-    origin: Float[np.ndarray, "3"]
+    level: Int[np.ndarray, C]
+    key: Int[np.ndarray, C]
+    parent: Int[np.ndarray, C]
+    relevant: Int[np.ndarray, C]
+    count: Int[np.ndarray, C]
+    variation: Float[np.ndarray, C]
+    near_surface: Bool[np.ndarray, C]
+    leaf: Bool[np.ndarray, C]
+    origin: Float[np.ndarray, 3]
     size: float
 
     def coords(self) -> Int[np.ndarray, "C 3"]:
@@ -90,8 +94,8 @@ class OctreeResult:
     relevant points first, in cell order, then dummy vertices), `dummy` bool [M] and the
     `cells` of the subdivision."""
 
-    indices: Int[np.ndarray, "M"]
-    dummy: Bool[np.ndarray, "M"]
+    indices: Int[np.ndarray, M]
+    dummy: Bool[np.ndarray, M]
     cells: OctreeCells
 
 
@@ -107,8 +111,13 @@ def _unpack(key: np.ndarray) -> np.ndarray:
 def _spread(v: np.ndarray) -> np.ndarray:
     """21-bit integers with two zero bits inserted after every bit (Morton interleave)."""
     v = v.astype(np.uint64) & np.uint64(0x1FFFFF)
-    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
-                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
+    for shift, mask in (
+        (32, 0x1F00000000FFFF),
+        (16, 0x1F0000FF0000FF),
+        (8, 0x100F00F00F00F00F),
+        (4, 0x10C30C30C30C30C3),
+        (2, 0x1249249249249249),
+    ):
         v = (v | (v << np.uint64(shift))) & np.uint64(mask)
     return v
 
@@ -141,14 +150,25 @@ def _variation(cov: np.ndarray) -> np.ndarray:
     return np.where(total > 0, np.clip(lam0, 0.0, None) / np.where(total > 0, total, 1.0), 0.0)
 
 
-def _level_stats(local: np.ndarray, idx: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _level_stats(
+    local: np.ndarray, idx: np.ndarray, count: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """σ and relevant point of cells that are consecutive runs of `count` (≥ 2) points with
     cell-local coordinates `local` and input indices `idx`."""
     starts = np.r_[0, np.cumsum(count)[:-1]]
     cnt = count.astype(np.float64)[:, None]
     c = local - np.repeat(np.add.reduceat(local, starts) / cnt, count, axis=0)
-    prods = np.stack([c[:, 0] * c[:, 0], c[:, 1] * c[:, 1], c[:, 2] * c[:, 2],
-                      c[:, 0] * c[:, 1], c[:, 0] * c[:, 2], c[:, 1] * c[:, 2]], axis=1)
+    prods = np.stack(
+        [
+            c[:, 0] * c[:, 0],
+            c[:, 1] * c[:, 1],
+            c[:, 2] * c[:, 2],
+            c[:, 0] * c[:, 1],
+            c[:, 0] * c[:, 2],
+            c[:, 1] * c[:, 2],
+        ],
+        axis=1,
+    )
     sigma = _variation(np.add.reduceat(prods, starts) / cnt)
     d2 = prods[:, :3].sum(axis=1)
     # Equidistant points (a two-point cell) go to the lower index, not to rounding.
@@ -156,7 +176,9 @@ def _level_stats(local: np.ndarray, idx: np.ndarray, count: np.ndarray) -> tuple
     return sigma, np.minimum.reduceat(np.where(nearest, idx, np.iinfo(idx.dtype).max), starts)
 
 
-def _two_sheets(local: np.ndarray, nrm: np.ndarray, normals: np.ndarray, idx: np.ndarray, count: np.ndarray) -> np.ndarray:
+def _two_sheets(
+    local: np.ndarray, nrm: np.ndarray, normals: np.ndarray, idx: np.ndarray, count: np.ndarray
+) -> np.ndarray:
     """Near-surface flag of cells laid out as in `_level_stats`, from the points' oriented
     normals `nrm` (`normals`: all input normals, for each cell's lowest-index point)."""
     starts = np.r_[0, np.cumsum(count)[:-1]]
@@ -173,8 +195,11 @@ def _two_sheets(local: np.ndarray, nrm: np.ndarray, normals: np.ndarray, idx: np
         rows = np.repeat(both, count)
         side = nrm[rows] @ _AUX.T - np.sum(nrm[rows] * local[rows], axis=1, keepdims=True)
         k = _AUX.shape[0]
-        sub = np.add.reduceat(np.concatenate([side > _SIGN_MARGIN, side < -_SIGN_MARGIN], axis=1),
-                              np.r_[0, np.cumsum(count[both])[:-1]], dtype=np.int32)
+        sub = np.add.reduceat(
+            np.concatenate([side > _SIGN_MARGIN, side < -_SIGN_MARGIN], axis=1),
+            np.r_[0, np.cumsum(count[both])[:-1]],
+            dtype=np.int32,
+        )
         enough = need[both][:, None]
         near[both] = np.any((sub[:, :k] >= enough) & (sub[:, k:] >= enough), axis=1)
     return near
@@ -189,15 +214,20 @@ def _morton_order(u: np.ndarray, max_depth: int) -> tuple[np.ndarray, np.ndarray
     return code[order], order
 
 
-def spatial_order(points: Points, *, depth: int = 10) -> Int[np.ndarray, "N"]:
+def spatial_order(points: Points, *, depth: int = 10) -> Int[np.ndarray, N]:
     """A permutation that puts the points in Morton order of a 2^depth grid over their
     bounding cube, so that points near in space are near in memory."""
     return _morton_order(_unit_cube(points)[0], depth)[1]
 
 
-def occupancy(code: np.ndarray, max_depth: int) -> Int[np.ndarray, "D"]:
+def occupancy(code: np.ndarray, max_depth: int) -> Int[np.ndarray, D]:
     """Occupied cells of the uniform grid at each level 0…max_depth, from sorted codes."""
-    return np.array([1 + np.count_nonzero(np.diff(code >> np.uint64(3 * (max_depth - lv)))) for lv in range(max_depth + 1)])
+    return np.array(
+        [
+            1 + np.count_nonzero(np.diff(code >> np.uint64(3 * (max_depth - lv))))
+            for lv in range(max_depth + 1)
+        ]
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,8 +251,19 @@ class _Tree:
     size: float
 
 
-def _build(u: np.ndarray, lo: np.ndarray, size: float, normals: np.ndarray | None, code: np.ndarray, idx: np.ndarray, *,
-           max_depth: int, min_depth: int, flatness: float | None = None, children_of_leaves: bool = True) -> _Tree:
+def _build(
+    u: np.ndarray,
+    lo: np.ndarray,
+    size: float,
+    normals: np.ndarray | None,
+    code: np.ndarray,
+    idx: np.ndarray,
+    *,
+    max_depth: int,
+    min_depth: int,
+    flatness: float | None = None,
+    children_of_leaves: bool = True,
+) -> _Tree:
     """Subdivide every cell of ≥ 2 points down to `max_depth` (`code`, `idx` from
     `_morton_order`); with a `flatness` only cells visited at it are subdivided (and, with
     `children_of_leaves`, the leaves one level further, for the dummy vertices).
@@ -236,7 +277,21 @@ def _build(u: np.ndarray, lo: np.ndarray, size: float, normals: np.ndarray | Non
     nrm = None if normals is None else normals[idx]
     up = np.full(n, -1, np.int64)  # each point's cell at the previous level
     bound = np.full(n, np.inf)  # min(t, m) of that cell: the m of its children
-    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("level", "key", "code", "parent", "relevant", "count", "variation", "near", "t", "m")}
+    columns: dict[str, list[np.ndarray]] = {
+        k: []
+        for k in (
+            "level",
+            "key",
+            "code",
+            "parent",
+            "relevant",
+            "count",
+            "variation",
+            "near",
+            "t",
+            "m",
+        )
+    }
     offset = 0
     for level in range(max_depth + 1):
         c = code >> np.uint64(3 * (max_depth - level))
@@ -261,9 +316,18 @@ def _build(u: np.ndarray, lo: np.ndarray, size: float, normals: np.ndarray | Non
                 near[test] = _two_sheets(local, nrm[rows], normals, idx[rows], count[test])
         t = np.where(near | (level < min_depth), np.inf, sigma)
         t[~multi | (level == max_depth)] = -np.inf
-        for name, value in (("level", np.full(starts.size, level, np.int8)), ("key", _pack(coords)), ("code", c[starts]),
-                            ("parent", up[starts]), ("relevant", relevant), ("count", count), ("variation", sigma),
-                            ("near", near), ("t", t), ("m", m)):
+        for name, value in (
+            ("level", np.full(starts.size, level, np.int8)),
+            ("key", _pack(coords)),
+            ("code", c[starts]),
+            ("parent", up[starts]),
+            ("relevant", relevant),
+            ("count", count),
+            ("variation", sigma),
+            ("near", near),
+            ("t", t),
+            ("m", m),
+        ):
             columns[name].append(value)
         go = multi & (level < max_depth)
         if flatness is not None:
@@ -278,9 +342,20 @@ def _build(u: np.ndarray, lo: np.ndarray, size: float, normals: np.ndarray | Non
         if code.size == 0:
             break
     cat = {k: np.concatenate(v) for k, v in columns.items()}
-    return _Tree(level=cat["level"], key=cat["key"], code=cat["code"], parent=cat["parent"], relevant=cat["relevant"],
-                 count=cat["count"], variation=cat["variation"], near_surface=cat["near"], t=cat["t"], m=cat["m"],
-                 origin=lo, size=size)
+    return _Tree(
+        level=cat["level"],
+        key=cat["key"],
+        code=cat["code"],
+        parent=cat["parent"],
+        relevant=cat["relevant"],
+        count=cat["count"],
+        variation=cat["variation"],
+        near_surface=cat["near"],
+        t=cat["t"],
+        m=cat["m"],
+        origin=lo,
+        size=size,
+    )
 
 
 def _neighbour_codes(code: np.ndarray, level: int) -> tuple[np.ndarray, np.ndarray]:
@@ -339,7 +414,10 @@ class _Cut:
 
     def count(self, flatness: float) -> int:
         """Points kept at `flatness` (leaves and dummy vertices)."""
-        return int(np.searchsorted(self.a, flatness, side="right") - np.searchsorted(self.b, flatness, side="right"))
+        return int(
+            np.searchsorted(self.a, flatness, side="right")
+            - np.searchsorted(self.b, flatness, side="right")
+        )
 
     def result(self, flatness: float) -> OctreeResult:
         tree, f = self.tree, flatness
@@ -401,8 +479,18 @@ def octree_simplify(
     u, lo, size = _unit_cube(points)
     nrm = np.asarray(normals, dtype=np.float64) if near_surface else None
     code, idx = _morton_order(u, max_depth)
-    tree = _build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth, flatness=flatness,
-                  children_of_leaves=dummies)
+    tree = _build(
+        u,
+        lo,
+        size,
+        nrm,
+        code,
+        idx,
+        max_depth=max_depth,
+        min_depth=min_depth,
+        flatness=flatness,
+        children_of_leaves=dummies,
+    )
     return _Cut(tree, dummies=dummies).result(flatness)
 
 
@@ -424,8 +512,17 @@ def _base_depth(occupied: np.ndarray, budget: float) -> int:
     return depth
 
 
-def octree_for_target(points: Points, normals: Float[ArrayLike, "N 3"], *, target: int, base_share: float, max_depth: int,
-                      min_depth: int | None, near_surface: bool, dummies: bool) -> tuple[float, int, OctreeResult]:
+def octree_for_target(
+    points: Points,
+    normals: Float[ArrayLike, "N 3"],
+    *,
+    target: int,
+    base_share: float,
+    max_depth: int,
+    min_depth: int | None,
+    near_surface: bool,
+    dummies: bool,
+) -> tuple[float, int, OctreeResult]:
     """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3]).
 
     No cell stops above the deepest level with at most `base_share`·target occupied cells:
@@ -438,10 +535,15 @@ def octree_for_target(points: Points, normals: Float[ArrayLike, "N 3"], *, targe
     u, lo, size = _unit_cube(points)
     code, idx = _morton_order(u, max_depth)
     if min_depth is None:
-        min_depth = _base_depth(occupancy(code, max_depth), base_share * target) if base_share > 0 else 2
+        min_depth = (
+            _base_depth(occupancy(code, max_depth), base_share * target) if base_share > 0 else 2
+        )
     _check_depths(max_depth, min_depth)
     nrm = np.asarray(normals, np.float64) if near_surface else None
-    cut = _Cut(_build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth), dummies=dummies)
+    cut = _Cut(
+        _build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth),
+        dummies=dummies,
+    )
     lo_f, hi_f = math.log(1e-7), math.log(1.0 / 3.0)
     best_f, best_n = None, None
     for _ in range(24):

@@ -52,7 +52,9 @@ def pca_frames(
     jit-compiled; `jax.vmap` over a leading clip axis of every argument decodes a batch of clips.
     """
     mean = jnp.asarray(mean)
-    normalised = jnp.stack([mean[:, a] + jnp.asarray(coeffs[a]) @ jnp.asarray(bases[a]) for a in range(3)], axis=-1)
+    normalised = jnp.stack(
+        [mean[:, a] + jnp.asarray(coeffs[a]) @ jnp.asarray(bases[a]) for a in range(3)], axis=-1
+    )
     a = jnp.asarray(affine)
     # Three broadcast multiply-adds, not an einsum: XLA lowers the batched 3×3 einsum to tiny
     # matmuls (10–40 ms on the shared sequences), while this fuses into one pass (≈1 ms).

@@ -24,9 +24,13 @@ from ._types import ArrayLike, Faces, Points
 Vertices = Float[ArrayLike, "V 3"]
 
 
-def point_to_mesh_distance(points: Points, vertices: Vertices, faces: Faces) -> Float[np.ndarray, "N"]:
+def point_to_mesh_distance(
+    points: Points, vertices: Vertices, faces: Faces
+) -> Float[np.ndarray, N]:
     """Exact distance from each point to the surface of the triangle mesh (input units)."""
-    return TriangleIndex(np.asarray(vertices, np.float64), np.asarray(faces, np.int64)).distances(np.asarray(points, np.float64))
+    return TriangleIndex(np.asarray(vertices, np.float64), np.asarray(faces, np.int64)).distances(
+        np.asarray(points, np.float64)
+    )
 
 
 def _rms(d: np.ndarray) -> float:
@@ -45,12 +49,19 @@ def _check_mesh(vertices: ArrayLike, faces: ArrayLike, name: str) -> tuple[np.nd
     if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0:
         raise ValueError(f"{name} faces must have shape [T, 3] with T ≥ 1, got {f.shape}")
     if f.min() < 0 or f.max() >= v.shape[0]:
-        raise ValueError(f"{name} faces index outside [0, {v.shape[0]}): range [{f.min()}, {f.max()}]")
+        raise ValueError(
+            f"{name} faces index outside [0, {v.shape[0]}): range [{f.min()}, {f.max()}]"
+        )
     return v, f
 
 
 def point_set_error(
-    points: Points, ref_vertices: Vertices, ref_faces: Faces, *, samples: int = 200_000, seed: int = 0
+    points: Points,
+    ref_vertices: Vertices,
+    ref_faces: Faces,
+    *,
+    samples: int = 200_000,
+    seed: int = 0,
 ) -> dict[str, float]:
     """Offset, coverage and Hausdorff of a point set against a reference mesh (module doc).
 

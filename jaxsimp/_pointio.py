@@ -42,7 +42,9 @@ class PointData:
 def _suffix(path: pathlib.Path) -> str:
     ext = path.suffix.lower()
     if ext not in FORMATS:
-        raise ValueError(f"unsupported point file extension {path.suffix!r} of {path}; use one of {FORMATS}")
+        raise ValueError(
+            f"unsupported point file extension {path.suffix!r} of {path}; use one of {FORMATS}"
+        )
     return ext
 
 
@@ -104,8 +106,14 @@ def read_points(path: str | os.PathLike) -> PointData:
         elif ext == ".xyz":
             table = np.loadtxt(path, dtype=np.float64, comments="#", ndmin=2)
             if table.shape[1] not in (3, 6):
-                raise PointFileError(f"{path}: {table.shape[1]} columns; expected 3 (x y z) or 6 (x y z nx ny nz)")
-            data = PointData(table[:, :3].astype(np.float32), table[:, 3:].astype(np.float32) if table.shape[1] == 6 else None, None)
+                raise PointFileError(
+                    f"{path}: {table.shape[1]} columns; expected 3 (x y z) or 6 (x y z nx ny nz)"
+                )
+            data = PointData(
+                table[:, :3].astype(np.float32),
+                table[:, 3:].astype(np.float32) if table.shape[1] == 6 else None,
+                None,
+            )
         elif ext == ".obj":
             data = _read_obj(path)
         else:
@@ -118,13 +126,17 @@ def read_points(path: str | os.PathLike) -> PointData:
     if p.ndim != 2 or p.shape[1] != 3:
         raise PointFileError(f"{path}: points have shape {p.shape}; expected [N, 3]")
     if data.normals is not None and data.normals.shape != p.shape:
-        raise PointFileError(f"{path}: normals shape {data.normals.shape} differs from points shape {p.shape}")
+        raise PointFileError(
+            f"{path}: normals shape {data.normals.shape} differs from points shape {p.shape}"
+        )
     if data.faces is not None and (data.faces.ndim != 2 or data.faces.shape[1] != 3):
         raise PointFileError(f"{path}: faces have shape {data.faces.shape}; expected [T, 3]")
     return data
 
 
-def _write_ply(path: pathlib.Path, p: np.ndarray, n: np.ndarray | None, f: np.ndarray | None) -> None:
+def _write_ply(
+    path: pathlib.Path, p: np.ndarray, n: np.ndarray | None, f: np.ndarray | None
+) -> None:
     names = ["x", "y", "z"] + (["nx", "ny", "nz"] if n is not None else [])
     vertex = np.empty(p.shape[0], dtype=[(c, "<f4") for c in names])
     for i, c in enumerate("xyz"):
@@ -173,7 +185,11 @@ def write_points(
         if ext == ".ply":
             _write_ply(tmp, p, n, f)
         elif ext == ".npz":
-            arrays = {"points": p} | ({"normals": n} if n is not None else {}) | ({"faces": f} if f is not None else {})
+            arrays = (
+                {"points": p}
+                | ({"normals": n} if n is not None else {})
+                | ({"faces": f} if f is not None else {})
+            )
             np.savez(tmp, **arrays)
         elif ext == ".xyz":
             np.savetxt(tmp, p if n is None else np.concatenate([p, n], axis=1), fmt="%.9g")

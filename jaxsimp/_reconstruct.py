@@ -27,7 +27,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.spatial
-
 from jaxtyping import Bool, Float, Int
 
 from ._errors import JaxsimpError
@@ -125,7 +124,11 @@ def _candidate_triangles(points, normals, *, k, max_radius, max_normal_angle, ma
     _, neighbours = tree.query(points, k=min(k, n - 1) + 1)
     neighbours = neighbours[:, 1:]
     local, valid, planar = _local_coordinates(
-        points, normals, neighbours, max_normal_angle=max_normal_angle, max_plane_slope=max_plane_slope
+        points,
+        normals,
+        neighbours,
+        max_normal_angle=max_normal_angle,
+        max_plane_slope=max_plane_slope,
     )
     radius = np.max(np.where(valid, planar, 0.0), axis=1)
     max_r2 = (max_radius * radius) ** 2
@@ -265,7 +268,11 @@ def reconstruct(
         raise ReconstructionError(f"{int(np.sum(length == 0))} normals have zero length")
     nrm = nrm / length
     tris, r2 = _candidate_triangles(
-        p, nrm, k=k, max_radius=max_radius, max_normal_angle=max_normal_angle,
+        p,
+        nrm,
+        k=k,
+        max_radius=max_radius,
+        max_normal_angle=max_normal_angle,
         max_plane_slope=max_plane_slope,
     )
     if len(tris) == 0:

@@ -53,16 +53,16 @@ class Simplified:
         squared input units), input_count.
     """
 
-    indices: Int[np.ndarray, "M"]
+    indices: Int[np.ndarray, M]
     points: Float[np.ndarray, "M 3"]
     normals: Float[np.ndarray, "M 3"]
-    dso: Float[np.ndarray, "M"]
-    k1: Float[np.ndarray, "M"]
-    k2: Float[np.ndarray, "M"]
-    dummy: Bool[np.ndarray, "M"]
+    dso: Float[np.ndarray, M]
+    k1: Float[np.ndarray, M]
+    k2: Float[np.ndarray, M]
+    dummy: Bool[np.ndarray, M]
     cells: OctreeCells | None
     input_normals: Float[np.ndarray, "N 3"]
-    isolated: Int[np.ndarray, "K"]
+    isolated: Int[np.ndarray, K]
     method: str
     flatness: float | None
     min_depth: int | None
@@ -79,7 +79,9 @@ def check_points(points: ArrayLike, *, name: str = "points") -> Float[np.ndarray
         raise PointCloudError(f"{name} is empty (0 points)")
     bad = ~np.isfinite(x).all(axis=1)
     if bad.any():
-        raise PointCloudError(f"{name} has {int(bad.sum())} non-finite (NaN/Inf) points, first at index {int(np.argmax(bad))}")
+        raise PointCloudError(
+            f"{name} has {int(bad.sum())} non-finite (NaN/Inf) points, first at index {int(np.argmax(bad))}"
+        )
     if x.shape[0] < 4:
         raise PointCloudError(f"{name} has N = {x.shape[0]} points; at least 4 are needed")
     x = x.astype(np.float32)
@@ -88,7 +90,9 @@ def check_points(points: ArrayLike, *, name: str = "points") -> Float[np.ndarray
     if lam[2] <= 0:
         raise PointCloudError(f"{name}: all {x.shape[0]} points coincide")
     if lam[1] <= _COLLINEAR * lam[2]:
-        raise PointCloudError(f"{name}: all {x.shape[0]} points are collinear (λ1/λ2 = {lam[1] / lam[2]:.1e}); no surface")
+        raise PointCloudError(
+            f"{name}: all {x.shape[0]} points are collinear (λ1/λ2 = {lam[1] / lam[2]:.1e}); no surface"
+        )
     return x
 
 
@@ -165,11 +169,17 @@ def simplify(
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    given = [name for name, v in (("flatness", flatness), ("target", target), ("ratio", ratio)) if v is not None]
+    given = [
+        name
+        for name, v in (("flatness", flatness), ("target", target), ("ratio", ratio))
+        if v is not None
+    ]
     if len(given) > 1:
         raise ValueError(f"give at most one of flatness, target, ratio; got {', '.join(given)}")
     if method == "dso" and flatness is not None:
-        raise ValueError("flatness applies to method='octree'; use target, ratio or max_cost with 'dso'")
+        raise ValueError(
+            "flatness applies to method='octree'; use target, ratio or max_cost with 'dso'"
+        )
     if method == "octree" and max_cost is not None:
         raise ValueError("max_cost applies to method='dso'")
     x = check_points(points)
@@ -212,7 +222,9 @@ def simplify(
 
     cells, dummy, used_f, used_depth, used_cost = None, None, None, None, None
     if method == "octree":
-        options = dict(max_depth=max_depth, min_depth=min_depth, near_surface=near_surface, dummies=dummies)
+        options = dict(
+            max_depth=max_depth, min_depth=min_depth, near_surface=near_surface, dummies=dummies
+        )
         if count is None:
             used_f = 0.005 if flatness is None else float(flatness)
             used_depth = options["min_depth"] = 2 if min_depth is None else min_depth
@@ -220,7 +232,9 @@ def simplify(
             res = octree_simplify(x, normals, flatness=used_f, **options)
         else:
             note(f"octree, searching the flatness for {count} points")
-            used_f, used_depth, res = octree_for_target(x, normals, target=count, base_share=base_share, **options)
+            used_f, used_depth, res = octree_for_target(
+                x, normals, target=count, base_share=base_share, **options
+            )
             if not 0.5 * count <= res.indices.size <= 2 * count:
                 raise PointCloudError(
                     f"the octree keeps {res.indices.size} points at best for target {count} on this "
@@ -232,11 +246,20 @@ def simplify(
     else:
         note(f"DSO of {n} points")
         strength, k1, k2 = _dso_at(padded, np.arange(n))
-        note(f"pair contraction to {count if count is not None else 'cost ' + format(max_cost, 'g')}")
+        note(
+            f"pair contraction to {count if count is not None else 'cost ' + format(max_cost, 'g')}"
+        )
         res = contract(
             # The normals' kNN holds the contraction's: no second search.
-            x, normals, strength, target=count, max_cost=max_cost, k=min(8, k), neighbours=nb,
-            uniformity=uniformity, feature_weight=feature_weight,
+            x,
+            normals,
+            strength,
+            target=count,
+            max_cost=max_cost,
+            k=min(8, k),
+            neighbours=nb,
+            uniformity=uniformity,
+            feature_weight=feature_weight,
             progress=lambda alive: note(f"pair contraction: {alive} points left"),
         )
         indices, used_cost = res.indices, res.max_cost
@@ -246,10 +269,17 @@ def simplify(
     to_input = order[kept]
     indices = to_input[indices]
     if cells is not None:
-        cells = dataclasses.replace(cells, relevant=to_input[cells.relevant].astype(cells.relevant.dtype))
+        cells = dataclasses.replace(
+            cells, relevant=to_input[cells.relevant].astype(cells.relevant.dtype)
+        )
     if method == "dso":
         ascending = np.argsort(indices)
-        indices, strength, k1, k2 = indices[ascending], strength[ascending], k1[ascending], k2[ascending]
+        indices, strength, k1, k2 = (
+            indices[ascending],
+            strength[ascending],
+            k1[ascending],
+            k2[ascending],
+        )
     input_normals = np.empty_like(all_normals)
     input_normals[order] = all_normals
     return Simplified(

@@ -64,8 +64,14 @@ def fit_vertices(
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     f = None if faces is None else np.asarray(faces, dtype=np.int64)
-    if f is not None and f.size and (f.ndim != 2 or f.shape[1] != 3 or f.min() < 0 or f.max() >= len(v0)):
-        raise ValueError(f"faces must be [T, 3] indices in [0, {len(v0)}), got shape {f.shape}, range {f.min()}..{f.max()}")
+    if (
+        f is not None
+        and f.size
+        and (f.ndim != 2 or f.shape[1] != 3 or f.min() < 0 or f.max() >= len(v0))
+    ):
+        raise ValueError(
+            f"faces must be [T, 3] indices in [0, {len(v0)}), got shape {f.shape}, range {f.min()}..{f.max()}"
+        )
     if normals is None:
         n = estimate_normals(x, k=k, orient=False)[0].astype(np.float64)
     else:
@@ -81,7 +87,10 @@ def fit_vertices(
         # Regions follow the moved vertices: the second pass gathers better-matched points.
         step = _solve(v, x, n, d, regularization) - v0
         shift = np.linalg.norm(step, axis=1)
-        v = v0 + np.where(shift > limit, limit / np.where(shift > 0, shift, 1.0), 1.0)[:, None] * step
+        v = (
+            v0
+            + np.where(shift > limit, limit / np.where(shift > 0, shift, 1.0), 1.0)[:, None] * step
+        )
     if f is not None:
         v = _unfold(v0, v, f.reshape(-1, 3))
     return v.astype(np.float32)
@@ -106,7 +115,9 @@ def _unfold(v0: np.ndarray, v: np.ndarray, faces: np.ndarray) -> np.ndarray:
 _BACKTRACKS = 4
 
 
-def _solve(v0: np.ndarray, x: np.ndarray, n: np.ndarray, d: np.ndarray, regularization: float) -> np.ndarray:
+def _solve(
+    v0: np.ndarray, x: np.ndarray, n: np.ndarray, d: np.ndarray, regularization: float
+) -> np.ndarray:
     """One regularised plane-quadric solve per vertex over the points nearest it."""
     region = scipy.spatial.cKDTree(v0).query(x, workers=-1)[1]
     m = len(v0)
@@ -120,6 +131,8 @@ def _solve(v0: np.ndarray, x: np.ndarray, n: np.ndarray, d: np.ndarray, regulari
     lam = regularization * np.bincount(region, minlength=m).astype(np.float64)
     held = lam == 0
     lam[held] = 1.0
-    v = np.linalg.solve(a + lam[:, None, None] * np.eye(3), (c + lam[:, None] * v0)[..., None])[..., 0]
+    v = np.linalg.solve(a + lam[:, None, None] * np.eye(3), (c + lam[:, None] * v0)[..., None])[
+        ..., 0
+    ]
     v[held] = v0[held]
     return v

@@ -14,7 +14,9 @@ with install_import_hook(["jaxsimp", "apca"], "beartype.beartype"):
 
 import pytest
 
-DATA = pathlib.Path(os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data"))
+DATA = pathlib.Path(
+    os.environ.get("JAXSIMP_DATA", pathlib.Path(__file__).parents[1] / ".." / "shared" / "data")
+)
 
 
 @pytest.fixture(scope="session")

@@ -30,7 +30,21 @@ def _independent_kg(x, y):
 def test_encode_info_eval_decode(tmp_path, clip, capsys):
     src, frames, faces = clip
     out = tmp_path / "c.apca"
-    assert main(["encode", str(src), "-o", str(out), "--kg", "0.4", "--report", str(tmp_path / "r.json")]) == 0
+    assert (
+        main(
+            [
+                "encode",
+                str(src),
+                "-o",
+                str(out),
+                "--kg",
+                "0.4",
+                "--report",
+                str(tmp_path / "r.json"),
+            ]
+        )
+        == 0
+    )
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["bytes"] == out.stat().st_size and report["errors_percent"]["kg"] <= 0.4
     capsys.readouterr()
@@ -53,7 +67,10 @@ def test_encode_info_eval_decode(tmp_path, clip, capsys):
 def test_bases_and_no_affine_options(tmp_path, clip):
     src, _, _ = clip
     out = tmp_path / "b.apca"
-    assert main(["encode", str(src), "-o", str(out), "--bases", "3,0,2", "--no-affine", "--fps", "30"]) == 0
+    assert (
+        main(["encode", str(src), "-o", str(out), "--bases", "3,0,2", "--no-affine", "--fps", "30"])
+        == 0
+    )
     rec = apca.read(out)
     assert rec.n_bases == (3, 0, 2) and rec.fps == 30.0 and np.array_equal(rec.affine[3], np.eye(4))
 
@@ -65,7 +82,9 @@ def test_no_faces_leaves_out_the_faces_and_still_meets_the_target(tmp_path, clip
         assert main(["encode", str(src), "-o", str(out), "--kg", "0.4", "--no-faces"] + stream) == 0
         rec = apca.read(out)
         assert apca.info(out.read_bytes())["faces"] == 0 and rec.faces is None
-        assert 0.85 * 0.4 <= _independent_kg(frames, apca.decode_frames(rec).astype(np.float64)) <= 0.4
+        assert (
+            0.85 * 0.4 <= _independent_kg(frames, apca.decode_frames(rec).astype(np.float64)) <= 0.4
+        )
 
 
 @pytest.mark.parametrize(
@@ -79,14 +98,29 @@ def test_no_faces_leaves_out_the_faces_and_still_meets_the_target(tmp_path, clip
 )
 def test_errors_are_one_line_with_exit_code(tmp_path, clip, capsys, argv, code, message):
     (tmp_path / "bad.apca").write_bytes(b"XXXX" + bytes(40))
-    argv = [{"CLIP": str(clip[0]), "OUT": str(tmp_path / "o.apca"), "BAD": str(tmp_path / "bad.apca")}.get(a, a) for a in argv]
+    argv = [
+        {
+            "CLIP": str(clip[0]),
+            "OUT": str(tmp_path / "o.apca"),
+            "BAD": str(tmp_path / "bad.apca"),
+        }.get(a, a)
+        for a in argv
+    ]
     assert main(argv) == code
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err and "Traceback" not in err
     assert not (tmp_path / "o.apca").exists()
 
 
-@pytest.mark.parametrize("argv", [["encode", "a", "-o", "b", "--kg", "-1"], ["encode", "a", "-o", "b", "--kg", "1", "--bases", "1,1,1"], ["decode", "a", "-o", "b", "--frames", "x"], []])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["encode", "a", "-o", "b", "--kg", "-1"],
+        ["encode", "a", "-o", "b", "--kg", "1", "--bases", "1,1,1"],
+        ["decode", "a", "-o", "b", "--frames", "x"],
+        [],
+    ],
+)
 def test_usage_errors_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         main(argv)
@@ -95,7 +129,9 @@ def test_usage_errors_exit_2(argv, capsys):
 
 def test_demo_and_module_entry_point(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    run = lambda *a: subprocess.run([sys.executable, "-m", "apca", *a], capture_output=True, text=True, timeout=300, env=env)  # noqa: E731
+    run = lambda *a: subprocess.run(
+        [sys.executable, "-m", "apca", *a], capture_output=True, text=True, timeout=300, env=env
+    )  # noqa: E731
     proc = run("demo", "--frames", "12", "-o", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     assert "bpvf" in proc.stdout and (tmp_path / "kg0.5.apca").is_file()

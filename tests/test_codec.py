@@ -20,7 +20,9 @@ def _errors(frames, data):
 
 def test_encode_is_deterministic(clip):
     frames, faces = clip
-    assert apca.encode(frames, faces=faces, kg=0.3) == apca.encode(frames.copy(), faces=faces.copy(), kg=0.3)
+    assert apca.encode(frames, faces=faces, kg=0.3) == apca.encode(
+        frames.copy(), faces=faces.copy(), kg=0.3
+    )
 
 
 @pytest.mark.parametrize("target", [1.0, 0.5, 0.1])
@@ -55,7 +57,9 @@ def test_affine_track_helps_under_rigid_motion(clip):
 
 def test_record_contents_and_metadata(clip):
     frames, faces = clip
-    data = apca.encode(frames, faces=faces, fps=30.0, bases=(3, 0, 2), metadata={"shot": "A12", "take": [1, 2]})
+    data = apca.encode(
+        frames, faces=faces, fps=30.0, bases=(3, 0, 2), metadata={"shot": "A12", "take": [1, 2]}
+    )
     rec = apca.decode(data)
     assert rec.n_bases == (3, 0, 2) and rec.n_frames == 40 and rec.n_vertices == 96
     assert rec.fps == 30.0 and rec.metadata == {"shot": "A12", "take": [1, 2]}
@@ -85,7 +89,10 @@ def test_any_frame_range_decodes_to_the_same_bits():
         full = apca.decode_frames(rec)
         for start, stop in ((0, 1), (5, 9), (60, 70), (63, 129), (127, 150), (149, 150)):
             np.testing.assert_array_equal(apca.decode_frames(rec, start, stop), full[start:stop])
-        np.testing.assert_array_equal(np.concatenate([apca.decode_frames(rec, t, min(t + 6, 150)) for t in range(0, 150, 6)]), full)
+        np.testing.assert_array_equal(
+            np.concatenate([apca.decode_frames(rec, t, min(t + 6, 150)) for t in range(0, 150, 6)]),
+            full,
+        )
 
 
 def test_decoder_matches_the_spec_formula(clip):
@@ -93,7 +100,14 @@ def test_decoder_matches_the_spec_formula(clip):
     frames, _ = clip
     rec = apca.decode(apca.encode(frames, bases=(2, 1, 3)))
     t = 11
-    y = np.stack([rec.mean[:, a] + sum(rec.coeffs[a][t, i] * rec.bases[a][i] for i in range(rec.n_bases[a])) for a in range(3)], -1)
+    y = np.stack(
+        [
+            rec.mean[:, a]
+            + sum(rec.coeffs[a][t, i] * rec.bases[a][i] for i in range(rec.n_bases[a]))
+            for a in range(3)
+        ],
+        -1,
+    )
     expect = y @ rec.affine[t, :3, :3].T + rec.affine[t, :3, 3]
     np.testing.assert_allclose(apca.decode_frames(rec, t, t + 1)[0], expect, rtol=0, atol=1e-5)
 
@@ -126,7 +140,11 @@ def test_single_frame_single_vertex_and_static_clips():
 
 def test_flat_mesh_falls_back_to_translation_track():
     grid = np.stack(np.meshgrid(np.arange(5.0), np.arange(4.0)), -1).reshape(-1, 2)
-    flat = np.concatenate([grid, np.zeros((20, 1))], 1)[None] + np.arange(6.0)[:, None, None] * [0.3, 0.1, 0.2]
+    flat = np.concatenate([grid, np.zeros((20, 1))], 1)[None] + np.arange(6.0)[:, None, None] * [
+        0.3,
+        0.1,
+        0.2,
+    ]
     data = apca.encode(flat.astype(np.float32), bases=(1, 1, 1))
     assert apca.decode(data).params["affine"] == "translation"
     assert _errors(flat, data)["kg"] <= 0.5
@@ -187,7 +205,14 @@ def test_small_but_real_components_are_kept():
     t = np.linspace(0, 1, 30)
     modes = rng.standard_normal((4, 20000, 3))
     scales = np.array([1.0, 1e-1, 1e-2, 1e-3])
-    frames = np.einsum("k,fk,kvi->fvi", scales, np.stack([np.sin((k + 1) * 3 * t) for k in range(4)], 1), modes)
+    frames = np.einsum(
+        "k,fk,kvi->fvi", scales, np.stack([np.sin((k + 1) * 3 * t) for k in range(4)], 1), modes
+    )
     frames += rng.standard_normal((20000, 3))[None]
-    kg = [_errors(frames, apca.encode(frames.astype(np.float32), bases=(k, k, k), bits=20, affine=False))["kg"] for k in (3, 4)]
+    kg = [
+        _errors(
+            frames, apca.encode(frames.astype(np.float32), bases=(k, k, k), bits=20, affine=False)
+        )["kg"]
+        for k in (3, 4)
+    ]
     assert kg[1] < 0.2 * kg[0]

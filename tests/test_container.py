@@ -25,7 +25,11 @@ def test_pack_unpack_round_trip_and_layout():
     magic, major, minor, flags, total, table_len, crc = L.PREAMBLE.unpack_from(data)
     assert (magic, major, minor, flags, total) == (b"APCA", 1, L.MINOR, 0, len(data))
     assert crc == zlib.crc32(data[: 20 + table_len][20:], zlib.crc32(data[:16]))
-    assert msgpack.unpackb(data[20 : 20 + table_len]) == [[1, 1, 4, zlib.crc32(b"head")], [9, 0, 0, 0], [3, 1, 256, zlib.crc32(bytes(range(256)))]]
+    assert msgpack.unpackb(data[20 : 20 + table_len]) == [
+        [1, 1, 4, zlib.crc32(b"head")],
+        [9, 0, 0, 0],
+        [3, 1, 256, zlib.crc32(bytes(range(256)))],
+    ]
     assert unpack(data) == (L.MINOR, chunks)
     assert unpack(pack(chunks, minor=0)) == (0, chunks)
 
@@ -36,13 +40,24 @@ def test_spec_tables_match_layout_constants():
     assert "`41 50 43 41`" in SPEC and L.MAGIC.hex(" ") == "41 50 43 41"
     rows = dict((int(i), n) for i, n in re.findall(r"^\| (\d+) \| ([A-Z]+) \|", SPEC, re.M))
     assert rows == L.CHUNK_NAMES
-    required = dict((n, flag == "set") for n, flag in re.findall(r"^\| \d+ \| ([A-Z]+) \| (set|clear) \|", SPEC, re.M))
-    assert required == {"HEAD": True, "MEAN": True, "BASES": True, "COEFFS": True, "AFFINE": True, "FACES": False, "META": False}
+    required = dict(
+        (n, flag == "set")
+        for n, flag in re.findall(r"^\| \d+ \| ([A-Z]+) \| (set|clear) \|", SPEC, re.M)
+    )
+    assert required == {
+        "HEAD": True,
+        "MEAN": True,
+        "BASES": True,
+        "COEFFS": True,
+        "AFFINE": True,
+        "FACES": False,
+        "META": False,
+    }
     assert f"### 6.1 Entropy codec {L.ENTROPY_ZSTD_PLANES}:" in SPEC
 
 
 def _spec_preamble_matches() -> bool:
-    block = SPEC[SPEC.index("## 11."):]
+    block = SPEC[SPEC.index("## 11.") :]
     spec_hex = " ".join(re.findall(r"^    ((?:[0-9a-f]{2} )+)", block, re.M)).split()
     return spec_hex == TINY[:20].hex(" ").split()
 
@@ -69,7 +84,9 @@ def test_every_single_bit_flip_is_rejected():
 
 
 def test_trailing_bytes_are_rejected_with_offset():
-    with pytest.raises(apca.ApcaFormatError, match="total length field says 529 bytes, file has 530"):
+    with pytest.raises(
+        apca.ApcaFormatError, match="total length field says 529 bytes, file has 530"
+    ):
         apca.decode(TINY + b"\0")
 
 

@@ -22,7 +22,20 @@ DATA = pathlib.Path(__file__).parents[2] / "shared" / "data" / "anim"
 
 def _strip():
     """Levels of a 2 × 6 triangle strip: seeds 0, then levels of 1–3 vertices."""
-    faces = np.array([[0, 1, 2], [1, 3, 2], [2, 3, 4], [3, 5, 4], [4, 5, 6], [5, 7, 6], [6, 7, 8], [7, 9, 8], [8, 9, 10], [9, 11, 10]])
+    faces = np.array(
+        [
+            [0, 1, 2],
+            [1, 3, 2],
+            [2, 3, 4],
+            [3, 5, 4],
+            [4, 5, 6],
+            [5, 7, 6],
+            [6, 7, 8],
+            [7, 9, 8],
+            [8, 9, 10],
+            [9, 11, 10],
+        ]
+    )
     return P.mesh_levels(faces, 12)
 
 
@@ -55,7 +68,12 @@ def test_parent_table_lists_each_vertex_parents_padded():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.lists(st.integers(-40000, 40000), min_size=12, max_size=12), min_size=1, max_size=5), st.integers(0, 3))
+@given(
+    st.lists(
+        st.lists(st.integers(-40000, 40000), min_size=12, max_size=12), min_size=1, max_size=5
+    ),
+    st.integers(0, 3),
+)
 def test_context_rows_round_trip_exactly(rows, scale):
     # Scaled down mostly into the model range; a few rows keep values beyond 2^14 (the escape).
     levels = _strip()
@@ -77,7 +95,9 @@ def test_skewed_model_follows_the_spec_formula():
     np.testing.assert_allclose(p[7:] / p[5::-1], (2 * 50 + 1) / (127 - 2 * 50))
     assert np.all(np.diff(p[7:]) <= 0)
     # s = 32 is nearly symmetric, and codec 2's model word decodes the same as before.
-    np.testing.assert_allclose(RC._probabilities(1000, 20, 6, s=32)[7:], RC._probabilities(1000, 20, 6)[7:] * 65 / 64)
+    np.testing.assert_allclose(
+        RC._probabilities(1000, 20, 6, s=32)[7:], RC._probabilities(1000, 20, 6)[7:] * 65 / 64
+    )
 
 
 def _grid(n):
@@ -98,7 +118,11 @@ def test_contexts_save_bits_where_detail_is_local_and_signed():
     for cx, cy, phase in rng.uniform(0, 1, (12, 3)):  # each row's detail lies elsewhere
         scale = (0.2 + 6 * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / 0.02)).ravel()[levels.order]
         sign = np.where(np.sin(6 * x + 3 * y + 6 * phase).ravel()[levels.order] > 0, 1, -1)
-        rows.append(np.rint(sign * np.abs(rng.laplace(size=n * n)) * scale * rng.choice([1, 1, 1, -1], n * n)).astype(np.int64))
+        rows.append(
+            np.rint(
+                sign * np.abs(rng.laplace(size=n * n)) * scale * rng.choice([1, 1, 1, -1], n * n)
+            ).astype(np.int64)
+        )
     table = C.parent_table(levels)
     writer = RC.BlockWriter(skew=True)
     activity = np.zeros(n * n, np.int64)
@@ -170,7 +194,10 @@ def test_codec_3_wins_on_horse_gallop():
     frames, faces = d["vertices"], d["faces"]
     data = apca.encode(frames, faces=faces, kg=0.5)
     head = msgpack.unpackb(unpack(data)[1][0].payload)
-    assert head["entropy"] == 3 and jaxsimp.kg_error(frames, apca.decode_frames(apca.decode(data))) <= 0.5
+    assert (
+        head["entropy"] == 3
+        and jaxsimp.kg_error(frames, apca.decode_frames(apca.decode(data))) <= 0.5
+    )
 
 
 def test_compiled_level_contexts_match_the_numpy_reference():
@@ -183,7 +210,9 @@ def test_compiled_level_contexts_match_the_numpy_reference():
     activity = rng.integers(0, 30, v)
     verts = rng.permutation(v)[:70]
     cls, sign = C._context(rv, activity[verts], table[verts])
-    got_cls, got_sign, order, counts = level_contexts(rv, activity, verts, np.ascontiguousarray(table[verts]), C.EDGES)
+    got_cls, got_sign, order, counts = level_contexts(
+        rv, activity, verts, np.ascontiguousarray(table[verts]), C.EDGES
+    )
     np.testing.assert_array_equal(got_cls, cls)
     np.testing.assert_array_equal(got_sign, sign)
     np.testing.assert_array_equal(order, np.argsort(cls, kind="stable"))

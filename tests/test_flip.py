@@ -28,8 +28,12 @@ def test_the_diagonal_the_points_lie_on_wins():
     # Points on the valley: nothing to gain, nothing flips.
     np.testing.assert_array_equal(jaxsimp.flip_edges(QUAD, VALLEY, _on_faces(QUAD, VALLEY)), VALLEY)
     # A flip that would turn a face past max_turn from the old pair (55° here) is refused.
-    np.testing.assert_array_equal(jaxsimp.flip_edges(QUAD, VALLEY, _on_faces(QUAD, RIDGE), max_turn=50.0), VALLEY)
-    np.testing.assert_array_equal(jaxsimp.flip_edges(QUAD, VALLEY, _on_faces(QUAD, RIDGE), passes=0), VALLEY)
+    np.testing.assert_array_equal(
+        jaxsimp.flip_edges(QUAD, VALLEY, _on_faces(QUAD, RIDGE), max_turn=50.0), VALLEY
+    )
+    np.testing.assert_array_equal(
+        jaxsimp.flip_edges(QUAD, VALLEY, _on_faces(QUAD, RIDGE), passes=0), VALLEY
+    )
 
 
 def _grid(n, diagonal):

@@ -4,11 +4,10 @@ import numpy as np
 import pytest
 import trimesh
 from pxr import Usd, UsdGeom
+from test_reconstruct import fibonacci_sphere
 
 import jaxsimp
 from jaxsimp._cli import main
-
-from test_reconstruct import fibonacci_sphere
 
 
 @pytest.fixture(scope="module")
@@ -16,7 +15,9 @@ def octree_sphere():
     points = fibonacci_sphere(3000).astype(np.float32)
     res = jaxsimp.octree_simplify(points, points, flatness=0.002)
     idx = res.indices
-    base, kept = jaxsimp.merge_dummy_vertices(jaxsimp.reconstruct(points[idx], points[idx]), res.dummy)
+    base, kept = jaxsimp.merge_dummy_vertices(
+        jaxsimp.reconstruct(points[idx], points[idx]), res.dummy
+    )
     return points, res, base, idx[kept]
 
 
@@ -84,7 +85,9 @@ def test_hierarchy_step_misuse():
 def test_usd_variant_set_lists_every_level_with_its_points(tmp_path, octree_sphere):
     points, res, base, base_index = octree_sphere
     h = jaxsimp.one_ring_hierarchy(base, base_index)
-    levels = [base] + [m for _, m in jaxsimp.level_meshes(points, points, h, [h.step(count=c) for c in (600, 150)])]
+    levels = [base] + [
+        m for _, m in jaxsimp.level_meshes(points, points, h, [h.step(count=c) for c in (600, 150)])
+    ]
     path = tmp_path / "lod.usda"
     jaxsimp.write_lod_usd(path, levels, errors=[0.0, 0.1, 0.2])
     stage = Usd.Stage.Open(str(path))
@@ -96,9 +99,13 @@ def test_usd_variant_set_lists_every_level_with_its_points(tmp_path, octree_sphe
         variants.SetVariantSelection(f"lod{i}")
         geom = UsdGeom.Mesh(stage.GetPrimAtPath("/LOD/mesh"))
         assert len(geom.GetPointsAttr().Get()) == len(mesh.vertices)
-        np.testing.assert_array_equal(np.asarray(geom.GetFaceVertexIndicesAttr().Get()), mesh.faces.ravel())
+        np.testing.assert_array_equal(
+            np.asarray(geom.GetFaceVertexIndicesAttr().Get()), mesh.faces.ravel()
+        )
         assert geom.GetPrim().GetAttribute("jaxsimp:error").Get() == pytest.approx(0.1 * i)
-    assert [len(m.vertices) for m in jaxsimp.read_lod_usd(path).values()] == [len(m.vertices) for m in levels]
+    assert [len(m.vertices) for m in jaxsimp.read_lod_usd(path).values()] == [
+        len(m.vertices) for m in levels
+    ]
 
 
 @pytest.mark.parametrize("suffix", [".ply", ".obj", ".glb"])
@@ -118,8 +125,23 @@ def test_cli_reconstruct_writes_levels_and_a_metro_report(tmp_path):
     src = tmp_path / "sphere.npz"
     np.savez(src, points=sphere.vertices.astype(np.float32), faces=sphere.faces.astype(np.int32))
     out, report = tmp_path / "sphere.usda", tmp_path / "r.json"
-    args = ["reconstruct", str(src), "-o", str(out), "--ratio", "0.5", "--counts", "400,100",
-            "--order", "feature", "--samples", "2000", "--quiet", "--report", str(report)]
+    args = [
+        "reconstruct",
+        str(src),
+        "-o",
+        str(out),
+        "--ratio",
+        "0.5",
+        "--counts",
+        "400,100",
+        "--order",
+        "feature",
+        "--samples",
+        "2000",
+        "--quiet",
+        "--report",
+        str(report),
+    ]
     assert main(args) == 0
     rows = json.loads(report.read_text())["levels"]
     assert [r["points"] for r in rows][1:] == [400, 100]

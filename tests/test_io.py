@@ -69,7 +69,9 @@ def test_obj_round_trips_every_float32_bit_pattern_exactly(tmp_path):
     values = bits.view(np.float32)
     values = values[np.isfinite(values)]
     finfo = np.finfo(np.float32)
-    special = np.array([0.0, -0.0, finfo.max, -finfo.max, finfo.tiny, finfo.smallest_subnormal, 1 / 3], np.float32)
+    special = np.array(
+        [0.0, -0.0, finfo.max, -finfo.max, finfo.tiny, finfo.smallest_subnormal, 1 / 3], np.float32
+    )
     values = np.concatenate([special, values])[: 3 * (values.size // 3)]
     frames = values.reshape(1, -1, 3)
     apca.write_animation(tmp_path / "out", frames, faces=np.array([[0, 1, 2]]))
@@ -220,14 +222,19 @@ def test_chunks_from_compressed_float64_and_fortran_npz(tmp_path):
     np.savez_compressed(tmp_path / "c.npz", vertices=frames.astype(np.float64), faces=faces)
     np.savez(tmp_path / "f.npz", vertices=np.asfortranarray(frames))
     for name in ("c.npz", "f.npz"):
-        assert np.concatenate(list(apca.iter_animation_chunks(tmp_path / name, 2))).tolist() == frames.tolist()
+        assert (
+            np.concatenate(list(apca.iter_animation_chunks(tmp_path / name, 2))).tolist()
+            == frames.tolist()
+        )
         np.testing.assert_array_equal(apca.read_animation(tmp_path / name).frames, frames)
 
 
 def test_chunk_nan_names_the_frame_in_the_whole_file(tmp_path):
     frames, _ = _animation(n_frames=10)
     frames[7, 3, 1] = np.inf
-    (tmp_path / "a.pc2").write_bytes(struct.pack("<12siiffi", b"POINTCACHE2\0", 1, 7, 0, 1, 10) + frames.tobytes())
+    (tmp_path / "a.pc2").write_bytes(
+        struct.pack("<12siiffi", b"POINTCACHE2\0", 1, 7, 0, 1, 10) + frames.tobytes()
+    )
     chunks = apca.iter_animation_chunks(tmp_path / "a.pc2", 3)
     assert next(chunks).shape == (3, 7, 3)
     _error(["a.pc2", "frame 7", "vertex 3"], list, chunks)
@@ -246,8 +253,12 @@ def test_missing_file_and_unknown_format(tmp_path):
     _error(["nope", "no such file"], apca.read_animation, tmp_path / "nope")
     _error(["*.obj", "no .obj files"], apca.read_animation, tmp_path / "*.obj")
     (tmp_path / "a.abc").write_bytes(b"x")
-    _error(["a.abc", "'.abc'", ".npz", ".pc2", ".mdd", ".obj"], apca.read_animation, tmp_path / "a.abc")
-    _error(["a.abc", "'.abc'", ".pc2"], apca.write_animation, tmp_path / "a.abc", np.zeros((1, 1, 3)))
+    _error(
+        ["a.abc", "'.abc'", ".npz", ".pc2", ".mdd", ".obj"], apca.read_animation, tmp_path / "a.abc"
+    )
+    _error(
+        ["a.abc", "'.abc'", ".pc2"], apca.write_animation, tmp_path / "a.abc", np.zeros((1, 1, 3))
+    )
     with pytest.raises(TypeError, match="path"):
         apca.read_animation(3)
 
@@ -255,20 +266,28 @@ def test_missing_file_and_unknown_format(tmp_path):
 def test_wrong_magic_and_version(tmp_path):
     (tmp_path / "a.pc2").write_bytes(b"POINTCACHE3\0" + bytes(20))
     _error(["a.pc2", "magic", "POINTCACHE2"], apca.read_animation, tmp_path / "a.pc2")
-    (tmp_path / "b.pc2").write_bytes(struct.pack("<12siiffi", b"POINTCACHE2\0", 2, 1, 0, 1, 1) + bytes(12))
+    (tmp_path / "b.pc2").write_bytes(
+        struct.pack("<12siiffi", b"POINTCACHE2\0", 2, 1, 0, 1, 1) + bytes(12)
+    )
     _error(["b.pc2", "version 2"], apca.read_animation, tmp_path / "b.pc2")
     (tmp_path / "c.npz").write_bytes(b"\x93NUMPY not a zip")
     _error(["c.npz", "magic"], apca.read_animation, tmp_path / "c.npz")
 
 
-@pytest.mark.parametrize("name, cut", [("a.pc2", 32 + 12 * 7 * 5 - 1), ("a.mdd", 8 + 20 + 100), ("a.pc2", 20)])
+@pytest.mark.parametrize(
+    "name, cut", [("a.pc2", 32 + 12 * 7 * 5 - 1), ("a.mdd", 8 + 20 + 100), ("a.pc2", 20)]
+)
 def test_truncated_cache_reports_expected_and_actual_bytes(tmp_path, name, cut):
     frames, _ = _animation()
     apca.write_animation(tmp_path / name, frames)
     data = (tmp_path / name).read_bytes()
     (tmp_path / name).write_bytes(data[:cut])
     expected = len(data) if cut > 32 else 32
-    _error([name, "truncated", f"expected {expected} bytes", f"got {cut}"], apca.read_animation, tmp_path / name)
+    _error(
+        [name, "truncated", f"expected {expected} bytes", f"got {cut}"],
+        apca.read_animation,
+        tmp_path / name,
+    )
     (tmp_path / name).write_bytes(data + b"\0")
     _error([name, "trailing", f"got {len(data) + 1}"], apca.read_animation, tmp_path / name)
 
@@ -282,8 +301,11 @@ def test_truncated_and_corrupt_npz(tmp_path):
     assert isinstance(err.__cause__, zipfile.BadZipFile)
     with zipfile.ZipFile(tmp_path / "short.npz", "w") as zf:  # header says 5 frames, data holds 4
         zf.writestr("vertices.npy", data_of_npy(frames)[: -7 * 3 * 4])
-    _error(["short.npz", "truncated", f"expected {frames.nbytes} bytes", f"got {frames.nbytes - 84}"],
-           apca.read_animation, tmp_path / "short.npz")
+    _error(
+        ["short.npz", "truncated", f"expected {frames.nbytes} bytes", f"got {frames.nbytes - 84}"],
+        apca.read_animation,
+        tmp_path / "short.npz",
+    )
 
 
 def data_of_npy(array):
@@ -303,7 +325,10 @@ def test_npz_content_errors(tmp_path):
         "empty.npz": (dict(vertices=frames[:0]), ["empty", "0 frames"]),
         "novert.npz": (dict(vertices=frames[:, :0]), ["empty", "0 vertices"]),
         "faces.npz": (dict(vertices=frames, faces=faces + 1), ["face", "outside the 7 vertices"]),
-        "ffaces.npz": (dict(vertices=frames, faces=faces.astype(float)), ["faces must be integers"]),
+        "ffaces.npz": (
+            dict(vertices=frames, faces=faces.astype(float)),
+            ["faces must be integers"],
+        ),
         "fps.npz": (dict(vertices=frames, fps=np.float64(-1)), ["'fps'"]),
         "object.npz": (dict(vertices=frames, faces=np.array([None, 1], dtype=object)), ["'faces'"]),
     }
@@ -319,9 +344,14 @@ def test_nan_and_inf_name_the_frame(tmp_path):
         if name == "a.npz":
             np.savez(tmp_path / name, vertices=frames)
         else:
-            header = (struct.pack("<12siiffi", b"POINTCACHE2\0", 1, 7, 0, 1, 5) if name == "a.pc2"
-                      else struct.pack(">ii5f", 5, 7, 0, 1, 2, 3, 4))
-            (tmp_path / name).write_bytes(header + frames.astype("<f4" if name == "a.pc2" else ">f4").tobytes())
+            header = (
+                struct.pack("<12siiffi", b"POINTCACHE2\0", 1, 7, 0, 1, 5)
+                if name == "a.pc2"
+                else struct.pack(">ii5f", 5, 7, 0, 1, 2, 3, 4)
+            )
+            (tmp_path / name).write_bytes(
+                header + frames.astype("<f4" if name == "a.pc2" else ">f4").tobytes()
+            )
         _error([name, "frame 3", "NaN/Inf", "vertex 2"], apca.read_animation, tmp_path / name)
     _error(["frame 3", "NaN/Inf"], apca.write_animation, tmp_path / "w.pc2", frames)
     assert not (tmp_path / "w.pc2").exists()
@@ -354,7 +384,11 @@ def test_obj_frames_must_share_vertices_and_faces(tmp_path):
     (folder / "10.obj").write_text(_obj(frames[2], changed))
     _error(["10.obj", "faces differ", "face 4"], apca.read_animation, folder)
     (folder / "10.obj").write_text(_obj(frames[2], faces[:-1]))
-    _error(["10.obj", "faces differ", f"{len(faces) - 1} faces against {len(faces)}"], apca.read_animation, folder)
+    _error(
+        ["10.obj", "faces differ", f"{len(faces) - 1} faces against {len(faces)}"],
+        apca.read_animation,
+        folder,
+    )
     (folder / "10.obj").write_text(_obj(frames[2]))
     _error(["10.obj", "faces differ"], apca.read_animation, folder)
 
@@ -367,8 +401,14 @@ def test_obj_file_errors_name_file_and_line(tmp_path):
         "zero.obj": ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 0 1 2\n", ["line 4", "outside"]),
         "negative.obj": ("v 0 0 0\nf -1 -2 -3\nv 1 0 0\nv 1 1 0\n", ["line 2", "outside"]),
         "corners.obj": ("v 0 0 0\nv 1 0 0\nf 1 2\n", ["line 3", "3 or more corners"]),
-        "badface.obj": ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 x\n", ["line 4", "cannot parse the face"]),
-        "huge.obj": ("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2 99999999999999999999\n", ["line 5", "cannot parse"]),
+        "badface.obj": (
+            "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 x\n",
+            ["line 4", "cannot parse the face"],
+        ),
+        "huge.obj": (
+            "v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2 99999999999999999999\n",
+            ["line 5", "cannot parse"],
+        ),
         "empty.obj": ("# nothing\n", ["empty", "0 vertices"]),
     }
     for name, (text, parts) in cases.items():
@@ -391,8 +431,13 @@ def test_write_argument_errors(tmp_path):
         apca.write_animation(tmp_path / "a.pc2", np.zeros((3, 4)))
     with pytest.raises(ValueError, match="fps"):
         apca.write_animation(tmp_path / "a.mdd", np.zeros((1, 1, 3)), fps=float("nan"))
-    _error(["a.npz", "outside the 1 vertices"], apca.write_animation, tmp_path / "a.npz", np.zeros((1, 1, 3)),
-           faces=np.array([[0, 0, 1]]))
+    _error(
+        ["a.npz", "outside the 1 vertices"],
+        apca.write_animation,
+        tmp_path / "a.npz",
+        np.zeros((1, 1, 3)),
+        faces=np.array([[0, 0, 1]]),
+    )
 
 
 # -- atomic writes --------------------------------------------------------------------------
@@ -455,10 +500,14 @@ def test_reads_the_shared_horse_gallop(data_dir, tmp_path):
     path = data_dir / "anim" / "horse-gallop.npz"
     anim = apca.read_animation(path)
     raw = np.load(path)
-    assert anim.frames.shape == (48, 8431, 3) and anim.faces.shape == (16843, 3) and anim.fps is None
+    assert (
+        anim.frames.shape == (48, 8431, 3) and anim.faces.shape == (16843, 3) and anim.fps is None
+    )
     np.testing.assert_array_equal(anim.frames, raw["vertices"])
     np.testing.assert_array_equal(anim.faces, raw["faces"])
-    np.testing.assert_array_equal(np.concatenate(list(apca.iter_animation_chunks(path, 20))), anim.frames)
+    np.testing.assert_array_equal(
+        np.concatenate(list(apca.iter_animation_chunks(path, 20))), anim.frames
+    )
     # One gallop cycle played twice (shared/data/README.md): these 0-based pairs are bit-identical.
     same = [i for i in range(24) if np.array_equal(anim.frames[i], anim.frames[i + 24])]
     assert same == [3, 11, 12, 17, 23]
@@ -495,4 +544,6 @@ def test_every_truncation_and_random_flips_give_apca_errors(tmp_path, name):
             assert "\n" not in str(err) and str(bad) in str(err)
         else:
             assert anim.frames.dtype == np.float32 and np.isfinite(anim.frames).all()
-    assert errors >= len(data) - 4  # every truncation (bar OBJ cuts inside trailing text) is refused
+    assert (
+        errors >= len(data) - 4
+    )  # every truncation (bar OBJ cuts inside trailing text) is refused

@@ -15,13 +15,20 @@ def _record():
 
 def _params(rec, dtype=jnp.float32):
     cast = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-    return cast(rec.mean), tuple(map(cast, rec.bases)), tuple(map(cast, rec.coeffs)), cast(rec.affine)
+    return (
+        cast(rec.mean),
+        tuple(map(cast, rec.bases)),
+        tuple(map(cast, rec.coeffs)),
+        cast(rec.affine),
+    )
 
 
 def test_jax_equals_numpy_and_random_access():
     rec = _record()
     np.testing.assert_allclose(np.asarray(apca.jax_frames(rec)), apca.decode_frames(rec), atol=2e-6)
-    np.testing.assert_allclose(np.asarray(apca.jax_frames(rec, 3, 8)), apca.decode_frames(rec, 3, 8), atol=2e-6)
+    np.testing.assert_allclose(
+        np.asarray(apca.jax_frames(rec, 3, 8)), apca.decode_frames(rec, 3, 8), atol=2e-6
+    )
 
 
 def test_jit_equals_eager():
@@ -53,12 +60,19 @@ def test_gradient_matches_finite_differences():
     # step are exact up to rounding: compare along random directions.
     args = [mean, bases, coeffs, affine]
     for i in range(4):
-        direction = jax.tree_util.tree_map(lambda x: jnp.asarray(rng.standard_normal(x.shape), x.dtype), args[i])
+        direction = jax.tree_util.tree_map(
+            lambda x: jnp.asarray(rng.standard_normal(x.shape), x.dtype), args[i]
+        )
         h = 1e-2
         plus = list(args)
         minus = list(args)
         plus[i] = jax.tree_util.tree_map(lambda x, d: x + h * d, args[i], direction)
         minus[i] = jax.tree_util.tree_map(lambda x, d: x - h * d, args[i], direction)
         fd = (loss(*plus) - loss(*minus)) / (2 * h)
-        analytic = sum(jnp.vdot(g, d) for g, d in zip(jax.tree_util.tree_leaves(grads[i]), jax.tree_util.tree_leaves(direction)))
+        analytic = sum(
+            jnp.vdot(g, d)
+            for g, d in zip(
+                jax.tree_util.tree_leaves(grads[i]), jax.tree_util.tree_leaves(direction)
+            )
+        )
         np.testing.assert_allclose(float(analytic), float(fd), rtol=2e-3)

@@ -18,7 +18,9 @@ def test_square_against_itself_shifted_by_d_is_d_over_the_diagonal():
 
 
 def test_mesh_against_itself_is_zero_and_one_sided_errors_differ():
-    assert jaxsimp.mesh_error(SQUARE_V, SQUARE_F, SQUARE_V, SQUARE_F, samples=500)["hausdorff"] < 1e-15
+    assert (
+        jaxsimp.mesh_error(SQUARE_V, SQUARE_F, SQUARE_V, SQUARE_F, samples=500)["hausdorff"] < 1e-15
+    )
     # Half the square: every point of it lies on the full square, not the other way round.
     err = jaxsimp.mesh_error(SQUARE_V, SQUARE_F[:1], SQUARE_V, SQUARE_F, samples=20000)
     assert err["max_a_to_ref"] < 1e-15
@@ -51,7 +53,9 @@ def test_triangle_index_equals_brute_force_with_a_skinny_triangle():
     x = 1.5 * rng.normal(size=(500, 3))
     got = TriangleIndex(v, f).distances(x)
     xs, tri = np.repeat(x, len(f), axis=0), np.tile(v[f], (len(x), 1, 1))
-    brute = np.linalg.norm(xs - closest_points_on_triangles(xs, tri[:, 0], tri[:, 1], tri[:, 2]), axis=1)
+    brute = np.linalg.norm(
+        xs - closest_points_on_triangles(xs, tri[:, 0], tri[:, 1], tri[:, 2]), axis=1
+    )
     np.testing.assert_allclose(got, brute.reshape(len(x), len(f)).min(axis=1), rtol=0, atol=1e-14)
 
 

@@ -24,7 +24,7 @@ def _check_cells(x, res):
     np.testing.assert_array_equal(g[nonroot] // 2, g[c.parent[nonroot]])
     assert c.count[c.leaf].sum() == x.shape[0]  # leaves partition the cloud
     # Each cell's relevant point lies in the cell.
-    width = c.size / 2.0 ** c.level
+    width = c.size / 2.0**c.level
     p = x[c.relevant]
     lo = c.origin + g * width[:, None]
     assert ((p >= lo - 1e-9) & (p <= lo + width[:, None] + 1e-9)).all()
@@ -53,7 +53,9 @@ def test_cells_partition_and_relevant_point_is_closest_to_centroid():
 def test_flat_input_stops_at_min_depth():
     rng = np.random.default_rng(1)
     x = np.c_[rng.random((500, 2)), np.zeros(500)]
-    res = jaxsimp.octree_simplify(x, np.tile([0, 0, 1.0], (500, 1)), flatness=0.001, min_depth=2, dummies=False)
+    res = jaxsimp.octree_simplify(
+        x, np.tile([0, 0, 1.0], (500, 1)), flatness=0.001, min_depth=2, dummies=False
+    )
     assert res.cells.level[res.cells.leaf].max() == 2 and res.indices.size == 16
 
 
@@ -63,7 +65,9 @@ def test_near_surface_cells_split_two_sheets():
     xy = rng.random((2000, 2))
     x = np.r_[np.c_[xy[:1000], np.full(1000, 0.302)], np.c_[xy[1000:], np.full(1000, 0.298)]]
     x = np.r_[x, [[0, 0, 0], [1, 1, 1.0]]]  # corners so the root cube is not itself flat
-    nrm = np.r_[np.tile([0, 0, 1.0], (1000, 1)), np.tile([0, 0, -1.0], (1000, 1)), [[1, 0, 0], [1, 0, 0]]]
+    nrm = np.r_[
+        np.tile([0, 0, 1.0], (1000, 1)), np.tile([0, 0, -1.0], (1000, 1)), [[1, 0, 0], [1, 0, 0]]
+    ]
     sheet = np.r_[np.zeros(1000), np.ones(1000), [2, 2]]
     off = jaxsimp.octree_simplify(x, nrm, flatness=0.01, near_surface=False, dummies=False)
     on = jaxsimp.octree_simplify(x, nrm, flatness=0.01, near_surface=True, dummies=False)
@@ -77,7 +81,9 @@ def test_near_surface_cells_split_two_sheets():
         bad = 0
         for cell in np.nonzero(c.leaf & (c.count > 1))[0]:
             lvl = int(c.level[cell])
-            inside = np.all(np.minimum((u * 2**lvl).astype(int), 2**lvl - 1) == c.coords()[cell], axis=1)
+            inside = np.all(
+                np.minimum((u * 2**lvl).astype(int), 2**lvl - 1) == c.coords()[cell], axis=1
+            )
             bad += len(np.unique(sheet[inside])) > 1
         return bad
 
@@ -116,7 +122,10 @@ def test_octree_arguments_are_checked():
 def test_bunny_calibration_trend(data_dir):
     x = np.load(data_dir / "points" / "bunny.npz")["points"]
     nrm, _, _ = jaxsimp.estimate_normals(x, k=16)
-    counts = [jaxsimp.octree_simplify(x, nrm, flatness=f, dummies=False).indices.size for f in (0.005, 0.001)]
+    counts = [
+        jaxsimp.octree_simplify(x, nrm, flatness=f, dummies=False).indices.size
+        for f in (0.005, 0.001)
+    ]
     # Thesis fig. 4.4: 5,616 and 12,307 on its 34,838-point bunny; the trend must hold.
     assert 3000 < counts[0] < counts[1] < 16000
 
@@ -130,7 +139,10 @@ def test_one_subdivision_serves_every_flatness():
     nrm, _, _ = jaxsimp.estimate_normals(x, k=12)
     u, lo, size = _unit_cube(x)
     code, idx = _morton_order(u, 10)
-    cut = _Cut(_build(u, lo, size, nrm.astype(np.float64), code, idx, max_depth=10, min_depth=3), dummies=True)
+    cut = _Cut(
+        _build(u, lo, size, nrm.astype(np.float64), code, idx, max_depth=10, min_depth=3),
+        dummies=True,
+    )
     counts = []
     for f in (1e-5, 3e-4, 2e-3, 1e-2, 0.05):
         direct = jaxsimp.octree_simplify(x, nrm, flatness=f, max_depth=10, min_depth=3)
@@ -160,7 +172,9 @@ def test_two_point_cells_keep_the_lower_index():
     pairs = np.r_[centres + d, centres - d]
     x = np.c_[pairs, np.zeros(32)]
     x = np.r_[x, [[0, 0, 0], [1, 1, 0]]][np.random.default_rng(6).permutation(34)]
-    res = jaxsimp.octree_simplify(x, np.tile([0, 0, 1.0], (34, 1)), flatness=0.01, min_depth=2, dummies=False)
+    res = jaxsimp.octree_simplify(
+        x, np.tile([0, 0, 1.0], (34, 1)), flatness=0.01, min_depth=2, dummies=False
+    )
     c = res.cells
     u = (x - c.origin) / c.size
     two = np.nonzero(c.leaf & (c.count == 2))[0]
@@ -176,7 +190,11 @@ def test_morton_face_neighbours_match_integer_coordinates():
     rng = np.random.default_rng(7)
     level = 5
     g = np.r_[rng.integers(0, 32, (200, 3)), [[0, 0, 0], [31, 31, 31], [0, 31, 7]]]
-    code = lambda h: (_spread(h[..., 0]) << np.uint64(2)) | (_spread(h[..., 1]) << np.uint64(1)) | _spread(h[..., 2])
+    code = lambda h: (
+        (_spread(h[..., 0]) << np.uint64(2))
+        | (_spread(h[..., 1]) << np.uint64(1))
+        | _spread(h[..., 2])
+    )
     nb, inside = _neighbour_codes(code(g), level)
     steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
     want = g[:, None, :] + steps[None]

@@ -61,7 +61,9 @@ def test_eigh3_matches_lapack_and_handles_degenerate_input():
     np.testing.assert_allclose(lam, ref_lam, atol=2e-4 * np.abs(ref_lam).max())
     gap = (ref_lam[:, 1] - ref_lam[:, 0]) / ref_lam[:, 2]
     ok = gap > 1e-2
-    np.testing.assert_allclose(np.abs(np.sum(np.asarray(vec)[ok] * ref_vec[ok, :, 0], 1)), 1.0, atol=1e-3)
+    np.testing.assert_allclose(
+        np.abs(np.sum(np.asarray(vec)[ok] * ref_vec[ok, :, 0], 1)), 1.0, atol=1e-3
+    )
     flat = np.diag([1.0, 2.0, 0.0]).astype(np.float32)[None]
     np.testing.assert_allclose(np.abs(jaxsimp.eigh3_smallest(flat)[1][0]), [0, 0, 1], atol=1e-6)
     line = np.diag([0.0, 0.0, 3.0]).astype(np.float32)[None]  # λ0 = λ1: any unit vector ⟂ z
@@ -160,8 +162,10 @@ def test_unique_keys_and_row_keys_match_numpy():
     rng = np.random.default_rng(3)
     keys = rng.integers(0, 50, 1000)
     np.testing.assert_array_equal(unique_keys(keys), np.unique(keys))
-    for got, want in zip(unique_keys(keys, return_inverse=True, return_counts=True),
-                         np.unique(keys, return_inverse=True, return_counts=True)):
+    for got, want in zip(
+        unique_keys(keys, return_inverse=True, return_counts=True),
+        np.unique(keys, return_inverse=True, return_counts=True),
+    ):
         np.testing.assert_array_equal(got, want)
     assert unique_keys(np.zeros(0, np.int64)).size == 0
     rows = rng.integers(0, 7, (200, 3))

@@ -28,7 +28,7 @@ def test_blocks_round_trip_every_mode():
     rng = np.random.default_rng(1)
     blocks = [
         np.array([], np.int64),  # empty
-        np.array([7, -2**31, 2**31 - 1]),  # n ≤ 4: varints
+        np.array([7, -(2**31), 2**31 - 1]),  # n ≤ 4: varints
         np.zeros(50, np.int64),  # L = 0
         np.rint(rng.laplace(0, 0.2, 3000)).astype(np.int64),  # mostly zeros
         np.rint(rng.laplace(0, 40, 3000)).astype(np.int64),
@@ -39,11 +39,16 @@ def test_blocks_round_trip_every_mode():
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.lists(st.integers(-(2**31), 2**31 - 1), max_size=40), max_size=6), st.integers(0, 2**32 - 1))
+@given(
+    st.lists(st.lists(st.integers(-(2**31), 2**31 - 1), max_size=40), max_size=6),
+    st.integers(0, 2**32 - 1),
+)
 def test_blocks_round_trip_random_streams(values, seed):
     rng = np.random.default_rng(seed)
     blocks = [np.array(v, np.int64) for v in values]
-    blocks.append(np.rint(rng.laplace(0, rng.uniform(0.1, 100), rng.integers(5, 400))).astype(np.int64))
+    blocks.append(
+        np.rint(rng.laplace(0, rng.uniform(0.1, 100), rng.integers(5, 400))).astype(np.int64)
+    )
     _round_trip(blocks)
 
 
@@ -52,7 +57,9 @@ def test_per_block_models_beat_zstd_on_blocks_of_different_scales():
 
     rng = np.random.default_rng(2)
     # Like basis rows: each block its own scale, from nearly all zeros to wide.
-    blocks = [np.rint(rng.laplace(0, s, 3000)).astype(np.int64) for s in (0.05, 0.2, 0.8, 3.0, 12.0)]
+    blocks = [
+        np.rint(rng.laplace(0, s, 3000)).astype(np.int64) for s in (0.05, 0.2, 0.8, 3.0, 12.0)
+    ]
     assert len(_round_trip(blocks)) < 0.9 * len(encode_ints(np.concatenate(blocks)))
 
 
@@ -138,7 +145,9 @@ def test_max_error_bounds_every_vertex(clip):
     frames, faces = clip
     diag = jaxsimp.bbox_diagonal(frames)
     for bound in (0.01, 0.002):
-        dist = np.linalg.norm(_decoded(apca.encode(frames, faces=faces, max_error=bound)) - frames, axis=-1)
+        dist = np.linalg.norm(
+            _decoded(apca.encode(frames, faces=faces, max_error=bound)) - frames, axis=-1
+        )
         assert bound * 0.5 * diag <= dist.max() <= bound * diag
 
 
@@ -178,11 +187,20 @@ def test_rd_encode_is_deterministic_and_beats_fixed_precision(clip):
 
 
 def test_similarity_track_wins_under_global_motion():
-    frames, faces = jaxsimp.procedural_animation(n_frames=40, rings=12, segments=10, rigid_motion=False)
+    frames, faces = jaxsimp.procedural_animation(
+        n_frames=40, rings=12, segments=10, rigid_motion=False
+    )
     # A large rotation about y with a growing scale: costly for the PCA, free for the track.
     t = np.linspace(0, 1, len(frames))[:, None, None]
     c, s = np.cos(3 * t), np.sin(3 * t)
-    rotated = np.concatenate([c * frames[..., :1] + s * frames[..., 2:], frames[..., 1:2], -s * frames[..., :1] + c * frames[..., 2:]], -1)
+    rotated = np.concatenate(
+        [
+            c * frames[..., :1] + s * frames[..., 2:],
+            frames[..., 1:2],
+            -s * frames[..., :1] + c * frames[..., 2:],
+        ],
+        -1,
+    )
     frames = ((1 + t) * rotated + 2 * t).astype(np.float32)
     with_track = apca.encode(frames, faces=faces, kg=0.3)
     assert apca.decode(with_track).params["affine"] == "similarity"

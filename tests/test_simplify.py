@@ -27,7 +27,10 @@ def _cube_surface(n=2500, seed=1):
     "points, message",
     [
         (np.zeros((0, 3)), "empty"),
-        (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, np.nan], [1, 1, 1]]), "non-finite.*index 3"),
+        (
+            np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, np.nan], [1, 1, 1]]),
+            "non-finite.*index 3",
+        ),
         (np.eye(3), "N = 3"),
         (np.c_[np.linspace(0, 1, 50), 2 * np.linspace(0, 1, 50), np.zeros(50)], "collinear"),
         (np.ones((10, 3)), "coincide"),
@@ -62,7 +65,9 @@ def test_octree_and_dso_results_are_consistent_input_subsets():
         np.testing.assert_array_equal(res.points, x.astype(np.float32)[res.indices])
         np.testing.assert_allclose(np.linalg.norm(res.normals, axis=1), 1.0, atol=1e-5)
         assert (np.sum(res.normals * res.points, 1) > 0.9).all()  # outward, consistently
-        assert abs(np.median(res.k1 + res.k2) / 2 - 1.0) < 0.05 and res.k2.min() > 0.3  # unit sphere
+        assert (
+            abs(np.median(res.k1 + res.k2) / 2 - 1.0) < 0.05 and res.k2.min() > 0.3
+        )  # unit sphere
     assert dso.indices.size == 100 and dso.cells is None and not dso.dummy.any()
     assert 50 <= octree.indices.size <= 200 and octree.cells is not None
     again = jaxsimp.simplify(x, flatness=octree.flatness, min_depth=octree.min_depth)
@@ -107,7 +112,9 @@ def test_stray_points_are_dropped_before_either_method():
         np.testing.assert_array_equal(res.points, cloud.astype(np.float32)[res.indices])
         if res.cells is not None:
             # The octree's cells name input points of the whole cloud, not of the rest.
-            np.testing.assert_array_equal(res.cells.relevant[res.cells.leaf], res.indices[~res.dummy])
+            np.testing.assert_array_equal(
+                res.cells.relevant[res.cells.leaf], res.indices[~res.dummy]
+            )
         kept_all = jaxsimp.simplify(cloud, method=method, target=150, isolation=None)
         assert kept_all.isolated.size == 0 and np.isin(at, kept_all.indices).all()
     with pytest.raises(ValueError, match="isolation must be > 1 or None, got 0.5"):
@@ -121,18 +128,26 @@ def test_contraction_postpones_features():
     nrm, _, nb = jaxsimp.estimate_normals(x, k=16)
     so = jaxsimp.shape_operator(x, nrm, nb)
     strength = np.asarray(so.strength)
-    near_edge = lambda p: (np.sort(np.abs(p), axis=1)[:, 1] > 0.9)  # noqa: E731
+    near_edge = lambda p: np.sort(np.abs(p), axis=1)[:, 1] > 0.9  # noqa: E731
     plain = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=0.0, uniformity=0.05)
     aware = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=10.0, uniformity=0.05)
     assert plain.indices.size == aware.indices.size == 250
     # 19 % of the cube's area is in the edge band; with a weak reach term the plane quadrics
     # alone keep edges, and postponing feature points keeps more.
     assert near_edge(x).mean() < 0.21
-    assert near_edge(x[aware.indices]).mean() >= near_edge(x[plain.indices]).mean() > 2 * near_edge(x).mean()
+    assert (
+        near_edge(x[aware.indices]).mean()
+        >= near_edge(x[plain.indices]).mean()
+        > 2 * near_edge(x).mean()
+    )
     # The default reach weight evens the density out, and feature points still win.
     plain = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=0.0)
     aware = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=10.0)
-    assert near_edge(x[aware.indices]).mean() > near_edge(x[plain.indices]).mean() > 1.5 * near_edge(x).mean()
+    assert (
+        near_edge(x[aware.indices]).mean()
+        > near_edge(x[plain.indices]).mean()
+        > 1.5 * near_edge(x).mean()
+    )
     # Cost threshold alone: a smaller threshold keeps more, and no accepted cost exceeds it.
     loose = jaxsimp.contract(x, nrm, strength, max_cost=1e-4)
     tight = jaxsimp.contract(x, nrm, strength, max_cost=1e-6)
@@ -153,7 +168,9 @@ def test_contraction_takes_the_normals_neighbours():
     # ... and they are the ones used: other partners, another result.
     farther = jaxsimp.contract(x, nrm, strength, target=300, neighbours=nb[:, 8:])
     assert not np.array_equal(farther.indices, searched.indices)
-    with pytest.raises(ValueError, match=r"neighbours must be \[N=2500, K >= 8\], got shape \(2500, 4\)"):
+    with pytest.raises(
+        ValueError, match=r"neighbours must be \[N=2500, K >= 8\], got shape \(2500, 4\)"
+    ):
         jaxsimp.contract(x, nrm, strength, target=300, neighbours=nb[:, :4])
 
 
@@ -188,14 +205,18 @@ def test_point_set_and_mesh_error_on_hand_built_cases():
     diag = np.sqrt(2.0)
     pts = np.array([[0.5, 0.5, 0.1], [0.2, 0.7, -0.1]])
     err = jaxsimp.point_set_error(pts, v, f, samples=5000)
-    assert err["offset_rms"] == pytest.approx(0.1 / diag) and err["offset_max"] == pytest.approx(0.1 / diag)
+    assert err["offset_rms"] == pytest.approx(0.1 / diag) and err["offset_max"] == pytest.approx(
+        0.1 / diag
+    )
     # Coverage of two points over the unit square: the farthest sample is near a corner.
     assert 0.5 / diag < err["coverage_max"] < np.sqrt(0.5**2 + 0.5**2 + 0.1**2) / diag + 1e-9
     assert err["hausdorff"] == max(err["offset_max"], err["coverage_max"])
     same = jaxsimp.mesh_error(v, f, v, f, samples=2000)
     assert same["hausdorff"] < 1e-12
     lifted = jaxsimp.mesh_error(v + [0, 0, 0.05], f, v, f, samples=2000)
-    assert lifted["rms"] == pytest.approx(0.05 / diag) and lifted["hausdorff"] == pytest.approx(0.05 / diag)
+    assert lifted["rms"] == pytest.approx(0.05 / diag) and lifted["hausdorff"] == pytest.approx(
+        0.05 / diag
+    )
 
 
 @pytest.mark.parametrize("ext", [".ply", ".obj", ".xyz", ".npz"])
@@ -234,11 +255,31 @@ def test_cli_simplify_report_and_exit_codes(tmp_path, capsys):
     src = tmp_path / "s.npz"
     np.savez(src, points=mesh.vertices.astype(np.float32), faces=mesh.faces.astype(np.int32))
     out, report = tmp_path / "o.ply", tmp_path / "r.json"
-    assert main(["simplify", str(src), "-o", str(out), "--method", "dso", "--ratio", "0.25", "--report", str(report), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "simplify",
+                str(src),
+                "-o",
+                str(out),
+                "--method",
+                "dso",
+                "--ratio",
+                "0.25",
+                "--report",
+                str(report),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(report.read_text())
     assert rep["output_points"] == round(0.25 * 642) == jaxsimp.read_points(out).points.shape[0]
     assert rep["isolated_points"] == 0
-    assert 0 < rep["error"]["coverage_rms"] < rep["error"]["hausdorff"] < 0.2 and rep["error"]["offset_max"] < 1e-6
+    assert (
+        0 < rep["error"]["coverage_rms"] < rep["error"]["hausdorff"] < 0.2
+        and rep["error"]["offset_max"] < 1e-6
+    )
     bad = tmp_path / "nan.xyz"
     bad.write_text("0 0 0\n1 0 0\nnan 1 0\n0 0 1\n1 1 1\n")
     capsys.readouterr()
@@ -256,5 +297,13 @@ def test_cli_simplify_report_and_exit_codes(tmp_path, capsys):
     assert usage.value.code == 2 and "target must be in" in capsys.readouterr().err
     with pytest.raises(SystemExit) as usage:
         main(["simplify", str(src), "-o", str(out), "--isolation", "0.5", "--quiet"])
-    assert usage.value.code == 2 and "--isolation must be > 1, or 0 to keep every point; got 0.5" in capsys.readouterr().err
-    assert main(["simplify", str(src), "-o", str(out), "--isolation", "0", "--ratio", "0.5", "--quiet"]) == 0
+    assert (
+        usage.value.code == 2
+        and "--isolation must be > 1, or 0 to keep every point; got 0.5" in capsys.readouterr().err
+    )
+    assert (
+        main(
+            ["simplify", str(src), "-o", str(out), "--isolation", "0", "--ratio", "0.5", "--quiet"]
+        )
+        == 0
+    )

@@ -26,7 +26,11 @@ def _chunks(x, n):
 def test_stream_equals_in_memory_file_when_the_pca_is_exact(tube):
     # min(F, V) = 40 ≤ rank + 8: one exact PCA pass, so the very same bytes.
     x, faces = tube
-    for options in ({"faces": faces, "kg": 0.5}, {"kg": 0.2, "affine": False}, {"faces": faces, "max_error": 0.002}):
+    for options in (
+        {"faces": faces, "kg": 0.5},
+        {"kg": 0.2, "affine": False},
+        {"faces": faces, "max_error": 0.002},
+    ):
         assert apca.encode_chunks(_chunks(x, 9), **options) == apca.encode(x, **options)
 
 
@@ -56,7 +60,11 @@ def test_bpvf_budget_on_the_stream_path(tube):
 def test_range_svd_is_exact_at_full_width_and_close_when_truncated():
     rng = np.random.default_rng(3)
     f, v = 60, 50
-    ys = [rng.standard_normal((f, 8)) @ np.diag(2.0 ** -np.arange(8)) @ rng.standard_normal((8, v)) + 1e-4 * rng.standard_normal((f, v)) for _ in range(3)]
+    ys = [
+        rng.standard_normal((f, 8)) @ np.diag(2.0 ** -np.arange(8)) @ rng.standard_normal((8, v))
+        + 1e-4 * rng.standard_normal((f, v))
+        for _ in range(3)
+    ]
     ys = [y - y.mean(0) for y in ys]
     planes = lambda name: ((s, [y[s : s + 7] for y in ys]) for s in range(0, f, 7))  # noqa: E731
     exact = [np.linalg.svd(y, compute_uv=False) for y in ys]
@@ -79,7 +87,9 @@ def test_peak_memory_is_far_below_the_input():
     def open_chunks():
         for s in range(0, f, 20):
             t = np.arange(s, min(s + 20, f))[:, None, None] / 50.0
-            yield (base + np.sin(t) * d1 + np.cos(2.3 * t) * d2 + 1e-3 * np.sin(7.1 * t + base)).astype(np.float32)
+            yield (
+                base + np.sin(t) * d1 + np.cos(2.3 * t) * d2 + 1e-3 * np.sin(7.1 * t + base)
+            ).astype(np.float32)
 
     tracemalloc.start()
     try:
@@ -94,7 +104,9 @@ def test_peak_memory_is_far_below_the_input():
 def test_bad_chunks_name_the_chunk_and_frame(tube):
     x, _ = tube
     bad_v = lambda: iter([x[:5], x[5:9, :-1]])  # noqa: E731
-    with pytest.raises(ValueError, match=r"chunk 1 \(frames from 5\): 47 vertices, but the first chunk has 48"):
+    with pytest.raises(
+        ValueError, match=r"chunk 1 \(frames from 5\): 47 vertices, but the first chunk has 48"
+    ):
         apca.encode_chunks(bad_v)
     nan = x.copy()
     nan[11, 3, 1] = np.nan
@@ -132,7 +144,24 @@ def test_cli_stream_writes_the_in_memory_file_and_counts_passes(tmp_path, tube):
     x, faces = tube
     src = tmp_path / "tube.npz"
     np.savez(src, vertices=x, faces=faces)
-    assert main(["encode", str(src), "-o", str(tmp_path / "s.apca"), "--stream", "--chunk", "6", "--kg", "0.5", "--report", str(tmp_path / "r.json")]) == 0
+    assert (
+        main(
+            [
+                "encode",
+                str(src),
+                "-o",
+                str(tmp_path / "s.apca"),
+                "--stream",
+                "--chunk",
+                "6",
+                "--kg",
+                "0.5",
+                "--report",
+                str(tmp_path / "r.json"),
+            ]
+        )
+        == 0
+    )
     assert main(["encode", str(src), "-o", str(tmp_path / "m.apca"), "--kg", "0.5"]) == 0
     assert (tmp_path / "s.apca").read_bytes() == (tmp_path / "m.apca").read_bytes()
     report = json.loads((tmp_path / "r.json").read_text())
@@ -140,7 +169,10 @@ def test_cli_stream_writes_the_in_memory_file_and_counts_passes(tmp_path, tube):
     expected = jaxsimp.animation_errors(x, apca.decode_frames(apca.read(tmp_path / "s.apca")))
     for key in ("kg", "rms", "max"):
         assert report["errors_percent"][key] == pytest.approx(expected[key], rel=1e-6)
-    assert main(["encode", str(src), "-o", str(tmp_path / "b.apca"), "--stream", "--bases", "1,1,1"]) == 2
+    assert (
+        main(["encode", str(src), "-o", str(tmp_path / "b.apca"), "--stream", "--bases", "1,1,1"])
+        == 2
+    )
     with pytest.raises(SystemExit) as exit_:
         main(["encode", str(src), "-o", str(tmp_path / "b.apca"), "--stream", "--chunk", "0"])
     assert exit_.value.code == 2
@@ -152,7 +184,11 @@ def test_read_animation_header_matches_read_animation(tmp_path, tube):
         path = tmp_path / name
         apca.write_animation(path, x[:5], faces=faces, fps=30.0)
         head, anim = apca.read_animation_header(path), apca.read_animation(path)
-        assert (head.n_frames, head.n_vertices, head.fps) == (anim.n_frames, anim.n_vertices, anim.fps)
+        assert (head.n_frames, head.n_vertices, head.fps) == (
+            anim.n_frames,
+            anim.n_vertices,
+            anim.fps,
+        )
         assert (head.faces is None) == (anim.faces is None)
         if head.faces is not None:
             np.testing.assert_array_equal(head.faces, anim.faces)
@@ -166,9 +202,37 @@ def test_cli_streams_automatically_above_the_size_threshold(tmp_path, tube, monk
     src = tmp_path / "tube.pc2"
     apca.write_animation(src, x)
     monkeypatch.setattr(apca._cli, "_STREAM_BYTES", x.nbytes - 1)
-    assert main(["encode", str(src), "-o", str(tmp_path / "a.apca"), "--kg", "0.4", "--report", str(tmp_path / "r.json")]) == 0
+    assert (
+        main(
+            [
+                "encode",
+                str(src),
+                "-o",
+                str(tmp_path / "a.apca"),
+                "--kg",
+                "0.4",
+                "--report",
+                str(tmp_path / "r.json"),
+            ]
+        )
+        == 0
+    )
     assert "passes" in json.loads((tmp_path / "r.json").read_text())
     monkeypatch.setattr(apca._cli, "_STREAM_BYTES", x.nbytes)
-    assert main(["encode", str(src), "-o", str(tmp_path / "b.apca"), "--kg", "0.4", "--report", str(tmp_path / "r.json")]) == 0
+    assert (
+        main(
+            [
+                "encode",
+                str(src),
+                "-o",
+                str(tmp_path / "b.apca"),
+                "--kg",
+                "0.4",
+                "--report",
+                str(tmp_path / "r.json"),
+            ]
+        )
+        == 0
+    )
     assert "passes" not in json.loads((tmp_path / "r.json").read_text())
     assert (tmp_path / "a.apca").read_bytes() == (tmp_path / "b.apca").read_bytes()

@@ -21,7 +21,9 @@ def hand_record(*, n_frames=12, ks=(3, 0, 2), faces=True, fps=30.0, seed=0) -> a
     """A tube rest shape, orthonormal random bases, smooth tracks, and an affine track with
     rotation, non-uniform scale, shear and translation. The last x basis has a constant
     coefficient, which the fold must absorb into the rest shape."""
-    frames, tube_faces = jaxsimp.procedural_animation(n_frames=1, rings=6, segments=8, rigid_motion=False)
+    frames, tube_faces = jaxsimp.procedural_animation(
+        n_frames=1, rings=6, segments=8, rigid_motion=False
+    )
     rng = np.random.default_rng(seed)
     n_vertices = frames.shape[1]
     t = np.linspace(0.0, 1.0, n_frames)
@@ -29,7 +31,9 @@ def hand_record(*, n_frames=12, ks=(3, 0, 2), faces=True, fps=30.0, seed=0) -> a
     for a, k in enumerate(ks):
         q, _ = np.linalg.qr(rng.standard_normal((n_vertices, max(k, 1))))
         bases.append(np.ascontiguousarray(q[:, :k].T))
-        track = np.sin(2 * np.pi * np.outer(t, np.arange(1, k + 1)) + rng.uniform(0, 6, k)) * rng.uniform(0.5, 2, k)
+        track = np.sin(
+            2 * np.pi * np.outer(t, np.arange(1, k + 1)) + rng.uniform(0, 6, k)
+        ) * rng.uniform(0.5, 2, k)
         coeffs.append(track + 0.1 * rng.standard_normal((n_frames, k)))
     if ks[0]:
         coeffs[0][:, -1] = -0.7
@@ -95,13 +99,17 @@ def test_weights_fold_each_range_onto_unit_interval(tmp_path):
     names = list(animation.GetBlendShapesAttr().Get())
     # x002 has a constant coefficient (folded into the rest shape); y has no basis.
     assert names == ["x000", "x001", "z000", "z001"]
-    weights = np.stack([np.asarray(animation.GetBlendShapeWeightsAttr().Get(t)) for t in range(record.n_frames)])
+    weights = np.stack(
+        [np.asarray(animation.GetBlendShapeWeightsAttr().Get(t)) for t in range(record.n_frames)]
+    )
     assert weights.min() >= 0.0 and weights.max() <= 1.0
     np.testing.assert_allclose(weights.min(axis=0), 0.0, atol=1e-7)
     np.testing.assert_allclose(weights.max(axis=0), 1.0, atol=1e-7)
     mesh = UsdSkel.BindingAPI(stage.GetPrimAtPath("/Anim/Root/Mesh"))
     assert list(mesh.GetBlendShapesAttr().Get()) == names
-    offsets = np.asarray(UsdSkel.BlendShape(stage.GetPrimAtPath("/Anim/Root/Mesh/z001")).GetOffsetsAttr().Get())
+    offsets = np.asarray(
+        UsdSkel.BlendShape(stage.GetPrimAtPath("/Anim/Root/Mesh/z001")).GetOffsetsAttr().Get()
+    )
     span = np.ptp(record.coeffs[2][:, 1])
     np.testing.assert_allclose(offsets[:, 2], span * record.bases[2][1], rtol=1e-6, atol=1e-7)
     assert not offsets[:, :2].any()
@@ -118,10 +126,14 @@ def test_stage_metadata_and_extent(tmp_path):
     assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (1001, 1001 + record.n_frames - 1)
     assert UsdGeom.GetStageUpAxis(stage) == "Z" and UsdGeom.GetStageMetersPerUnit(stage) == 0.01
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Anim/Root/Mesh"))
-    np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get()), record.faces.reshape(-1))
+    np.testing.assert_array_equal(
+        np.asarray(mesh.GetFaceVertexIndicesAttr().Get()), record.faces.reshape(-1)
+    )
     assert mesh.GetSubdivisionSchemeAttr().Get() == "none"
     # The mesh lives in the normalised space (before A_t): its extent bounds Y_t over all frames.
-    y = decode(apca.Record(**{**vars(record), "affine": np.repeat(np.eye(4)[None], record.n_frames, 0)}))
+    y = decode(
+        apca.Record(**{**vars(record), "affine": np.repeat(np.eye(4)[None], record.n_frames, 0)})
+    )
     extent = np.asarray(mesh.GetExtentAttr().Get())
     np.testing.assert_allclose(extent, [y.min(axis=(0, 1)), y.max(axis=(0, 1))], rtol=1e-6)
     baked = baked_world_points(stage, 1001 + np.arange(record.n_frames))
@@ -146,7 +158,9 @@ def test_points_cache_without_faces(tmp_path):
     got = np.stack([np.asarray(points.GetPointsAttr().Get(t)) for t in range(record.n_frames)])
     want = decode(record)
     assert relative_max_error(got, want) < TOL
-    np.testing.assert_allclose(np.asarray(points.GetExtentAttr().Get()), [want.min((0, 1)), want.max((0, 1))], rtol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(points.GetExtentAttr().Get()), [want.min((0, 1)), want.max((0, 1))], rtol=1e-6
+    )
     assert points.GetWidthsAttr().Get()[0] > 0
     anim = apca.read_usd_animation(path)
     assert isinstance(anim, apca.Animation) and anim.faces is None and anim.fps == record.fps
@@ -155,9 +169,11 @@ def test_points_cache_without_faces(tmp_path):
 
 @pytest.mark.parametrize(
     ("data_up", "stage_up", "turn"),
-    [("Y", "Z", lambda x: np.stack([x[..., 0], -x[..., 2], x[..., 1]], -1)),
-     ("Z", "Y", lambda x: np.stack([x[..., 0], x[..., 2], -x[..., 1]], -1)),
-     ("Y", "Y", lambda x: x)],
+    [
+        ("Y", "Z", lambda x: np.stack([x[..., 0], -x[..., 2], x[..., 1]], -1)),
+        ("Z", "Y", lambda x: np.stack([x[..., 0], x[..., 2], -x[..., 1]], -1)),
+        ("Y", "Y", lambda x: x),
+    ],
 )
 def test_into_existing_stage_converts_axis_units_and_rate(data_up, stage_up, turn):
     record = hand_record(fps=24.0)
@@ -166,7 +182,14 @@ def test_into_existing_stage_converts_axis_units_and_rate(data_up, stage_up, tur
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     stage.SetTimeCodesPerSecond(48.0)
     UsdGeom.Xform.Define(stage, "/World")
-    apca.to_usd(record, stage, prim_path="/World/Hero", up_axis=data_up, meters_per_unit=0.01, time_code_start=100)
+    apca.to_usd(
+        record,
+        stage,
+        prim_path="/World/Hero",
+        up_axis=data_up,
+        meters_per_unit=0.01,
+        time_code_start=100,
+    )
     assert stage.GetTimeCodesPerSecond() == 48.0 and UsdGeom.GetStageUpAxis(stage) == stage_up
     baked = baked_world_points(stage, 100 + 2 * np.arange(record.n_frames))
     # Centimetres into metres, and the up axis turned onto the stage's.
@@ -178,7 +201,9 @@ def test_reference_into_shot_at_another_rate(tmp_path):
     shot = Usd.Stage.CreateNew(str(tmp_path / "shot.usda"))
     shot.SetTimeCodesPerSecond(48.0)
     UsdGeom.SetStageMetersPerUnit(shot, 1.0)  # unauthored, USD's fallback is centimetres
-    prim = apca.reference_usd(record, shot, tmp_path / "hero.usdc", prim_path="/World/Hero", time_code_start=1001)
+    prim = apca.reference_usd(
+        record, shot, tmp_path / "hero.usdc", prim_path="/World/Hero", time_code_start=1001
+    )
     shot.Save()
     assert prim.GetPath() == Sdf.Path("/World/Hero")
     assert "./hero.usdc" in shot.GetRootLayer().ExportToString()
@@ -203,7 +228,10 @@ def test_nested_prim_path_in_a_file(tmp_path):
     apca.to_usd(hand_record(), path, prim_path="/World/Chars/Hero")
     stage = Usd.Stage.Open(str(path))
     assert stage.GetDefaultPrim().GetPath() == Sdf.Path("/World")
-    assert [stage.GetPrimAtPath(p).GetTypeName() for p in ("/World", "/World/Chars")] == ["Xform", "Xform"]
+    assert [stage.GetPrimAtPath(p).GetTypeName() for p in ("/World", "/World/Chars")] == [
+        "Xform",
+        "Xform",
+    ]
     assert stage.GetPrimAtPath("/World/Chars/Hero/Root").IsA(UsdSkel.Root)
 
 
@@ -234,7 +262,9 @@ def test_usd_re_encodes_at_the_cost_of_one_more_quantisation(tmp_path):
     again = apca.read_usd_animation(tmp_path / "anim.usdc")
     once = apca.decode_frames(first)
     assert relative_max_error(again.frames, once) < TOL
-    twice = apca.decode_frames(apca.decode(apca.encode(again.frames, faces=again.faces, fps=again.fps, bases=(6, 6, 6))))
+    twice = apca.decode_frames(
+        apca.decode(apca.encode(again.frames, faces=again.faces, fps=again.fps, bases=(6, 6, 6)))
+    )
     # Measured: KG 0.033 % after one pass, 0.036 % after two; the second pass adds 0.015 %.
     assert jaxsimp.kg_error(once, twice) < jaxsimp.kg_error(frames, once)
     assert jaxsimp.kg_error(frames, twice) < 1.25 * jaxsimp.kg_error(frames, once)
@@ -281,11 +311,17 @@ def test_read_joint_skinned_mesh_matches_hand_linear_blend_skinning(tmp_path):
     skeleton.CreateJointsAttr(joints)
     tip = np.eye(4)
     tip[3, :3] = [0.0, 1.0, 0.0]
-    skeleton.CreateBindTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1.0), Gf.Matrix4d(tip.tolist())]))
-    skeleton.CreateRestTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1.0), Gf.Matrix4d(tip.tolist())]))
+    skeleton.CreateBindTransformsAttr(
+        Vt.Matrix4dArray([Gf.Matrix4d(1.0), Gf.Matrix4d(tip.tolist())])
+    )
+    skeleton.CreateRestTransformsAttr(
+        Vt.Matrix4dArray([Gf.Matrix4d(1.0), Gf.Matrix4d(tip.tolist())])
+    )
     animation = UsdSkel.Animation.Define(stage, "/Char/Skel/Anim")
     animation.CreateJointsAttr(joints)
-    UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([animation.GetPath()])
+    UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets(
+        [animation.GetPath()]
+    )
     rng = np.random.default_rng(2)
     points = rng.uniform(-1, 2, (6, 3)).astype(np.float32)
     weights = rng.uniform(0.1, 1.0, (6, 2)).astype(np.float32)
@@ -296,13 +332,17 @@ def test_read_joint_skinned_mesh_matches_hand_linear_blend_skinning(tmp_path):
     mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2, 3, 4, 5]))
     binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
     binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
-    binding.CreateJointIndicesPrimvar(False, 2).Set(Vt.IntArray.FromNumpy(np.tile(np.int32([0, 1]), 6)))
+    binding.CreateJointIndicesPrimvar(False, 2).Set(
+        Vt.IntArray.FromNumpy(np.tile(np.int32([0, 1]), 6))
+    )
     binding.CreateJointWeightsPrimvar(False, 2).Set(Vt.FloatArray.FromNumpy(weights.reshape(-1)))
     want = []
     for t in range(5):
         move, angle = np.array([0.3 * t, 0.0, 0.0]), 0.4 * t
         turn = Gf.Rotation(Gf.Vec3d(0, 0, 1), np.degrees(angle)).GetQuat()
-        animation.CreateTranslationsAttr().Set(Vt.Vec3fArray.FromNumpy(np.float32([move, [0, 1, 0]])), t)
+        animation.CreateTranslationsAttr().Set(
+            Vt.Vec3fArray.FromNumpy(np.float32([move, [0, 1, 0]])), t
+        )
         animation.CreateRotationsAttr().Set(Vt.QuatfArray([Gf.Quatf(1.0), Gf.Quatf(turn)]), t)
         animation.CreateScalesAttr().Set(Vt.Vec3hArray([Gf.Vec3h(1, 1, 1)] * 2), t)
         # Row vectors: skel_root = T(move); skel_tip = R(angle) T(0, 1, 0) skel_root.
@@ -312,7 +352,9 @@ def test_read_joint_skinned_mesh_matches_hand_linear_blend_skinning(tmp_path):
         skel_root[3, :3] = move
         skel_tip = spin @ tip @ skel_root
         h = np.c_[points, np.ones(6)]
-        skinned = weights[:, :1] * (h @ skel_root) + weights[:, 1:] * (h @ np.linalg.inv(tip) @ skel_tip)
+        skinned = weights[:, :1] * (h @ skel_root) + weights[:, 1:] * (
+            h @ np.linalg.inv(tip) @ skel_tip
+        )
         want.append(skinned[:, :3] + [0.0, 0.0, 5.0])
     stage.Save()
     assert np.abs(want[4] - want[0]).max() > 1.0
@@ -327,9 +369,13 @@ def test_read_errors_name_the_problem(tmp_path):
     point_cache(path, counts=(4, 4, 5))
     with pytest.raises(apca.ApcaError, match=r"5 points at time code 2.*4 at time code 0"):
         apca.read_usd_animation(path)
-    with pytest.raises(apca.ApcaError, match=r"no prim '/Shot/Nope'.*mesh prims found: /Shot/Cloth"):
+    with pytest.raises(
+        apca.ApcaError, match=r"no prim '/Shot/Nope'.*mesh prims found: /Shot/Cloth"
+    ):
         apca.read_usd_animation(path, prim="/Shot/Nope")
-    with pytest.raises(apca.ApcaError, match=r"'/Shot' .* is a Xform, not a Mesh.*found: /Shot/Cloth"):
+    with pytest.raises(
+        apca.ApcaError, match=r"'/Shot' .* is a Xform, not a Mesh.*found: /Shot/Cloth"
+    ):
         apca.read_usd_animation(path, prim="/Shot")
     with pytest.raises(ValueError, match="frames"):
         apca.read_usd_animation(path, frames=(3, 3))
@@ -388,15 +434,46 @@ def test_cli_decodes_to_usd_and_encodes_from_it(tmp_path, capsys):
     src = tmp_path / "clip.apca"
     apca.write(src, apca.encode(frames, faces=faces, fps=30.0, bases=(4, 4, 4)))
     usd = tmp_path / "clip.usdc"
-    args = ["decode", str(src), "-o", str(usd), "--frames", "2:10", "--up-axis", "Z", "--meters-per-unit", "0.01"]
+    args = [
+        "decode",
+        str(src),
+        "-o",
+        str(usd),
+        "--frames",
+        "2:10",
+        "--up-axis",
+        "Z",
+        "--meters-per-unit",
+        "0.01",
+    ]
     assert main(args) == 0
     stage = Usd.Stage.Open(str(usd))
-    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode(), stage.GetTimeCodesPerSecond()) == (2, 9, 30.0)
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode(), stage.GetTimeCodesPerSecond()) == (
+        2,
+        9,
+        30.0,
+    )
     assert UsdGeom.GetStageUpAxis(stage) == "Z" and UsdGeom.GetStageMetersPerUnit(stage) == 0.01
     baked = baked_world_points(stage, np.arange(2, 10))
     assert relative_max_error(baked, decode(apca.read(src))[2:10]) < TOL
     out = tmp_path / "again.apca"
-    assert main(["encode", str(usd), "--prim", "/Anim/Root/Mesh", "--frames", "4:", "--bases", "4,4,4", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "encode",
+                str(usd),
+                "--prim",
+                "/Anim/Root/Mesh",
+                "--frames",
+                "4:",
+                "--bases",
+                "4,4,4",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     again = apca.read(out)
     assert again.n_frames == 6 and again.fps == 30.0
     np.testing.assert_array_equal(again.faces, faces)

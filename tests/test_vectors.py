@@ -35,4 +35,7 @@ def test_vectors_cover_the_format_features():
     assert recs["tiny"].faces is not None and recs["tiny"].fps == 30.0
     assert 0 in recs["no_affine"].n_bases and np.array_equal(recs["no_affine"].affine[0], np.eye(4))
     assert recs["procedural"].metadata == {"name": "tube", "take": 3}
-    assert any(c["type"].startswith("unknown") for c in apca.info((VECTORS / "unknown_chunk.apca").read_bytes())["chunks"])
+    assert any(
+        c["type"].startswith("unknown")
+        for c in apca.info((VECTORS / "unknown_chunk.apca").read_bytes())["chunks"]
+    )

@@ -21,7 +21,9 @@ def test_vertex_between_two_planes_moves_to_their_edge_by_the_closed_form():
     normals = np.concatenate([np.tile([1.0, 0, 0], (21, 1)), np.tile([0, 1.0, 0], (30, 1))])
     v0 = np.array([[0.05, 0.04, 0.1], [50.0, 50.0, 50.0]])
     r = 0.01
-    got = jaxsimp.fit_vertices(v0, points, normals=normals, regularization=r, max_shift=1e9, iterations=1)
+    got = jaxsimp.fit_vertices(
+        v0, points, normals=normals, regularization=r, max_shift=1e9, iterations=1
+    )
     lam = r * 51
     expect = [lam * 0.05 / (21 + lam), lam * 0.04 / (30 + lam), 0.1]
     np.testing.assert_allclose(got[0], expect, rtol=1e-5, atol=1e-7)
@@ -36,14 +38,20 @@ def test_flat_cloud_keeps_vertices_on_the_plane_and_shift_is_clamped():
     grid = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
     v0 = np.concatenate([grid, np.full((100, 1), 0.05)], 1)
     for iterations in (1, 2, 3):
-        got = jaxsimp.fit_vertices(v0, points, normals=normals, regularization=0.01, iterations=iterations)
+        got = jaxsimp.fit_vertices(
+            v0, points, normals=normals, regularization=0.01, iterations=iterations
+        )
         # Each pass leaves λ / (1 + λ) of the lift (λ = 0.01 per point); no tangential drift on a plane.
         np.testing.assert_allclose(got[:, 2], 0.05 * (0.01 / 1.01) ** iterations, rtol=1e-4)
         np.testing.assert_allclose(got[:, :2], v0[:, :2], atol=1e-6)
     # A lift of 0.5 would move 0.5: the total move is clamped to max_shift · spacing = 0.5 · 0.2.
     v0[:, 2] = 0.5
-    np.testing.assert_allclose(jaxsimp.fit_vertices(v0, points, normals=normals, max_shift=0.5)[:, 2], 0.4, rtol=1e-5)
-    np.testing.assert_array_equal(jaxsimp.fit_vertices(v0, points, normals=normals, max_shift=0.0), v0.astype(np.float32))
+    np.testing.assert_allclose(
+        jaxsimp.fit_vertices(v0, points, normals=normals, max_shift=0.5)[:, 2], 0.4, rtol=1e-5
+    )
+    np.testing.assert_array_equal(
+        jaxsimp.fit_vertices(v0, points, normals=normals, max_shift=0.0), v0.astype(np.float32)
+    )
 
 
 def test_moves_that_turn_a_face_over_are_backed_off():
@@ -58,8 +66,12 @@ def test_moves_that_turn_a_face_over_are_backed_off():
     normals = np.cross(got[faces[:, 1]] - got[faces[:, 0]], got[faces[:, 2]] - got[faces[:, 0]])
     assert np.all(normals[:, 2] > 0)
     np.testing.assert_allclose(got[0], [0.8, 0, 0])  # halved once: inside the rim diamond again
-    np.testing.assert_array_equal(got[1:], v0[1:] * 1.0)  # the rim never moved: its scale is irrelevant
-    np.testing.assert_array_equal(_unfold(v0, v0 + [0, 0, 0.1], faces), v0 + [0, 0, 0.1])  # nothing turns
+    np.testing.assert_array_equal(
+        got[1:], v0[1:] * 1.0
+    )  # the rim never moved: its scale is irrelevant
+    np.testing.assert_array_equal(
+        _unfold(v0, v0 + [0, 0, 0.1], faces), v0 + [0, 0, 0.1]
+    )  # nothing turns
 
 
 def test_fitted_sphere_mesh_is_closer_to_the_surface():
@@ -71,17 +83,29 @@ def test_fitted_sphere_mesh_is_closer_to_the_surface():
     before = jaxsimp.mesh_error(mesh.vertices, mesh.faces, dense, faces, samples=20_000)
     after = jaxsimp.mesh_error(fitted, mesh.faces, dense, faces, samples=20_000)
     # Chords lie inside the sphere: the fit pushes vertices out so the faces straddle it.
-    assert np.linalg.norm(fitted, axis=1).mean() > 1.0 > np.linalg.norm(mesh.vertices, axis=1).mean() - 1e-6
+    assert (
+        np.linalg.norm(fitted, axis=1).mean()
+        > 1.0
+        > np.linalg.norm(mesh.vertices, axis=1).mean() - 1e-6
+    )
     assert after["rms"] < 0.7 * before["rms"]
 
 
 @pytest.mark.parametrize(
     "kwargs, message",
-    [({"regularization": 0.0}, "regularization must be > 0, got 0.0"),
-     ({"max_shift": -1.0}, "max_shift must be >= 0, got -1.0"),
-     ({"iterations": 0}, "iterations must be >= 1, got 0"),
-     ({"faces": np.array([[0, 1, 3]])}, r"faces must be \[T, 3\] indices in \[0, 3\), got shape \(1, 3\), range 0..3"),
-     ({"normals": np.ones((5, 3))}, r"normals shape \(5, 3\) differs from points shape \(10, 3\)")],
+    [
+        ({"regularization": 0.0}, "regularization must be > 0, got 0.0"),
+        ({"max_shift": -1.0}, "max_shift must be >= 0, got -1.0"),
+        ({"iterations": 0}, "iterations must be >= 1, got 0"),
+        (
+            {"faces": np.array([[0, 1, 3]])},
+            r"faces must be \[T, 3\] indices in \[0, 3\), got shape \(1, 3\), range 0..3",
+        ),
+        (
+            {"normals": np.ones((5, 3))},
+            r"normals shape \(5, 3\) differs from points shape \(10, 3\)",
+        ),
+    ],
 )
 def test_misuse_names_the_parameter(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -95,8 +119,21 @@ def test_cli_fit_lowers_the_reported_error(tmp_path):
     rms = {}
     for fit in (False, True):
         report = tmp_path / f"r{fit}.json"
-        args = ["reconstruct", str(src), "-o", str(tmp_path / f"s{fit}.ply"), "--ratio", "0.1", "--method", "dso",
-                "--samples", "5000", "--quiet", "--report", str(report)] + (["--fit"] if fit else [])
+        args = [
+            "reconstruct",
+            str(src),
+            "-o",
+            str(tmp_path / f"s{fit}.ply"),
+            "--ratio",
+            "0.1",
+            "--method",
+            "dso",
+            "--samples",
+            "5000",
+            "--quiet",
+            "--report",
+            str(report),
+        ] + (["--fit"] if fit else [])
         assert main(args) == 0
         r = json.loads(report.read_text())
         assert r["fit"] is fit and r["levels"][0]["non_manifold_edges"] == 0

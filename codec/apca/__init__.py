@@ -3,7 +3,14 @@
 from ._decode import decode, decode_frames, info, read, write
 from ._encode import encode, encode_chunks
 from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
-from ._io import Animation, AnimationHeader, iter_animation_chunks, read_animation, read_animation_header, write_animation
+from ._io import (
+    Animation,
+    AnimationHeader,
+    iter_animation_chunks,
+    read_animation,
+    read_animation_header,
+    write_animation,
+)
 from ._jax import jax_frames
 from ._record import Record
 from ._usd_export import reference_usd, to_usd

@@ -12,7 +12,8 @@ import json
 import pathlib
 import sys
 import time
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 from rich.console import Console
@@ -55,36 +56,122 @@ class _Help(argparse.ArgumentDefaultsHelpFormatter):
 
 def _parser() -> argparse.ArgumentParser:
     fmt = _Help
-    p = argparse.ArgumentParser(prog="apca", description="Compress mesh animations into .apca files (affine track + per-axis PCA).", formatter_class=fmt)
+    p = argparse.ArgumentParser(
+        prog="apca",
+        description="Compress mesh animations into .apca files (affine track + per-axis PCA).",
+        formatter_class=fmt,
+    )
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    e = sub.add_parser("encode", help="compress an animation", formatter_class=fmt, description="Compress IN (.npz, PC2, MDD, OBJ folder or glob, USD) into OUT.apca.")
+    e = sub.add_parser(
+        "encode",
+        help="compress an animation",
+        formatter_class=fmt,
+        description="Compress IN (.npz, PC2, MDD, OBJ folder or glob, USD) into OUT.apca.",
+    )
     e.add_argument("input", metavar="IN")
     e.add_argument("-o", "--output", required=True, metavar="OUT.apca")
     q = e.add_mutually_exclusive_group()
-    q.add_argument("--bases", type=_bases, metavar="KX,KY,KZ", help="PCA bases per axis, each in [0, min(F, V)] (default: chosen by --kg)")
-    q.add_argument("--kg", type=_positive, metavar="T", help=f"target KG error in percent, > 0: the smallest file with KG <= T (default {apca._rd.DEFAULT_KG} when no other target is given)")
-    q.add_argument("--bpvf", type=_positive, metavar="B", help="size budget in bits per vertex per frame, > 0, e.g. 2: the least KG whose whole file fits")
-    q.add_argument("--max-error", type=_positive, metavar="E", help="bound on every vertex's error as a fraction of the bounding-box diagonal, > 0, e.g. 0.001")
-    e.add_argument("--bits", type=int, default=apca._encode.DEFAULT_BITS, metavar="B", help="with --bases: quantisation precision of bases and coefficients, 4..20")
-    e.add_argument("--no-affine", action="store_true", help="skip the per-frame affine normalisation")
-    e.add_argument("--no-faces", action="store_true", help="leave out the input's faces (the optional FACES chunk): a vertex cache whose mesh lives elsewhere, as with .pc2/.mdd input")
-    e.add_argument("--fps", type=_positive, metavar="N", help="frame rate, > 0 (default: from the input, else 24)")
+    q.add_argument(
+        "--bases",
+        type=_bases,
+        metavar="KX,KY,KZ",
+        help="PCA bases per axis, each in [0, min(F, V)] (default: chosen by --kg)",
+    )
+    q.add_argument(
+        "--kg",
+        type=_positive,
+        metavar="T",
+        help=f"target KG error in percent, > 0: the smallest file with KG <= T (default {apca._rd.DEFAULT_KG} when no other target is given)",
+    )
+    q.add_argument(
+        "--bpvf",
+        type=_positive,
+        metavar="B",
+        help="size budget in bits per vertex per frame, > 0, e.g. 2: the least KG whose whole file fits",
+    )
+    q.add_argument(
+        "--max-error",
+        type=_positive,
+        metavar="E",
+        help="bound on every vertex's error as a fraction of the bounding-box diagonal, > 0, e.g. 0.001",
+    )
+    e.add_argument(
+        "--bits",
+        type=int,
+        default=apca._encode.DEFAULT_BITS,
+        metavar="B",
+        help="with --bases: quantisation precision of bases and coefficients, 4..20",
+    )
+    e.add_argument(
+        "--no-affine", action="store_true", help="skip the per-frame affine normalisation"
+    )
+    e.add_argument(
+        "--no-faces",
+        action="store_true",
+        help="leave out the input's faces (the optional FACES chunk): a vertex cache whose mesh lives elsewhere, as with .pc2/.mdd input",
+    )
+    e.add_argument(
+        "--fps",
+        type=_positive,
+        metavar="N",
+        help="frame rate, > 0 (default: from the input, else 24)",
+    )
     e.add_argument("--report", metavar="R.json", help="write a JSON report")
-    e.add_argument("--prim", metavar="PATH", help="USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's only one)")
-    e.add_argument("--frames", type=_frame_range, metavar="A:B", help="USD input: time codes [A, B), B may be empty (default: the stage's time range)")
-    e.add_argument("--stream", action="store_true", help=f"read the input in chunks of frames, in several passes (apca.encode_chunks): memory stays flat as F grows; automatic above {_STREAM_BYTES >> 30} GiB of float32 frames")
-    e.add_argument("--chunk", type=_count, default=64, metavar="N", help="with --stream: frames per chunk, >= 1")
+    e.add_argument(
+        "--prim",
+        metavar="PATH",
+        help="USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's only one)",
+    )
+    e.add_argument(
+        "--frames",
+        type=_frame_range,
+        metavar="A:B",
+        help="USD input: time codes [A, B), B may be empty (default: the stage's time range)",
+    )
+    e.add_argument(
+        "--stream",
+        action="store_true",
+        help=f"read the input in chunks of frames, in several passes (apca.encode_chunks): memory stays flat as F grows; automatic above {_STREAM_BYTES >> 30} GiB of float32 frames",
+    )
+    e.add_argument(
+        "--chunk",
+        type=_count,
+        default=64,
+        metavar="N",
+        help="with --stream: frames per chunk, >= 1",
+    )
     e.set_defaults(run=_encode)
 
-    d = sub.add_parser("decode", help="decode to a point cache or meshes", formatter_class=fmt, description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).")
+    d = sub.add_parser(
+        "decode",
+        help="decode to a point cache or meshes",
+        formatter_class=fmt,
+        description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).",
+    )
     d.add_argument("input", metavar="IN.apca")
     d.add_argument("-o", "--output", required=True, metavar="OUT")
-    d.add_argument("--frames", type=_frame_range, metavar="A:B", help="decode only frames [A, B) (default: all)")
+    d.add_argument(
+        "--frames",
+        type=_frame_range,
+        metavar="A:B",
+        help="decode only frames [A, B) (default: all)",
+    )
     d.add_argument("--report", metavar="R.json", help="write a JSON report")
-    d.add_argument("--up-axis", choices=("Y", "Z"), default="Y", help="USD output: up axis of the decoded coordinates")
-    d.add_argument("--meters-per-unit", type=_positive, default=1.0, metavar="M", help="USD output: metres per unit of the coordinates, > 0, e.g. 0.01")
+    d.add_argument(
+        "--up-axis",
+        choices=("Y", "Z"),
+        default="Y",
+        help="USD output: up axis of the decoded coordinates",
+    )
+    d.add_argument(
+        "--meters-per-unit",
+        type=_positive,
+        default=1.0,
+        metavar="M",
+        help="USD output: metres per unit of the coordinates, > 0, e.g. 0.01",
+    )
     d.set_defaults(run=_decode)
 
     i = sub.add_parser("info", help="header, chunks, sizes, rate", formatter_class=fmt)
@@ -92,14 +179,23 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true", help="print JSON instead of a table")
     i.set_defaults(run=_info)
 
-    v = sub.add_parser("eval", help="KG, RMS and max error against the original", formatter_class=fmt)
+    v = sub.add_parser(
+        "eval", help="KG, RMS and max error against the original", formatter_class=fmt
+    )
     v.add_argument("original", metavar="ORIGINAL")
     v.add_argument("input", metavar="FILE.apca")
     v.add_argument("--json", action="store_true", help="print JSON instead of a table")
     v.set_defaults(run=_eval)
 
-    m = sub.add_parser("demo", help="encode and decode a built-in procedural animation", formatter_class=fmt)
-    m.add_argument("-o", "--output", metavar="DIR", help="also write the original (.npz) and the .apca files here")
+    m = sub.add_parser(
+        "demo", help="encode and decode a built-in procedural animation", formatter_class=fmt
+    )
+    m.add_argument(
+        "-o",
+        "--output",
+        metavar="DIR",
+        help="also write the original (.npz) and the .apca files here",
+    )
     m.add_argument("--frames", type=int, default=120, metavar="F", help="number of frames, >= 1")
     m.set_defaults(run=_demo)
     return p
@@ -124,20 +220,30 @@ def _count(text: str) -> int:
 def _bases(text: str) -> tuple[int, int, int]:
     parts = text.split(",")
     if len(parts) != 3 or not all(p.strip().isdigit() for p in parts):
-        raise argparse.ArgumentTypeError(f"expected three non-negative integers KX,KY,KZ, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected three non-negative integers KX,KY,KZ, got {text!r}"
+        )
     return tuple(int(p) for p in parts)  # type: ignore[return-value]
 
 
 def _frame_range(text: str) -> tuple[int, int | None]:
     a, sep, b = text.partition(":")
     if not sep or not a.strip().isdigit() or (b.strip() and not b.strip().isdigit()):
-        raise argparse.ArgumentTypeError(f"expected A:B with non-negative integers (B may be empty), got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected A:B with non-negative integers (B may be empty), got {text!r}"
+        )
     return int(a), int(b) if b.strip() else None
 
 
 @contextlib.contextmanager
 def _steps(total: int) -> Iterator[Any]:
-    with Progress(TextColumn("{task.description:<22}"), BarColumn(), TimeElapsedColumn(), console=_err, transient=True) as bar:
+    with Progress(
+        TextColumn("{task.description:<22}"),
+        BarColumn(),
+        TimeElapsedColumn(),
+        console=_err,
+        transient=True,
+    ) as bar:
         task = bar.add_task("start", total=total)
         yield lambda name: bar.update(task, advance=1, description=name)
 
@@ -151,7 +257,9 @@ def _is_usd(path: str) -> bool:
     return pathlib.Path(path).suffix.lower() in (".usd", ".usda", ".usdc", ".usdz")
 
 
-def _read_input(path: str, *, prim: str | None = None, frames: tuple[int, int | None] | None = None) -> apca.Animation:
+def _read_input(
+    path: str, *, prim: str | None = None, frames: tuple[int, int | None] | None = None
+) -> apca.Animation:
     """An animation file, or a USD stage evaluated by apca.read_usd_animation."""
     if _is_usd(path):
         return apca.read_usd_animation(path, prim=prim, frames=frames)
@@ -161,7 +269,9 @@ def _read_input(path: str, *, prim: str | None = None, frames: tuple[int, int | 
 
 
 def _encode(args) -> int:
-    plain = not (_is_usd(args.input) or args.prim or args.frames or args.bases)  # what --stream can read
+    plain = not (
+        _is_usd(args.input) or args.prim or args.frames or args.bases
+    )  # what --stream can read
     if args.stream or (plain and _frame_bytes(args.input) > _STREAM_BYTES):
         return _encode_stream(args)
     t0 = time.perf_counter()
@@ -170,13 +280,29 @@ def _encode(args) -> int:
     fps = args.fps or anim.fps or 24.0
     t0 = time.perf_counter()
     with _steps(7) as step:
-        data = apca.encode(anim.frames, faces=None if args.no_faces else anim.faces, fps=fps, bases=args.bases, kg=args.kg, bpvf=args.bpvf, max_error=args.max_error,
-                           bits=args.bits, affine=not args.no_affine, progress=step)
+        data = apca.encode(
+            anim.frames,
+            faces=None if args.no_faces else anim.faces,
+            fps=fps,
+            bases=args.bases,
+            kg=args.kg,
+            bpvf=args.bpvf,
+            max_error=args.max_error,
+            bits=args.bits,
+            affine=not args.no_affine,
+            progress=step,
+        )
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
     summary = apca.info(data)
     errors = jaxsimp.animation_errors(anim.frames, apca.decode_frames(apca.decode(data)))
-    report = {"input": args.input, "output": args.output, **summary, "errors_percent": errors, "seconds": {"read": t_read, "encode": t_encode}}
+    report = {
+        "input": args.input,
+        "output": args.output,
+        **summary,
+        "errors_percent": errors,
+        "seconds": {"read": t_read, "encode": t_encode},
+    }
     _write_report(args.report, report)
     b = summary["bases"]
     print(
@@ -195,19 +321,36 @@ def _encode_stream(args) -> int:
     if _is_usd(args.input) or args.prim or args.frames:
         raise ValueError("--stream reads .npz, PC2, MDD or OBJ input (no USD, --prim or --frames)")
     if args.bases is not None:
-        raise ValueError("--stream needs a quality or size target (--kg, --bpvf, --max-error), not --bases")
+        raise ValueError(
+            "--stream needs a quality or size target (--kg, --bpvf, --max-error), not --bases"
+        )
     head = apca.read_animation_header(args.input)
     t0 = time.perf_counter()
     with _passes() as (progress, names):
-        data = apca.encode_chunks(lambda: apca.iter_animation_chunks(args.input, args.chunk), n_frames=head.n_frames, faces=None if args.no_faces else head.faces,
-                                  fps=args.fps or head.fps or 24.0, kg=args.kg, bpvf=args.bpvf, max_error=args.max_error,
-                                  affine=not args.no_affine, progress=progress)
+        data = apca.encode_chunks(
+            lambda: apca.iter_animation_chunks(args.input, args.chunk),
+            n_frames=head.n_frames,
+            faces=None if args.no_faces else head.faces,
+            fps=args.fps or head.fps or 24.0,
+            kg=args.kg,
+            bpvf=args.bpvf,
+            max_error=args.max_error,
+            affine=not args.no_affine,
+            progress=progress,
+        )
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
     summary = apca.info(data)
     errors = _streamed_errors(args.input, apca.decode(data), args.chunk)
-    report = {"input": args.input, "output": args.output, **summary, "errors_percent": errors, "passes": len(names), "chunk_frames": args.chunk,
-              "seconds": {"encode": t_encode}}
+    report = {
+        "input": args.input,
+        "output": args.output,
+        **summary,
+        "errors_percent": errors,
+        "passes": len(names),
+        "chunk_frames": args.chunk,
+        "seconds": {"encode": t_encode},
+    }
     _write_report(args.report, report)
     b = summary["bases"]
     print(
@@ -220,8 +363,14 @@ def _encode_stream(args) -> int:
 @contextlib.contextmanager
 def _passes() -> Iterator[Any]:
     """A progress bar per pass of apca.encode_chunks, and the names of the passes seen."""
-    with Progress(TextColumn("{task.description:<32}"), BarColumn(), TextColumn("{task.completed}/{task.total} frames"), TimeElapsedColumn(),
-                  console=_err, transient=True) as bar:
+    with Progress(
+        TextColumn("{task.description:<32}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} frames"),
+        TimeElapsedColumn(),
+        console=_err,
+        transient=True,
+    ) as bar:
         tasks: dict[str, Any] = {}
 
         def update(name: str, done: int, total: int) -> None:
@@ -245,7 +394,11 @@ def _streamed_errors(path: str, record: apca.Record, chunk: int) -> dict[str, fl
         start += len(x)
     diag = float(np.linalg.norm(hi - lo)) or 1.0
     kg = 100.0 * np.sqrt(sq / spread) if spread > 0 else (0.0 if sq == 0 else float("inf"))
-    return {"kg": float(kg), "rms": float(100.0 * np.sqrt(sq / (start * record.n_vertices)) / diag), "max": float(100.0 * np.sqrt(worst) / diag)}
+    return {
+        "kg": float(kg),
+        "rms": float(100.0 * np.sqrt(sq / (start * record.n_vertices)) / diag),
+        "max": float(100.0 * np.sqrt(worst) / diag),
+    }
 
 
 def _decode(args) -> int:
@@ -255,12 +408,31 @@ def _decode(args) -> int:
     frames = apca.decode_frames(record, start, stop)
     if _is_usd(args.output):
         stop = record.n_frames if stop is None else stop
-        clip = dataclasses.replace(record, coeffs=tuple(c[start:stop] for c in record.coeffs), affine=record.affine[start:stop])
-        apca.to_usd(clip, args.output, up_axis=args.up_axis, meters_per_unit=args.meters_per_unit, time_code_start=start)
+        clip = dataclasses.replace(
+            record,
+            coeffs=tuple(c[start:stop] for c in record.coeffs),
+            affine=record.affine[start:stop],
+        )
+        apca.to_usd(
+            clip,
+            args.output,
+            up_axis=args.up_axis,
+            meters_per_unit=args.meters_per_unit,
+            time_code_start=start,
+        )
     else:
         apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
     seconds = time.perf_counter() - t0
-    _write_report(args.report, {"input": args.input, "output": args.output, "frames": int(frames.shape[0]), "vertices": int(frames.shape[1]), "seconds": seconds})
+    _write_report(
+        args.report,
+        {
+            "input": args.input,
+            "output": args.output,
+            "frames": int(frames.shape[0]),
+            "vertices": int(frames.shape[1]),
+            "seconds": seconds,
+        },
+    )
     print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)")
     return 0
 
@@ -288,9 +460,13 @@ def _info(args) -> int:
     )
     table = Table("chunk", "offset", "bytes", "required")
     for c in summary["chunks"]:
-        table.add_row(c["type"], str(c["offset"]), str(c["bytes"]), "yes" if c["required"] else "no")
+        table.add_row(
+            c["type"], str(c["offset"]), str(c["bytes"]), "yes" if c["required"] else "no"
+        )
     _out.print(table)
-    print(f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)")
+    print(
+        f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)"
+    )
     return 0
 
 
@@ -298,28 +474,44 @@ def _eval(args) -> int:
     original = _read_input(args.original).frames
     record = apca.read(args.input)
     if (record.n_frames, record.n_vertices) != original.shape[:2]:
-        raise apca.ApcaError(f"{args.input} holds {record.n_frames} frames × {record.n_vertices} vertices, {args.original} {original.shape[0]} × {original.shape[1]}")
+        raise apca.ApcaError(
+            f"{args.input} holds {record.n_frames} frames × {record.n_vertices} vertices, {args.original} {original.shape[0]} × {original.shape[1]}"
+        )
     errors = jaxsimp.animation_errors(original, apca.decode_frames(record))
     size = pathlib.Path(args.input).stat().st_size
-    report = {"original": args.original, "file": args.input, "bytes": size, "bpvf": jaxsimp.bpvf(size, *original.shape[:2]), **errors}
+    report = {
+        "original": args.original,
+        "file": args.input,
+        "bytes": size,
+        "bpvf": jaxsimp.bpvf(size, *original.shape[:2]),
+        **errors,
+    }
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        print(f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  {report['bpvf']:.3f} bpvf ({size} bytes)")
+        print(
+            f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  {report['bpvf']:.3f} bpvf ({size} bytes)"
+        )
     return 0
 
 
 def _demo(args) -> int:
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
-    frames, faces = jaxsimp.procedural_animation(n_frames=args.frames, rings=32, segments=24, shear=0.1)
+    frames, faces = jaxsimp.procedural_animation(
+        n_frames=args.frames, rings=32, segments=24, shear=0.1
+    )
     n_frames, n_vertices = frames.shape[:2]
-    print(f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, translating, scaling")
+    print(
+        f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, translating, scaling"
+    )
     out = pathlib.Path(args.output) if args.output else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
         apca.write_animation(out / "original.npz", frames, faces=faces, fps=24.0)
-    table = Table("target KG %", "bytes", "bpvf", "ratio", "KG %", "RMS %", "max %", "encode s", "decode s")
+    table = Table(
+        "target KG %", "bytes", "bpvf", "ratio", "KG %", "RMS %", "max %", "encode s", "decode s"
+    )
     for kg in (1.0, 0.5, 0.1):
         t0 = time.perf_counter()
         data = apca.encode(frames, faces=faces, kg=kg)
@@ -330,9 +522,21 @@ def _demo(args) -> int:
         if out:
             apca.write(out / f"kg{kg:g}.apca", data)
         rate = jaxsimp.bpvf(len(data), n_frames, n_vertices)
-        table.add_row(f"{kg:g}", str(len(data)), f"{rate:.3f}", f"{96 / rate:.1f}×", f"{err['kg']:.4f}", f"{err['rms']:.4f}", f"{err['max']:.4f}", f"{t1 - t0:.2f}", f"{t2 - t1:.3f}")
+        table.add_row(
+            f"{kg:g}",
+            str(len(data)),
+            f"{rate:.3f}",
+            f"{96 / rate:.1f}×",
+            f"{err['kg']:.4f}",
+            f"{err['rms']:.4f}",
+            f"{err['max']:.4f}",
+            f"{t1 - t0:.2f}",
+            f"{t2 - t1:.3f}",
+        )
     _out.print(table)
-    print("errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)")
+    print(
+        "errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)"
+    )
     return 0
 
 

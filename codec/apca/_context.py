@@ -52,7 +52,9 @@ def _context(rv: np.ndarray, activity: np.ndarray, table: np.ndarray):
     return np.searchsorted(EDGES, t, side="right"), np.where(pr.sum(1) < 0, -1, 1)
 
 
-def write_row(writer: BlockWriter, r: np.ndarray, activity: np.ndarray, levels: P.Levels, table: np.ndarray) -> None:
+def write_row(
+    writer: BlockWriter, r: np.ndarray, activity: np.ndarray, levels: P.Levels, table: np.ndarray
+) -> None:
     """Code one basis row: residuals r int64 [V] in level order, activity int64 [V] by vertex."""
     v = r.size
     rv = np.zeros(v + 1, np.int64)
@@ -88,7 +90,12 @@ def level_plan(levels: P.Levels, table: np.ndarray) -> list[tuple[np.ndarray, np
     return out
 
 
-def read_row(reader: BlockReader, activity: np.ndarray, levels: P.Levels, plan: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+def read_row(
+    reader: BlockReader,
+    activity: np.ndarray,
+    levels: P.Levels,
+    plan: list[tuple[np.ndarray, np.ndarray]],
+) -> np.ndarray:
     """Inverse of `write_row`: the residuals int64 [V] in level order (plan: `level_plan`)."""
     from ._context_kernel import level_contexts, place
 

@@ -19,8 +19,8 @@ from ._container import Chunk, unpack
 from ._entropy import decode_ints
 from ._errors import ApcaError, ApcaFormatError
 from ._io import atomic_write
-from ._quant import dequantise, undelta
 from ._predict import mesh_levels
+from ._quant import dequantise, undelta
 from ._record import Record
 from ._streams import dequantise as dequantise_streams
 from ._streams import face_unchain, unpack_streams
@@ -41,28 +41,48 @@ def decode(data: bytes) -> Record:
     if head["entropy"] in L.ANS_CODECS:
         return _decode_ans(data, head, by_type, offsets, minor)
     codes = {}
-    spans = {L.MEAN: (V, 3), L.BASES: (sum(ks) * V,), L.COEFFS: (F, sum(ks)), L.AFFINE: (F, 12), L.FACES: (T, 3)}
+    spans = {
+        L.MEAN: (V, 3),
+        L.BASES: (sum(ks) * V,),
+        L.COEFFS: (F, sum(ks)),
+        L.AFFINE: (F, 12),
+        L.FACES: (T, 3),
+    }
     for ctype, shape in spans.items():
         if ctype == L.AFFINE and not head["affine"]:
             if ctype in by_type:
-                raise ApcaFormatError("AFFINE chunk present but HEAD says affine is false", offset=by_type[ctype][1])
+                raise ApcaFormatError(
+                    "AFFINE chunk present but HEAD says affine is false", offset=by_type[ctype][1]
+                )
             continue
         if ctype == L.FACES and ctype not in by_type:
             if T:
-                raise ApcaFormatError(f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0])
+                raise ApcaFormatError(
+                    f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0]
+                )
             continue
         if ctype not in by_type:
-            raise ApcaFormatError(f"required chunk {L.CHUNK_NAMES[ctype]} is missing", offset=len(data))
+            raise ApcaFormatError(
+                f"required chunk {L.CHUNK_NAMES[ctype]} is missing", offset=len(data)
+            )
         payload, at = by_type[ctype]
         count = int(np.prod(shape))
         if 4 * count > _RATIO * len(payload) + (1 << 20):
-            raise ApcaFormatError(f"{L.CHUNK_NAMES[ctype]}: {count} values cannot come from {len(payload)} bytes", offset=at)
-        codes[ctype] = decode_ints(payload, count, what=L.CHUNK_NAMES[ctype], offset=at).reshape(shape)
+            raise ApcaFormatError(
+                f"{L.CHUNK_NAMES[ctype]}: {count} values cannot come from {len(payload)} bytes",
+                offset=at,
+            )
+        codes[ctype] = decode_ints(payload, count, what=L.CHUNK_NAMES[ctype], offset=at).reshape(
+            shape
+        )
     faces = None
     if L.FACES in codes:
         faces = codes[L.FACES]
         if faces.size and (faces.min() < 0 or faces.max() >= V):
-            raise ApcaFormatError(f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]", offset=by_type[L.FACES][1])
+            raise ApcaFormatError(
+                f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]",
+                offset=by_type[L.FACES][1],
+            )
         faces = faces.astype(np.int32)
     split = np.cumsum([0, *ks])
     qbases = [codes[L.BASES][split[a] * V : split[a + 1] * V].reshape(ks[a], V) for a in range(3)]
@@ -72,7 +92,15 @@ def decode(data: bytes) -> Record:
     meta = _parse_meta(*by_type[L.META]) if L.META in by_type else {}
     params = dict(head.get("encoder") or {}, version=f"{L.MAJOR}.{minor}")
     return record_from_parts(
-        undelta(codes[L.MEAN]), qbases, qcoeffs, qaffine, head["steps"], faces=faces, fps=head["fps"], metadata=meta, params=params
+        undelta(codes[L.MEAN]),
+        qbases,
+        qcoeffs,
+        qaffine,
+        head["steps"],
+        faces=faces,
+        fps=head["fps"],
+        metadata=meta,
+        params=params,
     )
 
 
@@ -87,36 +115,70 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
             raise ApcaFormatError(f"required chunk {name} is missing", offset=len(data))
         payloads[name] = by_type[ctype]
     if not head["affine"] and L.AFFINE in by_type:
-        raise ApcaFormatError("AFFINE chunk present but HEAD says affine is false", offset=by_type[L.AFFINE][1])
+        raise ApcaFormatError(
+            "AFFINE chunk present but HEAD says affine is false", offset=by_type[L.AFFINE][1]
+        )
     values = V * 3 + (sum(ks) + 1) * V + F * sum(ks) + 12 * F
     room = sum(len(p) for p, _ in payloads.values())
     if values > _RATIO * room + (1 << 20):
-        raise ApcaFormatError(f"{values} values cannot come from {room} bytes of streams", offset=offsets[0])
+        raise ApcaFormatError(
+            f"{values} values cannot come from {room} bytes of streams", offset=offsets[0]
+        )
     faces = None
     if T:
         if L.FACES not in by_type:
-            raise ApcaFormatError(f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0])
+            raise ApcaFormatError(
+                f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0]
+            )
         payload, at = by_type[L.FACES]
         if 12 * T > _RATIO * len(payload) + (1 << 20):
-            raise ApcaFormatError(f"FACES: {3 * T} values cannot come from {len(payload)} bytes", offset=at)
+            raise ApcaFormatError(
+                f"FACES: {3 * T} values cannot come from {len(payload)} bytes", offset=at
+            )
         faces = face_unchain(decode_ints(payload, 3 * T, what="FACES", offset=at).reshape(T, 3))
         if faces.size and (faces.min() < 0 or faces.max() >= V):
-            raise ApcaFormatError(f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]", offset=at)
+            raise ApcaFormatError(
+                f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]",
+                offset=at,
+            )
         faces = faces.astype(np.int32)
     levels = mesh_levels(faces, V) if head["predict"] == L.PREDICT_MESH else None
-    parts = unpack_streams(payloads, F=F, V=V, ks=ks, affine=head["affine"], levels=levels, w_mean=head["predict_w"], entropy=head["entropy"])
+    parts = unpack_streams(
+        payloads,
+        F=F,
+        V=V,
+        ks=ks,
+        affine=head["affine"],
+        levels=levels,
+        w_mean=head["predict_w"],
+        entropy=head["entropy"],
+    )
     for a, e in enumerate(parts[2]):
         if e.size and (e.min() < 0 or e.max() > _MAX_EXPONENT):
-            raise ApcaFormatError(f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, {e.max()}]", offset=by_type[L.BASES][1])
+            raise ApcaFormatError(
+                f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, {e.max()}]",
+                offset=by_type[L.BASES][1],
+            )
     mean, bases, coeffs, affine = dequantise_streams(*parts, head["steps"])
     if affine is None:
         affine = np.broadcast_to(np.eye(4), (F, 4, 4)).copy()
     meta = _parse_meta(*by_type[L.META]) if L.META in by_type else {}
     params = dict(head.get("encoder") or {}, version=f"{L.MAJOR}.{minor}")
-    return Record(mean=mean, bases=bases, coeffs=coeffs, affine=affine, faces=faces, fps=float(head["fps"]), metadata=meta, params=params)
+    return Record(
+        mean=mean,
+        bases=bases,
+        coeffs=coeffs,
+        affine=affine,
+        faces=faces,
+        fps=float(head["fps"]),
+        metadata=meta,
+        params=params,
+    )
 
 
-def record_from_parts(qmean, qbases, qcoeffs, qaffine, steps, *, faces=None, fps=24.0, metadata=None, params=None) -> Record:
+def record_from_parts(
+    qmean, qbases, qcoeffs, qaffine, steps, *, faces=None, fps=24.0, metadata=None, params=None
+) -> Record:
     """Dequantise integer codes with the formulas of spec/apca.md §5."""
     n_frames = len(qcoeffs[0])
     if qaffine is None:
@@ -167,9 +229,16 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
         b1 = min(b0 + _BLOCK, n)
         planes = np.empty((3, b1 - b0, v), np.float32)
         for r in range(3):
-            np.matmul(_stack32([record.coeffs[r][b0:b1].T, np.ones((1, b1 - b0))]).T, g[r], out=planes[r])
+            np.matmul(
+                _stack32([record.coeffs[r][b0:b1].T, np.ones((1, b1 - b0))]).T, g[r], out=planes[r]
+            )
         lo, hi = max(start, b0), min(stop, b1)
-        interleave(planes, lo - b0, None if affine is None else affine[lo - start : hi - start], out[lo - start : hi - start])
+        interleave(
+            planes,
+            lo - b0,
+            None if affine is None else affine[lo - start : hi - start],
+            out[lo - start : hi - start],
+        )
     return out
 
 
@@ -221,9 +290,16 @@ def info(data: bytes) -> dict[str, Any]:
         "affine": head["affine"],
         "entropy": head["entropy"],
         "bpvf": 8.0 * len(data) / (head["F"] * head["V"]),
-        "bpvf_without_faces": 8.0 * (len(data) - len(by_type[L.FACES][0]) if L.FACES in by_type else len(data)) / (head["F"] * head["V"]),
+        "bpvf_without_faces": 8.0
+        * (len(data) - len(by_type[L.FACES][0]) if L.FACES in by_type else len(data))
+        / (head["F"] * head["V"]),
         "chunks": [
-            {"type": L.CHUNK_NAMES.get(c.type, f"unknown({c.type})"), "offset": o, "bytes": len(c.payload), "required": c.required}
+            {
+                "type": L.CHUNK_NAMES.get(c.type, f"unknown({c.type})"),
+                "offset": o,
+                "bytes": len(c.payload),
+                "required": c.required,
+            }
             for c, o in zip(chunks, offsets)
         ],
         "encoder": head.get("encoder"),
@@ -232,7 +308,9 @@ def info(data: bytes) -> dict[str, Any]:
 
 def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[bytes, int]]:
     if not chunks or chunks[0].type != L.HEAD:
-        raise ApcaFormatError("the first chunk must be HEAD", offset=offsets[0] if offsets else L.PREAMBLE_SIZE)
+        raise ApcaFormatError(
+            "the first chunk must be HEAD", offset=offsets[0] if offsets else L.PREAMBLE_SIZE
+        )
     found: dict[int, tuple[bytes, int]] = {}
     for c, at in zip(chunks, offsets):
         if c.type in L.CHUNK_NAMES:
@@ -247,9 +325,19 @@ def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[by
 def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
     payload, at = entry
     if len(payload) > _HEAD_MAX:
-        raise ApcaFormatError(f"HEAD is {len(payload)} bytes, over the limit of {_HEAD_MAX}", offset=at)
+        raise ApcaFormatError(
+            f"HEAD is {len(payload)} bytes, over the limit of {_HEAD_MAX}", offset=at
+        )
     try:
-        head = msgpack.unpackb(payload, max_array_len=64, max_map_len=64, max_str_len=256, max_bin_len=0, max_ext_len=0, strict_map_key=True)
+        head = msgpack.unpackb(
+            payload,
+            max_array_len=64,
+            max_map_len=64,
+            max_str_len=256,
+            max_bin_len=0,
+            max_ext_len=0,
+            strict_map_key=True,
+        )
     except (ValueError, msgpack.UnpackException) as err:
         raise ApcaFormatError(f"HEAD is not valid msgpack: {err}", offset=at) from err
     if not isinstance(head, dict):
@@ -257,25 +345,49 @@ def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
 
     def field(name, kind, ok, expect):
         value = head.get(name)
-        if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool or not ok(value):
-            raise ApcaFormatError(f"HEAD field {name!r}: expected {expect}, got {value!r}", offset=at)
+        if (
+            not isinstance(value, kind)
+            or isinstance(value, bool)
+            and kind is not bool
+            or not ok(value)
+        ):
+            raise ApcaFormatError(
+                f"HEAD field {name!r}: expected {expect}, got {value!r}", offset=at
+            )
         return value
 
     F = field("F", int, lambda v: 1 <= v <= L.MAX_FRAMES, f"an integer in [1, {L.MAX_FRAMES}]")
     V = field("V", int, lambda v: 1 <= v <= L.MAX_VERTICES, f"an integer in [1, {L.MAX_VERTICES}]")
     field("T", int, lambda v: 0 <= v <= L.MAX_FACES, f"an integer in [0, {L.MAX_FACES}]")
     rank = min(F, V, L.MAX_BASES_PER_AXIS)
-    field("k", list, lambda v: len(v) == 3 and all(type(k) is int and 0 <= k <= rank for k in v), f"three integers in [0, {rank}]")
+    field(
+        "k",
+        list,
+        lambda v: len(v) == 3 and all(type(k) is int and 0 <= k <= rank for k in v),
+        f"three integers in [0, {rank}]",
+    )
     field("fps", (int, float), lambda v: np.isfinite(v) and v > 0, "a positive number")
     field("affine", bool, lambda v: True, "a boolean")
-    field("entropy", int, lambda v: v in (L.ENTROPY_ZSTD_PLANES, *L.ANS_CODECS), "entropy codec 1, 2 or 3")
+    field(
+        "entropy",
+        int,
+        lambda v: v in (L.ENTROPY_ZSTD_PLANES, *L.ANS_CODECS),
+        "entropy codec 1, 2 or 3",
+    )
     if head["entropy"] in L.ANS_CODECS:
-        field("predict", int, lambda v: v in (L.PREDICT_INDEX, L.PREDICT_MESH), f"predictor {L.PREDICT_INDEX} or {L.PREDICT_MESH}")
+        field(
+            "predict",
+            int,
+            lambda v: v in (L.PREDICT_INDEX, L.PREDICT_MESH),
+            f"predictor {L.PREDICT_INDEX} or {L.PREDICT_MESH}",
+        )
         field("predict_w", int, lambda v: 0 <= v <= 4, "an integer in [0, 4]")
         if head["predict"] == L.PREDICT_MESH and head["T"] == 0:
             raise ApcaFormatError("HEAD predict 1 (mesh) needs faces, but T is 0", offset=at)
         if head["entropy"] == L.ENTROPY_ANS_CONTEXT and head["predict"] != L.PREDICT_MESH:
-            raise ApcaFormatError(f"HEAD entropy 3 needs predict 1 (mesh), got predict {head['predict']}", offset=at)
+            raise ApcaFormatError(
+                f"HEAD entropy 3 needs predict 1 (mesh), got predict {head['predict']}", offset=at
+            )
     steps = field("steps", dict, lambda v: True, "a map")
 
     def step(v):
@@ -283,15 +395,24 @@ def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
 
     for name, n in (("mean", 0), ("bases", 3), ("coeffs", 3), ("lin", 0), ("trans", 0)):
         v = steps.get(name)
-        good = (isinstance(v, list) and len(v) == 3 and all(step(s) for s in v)) if n else (step(v) or (name in ("lin", "trans") and not head["affine"] and v == 0.0))
+        good = (
+            (isinstance(v, list) and len(v) == 3 and all(step(s) for s in v))
+            if n
+            else (step(v) or (name in ("lin", "trans") and not head["affine"] and v == 0.0))
+        )
         if not good:
-            raise ApcaFormatError(f"HEAD steps.{name}: expected {'3 positive floats' if n else 'a positive float'}, got {v!r}", offset=at)
+            raise ApcaFormatError(
+                f"HEAD steps.{name}: expected {'3 positive floats' if n else 'a positive float'}, got {v!r}",
+                offset=at,
+            )
     return head
 
 
 def _parse_meta(payload: bytes, at: int) -> dict[str, Any]:
     if len(payload) > _META_MAX:
-        raise ApcaFormatError(f"META is {len(payload)} bytes, over the limit of {_META_MAX}", offset=at)
+        raise ApcaFormatError(
+            f"META is {len(payload)} bytes, over the limit of {_META_MAX}", offset=at
+        )
     try:
         meta = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except (ValueError, msgpack.UnpackException) as err:

@@ -97,38 +97,74 @@ def encode(
     if bases is not None:
         bases = tuple(int(k) for k in bases)
         if len(bases) != 3 or any(not 0 <= k <= rank for k in bases):
-            raise ValueError(f"bases must be three integers in [0, min(F, V)] = [0, {rank}], got {bases}")
+            raise ValueError(
+                f"bases must be three integers in [0, min(F, V)] = [0, {rank}], got {bases}"
+            )
     if bases is None:
         say("rate-distortion search")
-        return encode_rd(lambda track, rank: analyse(x, tri, affine=track), n_frames, kg=None if kg is None else float(kg), bpvf=bpvf,
-                         max_error=max_error, affine=affine, assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error))
+        return encode_rd(
+            lambda track, rank: analyse(x, tri, affine=track),
+            n_frames,
+            kg=None if kg is None else float(kg),
+            bpvf=bpvf,
+            max_error=max_error,
+            affine=affine,
+            assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error),
+        )
     diag = jaxsimp.bbox_diagonal(x) or 1.0
 
     say("fit affine track")
-    qaffine, track, lin_step, trans_step, affine_mode = _fit_track(x, diag) if affine else (None, None, 0.0, 0.0, "none")
+    qaffine, track, lin_step, trans_step, affine_mode = (
+        _fit_track(x, diag) if affine else (None, None, 0.0, 0.0, "none")
+    )
     say("normalise frames")
-    y = np.asarray(normalise_frames(x.astype(np.float32), track.astype(np.float32)), np.float64) if track is not None else x
+    y = (
+        np.asarray(normalise_frames(x.astype(np.float32), track.astype(np.float32)), np.float64)
+        if track is not None
+        else x
+    )
     say("mean shape")
     # The decoder multiplies the mean's error by L_t: size its step for the output, not for Y.
-    gain = max(float(np.linalg.norm(track[:, :3, :3], ord=2, axis=(1, 2)).max()), 1.0) if track is not None else 1.0
+    gain = (
+        max(float(np.linalg.norm(track[:, :3, :3], ord=2, axis=(1, 2)).max()), 1.0)
+        if track is not None
+        else 1.0
+    )
     mean_step = _pow2_step(diag / gain, _MEAN_BITS)
     qmean = quantise(y.mean(axis=0), mean_step, what="mean")
     d = y - dequantise(qmean, mean_step)
     say("per-axis PCA")
-    pcas = [tuple(np.asarray(v, np.float64) for v in axis_pca(d[:, :, a].astype(np.float32))) for a in range(3)]
+    pcas = [
+        tuple(np.asarray(v, np.float64) for v in axis_pca(d[:, :, a].astype(np.float32)))
+        for a in range(3)
+    ]
 
     def fit(ks: tuple[int, int, int], nbits: int) -> _Fit:
         qb, qc, bsteps, csteps = [], [], [], []
         for a in range(3):
             q, s, c, cs = _quantise_axis(pcas[a][2][: ks[a]], d[:, :, a], nbits)
             qb.append(q), bsteps.append(s), qc.append(c), csteps.append(cs)
-        steps = {"mean": mean_step, "bases": bsteps, "coeffs": csteps, "lin": lin_step, "trans": trans_step}
+        steps = {
+            "mean": mean_step,
+            "bases": bsteps,
+            "coeffs": csteps,
+            "lin": lin_step,
+            "trans": trans_step,
+        }
         return _Fit(qmean, qb, qc, qaffine, steps)
 
     result = fit(bases, bits)
     params = {"bits": bits, "affine": affine_mode, "target_kg": None, "reference": "temporal mean"}
     say("entropy coding")
-    return _assemble(result, n_frames=n_frames, n_vertices=n_vertices, faces=tri, fps=float(fps), meta=meta, params=params)
+    return _assemble(
+        result,
+        n_frames=n_frames,
+        n_vertices=n_vertices,
+        faces=tri,
+        fps=float(fps),
+        meta=meta,
+        params=params,
+    )
 
 
 def encode_chunks(
@@ -173,17 +209,29 @@ def encode_chunks(
     about 45 with bpvf).
     """
     _check_targets(fps=fps, bases=None, kg=kg, bpvf=bpvf, max_error=max_error)
-    if n_frames is not None and (isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1):
+    if n_frames is not None and (
+        isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1
+    ):
         raise ValueError(f"n_frames must be an integer >= 1 or None, got {n_frames!r}")
-    if rank is not None and (isinstance(rank, bool) or not isinstance(rank, (int, np.integer)) or rank < 1):
+    if rank is not None and (
+        isinstance(rank, bool) or not isinstance(rank, (int, np.integer)) or rank < 1
+    ):
         raise ValueError(f"rank must be an integer >= 1 or None, got {rank!r}")
-    if isinstance(power_iters, bool) or not isinstance(power_iters, (int, np.integer)) or not 0 <= power_iters <= 10:
+    if (
+        isinstance(power_iters, bool)
+        or not isinstance(power_iters, (int, np.integer))
+        or not 0 <= power_iters <= 10
+    ):
         raise ValueError(f"power_iters must be an integer in [0, 10], got {power_iters!r}")
     meta = _pack_metadata(metadata)
-    source = _rd_stream.Source(open_chunks, n_frames=None if n_frames is None else int(n_frames), progress=progress)
+    source = _rd_stream.Source(
+        open_chunks, n_frames=None if n_frames is None else int(n_frames), progress=progress
+    )
     stats = _rd_stream.Stats(source)
     if stats.n_frames > L.MAX_FRAMES or stats.n_vertices > L.MAX_VERTICES:
-        raise ValueError(f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}")
+        raise ValueError(
+            f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}"
+        )
     tri = _check_faces(faces, stats.n_vertices)
     levels = _rd_stream.P.mesh_levels(tri, stats.n_vertices) if tri is not None else None
 
@@ -194,16 +242,29 @@ def encode_chunks(
             fits[track] = _rd_stream.fit_track(source, stats, track)
         if fits[track] is None:
             return None
-        return _rd_stream.analyse(source, stats, fits[track], levels, rank=at_least or rank, power_iters=power_iters)
+        return _rd_stream.analyse(
+            source, stats, fits[track], levels, rank=at_least or rank, power_iters=power_iters
+        )
 
-    return encode_rd(analyse_stream, stats.n_frames, kg=None if kg is None else float(kg), bpvf=bpvf, max_error=max_error,
-                     affine=affine, assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error))
+    return encode_rd(
+        analyse_stream,
+        stats.n_frames,
+        kg=None if kg is None else float(kg),
+        bpvf=bpvf,
+        max_error=max_error,
+        affine=affine,
+        assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error),
+    )
 
 
 def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive finite number, got {fps}")
-    given = [n for n, v in (("bases", bases), ("kg", kg), ("bpvf", bpvf), ("max_error", max_error)) if v is not None]
+    given = [
+        n
+        for n, v in (("bases", bases), ("kg", kg), ("bpvf", bpvf), ("max_error", max_error))
+        if v is not None
+    ]
     if len(given) > 1:
         raise ValueError(f"give at most one of bases, kg, bpvf, max_error; got {', '.join(given)}")
     for name, value in (("bpvf", bpvf), ("max_error", max_error)):
@@ -217,10 +278,24 @@ def _rd_assembler(faces, fps, meta, kg, bpvf, max_error):
     """`assemble` of `encode_rd`: frames a format-1.1/1.2 file with the given target stored."""
     target = None if kg is None else float(kg)
     # Only the target that was given: header bytes count on small clips.
-    targets = {k: v for k, v in (("target_kg", target), ("target_bpvf", bpvf), ("target_max_error", max_error)) if v is not None}
+    targets = {
+        k: v
+        for k, v in (("target_kg", target), ("target_bpvf", bpvf), ("target_max_error", max_error))
+        if v is not None
+    }
 
     def assemble(plan, streams, weights, levels, params, entropy):
-        return _assemble_rd(plan, streams, weights, levels, faces=faces, fps=float(fps), meta=meta, params=dict(params, **targets), entropy=entropy)
+        return _assemble_rd(
+            plan,
+            streams,
+            weights,
+            levels,
+            faces=faces,
+            fps=float(fps),
+            meta=meta,
+            params=dict(params, **targets),
+            entropy=entropy,
+        )
 
     return assemble
 
@@ -232,7 +307,9 @@ def _check_frames(frames) -> np.ndarray:
     if x.shape[0] < 1 or x.shape[1] < 1:
         raise ValueError(f"frames must hold at least one frame and one vertex, got shape {x.shape}")
     if x.shape[0] > L.MAX_FRAMES or x.shape[1] > L.MAX_VERTICES:
-        raise ValueError(f"frames shape {x.shape} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}")
+        raise ValueError(
+            f"frames shape {x.shape} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}"
+        )
     if not np.issubdtype(x.dtype, np.number):
         raise TypeError(f"frames must be numeric, got dtype {x.dtype}")
     x, bad = _rd_stream.float_frames(x)
@@ -248,7 +325,9 @@ def _check_faces(faces, n_vertices: int) -> np.ndarray | None:
     if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
         raise ValueError(f"faces must be an integer array of shape [T, 3], got {f.dtype} {f.shape}")
     if f.size and (f.min() < 0 or f.max() >= n_vertices):
-        raise ValueError(f"face indices must lie in [0, {n_vertices - 1}], got range [{f.min()}, {f.max()}]")
+        raise ValueError(
+            f"face indices must lie in [0, {n_vertices - 1}], got range [{f.min()}, {f.max()}]"
+        )
     if len(f) > L.MAX_FACES:
         raise ValueError(f"at most {L.MAX_FACES} faces, got {len(f)}")
     return f.astype(np.int64)
@@ -272,17 +351,28 @@ def _pow2_step(scale: float, bits: int) -> float:
 
 def _fit_track(x: np.ndarray, diag: float):
     """Quantised affine track: (codes [F, 12], dequantised [F, 4, 4], steps, mode)."""
-    track = np.asarray(fit_affine(x.astype(np.float32), x.mean(axis=0).astype(np.float32)), np.float64)
+    track = np.asarray(
+        fit_affine(x.astype(np.float32), x.mean(axis=0).astype(np.float32)), np.float64
+    )
     lin = track[:, :3, :3]
     mode = "full"
     if not np.isfinite(track).all() or np.linalg.cond(lin).max() > _MAX_COND:
         # A flat or collapsing shape has no stable inverse: keep only the translation.
         mode = "translation"
         lin = np.broadcast_to(np.eye(3), lin.shape)
-        track = np.concatenate([np.broadcast_to(np.eye(3), (len(x), 3, 3)), (x.mean(1) - x.mean((0, 1)))[:, :, None]], 2)
+        track = np.concatenate(
+            [np.broadcast_to(np.eye(3), (len(x), 3, 3)), (x.mean(1) - x.mean((0, 1)))[:, :, None]],
+            2,
+        )
     lin_step = _LIN_STEP * float(2.0 ** np.ceil(np.log2(max(np.abs(lin).max(), 1e-30))))
     trans_step = _pow2_step(diag, _TRANS_BITS)
-    q = np.concatenate([quantise(lin.reshape(-1, 9), lin_step, what="affine"), quantise(track[:, :3, 3], trans_step, what="affine")], 1)
+    q = np.concatenate(
+        [
+            quantise(lin.reshape(-1, 9), lin_step, what="affine"),
+            quantise(track[:, :3, 3], trans_step, what="affine"),
+        ],
+        1,
+    )
     return q, _track_from_codes(q, lin_step, trans_step), lin_step, trans_step, mode
 
 
@@ -307,7 +397,18 @@ def _quantise_axis(basis: np.ndarray, d: np.ndarray, bits: int):
     return qb, bstep, quantise(coeffs, cstep, what="coeffs"), cstep
 
 
-def _head(n_frames: int, n_vertices: int, faces, ks, fps: float, affine: bool, entropy: int, steps, params, **extra) -> dict:
+def _head(
+    n_frames: int,
+    n_vertices: int,
+    faces,
+    ks,
+    fps: float,
+    affine: bool,
+    entropy: int,
+    steps,
+    params,
+    **extra,
+) -> dict:
     return {
         "F": n_frames,
         "V": n_vertices,
@@ -323,7 +424,17 @@ def _head(n_frames: int, n_vertices: int, faces, ks, fps: float, affine: bool, e
 
 
 def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, meta, params) -> bytes:
-    head = _head(n_frames, n_vertices, faces, [len(b) for b in f.qbases], fps, f.qaffine is not None, L.ENTROPY_ZSTD_PLANES, f.steps, params)
+    head = _head(
+        n_frames,
+        n_vertices,
+        faces,
+        [len(b) for b in f.qbases],
+        fps,
+        f.qaffine is not None,
+        L.ENTROPY_ZSTD_PLANES,
+        f.steps,
+        params,
+    )
     coeffs = np.concatenate(f.qcoeffs, axis=1)
     chunks = [
         Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True)),
@@ -341,15 +452,41 @@ def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, met
     return pack(chunks, minor=0)
 
 
-def _assemble_rd(plan, streams: dict[str, bytes], weights, levels, *, faces, fps: float, meta, params, entropy: int = L.ENTROPY_ANS_BLOCKS) -> bytes:
+def _assemble_rd(
+    plan,
+    streams: dict[str, bytes],
+    weights,
+    levels,
+    *,
+    faces,
+    fps: float,
+    meta,
+    params,
+    entropy: int = L.ENTROPY_ANS_BLOCKS,
+) -> bytes:
     """Frame a format-1.1 file (entropy codec 2, spec/apca.md §6.3) or, with entropy codec 3
     (§6.5), a format-1.2 file."""
     f, v = plan.q_coeffs[0].shape[0], plan.q_mean.shape[0]
     predict = L.PREDICT_MESH if levels is not None else L.PREDICT_INDEX
-    head = _head(f, v, faces, [len(b) for b in plan.q_bases], fps, plan.q_affine is not None, entropy, plan.steps, params,
-                 predict=predict, predict_w=int(weights))
+    head = _head(
+        f,
+        v,
+        faces,
+        [len(b) for b in plan.q_bases],
+        fps,
+        plan.q_affine is not None,
+        entropy,
+        plan.steps,
+        params,
+        predict=predict,
+        predict_w=int(weights),
+    )
     chunks = [Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True))]
-    chunks += [Chunk(getattr(L, name), streams[name]) for name in ("MEAN", "BASES", "COEFFS", "AFFINE") if name in streams]
+    chunks += [
+        Chunk(getattr(L, name), streams[name])
+        for name in ("MEAN", "BASES", "COEFFS", "AFFINE")
+        if name in streams
+    ]
     if faces is not None:
         # Mesh prediction needs the connectivity: FACES is then required.
         chunks.append(Chunk(L.FACES, encode_ints(face_chain(faces)), required=levels is not None))

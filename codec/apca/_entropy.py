@@ -25,18 +25,26 @@ def encode_ints(values: np.ndarray) -> bytes:
         raise ValueError(f"values must fit in int32, got range [{v.min()}, {v.max()}]")
     u = ((v << 1) ^ (v >> 63)).astype("<u4")
     planes = u.view(np.uint8).reshape(-1, 4).T.tobytes()
-    return zstandard.ZstdCompressor(level=_LEVEL, write_content_size=True, write_checksum=False).compress(planes)
+    return zstandard.ZstdCompressor(
+        level=_LEVEL, write_content_size=True, write_checksum=False
+    ).compress(planes)
 
 
 def decode_ints(payload: bytes, count: int, *, what: str, offset: int) -> np.ndarray:
     """Inverse of `encode_ints` for exactly `count` values; int64 [count]."""
     if not 0 <= count <= L.MAX_VALUES:
-        raise ApcaFormatError(f"{what}: value count {count} outside [0, {L.MAX_VALUES}]", offset=offset)
+        raise ApcaFormatError(
+            f"{what}: value count {count} outside [0, {L.MAX_VALUES}]", offset=offset
+        )
     try:
         raw = zstandard.ZstdDecompressor().decompress(payload, max_output_size=4 * count)
     except zstandard.ZstdError as err:
-        raise ApcaFormatError(f"{what}: entropy-coded stream is corrupt ({err})", offset=offset) from err
+        raise ApcaFormatError(
+            f"{what}: entropy-coded stream is corrupt ({err})", offset=offset
+        ) from err
     if len(raw) != 4 * count:
-        raise ApcaFormatError(f"{what}: expected {4 * count} decoded bytes, got {len(raw)}", offset=offset)
+        raise ApcaFormatError(
+            f"{what}: expected {4 * count} decoded bytes, got {len(raw)}", offset=offset
+        )
     u = np.frombuffer(raw, np.uint8).reshape(4, count).T.copy().view("<u4").ravel().astype(np.int64)
     return (u >> 1) ^ -(u & 1)

@@ -74,7 +74,9 @@ PC2_MAGIC = b"POINTCACHE2\0"
 PC2_VERSION = 1
 PC2_HEADER = struct.Struct("<12siiffi")
 MDD_HEADER = struct.Struct(">ii")
-SUPPORTED = ".npz, .pc2, .mdd, .obj, a folder of .obj files, or a glob pattern such as 'frames/*.obj'"
+SUPPORTED = (
+    ".npz, .pc2, .mdd, .obj, a folder of .obj files, or a glob pattern such as 'frames/*.obj'"
+)
 _NPZ_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a zip starts with a file entry, or is empty
 _WRITE_BLOCK_FLOATS = 1 << 22  # 16 MiB per write: bounded extra memory for the byte-swapped copy
 # Bytes per read of an .npz member: small reused buffers instead of one huge fresh one, whose
@@ -133,7 +135,9 @@ def read_animation(path: PathLike, *, fps: float | int | None = None) -> Animati
     return anim if fps is None else dataclasses.replace(anim, fps=fps)
 
 
-def iter_animation_chunks(path: PathLike, chunk_frames: int) -> Iterator[Float[np.ndarray, "f V 3"]]:
+def iter_animation_chunks(
+    path: PathLike, chunk_frames: int
+) -> Iterator[Float[np.ndarray, "f V 3"]]:
     """Yield the frames of an animation file in blocks, without loading it whole.
 
     Args:
@@ -143,7 +147,11 @@ def iter_animation_chunks(path: PathLike, chunk_frames: int) -> Iterator[Float[n
     Yields:
         float32 [f, V, 3] blocks in frame order, each checked for NaN/Inf.
     """
-    if isinstance(chunk_frames, bool) or not isinstance(chunk_frames, (int, np.integer)) or chunk_frames < 1:
+    if (
+        isinstance(chunk_frames, bool)
+        or not isinstance(chunk_frames, (int, np.integer))
+        or chunk_frames < 1
+    ):
         raise ValueError(f"chunk_frames must be an integer >= 1, got {chunk_frames!r}")
     chunk_frames = int(chunk_frames)
     kind = _kind(path)
@@ -156,7 +164,9 @@ def iter_animation_chunks(path: PathLike, chunk_frames: int) -> Iterator[Float[n
     else:
         source = pathlib.Path(path)
         n_frames, n_vertices, offset, dtype, _ = _cache_layout(source, kind)
-        data = np.memmap(source, dtype=dtype, mode="r", offset=offset, shape=(n_frames, n_vertices, 3))
+        data = np.memmap(
+            source, dtype=dtype, mode="r", offset=offset, shape=(n_frames, n_vertices, 3)
+        )
         for start in range(0, n_frames, chunk_frames):
             block = np.asarray(data[start : start + chunk_frames], dtype=np.float32)
             check_frames(block, source, first=start)
@@ -259,7 +269,9 @@ def check_frames(frames: np.ndarray, where: PathLike, *, first: int = 0) -> None
     if bad.size:
         t = int(bad[0])
         v = int(np.flatnonzero(~np.isfinite(frames[t]).all(axis=1))[0])
-        raise ApcaError(f"{where}: frame {first + t} (0-based) has NaN/Inf at vertex {v}: {frames[t, v].tolist()}")
+        raise ApcaError(
+            f"{where}: frame {first + t} (0-based) has NaN/Inf at vertex {v}: {frames[t, v].tolist()}"
+        )
 
 
 def check_faces(faces: np.ndarray, n_vertices: int, where: PathLike) -> Int[np.ndarray, "T 3"]:
@@ -282,8 +294,10 @@ def check_faces(faces: np.ndarray, n_vertices: int, where: PathLike) -> Int[np.n
 def _check_fps(fps: object, *, allow_none: bool) -> float | None:
     if fps is None and allow_none:
         return None
-    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.floating, np.integer)) or not (
-        np.isfinite(fps) and fps > 0
+    if (
+        isinstance(fps, bool)
+        or not isinstance(fps, (int, float, np.floating, np.integer))
+        or not (np.isfinite(fps) and fps > 0)
     ):
         raise ValueError(f"fps must be a positive finite number, e.g. 24.0, got {fps!r}")
     return float(fps)
@@ -301,12 +315,16 @@ def _kind(path: PathLike, *, for_write: bool = False) -> str:
         if suffix == "" or text.endswith(("/", os.sep)) or p.is_dir():
             return "obj"
         if suffix == ".obj":
-            raise ApcaError(f"{text}: OBJ animations are written as a folder of frame_NNNN.obj files; give a folder")
+            raise ApcaError(
+                f"{text}: OBJ animations are written as a folder of frame_NNNN.obj files; give a folder"
+            )
     elif suffix == ".obj" or p.is_dir() or glob.has_magic(text):
         return "obj"
     if not for_write and not p.exists():
         raise ApcaError(f"{text}: no such file or folder")
-    raise ApcaError(f"{text}: unknown animation format {suffix or '(no suffix)'!r}; supported: {SUPPORTED}")
+    raise ApcaError(
+        f"{text}: unknown animation format {suffix or '(no suffix)'!r}; supported: {SUPPORTED}"
+    )
 
 
 def _open(path: pathlib.Path) -> io.BufferedIOBase:
@@ -330,7 +348,9 @@ def _cache_layout(path: pathlib.Path, kind: str) -> tuple[int, int, int, str, fl
     if kind == "pc2" and head[:12] != PC2_MAGIC[: len(head)]:
         raise ApcaError(f"{path}: not a PC2 file: magic {head[:12]!r}, expected {PC2_MAGIC!r}")
     if len(head) < header.size:
-        raise ApcaError(f"{path}: truncated {kind.upper()} header: expected {header.size} bytes, got {len(head)}")
+        raise ApcaError(
+            f"{path}: truncated {kind.upper()} header: expected {header.size} bytes, got {len(head)}"
+        )
     if kind == "pc2":
         _, version, n_vertices, _, _, n_frames = PC2_HEADER.unpack(head)
         if version != PC2_VERSION:
@@ -340,7 +360,9 @@ def _cache_layout(path: pathlib.Path, kind: str) -> tuple[int, int, int, str, fl
         n_frames, n_vertices = MDD_HEADER.unpack(head)
         offset, dtype = MDD_HEADER.size + 4 * n_frames, ">f4"
     if n_frames < 0 or n_vertices < 0:
-        raise ApcaError(f"{path}: corrupt {kind.upper()} header: {n_frames} frames of {n_vertices} points")
+        raise ApcaError(
+            f"{path}: corrupt {kind.upper()} header: {n_frames} frames of {n_vertices} points"
+        )
     expected = offset + 12 * n_frames * n_vertices
     if size != expected:
         problem = "truncated" if size < expected else "trailing bytes"
@@ -396,7 +418,9 @@ def _npz_open(path: pathlib.Path) -> zipfile.ZipFile:
     with _open(path) as f:
         magic = f.read(4)
     if magic not in _NPZ_MAGIC:
-        raise ApcaError(f"{path}: not an .npz (zip) archive: magic {magic!r}, expected {_NPZ_MAGIC[0]!r}")
+        raise ApcaError(
+            f"{path}: not an .npz (zip) archive: magic {magic!r}, expected {_NPZ_MAGIC[0]!r}"
+        )
     try:
         return zipfile.ZipFile(path)
     except _ZIP_ERRORS as err:
@@ -413,13 +437,19 @@ def _npz_small(path: pathlib.Path, zf: zipfile.ZipFile, name: str) -> np.ndarray
         raise ApcaError(f"{path}: cannot read array {name!r}: {err}") from err
 
 
-def _npz_extras(path: pathlib.Path, zf: zipfile.ZipFile, n_vertices: int) -> tuple[np.ndarray | None, float | None]:
+def _npz_extras(
+    path: pathlib.Path, zf: zipfile.ZipFile, n_vertices: int
+) -> tuple[np.ndarray | None, float | None]:
     faces = _npz_small(path, zf, "faces")
     if faces is not None:
         faces = check_faces(faces, n_vertices, path)
     fps = _npz_small(path, zf, "fps")
     if fps is not None:
-        if fps.size != 1 or fps.dtype.kind not in "iuf" or not (np.isfinite(fps).all() and fps.item() > 0):
+        if (
+            fps.size != 1
+            or fps.dtype.kind not in "iuf"
+            or not (np.isfinite(fps).all() and fps.item() > 0)
+        ):
             raise ApcaError(f"{path}: 'fps' must be one positive finite number, got {fps!r}")
         fps = float(fps.item())
     return faces, fps
@@ -456,7 +486,9 @@ class _NpzVertices:
                 f"{path}: truncated 'vertices': expected {self.n_frames * frame_bytes} bytes, "
                 f"got {start * frame_bytes + len(raw)}"
             )
-        return np.frombuffer(raw, dtype=self.dtype).reshape((count, self.n_vertices, 3), order=order)
+        return np.frombuffer(raw, dtype=self.dtype).reshape(
+            (count, self.n_vertices, 3), order=order
+        )
 
 
 def _npz_vertices(path: pathlib.Path, zf: zipfile.ZipFile) -> _NpzVertices:
@@ -466,7 +498,9 @@ def _npz_vertices(path: pathlib.Path, zf: zipfile.ZipFile) -> _NpzVertices:
         info = zf.getinfo("vertices.npy")
     except KeyError as err:
         names = [n.removesuffix(".npy") for n in zf.namelist()]
-        raise ApcaError(f"{path}: no array 'vertices' (arrays: {', '.join(names) or 'none'})") from err
+        raise ApcaError(
+            f"{path}: no array 'vertices' (arrays: {', '.join(names) or 'none'})"
+        ) from err
     try:
         fp = zf.open(info)
         version = fmt.read_magic(fp)
@@ -492,7 +526,9 @@ def _check_npz_vertices(path, info, fp, shape, fortran, dtype) -> _NpzVertices:
     expected, stored = n_frames * n_vertices * 3 * dtype.itemsize, info.file_size - fp.tell()
     if stored != expected:
         problem = "truncated" if stored < expected else "trailing bytes in"
-        raise ApcaError(f"{path}: {problem} 'vertices' {list(shape)}: expected {expected} bytes, got {stored}")
+        raise ApcaError(
+            f"{path}: {problem} 'vertices' {list(shape)}: expected {expected} bytes, got {stored}"
+        )
     if n_frames == 0 or n_vertices == 0:
         raise ApcaError(f"{path}: empty animation: {n_frames} frames, {n_vertices} vertices")
     return _NpzVertices(fp, n_frames, n_vertices, dtype, fortran)
@@ -521,7 +557,9 @@ def _read_npz(path: pathlib.Path) -> Animation:
     return Animation(frames=frames, faces=faces, fps=fps)
 
 
-def _write_npz(f: io.BufferedIOBase, frames: np.ndarray, faces: np.ndarray | None, fps: float) -> None:
+def _write_npz(
+    f: io.BufferedIOBase, frames: np.ndarray, faces: np.ndarray | None, fps: float
+) -> None:
     arrays = {"vertices": frames.astype(np.float32, copy=False), "fps": np.float64(fps)}
     if faces is not None:
         arrays["faces"] = faces.astype(np.int32, copy=False)

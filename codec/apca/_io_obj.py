@@ -51,7 +51,11 @@ def frame_files(path: PathLike) -> list[pathlib.Path]:
         files = [c for c in p.iterdir() if c.suffix.lower() == ".obj" and c.is_file()]
         where = "in folder"
     elif glob.has_magic(text):
-        files = [pathlib.Path(m) for m in glob.glob(text) if m.lower().endswith(".obj") and os.path.isfile(m)]
+        files = [
+            pathlib.Path(m)
+            for m in glob.glob(text)
+            if m.lower().endswith(".obj") and os.path.isfile(m)
+        ]
         where = "match the pattern"
     elif p.is_file():
         return [p]
@@ -65,7 +69,9 @@ def frame_files(path: PathLike) -> list[pathlib.Path]:
     for f in files:
         digits = re.findall(r"\d+", f.stem)
         if not digits:
-            raise ApcaError(f"{f}: no frame number in the file name (frames are ordered by it, e.g. 0001.obj)")
+            raise ApcaError(
+                f"{f}: no frame number in the file name (frames are ordered by it, e.g. 0001.obj)"
+            )
         numbered.append((int(digits[-1]), f.name, f))
     numbered.sort()
     for (n, _, a), (m, _, b) in zip(numbered, numbered[1:]):
@@ -170,7 +176,9 @@ def _all_floats(tokens: list[bytes]) -> bool:
     return True
 
 
-def _parse_faces(path: pathlib.Path, data: bytes, f: _Records, v_lines: np.ndarray, n_vertices: int):
+def _parse_faces(
+    path: pathlib.Path, data: bytes, f: _Records, v_lines: np.ndarray, n_vertices: int
+):
     if f.lines.size == 0:
         return None
     short = np.flatnonzero(f.counts < 3)
@@ -180,7 +188,9 @@ def _parse_faces(path: pathlib.Path, data: bytes, f: _Records, v_lines: np.ndarr
     try:
         values = np.array(tokens, dtype=np.int64)
     except (ValueError, OverflowError) as err:
-        k = next((k for k, t in enumerate(tokens) if not t.lstrip(b"+-").isdigit() or len(t) > 18), 0)
+        k = next(
+            (k for k, t in enumerate(tokens) if not t.lstrip(b"+-").isdigit() or len(t) > 18), 0
+        )
         record = int(np.searchsorted(f.offsets, k, side="right")) - 1
         raise ApcaError(f"{path} {_line(data, f.lines[record])}: cannot parse the face") from err
     # Fan triangulation: record r with n corners gives (c0, cj, cj+1) for j = 1 .. n-2.
@@ -215,7 +225,9 @@ def _frames(files: list[pathlib.Path]) -> Iterator[tuple[int, pathlib.Path, _Mes
                 "(every frame needs the same vertices)"
             )
         elif not _same_faces(mesh.faces, first.faces):
-            raise ApcaError(f"{file}: faces differ from {files[0].name} ({_face_difference(mesh.faces, first.faces)})")
+            raise ApcaError(
+                f"{file}: faces differ from {files[0].name} ({_face_difference(mesh.faces, first.faces)})"
+            )
         yield t, file, mesh
 
 
@@ -265,7 +277,9 @@ def write_obj_frames(target: pathlib.Path, frames: np.ndarray, faces: np.ndarray
     try:
         n_frames, n_vertices = frames.shape[:2]
         width = max(4, len(str(n_frames)))
-        face_text = (("f %d %d %d\n" * faces.shape[0]) % tuple((faces.astype(np.int64) + 1).ravel().tolist())).encode()
+        face_text = (
+            ("f %d %d %d\n" * faces.shape[0]) % tuple((faces.astype(np.int64) + 1).ravel().tolist())
+        ).encode()
         vertex_format = "v %.9g %.9g %.9g\n" * n_vertices
         for t in range(n_frames):
             values = tuple(frames[t].astype(np.float32).ravel().tolist())
@@ -289,7 +303,9 @@ def _check_replaceable(target: pathlib.Path) -> bool:
         raise ApcaError(f"{target}: exists and is not a folder")
     foreign = sorted(c.name for c in target.iterdir() if not _OUR_FILES.fullmatch(c.name))
     if foreign:
-        raise ApcaError(f"{target}: refusing to replace a folder that holds other files (e.g. {foreign[0]})")
+        raise ApcaError(
+            f"{target}: refusing to replace a folder that holds other files (e.g. {foreign[0]})"
+        )
     return any(target.iterdir())
 
 

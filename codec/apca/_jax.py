@@ -10,7 +10,9 @@ from jaxsimp import pca_frames
 from ._record import Record
 
 
-def jax_frames(record: Record, start: int = 0, stop: int | None = None, *, dtype=jnp.float32) -> jax.Array:
+def jax_frames(
+    record: Record, start: int = 0, stop: int | None = None, *, dtype=jnp.float32
+) -> jax.Array:
     """Frames [start, stop) of `record` decoded with the jit-compiled, differentiable JAX path.
 
     For gradients w.r.t. the dequantised parameters, or a batch of clips, call

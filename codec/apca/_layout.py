@@ -22,7 +22,15 @@ COEFFS = 4
 AFFINE = 5
 FACES = 6
 META = 7
-CHUNK_NAMES = {HEAD: "HEAD", MEAN: "MEAN", BASES: "BASES", COEFFS: "COEFFS", AFFINE: "AFFINE", FACES: "FACES", META: "META"}
+CHUNK_NAMES = {
+    HEAD: "HEAD",
+    MEAN: "MEAN",
+    BASES: "BASES",
+    COEFFS: "COEFFS",
+    AFFINE: "AFFINE",
+    FACES: "FACES",
+    META: "META",
+}
 
 # Lossless-stage codec ids (HEAD key "entropy").
 ENTROPY_ZSTD_PLANES = 1

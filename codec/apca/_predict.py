@@ -87,7 +87,10 @@ def _levels_from(level: np.ndarray, adj: sp.csr_matrix) -> Levels:
         rows = order[bounds[ell] : bounds[ell + 1]]
         sub = adj[rows].tocoo()
         keep = level[sub.col] == ell - 1
-        m = sp.csr_matrix((np.ones(keep.sum(), np.int64), (sub.row[keep], sub.col[keep])), shape=(rows.size, level.size))
+        m = sp.csr_matrix(
+            (np.ones(keep.sum(), np.int64), (sub.row[keep], sub.col[keep])),
+            shape=(rows.size, level.size),
+        )
         parents.append(m)
         counts.append(np.asarray(m.sum(axis=1)).ravel().astype(np.int64))
     return Levels(order, bounds, tuple(parents), tuple(counts))
@@ -118,7 +121,9 @@ def spatial_residual(q: np.ndarray, levels: Levels, w: int = 0) -> np.ndarray:
         pi1[rows] = _predict(m, n, q)
     for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
         rows = levels.order[b[ell] : b[ell + 1]]
-        r[b[ell] : b[ell + 1]] -= _extrapolate(pi1[rows], _predict(m, n, pi1), w) if w else pi1[rows]
+        r[b[ell] : b[ell + 1]] -= (
+            _extrapolate(pi1[rows], _predict(m, n, pi1), w) if w else pi1[rows]
+        )
     return r
 
 

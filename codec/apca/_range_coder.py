@@ -30,11 +30,70 @@ from ._errors import ApcaFormatError
 # RHO[j] = 65536 − round(65536 · 2^(−j/4)): ρ_j = 1 − 2^(−j/4) in 16-bit fixed point, written out
 # so that no platform's pow() decides the format (j = 0: all mass on 0).
 RHO = (
-    0, 10427, 19195, 26568, 32768, 37982, 42366, 46052, 49152, 51759, 53951, 55794, 57344, 58647,
-    59743, 60665, 61440, 62092, 62640, 63101, 63488, 63814, 64088, 64318, 64512, 64675, 64812,
-    64927, 65024, 65105, 65174, 65232, 65280, 65321, 65355, 65384, 65408, 65428, 65445, 65460,
-    65472, 65482, 65491, 65498, 65504, 65509, 65513, 65517, 65520, 65523, 65525, 65526, 65528,
-    65529, 65530, 65531, 65532, 65533, 65533, 65534, 65534, 65534, 65535, 65535,
+    0,
+    10427,
+    19195,
+    26568,
+    32768,
+    37982,
+    42366,
+    46052,
+    49152,
+    51759,
+    53951,
+    55794,
+    57344,
+    58647,
+    59743,
+    60665,
+    61440,
+    62092,
+    62640,
+    63101,
+    63488,
+    63814,
+    64088,
+    64318,
+    64512,
+    64675,
+    64812,
+    64927,
+    65024,
+    65105,
+    65174,
+    65232,
+    65280,
+    65321,
+    65355,
+    65384,
+    65408,
+    65428,
+    65445,
+    65460,
+    65472,
+    65482,
+    65491,
+    65498,
+    65504,
+    65509,
+    65513,
+    65517,
+    65520,
+    65523,
+    65525,
+    65526,
+    65528,
+    65529,
+    65530,
+    65531,
+    65532,
+    65533,
+    65533,
+    65534,
+    65534,
+    65534,
+    65535,
+    65535,
 )
 MAX_MAGNITUDE = 1 << 14  # largest |symbol| the ANS model codes; larger blocks are varints
 RAW_SIZE = 4  # blocks this small are varints: a model would cost more than the values
@@ -65,7 +124,9 @@ def _probabilities(z: int, j: int, top: int, s: int | None = None) -> np.ndarray
         return np.concatenate([side[::-1], [p0], side])
     total = 128 * int(g.sum(dtype=np.uint64))
     lift = g.astype(np.float64) * (1.0 - p0)
-    return np.concatenate([(lift * (127 - 2 * s) / float(total))[::-1], [p0], lift * (2 * s + 1) / float(total)])
+    return np.concatenate(
+        [(lift * (127 - 2 * s) / float(total))[::-1], [p0], lift * (2 * s + 1) / float(total)]
+    )
 
 
 def _model(z: int, j: int, top: int, s: int | None = None):
@@ -159,7 +220,11 @@ class BlockWriter:
         coder = constriction.stream.stack.AnsCoder()
         for symbols, model in reversed(self.coded):
             coder.encode_reverse(symbols.astype(np.int32), model)
-        return _varint(len(self.header)) + bytes(self.header) + coder.get_compressed().astype("<u4").tobytes()
+        return (
+            _varint(len(self.header))
+            + bytes(self.header)
+            + coder.get_compressed().astype("<u4").tobytes()
+        )
 
 
 def encode_blocks(blocks: Sequence[np.ndarray], *, skew: bool = False) -> bytes:
@@ -170,7 +235,9 @@ def encode_blocks(blocks: Sequence[np.ndarray], *, skew: bool = False) -> bytes:
     return writer.finish()
 
 
-def decode_blocks(data: bytes, sizes: Sequence[int], *, what: str, offset: int, skew: bool = False) -> list[np.ndarray]:
+def decode_blocks(
+    data: bytes, sizes: Sequence[int], *, what: str, offset: int, skew: bool = False
+) -> list[np.ndarray]:
     """Inverse of `encode_blocks` for blocks of the given value counts; int64 arrays."""
     reader = BlockReader(data, what=what, offset=offset, skew=skew)
     out = [reader.read(n) for n in sizes]
@@ -186,14 +253,21 @@ class BlockReader:
         self.data, self.what, self.offset, self.pos, self.skew = bytes(data), what, offset, 0, skew
         n = self.varint()
         if n > len(self.data) - self.pos:
-            raise ApcaFormatError(f"{what}: block header area of {n} bytes exceeds the payload", offset=offset)
+            raise ApcaFormatError(
+                f"{what}: block header area of {n} bytes exceeds the payload", offset=offset
+            )
         self.end = self.pos + n
         words = self.data[self.end :]
         if len(words) % 4:
-            raise ApcaFormatError(f"{what}: ANS stream of {len(words)} bytes is not whole words", offset=offset + self.end)
+            raise ApcaFormatError(
+                f"{what}: ANS stream of {len(words)} bytes is not whole words",
+                offset=offset + self.end,
+            )
         stream = np.frombuffer(words, "<u4").astype(np.uint32)
         if stream.size and stream[-1] == 0:
-            raise ApcaFormatError(f"{what}: ANS stream ends in a zero word", offset=offset + len(self.data) - 4)
+            raise ApcaFormatError(
+                f"{what}: ANS stream ends in a zero word", offset=offset + len(self.data) - 4
+            )
         self.ans = constriction.stream.stack.AnsCoder(stream)
 
     def _fail(self, message: str):

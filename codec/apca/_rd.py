@@ -146,10 +146,16 @@ def fit_similarity(x, ref):
     r0 = ref - c
     xc = x.mean(1)
     # Σ_v r0_v (x_v − x̄)ᵀ without the centred [F, V, 3] copy.
-    u, sv, vt = np.linalg.svd(np.einsum("vi,fvj->fji", r0, x) - r0.sum(0)[None, None, :] * xc[:, :, None])
+    u, sv, vt = np.linalg.svd(
+        np.einsum("vi,fvj->fji", r0, x) - r0.sum(0)[None, None, :] * xc[:, :, None]
+    )
     d = np.ones((len(x), 3))
     d[:, 2] = np.sign(np.linalg.det(u @ vt))
-    lin = u @ (d[:, :, None] * vt) * ((sv * d).sum(1) / max(float((r0**2).sum()), 1e-300))[:, None, None]
+    lin = (
+        u
+        @ (d[:, :, None] * vt)
+        * ((sv * d).sum(1) / max(float((r0**2).sum()), 1e-300))[:, None, None]
+    )
     return np.concatenate([lin, (xc - lin @ c)[:, :, None]], 2)
 
 
@@ -169,7 +175,11 @@ def normalise(x, a):
     inv_t = np.linalg.inv(a[:, :, :3]).transpose(0, 2, 1)
     out = np.empty(x.shape)
     for s in range(0, len(x), _BLOCK):
-        np.matmul(x[s : s + _BLOCK] - a[s : s + _BLOCK, None, :, 3], inv_t[s : s + _BLOCK], out=out[s : s + _BLOCK])
+        np.matmul(
+            x[s : s + _BLOCK] - a[s : s + _BLOCK, None, :, 3],
+            inv_t[s : s + _BLOCK],
+            out=out[s : s + _BLOCK],
+        )
     return out
 
 
@@ -200,7 +210,9 @@ def _svd(yc):
         return s[keep], canonical_signs(vt[keep])
 
 
-def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float = 1.0) -> tuple[Plan, Error]:
+def quantise(
+    an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float = 1.0
+) -> tuple[Plan, Error]:
     """Quantise at coefficient step `step`, basis step ratio·step, mean step mean_ratio·step/√F.
 
     One sweep over the input: the coefficients are refit per block of frames and the decoder's
@@ -211,7 +223,9 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
     if an.affine is not None:
         sl, st = step * AFFINE_ALPHA / an.radius, step * AFFINE_ALPHA
         lin = an.affine[:, :, :3] - np.eye(3)
-        qa = np.concatenate([np.rint(lin.reshape(f, 9) / sl), np.rint(an.affine[:, :, 3] / st)], 1).astype(np.int64)
+        qa = np.concatenate(
+            [np.rint(lin.reshape(f, 9) / sl), np.rint(an.affine[:, :, 3] / st)], 1
+        ).astype(np.int64)
         a_hat = S.dequantise_affine(qa, {"lin": sl, "trans": st})[:, :3]
         inv = np.linalg.inv(a_hat[:, :, :3])
     else:
@@ -236,7 +250,9 @@ def quantise(an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float
     for first, block in an.blocks():
         rows = slice(first, first + len(block))
         for i, solver in enumerate(solvers):
-            yc = _axis_plane(block, None if a_hat is None else a_hat[rows], None if inv is None else inv[rows], i)
+            yc = _axis_plane(
+                block, None if a_hat is None else a_hat[rows], None if inv is None else inv[rows], i
+            )
             yc -= m_hat[:, i]
             q_coeffs[i][rows] = np.rint(yc @ solver / step_c)
         d = reconstruct_block(model, [q[rows] for q in q_coeffs], steps, rows)
@@ -284,7 +300,14 @@ def _deadzone_levels(t, levels, theta):
 
 def reconstruct(plan: Plan) -> np.ndarray:
     """Frames float64 [F, V, 3] exactly as the decoder computes them (spec/apca.md §5.1)."""
-    model = S.dequantise(plan.q_mean, plan.q_bases, plan.e_sigma, [c[:0] for c in plan.q_coeffs], plan.q_affine, plan.steps)
+    model = S.dequantise(
+        plan.q_mean,
+        plan.q_bases,
+        plan.e_sigma,
+        [c[:0] for c in plan.q_coeffs],
+        plan.q_affine,
+        plan.steps,
+    )
     f = len(plan.q_coeffs[0])
     y = np.empty((f, len(plan.q_mean), 3))
     for s in range(0, f, _BLOCK):
@@ -318,10 +341,14 @@ def predictor_weights(plan: Plan, levels: P.Levels | None) -> tuple[int, tuple]:
     per basis row (per axis an int64 [k] array); all 0 without mesh levels."""
     if levels is None:
         return 0, tuple(np.zeros(len(qb), np.int64) for qb in plan.q_bases)
-    wm = min(range(5), key=lambda w: sum(_entropy(b) for b in S.mean_blocks(plan.q_mean, levels, w)))
+    wm = min(
+        range(5), key=lambda w: sum(_entropy(b) for b in S.mean_blocks(plan.q_mean, levels, w))
+    )
     rows = []
     for qb in plan.q_bases:
-        bits = np.array([[_entropy(r) for r in P.spatial_residual(qb.T, levels, w).T] for w in range(5)]).reshape(5, len(qb))
+        bits = np.array(
+            [[_entropy(r) for r in P.spatial_residual(qb.T, levels, w).T] for w in range(5)]
+        ).reshape(5, len(qb))
         rows.append(np.argmin(bits, axis=0).astype(np.int64))
     return wm, tuple(rows)
 
@@ -331,7 +358,9 @@ def rate_bits(plan: Plan, levels: P.Levels | None) -> float:
     per block; the ANS stage codes within a few percent of it (the exact size comes from `pack`)."""
     blocks = S.mean_blocks(plan.q_mean, levels, 2)
     for qb, e, qc in zip(plan.q_bases, plan.e_sigma, plan.q_coeffs):
-        blocks += [e, *S.basis_residuals(qb, plan.q_mean, levels, np.full(len(qb), 2))] + list(P.delta_residual(qc).T)
+        blocks += [e, *S.basis_residuals(qb, plan.q_mean, levels, np.full(len(qb), 2))] + list(
+            P.delta_residual(qc).T
+        )
     if plan.q_affine is not None:
         d = P.delta_residual(plan.q_affine)
         blocks += [plan.q_affine[0], d[1:, :9], d[1:, 9:]]
@@ -345,13 +374,25 @@ def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], int, in
     wm, rows = predictor_weights(plan, levels)
     best = None
     for entropy in CODECS if levels is not None else (2,):
-        streams = S.pack_streams(plan.q_mean, plan.q_bases, plan.e_sigma, plan.q_coeffs, plan.q_affine, levels, wm, rows, entropy=entropy)
+        streams = S.pack_streams(
+            plan.q_mean,
+            plan.q_bases,
+            plan.e_sigma,
+            plan.q_coeffs,
+            plan.q_affine,
+            levels,
+            wm,
+            rows,
+            entropy=entropy,
+        )
         if best is None or sum(map(len, streams.values())) < sum(map(len, best[0].values())):
             best = (streams, wm, entropy)
     return best
 
 
-def search(an: Analysis, quality: Callable[[Analysis, Error], float], *, ratios=(1.0,), iters: int = 12) -> tuple[Plan, float] | None:
+def search(
+    an: Analysis, quality: Callable[[Analysis, Error], float], *, ratios=(1.0,), iters: int = 12
+) -> tuple[Plan, float] | None:
     """The plan of fewest estimated bits whose `quality(an, error) ≤ 1` (a normalised error).
 
     For each basis/coefficient step ratio, a secant search in log–log space finds the largest
@@ -414,9 +455,13 @@ def encode_rd(
     (None where the track is unstable) with at least `rank` singular triplets per axis (None: its
     default); a search whose plan uses every triplet of a truncated analysis is redone with twice
     the rank, and so is one that found no plan. `assemble(plan, streams, weights, levels, params, entropy)` frames the file."""
-    quality = max_error_quality(max_error) if max_error is not None else kg_quality(kg if kg is not None else DEFAULT_KG)
+    quality = (
+        max_error_quality(max_error)
+        if max_error is not None
+        else kg_quality(kg if kg is not None else DEFAULT_KG)
+    )
     best = None  # (cost, plan, levels, params): only what the file needs, to bound memory
-    for track in (("similarity", None) if affine and n_frames > 1 else (None,)):
+    for track in ("similarity", None) if affine and n_frames > 1 else (None,):
         an = analyse(track, None)
         while an is not None:
             budget = bpvf * an.n_frames * an.n_vertices / 8.0 if bpvf is not None else None
@@ -454,7 +499,9 @@ def _fit_budget(an: Analysis, budget: float, assemble) -> tuple[Plan, float] | N
 
     def size(plan):
         streams, w, entropy = pack(plan, an.levels)
-        return len(assemble(plan, streams, w, an.levels, _params(an), entropy)), sum(map(len, streams.values()))
+        return len(assemble(plan, streams, w, an.levels, _params(an), entropy)), sum(
+            map(len, streams.values())
+        )
 
     lo, hi = np.log(an.denom * 1e-9 + 1e-30), np.log(an.denom + 1e-30)
     plan, _ = quantise(an, step=float(np.exp(hi)), ratio=1.0)

@@ -38,7 +38,9 @@ class Source:
 
     def __init__(self, open_chunks: Chunks, *, n_frames: int | None, progress: Progress | None):
         if not callable(open_chunks):
-            raise TypeError(f"open_chunks must be a callable returning an iterable of [f, V, 3] chunks, got {type(open_chunks).__name__}")
+            raise TypeError(
+                f"open_chunks must be a callable returning an iterable of [f, V, 3] chunks, got {type(open_chunks).__name__}"
+            )
         self._open = open_chunks
         self.n_frames = n_frames
         self.n_vertices: int | None = None
@@ -61,13 +63,19 @@ class Source:
                 first += R._BLOCK
                 self._say(label, first, total)
         if seen == 0:
-            again = f" on pass {self.passes} (it must return a fresh iterator on every call)" if self.passes > 1 else ""
+            again = (
+                f" on pass {self.passes} (it must return a fresh iterator on every call)"
+                if self.passes > 1
+                else ""
+            )
             raise ValueError(f"open_chunks() yielded no frames{again}")
         if pending:
             yield first, np.concatenate(pending) if len(pending) > 1 else pending[0]
         if self.n_frames is not None and seen != self.n_frames:
-            raise ValueError(f"open_chunks() yielded {seen} frames on pass {self.passes}, expected {self.n_frames} "
-                             "(it must return the same frames on every call)")
+            raise ValueError(
+                f"open_chunks() yielded {seen} frames on pass {self.passes}, expected {self.n_frames} "
+                "(it must return the same frames on every call)"
+            )
         self.n_frames = seen
         self._say(label, seen, seen)
 
@@ -77,7 +85,9 @@ class Source:
     def _check(self, chunk, index: int, first: int) -> np.ndarray:
         where = f"chunk {index} (frames from {first})"
         if not isinstance(chunk, np.ndarray):
-            raise TypeError(f"{where}: expected a NumPy array [f, V, 3], got {type(chunk).__name__}")
+            raise TypeError(
+                f"{where}: expected a NumPy array [f, V, 3], got {type(chunk).__name__}"
+            )
         if chunk.ndim != 3 or chunk.shape[2] != 3:
             raise ValueError(f"{where}: expected shape [f, V, 3], got {chunk.shape}")
         if not np.issubdtype(chunk.dtype, np.number):
@@ -86,10 +96,14 @@ class Source:
             raise ValueError(f"{where}: empty chunk (0 frames)")
         if self.n_vertices is None:
             if chunk.shape[1] < 1:
-                raise ValueError(f"{where}: frames must hold at least one vertex, got shape {chunk.shape}")
+                raise ValueError(
+                    f"{where}: frames must hold at least one vertex, got shape {chunk.shape}"
+                )
             self.n_vertices = chunk.shape[1]
         elif chunk.shape[1] != self.n_vertices:
-            raise ValueError(f"{where}: {chunk.shape[1]} vertices, but the first chunk has {self.n_vertices}")
+            raise ValueError(
+                f"{where}: {chunk.shape[1]} vertices, but the first chunk has {self.n_vertices}"
+            )
         x, bad = float_frames(chunk)
         if bad is not None:
             raise ValueError(f"{where}: NaN or Inf at frame {first + bad}")
@@ -136,7 +150,9 @@ class Stats:
         self.denom = R.kg_denominator(spread, (self.n_frames, self.n_vertices, 3), self.diag)
 
 
-def fit_track(source: Source, stats: Stats, affine: str | None) -> tuple[np.ndarray | None, np.ndarray] | None:
+def fit_track(
+    source: Source, stats: Stats, affine: str | None
+) -> tuple[np.ndarray | None, np.ndarray] | None:
     """(track [F, 3, 4] or None, mean [V, 3] of the normalised frames) of ``_rd.analyse``, in one
     sweep with the similarity track (none without); None when the track is unstable."""
     if affine is None:
@@ -153,8 +169,15 @@ def fit_track(source: Source, stats: Stats, affine: str | None) -> tuple[np.ndar
     return (a, total / stats.n_frames) if R.stable_track(a) else None
 
 
-def analyse(source: Source, stats: Stats, fit: tuple[np.ndarray | None, np.ndarray], levels: P.Levels | None, *,
-            rank: int | None, power_iters: int = DEFAULT_POWER_ITERS) -> R.Analysis:
+def analyse(
+    source: Source,
+    stats: Stats,
+    fit: tuple[np.ndarray | None, np.ndarray],
+    levels: P.Levels | None,
+    *,
+    rank: int | None,
+    power_iters: int = DEFAULT_POWER_ITERS,
+) -> R.Analysis:
     """The analysis of ``_rd.analyse`` in sweeps over the source, under the track `fit` of
     `fit_track`, with `rank` singular triplets per axis (None: DEFAULT_RANK)."""
     f, v = stats.n_frames, stats.n_vertices
@@ -162,11 +185,29 @@ def analyse(source: Source, stats: Stats, fit: tuple[np.ndarray | None, np.ndarr
     full = min(f, v)
     rank = min(full, DEFAULT_RANK if rank is None else rank)
     cols = min(full, rank + OVERSAMPLE)
-    svd = range_svd(_centred_planes(source, a, mean), f, v, cols=cols, passes=1 if cols >= full else 1 + power_iters)
+    svd = range_svd(
+        _centred_planes(source, a, mean),
+        f,
+        v,
+        cols=cols,
+        passes=1 if cols >= full else 1 + power_iters,
+    )
     svd = tuple((s[:rank], vt[:rank]) for s, vt in svd)
     truncated = tuple(rank < full and len(s) == rank for s, _ in svd)
-    return R.Analysis(source.blocks("quantise"), f, v, stats.diag, a, R.ref_radius(stats.ref), mean, svd, levels,
-                      stats.denom, None if a is None else "similarity", truncated)
+    return R.Analysis(
+        source.blocks("quantise"),
+        f,
+        v,
+        stats.diag,
+        a,
+        R.ref_radius(stats.ref),
+        mean,
+        svd,
+        levels,
+        stats.denom,
+        None if a is None else "similarity",
+        truncated,
+    )
 
 
 def _centred_planes(source: Source, a: np.ndarray | None, mean: np.ndarray):

@@ -26,7 +26,18 @@ from ._range_coder import BlockReader, BlockWriter, decode_blocks, encode_blocks
 E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a]
 
 
-def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels | None, w_mean: int, w_rows, *, entropy: int = 2) -> dict[str, bytes]:
+def pack_streams(
+    q_mean,
+    q_bases,
+    e_sigma,
+    q_coeffs,
+    q_affine,
+    levels: P.Levels | None,
+    w_mean: int,
+    w_rows,
+    *,
+    entropy: int = 2,
+) -> dict[str, bytes]:
     """Payloads of MEAN, BASES, COEFFS and (when q_affine is not None) AFFINE in entropy codec
     2 or 3 (3 needs mesh levels); w_mean and the per-axis per-row w_rows are the extrapolation
     weights of mesh prediction in quarters."""
@@ -35,7 +46,13 @@ def pack_streams(q_mean, q_bases, e_sigma, q_coeffs, q_affine, levels: P.Levels 
     if skew:
         out["BASES"] = context_bases(q_bases, e_sigma, w_rows, q_mean, levels)
     else:
-        out["BASES"] = encode_blocks([b for qb, e, wr in zip(q_bases, e_sigma, w_rows) for b in basis_blocks(qb, e, wr, q_mean, levels)])
+        out["BASES"] = encode_blocks(
+            [
+                b
+                for qb, e, wr in zip(q_bases, e_sigma, w_rows)
+                for b in basis_blocks(qb, e, wr, q_mean, levels)
+            ]
+        )
     out["COEFFS"] = encode_blocks([c for qc in q_coeffs for c in P.delta_residual(qc).T], skew=skew)
     if q_affine is not None:
         d = P.delta_residual(q_affine)
@@ -118,14 +135,26 @@ def mean_blocks(q_mean, levels, w):
     return [b for a in range(3) for b in (d[:1, a], d[1:, a])]
 
 
-def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks, affine: bool, levels: P.Levels | None, w_mean: int = 0, entropy: int = 2):
+def unpack_streams(
+    payloads: dict[str, tuple[bytes, int]],
+    *,
+    F: int,
+    V: int,
+    ks,
+    affine: bool,
+    levels: P.Levels | None,
+    w_mean: int = 0,
+    entropy: int = 2,
+):
     """Inverse of `pack_streams`: (q_mean [V, 3], q_bases, e_sigma, q_coeffs, q_affine or None)."""
     skew = entropy == 3
     n0 = int(levels.bounds[1]) if levels is not None else 1
     payload, at = payloads["MEAN"]
     mb = decode_blocks(payload, [n0, V - n0] * 3, what="MEAN", offset=at, skew=skew)
     r = np.stack([np.concatenate(mb[2 * a : 2 * a + 2]) for a in range(3)], 1)
-    q_mean = P.spatial_reconstruct(r, levels, w_mean) if levels is not None else P.delta_reconstruct(r)
+    q_mean = (
+        P.spatial_reconstruct(r, levels, w_mean) if levels is not None else P.delta_reconstruct(r)
+    )
     payload, at = payloads["BASES"]
     reader = BlockReader(payload, what="BASES", offset=at, skew=skew)
     order = None if levels is not None else P.morton_order(q_mean)
@@ -135,7 +164,10 @@ def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks
         e_sigma.append(reader.read(k))
         w_rows = reader.read(k)
         if w_rows.size and (w_rows.min() < 0 or w_rows.max() > 4):
-            raise ApcaFormatError(f"BASES: extrapolation weights must lie in [0, 4], got [{w_rows.min()}, {w_rows.max()}]", offset=at)
+            raise ApcaFormatError(
+                f"BASES: extrapolation weights must lie in [0, 4], got [{w_rows.min()}, {w_rows.max()}]",
+                offset=at,
+            )
         rows = _read_context_bases(reader, k, levels, table) if skew else _read_bases(reader, k, V)
         if levels is not None:
             qb = np.zeros_like(rows)
@@ -150,12 +182,21 @@ def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks
     payload, at = payloads["COEFFS"]
     cb = decode_blocks(payload, [F] * sum(ks), what="COEFFS", offset=at, skew=skew)
     split = np.cumsum([0, *ks])
-    q_coeffs = [P.delta_reconstruct(np.stack(cb[split[a] : split[a + 1]], 1)) if ks[a] else np.zeros((F, 0), np.int64) for a in range(3)]
+    q_coeffs = [
+        P.delta_reconstruct(np.stack(cb[split[a] : split[a + 1]], 1))
+        if ks[a]
+        else np.zeros((F, 0), np.int64)
+        for a in range(3)
+    ]
     q_affine = None
     if affine:
         payload, at = payloads["AFFINE"]
-        ab = decode_blocks(payload, [12, 9 * (F - 1), 3 * (F - 1)], what="AFFINE", offset=at, skew=skew)
-        d = np.concatenate([ab[0][None], np.concatenate([ab[1].reshape(F - 1, 9), ab[2].reshape(F - 1, 3)], 1)])
+        ab = decode_blocks(
+            payload, [12, 9 * (F - 1), 3 * (F - 1)], what="AFFINE", offset=at, skew=skew
+        )
+        d = np.concatenate(
+            [ab[0][None], np.concatenate([ab[1].reshape(F - 1, 9), ab[2].reshape(F - 1, 3)], 1)]
+        )
         q_affine = P.delta_reconstruct(d)
     return q_mean, q_bases, e_sigma, q_coeffs, q_affine
 
@@ -163,7 +204,10 @@ def unpack_streams(payloads: dict[str, tuple[bytes, int]], *, F: int, V: int, ks
 def dequantise(q_mean, q_bases, e_sigma, q_coeffs, q_affine, steps):
     """Model arrays of spec/apca.md §5.1: (mean, bases, coeffs, affine [F, 4, 4] or None)."""
     mean = q_mean * float(steps["mean"])
-    bases = tuple(q * (float(steps["bases"][a]) * 2.0 ** (-np.asarray(e, np.float64) / E_SCALE))[:, None] for a, (q, e) in enumerate(zip(q_bases, e_sigma)))
+    bases = tuple(
+        q * (float(steps["bases"][a]) * 2.0 ** (-np.asarray(e, np.float64) / E_SCALE))[:, None]
+        for a, (q, e) in enumerate(zip(q_bases, e_sigma))
+    )
     coeffs = tuple(q * float(steps["coeffs"][a]) for a, q in enumerate(q_coeffs))
     affine = None if q_affine is None else dequantise_affine(q_affine, steps)
     return mean, bases, coeffs, affine

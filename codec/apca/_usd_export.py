@@ -125,7 +125,13 @@ def reference_usd(
     up_axis = _check_options(prim_path, up_axis, meters_per_unit)
     meters_per_unit = float(meters_per_unit)
     layer_path = _check_path(layer_path)
-    to_usd(record, layer_path, prim_path=f"/{Sdf.Path(prim_path).name}", up_axis=up_axis, meters_per_unit=meters_per_unit)
+    to_usd(
+        record,
+        layer_path,
+        prim_path=f"/{Sdf.Path(prim_path).name}",
+        up_axis=up_axis,
+        meters_per_unit=meters_per_unit,
+    )
     asset = str(layer_path.resolve())
     root_file = stage.GetRootLayer().realPath
     if root_file:
@@ -133,7 +139,9 @@ def reference_usd(
         asset = asset if asset.startswith(".") else f"./{asset}"
     prim = _define_xform(stage, prim_path)
     _author_conversion(prim, stage, up_axis=up_axis, meters_per_unit=meters_per_unit)
-    prim.GetPrim().GetReferences().AddReference(asset, Sdf.LayerOffset(offset=float(time_code_start)))
+    prim.GetPrim().GetReferences().AddReference(
+        asset, Sdf.LayerOffset(offset=float(time_code_start))
+    )
     return prim.GetPrim()
 
 
@@ -146,7 +154,9 @@ def _check_options(prim_path: str, up_axis: str, meters_per_unit: float | int) -
     if up_axis.upper() not in ("Y", "Z"):
         raise ValueError(f"up_axis must be 'Y' or 'Z', got {up_axis!r}")
     if not (np.isfinite(meters_per_unit) and meters_per_unit > 0):
-        raise ValueError(f"meters_per_unit must be a positive finite number, got {meters_per_unit!r}")
+        raise ValueError(
+            f"meters_per_unit must be a positive finite number, got {meters_per_unit!r}"
+        )
     return up_axis.upper()
 
 
@@ -182,7 +192,9 @@ def _define_xform(stage: Usd.Stage, prim_path: str) -> UsdGeom.Xform:
     return UsdGeom.Xform.Define(stage, prim_path)
 
 
-def _author_conversion(xform: UsdGeom.Xform, stage: Usd.Stage, *, up_axis: str, meters_per_unit: float) -> None:
+def _author_conversion(
+    xform: UsdGeom.Xform, stage: Usd.Stage, *, up_axis: str, meters_per_unit: float
+) -> None:
     """Author on `xform` the matrix from the record's axis/units to the stage's, if they differ."""
     stage_up = str(UsdGeom.GetStageUpAxis(stage))
     scale = meters_per_unit / UsdGeom.GetStageMetersPerUnit(stage)
@@ -200,7 +212,9 @@ def _author_conversion(xform: UsdGeom.Xform, stage: Usd.Stage, *, up_axis: str, 
     xform.MakeMatrixXform().Set(Gf.Matrix4d(matrix.tolist()))
 
 
-def _author_asset(record: Record, stage: Usd.Stage, root: Sdf.Path, start: float, time_scale: float) -> None:
+def _author_asset(
+    record: Record, stage: Usd.Stage, root: Sdf.Path, start: float, time_scale: float
+) -> None:
     times = start + np.arange(record.n_frames) * time_scale
     if record.faces is None:
         _author_points(record, stage, root.AppendChild("Points"), times)
@@ -214,7 +228,9 @@ def _author_asset(record: Record, stage: Usd.Stage, root: Sdf.Path, start: float
     skel_root.CreateExtentAttr(extent)
     skeleton = UsdSkel.Skeleton.Define(stage, skel_root.GetPath().AppendChild("Skeleton"))
     animation = UsdSkel.Animation.Define(stage, skeleton.GetPath().AppendChild("Animation"))
-    UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([animation.GetPath()])
+    UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets(
+        [animation.GetPath()]
+    )
 
     rest, shapes, weights = _fold_ranges(record)
     mesh = UsdGeom.Mesh.Define(stage, skel_root.GetPath().AppendChild("Mesh"))
@@ -245,7 +261,9 @@ def _author_asset(record: Record, stage: Usd.Stage, root: Sdf.Path, start: float
         weight_attr.Set(Vt.FloatArray.FromNumpy(weights32[t]), time)
 
 
-def _fold_ranges(record: Record) -> tuple[np.ndarray, dict[str, tuple[int, np.ndarray]], np.ndarray]:
+def _fold_ranges(
+    record: Record,
+) -> tuple[np.ndarray, dict[str, tuple[int, np.ndarray]], np.ndarray]:
     """Fold every coefficient's range into the shapes so that each weight lies in [0, 1].
 
     Returns the rest points M' [V, 3]; by shape name (axis order x, y, z, then basis order) the
@@ -276,7 +294,9 @@ def _normalised_chunks(record: Record):
         t1 = min(t0 + _CHUNK, record.n_frames)
         y = np.repeat(np.asarray(record.mean, dtype=np.float64)[None], t1 - t0, axis=0)
         for a in range(3):
-            y[:, :, a] += np.asarray(record.coeffs[a][t0:t1], dtype=np.float64) @ np.asarray(record.bases[a])
+            y[:, :, a] += np.asarray(record.coeffs[a][t0:t1], dtype=np.float64) @ np.asarray(
+                record.bases[a]
+            )
         yield t0, y
 
 

@@ -68,12 +68,16 @@ def read_usd_animation(
     out = _world_points(geom, times)
     faces = _triangles(UsdGeom.Mesh(geom.GetPrim())) if geom.GetPrim().IsA(UsdGeom.Mesh) else None
     if faces is not None and faces.size and faces.max() >= out.shape[1]:
-        raise ApcaError(f"{geom.GetPath()} has face indices up to {faces.max()} but {out.shape[1]} points")
+        raise ApcaError(
+            f"{geom.GetPath()} has face indices up to {faces.max()} but {out.shape[1]} points"
+        )
     return Animation(out, faces, float(stage.GetTimeCodesPerSecond()))
 
 
 def _mesh_prims(stage: Usd.Stage) -> list[str]:
-    return [str(p.GetPath()) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) or p.IsA(UsdGeom.Points)]
+    return [
+        str(p.GetPath()) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh) or p.IsA(UsdGeom.Points)
+    ]
 
 
 def _find_geometry(stage: Usd.Stage, prim: str | None, path: pathlib.Path) -> UsdGeom.PointBased:
@@ -81,7 +85,9 @@ def _find_geometry(stage: Usd.Stage, prim: str | None, path: pathlib.Path) -> Us
     listing = ", ".join(found) if found else "none"
     if prim is None:
         if len(found) != 1:
-            raise ApcaError(f"{str(path)!r} holds {len(found)} mesh prims ({listing}); name one with prim=")
+            raise ApcaError(
+                f"{str(path)!r} holds {len(found)} mesh prims ({listing}); name one with prim="
+            )
         prim = found[0]
     valid = Sdf.Path.IsValidPathString(prim) and Sdf.Path(prim).IsAbsolutePath()
     target = stage.GetPrimAtPath(prim) if valid else Usd.Prim()
@@ -96,7 +102,12 @@ def _find_geometry(stage: Usd.Stage, prim: str | None, path: pathlib.Path) -> Us
 
 
 def _time_codes(
-    stage: Usd.Stage, geom: UsdGeom.PointBased, frames: tuple[int, int | None] | None, *, skinned: bool, path: pathlib.Path
+    stage: Usd.Stage,
+    geom: UsdGeom.PointBased,
+    frames: tuple[int, int | None] | None,
+    *,
+    skinned: bool,
+    path: pathlib.Path,
 ) -> np.ndarray:
     ranged = stage.HasAuthoredTimeCodeRange()
     start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
@@ -104,19 +115,25 @@ def _time_codes(
         a, b = frames
         if b is None:
             if not ranged:
-                raise ApcaError(f"{str(path)!r} has no time range (startTimeCode/endTimeCode); pass frames=(a, b)")
+                raise ApcaError(
+                    f"{str(path)!r} has no time range (startTimeCode/endTimeCode); pass frames=(a, b)"
+                )
             b = math.floor(end) + 1
         if not (isinstance(a, int) and isinstance(b, int) and a < b):
             raise ValueError(f"frames must be a range (a, b) of ints with a < b, got {frames!r}")
         # Outside its range a stage holds the first or last sample: frames there would be copies.
         if ranged and (a < start or b - 1 > end):
-            raise ApcaError(f"frames {a}:{b} lie outside the time range {start:g}..{end:g} of {str(path)!r}")
+            raise ApcaError(
+                f"frames {a}:{b} lie outside the time range {start:g}..{end:g} of {str(path)!r}"
+            )
         return np.arange(a, b, dtype=np.float64)
     if ranged:
         return start + np.arange(math.floor(end - start) + 1, dtype=np.float64)
     samples = geom.GetPointsAttr().GetTimeSamples()
     if skinned or not samples:
-        raise ApcaError(f"{str(path)!r} has no time range (startTimeCode/endTimeCode); pass frames=(a, b)")
+        raise ApcaError(
+            f"{str(path)!r} has no time range (startTimeCode/endTimeCode); pass frames=(a, b)"
+        )
     return np.asarray(samples, dtype=np.float64)
 
 
@@ -156,7 +173,9 @@ def _triangles(mesh: UsdGeom.Mesh) -> np.ndarray:
     face = np.repeat(np.arange(counts.size), fans)
     corner = np.arange(fans.sum()) - np.repeat(np.cumsum(fans) - fans, fans)
     base = first[face]
-    triangles = np.stack([indices[base], indices[base + corner + 1], indices[base + corner + 2]], axis=1)
+    triangles = np.stack(
+        [indices[base], indices[base + corner + 1], indices[base + corner + 2]], axis=1
+    )
     if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
         triangles = triangles[:, ::-1]
     return triangles.astype(np.int32)

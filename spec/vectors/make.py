@@ -61,16 +61,29 @@ def _pinned_codec(entropy: int, frames, **options) -> bytes:
 
 
 def main() -> None:
-    index = json.loads((HERE / "vectors.json").read_text()) if (HERE / "vectors.json").exists() else {}
+    index = (
+        json.loads((HERE / "vectors.json").read_text()) if (HERE / "vectors.json").exists() else {}
+    )
     for name, data in vectors().items():
         if name in index:
             continue  # frozen
         (HERE / f"{name}.apca").write_bytes(data)
         rec = apca.decode(data)
-        np.savez(HERE / f"{name}.npz", frames=apca.decode_frames(rec), mean=rec.mean, affine=rec.affine,
-                 **{f"bases_{a}": rec.bases[i] for i, a in enumerate("xyz")}, **{f"coeffs_{a}": rec.coeffs[i] for i, a in enumerate("xyz")})
-        index[name] = {"file": f"{name}.apca", "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(),
-                       "version": f"{_layout.MAJOR}.{unpack(data)[0]}", "preamble_hex": data[:20].hex(" ")}
+        np.savez(
+            HERE / f"{name}.npz",
+            frames=apca.decode_frames(rec),
+            mean=rec.mean,
+            affine=rec.affine,
+            **{f"bases_{a}": rec.bases[i] for i, a in enumerate("xyz")},
+            **{f"coeffs_{a}": rec.coeffs[i] for i, a in enumerate("xyz")},
+        )
+        index[name] = {
+            "file": f"{name}.apca",
+            "bytes": len(data),
+            "sha256": hashlib.sha256(data).hexdigest(),
+            "version": f"{_layout.MAJOR}.{unpack(data)[0]}",
+            "preamble_hex": data[:20].hex(" "),
+        }
     (HERE / "vectors.json").write_text(json.dumps(index, indent=2) + "\n")
 
 
