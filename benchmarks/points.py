@@ -277,11 +277,13 @@ def calibration():
     for label, pts in (("all 35,947", x), ("referenced 34,834", x[np.unique(faces)])):
         nrm, _, _ = jaxsimp.estimate_normals(pts, k=16)
         for f, thesis in ((0.005, 5616), (0.001, 12307)):
-            plain = jaxsimp.octree_simplify(
+            plain = jaxsimp.internal.octree_simplify(
                 pts, nrm, flatness=f, near_surface=False, dummies=False
             ).indices.size
-            near = jaxsimp.octree_simplify(pts, nrm, flatness=f, dummies=False).indices.size
-            full = jaxsimp.octree_simplify(pts, nrm, flatness=f)
+            near = jaxsimp.internal.octree_simplify(
+                pts, nrm, flatness=f, dummies=False
+            ).indices.size
+            full = jaxsimp.internal.octree_simplify(pts, nrm, flatness=f)
             print(
                 f"| {label} | {f} | {thesis} | {plain} | {near} | {full.indices.size} ({int(full.dummy.sum())} dummies) |"
             )

@@ -8,9 +8,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from jaxtyping import install_import_hook
 
+# The packages load their modules lazily; EAGER_IMPORT (lazy_loader's switch) loads them all
+# now, while the hook is installed, so every module is checked. Subprocesses stay lazy.
+os.environ["EAGER_IMPORT"] = "1"
 with install_import_hook(["jaxsimp", "apca"], "beartype.beartype"):
     import apca  # noqa: F401
     import jaxsimp  # noqa: F401
+    import jaxsimp.internal  # noqa: F401
+del os.environ["EAGER_IMPORT"]
 
 import pytest
 

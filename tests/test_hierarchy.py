@@ -13,7 +13,7 @@ from jaxsimp._cli import main
 @pytest.fixture(scope="module")
 def octree_sphere():
     points = fibonacci_sphere(3000).astype(np.float32)
-    res = jaxsimp.octree_simplify(points, points, flatness=0.002)
+    res = jaxsimp.internal.octree_simplify(points, points, flatness=0.002)
     idx = res.indices
     base, kept = jaxsimp.merge_dummy_vertices(
         jaxsimp.reconstruct(points[idx], points[idx]), res.dummy
@@ -29,7 +29,7 @@ def assert_levels_consistent(h):
 
 def test_depth_first_collapses_deepest_cells_first(octree_sphere):
     points, res, base, base_index = octree_sphere
-    h = jaxsimp.depth_first_hierarchy(points, res.cells, base, base_index)
+    h = jaxsimp.internal.depth_first_hierarchy(points, res.cells, base, base_index)
     assert h.counts[0] == len(base_index) and h.counts[-1] == 1
     np.testing.assert_array_equal(h.indices(0), np.sort(base_index))
     assert_levels_consistent(h)
@@ -44,7 +44,7 @@ def test_depth_first_collapses_deepest_cells_first(octree_sphere):
 def test_depth_first_rejects_a_base_that_is_not_the_leaves(octree_sphere):
     points, res, base, base_index = octree_sphere
     with pytest.raises(ValueError, match="relevant points of the octree leaves"):
-        jaxsimp.depth_first_hierarchy(points, res.cells, base, base_index[::-1])
+        jaxsimp.internal.depth_first_hierarchy(points, res.cells, base, base_index[::-1])
 
 
 def capped_hemisphere():
@@ -60,7 +60,7 @@ def capped_hemisphere():
 def test_one_ring_reduction_thins_the_flat_cap_first():
     points, normals, n_dome = capped_hemisphere()
     base = jaxsimp.reconstruct(points, normals)
-    h = jaxsimp.one_ring_hierarchy(base, np.arange(len(points)))
+    h = jaxsimp.internal.one_ring_hierarchy(base, np.arange(len(points)))
     assert_levels_consistent(h)
     assert h.errors[0] == 0.0
     idx = h.indices(h.step(count=len(points) // 2))
@@ -75,7 +75,9 @@ def test_one_ring_reduction_thins_the_flat_cap_first():
 
 def test_hierarchy_step_misuse():
     points, normals, _ = capped_hemisphere()
-    h = jaxsimp.one_ring_hierarchy(jaxsimp.reconstruct(points, normals), np.arange(len(points)))
+    h = jaxsimp.internal.one_ring_hierarchy(
+        jaxsimp.reconstruct(points, normals), np.arange(len(points))
+    )
     with pytest.raises(ValueError, match="exactly one"):
         h.step(count=10, max_error=0.1)
     with pytest.raises(ValueError, match="step must be"):
@@ -84,9 +86,12 @@ def test_hierarchy_step_misuse():
 
 def test_usd_variant_set_lists_every_level_with_its_points(tmp_path, octree_sphere):
     points, res, base, base_index = octree_sphere
-    h = jaxsimp.one_ring_hierarchy(base, base_index)
+    h = jaxsimp.internal.one_ring_hierarchy(base, base_index)
     levels = [base] + [
-        m for _, m in jaxsimp.level_meshes(points, points, h, [h.step(count=c) for c in (600, 150)])
+        m
+        for _, m in jaxsimp.internal.level_meshes(
+            points, points, h, [h.step(count=c) for c in (600, 150)]
+        )
     ]
     path = tmp_path / "lod.usda"
     jaxsimp.write_lod_usd(path, levels, errors=[0.0, 0.1, 0.2])
@@ -152,9 +157,7 @@ def test_cli_reconstruct_writes_levels_and_a_metro_report(tmp_path):
 
 
 def test_cli_errors_exit_codes(tmp_path, capsys):
-    with pytest.raises(SystemExit) as usage:
-        main(["lod", str(tmp_path / "x.npz"), "-o", str(tmp_path / "x.ply")])
-    assert usage.value.code == 2
+    assert main(["lod", str(tmp_path / "x.npz"), "-o", str(tmp_path / "x.ply")]) == 2
     assert main(["reconstruct", str(tmp_path / "missing.npz"), "-o", str(tmp_path / "y.ply")]) == 1
     with pytest.raises(SystemExit) as bad_counts:
         main(["reconstruct", "a.npz", "-o", "b.ply", "--counts", "3"])

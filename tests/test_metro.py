@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import jaxsimp
-from jaxsimp._metro import TriangleIndex, closest_points_on_triangles
+from jaxsimp._mesh._metro import TriangleIndex, closest_points_on_triangles
 
 SQUARE_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
 SQUARE_F = np.array([[0, 1, 2], [0, 2, 3]])

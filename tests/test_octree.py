@@ -33,7 +33,7 @@ def _check_cells(x, res):
 def test_cells_partition_and_relevant_point_is_closest_to_centroid():
     x = _wavy()
     nrm, _, _ = jaxsimp.estimate_normals(x, k=12)
-    res = jaxsimp.octree_simplify(x, nrm, flatness=0.01, dummies=False)
+    res = jaxsimp.internal.octree_simplify(x, nrm, flatness=0.01, dummies=False)
     _check_cells(x, res)
     c = res.cells
     u = (x - c.origin) / c.size
@@ -46,14 +46,14 @@ def test_cells_partition_and_relevant_point_is_closest_to_centroid():
         assert d[pts == c.relevant[cell]][0] == pytest.approx(d.min(), abs=1e-6)
     assert res.indices.size == c.leaf.sum() and not res.dummy.any()
     # A smaller flatness keeps more points.
-    finer = jaxsimp.octree_simplify(x, nrm, flatness=0.001, dummies=False)
+    finer = jaxsimp.internal.octree_simplify(x, nrm, flatness=0.001, dummies=False)
     assert finer.indices.size > res.indices.size
 
 
 def test_flat_input_stops_at_min_depth():
     rng = np.random.default_rng(1)
     x = np.c_[rng.random((500, 2)), np.zeros(500)]
-    res = jaxsimp.octree_simplify(
+    res = jaxsimp.internal.octree_simplify(
         x, np.tile([0, 0, 1.0], (500, 1)), flatness=0.001, min_depth=2, dummies=False
     )
     assert res.cells.level[res.cells.leaf].max() == 2 and res.indices.size == 16
@@ -69,8 +69,8 @@ def test_near_surface_cells_split_two_sheets():
         np.tile([0, 0, 1.0], (1000, 1)), np.tile([0, 0, -1.0], (1000, 1)), [[1, 0, 0], [1, 0, 0]]
     ]
     sheet = np.r_[np.zeros(1000), np.ones(1000), [2, 2]]
-    off = jaxsimp.octree_simplify(x, nrm, flatness=0.01, near_surface=False, dummies=False)
-    on = jaxsimp.octree_simplify(x, nrm, flatness=0.01, near_surface=True, dummies=False)
+    off = jaxsimp.internal.octree_simplify(x, nrm, flatness=0.01, near_surface=False, dummies=False)
+    on = jaxsimp.internal.octree_simplify(x, nrm, flatness=0.01, near_surface=True, dummies=False)
     assert on.cells.near_surface.any() and not off.cells.near_surface.any()
     # Without the test, leaves mix both sheets (the ear problem); with it, none does.
     assert len(np.unique(sheet[off.indices])) == 3
@@ -98,8 +98,8 @@ def test_dummy_vertices_where_a_big_leaf_meets_fine_cells():
     z = np.where(xy[:, 0] > 0.5, 0.05 * np.sin(40 * xy[:, 0]) * np.sin(40 * xy[:, 1]), 0.0)
     x = np.c_[xy, z]
     nrm, _, _ = jaxsimp.estimate_normals(x, k=12)
-    plain = jaxsimp.octree_simplify(x, nrm, flatness=0.002, dummies=False)
-    res = jaxsimp.octree_simplify(x, nrm, flatness=0.002, dummies=True)
+    plain = jaxsimp.internal.octree_simplify(x, nrm, flatness=0.002, dummies=False)
+    res = jaxsimp.internal.octree_simplify(x, nrm, flatness=0.002, dummies=True)
     extra = res.indices[res.dummy]
     assert extra.size > 0 and np.intersect1d(extra, plain.indices).size == 0
     np.testing.assert_array_equal(res.indices[~res.dummy], plain.indices)
@@ -113,9 +113,9 @@ def test_octree_arguments_are_checked():
     x = _wavy(200)
     nrm = np.tile([0, 0, 1.0], (200, 1))
     with pytest.raises(ValueError, match="flatness"):
-        jaxsimp.octree_simplify(x, nrm, flatness=0.5)
+        jaxsimp.internal.octree_simplify(x, nrm, flatness=0.5)
     with pytest.raises(ValueError, match="max_depth"):
-        jaxsimp.octree_simplify(x, nrm, flatness=0.01, max_depth=30)
+        jaxsimp.internal.octree_simplify(x, nrm, flatness=0.01, max_depth=30)
 
 
 @pytest.mark.data
@@ -123,7 +123,7 @@ def test_bunny_calibration_trend(data_dir):
     x = np.load(data_dir / "points" / "bunny.npz")["points"]
     nrm, _, _ = jaxsimp.estimate_normals(x, k=16)
     counts = [
-        jaxsimp.octree_simplify(x, nrm, flatness=f, dummies=False).indices.size
+        jaxsimp.internal.octree_simplify(x, nrm, flatness=f, dummies=False).indices.size
         for f in (0.005, 0.001)
     ]
     # Thesis fig. 4.4: 5,616 and 12,307 on its 34,838-point bunny; the trend must hold.
@@ -133,7 +133,7 @@ def test_bunny_calibration_trend(data_dir):
 def test_one_subdivision_serves_every_flatness():
     # The target search reads counts from the thresholds of one subdivision; at each f they
     # must equal what a subdivision stopped at f keeps (leaves, dummies and cells).
-    from jaxsimp._octree import _build, _Cut, _morton_order, _unit_cube
+    from jaxsimp._points._octree import _build, _Cut, _morton_order, _unit_cube
 
     x = _wavy(4000, seed=4)
     nrm, _, _ = jaxsimp.estimate_normals(x, k=12)
@@ -145,7 +145,7 @@ def test_one_subdivision_serves_every_flatness():
     )
     counts = []
     for f in (1e-5, 3e-4, 2e-3, 1e-2, 0.05):
-        direct = jaxsimp.octree_simplify(x, nrm, flatness=f, max_depth=10, min_depth=3)
+        direct = jaxsimp.internal.octree_simplify(x, nrm, flatness=f, max_depth=10, min_depth=3)
         read = cut.result(f)
         assert cut.count(f) == read.indices.size == direct.indices.size
         np.testing.assert_array_equal(read.indices, direct.indices)
@@ -172,7 +172,7 @@ def test_two_point_cells_keep_the_lower_index():
     pairs = np.r_[centres + d, centres - d]
     x = np.c_[pairs, np.zeros(32)]
     x = np.r_[x, [[0, 0, 0], [1, 1, 0]]][np.random.default_rng(6).permutation(34)]
-    res = jaxsimp.octree_simplify(
+    res = jaxsimp.internal.octree_simplify(
         x, np.tile([0, 0, 1.0], (34, 1)), flatness=0.01, min_depth=2, dummies=False
     )
     c = res.cells
@@ -185,7 +185,7 @@ def test_two_point_cells_keep_the_lower_index():
 
 
 def test_morton_face_neighbours_match_integer_coordinates():
-    from jaxsimp._octree import _neighbour_codes, _spread
+    from jaxsimp._points._octree import _neighbour_codes, _spread
 
     rng = np.random.default_rng(7)
     level = 5

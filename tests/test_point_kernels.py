@@ -56,7 +56,7 @@ def test_eigh3_matches_lapack_and_handles_degenerate_input():
     rng = np.random.default_rng(2)
     a = rng.normal(size=(500, 3, 3))
     a = (a @ a.transpose(0, 2, 1)).astype(np.float32)
-    lam, vec = jaxsimp.eigh3_smallest(a)
+    lam, vec = jaxsimp.internal.eigh3_smallest(a)
     ref_lam, ref_vec = np.linalg.eigh(a.astype(np.float64))
     np.testing.assert_allclose(lam, ref_lam, atol=2e-4 * np.abs(ref_lam).max())
     gap = (ref_lam[:, 1] - ref_lam[:, 0]) / ref_lam[:, 2]
@@ -65,11 +65,15 @@ def test_eigh3_matches_lapack_and_handles_degenerate_input():
         np.abs(np.sum(np.asarray(vec)[ok] * ref_vec[ok, :, 0], 1)), 1.0, atol=1e-3
     )
     flat = np.diag([1.0, 2.0, 0.0]).astype(np.float32)[None]
-    np.testing.assert_allclose(np.abs(jaxsimp.eigh3_smallest(flat)[1][0]), [0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(
+        np.abs(jaxsimp.internal.eigh3_smallest(flat)[1][0]), [0, 0, 1], atol=1e-6
+    )
     line = np.diag([0.0, 0.0, 3.0]).astype(np.float32)[None]  # λ0 = λ1: any unit vector ⟂ z
-    v = np.asarray(jaxsimp.eigh3_smallest(line)[1][0])
+    v = np.asarray(jaxsimp.internal.eigh3_smallest(line)[1][0])
     assert abs(np.linalg.norm(v) - 1) < 1e-6 and abs(v[2]) < 1e-6
-    assert np.isfinite(np.asarray(jaxsimp.eigh3_smallest(np.zeros((1, 3, 3), np.float32))[1])).all()
+    assert np.isfinite(
+        np.asarray(jaxsimp.internal.eigh3_smallest(np.zeros((1, 3, 3), np.float32))[1])
+    ).all()
 
 
 def test_normals_on_plane_and_orientation_on_spheres():
@@ -84,7 +88,7 @@ def test_normals_on_plane_and_orientation_on_spheres():
     nrm, sigma, nb = jaxsimp.estimate_normals(x, k=12)
     centre = np.r_[np.zeros((800, 3)), np.tile([5.0, 0, 0], (800, 1))]
     assert (np.sum(nrm * (x - centre), 1) > 0.99).all()
-    _, vec = jaxsimp.covariance_eigh(x, nb)  # LAPACK reference for the closed form
+    _, vec = jaxsimp.internal.covariance_eigh(x, nb)  # LAPACK reference for the closed form
     np.testing.assert_allclose(np.abs(np.sum(np.asarray(vec)[:, :, 0] * nrm, 1)), 1.0, atol=1e-4)
     assert 0 < sigma.max() < 0.01
 

@@ -57,7 +57,7 @@ def test_hemisphere_has_exactly_its_rim_as_boundary():
     points = points[points[:, 2] > 0]
     mesh = jaxsimp.reconstruct(points, points)
     assert_oriented_manifold(mesh, loops=1, euler=1)
-    (rim,) = jaxsimp.boundary_loops(mesh.faces, len(points))
+    (rim,) = jaxsimp.internal.boundary_loops(mesh.faces, len(points))
     # The rim is the lowest ring of samples, nothing from the interior of the cap.
     assert np.all(points[rim, 2] < 0.1)
 
@@ -71,7 +71,7 @@ def test_torus_is_closed_with_genus_one():
 def test_small_holes_are_filled_and_wide_ones_kept():
     points, normals = jittered_torus()
     raw = jaxsimp.reconstruct(points, normals, max_hole_edges=0)
-    filled = jaxsimp.fill_small_holes(raw.vertices, raw.faces, max_edges=64)
+    filled = jaxsimp.internal.fill_small_holes(raw.vertices, raw.faces, max_edges=64)
     assert jaxsimp.topology_report(filled, len(points)).boundary_loops == 0
     np.testing.assert_array_equal(filled[: len(raw.faces)], raw.faces)
     # A disc cut out of the sphere is a hole of the input: no fill closes it.
@@ -96,7 +96,7 @@ def test_topology_report_on_hand_built_faces():
 
 
 def test_pinches_and_scraps_on_hand_built_faces():
-    from jaxsimp._mesh_topology import drop_small_components, minor_fan_faces
+    from jaxsimp._mesh._topology import drop_small_components, minor_fan_faces
 
     bowtie = np.array([[0, 1, 2], [0, 3, 4], [0, 4, 5]])  # two fans meet at vertex 0
     np.testing.assert_array_equal(minor_fan_faces(bowtie, 6), [0])

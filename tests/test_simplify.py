@@ -129,8 +129,12 @@ def test_contraction_postpones_features():
     so = jaxsimp.shape_operator(x, nrm, nb)
     strength = np.asarray(so.strength)
     near_edge = lambda p: np.sort(np.abs(p), axis=1)[:, 1] > 0.9  # noqa: E731
-    plain = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=0.0, uniformity=0.05)
-    aware = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=10.0, uniformity=0.05)
+    plain = jaxsimp.internal.contract(
+        x, nrm, strength, target=250, feature_weight=0.0, uniformity=0.05
+    )
+    aware = jaxsimp.internal.contract(
+        x, nrm, strength, target=250, feature_weight=10.0, uniformity=0.05
+    )
     assert plain.indices.size == aware.indices.size == 250
     # 19 % of the cube's area is in the edge band; with a weak reach term the plane quadrics
     # alone keep edges, and postponing feature points keeps more.
@@ -141,16 +145,16 @@ def test_contraction_postpones_features():
         > 2 * near_edge(x).mean()
     )
     # The default reach weight evens the density out, and feature points still win.
-    plain = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=0.0)
-    aware = jaxsimp.contract(x, nrm, strength, target=250, feature_weight=10.0)
+    plain = jaxsimp.internal.contract(x, nrm, strength, target=250, feature_weight=0.0)
+    aware = jaxsimp.internal.contract(x, nrm, strength, target=250, feature_weight=10.0)
     assert (
         near_edge(x[aware.indices]).mean()
         > near_edge(x[plain.indices]).mean()
         > 1.5 * near_edge(x).mean()
     )
     # Cost threshold alone: a smaller threshold keeps more, and no accepted cost exceeds it.
-    loose = jaxsimp.contract(x, nrm, strength, max_cost=1e-4)
-    tight = jaxsimp.contract(x, nrm, strength, max_cost=1e-6)
+    loose = jaxsimp.internal.contract(x, nrm, strength, max_cost=1e-4)
+    tight = jaxsimp.internal.contract(x, nrm, strength, max_cost=1e-6)
     assert tight.indices.size > loose.indices.size
     diag2 = np.sum((x.max(0) - x.min(0)) ** 2)
     assert tight.max_cost <= 1e-6 * diag2 * (1 + 1e-9)
@@ -161,17 +165,17 @@ def test_contraction_takes_the_normals_neighbours():
     x = _cube_surface()
     nrm, _, nb = jaxsimp.estimate_normals(x, k=16)
     strength = np.asarray(jaxsimp.shape_operator(x, nrm, nb).strength)
-    searched = jaxsimp.contract(x, nrm, strength, target=300)
-    given = jaxsimp.contract(x, nrm, strength, target=300, neighbours=nb)
+    searched = jaxsimp.internal.contract(x, nrm, strength, target=300)
+    given = jaxsimp.internal.contract(x, nrm, strength, target=300, neighbours=nb)
     np.testing.assert_array_equal(given.indices, searched.indices)
     assert given.rounds == searched.rounds
     # ... and they are the ones used: other partners, another result.
-    farther = jaxsimp.contract(x, nrm, strength, target=300, neighbours=nb[:, 8:])
+    farther = jaxsimp.internal.contract(x, nrm, strength, target=300, neighbours=nb[:, 8:])
     assert not np.array_equal(farther.indices, searched.indices)
     with pytest.raises(
         ValueError, match=r"neighbours must be \[N=2500, K >= 8\], got shape \(2500, 4\)"
     ):
-        jaxsimp.contract(x, nrm, strength, target=300, neighbours=nb[:, :4])
+        jaxsimp.internal.contract(x, nrm, strength, target=300, neighbours=nb[:, :4])
 
 
 def test_point_to_mesh_distance_is_exact():
@@ -289,18 +293,12 @@ def test_cli_simplify_report_and_exit_codes(tmp_path, capsys):
     with pytest.raises(SystemExit) as usage:
         main(["simplify", str(src), "-o", str(out), "--flatness", "0.01", "--target", "5"])
     assert usage.value.code == 2
-    with pytest.raises(SystemExit) as usage:
-        main(["simplify", str(src), "-o", str(out), "--method", "dso"])
-    assert usage.value.code == 2
-    with pytest.raises(SystemExit) as usage:
-        main(["simplify", str(src), "-o", str(out), "--target", "100000", "--quiet"])
-    assert usage.value.code == 2 and "target must be in" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as usage:
-        main(["simplify", str(src), "-o", str(out), "--isolation", "0.5", "--quiet"])
-    assert (
-        usage.value.code == 2
-        and "--isolation must be > 1, or 0 to keep every point; got 0.5" in capsys.readouterr().err
-    )
+    assert main(["simplify", str(src), "-o", str(out), "--method", "dso"]) == 2
+    assert "needs --target, --ratio or --max-cost" in capsys.readouterr().err
+    assert main(["simplify", str(src), "-o", str(out), "--target", "100000", "--quiet"]) == 2
+    assert "target must be in" in capsys.readouterr().err
+    assert main(["simplify", str(src), "-o", str(out), "--isolation", "0.5", "--quiet"]) == 2
+    assert "--isolation must be > 1, or 0 to keep every point; got 0.5" in capsys.readouterr().err
     assert (
         main(
             ["simplify", str(src), "-o", str(out), "--isolation", "0", "--ratio", "0.5", "--quiet"]

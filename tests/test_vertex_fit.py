@@ -55,7 +55,7 @@ def test_flat_cloud_keeps_vertices_on_the_plane_and_shift_is_clamped():
 
 
 def test_moves_that_turn_a_face_over_are_backed_off():
-    from jaxsimp._vertex_fit import _unfold
+    from jaxsimp._mesh._vertex_fit import _unfold
 
     # A fan of four triangles around vertex 0 at the origin, counter-clockwise seen from +z.
     v0 = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], float)
@@ -133,9 +133,18 @@ def test_cli_fit_lowers_the_reported_error(tmp_path):
             "--quiet",
             "--report",
             str(report),
-        ] + (["--fit"] if fit else [])
+        ] + (["--fit"] if fit else ["--no-fit"])
         assert main(args) == 0
         r = json.loads(report.read_text())
         assert r["fit"] is fit and r["levels"][0]["non_manifold_edges"] == 0
         rms[fit] = r["levels"][0]["error"]["rms"]
     assert rms[True] < 0.7 * rms[False]
+    # The defaults are the best measured pipeline: dso to 10 % of the points, then the fit.
+    default = tmp_path / "default.json"
+    out = tmp_path / "default.ply"
+    args = ["reconstruct", str(src), "-o", str(out), "--samples", "5000", "--quiet"]
+    assert main([*args, "--report", str(default)]) == 0
+    r = json.loads(default.read_text())
+    assert (r["method"], r["fit"], r["order"]) == ("dso", True, "feature")
+    assert r["levels"][0]["points"] == round(0.1 * len(sphere.vertices))
+    assert r["levels"][0]["error"]["rms"] == rms[True]

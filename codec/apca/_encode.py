@@ -19,8 +19,8 @@ import msgpack
 import numpy as np
 
 import jaxsimp
-from jaxsimp._affine import fit_affine, normalise_frames
-from jaxsimp._pca import axis_pca
+from jaxsimp import fit_affine, normalise_frames
+from jaxsimp import axis_pca
 
 from . import _layout as L
 from . import _rd_stream

@@ -17,8 +17,8 @@ import numpy as np
 from jaxtyping import Float
 from scipy.spatial import cKDTree
 
+from .._types import ArrayLike, Faces, Points
 from ._metro import TriangleIndex, sample_surface
-from ._types import ArrayLike, Faces, Points
 
 # Own dimension names: the point set, the mesh and the reference differ in size.
 Vertices = Float[ArrayLike, "V 3"]

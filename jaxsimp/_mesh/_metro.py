@@ -20,7 +20,7 @@ import scipy.spatial
 import trimesh
 from jaxtyping import Float, Int
 
-from ._types import ArrayLike
+from .._types import ArrayLike
 
 # Two meshes of unrelated sizes: each gets its own dimension names.
 VerticesA, FacesA = Float[ArrayLike, "Va 3"], Int[ArrayLike, "Ta 3"]

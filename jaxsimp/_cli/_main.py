@@ -1,23 +1,18 @@
-"""The `jaxsimp` command line: `jaxsimp simplify IN -o OUT ...` (more subcommands plug into
-`build_parser` as further subparsers). Uses only the public jaxsimp API.
+"""`jaxsimp simplify` and the `jaxsimp` parser; `reconstruct` and `lod` come from `_mesh`.
 
-Exit codes: 0 success; 1 a library or file error (one line on stderr, `--debug` for the
-traceback); 2 a usage error (argparse's own, or an option value the library refuses).
+Uses only the public jaxsimp API; exit codes and errors as in `_core` (0 ok, 1 data or file
+error, 2 usage).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 from collections.abc import Sequence
 
-from ._cli_mesh import add_mesh_commands
-
-# One OpenBLAS thread: two ran 20-40x slower on small shared machines (DESIGN.md §5).
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from ._core import add_command, build_parser, cli_main, status, write_report
+from ._mesh import add_mesh_commands
 
 
 def _positive_int(text: str) -> int:
@@ -27,29 +22,14 @@ def _positive_int(text: str) -> int:
     return value
 
 
-class _Help(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows a default only where there is one."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        if action.default in (None, False, argparse.SUPPRESS):
-            return action.help or ""
-        return super()._get_help_string(action)
-
-
-def _common() -> argparse.ArgumentParser:
-    """Options every subcommand takes (subcommands added later should use it as a parent)."""
-    p = argparse.ArgumentParser(add_help=False)
-    p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
-    return p
-
-
-def _add_simplify(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+def _add_simplify(commands) -> None:
+    p = add_command(
+        commands,
         "simplify",
-        parents=[_common()],
         help="simplify a point cloud (octree coplanarity or DSO pair contraction)",
-        description="Simplify a point cloud; the output points are input points, written with their normals.",
-        formatter_class=_Help,
+        description="Simplify a point cloud; the output points are input points, written with "
+        "their normals. The default, the octree, keeps the lowest Hausdorff error of the two "
+        "methods on the shared scans; dso is the better start for a mesh (jaxsimp reconstruct).",
     )
     p.add_argument(
         "input",
@@ -88,30 +68,28 @@ def _add_simplify(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=10.0,
         metavar="F",
-        help="drop outliers: points whose k-th neighbour is over F x the median k-th-neighbour distance away, F > 1; 0 keeps every point",
+        help="drop outliers: points whose k-th neighbour is over F x the median k-th-neighbour "
+        "distance away, F > 1; 0 keeps every point",
     )
     p.add_argument(
         "--report",
         metavar="JSON",
-        help="write a JSON report (counts, time, options; errors vs the input mesh when IN has faces)",
+        help="write a JSON report (counts, time, options; errors against the input mesh when "
+        "IN has faces)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(run=_run_simplify)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="jaxsimp", description="Differentiable JAX simplification of 3D data."
-    )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    _add_simplify(sub)
-    add_mesh_commands(sub)
-    return parser
+def parser() -> argparse.ArgumentParser:
+    """The `jaxsimp` parser: simplify, reconstruct, lod."""
+    top, commands = build_parser("jaxsimp", "Differentiable JAX simplification of 3D data.")
+    _add_simplify(commands)
+    add_mesh_commands(commands)
+    return top
 
 
 def _run_simplify(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     import jaxsimp
 
     if args.method == "dso" and args.flatness is not None:
@@ -128,9 +106,8 @@ def _run_simplify(args: argparse.Namespace) -> int:
             f"--isolation must be > 1, or 0 to keep every point; got {args.isolation:g}"
         )
     data = jaxsimp.read_points(args.input)
-    console = Console(stderr=True, quiet=args.quiet)
     start = time.perf_counter()
-    with console.status("simplifying") as status:
+    with status("simplifying", quiet=args.quiet) as update:
         result = jaxsimp.simplify(
             data.points,
             method=args.method,
@@ -140,14 +117,14 @@ def _run_simplify(args: argparse.Namespace) -> int:
             max_cost=args.max_cost,
             k=args.k,
             isolation=args.isolation or None,
-            progress=lambda stage: status.update(stage),
+            progress=update,
         )
     seconds = time.perf_counter() - start
     jaxsimp.write_points(args.output, result.points, normals=result.normals)
     dropped = f", {result.isolated.size} outliers dropped" if result.isolated.size else ""
-    console.print(
-        f"{args.input}: {result.input_count} → {result.indices.size} points ({args.method}{dropped}) in {seconds:.2f} s → {args.output}"
-    )
+    summary = f"{result.input_count} → {result.indices.size} points ({args.method}{dropped})"
+    if not args.quiet:
+        print(f"{args.input}: {summary} in {seconds:.2f} s → {args.output}", file=sys.stderr)
     if args.report:
         report = {
             "input": str(args.input),
@@ -164,29 +141,10 @@ def _run_simplify(args: argparse.Namespace) -> int:
         }
         if data.faces is not None:
             report["error"] = jaxsimp.point_set_error(result.points, data.points, data.faces)
-        with open(args.report, "w") as fh:
-            json.dump(report, fh, indent=2)
+        write_report(args.report, report)
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    import jaxsimp
-
-    try:
-        return args.run(args)
-    except (ValueError, TypeError) as exc:
-        if args.debug:
-            raise
-        parser.exit(2, f"jaxsimp {args.command}: error: {exc}\n")
-    except (jaxsimp.JaxsimpError, OSError) as exc:
-        if args.debug:
-            raise
-        print(f"jaxsimp {args.command}: {exc}", file=sys.stderr)
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    """Run `jaxsimp ARGS`; returns the exit code (0 ok, 1 data or file error, 2 usage)."""
+    return cli_main(parser(), argv)

@@ -19,14 +19,10 @@ import numpy as np
 import trimesh
 from jaxtyping import Float, Int
 
-from ._errors import JaxsimpError
-from ._types import Points
+from .._errors import PointFileError
+from .._types import Points
 
 FORMATS = (".ply", ".obj", ".xyz", ".npz")
-
-
-class PointFileError(JaxsimpError):
-    """A point file cannot be read (missing, malformed, or without points)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._types import Affines, ArrayLike, Frames
+from .._types import Affines, ArrayLike, Frames
 
 
 @jax.jit

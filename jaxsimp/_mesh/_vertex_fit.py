@@ -23,9 +23,9 @@ import numpy as np
 import scipy.spatial
 from jaxtyping import Float, Int
 
-from ._mesh_topology import face_normals
-from ._normals import estimate_normals
-from ._types import ArrayLike, Points
+from .._points._normals import estimate_normals
+from .._types import ArrayLike, Points
+from ._topology import face_normals
 
 
 def fit_vertices(

@@ -20,7 +20,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 from jaxtyping import Float, Int
 
-from ._types import ArrayLike, Faces
+from .._types import ArrayLike, Faces
 
 Vertices = Float[ArrayLike, "V 3"]
 
@@ -50,19 +50,19 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
 
 
-def _half_edges(faces: np.ndarray) -> np.ndarray:
+def half_edges(faces: np.ndarray) -> np.ndarray:
     return np.stack([faces, np.roll(faces, -1, axis=1)], axis=-1).reshape(-1, 2)
 
 
-def _edge_keys(edges: np.ndarray, n_vertices: int) -> np.ndarray:
+def edge_keys(edges: np.ndarray, n_vertices: int) -> np.ndarray:
     return edges[:, 0].astype(np.int64) * n_vertices + edges[:, 1]
 
 
 def boundary_half_edges(faces: Faces, n_vertices: int) -> Int[np.ndarray, "B 2"]:
     """Directed edges (a, b) of `faces` whose twin (b, a) is not used by any face."""
-    he = _half_edges(np.asarray(faces, dtype=np.int64))
-    keys = _edge_keys(he, n_vertices)
-    twin = _edge_keys(he[:, ::-1], n_vertices)
+    he = half_edges(np.asarray(faces, dtype=np.int64))
+    keys = edge_keys(he, n_vertices)
+    twin = edge_keys(he[:, ::-1], n_vertices)
     return he[~np.isin(twin, keys)]
 
 
@@ -107,11 +107,10 @@ def topology_report(faces: Faces, n_vertices: int) -> TopologyReport:
     and V - E + F over referenced vertices. Without a consistent orientation the loops are
     counted as connected groups of one-face edges."""
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    he = _half_edges(f)
+    he = half_edges(f)
     undirected = np.sort(he, axis=1)
-    _, und_count = np.unique(_edge_keys(undirected, n_vertices), return_counts=True)
-    _, dir_count = np.unique(_edge_keys(he, n_vertices), return_counts=True)
-    boundary = boundary_half_edges(f, n_vertices)
+    _, und_count = np.unique(edge_keys(undirected, n_vertices), return_counts=True)
+    _, dir_count = np.unique(edge_keys(he, n_vertices), return_counts=True)
     consistent = np.all(dir_count == 1)
     loops = (
         len(boundary_loops(f, n_vertices))
@@ -133,7 +132,7 @@ def _undirected_loops(undirected: np.ndarray, n_vertices: int) -> int:
     """Loops of a mesh without a consistent orientation: connected groups of edges that have
     exactly one face (two loops touching at a vertex count once)."""
     keys, first, count = np.unique(
-        _edge_keys(undirected, n_vertices), return_index=True, return_counts=True
+        edge_keys(undirected, n_vertices), return_index=True, return_counts=True
     )
     edges = undirected[first[count == 1]]
     if len(edges) == 0:
@@ -151,8 +150,8 @@ def _corner_fans(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     # Corner i of a face sits at v = f[i], leaves along (v, f[i+1]) and arrives from f[i-1].
     # Two corners at v are neighbours in a fan when one leaves along (v, w) and the other's
     # face arrives along (w, v): match out-edge keys with reversed in-edge keys.
-    out_key = _edge_keys(np.stack([faces, np.roll(faces, -1, 1)], -1).reshape(-1, 2), n_vertices)
-    in_rev_key = _edge_keys(np.stack([faces, np.roll(faces, 1, 1)], -1).reshape(-1, 2), n_vertices)
+    out_key = edge_keys(np.stack([faces, np.roll(faces, -1, 1)], -1).reshape(-1, 2), n_vertices)
+    in_rev_key = edge_keys(np.stack([faces, np.roll(faces, 1, 1)], -1).reshape(-1, 2), n_vertices)
     order = np.argsort(out_key)
     pos = np.minimum(np.searchsorted(out_key[order], in_rev_key), len(order) - 1)
     hit = out_key[order][pos] == in_rev_key
@@ -177,7 +176,7 @@ def drop_small_components(faces: Faces, n_vertices: int, *, min_faces: int) -> n
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(f) == 0:
         return f.astype(np.int32)
-    keys = _edge_keys(np.sort(_half_edges(f), axis=1), n_vertices)
+    keys = edge_keys(np.sort(half_edges(f), axis=1), n_vertices)
     order = np.argsort(keys, kind="stable")
     same = keys[order][1:] == keys[order][:-1]
     a, b = order[:-1][same] // 3, order[1:][same] // 3
@@ -231,13 +230,13 @@ _EXPANSIONS = 2  # rim-expansion retries for loops that ear cutting cannot close
 
 
 def _fill_pass(v, f, *, max_edges, max_width):
-    he_keys = _edge_keys(_half_edges(f), len(v))
+    he_keys = edge_keys(half_edges(f), len(v))
     order = np.argsort(he_keys)
     existing: set[int] | None = None  # undirected edge keys, built on the first ear cut
     new_faces, blocked = [], []
     # A Python loop over loops and their few vertices, never over the mesh's vertices.
     for loop in boundary_loops(f, len(v)):
-        rim = _edge_keys(np.stack([loop, np.roll(loop, -1)], 1), len(v))
+        rim = edge_keys(np.stack([loop, np.roll(loop, -1)], 1), len(v))
         owner = order[np.searchsorted(he_keys, rim, sorter=order)] // 3
         if len(loop) == 3:
             # A triangle adds no new edge; the rim of a lone triangle is left open, as closing
@@ -248,7 +247,7 @@ def _fill_pass(v, f, *, max_edges, max_width):
         if len(loop) > max_edges or _loop_width(v[loop]) > max_width:
             continue
         if existing is None:
-            existing = set(_edge_keys(np.sort(_half_edges(f), axis=1), len(v)).tolist())
+            existing = set(edge_keys(np.sort(half_edges(f), axis=1), len(v)).tolist())
         ears = cut_ears(v, loop.tolist(), existing)
         if ears is None:
             blocked.append(owner)

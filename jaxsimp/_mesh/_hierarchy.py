@@ -25,10 +25,10 @@ import dataclasses
 import numpy as np
 from jaxtyping import Float, Int
 
-from ._mesh_topology import Mesh, face_normals
-from ._octree import OctreeCells
+from .._points._octree import OctreeCells
+from .._types import ArrayLike, Points
 from ._reconstruct import Normals, reconstruct
-from ._types import ArrayLike, Points
+from ._topology import Mesh, face_normals
 
 ORDERS = ("uniform", "feature")
 

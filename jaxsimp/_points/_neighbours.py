@@ -12,7 +12,7 @@ import numpy as np
 from jaxtyping import Bool, Float, Int
 from scipy.spatial import cKDTree
 
-from ._types import ArrayLike, Points
+from .._types import ArrayLike, Points
 
 _BLOCK = 1 << 17
 

@@ -17,7 +17,7 @@ import numpy as np
 import trimesh
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
-from ._mesh_topology import Mesh
+from .._mesh._topology import Mesh
 
 MESH_SUFFIXES = (".ply", ".obj", ".glb")
 VARIANT_SET = "lod"

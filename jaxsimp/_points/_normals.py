@@ -13,10 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from .._padding import bucket, map_rows, pad_rows
+from .._types import ArrayLike, Points
 from ._eigh3 import eigh3_smallest
 from ._neighbours import knn
-from ._padding import bucket, map_rows, pad_rows
-from ._types import ArrayLike, Points
 
 _ORIENT_K = 6
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Float
 
-from ._types import ArrayLike, Frames
+from .._types import ArrayLike, Frames
 
 # Its own dimension names, so that a shape mismatch reaches our message naming both shapes.
 OtherFrames = Float[ArrayLike, "G W 3"]

@@ -22,8 +22,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int, Shaped
 
+from .._types import ArrayLike
 from ._normals import covariance_eigh
-from ._types import ArrayLike
 
 # Relative ridge on the 3×3 normal equations: keeps S finite for neighbourhoods whose
 # directions do not span the tangent plane, and costs < 1e-6 relative elsewhere.

@@ -31,10 +31,10 @@ from collections.abc import Callable
 import numpy as np
 from jaxtyping import Float, Int
 
-from ._keys import unique_keys
+from .._keys import unique_keys
+from .._padding import CHUNK
+from .._types import ArrayLike, Points
 from ._neighbours import knn
-from ._padding import CHUNK
-from ._types import ArrayLike, Points
 
 
 @dataclasses.dataclass(frozen=True)

@@ -20,13 +20,13 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .._points._simplify import Simplified, simplify
+from .._types import Points
 from ._dummy_merge import merge_dummy_vertices
 from ._flip import flip_edges
 from ._hierarchy import ORDERS, Hierarchy, depth_first_hierarchy, level_meshes, one_ring_hierarchy
-from ._mesh_topology import Mesh
 from ._reconstruct import reconstruct
-from ._simplify import Simplified, simplify
-from ._types import Points
+from ._topology import Mesh
 from ._vertex_fit import fit_vertices
 
 

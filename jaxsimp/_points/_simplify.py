@@ -15,22 +15,18 @@ from collections.abc import Callable
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
+from .._errors import PointCloudError
+from .._padding import bucket, map_rows, pad_rows
+from .._types import ArrayLike
 from ._contraction import contract
 from ._dso import shape_operator
-from ._errors import JaxsimpError
 from ._neighbours import isolated_points, knn
 from ._normals import estimate_normals
 from ._octree import OctreeCells, octree_for_target, octree_simplify, spatial_order
-from ._padding import bucket, map_rows, pad_rows
-from ._types import ArrayLike
 
 METHODS = ("octree", "dso")
 # Relative second PCA eigenvalue below which a cloud is a line (no surface to simplify).
 _COLLINEAR = 1e-10
-
-
-class PointCloudError(JaxsimpError):
-    """The point cloud cannot be simplified (empty, non-finite, too small, collinear)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -17,8 +17,8 @@ import numpy as np
 import scipy.sparse
 from jaxtyping import Bool
 
-from ._mesh_topology import Mesh, boundary_loops, cut_ears, face_normals
-from ._types import ArrayLike
+from .._types import ArrayLike
+from ._topology import Mesh, boundary_loops, cut_ears, face_normals
 
 
 def _unique_edges(faces: np.ndarray) -> np.ndarray:

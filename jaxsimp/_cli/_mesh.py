@@ -1,22 +1,28 @@
 """`jaxsimp reconstruct` and `jaxsimp lod`: simplify a point cloud, reconstruct a mesh from the
-kept points and write levels of detail. Registered by `jaxsimp._cli.build_parser`; uses only
-the public jaxsimp API. Exit codes as in jaxsimp._cli (0 ok, 1 data/file error, 2 usage).
+kept points and write levels of detail. Uses only the public jaxsimp API.
 
-    jaxsimp reconstruct IN -o OUT [--levels N | --counts a,b,c] [--order uniform|feature]
-    jaxsimp lod IN -o OUT.usd [--levels N | --counts a,b,c] [--order uniform|feature]
+    jaxsimp reconstruct IN -o OUT [--levels N | --counts a,b,c] [--order feature|uniform]
+    jaxsimp lod IN -o OUT.usd [--levels N | --counts a,b,c] [--order feature|uniform]
 
 OUT .ply/.obj/.glb holds one level; with several levels they go to OUT_lod0.ply, OUT_lod1.ply,
 … unless OUT ends in .usd/.usda/.usdc (one file, variant set `lod`).
+
+The defaults are the best measured pipeline (benchmarks/results/recon.txt): DSO pair
+contraction to 10 % of the points, then the plane-quadric vertex fit and edge flips, whose RMS
+error is the lowest of our pipelines on the bunny and the Armadillo at 10 % and 3 %.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
+import sys
 import time
 
+from ._core import add_command, status, write_report
+
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
+_DEFAULT_RATIO = 0.1  # finest level when no amount is given to the (default) dso method
 
 
 def _counts(text: str) -> list[int]:
@@ -31,18 +37,19 @@ def _counts(text: str) -> list[int]:
     return values
 
 
-def _add_common(p: argparse.ArgumentParser, *, default_levels: int | None) -> None:
+def _add_options(p: argparse.ArgumentParser, *, default_levels: int | None) -> None:
     p.add_argument(
         "input",
         metavar="IN",
-        help="input .ply, .obj, .xyz or .npz points (faces, if any, are the reference for the error report)",
+        help="input .ply, .obj, .xyz or .npz points (faces, if any, are the reference for the "
+        "error report)",
     )
     amount = p.add_mutually_exclusive_group()
     amount.add_argument(
         "--flatness",
         type=float,
         metavar="F",
-        help="octree flatness f in [0, 1/3], e.g. 0.005 (default when nothing else is given)",
+        help="octree flatness f in [0, 1/3], e.g. 0.005 (the octree's default amount)",
     )
     amount.add_argument(
         "--target", type=int, metavar="N", help="points in the finest level, 1..N_in"
@@ -51,7 +58,8 @@ def _add_common(p: argparse.ArgumentParser, *, default_levels: int | None) -> No
         "--ratio",
         type=float,
         metavar="R",
-        help="finest level as a fraction of the input points, in (0, 1], e.g. 0.1",
+        help="finest level as a fraction of the input points, in (0, 1], e.g. 0.03 "
+        f"(default {_DEFAULT_RATIO} with --method dso)",
     )
     levels = p.add_mutually_exclusive_group()
     levels.add_argument(
@@ -69,20 +77,24 @@ def _add_common(p: argparse.ArgumentParser, *, default_levels: int | None) -> No
     )
     p.add_argument(
         "--order",
-        choices=("uniform", "feature"),
-        default="uniform",
-        help="uniform: depth-first octree reduction; feature: one-ring coplanar reduction (keeps features)",
+        choices=("feature", "uniform"),
+        default="feature",
+        help="feature: one-ring coplanar reduction (keeps features); uniform: depth-first "
+        "octree reduction (needs --method octree)",
     )
     p.add_argument(
         "--method",
-        choices=("octree", "dso"),
-        default="octree",
-        help="finest level by octree coplanarity (4.1) or DSO pair contraction (4.2; needs --target/--ratio, feature order for levels)",
+        choices=("dso", "octree"),
+        default="dso",
+        help="finest level by DSO pair contraction (thesis 4.2) or octree coplanarity (4.1)",
     )
     p.add_argument(
         "--fit",
-        action="store_true",
-        help="move the vertices to their plane-quadric optimum over the input points (jaxsimp.fit_vertices), then flip edges towards them (jaxsimp.flip_edges): lower error, vertices no longer input points",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="move the vertices to their plane-quadric optimum over the input points "
+        "(jaxsimp.fit_vertices), then flip edges towards them (jaxsimp.flip_edges): lower "
+        "error, but the vertices are no longer input points",
     )
     p.add_argument(
         "-k", type=int, default=16, help="neighbours for normals and reconstruction, 8..64"
@@ -99,31 +111,29 @@ def _add_common(p: argparse.ArgumentParser, *, default_levels: int | None) -> No
         help="write a JSON report (per level: points, faces, topology, Metro error)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress display")
-    p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
 
 
-def add_mesh_commands(sub: argparse._SubParsersAction) -> None:
-    """Register `reconstruct` and `lod` on the `jaxsimp` subparsers."""
-    from ._cli import _Help  # _cli imports this module: take its formatter at call time
-
-    p = sub.add_parser(
+def add_mesh_commands(commands) -> None:
+    """Register `reconstruct` and `lod` on the `jaxsimp` command table."""
+    p = add_command(
+        commands,
         "reconstruct",
         help="simplify points and reconstruct a triangle mesh (optionally levels of detail)",
-        description="Octree-simplify a point cloud, triangulate the kept points (they become the vertices) and write the mesh.",
-        formatter_class=_Help,
+        description="Simplify a point cloud, triangulate the kept points (they become the "
+        "vertices) and write the mesh.",
     )
-    _add_common(p, default_levels=None)
+    _add_options(p, default_levels=None)
     p.add_argument(
         "-o", "--output", metavar="OUT", required=True, help="output .ply, .obj, .glb or .usd"
     )
     p.set_defaults(run=_run)
-    p = sub.add_parser(
+    p = add_command(
+        commands,
         "lod",
         help="write levels of detail as one USD file (variant set 'lod')",
         description="Like reconstruct, with the levels written as variants of one USD mesh.",
-        formatter_class=_Help,
     )
-    _add_common(p, default_levels=4)
+    _add_options(p, default_levels=4)
     p.add_argument(
         "-o", "--output", metavar="OUT.usd", required=True, help="output .usd, .usda or .usdc"
     )
@@ -144,55 +154,90 @@ def _level_paths(output: str, n: int) -> list[pathlib.Path]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     import jaxsimp
 
     suffix = pathlib.Path(args.output).suffix.lower()
-    if suffix not in jaxsimp.MESH_SUFFIXES + USD_SUFFIXES:
+    mesh_suffixes = jaxsimp.internal.MESH_SUFFIXES
+    if suffix not in mesh_suffixes + USD_SUFFIXES:
         raise ValueError(
-            f"-o must end in one of {jaxsimp.MESH_SUFFIXES + USD_SUFFIXES}, got {args.output!r}"
+            f"-o must end in one of {mesh_suffixes + USD_SUFFIXES}, got {args.output!r}"
         )
     if args.samples < 1:
         raise ValueError(f"--samples must be >= 1, got {args.samples}")
+    ratio = args.ratio
+    if args.method == "dso" and args.target is None and ratio is None:
+        if args.flatness is not None:
+            raise ValueError("--flatness applies to --method octree")
+        ratio = _DEFAULT_RATIO
     data = jaxsimp.read_points(args.input)
-    console = Console(stderr=True, quiet=args.quiet)
     start = time.perf_counter()
-    with console.status("simplifying") as status:
+    with status("simplifying", quiet=args.quiet) as update:
         result = jaxsimp.reconstruct_lod(
             data.points,
             flatness=args.flatness,
             target=args.target,
-            ratio=args.ratio,
+            ratio=ratio,
             counts=args.counts,
             levels=args.levels,
             order=args.order,
             method=args.method,
             k=args.k,
             fit=args.fit,
-            progress=lambda stage: status.update(stage),
+            progress=update,
         )
     seconds = time.perf_counter() - start
+    rows = _level_rows(result, data, samples=args.samples)
+    written = _write_levels(args.output, result.meshes, rows)
+    if not args.quiet:
+        _print_summary(args.input, result, rows, seconds, written)
+    write_report(
+        args.report,
+        {
+            "input": str(args.input),
+            "output": written,
+            "method": args.method,
+            "order": args.order,
+            "fit": args.fit,
+            "seconds": seconds,
+            "flatness": result.simplified.flatness,
+            "levels": rows,
+        },
+    )
+    return 0
+
+
+def _level_rows(result, data, *, samples: int) -> list[dict]:
+    """Per level: points, faces, topology and (when the input has faces) the Metro error."""
+    import jaxsimp
+
     rows = []
     for mesh, idx in zip(result.meshes, result.indices):
         topo = jaxsimp.topology_report(mesh.faces, len(mesh.vertices))
         row = {"points": int(len(idx)), "faces": int(len(mesh.faces)), **topo._asdict()}
         if data.faces is not None:
             row["error"] = jaxsimp.mesh_error(
-                mesh.vertices, mesh.faces, data.points, data.faces, samples=args.samples
+                mesh.vertices, mesh.faces, data.points, data.faces, samples=samples
             )
         rows.append(row)
-    errors = [r["error"]["rms"] for r in rows] if data.faces is not None else None
-    if suffix in USD_SUFFIXES:
-        jaxsimp.write_lod_usd(args.output, result.meshes, errors=errors)
-        written = [args.output]
-    else:
-        written = [str(p) for p in _level_paths(args.output, len(result.meshes))]
-        for path, mesh in zip(written, result.meshes):
-            jaxsimp.write_mesh(path, mesh)
-    console.print(
-        f"{args.input}: {result.simplified.input_count} points → {len(rows)} level(s) in {seconds:.2f} s → {', '.join(written)}"
-    )
+    return rows
+
+
+def _write_levels(output: str, meshes, rows: list[dict]) -> list[str]:
+    import jaxsimp
+
+    if pathlib.Path(output).suffix.lower() in USD_SUFFIXES:
+        errors = [r["error"]["rms"] for r in rows] if rows and "error" in rows[0] else None
+        jaxsimp.write_lod_usd(output, meshes, errors=errors)
+        return [output]
+    written = [str(p) for p in _level_paths(output, len(meshes))]
+    for path, mesh in zip(written, meshes):
+        jaxsimp.write_mesh(path, mesh)
+    return written
+
+
+def _print_summary(source: str, result, rows: list[dict], seconds: float, written) -> None:
+    levels = f"{len(rows)} level(s) in {seconds:.2f} s → {', '.join(written)}"
+    print(f"{source}: {result.simplified.input_count} points → {levels}", file=sys.stderr)
     for i, row in enumerate(rows):
         err = row.get("error")
         figures = (
@@ -200,20 +245,9 @@ def _run(args: argparse.Namespace) -> int:
             if err
             else ""
         )
-        console.print(
-            f"  lod{i}: {row['points']} points, {row['faces']} faces, {row['boundary_loops']} boundary loops, "
-            f"{row['non_manifold_edges']} non-manifold edges{figures}"
+        print(
+            f"  lod{i}: {row['points']} points, {row['faces']} faces, "
+            f"{row['boundary_loops']} boundary loops, "
+            f"{row['non_manifold_edges']} non-manifold edges{figures}",
+            file=sys.stderr,
         )
-    if args.report:
-        report = {
-            "input": str(args.input),
-            "output": written,
-            "order": args.order,
-            "fit": args.fit,
-            "seconds": seconds,
-            "flatness": result.simplified.flatness,
-            "levels": rows,
-        }
-        with open(args.report, "w") as fh:
-            json.dump(report, fh, indent=2)
-    return 0

@@ -22,9 +22,9 @@ import numpy as np
 import scipy.spatial
 from jaxtyping import Float, Int
 
-from ._keys import unique_keys
-from ._mesh_topology import _edge_keys, _half_edges
-from ._types import ArrayLike, Points
+from .._keys import unique_keys
+from .._types import ArrayLike, Points
+from ._topology import edge_keys, half_edges
 
 
 def flip_edges(
@@ -72,7 +72,7 @@ def flip_edges(
         quads, face_pair = _interior_quads(f, m)
         if len(quads) == 0:
             break
-        keys = _edge_keys(quads[:, :2], m)
+        keys = edge_keys(quads[:, :2], m)
         # An edge whose two faces no flip rewrote has the same quad and points: its gain stands.
         todo = touched[face_pair].any(axis=1)
         gains = np.empty(len(quads))
@@ -81,8 +81,8 @@ def flip_edges(
         # Where both diagonals fit the points equally (a planar quad) the gain is rounding noise.
         gains[gains <= noise] = 0.0
         order = np.argsort(-gains, kind="stable")
-        edge_keys = unique_keys(_edge_keys(np.sort(_half_edges(f), axis=1), m))
-        touched = apply_flips(v, f, quads, face_pair, gains, order, edge_keys, min_cos)
+        existing = unique_keys(edge_keys(np.sort(half_edges(f), axis=1), m))
+        touched = apply_flips(v, f, quads, face_pair, gains, order, existing, min_cos)
         if not touched.any():
             break
         sort = np.argsort(keys)
@@ -93,10 +93,10 @@ def flip_edges(
 def _interior_quads(f: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
     """(a, b, c, d) and (face of a→b, face of b→a) for every edge with a face on each side:
     faces (a, b, c) and (b, a, d)."""
-    he = _half_edges(f)
+    he = half_edges(f)
     tail, head, far = he[:, 0], he[:, 1], np.roll(f, -2, axis=1).reshape(-1)
     owner = np.repeat(np.arange(len(f)), 3)
-    key, twin_key = _edge_keys(he, m), _edge_keys(he[:, ::-1], m)
+    key, twin_key = edge_keys(he, m), edge_keys(he[:, ::-1], m)
     order = np.argsort(key)
     at = np.clip(np.searchsorted(key, twin_key, sorter=order), 0, len(key) - 1)
     twin = order[at]

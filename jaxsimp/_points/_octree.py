@@ -35,7 +35,7 @@ import math
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-from ._types import ArrayLike, Points
+from .._types import ArrayLike, Points
 
 MAX_DEPTH = 21  # three 21-bit coordinates fill the 63 bits of an int64 key
 _AUX = np.array(

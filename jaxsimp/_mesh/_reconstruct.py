@@ -29,19 +29,15 @@ import numpy as np
 import scipy.spatial
 from jaxtyping import Bool, Float, Int
 
-from ._errors import JaxsimpError
-from ._keys import row_keys, unique_keys
-from ._mesh_topology import Mesh, drop_small_components, fill_small_holes, minor_fan_faces
-from ._types import ArrayLike, Points
+from .._errors import ReconstructionError
+from .._keys import row_keys, unique_keys
+from .._types import ArrayLike, Points
+from ._topology import Mesh, drop_small_components, fill_small_holes, minor_fan_faces
 
 # Its own dimension name, so that a length mismatch reaches the message naming both shapes.
 Normals = Float[ArrayLike, "M 3"]
 
 _CHUNK = 2048  # points per kernel call: one compiled shape for every cloud size
-
-
-class ReconstructionError(JaxsimpError):
-    """The points cannot be triangulated (too few, non-finite, or no triangle found)."""
 
 
 def tangent_frames(normals: Float[np.ndarray, "N 3"]) -> Float[np.ndarray, "N 2 3"]:
@@ -139,8 +135,8 @@ def _candidate_triangles(points, normals, *, k, max_radius, max_normal_angle, ma
     pairs, ok, r2 = _run_chunked(local.astype(np.float32), valid, max_r2.astype(np.float32))
     owner, slot = np.nonzero(ok)
     j = neighbours[owner, pairs[owner, slot, 0]]
-    l = neighbours[owner, pairs[owner, slot, 1]]
-    return np.stack([owner, j, l], axis=1), r2[owner, slot]
+    m = neighbours[owner, pairs[owner, slot, 1]]
+    return np.stack([owner, j, m], axis=1), r2[owner, slot]
 
 
 def _run_chunked(local, valid, max_r2):

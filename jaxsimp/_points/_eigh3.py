@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._types import ArrayLike
+from .._types import ArrayLike
 
 
 @jax.jit

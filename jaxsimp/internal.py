@@ -1,0 +1,33 @@
+"""Semi-public steps of jaxsimp's pipelines: stable enough to build on, but not entry points.
+
+`simplify` is `check_points` → `octree_simplify` or `contract`; `reconstruct_lod` is
+`simplify` → `reconstruct` → `one_ring_hierarchy` / `depth_first_hierarchy` → `level_meshes`.
+Call these to run one step alone (e.g. the octree at a fixed flatness, without the isolated
+point drop and Morton order of `simplify`), or to reuse a kernel (`eigh3_smallest`,
+`covariance_eigh`, `plane_quadrics`).
+
+The command-line core that the `jaxsimp` and `apca` tools share (`cli_main`, `HelpFormatter`,
+`write_report`, …) is here too: tools use the library only through public names.
+"""
+
+import lazy_loader as _lazy
+
+__getattr__, __dir__, __all__ = _lazy.attach(
+    "jaxsimp",  # the steps live in sibling subpackages of this module
+    submod_attrs={
+        "_points._eigh3": ["eigh3_smallest"],
+        "_points._normals": ["covariance_eigh"],
+        "_points._octree": ["OctreeResult", "octree_simplify"],
+        "_points._contraction": ["ContractionResult", "contract", "plane_quadrics"],
+        "_points._simplify": ["check_points"],
+        "_mesh._hierarchy": [
+            "depth_first_hierarchy",
+            "level_meshes",
+            "one_ring_hierarchy",
+            "vertex_quadrics",
+        ],
+        "_mesh._lod": ["level_counts"],
+        "_mesh._topology": ["boundary_loops", "fill_small_holes"],
+        "_io._meshes": ["MESH_SUFFIXES"],
+    },
+)
