@@ -6,8 +6,10 @@ Call these to run one step alone (e.g. the octree at a fixed flatness, without t
 point drop and Morton order of `simplify`), or to reuse a kernel (`eigh3_smallest`,
 `covariance_eigh`, `plane_quadrics`).
 
-The command-line core that the `jaxsimp` and `apca` tools share (`cli_main`, `HelpFormatter`,
-`write_report`, …) is here too: tools use the library only through public names.
+Tools build on two more groups, so that they use the library only through public names: the
+atomic file writers (`atomic_path`, `atomic_write`, `export_usd_layer`) and the command-line
+core that the `jaxsimp` and `apca` tools share (`cli_main`, `build_parser`, `add_command`,
+`HelpFormatter`, `write_report`, `status`, `steps`).
 """
 
 import lazy_loader as _lazy
@@ -29,5 +31,17 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "_mesh._lod": ["level_counts"],
         "_mesh._topology": ["boundary_loops", "fill_small_holes"],
         "_io._meshes": ["MESH_SUFFIXES"],
+        "_io._files": ["atomic_path", "atomic_write", "export_usd_layer", "temporary_sibling"],
+        "_cli._core": [
+            "HelpFormatter",
+            "add_command",
+            "build_parser",
+            "cli_main",
+            "configure_process",
+            "console",
+            "status",
+            "steps",
+            "write_report",
+        ],
     },
 )

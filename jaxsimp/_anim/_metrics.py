@@ -1,4 +1,4 @@
-"""Animation error metrics, exactly as defined in DESIGN.md §3 (report all four).
+"""Animation error metrics; benchmarks and the `apca` tool report all of them.
 
 - KG error (Karni & Gotsman 2004, meshcompression.org reading):
   KG = 100 · ‖X − X̂‖_F / ‖X − E(X)‖_F, E(X) = each frame's vertex centroid.
@@ -62,5 +62,5 @@ def bpvf(n_bytes: int, n_frames: int, n_vertices: int) -> float:
 
 
 def animation_errors(original: Frames, decoded: OtherFrames) -> dict[str, float]:
-    """All error figures of DESIGN.md §3: {"kg", "rms", "max"} (each in percent)."""
+    """KG, RMS and max error in one call: {"kg", "rms", "max"}, each in percent."""
     return {"kg": kg_error(original, decoded), **vertex_errors(original, decoded)}

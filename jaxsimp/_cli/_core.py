@@ -25,7 +25,6 @@ import json
 import os
 import pathlib
 import sys
-import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -111,19 +110,9 @@ def write_report(path: str | os.PathLike | None, report: dict[str, Any]) -> None
     """Write `report` as indented JSON to `path` (nothing when None), atomically."""
     if not path:
         return
-    target = pathlib.Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    done = False
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(report, fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, target)
-        done = True
-    finally:
-        if not done:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
+    from .._io._files import atomic_write
+
+    atomic_write(path, lambda fh: fh.write(json.dumps(report, indent=2) + "\n"), mode="w")
 
 
 def console(*, quiet: bool = False):

@@ -18,6 +18,7 @@ import trimesh
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from .._mesh._topology import Mesh
+from ._files import atomic_path, export_usd_layer
 
 MESH_SUFFIXES = (".ply", ".obj", ".glb")
 VARIANT_SET = "lod"
@@ -28,7 +29,10 @@ def write_mesh(path: str | os.PathLike, mesh: Mesh) -> None:
     p = pathlib.Path(path)
     if p.suffix.lower() not in MESH_SUFFIXES:
         raise ValueError(f"mesh path must end in one of {MESH_SUFFIXES}, got {str(path)!r}")
-    trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False).export(p)
+    with atomic_path(p, suffix=p.suffix) as tmp:
+        trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False).export(
+            tmp
+        )
 
 
 def write_lod_usd(
@@ -48,7 +52,7 @@ def write_lod_usd(
         raise ValueError(f"errors has {len(errors)} entries for {len(levels)} levels")
     if up_axis not in ("Y", "Z"):
         raise ValueError(f"up_axis must be 'Y' or 'Z', got {up_axis!r}")
-    stage = Usd.Stage.CreateNew(str(path))
+    stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if up_axis == "Y" else UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, meters_per_unit)
     root = UsdGeom.Xform.Define(stage, "/LOD").GetPrim()
@@ -61,7 +65,7 @@ def write_lod_usd(
         with variants.GetVariantEditContext():
             _define_mesh(stage, mesh, level, None if errors is None else errors[level])
     variants.SetVariantSelection("lod0")
-    stage.GetRootLayer().Save()
+    export_usd_layer(stage.GetRootLayer(), path)
 
 
 def _define_mesh(stage: Usd.Stage, mesh: Mesh, level: int, error: float | None) -> None:

@@ -21,6 +21,7 @@ from jaxtyping import Float, Int
 
 from .._errors import PointFileError
 from .._types import Points
+from ._files import atomic_path
 
 FORMATS = (".ply", ".obj", ".xyz", ".npz")
 
@@ -176,8 +177,7 @@ def write_points(
     f = None if faces is None else np.asarray(faces, dtype=np.int32)
     if f is not None and ext == ".xyz":
         raise ValueError("XYZ files cannot hold faces; use PLY, OBJ or NPZ")
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{ext}")
-    try:
+    with atomic_path(path, suffix=ext) as tmp:
         if ext == ".ply":
             _write_ply(tmp, p, n, f)
         elif ext == ".npz":
@@ -196,7 +196,3 @@ def write_points(
                     fh.write("".join(f"vn {a:.9g} {b:.9g} {c:.9g}\n" for a, b, c in n))
                 if f is not None:
                     fh.write("".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()

@@ -1,7 +1,7 @@
 """Metro-style error of a simplified point set or a reconstructed surface against a reference
 mesh (thesis §3.6; Cignoni et al. 1998, "Metro: measuring error on simplified surfaces").
 
-Definitions (DESIGN.md §2; every figure is divided by the reference bounding-box diagonal):
+Definitions (every figure is divided by the reference bounding-box diagonal):
 - offset: distance from each output point to the reference surface (exact point-triangle
   distance); RMS and max.
 - coverage: distance from a dense, area-uniform random sampling of the reference surface to

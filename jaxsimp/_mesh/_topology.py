@@ -2,7 +2,7 @@
 
 The reconstruction (thesis 3.4, 4.1.7) promises an oriented 2-manifold-with-boundary: every
 directed edge is used by at most one face. That single invariant gives both properties the
-issue asks for: an undirected edge then has at most two faces (no non-manifold edges) and two
+reconstruction needs: an undirected edge then has at most two faces (no non-manifold edges) and two
 faces sharing an edge traverse it in opposite directions (consistent orientation).
 
 Boundary loops are the cycles of the boundary half-edges (those without a twin); at a vertex
