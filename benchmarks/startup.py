@@ -194,21 +194,14 @@ def in_process_decode(apca, path: pathlib.Path) -> float:
     return best_time(lambda: apca.decode_frames(apca.read(path)), repeat=5)
 
 
-def in_process_reconstruct(jaxsimp, cloud: pathlib.Path, out: pathlib.Path) -> float:
-    """Steady time of what `jaxsimp reconstruct IN -o OUT.ply --ratio 0.1 --quiet` does
-    (jaxsimp._cli_mesh._run with the CLI's defaults: octree method, uniform order, k 16, one
-    level, no fit; the cloud has no faces, so no error report)."""
+def in_process_reconstruct(cloud: pathlib.Path, out: pathlib.Path) -> float:
+    """Steady time of `jaxsimp reconstruct IN -o OUT.ply --ratio 0.1 --quiet` run in this
+    process through the CLI's own entry point, so it follows whatever the CLI's defaults are
+    (the cloud has no faces, so no error report)."""
+    import jaxsimp._cli
 
-    def pipeline() -> None:
-        data = jaxsimp.read_points(cloud)
-        result = jaxsimp.reconstruct_lod(
-            data.points, ratio=RATIO, order="uniform", method="octree", k=16, fit=False
-        )
-        for mesh in result.meshes:
-            jaxsimp.topology_report(mesh.faces, len(mesh.vertices))
-        jaxsimp.write_mesh(out, result.meshes[0])
-
-    return best_time(pipeline, repeat=3)
+    args = ["reconstruct", str(cloud), "-o", str(out), "--ratio", str(RATIO), "--quiet"]
+    return best_time(lambda: jaxsimp._cli.main(args), repeat=3)
 
 
 def reconstruct_calls(cloud, out, env, cwd, repeat: int) -> tuple[float, float]:
@@ -255,7 +248,7 @@ def measure(args: argparse.Namespace) -> dict:
         decode = min_wall_time(decode_cmd, env, cwd, repeat)
         decode_in = in_process_decode(apca, apca_file)
         first, second = reconstruct_calls(cloud, cwd / "OUT.ply", env, cwd, repeat)
-        steady = in_process_reconstruct(jaxsimp, cloud, cwd / "steady.ply")
+        steady = in_process_reconstruct(cloud, cwd / "steady.ply")
     return {
         "imports": imports,
         "apca_imports": heavy,
