@@ -1,0 +1,126 @@
+"""The command-line core both tools share: exit codes, --debug on either side, atomic
+reports, the process set-up before NumPy loads, and the lazy public namespaces."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import jaxsimp
+from jaxsimp.internal import add_command, build_parser, cli_main, write_report
+
+ROOT = pathlib.Path(__file__).parents[1]
+
+
+def _tool(run):
+    parser, commands = build_parser("tool", "a test tool")
+    add_command(commands, "go", help="run").set_defaults(run=run)
+    return parser
+
+
+@pytest.mark.parametrize(
+    "exc, code, text",
+    [
+        (ValueError("--ratio must be in (0, 1], got 2"), 2, "tool go: error: --ratio must be"),
+        (jaxsimp.PointFileError("x.ply: no such file"), 1, "tool go: x.ply: no such file"),
+        (OSError(30, "Read-only file system"), 1, "tool go: [Errno 30] Read-only file system"),
+        (KeyboardInterrupt(), 130, "tool go: interrupted"),
+    ],
+)
+def test_failures_map_to_exit_codes_and_one_line(exc, code, text, capsys):
+    def run(args):
+        raise exc
+
+    assert cli_main(_tool(run), ["go"]) == code
+    err = capsys.readouterr().err
+    assert err.startswith(text) and err.count("\n") == 1
+
+
+def test_debug_is_accepted_before_and_after_the_command():
+    def run(args):
+        raise jaxsimp.JaxsimpError("bad data")
+
+    for argv in (["--debug", "go"], ["go", "--debug"]):
+        with pytest.raises(jaxsimp.JaxsimpError, match="bad data"):
+            cli_main(_tool(run), argv)
+    assert cli_main(_tool(lambda args: 0), ["go"]) == 0
+
+
+def test_multi_line_messages_become_one_line(capsys):
+    def run(args):
+        raise jaxsimp.JaxsimpError("first line\n  second line")
+
+    assert cli_main(_tool(run), ["go"]) == 1
+    assert capsys.readouterr().err == "tool go: first line second line\n"
+
+
+def test_report_is_written_whole_or_not_at_all(tmp_path):
+    target = tmp_path / "r.json"
+    write_report(target, {"a": 1, "b": [1.5, "x"]})
+    assert json.loads(target.read_text()) == {"a": 1, "b": [1.5, "x"]}
+    with pytest.raises(TypeError):
+        write_report(target, {"a": object()})
+    assert json.loads(target.read_text()) == {"a": 1, "b": [1.5, "x"]}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json"]
+    write_report(None, {"ignored": True})
+
+
+def _fresh(code: str, **env) -> str:
+    full = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "codec")]), **env)
+    full.pop("EAGER_IMPORT", None)
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=full
+    ).stdout.strip()
+
+
+HEAVY = ("jax", "numba", "pxr", "trimesh", "scipy", "numpy")
+
+
+def test_import_jaxsimp_loads_no_heavy_module():
+    code = f"import sys, jaxsimp; print([m for m in {HEAVY!r} if m in sys.modules])"
+    assert _fresh(code) == "[]"
+
+
+def test_public_names_resolve_and_steps_live_in_internal():
+    code = (
+        "import jaxsimp, jaxsimp.internal as i; "
+        "missing = [n for n in jaxsimp.__all__ if not hasattr(jaxsimp, n)]; "
+        "missing += [n for n in i.__all__ if not hasattr(i, n)]; "
+        "print(missing, 'octree_simplify' in jaxsimp.__all__, jaxsimp.__version__)"
+    )
+    assert _fresh(code) == "[] False 0.1.0"
+
+
+def test_cli_sets_threads_and_compilation_cache_before_numpy(tmp_path):
+    code = (
+        "import os, sys, jaxsimp._cli; "
+        "print('numpy' in sys.modules, os.environ['OPENBLAS_NUM_THREADS'], "
+        "os.environ['JAX_COMPILATION_CACHE_DIR'])"
+    )
+    out = _fresh(code, JAXSIMP_CACHE_DIR=str(tmp_path))
+    assert out == f"False 1 {tmp_path / 'jax'}"
+
+
+def test_second_cli_call_reads_the_compilation_cache(tmp_path):
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(600, 3))
+    np.savez(tmp_path / "s.npz", points=(p / np.linalg.norm(p, axis=1, keepdims=True)))
+    cache = tmp_path / "cache"
+    env = dict(os.environ, JAXSIMP_CACHE_DIR=str(cache), PYTHONPATH=os.pathsep.join([str(ROOT)]))
+    env.pop("EAGER_IMPORT", None)
+    cmd = [sys.executable, "-m", "jaxsimp", "reconstruct", str(tmp_path / "s.npz")]
+    cmd += ["-o", str(tmp_path / "s.ply"), "--ratio", "0.3", "--quiet"]
+    subprocess.run(cmd, check=True, env=env)
+    entries = sorted(p.name for p in (cache / "jax").iterdir())
+    assert entries and all(name.endswith("-cache") for name in entries)
+    # JAX_LOG_COMPILES raises JAX's "cache hit" log line to a warning on stderr.
+    again = subprocess.run(
+        cmd, check=True, env=dict(env, JAX_LOG_COMPILES="1"), capture_output=True, text=True
+    )
+    hits = [line for line in again.stderr.splitlines() if "compilation cache hit" in line]
+    assert len(hits) == len(entries)
+    assert sorted(p.name for p in (cache / "jax").iterdir()) == entries
