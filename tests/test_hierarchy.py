@@ -162,3 +162,19 @@ def test_cli_errors_exit_codes(tmp_path, capsys):
     with pytest.raises(SystemExit) as bad_counts:
         main(["reconstruct", "a.npz", "-o", "b.ply", "--counts", "3"])
     assert bad_counts.value.code == 2
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".obj", ".glb"])
+def test_write_mesh_keeps_vertices_exactly_and_faces_in_order(tmp_path, suffix):
+    rng = np.random.default_rng(3)
+    vertices = rng.normal(size=(40, 3))  # float64, as fit_vertices returns them
+    faces = rng.permutation(np.stack([np.arange(38), np.arange(1, 39), np.arange(2, 40)], 1))
+    path = tmp_path / f"m{suffix}"
+    jaxsimp.write_mesh(path, jaxsimp.Mesh(vertices=vertices, faces=faces))
+    back = trimesh.load(path, process=False, force="mesh")
+    np.testing.assert_array_equal(np.asarray(back.faces), faces)
+    if suffix == ".glb":  # glTF stores float32 positions
+        np.testing.assert_array_equal(np.asarray(back.vertices), vertices.astype(np.float32))
+    else:
+        np.testing.assert_array_equal(np.asarray(back.vertices), vertices)
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]

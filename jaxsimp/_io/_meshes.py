@@ -1,5 +1,7 @@
-"""Writing reconstructed meshes: PLY / OBJ / GLB through trimesh, and levels of detail as one
-USD file whose variant set `lod` holds one mesh per level (thesis 4.1.8).
+"""Writing reconstructed meshes: PLY and OBJ (the writers of `_points`, vertices kept in
+their precision), GLB through trimesh, and levels of detail as one USD file whose variant set
+`lod` holds one mesh per level (thesis 4.1.8). trimesh and USD load only when a GLB or USD
+file is written: each takes a second or more to import.
 
 USD layout: defaultPrim `/LOD` (Xform) carries the variant set `lod` with variants `lod0`
 (finest) … `lodN`; inside every variant the same prim `/LOD/mesh` (UsdGeom.Mesh) gets that
@@ -14,11 +16,10 @@ import os
 import pathlib
 
 import numpy as np
-import trimesh
-from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from .._mesh._topology import Mesh
 from ._files import atomic_path, export_usd_layer
+from ._points import write_obj, write_ply
 
 MESH_SUFFIXES = (".ply", ".obj", ".glb")
 VARIANT_SET = "lod"
@@ -29,10 +30,18 @@ def write_mesh(path: str | os.PathLike, mesh: Mesh) -> None:
     p = pathlib.Path(path)
     if p.suffix.lower() not in MESH_SUFFIXES:
         raise ValueError(f"mesh path must end in one of {MESH_SUFFIXES}, got {str(path)!r}")
+    vertices = np.asarray(mesh.vertices)
+    vertices = vertices if vertices.dtype == np.float64 else vertices.astype(np.float32)
+    faces = np.asarray(mesh.faces, dtype=np.int32)
     with atomic_path(p, suffix=p.suffix) as tmp:
-        trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False).export(
-            tmp
-        )
+        if p.suffix.lower() == ".glb":
+            import trimesh  # glTF binary only: 1-2 s to import
+
+            trimesh.Trimesh(vertices, faces, process=False).export(tmp)
+        elif p.suffix.lower() == ".ply":
+            write_ply(tmp, vertices, None, faces)
+        else:
+            write_obj(tmp, vertices, None, faces)
 
 
 def write_lod_usd(
@@ -52,6 +61,8 @@ def write_lod_usd(
         raise ValueError(f"errors has {len(errors)} entries for {len(levels)} levels")
     if up_axis not in ("Y", "Z"):
         raise ValueError(f"up_axis must be 'Y' or 'Z', got {up_axis!r}")
+    from pxr import Usd, UsdGeom
+
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if up_axis == "Y" else UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, meters_per_unit)
@@ -68,7 +79,9 @@ def write_lod_usd(
     export_usd_layer(stage.GetRootLayer(), path)
 
 
-def _define_mesh(stage: Usd.Stage, mesh: Mesh, level: int, error: float | None) -> None:
+def _define_mesh(stage, mesh: Mesh, level: int, error: float | None) -> None:
+    from pxr import Gf, Sdf, UsdGeom, Vt
+
     points = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
     faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
     geom = UsdGeom.Mesh.Define(stage, "/LOD/mesh")
@@ -86,6 +99,8 @@ def _define_mesh(stage: Usd.Stage, mesh: Mesh, level: int, error: float | None) 
 
 def read_lod_usd(path: str | os.PathLike) -> dict[str, Mesh]:
     """The meshes of every variant of `lod` in a file written by `write_lod_usd`, by name."""
+    from pxr import Usd, UsdGeom
+
     stage = Usd.Stage.Open(str(path))
     root = stage.GetDefaultPrim()
     variants = root.GetVariantSets().GetVariantSet(VARIANT_SET)

@@ -1,7 +1,8 @@
 """Point-cloud files: PLY, OBJ, XYZ and NPZ, read and written.
 
 - PLY (ASCII or binary, read with trimesh; written as binary little-endian with float32
-  x y z and, when given, nx ny nz, plus an optional int32 triangle list).
+  x y z (float64 for float64 mesh vertices) and, when given, nx ny nz, plus an optional
+  int32 triangle list).
 - OBJ: `v` / `vn` / `f` lines (read here, not with trimesh, which drops vertices that no face
   uses: those are points too). Polygons are fanned into triangles; `vn` are taken as
   per-point normals when there is one per `v`.
@@ -16,7 +17,6 @@ import os
 import pathlib
 
 import numpy as np
-import trimesh
 from jaxtyping import Float, Int
 
 from .._errors import PointFileError
@@ -46,6 +46,8 @@ def _suffix(path: pathlib.Path) -> str:
 
 
 def _from_trimesh(obj: object, path: pathlib.Path) -> PointData:
+    import trimesh
+
     if isinstance(obj, trimesh.Scene):
         geoms = list(obj.geometry.values())
         if len(geoms) != 1:
@@ -114,6 +116,8 @@ def read_points(path: str | os.PathLike) -> PointData:
         elif ext == ".obj":
             data = _read_obj(path)
         else:
+            import trimesh  # PLY (and what else trimesh reads); 1-2 s to import
+
             data = _from_trimesh(trimesh.load(path, process=False, force=None), path)
     except (ValueError, KeyError, IndexError, OSError) as exc:
         if isinstance(exc, PointFileError):
@@ -131,17 +135,32 @@ def read_points(path: str | os.PathLike) -> PointData:
     return data
 
 
-def _write_ply(
+def write_obj(
+    path: pathlib.Path, p: np.ndarray, n: np.ndarray | None, f: np.ndarray | None
+) -> None:
+    """`v`, `vn` and 1-based `f` lines; 9 significant digits read float32 back exactly, 17
+    float64."""
+    g = ".17g" if p.dtype == np.float64 else ".9g"
+    with open(path, "w") as fh:
+        fh.write("".join(f"v {a:{g}} {b:{g}} {c:{g}}\n" for a, b, c in p))
+        if n is not None:
+            fh.write("".join(f"vn {a:{g}} {b:{g}} {c:{g}}\n" for a, b, c in n))
+        if f is not None:
+            fh.write("".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f))
+
+
+def write_ply(
     path: pathlib.Path, p: np.ndarray, n: np.ndarray | None, f: np.ndarray | None
 ) -> None:
     names = ["x", "y", "z"] + (["nx", "ny", "nz"] if n is not None else [])
-    vertex = np.empty(p.shape[0], dtype=[(c, "<f4") for c in names])
+    double = p.dtype == np.float64
+    vertex = np.empty(p.shape[0], dtype=[(c, "<f8" if double else "<f4") for c in names])
     for i, c in enumerate("xyz"):
         vertex[c] = p[:, i]
         if n is not None:
             vertex["n" + c] = n[:, i]
     header = ["ply", "format binary_little_endian 1.0", f"element vertex {p.shape[0]}"]
-    header += [f"property float {c}" for c in names]
+    header += [f"property {'double' if double else 'float'} {c}" for c in names]
     if f is not None:
         header += [f"element face {f.shape[0]}", "property list uchar int vertex_indices"]
     header.append("end_header")
@@ -179,7 +198,7 @@ def write_points(
         raise ValueError("XYZ files cannot hold faces; use PLY, OBJ or NPZ")
     with atomic_path(path, suffix=ext) as tmp:
         if ext == ".ply":
-            _write_ply(tmp, p, n, f)
+            write_ply(tmp, p, n, f)
         elif ext == ".npz":
             arrays = (
                 {"points": p}
@@ -190,9 +209,4 @@ def write_points(
         elif ext == ".xyz":
             np.savetxt(tmp, p if n is None else np.concatenate([p, n], axis=1), fmt="%.9g")
         else:
-            with open(tmp, "w") as fh:
-                fh.write("".join(f"v {a:.9g} {b:.9g} {c:.9g}\n" for a, b, c in p))
-                if n is not None:
-                    fh.write("".join(f"vn {a:.9g} {b:.9g} {c:.9g}\n" for a, b, c in n))
-                if f is not None:
-                    fh.write("".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in f))
+            write_obj(tmp, p, n, f)

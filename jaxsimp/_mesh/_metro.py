@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.spatial
-import trimesh
 from jaxtyping import Float, Int
 
 from .._types import ArrayLike
@@ -135,6 +134,8 @@ def sample_surface(
     tri = v[f]
     if not np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() > 0:
         raise ValueError("faces have zero total area")
+    import trimesh  # only the error reports sample surfaces; 1-2 s to import
+
     return trimesh.sample.sample_surface(trimesh.Trimesh(v, f, process=False), count, seed=seed)[0]
 
 
