@@ -32,7 +32,7 @@ import peers  # noqa: E402
 
 import apca  # noqa: E402
 import jaxsimp  # noqa: E402
-from apca import _layout  # noqa: E402
+from apca import _container  # noqa: E402
 from apca._container import unpack  # noqa: E402
 
 OUT = pathlib.Path(__file__).parent / "out"
@@ -54,7 +54,7 @@ def ours(frames, faces, target):
     t2 = time.perf_counter()
     kg = jaxsimp.kg_error(frames, dec)
     _, chunks = unpack(data)
-    face_bytes = sum(len(c.payload) + 10 for c in chunks if c.type == _layout.FACES)
+    face_bytes = sum(len(c.payload) + 10 for c in chunks if c.type == _container.FACES)
     f, v = frames.shape[:2]
     return dict(
         bpvf=8 * len(data) / (f * v),

@@ -19,29 +19,35 @@ sys.path[:0] = [
 
 import numpy as np  # noqa: E402
 
-from apca import _predict as P  # noqa: E402
+from apca import (
+    _payloads,  # noqa: E402
+    _prediction,  # noqa: E402
+)
 from apca import _rd as R  # noqa: E402
-from apca import _streams as S  # noqa: E402
-from apca._entropy import encode_ints  # noqa: E402
-from apca._range_coder import encode_blocks  # noqa: E402
+from apca._rans import encode_blocks  # noqa: E402
+from apca._zstd_planes import encode_ints  # noqa: E402
 
 
 def coded(plan, levels, *, w, contexts=True, coder=encode_blocks, temporal=True):
-    edges = S.ACTIVITY_EDGES
+    edges = _payloads.ACTIVITY_EDGES
     if not contexts:
-        S.ACTIVITY_EDGES = np.array([], np.int64)
+        _payloads.ACTIVITY_EDGES = np.array([], np.int64)
     try:
         chunks = [
-            S.mean_blocks(plan.q_mean, levels, w[0]),
+            _payloads.mean_blocks(plan.q_mean, levels, w[0]),
             [
                 b
                 for qb, e, wr in zip(plan.q_bases, plan.e_sigma, w[1])
-                for b in S.basis_blocks(qb, e, wr, plan.q_mean, levels)
+                for b in _payloads.basis_blocks(qb, e, wr, plan.q_mean, levels)
             ],
-            [c for qc in plan.q_coeffs for c in (P.delta_residual(qc) if temporal else qc).T],
+            [
+                c
+                for qc in plan.q_coeffs
+                for c in (_prediction.delta_residual(qc) if temporal else qc).T
+            ],
         ]
     finally:
-        S.ACTIVITY_EDGES = edges
+        _payloads.ACTIVITY_EDGES = edges
     return sum(len(coder(blocks)) for blocks in chunks)
 
 

@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 
 import apca  # noqa: E402
 from apca import _rd as R  # noqa: E402
-from apca import _rd_stream as RS  # noqa: E402
+from apca import _streaming  # noqa: E402
 from apca._cli import _streamed_errors  # noqa: E402
 
 CHUNK = 64
@@ -175,7 +175,9 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
         )  # noqa: E731
         for q in (0, 1, 2, 3):
             t0 = time.perf_counter()
-            svd = RS.range_svd(planes, f, v, cols=RS.DEFAULT_RANK + RS.OVERSAMPLE, passes=1 + q)
+            svd = _streaming.range_svd(
+                planes, f, v, cols=_streaming.DEFAULT_RANK + _streaming.OVERSAMPLE, passes=1 + q
+            )
             secs = time.perf_counter() - t0
             err_s = max(float(np.max(np.abs(s[:60] / e[:60] - 1))) for (s, _), e in zip(svd, exact))
             ratios = []

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import apca
-from apca import _layout as L
+from apca import _container
 from apca._container import Chunk, pack, unpack
 
 SPEC = (pathlib.Path(__file__).parents[1] / "spec" / "apca.md").read_text()
@@ -22,24 +22,27 @@ TINY = (pathlib.Path(__file__).parents[1] / "spec" / "vectors" / "tiny.apca").re
 def test_pack_unpack_round_trip_and_layout():
     chunks = [Chunk(1, b"head"), Chunk(9, b"", required=False), Chunk(3, bytes(range(256)))]
     data = pack(chunks)
-    magic, major, minor, flags, total, table_len, crc = L.PREAMBLE.unpack_from(data)
-    assert (magic, major, minor, flags, total) == (b"APCA", 1, L.MINOR, 0, len(data))
+    magic, major, minor, flags, total, table_len, crc = _container.PREAMBLE.unpack_from(data)
+    assert (magic, major, minor, flags, total) == (b"APCA", 1, _container.MINOR, 0, len(data))
     assert crc == zlib.crc32(data[: 20 + table_len][20:], zlib.crc32(data[:16]))
     assert msgpack.unpackb(data[20 : 20 + table_len]) == [
         [1, 1, 4, zlib.crc32(b"head")],
         [9, 0, 0, 0],
         [3, 1, 256, zlib.crc32(bytes(range(256)))],
     ]
-    assert unpack(data) == (L.MINOR, chunks)
+    assert unpack(data) == (_container.MINOR, chunks)
     assert unpack(pack(chunks, minor=0)) == (0, chunks)
 
 
 def test_spec_tables_match_layout_constants():
-    assert L.PREAMBLE_SIZE == 20 and "| 16 | 4 | table_crc |" in SPEC
-    assert f"| 4 | 1 | major | {L.MAJOR} |" in SPEC and f"| 5 | 1 | minor | {L.MINOR} |" in SPEC
-    assert "`41 50 43 41`" in SPEC and L.MAGIC.hex(" ") == "41 50 43 41"
+    assert _container.PREAMBLE_SIZE == 20 and "| 16 | 4 | table_crc |" in SPEC
+    assert (
+        f"| 4 | 1 | major | {_container.MAJOR} |" in SPEC
+        and f"| 5 | 1 | minor | {_container.MINOR} |" in SPEC
+    )
+    assert "`41 50 43 41`" in SPEC and _container.MAGIC.hex(" ") == "41 50 43 41"
     rows = dict((int(i), n) for i, n in re.findall(r"^\| (\d+) \| ([A-Z]+) \|", SPEC, re.M))
-    assert rows == L.CHUNK_NAMES
+    assert rows == _container.CHUNK_NAMES
     required = dict(
         (n, flag == "set")
         for n, flag in re.findall(r"^\| \d+ \| ([A-Z]+) \| (set|clear) \|", SPEC, re.M)
@@ -53,7 +56,7 @@ def test_spec_tables_match_layout_constants():
         "FACES": False,
         "META": False,
     }
-    assert f"### 6.1 Entropy codec {L.ENTROPY_ZSTD_PLANES}:" in SPEC
+    assert f"### 6.1 Entropy codec {_container.ENTROPY_ZSTD_PLANES}:" in SPEC
 
 
 def _spec_preamble_matches() -> bool:
@@ -104,10 +107,10 @@ def _reframe(head_update=None, extra=None, drop=None, payload_for=None):
     for c in chunks:
         if drop is not None and c.type == drop:
             continue
-        if c.type == L.HEAD and head_update:
+        if c.type == _container.HEAD and head_update:
             head = msgpack.unpackb(c.payload)
             head.update(head_update)
-            c = Chunk(L.HEAD, msgpack.packb(head))
+            c = Chunk(_container.HEAD, msgpack.packb(head))
         if payload_for and c.type in payload_for:
             c = Chunk(c.type, payload_for[c.type], c.required)
         out.append(c)
@@ -144,13 +147,17 @@ def test_unknown_required_chunk_refused_and_optional_skipped():
 
 def test_missing_duplicate_and_corrupt_chunks():
     with pytest.raises(apca.ApcaFormatError, match="required chunk BASES is missing"):
-        apca.decode(_reframe(drop=L.BASES))
+        apca.decode(_reframe(drop=_container.BASES))
     with pytest.raises(apca.ApcaFormatError, match="COEFFS appears twice"):
-        apca.decode(_reframe(extra=[Chunk(L.COEFFS, b"")]))
+        apca.decode(_reframe(extra=[Chunk(_container.COEFFS, b"")]))
     with pytest.raises(apca.ApcaFormatError, match="MEAN: entropy-coded stream is corrupt"):
-        apca.decode(_reframe(payload_for={L.MEAN: b"\x28\xb5\x2f\xfd garbage"}))
+        apca.decode(_reframe(payload_for={_container.MEAN: b"\x28\xb5\x2f\xfd garbage"}))
     with pytest.raises(apca.ApcaFormatError, match="face indices must lie in"):
-        apca.decode(_reframe(payload_for={L.FACES: apca._entropy.encode_ints(np.full((4, 3), 9))}))
+        apca.decode(
+            _reframe(
+                payload_for={_container.FACES: apca._zstd_planes.encode_ints(np.full((4, 3), 9))}
+            )
+        )
 
 
 def test_oversized_length_and_count_fields():
@@ -159,12 +166,12 @@ def test_oversized_length_and_count_fields():
     with pytest.raises(apca.ApcaFormatError, match="chunk table length"):
         apca.decode(bytes(data))
     table = msgpack.packb([[1, 1, 2**32 - 1, 0]])
-    head = L.PREAMBLE.pack(b"APCA", 1, 0, 0, 20 + len(table), len(table), 0)[:16]
+    head = _container.PREAMBLE.pack(b"APCA", 1, 0, 0, 20 + len(table), len(table), 0)[:16]
     forged = head + zlib.crc32(table, zlib.crc32(head)).to_bytes(4, "little") + table
     with pytest.raises(apca.ApcaFormatError, match="needs 4294967295 bytes, 0 remain"):
         apca.decode(forged)
     many = msgpack.packb([[1, 0, 0, 0]] * 1000)
-    head = L.PREAMBLE.pack(b"APCA", 1, 0, 0, 20 + len(many), len(many), 0)[:16]
+    head = _container.PREAMBLE.pack(b"APCA", 1, 0, 0, 20 + len(many), len(many), 0)[:16]
     forged = head + zlib.crc32(many, zlib.crc32(head)).to_bytes(4, "little") + many
     with pytest.raises(apca.ApcaFormatError, match="not valid msgpack"):
         apca.decode(forged)

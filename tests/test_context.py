@@ -10,11 +10,7 @@ from hypothesis import strategies as st
 
 import apca
 import jaxsimp
-from apca import _context as C
-from apca import _layout as L
-from apca import _predict as P
-from apca import _range_coder as RC
-from apca import _rd
+from apca import _container, _contexts, _prediction, _rans, _rd
 from apca._container import Chunk, pack, unpack
 
 DATA = pathlib.Path(__file__).parents[2] / "shared" / "data" / "anim"
@@ -36,22 +32,24 @@ def _strip():
             [9, 11, 10],
         ]
     )
-    return P.mesh_levels(faces, 12)
+    return _prediction.mesh_levels(faces, 12)
 
 
 def _round_trip(rows, levels):
-    table = C.parent_table(levels)
-    writer = RC.BlockWriter(skew=True)
+    table = _contexts.parent_table(levels)
+    writer = _rans.BlockWriter(skew=True)
     activity = np.zeros(levels.order.size, np.int64)
     for r in rows:
-        C.write_row(writer, r, activity, levels, table)
+        _contexts.write_row(writer, r, activity, levels, table)
         activity[levels.order] = (activity[levels.order] >> 1) + np.abs(r)
     data = writer.finish()
-    reader = RC.BlockReader(data, what="BASES", offset=0, skew=True)
+    reader = _rans.BlockReader(data, what="BASES", offset=0, skew=True)
     activity = np.zeros(levels.order.size, np.int64)
     out = []
     for _ in rows:
-        out.append(C.read_row(reader, activity, levels, C.level_plan(levels, table)))
+        out.append(
+            _contexts.read_row(reader, activity, levels, _contexts.level_plan(levels, table))
+        )
         activity[levels.order] = (activity[levels.order] >> 1) + np.abs(out[-1])
     reader.finish()
     return out
@@ -59,7 +57,7 @@ def _round_trip(rows, levels):
 
 def test_parent_table_lists_each_vertex_parents_padded():
     levels = _strip()
-    table = C.parent_table(levels)
+    table = _contexts.parent_table(levels)
     assert table.shape[0] == 12
     # Vertex 0 is the seed; 1 and 2 are its neighbours (level 1); 3 and 4 touch only 1 and 2.
     assert (table[0] == 12).all()
@@ -90,13 +88,13 @@ def test_zero_and_escaped_rows_round_trip():
 
 
 def test_skewed_model_follows_the_spec_formula():
-    p = RC._probabilities(1000, 20, 6, s=50)
+    p = _rans._probabilities(1000, 20, 6, s=50)
     assert p.size == 13 and abs(p.sum() - 1.0) < 1e-12 and p[6] == (1000 + 0.5) / 4096
     np.testing.assert_allclose(p[7:] / p[5::-1], (2 * 50 + 1) / (127 - 2 * 50))
     assert np.all(np.diff(p[7:]) <= 0)
     # s = 32 is nearly symmetric, and codec 2's model word decodes the same as before.
     np.testing.assert_allclose(
-        RC._probabilities(1000, 20, 6, s=32)[7:], RC._probabilities(1000, 20, 6)[7:] * 65 / 64
+        _rans._probabilities(1000, 20, 6, s=32)[7:], _rans._probabilities(1000, 20, 6)[7:] * 65 / 64
     )
 
 
@@ -104,7 +102,9 @@ def _grid(n):
     """Levels of an n × n grid of vertices, two triangles per cell."""
     i = np.arange(n * n).reshape(n, n)
     a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel()
-    return P.mesh_levels(np.concatenate([np.stack([a, b, c], 1), np.stack([b, d, c], 1)]), n * n)
+    return _prediction.mesh_levels(
+        np.concatenate([np.stack([a, b, c], 1), np.stack([b, d, c], 1)]), n * n
+    )
 
 
 def test_contexts_save_bits_where_detail_is_local_and_signed():
@@ -123,17 +123,17 @@ def test_contexts_save_bits_where_detail_is_local_and_signed():
                 sign * np.abs(rng.laplace(size=n * n)) * scale * rng.choice([1, 1, 1, -1], n * n)
             ).astype(np.int64)
         )
-    table = C.parent_table(levels)
-    writer = RC.BlockWriter(skew=True)
+    table = _contexts.parent_table(levels)
+    writer = _rans.BlockWriter(skew=True)
     activity = np.zeros(n * n, np.int64)
     blocks, act2 = [], np.zeros(n * n, np.int64)
     for r in rows:
-        C.write_row(writer, r, activity, levels, table)
+        _contexts.write_row(writer, r, activity, levels, table)
         activity[levels.order] = (activity[levels.order] >> 1) + np.abs(r)
         cls = np.searchsorted([1, 3, 8, 20], act2, side="right")
         blocks += [r[cls == k] for k in range(5)]
         act2 = (act2 >> 1) + np.abs(r)
-    assert len(writer.finish()) < 0.95 * len(RC.encode_blocks(blocks))
+    assert len(writer.finish()) < 0.95 * len(_rans.encode_blocks(blocks))
 
 
 @settings(max_examples=150, deadline=None)
@@ -141,9 +141,9 @@ def test_contexts_save_bits_where_detail_is_local_and_signed():
 def test_hostile_context_payloads_raise_format_errors(data, k):
     levels = _strip()
     try:
-        reader = RC.BlockReader(data, what="BASES", offset=0, skew=True)
-        plan = C.level_plan(levels, C.parent_table(levels))
-        rows = [C.read_row(reader, np.zeros(12, np.int64), levels, plan) for _ in range(k)]
+        reader = _rans.BlockReader(data, what="BASES", offset=0, skew=True)
+        plan = _contexts.level_plan(levels, _contexts.parent_table(levels))
+        rows = [_contexts.read_row(reader, np.zeros(12, np.int64), levels, plan) for _ in range(k)]
         reader.finish()
     except apca.ApcaFormatError:
         return
@@ -183,7 +183,7 @@ def test_codec_3_without_mesh_prediction_is_refused(clip, monkeypatch):
     minor, chunks = unpack(_pinned(monkeypatch, 3, frames, faces=faces, kg=0.3))
     head = msgpack.unpackb(chunks[0].payload)
     head["predict"] = 0
-    bad = pack([Chunk(L.HEAD, msgpack.packb(head))] + list(chunks[1:]), minor=minor)
+    bad = pack([Chunk(_container.HEAD, msgpack.packb(head))] + list(chunks[1:]), minor=minor)
     with pytest.raises(apca.ApcaFormatError, match="entropy 3 needs predict 1"):
         apca.decode(bad)
 
@@ -201,7 +201,7 @@ def test_codec_3_wins_on_horse_gallop():
 
 
 def test_compiled_level_contexts_match_the_numpy_reference():
-    from apca._context_kernel import level_contexts, place
+    from apca._contexts_kernel import level_contexts, place
 
     rng = np.random.default_rng(7)
     v = 200
@@ -209,14 +209,14 @@ def test_compiled_level_contexts_match_the_numpy_reference():
     table = rng.integers(0, v + 1, (v, 5))  # index v: the zero pad
     activity = rng.integers(0, 30, v)
     verts = rng.permutation(v)[:70]
-    cls, sign = C._context(rv, activity[verts], table[verts])
+    cls, sign = _contexts._context(rv, activity[verts], table[verts])
     got_cls, got_sign, order, counts = level_contexts(
-        rv, activity, verts, np.ascontiguousarray(table[verts]), C.EDGES
+        rv, activity, verts, np.ascontiguousarray(table[verts]), _contexts.EDGES
     )
     np.testing.assert_array_equal(got_cls, cls)
     np.testing.assert_array_equal(got_sign, sign)
     np.testing.assert_array_equal(order, np.argsort(cls, kind="stable"))
-    np.testing.assert_array_equal(counts, np.bincount(cls, minlength=C.N_CLASSES))
+    np.testing.assert_array_equal(counts, np.bincount(cls, minlength=_contexts.N_CLASSES))
     out = np.zeros(v + 1, np.int64)
     vals = rng.integers(-9, 10, verts.size)
     place(out, verts, order, sign, vals)

@@ -7,17 +7,15 @@ from hypothesis import strategies as st
 
 import apca
 import jaxsimp
-from apca import _layout as L
-from apca import _predict as P
-from apca import _range_coder as RC
+from apca import _container, _prediction, _rans
 from apca._container import pack, unpack
 
 # ---- ANS blocks -------------------------------------------------------------------------------
 
 
 def _round_trip(blocks):
-    data = RC.encode_blocks(blocks)
-    out = RC.decode_blocks(data, [np.size(b) for b in blocks], what="T", offset=0)
+    data = _rans.encode_blocks(blocks)
+    out = _rans.decode_blocks(data, [np.size(b) for b in blocks], what="T", offset=0)
     assert len(out) == len(blocks)
     for o, b in zip(out, blocks):
         np.testing.assert_array_equal(o, np.ravel(b))
@@ -53,7 +51,7 @@ def test_blocks_round_trip_random_streams(values, seed):
 
 
 def test_per_block_models_beat_zstd_on_blocks_of_different_scales():
-    from apca._entropy import encode_ints
+    from apca._zstd_planes import encode_ints
 
     rng = np.random.default_rng(2)
     # Like basis rows: each block its own scale, from nearly all zeros to wide.
@@ -64,24 +62,24 @@ def test_per_block_models_beat_zstd_on_blocks_of_different_scales():
 
 
 def test_decay_table_and_integer_frequencies_follow_the_spec():
-    assert RC.RHO == tuple(65536 - round(65536 * 2.0 ** (-j / 4)) for j in range(64))
+    assert _rans.RHO == tuple(65536 - round(65536 * 2.0 ** (-j / 4)) for j in range(64))
     for j in (0, 5, 17, 40, 63):
         expect = []
         for m in range(1, 60):
-            acc, r, e = 1 << 31, RC.RHO[j] << 16, m - 1
+            acc, r, e = 1 << 31, _rans.RHO[j] << 16, m - 1
             while e:
                 if e & 1:
                     acc = acc * r >> 32
                 r, e = r * r >> 32, e >> 1
             expect.append(max(1, acc))
-        assert RC._magnitudes(j, 59).tolist() == expect
+        assert _rans._magnitudes(j, 59).tolist() == expect
 
 
 @settings(max_examples=150, deadline=None)
 @given(st.binary(max_size=200), st.lists(st.integers(0, 3000), max_size=5))
 def test_hostile_block_payloads_raise_format_errors(data, sizes):
     try:
-        out = RC.decode_blocks(data, sizes, what="T", offset=0)
+        out = _rans.decode_blocks(data, sizes, what="T", offset=0)
     except apca.ApcaFormatError:
         return
     assert [o.size for o in out] == sizes
@@ -93,13 +91,13 @@ def test_hostile_block_payloads_raise_format_errors(data, sizes):
 def test_mesh_levels_and_prediction_on_a_hand_built_strip():
     # A strip 0-1-2-3 of triangles (0,1,2), (1,3,2): levels {0}, {1, 2}, {3}.
     faces = np.array([[0, 1, 2], [1, 3, 2]])
-    lv = P.mesh_levels(faces, 4)
+    lv = _prediction.mesh_levels(faces, 4)
     assert lv.order.tolist() == [0, 1, 2, 3] and lv.bounds.tolist() == [0, 1, 3, 4]
     q = np.array([[10], [13], [16], [20]])
     # w = 0: 1 and 2 predicted by 10; 3 by round((13 + 16) / 2) = 15 (⌊(58 + 2)/4⌋).
-    np.testing.assert_array_equal(P.spatial_residual(q, lv), [[10], [3], [6], [5]])
+    np.testing.assert_array_equal(_prediction.spatial_residual(q, lv), [[10], [3], [6], [5]])
     # w = 4: π1(3) = 15, π2(3) = mean(π1(1), π1(2)) = 10, so 15 + (4·5 + 2)//4 = 20.
-    np.testing.assert_array_equal(P.spatial_residual(q, lv, 4)[3], [0])
+    np.testing.assert_array_equal(_prediction.spatial_residual(q, lv, 4)[3], [0])
 
 
 @pytest.mark.parametrize("w", [0, 1, 2, 3, 4])
@@ -107,16 +105,18 @@ def test_spatial_prediction_round_trips_exactly(w):
     frames, faces = jaxsimp.procedural_animation(n_frames=3, rings=9, segments=7)
     faces = np.concatenate([faces, faces[:0] + 0])  # contiguous copy
     q = np.rint(frames.transpose(1, 0, 2).reshape(frames.shape[1], -1) * 1e4).astype(np.int64)
-    lv = P.mesh_levels(faces, frames.shape[1] + 2)  # two isolated vertices are their own seeds
+    lv = _prediction.mesh_levels(
+        faces, frames.shape[1] + 2
+    )  # two isolated vertices are their own seeds
     q = np.vstack([q, [[5] * q.shape[1], [-7] * q.shape[1]]])
-    r = P.spatial_residual(q, lv, w)
-    np.testing.assert_array_equal(P.spatial_reconstruct(r, lv, w), q)
+    r = _prediction.spatial_residual(q, lv, w)
+    np.testing.assert_array_equal(_prediction.spatial_reconstruct(r, lv, w), q)
     assert np.abs(r[lv.bounds[1] :]).mean() < 0.2 * np.abs(q).mean()
 
 
 def test_morton_order_is_a_permutation_grouping_nearby_points():
     pts = np.random.default_rng(4).uniform(size=(500, 3))
-    order = P.morton_order(pts)
+    order = _prediction.morton_order(pts)
     assert sorted(order.tolist()) == list(range(500))
     steps = np.linalg.norm(np.diff(pts[order], axis=0), axis=1)
     assert steps.mean() < 0.5 * np.linalg.norm(np.diff(pts, axis=0), axis=1).mean()
@@ -170,7 +170,7 @@ def test_rd_file_is_version_1_1_and_needs_its_faces(clip):
     np.testing.assert_array_equal(apca.decode(data).faces, faces)
     info = apca.info(data)
     assert info["version"] == "1.1" and {c["type"]: c["required"] for c in info["chunks"]}["FACES"]
-    without = pack([c for c in chunks if c.type != L.FACES])
+    without = pack([c for c in chunks if c.type != _container.FACES])
     with pytest.raises(apca.ApcaFormatError):
         apca.decode(without)
 

@@ -9,7 +9,7 @@ import pytest
 
 import apca
 import jaxsimp
-from apca import _rd_stream as RS
+from apca import _streaming
 from apca._cli import main
 
 
@@ -68,10 +68,10 @@ def test_range_svd_is_exact_at_full_width_and_close_when_truncated():
     ys = [y - y.mean(0) for y in ys]
     planes = lambda name: ((s, [y[s : s + 7] for y in ys]) for s in range(0, f, 7))  # noqa: E731
     exact = [np.linalg.svd(y, compute_uv=False) for y in ys]
-    for (s, vt), ref in zip(RS.range_svd(planes, f, v, cols=50, passes=1), exact):
+    for (s, vt), ref in zip(_streaming.range_svd(planes, f, v, cols=50, passes=1), exact):
         np.testing.assert_allclose(s, ref[: len(s)], rtol=0, atol=1e-10 * ref[0])
         np.testing.assert_allclose(vt @ vt.T, np.eye(len(s)), atol=1e-8)
-    for (s, vt), ref, y in zip(RS.range_svd(planes, f, v, cols=12, passes=3), exact, ys):
+    for (s, vt), ref, y in zip(_streaming.range_svd(planes, f, v, cols=12, passes=3), exact, ys):
         np.testing.assert_allclose(s[:8], ref[:8], rtol=1e-6)
         # The leading subspace: projecting Y onto it leaves the tail energy only.
         left = y - (y @ vt[:8].T) @ vt[:8]

@@ -1,6 +1,7 @@
 """apca: the .apca compressed-animation file format, its encoder, decoders and tools."""
 
 from ._decode import decode, decode_frames, info, read, write
+from ._decode_jax import jax_frames
 from ._encode import encode, encode_chunks
 from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
 from ._io import (
@@ -11,7 +12,6 @@ from ._io import (
     read_animation_header,
     write_animation,
 )
-from ._jax import jax_frames
 from ._record import Record
 from ._usd_export import reference_usd, to_usd
 from ._usd_import import read_usd_animation

@@ -7,12 +7,62 @@ file is covered by a CRC-32: the preamble and table by the table CRC, each paylo
 from __future__ import annotations
 
 import dataclasses
+import struct
 import zlib
 
 import msgpack
 
-from . import _layout as L
 from ._errors import ApcaFormatError, ApcaVersionError
+
+MAGIC = b"APCA"
+MAJOR = 1
+MINOR = 2
+
+# Preamble: magic, major, minor, flags, total length, table length, table CRC-32 (little-endian).
+PREAMBLE = struct.Struct("<4sBBHIII")
+PREAMBLE_SIZE = PREAMBLE.size  # 20 bytes
+KNOWN_FLAGS = 0x0000  # every preamble flag bit is reserved in 1.0
+
+# Chunk table entry flags.
+CHUNK_REQUIRED = 0x01
+
+# Chunk type ids.
+HEAD = 1
+MEAN = 2
+BASES = 3
+COEFFS = 4
+AFFINE = 5
+FACES = 6
+META = 7
+CHUNK_NAMES = {
+    HEAD: "HEAD",
+    MEAN: "MEAN",
+    BASES: "BASES",
+    COEFFS: "COEFFS",
+    AFFINE: "AFFINE",
+    FACES: "FACES",
+    META: "META",
+}
+
+# Lossless-stage codec ids (HEAD key "entropy").
+ENTROPY_ZSTD_PLANES = 1
+ENTROPY_ANS_BLOCKS = 2  # 1.1: rANS blocks with prediction (spec §6.3)
+ENTROPY_ANS_CONTEXT = 3  # 1.2: codec 2 with parent contexts and sign-skewed models (spec §6.5)
+ANS_CODECS = (ENTROPY_ANS_BLOCKS, ENTROPY_ANS_CONTEXT)
+
+# Spatial predictors of entropy codec 2 (HEAD key "predict").
+PREDICT_INDEX = 0
+PREDICT_MESH = 1
+
+# Implementation limits of this decoder (format limits are those of the u32 fields).
+MAX_FILE_SIZE = 2**32 - 1
+MAX_TABLE_SIZE = 1 << 16
+MAX_CHUNKS = 256
+MAX_FRAMES = 1 << 24
+MAX_VERTICES = 1 << 26
+MAX_BASES_PER_AXIS = 4096
+MAX_FACES = 1 << 27
+MAX_VALUES = 1 << 31  # integers in one entropy-coded stream
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,37 +75,37 @@ class Chunk:
     offset: int = dataclasses.field(default=0, compare=False)
 
 
-def pack(chunks: list[Chunk], *, minor: int = L.MINOR) -> bytes:
+def pack(chunks: list[Chunk], *, minor: int = MINOR) -> bytes:
     """Frame `chunks` (in order) into the bytes of a .apca file of version 1.`minor`."""
     table = msgpack.packb(
         [
-            [c.type, L.CHUNK_REQUIRED if c.required else 0, len(c.payload), zlib.crc32(c.payload)]
+            [c.type, CHUNK_REQUIRED if c.required else 0, len(c.payload), zlib.crc32(c.payload)]
             for c in chunks
         ]
     )
-    total = L.PREAMBLE_SIZE + len(table) + sum(len(c.payload) for c in chunks)
-    if total > L.MAX_FILE_SIZE:
+    total = PREAMBLE_SIZE + len(table) + sum(len(c.payload) for c in chunks)
+    if total > MAX_FILE_SIZE:
         raise ApcaFormatError(
-            f"file would be {total} bytes, over the format limit of {L.MAX_FILE_SIZE}"
+            f"file would be {total} bytes, over the format limit of {MAX_FILE_SIZE}"
         )
-    head = L.PREAMBLE.pack(L.MAGIC, L.MAJOR, minor, 0, total, len(table), 0)[:16]
+    head = PREAMBLE.pack(MAGIC, MAJOR, minor, 0, total, len(table), 0)[:16]
     crc = zlib.crc32(table, zlib.crc32(head))
     return head + crc.to_bytes(4, "little") + table + b"".join(c.payload for c in chunks)
 
 
 def parse_preamble(data: bytes) -> tuple[int, int, int, int]:
     """Check magic and version; return (minor, flags, total_length, table_length)."""
-    if len(data) < L.PREAMBLE_SIZE:
+    if len(data) < PREAMBLE_SIZE:
         raise ApcaFormatError(
-            f"file is {len(data)} bytes, expected at least the {L.PREAMBLE_SIZE}-byte preamble",
+            f"file is {len(data)} bytes, expected at least the {PREAMBLE_SIZE}-byte preamble",
             offset=len(data),
         )
-    magic, major, minor, flags, total, table_len, _ = L.PREAMBLE.unpack_from(data)
-    if magic != L.MAGIC:
-        raise ApcaFormatError(f"bad magic: expected {L.MAGIC!r}, got {magic!r}", offset=0)
-    if major != L.MAJOR:
+    magic, major, minor, flags, total, table_len, _ = PREAMBLE.unpack_from(data)
+    if magic != MAGIC:
+        raise ApcaFormatError(f"bad magic: expected {MAGIC!r}, got {magic!r}", offset=0)
+    if major != MAJOR:
         raise ApcaVersionError(
-            f"unsupported .apca major version {major}.{minor}; this decoder reads {L.MAJOR}.x"
+            f"unsupported .apca major version {major}.{minor}; this decoder reads {MAJOR}.x"
         )
     return minor, flags, total, table_len
 
@@ -68,22 +118,22 @@ def unpack(data: bytes) -> tuple[int, list[Chunk]]:
         raise ApcaFormatError(
             f"total length field says {total} bytes, file has {len(data)}", offset=8
         )
-    if table_len > min(L.MAX_TABLE_SIZE, len(data) - L.PREAMBLE_SIZE):
+    if table_len > min(MAX_TABLE_SIZE, len(data) - PREAMBLE_SIZE):
         raise ApcaFormatError(
-            f"chunk table length {table_len} exceeds the {len(data) - L.PREAMBLE_SIZE} bytes after the preamble",
+            f"chunk table length {table_len} exceeds the {len(data) - PREAMBLE_SIZE} bytes after the preamble",
             offset=12,
         )
-    end = L.PREAMBLE_SIZE + table_len
-    crc = zlib.crc32(data[L.PREAMBLE_SIZE : end], zlib.crc32(data[:16]))
+    end = PREAMBLE_SIZE + table_len
+    crc = zlib.crc32(data[PREAMBLE_SIZE:end], zlib.crc32(data[:16]))
     stored = int.from_bytes(data[16:20], "little")
     if crc != stored:
         raise ApcaFormatError(
             f"preamble/table CRC-32 mismatch: stored {stored:#010x}, computed {crc:#010x}",
             offset=16,
         )
-    if flags & ~L.KNOWN_FLAGS:
+    if flags & ~KNOWN_FLAGS:
         raise ApcaFormatError(f"reserved preamble flags set: {flags:#06x}", offset=6)
-    table = _unpack_table(data[L.PREAMBLE_SIZE : end])
+    table = _unpack_table(data[PREAMBLE_SIZE:end])
     chunks = []
     offset = end
     for i, (ctype, cflags, length, ccrc) in enumerate(table):
@@ -98,7 +148,7 @@ def unpack(data: bytes) -> tuple[int, list[Chunk]]:
                 f"chunk {i} (type {ctype}) CRC-32 mismatch: stored {ccrc:#010x}, computed {zlib.crc32(payload):#010x}",
                 offset=offset,
             )
-        chunks.append(Chunk(ctype, payload, bool(cflags & L.CHUNK_REQUIRED), offset))
+        chunks.append(Chunk(ctype, payload, bool(cflags & CHUNK_REQUIRED), offset))
         offset += length
     if offset != len(data):
         raise ApcaFormatError(
@@ -111,7 +161,7 @@ def _unpack_table(raw: bytes) -> list[tuple[int, int, int, int]]:
     try:
         table = msgpack.unpackb(
             raw,
-            max_array_len=L.MAX_CHUNKS,
+            max_array_len=MAX_CHUNKS,
             max_map_len=0,
             max_str_len=0,
             max_bin_len=0,
@@ -119,12 +169,12 @@ def _unpack_table(raw: bytes) -> list[tuple[int, int, int, int]]:
         )
     except (ValueError, msgpack.UnpackException) as err:
         raise ApcaFormatError(
-            f"chunk table is not valid msgpack: {err}", offset=L.PREAMBLE_SIZE
+            f"chunk table is not valid msgpack: {err}", offset=PREAMBLE_SIZE
         ) from err
     if not isinstance(table, list):
         raise ApcaFormatError(
             f"chunk table must be a msgpack array, got {type(table).__name__}",
-            offset=L.PREAMBLE_SIZE,
+            offset=PREAMBLE_SIZE,
         )
     entries = []
     for i, entry in enumerate(table):
@@ -135,7 +185,7 @@ def _unpack_table(raw: bytes) -> list[tuple[int, int, int, int]]:
         ):
             raise ApcaFormatError(
                 f"chunk table entry {i} must be 4 unsigned 32-bit integers, got {entry!r}",
-                offset=L.PREAMBLE_SIZE,
+                offset=PREAMBLE_SIZE,
             )
         entries.append(tuple(entry))
     return entries

@@ -14,16 +14,16 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from . import _layout as L
+from . import _container
 from ._container import Chunk, unpack
-from ._entropy import decode_ints
 from ._errors import ApcaError, ApcaFormatError
 from ._io import atomic_write
-from ._predict import mesh_levels
-from ._quant import dequantise, undelta
+from ._payloads import dequantise as dequantise_streams
+from ._payloads import face_unchain, unpack_streams
+from ._prediction import mesh_levels
+from ._quantisation import dequantise, undelta
 from ._record import Record
-from ._streams import dequantise as dequantise_streams
-from ._streams import face_unchain, unpack_streams
+from ._zstd_planes import decode_ints
 
 _HEAD_MAX = 1 << 16  # bytes of the HEAD msgpack map
 _META_MAX = 1 << 24
@@ -36,26 +36,26 @@ def decode(data: bytes) -> Record:
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
     by_type = _index_chunks(chunks, offsets)
-    head = _parse_head(by_type[L.HEAD], offsets[0])
+    head = _parse_head(by_type[_container.HEAD], offsets[0])
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
-    if head["entropy"] in L.ANS_CODECS:
+    if head["entropy"] in _container.ANS_CODECS:
         return _decode_ans(data, head, by_type, offsets, minor)
     codes = {}
     spans = {
-        L.MEAN: (V, 3),
-        L.BASES: (sum(ks) * V,),
-        L.COEFFS: (F, sum(ks)),
-        L.AFFINE: (F, 12),
-        L.FACES: (T, 3),
+        _container.MEAN: (V, 3),
+        _container.BASES: (sum(ks) * V,),
+        _container.COEFFS: (F, sum(ks)),
+        _container.AFFINE: (F, 12),
+        _container.FACES: (T, 3),
     }
     for ctype, shape in spans.items():
-        if ctype == L.AFFINE and not head["affine"]:
+        if ctype == _container.AFFINE and not head["affine"]:
             if ctype in by_type:
                 raise ApcaFormatError(
                     "AFFINE chunk present but HEAD says affine is false", offset=by_type[ctype][1]
                 )
             continue
-        if ctype == L.FACES and ctype not in by_type:
+        if ctype == _container.FACES and ctype not in by_type:
             if T:
                 raise ApcaFormatError(
                     f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0]
@@ -63,36 +63,38 @@ def decode(data: bytes) -> Record:
             continue
         if ctype not in by_type:
             raise ApcaFormatError(
-                f"required chunk {L.CHUNK_NAMES[ctype]} is missing", offset=len(data)
+                f"required chunk {_container.CHUNK_NAMES[ctype]} is missing", offset=len(data)
             )
         payload, at = by_type[ctype]
         count = int(np.prod(shape))
         if 4 * count > _RATIO * len(payload) + (1 << 20):
             raise ApcaFormatError(
-                f"{L.CHUNK_NAMES[ctype]}: {count} values cannot come from {len(payload)} bytes",
+                f"{_container.CHUNK_NAMES[ctype]}: {count} values cannot come from {len(payload)} bytes",
                 offset=at,
             )
-        codes[ctype] = decode_ints(payload, count, what=L.CHUNK_NAMES[ctype], offset=at).reshape(
-            shape
-        )
+        codes[ctype] = decode_ints(
+            payload, count, what=_container.CHUNK_NAMES[ctype], offset=at
+        ).reshape(shape)
     faces = None
-    if L.FACES in codes:
-        faces = codes[L.FACES]
+    if _container.FACES in codes:
+        faces = codes[_container.FACES]
         if faces.size and (faces.min() < 0 or faces.max() >= V):
             raise ApcaFormatError(
                 f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]",
-                offset=by_type[L.FACES][1],
+                offset=by_type[_container.FACES][1],
             )
         faces = faces.astype(np.int32)
     split = np.cumsum([0, *ks])
-    qbases = [codes[L.BASES][split[a] * V : split[a + 1] * V].reshape(ks[a], V) for a in range(3)]
-    qcoeffs = undelta(codes[L.COEFFS])
+    qbases = [
+        codes[_container.BASES][split[a] * V : split[a + 1] * V].reshape(ks[a], V) for a in range(3)
+    ]
+    qcoeffs = undelta(codes[_container.COEFFS])
     qcoeffs = [qcoeffs[:, split[a] : split[a + 1]] for a in range(3)]
-    qaffine = undelta(codes[L.AFFINE]) if head["affine"] else None
-    meta = _parse_meta(*by_type[L.META]) if L.META in by_type else {}
-    params = dict(head.get("encoder") or {}, version=f"{L.MAJOR}.{minor}")
+    qaffine = undelta(codes[_container.AFFINE]) if head["affine"] else None
+    meta = _parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
+    params = dict(head.get("encoder") or {}, version=f"{_container.MAJOR}.{minor}")
     return record_from_parts(
-        undelta(codes[L.MEAN]),
+        undelta(codes[_container.MEAN]),
         qbases,
         qcoeffs,
         qaffine,
@@ -110,13 +112,14 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
     need = ["MEAN", "BASES", "COEFFS"] + (["AFFINE"] if head["affine"] else [])
     payloads = {}
     for name in need:
-        ctype = getattr(L, name)
+        ctype = getattr(_container, name)
         if ctype not in by_type:
             raise ApcaFormatError(f"required chunk {name} is missing", offset=len(data))
         payloads[name] = by_type[ctype]
-    if not head["affine"] and L.AFFINE in by_type:
+    if not head["affine"] and _container.AFFINE in by_type:
         raise ApcaFormatError(
-            "AFFINE chunk present but HEAD says affine is false", offset=by_type[L.AFFINE][1]
+            "AFFINE chunk present but HEAD says affine is false",
+            offset=by_type[_container.AFFINE][1],
         )
     values = V * 3 + (sum(ks) + 1) * V + F * sum(ks) + 12 * F
     room = sum(len(p) for p, _ in payloads.values())
@@ -126,11 +129,11 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
         )
     faces = None
     if T:
-        if L.FACES not in by_type:
+        if _container.FACES not in by_type:
             raise ApcaFormatError(
                 f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0]
             )
-        payload, at = by_type[L.FACES]
+        payload, at = by_type[_container.FACES]
         if 12 * T > _RATIO * len(payload) + (1 << 20):
             raise ApcaFormatError(
                 f"FACES: {3 * T} values cannot come from {len(payload)} bytes", offset=at
@@ -142,7 +145,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
                 offset=at,
             )
         faces = faces.astype(np.int32)
-    levels = mesh_levels(faces, V) if head["predict"] == L.PREDICT_MESH else None
+    levels = mesh_levels(faces, V) if head["predict"] == _container.PREDICT_MESH else None
     parts = unpack_streams(
         payloads,
         F=F,
@@ -157,13 +160,13 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
         if e.size and (e.min() < 0 or e.max() > _MAX_EXPONENT):
             raise ApcaFormatError(
                 f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, {e.max()}]",
-                offset=by_type[L.BASES][1],
+                offset=by_type[_container.BASES][1],
             )
     mean, bases, coeffs, affine = dequantise_streams(*parts, head["steps"])
     if affine is None:
         affine = np.broadcast_to(np.eye(4), (F, 4, 4)).copy()
-    meta = _parse_meta(*by_type[L.META]) if L.META in by_type else {}
-    params = dict(head.get("encoder") or {}, version=f"{L.MAJOR}.{minor}")
+    meta = _parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
+    params = dict(head.get("encoder") or {}, version=f"{_container.MAJOR}.{minor}")
     return Record(
         mean=mean,
         bases=bases,
@@ -212,9 +215,9 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
         raise ValueError(f"frame range [{start}, {stop}) must lie within [0, {n}]")
     # Float32 GEMMs (twice the speed of float64; the result is float32 anyway) into contiguous
     # planes, one per axis, the mean riding along as a constant coefficient; then one compiled
-    # pass applies A_t and interleaves (see _interleave: in NumPy that pass cost more than the
+    # pass applies A_t and interleaves (see _decode_kernel: in NumPy that pass cost more than the
     # GEMMs).
-    from ._interleave import interleave
+    from ._decode_kernel import interleave
 
     v = record.n_vertices
     out = np.empty((stop - start, v, 3), np.float32)
@@ -278,9 +281,9 @@ def info(data: bytes) -> dict[str, Any]:
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
     by_type = _index_chunks(chunks, offsets)
-    head = _parse_head(by_type[L.HEAD], offsets[0])
+    head = _parse_head(by_type[_container.HEAD], offsets[0])
     return {
-        "version": f"{L.MAJOR}.{minor}",
+        "version": f"{_container.MAJOR}.{minor}",
         "bytes": len(data),
         "frames": head["F"],
         "vertices": head["V"],
@@ -291,11 +294,15 @@ def info(data: bytes) -> dict[str, Any]:
         "entropy": head["entropy"],
         "bpvf": 8.0 * len(data) / (head["F"] * head["V"]),
         "bpvf_without_faces": 8.0
-        * (len(data) - len(by_type[L.FACES][0]) if L.FACES in by_type else len(data))
+        * (
+            len(data) - len(by_type[_container.FACES][0])
+            if _container.FACES in by_type
+            else len(data)
+        )
         / (head["F"] * head["V"]),
         "chunks": [
             {
-                "type": L.CHUNK_NAMES.get(c.type, f"unknown({c.type})"),
+                "type": _container.CHUNK_NAMES.get(c.type, f"unknown({c.type})"),
                 "offset": o,
                 "bytes": len(c.payload),
                 "required": c.required,
@@ -307,15 +314,18 @@ def info(data: bytes) -> dict[str, Any]:
 
 
 def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[bytes, int]]:
-    if not chunks or chunks[0].type != L.HEAD:
+    if not chunks or chunks[0].type != _container.HEAD:
         raise ApcaFormatError(
-            "the first chunk must be HEAD", offset=offsets[0] if offsets else L.PREAMBLE_SIZE
+            "the first chunk must be HEAD",
+            offset=offsets[0] if offsets else _container.PREAMBLE_SIZE,
         )
     found: dict[int, tuple[bytes, int]] = {}
     for c, at in zip(chunks, offsets):
-        if c.type in L.CHUNK_NAMES:
+        if c.type in _container.CHUNK_NAMES:
             if c.type in found:
-                raise ApcaFormatError(f"chunk {L.CHUNK_NAMES[c.type]} appears twice", offset=at)
+                raise ApcaFormatError(
+                    f"chunk {_container.CHUNK_NAMES[c.type]} appears twice", offset=at
+                )
             found[c.type] = (c.payload, at)
         elif c.required:
             raise ApcaFormatError(f"unknown chunk type {c.type} is marked required", offset=at)
@@ -356,10 +366,25 @@ def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
             )
         return value
 
-    F = field("F", int, lambda v: 1 <= v <= L.MAX_FRAMES, f"an integer in [1, {L.MAX_FRAMES}]")
-    V = field("V", int, lambda v: 1 <= v <= L.MAX_VERTICES, f"an integer in [1, {L.MAX_VERTICES}]")
-    field("T", int, lambda v: 0 <= v <= L.MAX_FACES, f"an integer in [0, {L.MAX_FACES}]")
-    rank = min(F, V, L.MAX_BASES_PER_AXIS)
+    F = field(
+        "F",
+        int,
+        lambda v: 1 <= v <= _container.MAX_FRAMES,
+        f"an integer in [1, {_container.MAX_FRAMES}]",
+    )
+    V = field(
+        "V",
+        int,
+        lambda v: 1 <= v <= _container.MAX_VERTICES,
+        f"an integer in [1, {_container.MAX_VERTICES}]",
+    )
+    field(
+        "T",
+        int,
+        lambda v: 0 <= v <= _container.MAX_FACES,
+        f"an integer in [0, {_container.MAX_FACES}]",
+    )
+    rank = min(F, V, _container.MAX_BASES_PER_AXIS)
     field(
         "k",
         list,
@@ -371,20 +396,23 @@ def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
     field(
         "entropy",
         int,
-        lambda v: v in (L.ENTROPY_ZSTD_PLANES, *L.ANS_CODECS),
+        lambda v: v in (_container.ENTROPY_ZSTD_PLANES, *_container.ANS_CODECS),
         "entropy codec 1, 2 or 3",
     )
-    if head["entropy"] in L.ANS_CODECS:
+    if head["entropy"] in _container.ANS_CODECS:
         field(
             "predict",
             int,
-            lambda v: v in (L.PREDICT_INDEX, L.PREDICT_MESH),
-            f"predictor {L.PREDICT_INDEX} or {L.PREDICT_MESH}",
+            lambda v: v in (_container.PREDICT_INDEX, _container.PREDICT_MESH),
+            f"predictor {_container.PREDICT_INDEX} or {_container.PREDICT_MESH}",
         )
         field("predict_w", int, lambda v: 0 <= v <= 4, "an integer in [0, 4]")
-        if head["predict"] == L.PREDICT_MESH and head["T"] == 0:
+        if head["predict"] == _container.PREDICT_MESH and head["T"] == 0:
             raise ApcaFormatError("HEAD predict 1 (mesh) needs faces, but T is 0", offset=at)
-        if head["entropy"] == L.ENTROPY_ANS_CONTEXT and head["predict"] != L.PREDICT_MESH:
+        if (
+            head["entropy"] == _container.ENTROPY_ANS_CONTEXT
+            and head["predict"] != _container.PREDICT_MESH
+        ):
             raise ApcaFormatError(
                 f"HEAD entropy 3 needs predict 1 (mesh), got predict {head['predict']}", offset=at
             )

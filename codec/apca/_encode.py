@@ -1,6 +1,6 @@
 """The encoder entry point. Quality or size targets (`kg`, `bpvf`, `max_error`) go to the
 rate–distortion encoder of format 1.1 (`_rd.py`), which `encode_chunks` runs over an input
-streamed in chunks of frames (`_rd_stream.py`); explicit `bases` keep the v1.0 fixed-precision
+streamed in chunks of frames (`_streaming.py`); explicit `bases` keep the v1.0 fixed-precision
 policy below: affine track, per-axis PCA, uniform quantisation, entropy coding.
 
 Pipeline of the v1.0 policy (thesis ch. 5): fit the affine track → normalise the frames →
@@ -22,13 +22,12 @@ import jaxsimp
 from jaxsimp._affine import fit_affine, normalise_frames
 from jaxsimp._pca import axis_pca
 
-from . import _layout as L
-from . import _rd_stream
+from . import _container, _prediction, _streaming
 from ._container import Chunk, pack
-from ._entropy import encode_ints
-from ._quant import delta, dequantise, quantise
+from ._payloads import face_chain
+from ._quantisation import delta, dequantise, quantise
 from ._rd import analyse, encode_rd
-from ._streams import face_chain
+from ._zstd_planes import encode_ints
 
 DEFAULT_BITS = 12
 _MAX_BITS = 20
@@ -179,7 +178,7 @@ def encode_chunks(
     affine: bool = True,
     metadata: dict[str, Any] | None = None,
     rank: int | None = None,
-    power_iters: int = _rd_stream.DEFAULT_POWER_ITERS,
+    power_iters: int = _streaming.DEFAULT_POWER_ITERS,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> bytes:
     """Compress an animation streamed in chunks of frames, for inputs larger than memory.
@@ -224,25 +223,25 @@ def encode_chunks(
     ):
         raise ValueError(f"power_iters must be an integer in [0, 10], got {power_iters!r}")
     meta = _pack_metadata(metadata)
-    source = _rd_stream.Source(
+    source = _streaming.Source(
         open_chunks, n_frames=None if n_frames is None else int(n_frames), progress=progress
     )
-    stats = _rd_stream.Stats(source)
-    if stats.n_frames > L.MAX_FRAMES or stats.n_vertices > L.MAX_VERTICES:
+    stats = _streaming.Stats(source)
+    if stats.n_frames > _container.MAX_FRAMES or stats.n_vertices > _container.MAX_VERTICES:
         raise ValueError(
-            f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}"
+            f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= {_container.MAX_FRAMES}, V <= {_container.MAX_VERTICES}"
         )
     tri = _check_faces(faces, stats.n_vertices)
-    levels = _rd_stream.P.mesh_levels(tri, stats.n_vertices) if tri is not None else None
+    levels = _prediction.mesh_levels(tri, stats.n_vertices) if tri is not None else None
 
     fits = {}  # per track: a larger rank redoes only the PCA
 
     def analyse_stream(track, at_least):
         if track not in fits:
-            fits[track] = _rd_stream.fit_track(source, stats, track)
+            fits[track] = _streaming.fit_track(source, stats, track)
         if fits[track] is None:
             return None
-        return _rd_stream.analyse(
+        return _streaming.analyse(
             source, stats, fits[track], levels, rank=at_least or rank, power_iters=power_iters
         )
 
@@ -306,13 +305,13 @@ def _check_frames(frames) -> np.ndarray:
         raise ValueError(f"frames must have shape [F, V, 3], got {x.shape}")
     if x.shape[0] < 1 or x.shape[1] < 1:
         raise ValueError(f"frames must hold at least one frame and one vertex, got shape {x.shape}")
-    if x.shape[0] > L.MAX_FRAMES or x.shape[1] > L.MAX_VERTICES:
+    if x.shape[0] > _container.MAX_FRAMES or x.shape[1] > _container.MAX_VERTICES:
         raise ValueError(
-            f"frames shape {x.shape} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}"
+            f"frames shape {x.shape} exceeds the limits F <= {_container.MAX_FRAMES}, V <= {_container.MAX_VERTICES}"
         )
     if not np.issubdtype(x.dtype, np.number):
         raise TypeError(f"frames must be numeric, got dtype {x.dtype}")
-    x, bad = _rd_stream.float_frames(x)
+    x, bad = _streaming.float_frames(x)
     if bad is not None:
         raise ValueError(f"frames contain NaN or Inf (first at frame {bad})")
     return x
@@ -328,8 +327,8 @@ def _check_faces(faces, n_vertices: int) -> np.ndarray | None:
         raise ValueError(
             f"face indices must lie in [0, {n_vertices - 1}], got range [{f.min()}, {f.max()}]"
         )
-    if len(f) > L.MAX_FACES:
-        raise ValueError(f"at most {L.MAX_FACES} faces, got {len(f)}")
+    if len(f) > _container.MAX_FACES:
+        raise ValueError(f"at most {_container.MAX_FACES} faces, got {len(f)}")
     return f.astype(np.int64)
 
 
@@ -431,23 +430,23 @@ def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, met
         [len(b) for b in f.qbases],
         fps,
         f.qaffine is not None,
-        L.ENTROPY_ZSTD_PLANES,
+        _container.ENTROPY_ZSTD_PLANES,
         f.steps,
         params,
     )
     coeffs = np.concatenate(f.qcoeffs, axis=1)
     chunks = [
-        Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True)),
-        Chunk(L.MEAN, encode_ints(delta(f.qmean))),
-        Chunk(L.BASES, encode_ints(np.concatenate([b.ravel() for b in f.qbases]))),
-        Chunk(L.COEFFS, encode_ints(delta(coeffs))),
+        Chunk(_container.HEAD, msgpack.packb(head, use_bin_type=True)),
+        Chunk(_container.MEAN, encode_ints(delta(f.qmean))),
+        Chunk(_container.BASES, encode_ints(np.concatenate([b.ravel() for b in f.qbases]))),
+        Chunk(_container.COEFFS, encode_ints(delta(coeffs))),
     ]
     if f.qaffine is not None:
-        chunks.append(Chunk(L.AFFINE, encode_ints(delta(f.qaffine))))
+        chunks.append(Chunk(_container.AFFINE, encode_ints(delta(f.qaffine))))
     if faces is not None:
-        chunks.append(Chunk(L.FACES, encode_ints(faces), required=False))
+        chunks.append(Chunk(_container.FACES, encode_ints(faces), required=False))
     if meta is not None:
-        chunks.append(Chunk(L.META, meta, required=False))
+        chunks.append(Chunk(_container.META, meta, required=False))
     # Entropy codec 1 files are exactly format 1.0: a 1.0 decoder reads them.
     return pack(chunks, minor=0)
 
@@ -462,12 +461,12 @@ def _assemble_rd(
     fps: float,
     meta,
     params,
-    entropy: int = L.ENTROPY_ANS_BLOCKS,
+    entropy: int = _container.ENTROPY_ANS_BLOCKS,
 ) -> bytes:
     """Frame a format-1.1 file (entropy codec 2, spec/apca.md §6.3) or, with entropy codec 3
     (§6.5), a format-1.2 file."""
     f, v = plan.q_coeffs[0].shape[0], plan.q_mean.shape[0]
-    predict = L.PREDICT_MESH if levels is not None else L.PREDICT_INDEX
+    predict = _container.PREDICT_MESH if levels is not None else _container.PREDICT_INDEX
     head = _head(
         f,
         v,
@@ -481,16 +480,18 @@ def _assemble_rd(
         predict=predict,
         predict_w=int(weights),
     )
-    chunks = [Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True))]
+    chunks = [Chunk(_container.HEAD, msgpack.packb(head, use_bin_type=True))]
     chunks += [
-        Chunk(getattr(L, name), streams[name])
+        Chunk(getattr(_container, name), streams[name])
         for name in ("MEAN", "BASES", "COEFFS", "AFFINE")
         if name in streams
     ]
     if faces is not None:
         # Mesh prediction needs the connectivity: FACES is then required.
-        chunks.append(Chunk(L.FACES, encode_ints(face_chain(faces)), required=levels is not None))
+        chunks.append(
+            Chunk(_container.FACES, encode_ints(face_chain(faces)), required=levels is not None)
+        )
     if meta is not None:
-        chunks.append(Chunk(L.META, meta, required=False))
+        chunks.append(Chunk(_container.META, meta, required=False))
     # Codec 2 files stay 1.1, so that a 1.1 decoder still reads them.
-    return pack(chunks, minor=2 if entropy == L.ENTROPY_ANS_CONTEXT else 1)
+    return pack(chunks, minor=2 if entropy == _container.ENTROPY_ANS_CONTEXT else 1)

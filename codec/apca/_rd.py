@@ -15,10 +15,10 @@ With faces, the basis codes are chosen in the decoder's prediction loop with a d
 0.1 step on the residual (what is entropy-coded): 1–5 % fewer bytes at the same KG on horse,
 cow, dance and chicken (0.15 ties, 0.2 loses). The search finds the largest Δ_c that
 meets the target; the rate is the empirical entropy of the predicted integers, the distortion the
-exact error of the decoder's reconstruction; the file is then coded for real (``_streams``).
+exact error of the decoder's reconstruction; the file is then coded for real (``_payloads``).
 Every use of the frames after the analysis is a sweep over blocks of frames (``Analysis.blocks``):
 the coefficient refit and the error of a candidate step are computed block by block, so the
-same search runs over an array in memory and over a stream of chunks (``_rd_stream``).
+same search runs over an array in memory and over a stream of chunks (``_streaming``).
 """
 
 from __future__ import annotations
@@ -30,8 +30,7 @@ import numpy as np
 
 import jaxsimp
 
-from . import _predict as P
-from . import _streams as S
+from . import _payloads, _prediction
 
 AFFINE_ALPHA = 0.02
 RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
@@ -57,7 +56,7 @@ class Analysis:
     radius: float
     mean: np.ndarray  # [V, 3]
     svd: tuple  # per axis (s [r], Vt [r, V]): the leading singular triplets of Y_a − M_a
-    levels: P.Levels | None
+    levels: _prediction.Levels | None
     denom: float  # ‖X − E(X)‖_F
     track: str | None
     truncated: tuple = (False, False, False)  # per axis: svd holds only the leading triplets
@@ -101,7 +100,7 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None)
     blocks = array_blocks(x)
     diag = jaxsimp.bbox_diagonal(x) or 1.0
     denom = kg_denominator(sum(frame_spread(b) for _, b in blocks()), x.shape, diag)
-    levels = P.mesh_levels(faces, v) if faces is not None else None
+    levels = _prediction.mesh_levels(faces, v) if faces is not None else None
     return Analysis(blocks, f, v, diag, a, ref_radius(ref), mean, svd, levels, denom, affine)
 
 
@@ -226,7 +225,7 @@ def quantise(
         qa = np.concatenate(
             [np.rint(lin.reshape(f, 9) / sl), np.rint(an.affine[:, :, 3] / st)], 1
         ).astype(np.int64)
-        a_hat = S.dequantise_affine(qa, {"lin": sl, "trans": st})[:, :3]
+        a_hat = _payloads.dequantise_affine(qa, {"lin": sl, "trans": st})[:, :3]
         inv = np.linalg.inv(a_hat[:, :, :3])
     else:
         qa, a_hat, inv, sl, st = None, None, None, 0.0, 0.0
@@ -235,7 +234,7 @@ def quantise(
     q_bases, e_sigma, solvers = [], [], []
     for s, vt in an.svd:
         qb, e = _quantise_bases(s, vt, step, step_b, an.levels)
-        b_hat = qb * (2.0 ** (-e / S.E_SCALE))[:, None]
+        b_hat = qb * (2.0 ** (-e / _payloads.E_SCALE))[:, None]
         # Least squares against the dequantised bases (closed loop): c = yc (G⁺ B̂)ᵀ with the
         # pseudo-inverse of the k×k normal matrix G, because coarse rows can be linearly dependent
         # (G⁺ by lstsq on k right-hand sides: on V of them it cost 10 % of the encode).
@@ -245,7 +244,7 @@ def quantise(
         e_sigma.append(e)
     steps = {"mean": step_m, "bases": [1.0] * 3, "coeffs": [step_c] * 3, "lin": sl, "trans": st}
     q_coeffs = tuple(np.empty((f, len(qb)), np.int64) for qb in q_bases)
-    model = S.dequantise(q_mean, q_bases, e_sigma, [c[:0] for c in q_coeffs], qa, steps)
+    model = _payloads.dequantise(q_mean, q_bases, e_sigma, [c[:0] for c in q_coeffs], qa, steps)
     sse, max_sq = 0.0, 0.0
     for first, block in an.blocks():
         rows = slice(first, first + len(block))
@@ -278,7 +277,7 @@ def _quantise_bases(s, vt, step, step_b, levels):
         np.rint(scaled, out=scaled)
     live = np.any(scaled != 0, axis=1)
     qb, sk = scaled[live].astype(np.int64), sk[live]  # all-zero rows cost bytes and add nothing
-    e = np.rint(S.E_SCALE * np.log2(np.maximum(sk, step_b) / step_b)).astype(np.int64)
+    e = np.rint(_payloads.E_SCALE * np.log2(np.maximum(sk, step_b) / step_b)).astype(np.int64)
     return qb, e
 
 
@@ -300,7 +299,7 @@ def _deadzone_levels(t, levels, theta):
 
 def reconstruct(plan: Plan) -> np.ndarray:
     """Frames float64 [F, V, 3] exactly as the decoder computes them (spec/apca.md §5.1)."""
-    model = S.dequantise(
+    model = _payloads.dequantise(
         plan.q_mean,
         plan.q_bases,
         plan.e_sigma,
@@ -317,7 +316,7 @@ def reconstruct(plan: Plan) -> np.ndarray:
 
 
 def reconstruct_block(model, q_coeffs, steps, rows: slice) -> np.ndarray:
-    """The decoder's frames `rows` [b, V, 3] from `model` = S.dequantise(...) without coefficients
+    """The decoder's frames `rows` [b, V, 3] from `model` = _payloads.dequantise(...) without coefficients
     and the block's coefficient codes (per axis int64 [b, k])."""
     mean, bases, _, affine = model
     y = np.empty((len(q_coeffs[0]), len(mean), 3))
@@ -336,45 +335,50 @@ def _entropy(block: np.ndarray) -> float:
     return 24.0 - float(counts @ np.log2(counts / b.size))
 
 
-def predictor_weights(plan: Plan, levels: P.Levels | None) -> tuple[int, tuple]:
+def predictor_weights(plan: Plan, levels: _prediction.Levels | None) -> tuple[int, tuple]:
     """Extrapolation weights in quarters with the fewest estimated bits: one for the mean, one
     per basis row (per axis an int64 [k] array); all 0 without mesh levels."""
     if levels is None:
         return 0, tuple(np.zeros(len(qb), np.int64) for qb in plan.q_bases)
     wm = min(
-        range(5), key=lambda w: sum(_entropy(b) for b in S.mean_blocks(plan.q_mean, levels, w))
+        range(5),
+        key=lambda w: sum(_entropy(b) for b in _payloads.mean_blocks(plan.q_mean, levels, w)),
     )
     rows = []
     for qb in plan.q_bases:
         bits = np.array(
-            [[_entropy(r) for r in P.spatial_residual(qb.T, levels, w).T] for w in range(5)]
+            [
+                [_entropy(r) for r in _prediction.spatial_residual(qb.T, levels, w).T]
+                for w in range(5)
+            ]
         ).reshape(5, len(qb))
         rows.append(np.argmin(bits, axis=0).astype(np.int64))
     return wm, tuple(rows)
 
 
-def rate_bits(plan: Plan, levels: P.Levels | None) -> float:
+def rate_bits(plan: Plan, levels: _prediction.Levels | None) -> float:
     """Empirical zeroth-order entropy of the predicted blocks (weights 2/4) plus ~3 header bytes
     per block; the ANS stage codes within a few percent of it (the exact size comes from `pack`)."""
-    blocks = S.mean_blocks(plan.q_mean, levels, 2)
+    blocks = _payloads.mean_blocks(plan.q_mean, levels, 2)
     for qb, e, qc in zip(plan.q_bases, plan.e_sigma, plan.q_coeffs):
-        blocks += [e, *S.basis_residuals(qb, plan.q_mean, levels, np.full(len(qb), 2))] + list(
-            P.delta_residual(qc).T
-        )
+        blocks += [
+            e,
+            *_payloads.basis_residuals(qb, plan.q_mean, levels, np.full(len(qb), 2)),
+        ] + list(_prediction.delta_residual(qc).T)
     if plan.q_affine is not None:
-        d = P.delta_residual(plan.q_affine)
+        d = _prediction.delta_residual(plan.q_affine)
         blocks += [plan.q_affine[0], d[1:, :9], d[1:, 9:]]
     return sum(_entropy(b) for b in blocks)
 
 
-def pack(plan: Plan, levels: P.Levels | None) -> tuple[dict[str, bytes], int, int]:
+def pack(plan: Plan, levels: _prediction.Levels | None) -> tuple[dict[str, bytes], int, int]:
     """The chunk payloads, the mean's predictor weight (HEAD.predict_w) and the entropy codec:
     with mesh levels, codec 3 or 2, whichever is smaller (codec 3's contexts lose on a few
     small or noisy clips, by header bytes)."""
     wm, rows = predictor_weights(plan, levels)
     best = None
     for entropy in CODECS if levels is not None else (2,):
-        streams = S.pack_streams(
+        streams = _payloads.pack_streams(
             plan.q_mean,
             plan.q_bases,
             plan.e_sigma,

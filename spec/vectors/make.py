@@ -17,7 +17,7 @@ sys.path[:0] = [str(HERE.parents[1]), str(HERE.parents[1] / "codec")]
 
 import apca  # noqa: E402
 import jaxsimp  # noqa: E402
-from apca import _layout  # noqa: E402
+from apca import _container  # noqa: E402
 from apca._container import Chunk, pack, unpack  # noqa: E402
 
 
@@ -81,7 +81,7 @@ def main() -> None:
             "file": f"{name}.apca",
             "bytes": len(data),
             "sha256": hashlib.sha256(data).hexdigest(),
-            "version": f"{_layout.MAJOR}.{unpack(data)[0]}",
+            "version": f"{_container.MAJOR}.{unpack(data)[0]}",
             "preamble_hex": data[:20].hex(" "),
         }
     (HERE / "vectors.json").write_text(json.dumps(index, indent=2) + "\n")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import zstandard
 
-from . import _layout as L
+from . import _container
 from ._errors import ApcaFormatError
 
 _LEVEL = 19  # deterministic for a given zstandard version; encode time is dominated by PCA
@@ -32,9 +32,9 @@ def encode_ints(values: np.ndarray) -> bytes:
 
 def decode_ints(payload: bytes, count: int, *, what: str, offset: int) -> np.ndarray:
     """Inverse of `encode_ints` for exactly `count` values; int64 [count]."""
-    if not 0 <= count <= L.MAX_VALUES:
+    if not 0 <= count <= _container.MAX_VALUES:
         raise ApcaFormatError(
-            f"{what}: value count {count} outside [0, {L.MAX_VALUES}]", offset=offset
+            f"{what}: value count {count} outside [0, {_container.MAX_VALUES}]", offset=offset
         )
     try:
         raw = zstandard.ZstdDecompressor().decompress(payload, max_output_size=4 * count)

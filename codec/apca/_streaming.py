@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
 
-from . import _predict as P
+from . import _prediction
 from . import _rd as R
 
 OVERSAMPLE = 8  # extra columns of the range finder (Halko et al. §4.2: 5–10)
@@ -173,7 +173,7 @@ def analyse(
     source: Source,
     stats: Stats,
     fit: tuple[np.ndarray | None, np.ndarray],
-    levels: P.Levels | None,
+    levels: _prediction.Levels | None,
     *,
     rank: int | None,
     power_iters: int = DEFAULT_POWER_ITERS,

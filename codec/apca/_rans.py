@@ -11,7 +11,7 @@ Block header (spec/apca.md §6.3): a block of n ≤ 4 values is stored as n zigz
 Otherwise a varint L = max |symbol|; L = 0: all zero; L > 2^14: n zigzag varints follow; else
 three bytes z | j << 12 (P(0) index z < 4096, decay index j < 64; entropy codec 3 adds a sign
 index s << 18, P(+m)/P(±m) = (2s + 1)/128). Then the ANS words of all model-coded blocks,
-uint32 little-endian, decoded in block order. Codec 3's context rows (`_context.py`) write model
+uint32 little-endian, decoded in block order. Codec 3's context rows (`_contexts.py`) write model
 headers alone (`BlockWriter.model`) and push their symbols in their own order.
 The model is exact on every platform (integer tables, no transcendental functions):
   P(0) = (z + 1/2)/4096;  g(m) = max(1, ⌊2^31 · ρ_j^(m−1)⌋) by binary powering in 32-bit fixed

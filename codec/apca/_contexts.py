@@ -17,14 +17,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _predict as P
-from ._range_coder import MAX_MAGNITUDE, BlockReader, BlockWriter
+from . import _prediction
+from ._rans import MAX_MAGNITUDE, BlockReader, BlockWriter
 
 EDGES = np.array([1, 2, 4, 7, 11, 17, 28])  # class of t: the number of edges ≤ t (0..7)
 N_CLASSES = len(EDGES) + 1
 
 
-def parent_table(levels: P.Levels) -> np.ndarray:
+def parent_table(levels: _prediction.Levels) -> np.ndarray:
     """int64 [V, d]: each vertex's parents (level-0 vertices have none), padded with V."""
     v = levels.order.size
     rows, cols = [], []
@@ -53,7 +53,11 @@ def _context(rv: np.ndarray, activity: np.ndarray, table: np.ndarray):
 
 
 def write_row(
-    writer: BlockWriter, r: np.ndarray, activity: np.ndarray, levels: P.Levels, table: np.ndarray
+    writer: BlockWriter,
+    r: np.ndarray,
+    activity: np.ndarray,
+    levels: _prediction.Levels,
+    table: np.ndarray,
 ) -> None:
     """Code one basis row: residuals r int64 [V] in level order, activity int64 [V] by vertex."""
     v = r.size
@@ -80,7 +84,9 @@ def write_row(
             writer.push(sym[levels.order[run]], *model)
 
 
-def level_plan(levels: P.Levels, table: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+def level_plan(
+    levels: _prediction.Levels, table: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per level: its vertices and their parent rows of `table`, the same for every row."""
     b = levels.bounds
     out = []
@@ -93,11 +99,11 @@ def level_plan(levels: P.Levels, table: np.ndarray) -> list[tuple[np.ndarray, np
 def read_row(
     reader: BlockReader,
     activity: np.ndarray,
-    levels: P.Levels,
+    levels: _prediction.Levels,
     plan: list[tuple[np.ndarray, np.ndarray]],
 ) -> np.ndarray:
     """Inverse of `write_row`: the residuals int64 [V] in level order (plan: `level_plan`)."""
-    from ._context_kernel import level_contexts, place
+    from ._contexts_kernel import level_contexts, place
 
     v = levels.order.size
     top = reader.varint()

@@ -1,6 +1,6 @@
 """Format 1.1 payloads (entropy codec 2): integer codes <-> ANS blocks, with prediction.
 
-Block order per chunk (spec/apca.md §6.3, §6.4); "level order" is `_predict.mesh_levels` over
+Block order per chunk (spec/apca.md §6.3, §6.4); "level order" is `_prediction.mesh_levels` over
 FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0):
 - MEAN, per axis: predict 1: [level-0 codes], [residuals of the other vertices in level order,
   extrapolation weight HEAD.predict_w];
@@ -11,17 +11,16 @@ FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0)
 - COEFFS, per axis and column i: [F first differences along time].
 - AFFINE: [12 codes of frame 0], [9·(F−1) differences of L − I], [3·(F−1) differences of u].
 Entropy codec 3 (1.2, mesh levels only) has the same blocks with sign-skewed models, except
-that each basis row is one context row of `_context` (§6.5).
+that each basis row is one context row of `_contexts` (§6.5).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import _context as C
-from . import _predict as P
+from . import _contexts, _prediction
 from ._errors import ApcaFormatError
-from ._range_coder import BlockReader, BlockWriter, decode_blocks, encode_blocks
+from ._rans import BlockReader, BlockWriter, decode_blocks, encode_blocks
 
 E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a]
 
@@ -32,7 +31,7 @@ def pack_streams(
     e_sigma,
     q_coeffs,
     q_affine,
-    levels: P.Levels | None,
+    levels: _prediction.Levels | None,
     w_mean: int,
     w_rows,
     *,
@@ -53,22 +52,24 @@ def pack_streams(
                 for b in basis_blocks(qb, e, wr, q_mean, levels)
             ]
         )
-    out["COEFFS"] = encode_blocks([c for qc in q_coeffs for c in P.delta_residual(qc).T], skew=skew)
+    out["COEFFS"] = encode_blocks(
+        [c for qc in q_coeffs for c in _prediction.delta_residual(qc).T], skew=skew
+    )
     if q_affine is not None:
-        d = P.delta_residual(q_affine)
+        d = _prediction.delta_residual(q_affine)
         out["AFFINE"] = encode_blocks([q_affine[0], d[1:, :9], d[1:, 9:]], skew=skew)
     return out
 
 
-def context_bases(q_bases, e_sigma, w_rows, q_mean, levels: P.Levels) -> bytes:
+def context_bases(q_bases, e_sigma, w_rows, q_mean, levels: _prediction.Levels) -> bytes:
     """BASES of entropy codec 3: per axis [e], [w], then each row as a context row."""
-    writer, table = BlockWriter(skew=True), C.parent_table(levels)
+    writer, table = BlockWriter(skew=True), _contexts.parent_table(levels)
     for qb, e, wr in zip(q_bases, e_sigma, w_rows):
         writer.block(e)
         writer.block(np.asarray(wr, np.int64))
         activity = np.zeros(len(q_mean), np.int64)
         for row in basis_residuals(qb, q_mean, levels, wr):
-            C.write_row(writer, row, activity, levels, table)
+            _contexts.write_row(writer, row, activity, levels, table)
             activity[levels.order] = (activity[levels.order] >> 1) + np.abs(row)
     return writer.finish()
 
@@ -84,11 +85,11 @@ def basis_residuals(qb, q_mean, levels, w_rows) -> np.ndarray:
     """Predicted basis codes [k, V], columns in coding order (level or Morton order); row i
     extrapolates by w_rows[i] quarters (mesh levels only)."""
     if levels is None:
-        return P.delta_residual(qb[:, P.morton_order(q_mean)], axis=1)
+        return _prediction.delta_residual(qb[:, _prediction.morton_order(q_mean)], axis=1)
     r = np.zeros(qb.shape, np.int64)
     for w in np.unique(w_rows):
         rows = np.asarray(w_rows) == w
-        r[rows] = P.spatial_residual(qb[rows].T, levels, int(w)).T
+        r[rows] = _prediction.spatial_residual(qb[rows].T, levels, int(w)).T
     return r
 
 
@@ -116,22 +117,22 @@ def _read_bases(reader, k: int, V: int) -> np.ndarray:
     return rows
 
 
-def _read_context_bases(reader, k: int, levels: P.Levels, table) -> np.ndarray:
+def _read_context_bases(reader, k: int, levels: _prediction.Levels, table) -> np.ndarray:
     rows = np.zeros((k, levels.order.size), np.int64)
     activity = np.zeros(levels.order.size, np.int64)
-    plan = C.level_plan(levels, table)
+    plan = _contexts.level_plan(levels, table)
     for i in range(k):
-        rows[i] = C.read_row(reader, activity, levels, plan)
+        rows[i] = _contexts.read_row(reader, activity, levels, plan)
         activity[levels.order] = (activity[levels.order] >> 1) + np.abs(rows[i])
     return rows
 
 
 def mean_blocks(q_mean, levels, w):
     if levels is not None:
-        r = P.spatial_residual(q_mean, levels, w)
+        r = _prediction.spatial_residual(q_mean, levels, w)
         n0 = int(levels.bounds[1])
         return [b for a in range(3) for b in (r[:n0, a], r[n0:, a])]
-    d = P.delta_residual(q_mean)
+    d = _prediction.delta_residual(q_mean)
     return [b for a in range(3) for b in (d[:1, a], d[1:, a])]
 
 
@@ -142,7 +143,7 @@ def unpack_streams(
     V: int,
     ks,
     affine: bool,
-    levels: P.Levels | None,
+    levels: _prediction.Levels | None,
     w_mean: int = 0,
     entropy: int = 2,
 ):
@@ -153,12 +154,14 @@ def unpack_streams(
     mb = decode_blocks(payload, [n0, V - n0] * 3, what="MEAN", offset=at, skew=skew)
     r = np.stack([np.concatenate(mb[2 * a : 2 * a + 2]) for a in range(3)], 1)
     q_mean = (
-        P.spatial_reconstruct(r, levels, w_mean) if levels is not None else P.delta_reconstruct(r)
+        _prediction.spatial_reconstruct(r, levels, w_mean)
+        if levels is not None
+        else _prediction.delta_reconstruct(r)
     )
     payload, at = payloads["BASES"]
     reader = BlockReader(payload, what="BASES", offset=at, skew=skew)
-    order = None if levels is not None else P.morton_order(q_mean)
-    table = C.parent_table(levels) if skew else None
+    order = None if levels is not None else _prediction.morton_order(q_mean)
+    table = _contexts.parent_table(levels) if skew else None
     q_bases, e_sigma = [], []
     for k in ks:
         e_sigma.append(reader.read(k))
@@ -173,17 +176,17 @@ def unpack_streams(
             qb = np.zeros_like(rows)
             for w in np.unique(w_rows):
                 sel = w_rows == w
-                qb[sel] = P.spatial_reconstruct(rows[sel].T, levels, int(w)).T
+                qb[sel] = _prediction.spatial_reconstruct(rows[sel].T, levels, int(w)).T
         else:
             qb = np.empty_like(rows)
-            qb[:, order] = P.delta_reconstruct(rows, axis=1)
+            qb[:, order] = _prediction.delta_reconstruct(rows, axis=1)
         q_bases.append(qb)
     reader.finish()
     payload, at = payloads["COEFFS"]
     cb = decode_blocks(payload, [F] * sum(ks), what="COEFFS", offset=at, skew=skew)
     split = np.cumsum([0, *ks])
     q_coeffs = [
-        P.delta_reconstruct(np.stack(cb[split[a] : split[a + 1]], 1))
+        _prediction.delta_reconstruct(np.stack(cb[split[a] : split[a + 1]], 1))
         if ks[a]
         else np.zeros((F, 0), np.int64)
         for a in range(3)
@@ -197,7 +200,7 @@ def unpack_streams(
         d = np.concatenate(
             [ab[0][None], np.concatenate([ab[1].reshape(F - 1, 9), ab[2].reshape(F - 1, 3)], 1)]
         )
-        q_affine = P.delta_reconstruct(d)
+        q_affine = _prediction.delta_reconstruct(d)
     return q_mean, q_bases, e_sigma, q_coeffs, q_affine
 
 
