@@ -23,7 +23,7 @@ from apca import (
     _payloads,  # noqa: E402
     _prediction,  # noqa: E402
 )
-from apca import _rd as R  # noqa: E402
+from apca import _analysis, _search  # noqa: E402
 from apca._rans import encode_blocks  # noqa: E402
 from apca._zstd_planes import encode_ints  # noqa: E402
 
@@ -77,9 +77,9 @@ def main():
         d = np.load(path)
         x, faces = d["vertices"].astype(np.float64), d["faces"]
         f, v = x.shape[:2]
-        an = R.analyse(x, faces, affine=None)
-        plan, _ = R.search(an, R.kg_quality(args.kg))
-        w = R.predictor_weights(plan, an.levels)
+        an = _analysis.analyse(x, faces, affine=None)
+        plan, _ = _search.search(an, _analysis.kg_quality(args.kg))
+        w = _search.predictor_weights(plan, an.levels)
         zero = (0, tuple(np.zeros_like(r) for r in w[1]))
         sizes = [
             coded(plan, an.levels, w=w),

@@ -34,9 +34,8 @@ sys.path[:0] = [
 import numpy as np  # noqa: E402
 
 import apca  # noqa: E402
-from apca import _rd as R  # noqa: E402
+from apca import _analysis  # noqa: E402
 from apca import _streaming  # noqa: E402
-from apca._cli import _streamed_errors  # noqa: E402
 
 CHUNK = 64
 
@@ -110,7 +109,9 @@ def run_child(mode: str, path: pathlib.Path, kg: float) -> dict:
         result.update(
             bytes=len(data),
             bpvf=apca.info(data)["bpvf"],
-            kg=_streamed_errors(str(path), apca.decode(data), CHUNK)["kg"],
+            kg=apca.streamed_errors(apca.iter_animation_chunks(path, CHUNK), apca.decode(data))[
+                "kg"
+            ],
             hash=hashlib.sha256(data).hexdigest(),
         )
     return result
@@ -171,7 +172,7 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
         ys = [clip[:, :, i] - mean[:, i] for i in range(3)]
         exact = [np.linalg.svd(y, compute_uv=False) for y in ys]
         planes = lambda name: (
-            (s, [y[s : s + R._BLOCK] for y in ys]) for s in range(0, f, R._BLOCK)
+            (s, [y[s : s + _analysis.BLOCK] for y in ys]) for s in range(0, f, _analysis.BLOCK)
         )  # noqa: E731
         for q in (0, 1, 2, 3):
             t0 = time.perf_counter()

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 import apca
 from apca import _container
 from apca._container import Chunk, pack, unpack
+from apca._zstd_planes import encode_ints
 
 SPEC = (pathlib.Path(__file__).parents[1] / "spec" / "apca.md").read_text()
 TINY = (pathlib.Path(__file__).parents[1] / "spec" / "vectors" / "tiny.apca").read_bytes()
@@ -153,11 +154,7 @@ def test_missing_duplicate_and_corrupt_chunks():
     with pytest.raises(apca.ApcaFormatError, match="MEAN: entropy-coded stream is corrupt"):
         apca.decode(_reframe(payload_for={_container.MEAN: b"\x28\xb5\x2f\xfd garbage"}))
     with pytest.raises(apca.ApcaFormatError, match="face indices must lie in"):
-        apca.decode(
-            _reframe(
-                payload_for={_container.FACES: apca._zstd_planes.encode_ints(np.full((4, 3), 9))}
-            )
-        )
+        apca.decode(_reframe(payload_for={_container.FACES: encode_ints(np.full((4, 3), 9))}))
 
 
 def test_oversized_length_and_count_fields():

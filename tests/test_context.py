@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 import apca
 import jaxsimp
-from apca import _container, _contexts, _prediction, _rans, _rd
+from apca import _container, _contexts, _prediction, _rans, _search
 from apca._container import Chunk, pack, unpack
 
 DATA = pathlib.Path(__file__).parents[2] / "shared" / "data" / "anim"
@@ -156,7 +156,7 @@ def clip():
 
 
 def _pinned(monkeypatch, entropy, frames, **options):
-    monkeypatch.setattr(_rd, "CODECS", (entropy,))
+    monkeypatch.setattr(_search, "CODECS", (entropy,))
     return apca.encode(frames, **options)
 
 
@@ -174,7 +174,7 @@ def test_codec_3_file_is_version_1_2_and_decodes_like_codec_2(clip, monkeypatch)
 def test_default_encoder_writes_the_smaller_codec(clip, monkeypatch):
     frames, faces = clip
     sizes = {e: len(_pinned(monkeypatch, e, frames, faces=faces, kg=0.3)) for e in (2, 3)}
-    monkeypatch.setattr(_rd, "CODECS", (2, 3))
+    monkeypatch.setattr(_search, "CODECS", (2, 3))
     assert len(apca.encode(frames, faces=faces, kg=0.3)) == min(sizes.values())
 
 

@@ -1,6 +1,7 @@
 """The `apca` command line: encode | decode | info | eval | demo. Uses only the public API.
 
-Exit codes: 0 success, 1 a library error (bad file, failed encode), 2 bad usage.
+Exit codes: 0 success, 1 a library error (bad file, failed encode), 2 bad usage. NumPy, rich
+and jaxsimp's math load inside the commands that need them, so `apca info F.apca` starts fast.
 """
 
 from __future__ import annotations
@@ -15,17 +16,18 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-import numpy as np
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
+from jaxsimp import JaxsimpError
 
 import apca
-import jaxsimp
 
 _STREAM_BYTES = 2 << 30  # float32 frames above this are streamed even without --stream
-_err = Console(stderr=True)  # progress bars
-_out = Console()
+
+
+def _console(*, stderr: bool = False):
+    """A rich console: stdout for tables, stderr for progress bars."""
+    from rich.console import Console
+
+    return Console(stderr=stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"apca {args.command}: error: {err}", file=sys.stderr)
         return 2
-    except (jaxsimp.JaxsimpError, OSError) as err:
+    except (JaxsimpError, OSError) as err:
         if args.debug:
             raise
         print(f"apca {args.command}: {err}", file=sys.stderr)
@@ -83,7 +85,7 @@ def _parser() -> argparse.ArgumentParser:
         "--kg",
         type=_positive,
         metavar="T",
-        help=f"target KG error in percent, > 0: the smallest file with KG <= T (default {apca._rd.DEFAULT_KG} when no other target is given)",
+        help=f"target KG error in percent, > 0: the smallest file with KG <= T (default {apca.DEFAULT_KG} when no other target is given)",
     )
     q.add_argument(
         "--bpvf",
@@ -100,7 +102,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--bits",
         type=int,
-        default=apca._encode.DEFAULT_BITS,
+        default=apca.DEFAULT_BITS,
         metavar="B",
         help="with --bases: quantisation precision of bases and coefficients, 4..20",
     )
@@ -237,11 +239,13 @@ def _frame_range(text: str) -> tuple[int, int | None]:
 
 @contextlib.contextmanager
 def _steps(total: int) -> Iterator[Any]:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     with Progress(
         TextColumn("{task.description:<22}"),
         BarColumn(),
         TimeElapsedColumn(),
-        console=_err,
+        console=_console(stderr=True),
         transient=True,
     ) as bar:
         task = bar.add_task("start", total=total)
@@ -269,6 +273,8 @@ def _read_input(
 
 
 def _encode(args) -> int:
+    import jaxsimp  # its error metrics and test clips, on first use
+
     plain = not (
         _is_usd(args.input) or args.prim or args.frames or args.bases
     )  # what --stream can read
@@ -341,7 +347,9 @@ def _encode_stream(args) -> int:
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
     summary = apca.info(data)
-    errors = _streamed_errors(args.input, apca.decode(data), args.chunk)
+    errors = apca.streamed_errors(
+        apca.iter_animation_chunks(args.input, args.chunk), apca.decode(data)
+    )
     report = {
         "input": args.input,
         "output": args.output,
@@ -363,12 +371,14 @@ def _encode_stream(args) -> int:
 @contextlib.contextmanager
 def _passes() -> Iterator[Any]:
     """A progress bar per pass of apca.encode_chunks, and the names of the passes seen."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     with Progress(
         TextColumn("{task.description:<32}"),
         BarColumn(),
         TextColumn("{task.completed}/{task.total} frames"),
         TimeElapsedColumn(),
-        console=_err,
+        console=_console(stderr=True),
         transient=True,
     ) as bar:
         tasks: dict[str, Any] = {}
@@ -379,26 +389,6 @@ def _passes() -> Iterator[Any]:
             bar.update(tasks[name], completed=done, total=total or None)
 
         yield update, tasks
-
-
-def _streamed_errors(path: str, record: apca.Record, chunk: int) -> dict[str, float]:
-    """jaxsimp.animation_errors (KG, RMS, max in percent) in one more sweep over the input."""
-    sq, worst, spread, lo, hi, start = 0.0, 0.0, 0.0, np.inf, -np.inf, 0
-    for block in apca.iter_animation_chunks(path, chunk):
-        x = block.astype(np.float64)
-        d2 = ((apca.decode_frames(record, start, start + len(x)) - x) ** 2).sum(-1)
-        sq, worst = sq + float(d2.sum()), max(worst, float(d2.max()))
-        centred = x - x.mean(1, keepdims=True)
-        spread += float(np.vdot(centred, centred))
-        lo, hi = np.minimum(lo, x.min((0, 1))), np.maximum(hi, x.max((0, 1)))
-        start += len(x)
-    diag = float(np.linalg.norm(hi - lo)) or 1.0
-    kg = 100.0 * np.sqrt(sq / spread) if spread > 0 else (0.0 if sq == 0 else float("inf"))
-    return {
-        "kg": float(kg),
-        "rms": float(100.0 * np.sqrt(sq / (start * record.n_vertices)) / diag),
-        "max": float(100.0 * np.sqrt(worst) / diag),
-    }
 
 
 def _decode(args) -> int:
@@ -458,12 +448,14 @@ def _info(args) -> int:
         f"{args.input}: .apca {summary['version']}, {summary['frames']} frames × {summary['vertices']} vertices, "
         f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}, entropy codec {summary['entropy']}"
     )
+    from rich.table import Table
+
     table = Table("chunk", "offset", "bytes", "required")
     for c in summary["chunks"]:
         table.add_row(
             c["type"], str(c["offset"]), str(c["bytes"]), "yes" if c["required"] else "no"
         )
-    _out.print(table)
+    _console().print(table)
     print(
         f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)"
     )
@@ -471,6 +463,8 @@ def _info(args) -> int:
 
 
 def _eval(args) -> int:
+    import jaxsimp  # its error metrics and test clips, on first use
+
     original = _read_input(args.original).frames
     record = apca.read(args.input)
     if (record.n_frames, record.n_vertices) != original.shape[:2]:
@@ -496,6 +490,8 @@ def _eval(args) -> int:
 
 
 def _demo(args) -> int:
+    import jaxsimp  # its error metrics and test clips, on first use
+
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     frames, faces = jaxsimp.procedural_animation(
@@ -509,6 +505,8 @@ def _demo(args) -> int:
     if out:
         out.mkdir(parents=True, exist_ok=True)
         apca.write_animation(out / "original.npz", frames, faces=faces, fps=24.0)
+    from rich.table import Table
+
     table = Table(
         "target KG %", "bytes", "bpvf", "ratio", "KG %", "RMS %", "max %", "encode s", "decode s"
     )
@@ -533,7 +531,7 @@ def _demo(args) -> int:
             f"{t1 - t0:.2f}",
             f"{t2 - t1:.3f}",
         )
-    _out.print(table)
+    _console().print(table)
     print(
         "errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)"
     )

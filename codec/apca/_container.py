@@ -9,8 +9,10 @@ from __future__ import annotations
 import dataclasses
 import struct
 import zlib
+from typing import Any
 
 import msgpack
+import numpy as np
 
 from ._errors import ApcaFormatError, ApcaVersionError
 
@@ -63,6 +65,12 @@ MAX_VERTICES = 1 << 26
 MAX_BASES_PER_AXIS = 4096
 MAX_FACES = 1 << 27
 MAX_VALUES = 1 << 31  # integers in one entropy-coded stream
+_HEAD_MAX = 1 << 16  # bytes of the HEAD msgpack map
+_META_MAX = 1 << 24
+# Chunk ids by name, and the minor version each entropy codec's files carry: codec 1 files are
+# exactly format 1.0 and codec 2 files 1.1, so that older decoders still read them.
+CHUNK_IDS = {name: ctype for ctype, name in CHUNK_NAMES.items()}
+MINOR_OF_CODEC = {ENTROPY_ZSTD_PLANES: 0, ENTROPY_ANS_BLOCKS: 1, ENTROPY_ANS_CONTEXT: 2}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,3 +197,180 @@ def _unpack_table(raw: bytes) -> list[tuple[int, int, int, int]]:
             )
         entries.append(tuple(entry))
     return entries
+
+
+# -- the HEAD schema (spec/apca.md §4): written by `head_map`, checked by `parse_head` ---------
+
+
+@dataclasses.dataclass(frozen=True)
+class Envelope:
+    """What a file holds besides the coded model: rate, faces, user metadata, stored targets."""
+
+    fps: float  # HEAD.fps
+    n_faces: int = 0  # HEAD.T
+    faces: bytes | None = None  # FACES payload
+    faces_required: bool = False  # FACES is required where the decoder predicts over the mesh
+    meta: bytes | None = None  # META payload (msgpack map)
+    params: dict[str, Any] = dataclasses.field(default_factory=dict)  # extra HEAD.encoder entries
+
+
+def head_map(
+    envelope: Envelope,
+    *,
+    n_frames: int,
+    n_vertices: int,
+    ks,
+    affine: bool,
+    entropy: int,
+    steps: dict[str, Any],
+    params: dict[str, Any],
+    predict: int | None = None,
+    predict_w: int | None = None,
+) -> dict[str, Any]:
+    """The HEAD map of a file (key order fixed: it is part of the bytes)."""
+    extra = {} if predict is None else {"predict": predict, "predict_w": predict_w}
+    return {
+        "F": n_frames,
+        "V": n_vertices,
+        "T": envelope.n_faces,
+        "k": list(ks),
+        "fps": envelope.fps,
+        "affine": affine,
+        "entropy": entropy,
+        **extra,
+        "steps": steps,
+        "encoder": dict(params, **envelope.params),
+    }
+
+
+def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> bytes:
+    """A whole file: HEAD (`head_map(envelope, **head)`), the model chunks `streams` (by name:
+    MEAN, BASES, COEFFS, AFFINE), then FACES and META from the envelope."""
+    fields = head_map(envelope, **head)
+    chunks = [Chunk(HEAD, msgpack.packb(fields, use_bin_type=True))]
+    chunks += [
+        Chunk(CHUNK_IDS[name], streams[name])
+        for name in ("MEAN", "BASES", "COEFFS", "AFFINE")
+        if name in streams
+    ]
+    if envelope.faces is not None:
+        chunks.append(Chunk(FACES, envelope.faces, required=envelope.faces_required))
+    if envelope.meta is not None:
+        chunks.append(Chunk(META, envelope.meta, required=False))
+    return pack(chunks, minor=MINOR_OF_CODEC[fields["entropy"]])
+
+
+def parse_head(payload: bytes, at: int) -> dict[str, Any]:
+    """The HEAD map of spec/apca.md §4, every field checked; `at` is its file offset."""
+    if len(payload) > _HEAD_MAX:
+        raise ApcaFormatError(
+            f"HEAD is {len(payload)} bytes, over the limit of {_HEAD_MAX}", offset=at
+        )
+    try:
+        head = msgpack.unpackb(
+            payload,
+            max_array_len=64,
+            max_map_len=64,
+            max_str_len=256,
+            max_bin_len=0,
+            max_ext_len=0,
+            strict_map_key=True,
+        )
+    except (ValueError, msgpack.UnpackException) as err:
+        raise ApcaFormatError(f"HEAD is not valid msgpack: {err}", offset=at) from err
+    if not isinstance(head, dict):
+        raise ApcaFormatError(f"HEAD must be a msgpack map, got {type(head).__name__}", offset=at)
+
+    def field(name, kind, ok, expect):
+        value = head.get(name)
+        if (
+            not isinstance(value, kind)
+            or isinstance(value, bool)
+            and kind is not bool
+            or not ok(value)
+        ):
+            raise ApcaFormatError(
+                f"HEAD field {name!r}: expected {expect}, got {value!r}", offset=at
+            )
+        return value
+
+    F = field(
+        "F",
+        int,
+        lambda v: 1 <= v <= MAX_FRAMES,
+        f"an integer in [1, {MAX_FRAMES}]",
+    )
+    V = field(
+        "V",
+        int,
+        lambda v: 1 <= v <= MAX_VERTICES,
+        f"an integer in [1, {MAX_VERTICES}]",
+    )
+    field(
+        "T",
+        int,
+        lambda v: 0 <= v <= MAX_FACES,
+        f"an integer in [0, {MAX_FACES}]",
+    )
+    rank = min(F, V, MAX_BASES_PER_AXIS)
+    field(
+        "k",
+        list,
+        lambda v: len(v) == 3 and all(type(k) is int and 0 <= k <= rank for k in v),
+        f"three integers in [0, {rank}]",
+    )
+    field("fps", (int, float), lambda v: np.isfinite(v) and v > 0, "a positive number")
+    field("affine", bool, lambda v: True, "a boolean")
+    field(
+        "entropy",
+        int,
+        lambda v: v in (ENTROPY_ZSTD_PLANES, *ANS_CODECS),
+        "entropy codec 1, 2 or 3",
+    )
+    if head["entropy"] in ANS_CODECS:
+        field(
+            "predict",
+            int,
+            lambda v: v in (PREDICT_INDEX, PREDICT_MESH),
+            f"predictor {PREDICT_INDEX} or {PREDICT_MESH}",
+        )
+        field("predict_w", int, lambda v: 0 <= v <= 4, "an integer in [0, 4]")
+        if head["predict"] == PREDICT_MESH and head["T"] == 0:
+            raise ApcaFormatError("HEAD predict 1 (mesh) needs faces, but T is 0", offset=at)
+        if head["entropy"] == ENTROPY_ANS_CONTEXT and head["predict"] != PREDICT_MESH:
+            raise ApcaFormatError(
+                f"HEAD entropy 3 needs predict 1 (mesh), got predict {head['predict']}", offset=at
+            )
+    steps = field("steps", dict, lambda v: True, "a map")
+
+    def step(v):
+        return isinstance(v, float) and np.isfinite(v) and v > 0
+
+    for name, n in (("mean", 0), ("bases", 3), ("coeffs", 3), ("lin", 0), ("trans", 0)):
+        v = steps.get(name)
+        good = (
+            (isinstance(v, list) and len(v) == 3 and all(step(s) for s in v))
+            if n
+            else (step(v) or (name in ("lin", "trans") and not head["affine"] and v == 0.0))
+        )
+        if not good:
+            raise ApcaFormatError(
+                f"HEAD steps.{name}: expected {'3 positive floats' if n else 'a positive float'}, got {v!r}",
+                offset=at,
+            )
+    return head
+
+
+def parse_meta(payload: bytes, at: int) -> dict[str, Any]:
+    """The META chunk: user metadata, a msgpack map with str keys."""
+    if len(payload) > _META_MAX:
+        raise ApcaFormatError(
+            f"META is {len(payload)} bytes, over the limit of {_META_MAX}", offset=at
+        )
+    try:
+        meta = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except (ValueError, msgpack.UnpackException) as err:
+        raise ApcaFormatError(f"META is not valid msgpack: {err}", offset=at) from err
+    if not isinstance(meta, dict):
+        raise ApcaFormatError(f"META must be a msgpack map, got {type(meta).__name__}", offset=at)
+    return meta

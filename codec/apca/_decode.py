@@ -11,22 +11,18 @@ import os
 import pathlib
 from typing import Any
 
-import msgpack
 import numpy as np
 
 from . import _container
-from ._container import Chunk, unpack
+from ._container import Chunk, parse_head, parse_meta, unpack
 from ._errors import ApcaError, ApcaFormatError
 from ._io import atomic_write
-from ._payloads import dequantise as dequantise_streams
 from ._payloads import face_unchain, unpack_streams
 from ._prediction import mesh_levels
-from ._quantisation import dequantise, undelta
+from ._quantisation import dequantise, dequantise_model, undelta
 from ._record import Record
 from ._zstd_planes import decode_ints
 
-_HEAD_MAX = 1 << 16  # bytes of the HEAD msgpack map
-_META_MAX = 1 << 24
 _RATIO = 1 << 16  # implementation limit: decoded bytes per compressed byte of a stream
 _MAX_EXPONENT = 8 * 64  # basis row scale exponents e (row step 2^(-e/8)), format limit
 
@@ -36,7 +32,7 @@ def decode(data: bytes) -> Record:
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
     by_type = _index_chunks(chunks, offsets)
-    head = _parse_head(by_type[_container.HEAD], offsets[0])
+    head = parse_head(*by_type[_container.HEAD])
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
     if head["entropy"] in _container.ANS_CODECS:
         return _decode_ans(data, head, by_type, offsets, minor)
@@ -91,7 +87,7 @@ def decode(data: bytes) -> Record:
     qcoeffs = undelta(codes[_container.COEFFS])
     qcoeffs = [qcoeffs[:, split[a] : split[a + 1]] for a in range(3)]
     qaffine = undelta(codes[_container.AFFINE]) if head["affine"] else None
-    meta = _parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
+    meta = parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
     params = dict(head.get("encoder") or {}, version=f"{_container.MAJOR}.{minor}")
     return record_from_parts(
         undelta(codes[_container.MEAN]),
@@ -162,10 +158,10 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
                 f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, {e.max()}]",
                 offset=by_type[_container.BASES][1],
             )
-    mean, bases, coeffs, affine = dequantise_streams(*parts, head["steps"])
+    mean, bases, coeffs, affine = dequantise_model(*parts, head["steps"])
     if affine is None:
         affine = np.broadcast_to(np.eye(4), (F, 4, 4)).copy()
-    meta = _parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
+    meta = parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
     params = dict(head.get("encoder") or {}, version=f"{_container.MAJOR}.{minor}")
     return Record(
         mean=mean,
@@ -281,7 +277,7 @@ def info(data: bytes) -> dict[str, Any]:
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
     by_type = _index_chunks(chunks, offsets)
-    head = _parse_head(by_type[_container.HEAD], offsets[0])
+    head = parse_head(*by_type[_container.HEAD])
     return {
         "version": f"{_container.MAJOR}.{minor}",
         "bytes": len(data),
@@ -330,121 +326,3 @@ def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[by
         elif c.required:
             raise ApcaFormatError(f"unknown chunk type {c.type} is marked required", offset=at)
     return found
-
-
-def _parse_head(entry: tuple[bytes, int], _offset: int) -> dict[str, Any]:
-    payload, at = entry
-    if len(payload) > _HEAD_MAX:
-        raise ApcaFormatError(
-            f"HEAD is {len(payload)} bytes, over the limit of {_HEAD_MAX}", offset=at
-        )
-    try:
-        head = msgpack.unpackb(
-            payload,
-            max_array_len=64,
-            max_map_len=64,
-            max_str_len=256,
-            max_bin_len=0,
-            max_ext_len=0,
-            strict_map_key=True,
-        )
-    except (ValueError, msgpack.UnpackException) as err:
-        raise ApcaFormatError(f"HEAD is not valid msgpack: {err}", offset=at) from err
-    if not isinstance(head, dict):
-        raise ApcaFormatError(f"HEAD must be a msgpack map, got {type(head).__name__}", offset=at)
-
-    def field(name, kind, ok, expect):
-        value = head.get(name)
-        if (
-            not isinstance(value, kind)
-            or isinstance(value, bool)
-            and kind is not bool
-            or not ok(value)
-        ):
-            raise ApcaFormatError(
-                f"HEAD field {name!r}: expected {expect}, got {value!r}", offset=at
-            )
-        return value
-
-    F = field(
-        "F",
-        int,
-        lambda v: 1 <= v <= _container.MAX_FRAMES,
-        f"an integer in [1, {_container.MAX_FRAMES}]",
-    )
-    V = field(
-        "V",
-        int,
-        lambda v: 1 <= v <= _container.MAX_VERTICES,
-        f"an integer in [1, {_container.MAX_VERTICES}]",
-    )
-    field(
-        "T",
-        int,
-        lambda v: 0 <= v <= _container.MAX_FACES,
-        f"an integer in [0, {_container.MAX_FACES}]",
-    )
-    rank = min(F, V, _container.MAX_BASES_PER_AXIS)
-    field(
-        "k",
-        list,
-        lambda v: len(v) == 3 and all(type(k) is int and 0 <= k <= rank for k in v),
-        f"three integers in [0, {rank}]",
-    )
-    field("fps", (int, float), lambda v: np.isfinite(v) and v > 0, "a positive number")
-    field("affine", bool, lambda v: True, "a boolean")
-    field(
-        "entropy",
-        int,
-        lambda v: v in (_container.ENTROPY_ZSTD_PLANES, *_container.ANS_CODECS),
-        "entropy codec 1, 2 or 3",
-    )
-    if head["entropy"] in _container.ANS_CODECS:
-        field(
-            "predict",
-            int,
-            lambda v: v in (_container.PREDICT_INDEX, _container.PREDICT_MESH),
-            f"predictor {_container.PREDICT_INDEX} or {_container.PREDICT_MESH}",
-        )
-        field("predict_w", int, lambda v: 0 <= v <= 4, "an integer in [0, 4]")
-        if head["predict"] == _container.PREDICT_MESH and head["T"] == 0:
-            raise ApcaFormatError("HEAD predict 1 (mesh) needs faces, but T is 0", offset=at)
-        if (
-            head["entropy"] == _container.ENTROPY_ANS_CONTEXT
-            and head["predict"] != _container.PREDICT_MESH
-        ):
-            raise ApcaFormatError(
-                f"HEAD entropy 3 needs predict 1 (mesh), got predict {head['predict']}", offset=at
-            )
-    steps = field("steps", dict, lambda v: True, "a map")
-
-    def step(v):
-        return isinstance(v, float) and np.isfinite(v) and v > 0
-
-    for name, n in (("mean", 0), ("bases", 3), ("coeffs", 3), ("lin", 0), ("trans", 0)):
-        v = steps.get(name)
-        good = (
-            (isinstance(v, list) and len(v) == 3 and all(step(s) for s in v))
-            if n
-            else (step(v) or (name in ("lin", "trans") and not head["affine"] and v == 0.0))
-        )
-        if not good:
-            raise ApcaFormatError(
-                f"HEAD steps.{name}: expected {'3 positive floats' if n else 'a positive float'}, got {v!r}",
-                offset=at,
-            )
-    return head
-
-
-def _parse_meta(payload: bytes, at: int) -> dict[str, Any]:
-    if len(payload) > _META_MAX:
-        raise ApcaFormatError(
-            f"META is {len(payload)} bytes, over the limit of {_META_MAX}", offset=at
-        )
-    try:
-        meta = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-    except (ValueError, msgpack.UnpackException) as err:
-        raise ApcaFormatError(f"META is not valid msgpack: {err}", offset=at) from err
-    if not isinstance(meta, dict):
-        raise ApcaFormatError(f"META must be a msgpack map, got {type(meta).__name__}", offset=at)
-    return meta

@@ -18,15 +18,20 @@ from typing import Any
 import msgpack
 import numpy as np
 
-import jaxsimp
-from jaxsimp._affine import fit_affine, normalise_frames
-from jaxsimp._pca import axis_pca
-
-from . import _container, _prediction, _streaming
-from ._container import Chunk, pack
+from . import _streaming
+from ._analysis import analyse
+from ._container import (
+    ENTROPY_ZSTD_PLANES,
+    MAX_FACES,
+    MAX_FRAMES,
+    MAX_VERTICES,
+    Envelope,
+    file_bytes,
+)
 from ._payloads import face_chain
+from ._prediction import mesh_levels
 from ._quantisation import delta, dequantise, quantise
-from ._rd import analyse, encode_rd
+from ._search import search_target
 from ._zstd_planes import encode_ints
 
 DEFAULT_BITS = 12
@@ -101,15 +106,19 @@ def encode(
             )
     if bases is None:
         say("rate-distortion search")
-        return encode_rd(
+        envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
+        coded = search_target(
             lambda track, rank: analyse(x, tri, affine=track),
             n_frames,
             kg=None if kg is None else float(kg),
             bpvf=bpvf,
             max_error=max_error,
             affine=affine,
-            assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error),
+            envelope=envelope,
         )
+        return coded.file(envelope)
+    import jaxsimp  # the fixed-precision policy's affine fit and PCA, on first use
+
     diag = jaxsimp.bbox_diagonal(x) or 1.0
 
     say("fit affine track")
@@ -118,7 +127,9 @@ def encode(
     )
     say("normalise frames")
     y = (
-        np.asarray(normalise_frames(x.astype(np.float32), track.astype(np.float32)), np.float64)
+        np.asarray(
+            jaxsimp.normalise_frames(x.astype(np.float32), track.astype(np.float32)), np.float64
+        )
         if track is not None
         else x
     )
@@ -134,7 +145,7 @@ def encode(
     d = y - dequantise(qmean, mean_step)
     say("per-axis PCA")
     pcas = [
-        tuple(np.asarray(v, np.float64) for v in axis_pca(d[:, :, a].astype(np.float32)))
+        tuple(np.asarray(v, np.float64) for v in jaxsimp.axis_pca(d[:, :, a].astype(np.float32)))
         for a in range(3)
     ]
 
@@ -155,7 +166,7 @@ def encode(
     result = fit(bases, bits)
     params = {"bits": bits, "affine": affine_mode, "target_kg": None, "reference": "temporal mean"}
     say("entropy coding")
-    return _assemble(
+    return _zstd_file(
         result,
         n_frames=n_frames,
         n_vertices=n_vertices,
@@ -227,12 +238,12 @@ def encode_chunks(
         open_chunks, n_frames=None if n_frames is None else int(n_frames), progress=progress
     )
     stats = _streaming.Stats(source)
-    if stats.n_frames > _container.MAX_FRAMES or stats.n_vertices > _container.MAX_VERTICES:
+    if stats.n_frames > MAX_FRAMES or stats.n_vertices > MAX_VERTICES:
         raise ValueError(
-            f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= {_container.MAX_FRAMES}, V <= {_container.MAX_VERTICES}"
+            f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= {MAX_FRAMES}, V <= {MAX_VERTICES}"
         )
     tri = _check_faces(faces, stats.n_vertices)
-    levels = _prediction.mesh_levels(tri, stats.n_vertices) if tri is not None else None
+    levels = mesh_levels(tri, stats.n_vertices) if tri is not None else None
 
     fits = {}  # per track: a larger rank redoes only the PCA
 
@@ -245,15 +256,17 @@ def encode_chunks(
             source, stats, fits[track], levels, rank=at_least or rank, power_iters=power_iters
         )
 
-    return encode_rd(
+    envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
+    coded = search_target(
         analyse_stream,
         stats.n_frames,
         kg=None if kg is None else float(kg),
         bpvf=bpvf,
         max_error=max_error,
         affine=affine,
-        assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error),
+        envelope=envelope,
     )
+    return coded.file(envelope)
 
 
 def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
@@ -273,8 +286,8 @@ def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
         raise ValueError(f"kg must be a positive finite percentage, got {kg}")
 
 
-def _rd_assembler(faces, fps, meta, kg, bpvf, max_error):
-    """`assemble` of `encode_rd`: frames a format-1.1/1.2 file with the given target stored."""
+def _rd_envelope(faces, fps, meta, kg, bpvf, max_error) -> Envelope:
+    """Rate, faces, metadata and the one target given, as a format-1.1/1.2 file stores them."""
     target = None if kg is None else float(kg)
     # Only the target that was given: header bytes count on small clips.
     targets = {
@@ -282,21 +295,15 @@ def _rd_assembler(faces, fps, meta, kg, bpvf, max_error):
         for k, v in (("target_kg", target), ("target_bpvf", bpvf), ("target_max_error", max_error))
         if v is not None
     }
-
-    def assemble(plan, streams, weights, levels, params, entropy):
-        return _assemble_rd(
-            plan,
-            streams,
-            weights,
-            levels,
-            faces=faces,
-            fps=float(fps),
-            meta=meta,
-            params=dict(params, **targets),
-            entropy=entropy,
-        )
-
-    return assemble
+    return Envelope(
+        fps=float(fps),
+        n_faces=0 if faces is None else len(faces),
+        # Mesh prediction needs the connectivity: FACES is then required.
+        faces=None if faces is None else encode_ints(face_chain(faces)),
+        faces_required=faces is not None,
+        meta=meta,
+        params=targets,
+    )
 
 
 def _check_frames(frames) -> np.ndarray:
@@ -305,9 +312,9 @@ def _check_frames(frames) -> np.ndarray:
         raise ValueError(f"frames must have shape [F, V, 3], got {x.shape}")
     if x.shape[0] < 1 or x.shape[1] < 1:
         raise ValueError(f"frames must hold at least one frame and one vertex, got shape {x.shape}")
-    if x.shape[0] > _container.MAX_FRAMES or x.shape[1] > _container.MAX_VERTICES:
+    if x.shape[0] > MAX_FRAMES or x.shape[1] > MAX_VERTICES:
         raise ValueError(
-            f"frames shape {x.shape} exceeds the limits F <= {_container.MAX_FRAMES}, V <= {_container.MAX_VERTICES}"
+            f"frames shape {x.shape} exceeds the limits F <= {MAX_FRAMES}, V <= {MAX_VERTICES}"
         )
     if not np.issubdtype(x.dtype, np.number):
         raise TypeError(f"frames must be numeric, got dtype {x.dtype}")
@@ -327,8 +334,8 @@ def _check_faces(faces, n_vertices: int) -> np.ndarray | None:
         raise ValueError(
             f"face indices must lie in [0, {n_vertices - 1}], got range [{f.min()}, {f.max()}]"
         )
-    if len(f) > _container.MAX_FACES:
-        raise ValueError(f"at most {_container.MAX_FACES} faces, got {len(f)}")
+    if len(f) > MAX_FACES:
+        raise ValueError(f"at most {MAX_FACES} faces, got {len(f)}")
     return f.astype(np.int64)
 
 
@@ -350,8 +357,10 @@ def _pow2_step(scale: float, bits: int) -> float:
 
 def _fit_track(x: np.ndarray, diag: float):
     """Quantised affine track: (codes [F, 12], dequantised [F, 4, 4], steps, mode)."""
+    import jaxsimp  # its least-squares affine fit, on first use
+
     track = np.asarray(
-        fit_affine(x.astype(np.float32), x.mean(axis=0).astype(np.float32)), np.float64
+        jaxsimp.fit_affine(x.astype(np.float32), x.mean(axis=0).astype(np.float32)), np.float64
     )
     lin = track[:, :3, :3]
     mode = "full"
@@ -396,102 +405,31 @@ def _quantise_axis(basis: np.ndarray, d: np.ndarray, bits: int):
     return qb, bstep, quantise(coeffs, cstep, what="coeffs"), cstep
 
 
-def _head(
-    n_frames: int,
-    n_vertices: int,
-    faces,
-    ks,
-    fps: float,
-    affine: bool,
-    entropy: int,
-    steps,
-    params,
-    **extra,
-) -> dict:
-    return {
-        "F": n_frames,
-        "V": n_vertices,
-        "T": 0 if faces is None else len(faces),
-        "k": list(ks),
-        "fps": fps,
-        "affine": affine,
-        "entropy": entropy,
-        **extra,
-        "steps": steps,
-        "encoder": params,
-    }
-
-
-def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, meta, params) -> bytes:
-    head = _head(
-        n_frames,
-        n_vertices,
-        faces,
-        [len(b) for b in f.qbases],
-        fps,
-        f.qaffine is not None,
-        _container.ENTROPY_ZSTD_PLANES,
-        f.steps,
-        params,
-    )
-    coeffs = np.concatenate(f.qcoeffs, axis=1)
-    chunks = [
-        Chunk(_container.HEAD, msgpack.packb(head, use_bin_type=True)),
-        Chunk(_container.MEAN, encode_ints(delta(f.qmean))),
-        Chunk(_container.BASES, encode_ints(np.concatenate([b.ravel() for b in f.qbases]))),
-        Chunk(_container.COEFFS, encode_ints(delta(coeffs))),
-    ]
-    if f.qaffine is not None:
-        chunks.append(Chunk(_container.AFFINE, encode_ints(delta(f.qaffine))))
-    if faces is not None:
-        chunks.append(Chunk(_container.FACES, encode_ints(faces), required=False))
-    if meta is not None:
-        chunks.append(Chunk(_container.META, meta, required=False))
-    # Entropy codec 1 files are exactly format 1.0: a 1.0 decoder reads them.
-    return pack(chunks, minor=0)
-
-
-def _assemble_rd(
-    plan,
-    streams: dict[str, bytes],
-    weights,
-    levels,
-    *,
-    faces,
-    fps: float,
-    meta,
-    params,
-    entropy: int = _container.ENTROPY_ANS_BLOCKS,
+def _zstd_file(
+    f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, meta, params
 ) -> bytes:
-    """Frame a format-1.1 file (entropy codec 2, spec/apca.md §6.3) or, with entropy codec 3
-    (§6.5), a format-1.2 file."""
-    f, v = plan.q_coeffs[0].shape[0], plan.q_mean.shape[0]
-    predict = _container.PREDICT_MESH if levels is not None else _container.PREDICT_INDEX
-    head = _head(
-        f,
-        v,
-        faces,
-        [len(b) for b in plan.q_bases],
-        fps,
-        plan.q_affine is not None,
-        entropy,
-        plan.steps,
-        params,
-        predict=predict,
-        predict_w=int(weights),
+    """A format-1.0 file (entropy codec 1, spec/apca.md §6.1): a 1.0 decoder reads it."""
+    envelope = Envelope(
+        fps=fps,
+        n_faces=0 if faces is None else len(faces),
+        faces=None if faces is None else encode_ints(faces),
+        meta=meta,
     )
-    chunks = [Chunk(_container.HEAD, msgpack.packb(head, use_bin_type=True))]
-    chunks += [
-        Chunk(getattr(_container, name), streams[name])
-        for name in ("MEAN", "BASES", "COEFFS", "AFFINE")
-        if name in streams
-    ]
-    if faces is not None:
-        # Mesh prediction needs the connectivity: FACES is then required.
-        chunks.append(
-            Chunk(_container.FACES, encode_ints(face_chain(faces)), required=levels is not None)
-        )
-    if meta is not None:
-        chunks.append(Chunk(_container.META, meta, required=False))
-    # Codec 2 files stay 1.1, so that a 1.1 decoder still reads them.
-    return pack(chunks, minor=2 if entropy == _container.ENTROPY_ANS_CONTEXT else 1)
+    streams = {
+        "MEAN": encode_ints(delta(f.qmean)),
+        "BASES": encode_ints(np.concatenate([b.ravel() for b in f.qbases])),
+        "COEFFS": encode_ints(delta(np.concatenate(f.qcoeffs, axis=1))),
+    }
+    if f.qaffine is not None:
+        streams["AFFINE"] = encode_ints(delta(f.qaffine))
+    return file_bytes(
+        envelope,
+        streams=streams,
+        n_frames=n_frames,
+        n_vertices=n_vertices,
+        ks=[len(b) for b in f.qbases],
+        affine=f.qaffine is not None,
+        entropy=ENTROPY_ZSTD_PLANES,
+        steps=f.steps,
+        params=params,
+    )

@@ -22,8 +22,6 @@ from . import _contexts, _prediction
 from ._errors import ApcaFormatError
 from ._rans import BlockReader, BlockWriter, decode_blocks, encode_blocks
 
-E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a]
-
 
 def pack_streams(
     q_mean,
@@ -202,28 +200,6 @@ def unpack_streams(
         )
         q_affine = _prediction.delta_reconstruct(d)
     return q_mean, q_bases, e_sigma, q_coeffs, q_affine
-
-
-def dequantise(q_mean, q_bases, e_sigma, q_coeffs, q_affine, steps):
-    """Model arrays of spec/apca.md §5.1: (mean, bases, coeffs, affine [F, 4, 4] or None)."""
-    mean = q_mean * float(steps["mean"])
-    bases = tuple(
-        q * (float(steps["bases"][a]) * 2.0 ** (-np.asarray(e, np.float64) / E_SCALE))[:, None]
-        for a, (q, e) in enumerate(zip(q_bases, e_sigma))
-    )
-    coeffs = tuple(q * float(steps["coeffs"][a]) for a, q in enumerate(q_coeffs))
-    affine = None if q_affine is None else dequantise_affine(q_affine, steps)
-    return mean, bases, coeffs, affine
-
-
-def dequantise_affine(q_affine: np.ndarray, steps) -> np.ndarray:
-    """A_t [F, 4, 4]: L_t = I + q[:, :9] · steps.lin (row-major), u_t = q[:, 9:] · steps.trans."""
-    f = len(q_affine)
-    affine = np.zeros((f, 4, 4))
-    affine[:, :3, :3] = np.eye(3) + (q_affine[:, :9] * float(steps["lin"])).reshape(f, 3, 3)
-    affine[:, :3, 3] = q_affine[:, 9:] * float(steps["trans"])
-    affine[:, 3, 3] = 1.0
-    return affine
 
 
 def face_chain(faces: np.ndarray) -> np.ndarray:

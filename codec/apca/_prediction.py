@@ -17,10 +17,12 @@ drift. For integer sums S over n parents the prediction is ⌊(2S + n) / (2n)⌋
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse import csgraph
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -42,6 +44,9 @@ class Levels:
 
 def mesh_levels(faces: np.ndarray, n_vertices: int) -> Levels:
     """Levels over the edges of `faces` int [T, 3] (isolated vertices are their own seeds)."""
+    import scipy.sparse as sp  # on first use: `import apca` and codec-1 decoding skip SciPy
+    from scipy.sparse import csgraph
+
     f = np.asarray(faces, dtype=np.int64)
     i = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
     j = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
@@ -79,6 +84,8 @@ def _parents_first(nodes: np.ndarray, pred: np.ndarray):
 
 
 def _levels_from(level: np.ndarray, adj: sp.csr_matrix) -> Levels:
+    import scipy.sparse as sp
+
     order = np.lexsort((np.arange(level.size), level))
     n_levels = int(level.max()) + 1 if level.size else 0
     bounds = np.searchsorted(level[order], np.arange(n_levels + 1))

@@ -1,7 +1,10 @@
-"""The lossy stage's exact formulas (spec/apca.md §5) and the integer predictors (§6).
+"""The lossy stage's exact formulas (spec/apca.md §5): integer codes <-> model arrays.
 
-Quantise: q = rint(x / Δ) (round half to even); dequantise: x̂ = q · Δ in float64.
-Predictors run on the integers, so encoder and decoder stay in lock-step (no drift).
+Quantise: q = rint(x / Δ) (round half to even); dequantise: x̂ = q · Δ in float64. Codec 1
+(§5) uses one step per array and the previous-value predictor along axis 0 (`delta`); codecs
+2 and 3 (§5.1) scale each basis row by 2^(−e/8) and code the track as L_t − I and u_t
+(`dequantise_model`). Both directions run on integers, so encoder and decoder stay in
+lock-step (no drift).
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 _QMAX = 2**31 - 1
+E_SCALE = 8.0  # basis row step 2^(−e/8) · steps.bases[a] (spec §5.1)
 
 
 def quantise(x: np.ndarray, step: float, *, what: str) -> np.ndarray:
@@ -34,3 +38,25 @@ def delta(q: np.ndarray) -> np.ndarray:
 
 def undelta(r: np.ndarray) -> np.ndarray:
     return np.cumsum(r, axis=0) if len(r) else r
+
+
+def dequantise_model(q_mean, q_bases, e_sigma, q_coeffs, q_affine, steps):
+    """Model arrays of spec/apca.md §5.1: (mean, bases, coeffs, affine [F, 4, 4] or None)."""
+    mean = q_mean * float(steps["mean"])
+    bases = tuple(
+        q * (float(steps["bases"][a]) * 2.0 ** (-np.asarray(e, np.float64) / E_SCALE))[:, None]
+        for a, (q, e) in enumerate(zip(q_bases, e_sigma))
+    )
+    coeffs = tuple(q * float(steps["coeffs"][a]) for a, q in enumerate(q_coeffs))
+    affine = None if q_affine is None else dequantise_affine(q_affine, steps)
+    return mean, bases, coeffs, affine
+
+
+def dequantise_affine(q_affine: np.ndarray, steps) -> np.ndarray:
+    """A_t [F, 4, 4]: L_t = I + q[:, :9] · steps.lin (row-major), u_t = q[:, 9:] · steps.trans."""
+    f = len(q_affine)
+    affine = np.zeros((f, 4, 4))
+    affine[:, :3, :3] = np.eye(3) + (q_affine[:, :9] * float(steps["lin"])).reshape(f, 3, 3)
+    affine[:, :3, 3] = q_affine[:, 9:] * float(steps["trans"])
+    affine[:, 3, 3] = 1.0
+    return affine

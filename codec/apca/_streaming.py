@@ -1,8 +1,8 @@
-"""The rate–distortion encoder (``_rd``) over an input streamed in chunks of frames.
+"""The rate–distortion encoder (``_search``) over an input streamed in chunks of frames.
 
 Peak memory is O((k + l)·V + F·l + chunk) instead of the in-memory encoder's few float64 copies
 of [F, V, 3]: every stage is a sequential sweep ("pass") over a re-iterable source of chunks,
-re-blocked into blocks that start at multiples of ``_rd._BLOCK`` frames, so the arithmetic, and
+re-blocked into blocks that start at multiples of ``_analysis.BLOCK`` frames, so the arithmetic, and
 the file, do not depend on the chunk sizes.
 
 Passes: (1) count, check, sum (reference shape), bounding box, KG denominator; (2) with the
@@ -11,8 +11,8 @@ normalised frames; (3) the per-axis PCA, a randomized subspace iteration (Halko,
 Tropp 2011, alg. 4.4) with l = rank + 8 columns, one pass per iteration: W = Y Z and
 G = Yᵀ W are accumulated together, and Yᵀ Q = G V_W Σ_W⁻¹ follows from the SVD of W without a
 second sweep; when l ≥ min(F, V) one pass is exact (Y Ω spans Y's column space); (4) one pass
-per candidate step of ``_rd.search`` (coefficient refit and error per block). The searched k
-follows from the step; when it uses every computed triplet, ``_rd.encode_rd`` redoes the PCA
+per candidate step of ``_search.search`` (coefficient refit and error per block). The searched k
+follows from the step; when it uses every computed triplet, ``_search.search_target`` redoes the PCA
 with twice the rank.
 """
 
@@ -22,8 +22,19 @@ from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
 
-from . import _prediction
-from . import _rd as R
+from ._analysis import (
+    BLOCK,
+    Analysis,
+    Blocks,
+    canonical_signs,
+    fit_similarity,
+    frame_spread,
+    kg_denominator,
+    normalise,
+    ref_radius,
+    stable_track,
+)
+from ._prediction import Levels
 
 OVERSAMPLE = 8  # extra columns of the range finder (Halko et al. §4.2: 5–10)
 DEFAULT_RANK = 96  # first rank per axis; doubled while the search uses all of it
@@ -34,7 +45,7 @@ Progress = Callable[[str, int, int], None]
 
 
 class Source:
-    """Sweeps over `open_chunks()`: checked, counted, re-blocked to ``_rd._BLOCK`` frames."""
+    """Sweeps over `open_chunks()`: checked, counted, re-blocked to ``_analysis.BLOCK`` frames."""
 
     def __init__(self, open_chunks: Chunks, *, n_frames: int | None, progress: Progress | None):
         if not callable(open_chunks):
@@ -57,10 +68,10 @@ class Source:
         for index, chunk in enumerate(self._open()):
             pending.append(self._check(chunk, index, seen))
             seen += len(pending[-1])
-            while seen - first >= R._BLOCK:
-                block, pending = _take(pending, R._BLOCK)
+            while seen - first >= BLOCK:
+                block, pending = _take(pending, BLOCK)
                 yield first, block
-                first += R._BLOCK
+                first += BLOCK
                 self._say(label, first, total)
         if seen == 0:
             again = (
@@ -79,7 +90,7 @@ class Source:
         self.n_frames = seen
         self._say(label, seen, seen)
 
-    def blocks(self, name: str) -> R.Blocks:
+    def blocks(self, name: str) -> Blocks:
         return lambda: self.sweep(name)
 
     def _check(self, chunk, index: int, first: int) -> np.ndarray:
@@ -143,17 +154,17 @@ class Stats:
             b_lo, b_hi = block.min((0, 1)), block.max((0, 1))
             lo = b_lo if lo is None else np.minimum(lo, b_lo)
             hi = b_hi if hi is None else np.maximum(hi, b_hi)
-            spread += R.frame_spread(block)
+            spread += frame_spread(block)
         self.n_frames, self.n_vertices = source.n_frames, source.n_vertices
         self.ref = total / self.n_frames
         self.diag = float(np.linalg.norm(hi - lo)) or 1.0
-        self.denom = R.kg_denominator(spread, (self.n_frames, self.n_vertices, 3), self.diag)
+        self.denom = kg_denominator(spread, (self.n_frames, self.n_vertices, 3), self.diag)
 
 
 def fit_track(
     source: Source, stats: Stats, affine: str | None
 ) -> tuple[np.ndarray | None, np.ndarray] | None:
-    """(track [F, 3, 4] or None, mean [V, 3] of the normalised frames) of ``_rd.analyse``, in one
+    """(track [F, 3, 4] or None, mean [V, 3] of the normalised frames) of ``_analysis.analyse``, in one
     sweep with the similarity track (none without); None when the track is unstable."""
     if affine is None:
         return None, stats.ref
@@ -163,22 +174,22 @@ def fit_track(
     total = np.zeros((stats.n_vertices, 3))
     for first, block in source.sweep("similarity track"):
         rows = slice(first, first + len(block))
-        a[rows] = R.fit_similarity(block, stats.ref)
-        if R.stable_track(a[rows]):
-            total += R.normalise(block, a[rows]).sum(0)
-    return (a, total / stats.n_frames) if R.stable_track(a) else None
+        a[rows] = fit_similarity(block, stats.ref)
+        if stable_track(a[rows]):
+            total += normalise(block, a[rows]).sum(0)
+    return (a, total / stats.n_frames) if stable_track(a) else None
 
 
 def analyse(
     source: Source,
     stats: Stats,
     fit: tuple[np.ndarray | None, np.ndarray],
-    levels: _prediction.Levels | None,
+    levels: Levels | None,
     *,
     rank: int | None,
     power_iters: int = DEFAULT_POWER_ITERS,
-) -> R.Analysis:
-    """The analysis of ``_rd.analyse`` in sweeps over the source, under the track `fit` of
+) -> Analysis:
+    """The analysis of ``_analysis.analyse`` in sweeps over the source, under the track `fit` of
     `fit_track`, with `rank` singular triplets per axis (None: DEFAULT_RANK)."""
     f, v = stats.n_frames, stats.n_vertices
     a, mean = fit
@@ -194,13 +205,13 @@ def analyse(
     )
     svd = tuple((s[:rank], vt[:rank]) for s, vt in svd)
     truncated = tuple(rank < full and len(s) == rank for s, _ in svd)
-    return R.Analysis(
+    return Analysis(
         source.blocks("quantise"),
         f,
         v,
         stats.diag,
         a,
-        R.ref_radius(stats.ref),
+        ref_radius(stats.ref),
         mean,
         svd,
         levels,
@@ -215,7 +226,7 @@ def _centred_planes(source: Source, a: np.ndarray | None, mean: np.ndarray):
 
     def sweep(name):
         for first, block in source.sweep(name):
-            y = block if a is None else R.normalise(block, a[first : first + len(block)])
+            y = block if a is None else normalise(block, a[first : first + len(block)])
             yield first, [y[:, :, i] - mean[:, i] for i in range(3)]
 
     return sweep
@@ -250,5 +261,5 @@ def range_svd(planes, f: int, v: int, *, cols: int, passes: int, seed: int = 0) 
         for m in yq:
             _, s, vt = np.linalg.svd(m.T, full_matrices=False)  # B = Qᵀ Y = Ũ Σ Vᵀ
             keep = s > max(s[0] * 1e-10, 1e-300) if s.size else s > 0
-            out.append((s[keep], R.canonical_signs(vt[keep])))
+            out.append((s[keep], canonical_signs(vt[keep])))
     return tuple(out)

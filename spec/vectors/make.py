@@ -5,6 +5,7 @@ python spec/vectors/make.py   # writes spec/vectors/*.apca, *.npz, vectors.json
 Existing vectors are frozen: a new format version adds files, it never rewrites old ones.
 """
 
+import argparse
 import hashlib
 import json
 import pathlib
@@ -17,7 +18,7 @@ sys.path[:0] = [str(HERE.parents[1]), str(HERE.parents[1] / "codec")]
 
 import apca  # noqa: E402
 import jaxsimp  # noqa: E402
-from apca import _container  # noqa: E402
+from apca import _container, _search  # noqa: E402
 from apca._container import Chunk, pack, unpack  # noqa: E402
 
 
@@ -53,14 +54,18 @@ def vectors() -> dict[str, bytes]:
 
 
 def _pinned_codec(entropy: int, frames, **options) -> bytes:
-    saved, apca._rd.CODECS = apca._rd.CODECS, (entropy,)
+    saved, _search.CODECS = _search.CODECS, (entropy,)
     try:
         return apca.encode(frames, **options)
     finally:
-        apca._rd.CODECS = saved
+        _search.CODECS = saved
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    argparse.ArgumentParser(
+        description="Write the conformance vectors of this format version that spec/vectors/ "
+        "lacks (*.apca, *.npz, vectors.json); existing vectors are frozen and never rewritten."
+    ).parse_args(argv)
     index = (
         json.loads((HERE / "vectors.json").read_text()) if (HERE / "vectors.json").exists() else {}
     )

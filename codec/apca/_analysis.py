@@ -1,0 +1,221 @@
+"""The analysis half of the lossy stage: what the rate–distortion search reuses across steps.
+
+Per axis a, Y_a = M_a + Σ_i c_{a,i} B_{a,i} in the frames normalised by a per-frame track A_t
+(none, or a similarity fit), with the leading singular triplets of Y_a − M_a; plus the
+bounding-box diagonal and KG's denominator, for the search's quality targets. Every use of the
+frames after the analysis is a sweep over blocks of frames (`Analysis.blocks`), so the same
+search runs over an array in memory and over a stream of chunks (`_streaming`).
+
+based on: Lee, Kao, Tseng, Jong & Lin, "3D Animation Compression Using Affine Transformation
+Matrix and Principal Component Analysis", IEICE Trans. Inf. & Syst. E90-D(7), 2007 (per-axis
+PCA of affinely normalised frames);
+Umeyama, "Least-squares estimation of transformation parameters between two point patterns",
+IEEE TPAMI 13(4), 1991 (the similarity track);
+Karni & Gotsman, "Compression of soft-body animation sequences", Computers & Graphics 28(1),
+2004 (the KG error).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterable, Iterator
+
+import numpy as np
+
+from ._prediction import Levels, mesh_levels
+from ._record import Record
+
+# Frames per block of every sweep over the input: blocks start at multiples of it, so that the
+# arithmetic (and so the file) does not depend on how a streamed input is chunked.
+BLOCK = 32
+
+
+Blocks = Callable[[], Iterator[tuple[int, np.ndarray]]]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Analysis:
+    """Everything the search reuses across step sizes."""
+
+    blocks: Blocks  # a fresh sweep over the input: (first frame, float64 [b, V, 3]) in frame order
+    n_frames: int
+    n_vertices: int
+    diag: float  # bounding-box diagonal of all frames
+    affine: np.ndarray | None  # float64 [F, 3, 4] unquantised
+    radius: float
+    mean: np.ndarray  # [V, 3]
+    svd: tuple  # per axis (s [r], Vt [r, V]): the leading singular triplets of Y_a − M_a
+    levels: Levels | None
+    denom: float  # ‖X − E(X)‖_F
+    track: str | None
+    truncated: tuple = (False, False, False)  # per axis: svd holds only the leading triplets
+
+
+def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None) -> Analysis | None:
+    """PCA of the frames normalised by the track `affine`: None, "similarity" (rotation, uniform
+    scale, translation: Umeyama 1991); None when the track has no stable inverse (a flat or
+    collapsing shape)."""
+    x = np.asarray(frames, dtype=np.float64)
+    f, v, _ = x.shape
+    ref = x.mean(0)
+    if affine not in (None, "similarity"):
+        raise ValueError(f"affine must be None or 'similarity', got {affine!r}")
+    a = fit_similarity(x, ref) if affine else None
+    if affine and not stable_track(a):
+        return None
+    y = normalise(x, a) if affine else x
+    mean = y.mean(0)
+    svd = tuple(leading_svd(y[:, :, i] - mean[:, i]) for i in range(3))
+    del y
+    blocks = array_blocks(x)
+    import jaxsimp  # its math, on first use: `import apca` stays light
+
+    diag = jaxsimp.bbox_diagonal(x) or 1.0
+    denom = kg_denominator(sum(frame_spread(b) for _, b in blocks()), x.shape, diag)
+    levels = mesh_levels(faces, v) if faces is not None else None
+    return Analysis(blocks, f, v, diag, a, ref_radius(ref), mean, svd, levels, denom, affine)
+
+
+def array_blocks(x: np.ndarray) -> Blocks:
+    """The sweeps over an in-memory float64 [F, V, 3] array: views, no copies."""
+    return lambda: ((s, x[s : s + BLOCK]) for s in range(0, len(x), BLOCK))
+
+
+def stable_track(a: np.ndarray | None) -> bool:
+    return a is not None and bool(np.isfinite(a).all() and np.linalg.cond(a[:, :, :3]).max() < 1e6)
+
+
+def ref_radius(ref: np.ndarray) -> float:
+    """RMS radius of the reference shape [V, 3] about its centroid (1 when it is a point)."""
+    return float(np.sqrt(((ref - ref.mean(0)) ** 2).sum(1).mean())) or 1.0
+
+
+def frame_spread(block: np.ndarray) -> float:
+    """Σ ‖x_v − x̄‖² of a block of frames [b, V, 3] about each frame's centroid (KG's denominator)."""
+    c = block - block.mean(1, keepdims=True)
+    return float(np.vdot(c, c))
+
+
+def kg_denominator(spread: float, shape, diag: float) -> float:
+    """‖X − E(X)‖ from the summed spread; a static clip has 0: aim then at 1e-6 of the diagonal
+    per vertex instead."""
+    f, v, _ = shape
+    return max(float(np.sqrt(spread)), 1e-6 * diag * np.sqrt(f * v))
+
+
+def axis_plane(x, a, inv, i):
+    """Axis i of a block of normalised frames, [b, V] (x itself without a track): row i of
+    inv = L_t⁻¹ [b, 3, 3] gives y_i = (x − t) · inv_i."""
+    if a is None:
+        return x[:, :, i].copy()
+    return np.einsum("fvj,fj->fv", x - a[:, None, :, 3], inv[:, i, :])
+
+
+def fit_similarity(x, ref):
+    """Per-frame s·R, t minimising ‖X_t − (s R ref + t)‖ (Umeyama 1991), as [F, 3, 4]."""
+    c = ref.mean(0)
+    r0 = ref - c
+    xc = x.mean(1)
+    # Σ_v r0_v (x_v − x̄)ᵀ without the centred [F, V, 3] copy.
+    u, sv, vt = np.linalg.svd(
+        np.einsum("vi,fvj->fji", r0, x) - r0.sum(0)[None, None, :] * xc[:, :, None]
+    )
+    d = np.ones((len(x), 3))
+    d[:, 2] = np.sign(np.linalg.det(u @ vt))
+    lin = (
+        u
+        @ (d[:, :, None] * vt)
+        * ((sv * d).sum(1) / max(float((r0**2).sum()), 1e-300))[:, None, None]
+    )
+    return np.concatenate([lin, (xc - lin @ c)[:, :, None]], 2)
+
+
+def normalise(x, a):
+    """Y_t = (X_t − t_t) L_t⁻ᵀ (row-vector form), one 3×3 inverse per frame; in blocks of frames,
+    so that the output is the only [F, V, 3] array made."""
+    inv_t = np.linalg.inv(a[:, :, :3]).transpose(0, 2, 1)
+    out = np.empty(x.shape)
+    for s in range(0, len(x), BLOCK):
+        np.matmul(
+            x[s : s + BLOCK] - a[s : s + BLOCK, None, :, 3],
+            inv_t[s : s + BLOCK],
+            out=out[s : s + BLOCK],
+        )
+    return out
+
+
+def canonical_signs(vt: np.ndarray) -> np.ndarray:
+    """Vᵀ [r, V] with each row's largest-magnitude entry positive (in place): singular vectors
+    have no sign of their own, and the file should not depend on which one LAPACK returns."""
+    if vt.size:
+        peak = np.abs(vt).argmax(1)
+        vt *= np.where(vt[np.arange(len(vt)), peak] < 0, -1.0, 1.0)[:, None]
+    return vt
+
+
+def leading_svd(yc):
+    """(σ [r], Vᵀ [r, V]) of yc [F, V], singular values below 1e-10 σ_max dropped."""
+    f, v = yc.shape
+    if f <= v:
+        w, u = np.linalg.eigh(yc @ yc.T)
+        w, u = w[::-1], u[:, ::-1]
+        s = np.sqrt(np.clip(w, 0, None))
+        keep = s > max(s[0] * 1e-10, 1e-300) if s.size else s > 0
+        u, s = u[:, keep], s[keep]
+        vt = u.T @ yc
+        vt /= s[:, None]
+        return s, canonical_signs(vt)
+    else:
+        u, s, vt = np.linalg.svd(yc, full_matrices=False)
+        keep = s > max(s[0] * 1e-10, 1e-300) if s.size else s > 0
+        return s[keep], canonical_signs(vt[keep])
+
+
+@dataclasses.dataclass(frozen=True)
+class Error:
+    """Distortion of one quantisation against the input."""
+
+    sse: float  # Σ over frames and vertices of ‖x̂ − x‖²
+    max_sq: float  # the largest ‖x̂_v − x_v‖² of any vertex in any frame
+
+
+def kg_quality(target: float) -> Callable[[Analysis, Error], float]:
+    """KG (percent; Karni & Gotsman 2004) over `target`."""
+    return lambda an, err: 100.0 * np.sqrt(err.sse) / (an.denom * target)
+
+
+def max_error_quality(bound: float) -> Callable[[Analysis, Error], float]:
+    """Largest vertex error over `bound` times the bounding-box diagonal."""
+    return lambda an, err: float(np.sqrt(err.max_sq)) / (bound * an.diag)
+
+
+def streamed_errors(chunks: Iterable[np.ndarray], record: Record) -> dict[str, float]:
+    """The errors of `jaxsimp.animation_errors` (KG, RMS, max, each in percent) of a decoded
+    `record` against the original frames, in one sweep over them.
+
+    Args:
+        chunks: the original float [f_i, V, 3] frames in frame order, e.g.
+            ``apca.iter_animation_chunks("clip.pc2", 64)``; only one chunk is held at a time.
+        record: the decoded file (`apca.read` / `apca.decode`) of those frames.
+
+    Returns:
+        {"kg": KG (Karni & Gotsman 2004), "rms": RMS vertex error, "max": largest vertex
+        error}, the last two as percentages of the bounding-box diagonal of all frames.
+    """
+    from ._decode import decode_frames
+
+    sq, worst, spread, lo, hi, start = 0.0, 0.0, 0.0, np.inf, -np.inf, 0
+    for block in chunks:
+        x = np.asarray(block, np.float64)
+        d2 = ((decode_frames(record, start, start + len(x)) - x) ** 2).sum(-1)
+        sq, worst = sq + float(d2.sum()), max(worst, float(d2.max()))
+        spread += frame_spread(x)
+        lo, hi = np.minimum(lo, x.min((0, 1))), np.maximum(hi, x.max((0, 1)))
+        start += len(x)
+    diag = float(np.linalg.norm(hi - lo)) or 1.0
+    kg = 100.0 * np.sqrt(sq / spread) if spread > 0 else (0.0 if sq == 0 else float("inf"))
+    return {
+        "kg": float(kg),
+        "rms": float(100.0 * np.sqrt(sq / (start * record.n_vertices)) / diag),
+        "max": float(100.0 * np.sqrt(worst) / diag),
+    }

@@ -1,0 +1,392 @@
+"""The rate–distortion search: the plan of fewest bytes that meets a quality or size target.
+
+With the SVD Y_a − M_a = U Σ Vᵀ of the analysis (`_analysis`), both factors are quantised
+σ-scaled (spec/apca.md §5.1):
+- bases: codes rint(σ_i V_i / Δ_b), dequantised with the row step 2^(−e_i/8),
+  e_i = rint(8 log2(σ_i/Δ_b)), so a row holds σ_i/Δ_b levels; rows that quantise to all zeros
+  are dropped, so k follows from the step (k = 0 is allowed); with faces, the codes are chosen
+  in the decoder's prediction loop with a dead zone on the residual (what is entropy-coded);
+- coefficients: refit by least squares to the dequantised bases (closed loop), one step Δ_c;
+- mean shape: step Δ_c/√F, because its error is paid in every frame;
+- track: L_t − I and u_t with steps α·Δ_c/r and α·Δ_c (r the reference's RMS radius).
+These settings won the ablations of benchmarks/rd_ablation.py (benchmarks/results/rd_notes.txt).
+The search finds the largest Δ_c that meets the target: the rate is the empirical entropy of
+the predicted integers, the distortion the exact error of the decoder's reconstruction, computed
+block by block in one sweep over the input per candidate step; the chosen plan is then coded
+for real (`_payloads`), with the smaller of entropy codecs 2 and 3.
+
+based on: Lee, Kao, Tseng, Jong & Lin, "3D Animation Compression Using Affine Transformation
+Matrix and Principal Component Analysis", IEICE Trans. Inf. & Syst. E90-D(7), 2007.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from ._analysis import BLOCK, Analysis, Error, axis_plane, kg_quality, max_error_quality
+from ._container import PREDICT_INDEX, PREDICT_MESH, Envelope, file_bytes
+from ._payloads import basis_residuals, mean_blocks, pack_streams
+from ._prediction import Levels, delta_residual, spatial_residual
+from ._quantisation import E_SCALE, dequantise_affine, dequantise_model
+
+AFFINE_ALPHA = 0.02
+RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
+DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
+CODECS = (2, 3)  # entropy codecs tried with mesh levels (the conformance vectors pin one)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Plan:
+    """Integers and steps of one encode (what the file stores)."""
+
+    steps: dict
+    q_mean: np.ndarray  # int64 [V, 3]
+    q_bases: tuple  # per axis int64 [k, V]
+    e_sigma: tuple  # per axis int64 [k]
+    q_coeffs: tuple  # per axis int64 [F, k]
+    q_affine: np.ndarray | None  # int64 [F, 12]
+
+
+def quantise_plan(
+    an: Analysis, *, step: float, ratio: float = 1.0, mean_ratio: float = 1.0
+) -> tuple[Plan, Error]:
+    """Quantise at coefficient step `step`, basis step ratio·step, mean step mean_ratio·step/√F.
+
+    One sweep over the input: the coefficients are refit per block of frames and the decoder's
+    reconstruction of the block is compared with it there. Returns the plan and its error.
+    """
+    f = an.n_frames
+    step_c, step_b, step_m = step, step * ratio, step * mean_ratio / np.sqrt(f)
+    if an.affine is not None:
+        sl, st = step * AFFINE_ALPHA / an.radius, step * AFFINE_ALPHA
+        lin = an.affine[:, :, :3] - np.eye(3)
+        qa = np.concatenate(
+            [np.rint(lin.reshape(f, 9) / sl), np.rint(an.affine[:, :, 3] / st)], 1
+        ).astype(np.int64)
+        a_hat = dequantise_affine(qa, {"lin": sl, "trans": st})[:, :3]
+        inv = np.linalg.inv(a_hat[:, :, :3])
+    else:
+        qa, a_hat, inv, sl, st = None, None, None, 0.0, 0.0
+    q_mean = np.rint(an.mean / step_m).astype(np.int64)
+    m_hat = q_mean * step_m
+    q_bases, e_sigma, solvers = [], [], []
+    for s, vt in an.svd:
+        qb, e = _quantise_bases(s, vt, step, step_b, an.levels)
+        b_hat = qb * (2.0 ** (-e / E_SCALE))[:, None]
+        # Least squares against the dequantised bases (closed loop): c = yc (G⁺ B̂)ᵀ with the
+        # pseudo-inverse of the k×k normal matrix G, because coarse rows can be linearly dependent
+        # (G⁺ by lstsq on k right-hand sides: on V of them it cost 10 % of the encode).
+        pinv = np.linalg.lstsq(b_hat @ b_hat.T, np.eye(len(qb)), rcond=None)[0]
+        solvers.append((pinv @ b_hat).T)
+        q_bases.append(qb)
+        e_sigma.append(e)
+    steps = {"mean": step_m, "bases": [1.0] * 3, "coeffs": [step_c] * 3, "lin": sl, "trans": st}
+    q_coeffs = tuple(np.empty((f, len(qb)), np.int64) for qb in q_bases)
+    model = dequantise_model(q_mean, q_bases, e_sigma, [c[:0] for c in q_coeffs], qa, steps)
+    sse, max_sq = 0.0, 0.0
+    for first, block in an.blocks():
+        rows = slice(first, first + len(block))
+        for i, solver in enumerate(solvers):
+            yc = axis_plane(
+                block, None if a_hat is None else a_hat[rows], None if inv is None else inv[rows], i
+            )
+            yc -= m_hat[:, i]
+            q_coeffs[i][rows] = np.rint(yc @ solver / step_c)
+        d = block_frames(model, [q[rows] for q in q_coeffs], steps, rows)
+        d -= block
+        sse += float(np.vdot(d, d))
+        max_sq = max(max_sq, float(np.einsum("fvi,fvi->fv", d, d).max()))
+    return Plan(steps, q_mean, tuple(q_bases), tuple(e_sigma), q_coeffs, qa), Error(sse, max_sq)
+
+
+def _quantise_bases(s, vt, step, step_b, levels):
+    """Codes int64 [k, V] and exponents int64 [k] of the σ-scaled basis rows at step step_b."""
+    k = int(np.sum(s >= 1e-3 * step))
+    # In place: at fine steps k is the full rank, and each k × V temporary is large.
+    scaled = s[:k, None] * vt[:k]
+    scaled /= step_b
+    # Rows whose values all round to 0 stay 0 in the prediction loop too (every prediction is
+    # then 0): drop them first, since the loop's cost grows with the rows.
+    rows = np.flatnonzero(np.any(np.abs(scaled) > 0.5, axis=1))
+    scaled, sk = scaled[rows], s[rows]
+    if levels is not None:
+        scaled = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE)
+    else:
+        np.rint(scaled, out=scaled)
+    live = np.any(scaled != 0, axis=1)
+    qb, sk = scaled[live].astype(np.int64), sk[live]  # all-zero rows cost bytes and add nothing
+    e = np.rint(E_SCALE * np.log2(np.maximum(sk, step_b) / step_b)).astype(np.int64)
+    return qb, e
+
+
+def _deadzone_levels(t, levels, theta):
+    """Integer codes for the real rows t [k, V]: in the decoder's level order, each vertex is its
+    prediction (the rounded mean of its parents' codes) plus the residual rounded with a dead zone θ."""
+    q = np.zeros(t.shape[::-1])
+    tt = t.T
+    b = levels.bounds
+    seeds = levels.order[: b[1]]
+    q[seeds] = np.rint(tt[seeds])
+    for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
+        rows = levels.order[b[ell] : b[ell + 1]]
+        pred = (2 * (m @ q) + n[:, None]) // (2 * n[:, None])
+        d = tt[rows] - pred
+        q[rows] = pred + np.copysign(np.maximum(np.floor(np.abs(d) + (0.5 - theta)), 0.0), d)
+    return q.T
+
+
+def plan_frames(plan: Plan) -> np.ndarray:
+    """Frames float64 [F, V, 3] exactly as the decoder computes them (spec/apca.md §5.1)."""
+    model = dequantise_model(
+        plan.q_mean,
+        plan.q_bases,
+        plan.e_sigma,
+        [c[:0] for c in plan.q_coeffs],
+        plan.q_affine,
+        plan.steps,
+    )
+    f = len(plan.q_coeffs[0])
+    y = np.empty((f, len(plan.q_mean), 3))
+    for s in range(0, f, BLOCK):
+        rows = slice(s, s + BLOCK)
+        y[rows] = block_frames(model, [q[rows] for q in plan.q_coeffs], plan.steps, rows)
+    return y
+
+
+def block_frames(model, q_coeffs, steps, rows: slice) -> np.ndarray:
+    """The decoder's frames `rows` [b, V, 3] from `model` = `dequantise_model(...)` without coefficients
+    and the block's coefficient codes (per axis int64 [b, k])."""
+    mean, bases, _, affine = model
+    y = np.empty((len(q_coeffs[0]), len(mean), 3))
+    for a in range(3):
+        y[:, :, a] = (q_coeffs[a] * float(steps["coeffs"][a])) @ bases[a] + mean[:, a]
+    if affine is not None:
+        y = np.matmul(y, affine[rows, :3, :3].transpose(0, 2, 1)) + affine[rows, None, :3, 3]
+    return y
+
+
+def _entropy_bits(block: np.ndarray) -> float:
+    b = np.asarray(block).ravel()
+    if not b.size:
+        return 24.0
+    _, counts = np.unique(b, return_counts=True)
+    return 24.0 - float(counts @ np.log2(counts / b.size))
+
+
+def predictor_weights(plan: Plan, levels: Levels | None) -> tuple[int, tuple]:
+    """Extrapolation weights in quarters with the fewest estimated bits: one for the mean, one
+    per basis row (per axis an int64 [k] array); all 0 without mesh levels."""
+    if levels is None:
+        return 0, tuple(np.zeros(len(qb), np.int64) for qb in plan.q_bases)
+    wm = min(
+        range(5),
+        key=lambda w: sum(_entropy_bits(b) for b in mean_blocks(plan.q_mean, levels, w)),
+    )
+    rows = []
+    for qb in plan.q_bases:
+        bits = np.array(
+            [[_entropy_bits(r) for r in spatial_residual(qb.T, levels, w).T] for w in range(5)]
+        ).reshape(5, len(qb))
+        rows.append(np.argmin(bits, axis=0).astype(np.int64))
+    return wm, tuple(rows)
+
+
+def rate_bits(plan: Plan, levels: Levels | None) -> float:
+    """Empirical zeroth-order entropy of the predicted blocks (weights 2/4) plus ~3 header bytes
+    per block; the ANS stage codes within a few percent of it (the exact size comes from `code_plan`)."""
+    blocks = mean_blocks(plan.q_mean, levels, 2)
+    for qb, e, qc in zip(plan.q_bases, plan.e_sigma, plan.q_coeffs):
+        blocks += [
+            e,
+            *basis_residuals(qb, plan.q_mean, levels, np.full(len(qb), 2)),
+        ] + list(delta_residual(qc).T)
+    if plan.q_affine is not None:
+        d = delta_residual(plan.q_affine)
+        blocks += [plan.q_affine[0], d[1:, :9], d[1:, 9:]]
+    return sum(_entropy_bits(b) for b in blocks)
+
+
+def code_plan(plan: Plan, levels: Levels | None) -> tuple[dict[str, bytes], int, int]:
+    """The chunk payloads, the mean's predictor weight (HEAD.predict_w) and the entropy codec:
+    with mesh levels, codec 3 or 2, whichever is smaller (codec 3's contexts lose on a few
+    small or noisy clips, by header bytes)."""
+    wm, rows = predictor_weights(plan, levels)
+    best = None
+    for entropy in CODECS if levels is not None else (2,):
+        streams = pack_streams(
+            plan.q_mean,
+            plan.q_bases,
+            plan.e_sigma,
+            plan.q_coeffs,
+            plan.q_affine,
+            levels,
+            wm,
+            rows,
+            entropy=entropy,
+        )
+        if best is None or sum(map(len, streams.values())) < sum(map(len, best[0].values())):
+            best = (streams, wm, entropy)
+    return best
+
+
+def search(
+    an: Analysis, quality: Callable[[Analysis, Error], float], *, ratios=(1.0,), iters: int = 12
+) -> tuple[Plan, float] | None:
+    """The plan of fewest estimated bits whose `quality(an, error) ≤ 1` (a normalised error).
+
+    For each basis/coefficient step ratio, a secant search in log–log space finds the largest
+    coefficient step that meets the target (error ∝ step near the optimum); returns the best
+    plan and its estimated bits.
+    """
+    f, v = an.n_frames, an.n_vertices
+    best = None
+    for ratio in ratios:
+        step = an.denom / np.sqrt(3.0 * f * v) * 1e-2
+        passing, lo, hi = None, 0.0, np.inf  # largest passing and smallest failing steps
+        for _ in range(iters):
+            plan, err = quantise_plan(an, step=step, ratio=ratio)
+            q = quality(an, err)
+            if q <= 1.0:
+                lo = max(lo, step)
+                if passing is None or step > passing[0]:
+                    passing = (step, plan)
+                if q >= 0.97:
+                    break
+            else:
+                hi = min(hi, step)
+            del plan  # O(F·k + k·V): not alive beside the next candidate's
+            # Secant in log–log space (error ∝ step), kept inside the bracket: rounding makes
+            # the error jumpy on small meshes.
+            step *= float(np.clip(0.985 / max(q, 1e-12), 1 / 16, 16))
+            if lo > 0 and np.isfinite(hi) and not lo < step < hi:
+                step = float(np.sqrt(lo * hi))
+        if passing is None:
+            continue
+        bits = rate_bits(passing[1], an.levels)
+        if best is None or bits < best[1]:
+            best = (passing[1], bits)
+    return best
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Coded:
+    """The search's result: a plan and its chunk payloads, and the HEAD fields they imply."""
+
+    plan: Plan
+    streams: dict[str, bytes]  # MEAN, BASES, COEFFS and (with a track) AFFINE payloads
+    entropy: int  # HEAD.entropy: codec 2 or 3
+    predict_w: int  # HEAD.predict_w: the mean's extrapolation weight in quarters
+    mesh: bool  # HEAD.predict 1 (mesh levels) rather than 0 (index order)
+    params: dict  # HEAD.encoder entries of the policy (the track)
+
+    def file(self, envelope: Envelope) -> bytes:
+        """The bytes of a format-1.1 (codec 2, spec/apca.md §6.3) or 1.2 (codec 3, §6.5) file."""
+        return file_bytes(
+            envelope,
+            n_frames=int(self.plan.q_coeffs[0].shape[0]),
+            n_vertices=int(self.plan.q_mean.shape[0]),
+            ks=[len(b) for b in self.plan.q_bases],
+            affine=self.plan.q_affine is not None,
+            entropy=self.entropy,
+            steps=self.plan.steps,
+            params=self.params,
+            streams=self.streams,
+            predict=PREDICT_MESH if self.mesh else PREDICT_INDEX,
+            predict_w=int(self.predict_w),
+        )
+
+
+def search_target(
+    analyse: Callable[[str | None, int | None], Analysis | None],
+    n_frames: int,
+    *,
+    kg: float | None,
+    bpvf: float | None,
+    max_error: float | None,
+    affine: bool,
+    envelope: Envelope,
+) -> Coded:
+    """The smallest coding meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction
+    of the bounding-box diagonal), or a whole file (with `envelope`) ≤ bpvf (then the least KG).
+    Affine on/off is decided by the same comparison. `analyse(track, rank)` gives the analysis of
+    the input under a track (None where the track is unstable) with at least `rank` singular
+    triplets per axis (None: its default); a search whose plan uses every triplet of a truncated
+    analysis is redone with twice the rank, and so is one that found no plan."""
+    quality = (
+        max_error_quality(max_error)
+        if max_error is not None
+        else kg_quality(kg if kg is not None else DEFAULT_KG)
+    )
+    best = None  # (cost, plan, levels, params): only what the file needs, to bound memory
+    for track in ("similarity", None) if affine and n_frames > 1 else (None,):
+        an = analyse(track, None)
+        while an is not None:
+            budget = bpvf * an.n_frames * an.n_vertices / 8.0 if bpvf is not None else None
+            found = _fit_budget(an, budget, envelope) if budget is not None else search(an, quality)
+            if not (any(an.truncated) and (found is None or _rank_binds(an, found[0]))):
+                break
+            an = analyse(track, 2 * max(len(s) for s, _ in an.svd))
+        if an is None:
+            continue  # a flat or collapsing shape has no stable inverse affine
+        if found is not None and (best is None or found[1] < best[0]):
+            best = (found[1], found[0], an.levels, _params(an))
+        del an, found
+    if best is None:
+        raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
+    _, plan, levels, params = best
+    return _coded(plan, levels, params)
+
+
+def _coded(plan: Plan, levels: Levels | None, params: dict) -> Coded:
+    streams, weight, entropy = code_plan(plan, levels)
+    return Coded(plan, streams, entropy, weight, levels is not None, params)
+
+
+def _rank_binds(an: Analysis, plan: Plan) -> bool:
+    """Whether the plan keeps every row of an axis whose SVD was truncated: more rows might
+    have paid off."""
+    return any(t and len(qb) >= len(s) for t, qb, (s, _) in zip(an.truncated, plan.q_bases, an.svd))
+
+
+def _params(an: Analysis) -> dict:
+    return {"affine": an.track or "none"}
+
+
+def _fit_budget(an: Analysis, budget: float, envelope: Envelope) -> tuple[Plan, float] | None:
+    """(plan, squared error) with the least error whose whole file fits `budget` bytes.
+
+    Bisection on log step with the estimated rate, then exact sizes of the framed file: the step
+    grows by 2 % until it fits."""
+
+    def size(plan):
+        coded = _coded(plan, an.levels, _params(an))
+        return len(coded.file(envelope)), sum(map(len, coded.streams.values()))
+
+    lo, hi = np.log(an.denom * 1e-9 + 1e-30), np.log(an.denom + 1e-30)
+    plan, _ = quantise_plan(an, step=float(np.exp(hi)), ratio=1.0)
+    total, streams = size(plan)
+    overhead = total - streams  # HEAD, table, FACES, META
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        plan, _ = quantise_plan(an, step=float(np.exp(mid)), ratio=1.0)
+        if rate_bits(plan, an.levels) / 8.0 <= budget - overhead:
+            hi = mid
+        else:
+            lo = mid
+    step, fit = float(np.exp(hi)), None
+    for _ in range(30):
+        plan, err = quantise_plan(an, step=step, ratio=1.0)
+        n = size(plan)[0]
+        if n <= budget:
+            fit = (plan, err.sse)
+            if n >= 0.99 * budget:
+                break
+            step /= 1.01
+        else:
+            if fit is not None:
+                break
+            step *= float(np.clip(n / budget, 1.01, 2.0))
+    return fit
