@@ -9,8 +9,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from jaxtyping import install_import_hook
 
 with install_import_hook(["jaxsimp", "apca"], "beartype.beartype"):
-    import apca  # noqa: F401
+    import apca
     import jaxsimp  # noqa: F401
+
+    # apca imports its modules lazily: load them all under the hook, so they are checked too.
+    for _name in apca.__all__:
+        getattr(apca, _name)
 
 import pytest
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import apca
-from apca import _io, _io_obj
+from apca import _io_cache, _io_npz, _io_obj
 
 FORMATS = ["anim.npz", "anim.pc2", "anim.mdd", "frames/"]
 
@@ -451,8 +451,8 @@ def test_failed_write_leaves_no_file(tmp_path, monkeypatch, name):
         f.write(b"partial")
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(_io, "_write_blocks", fail_midway)
-    monkeypatch.setattr(_io, "_write_npz", fail_midway)
+    monkeypatch.setattr(_io_cache, "write_blocks", fail_midway)
+    monkeypatch.setattr(_io_npz, "write_npz", fail_midway)
     _error([name, "No space left"], apca.write_animation, tmp_path / name, frames, faces=faces)
     assert os.listdir(tmp_path) == []
     (tmp_path / name).write_bytes(b"old")
@@ -465,7 +465,7 @@ def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
         f.write(b"partial")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(_io, "_write_blocks", interrupt)
+    monkeypatch.setattr(_io_cache, "write_blocks", interrupt)
     with pytest.raises(KeyboardInterrupt):
         apca.write_animation(tmp_path / "a.pc2", np.zeros((2, 2, 3)))
     assert os.listdir(tmp_path) == []

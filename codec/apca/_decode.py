@@ -16,7 +16,7 @@ import numpy as np
 from . import _container
 from ._container import Chunk, parse_head, parse_meta, unpack
 from ._errors import ApcaError, ApcaFormatError
-from ._io import atomic_write
+from ._files import atomic_write
 from ._payloads import face_unchain, unpack_streams
 from ._prediction import mesh_levels
 from ._quantisation import dequantise, dequantise_model, undelta

@@ -32,7 +32,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from ._errors import ApcaError
-from ._io import Animation, PathLike, _open, check_frames, temporary_sibling
+from ._files import Animation, PathLike, check_frames, opening, temporary_sibling
 
 _OUR_FILES = re.compile(r"frame_\d+\.obj")
 
@@ -135,7 +135,7 @@ def parse_obj(path: pathlib.Path) -> _Mesh:
     all at once (about 35 ms for 8k vertices and 17k faces on a loaded 2-core machine, where
     trimesh.load(process=False) took 43 ms).
     """
-    with _open(path) as f:
+    with opening(path) as f:
         data = f.read()
     if b"#" in data:
         data = re.sub(rb"#[^\n]*", b"", data)

@@ -31,7 +31,7 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 from ._decode import decode_frames
 from ._errors import ApcaError
-from ._io import temporary_sibling
+from ._files import temporary_sibling
 from ._record import AXES, Record
 
 _SUFFIXES = (".usda", ".usdc", ".usd")

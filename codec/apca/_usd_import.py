@@ -20,7 +20,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel
 
 from ._errors import ApcaError
-from ._io import Animation
+from ._files import Animation
 
 
 def read_usd_animation(
