@@ -88,13 +88,13 @@ def test_zero_and_escaped_rows_round_trip():
 
 
 def test_skewed_model_follows_the_spec_formula():
-    p = _rans._probabilities(1000, 20, 6, s=50)
+    p = _rans.probabilities(1000, 20, 6, s=50)
     assert p.size == 13 and abs(p.sum() - 1.0) < 1e-12 and p[6] == (1000 + 0.5) / 4096
     np.testing.assert_allclose(p[7:] / p[5::-1], (2 * 50 + 1) / (127 - 2 * 50))
     assert np.all(np.diff(p[7:]) <= 0)
     # s = 32 is nearly symmetric, and codec 2's model word decodes the same as before.
     np.testing.assert_allclose(
-        _rans._probabilities(1000, 20, 6, s=32)[7:], _rans._probabilities(1000, 20, 6)[7:] * 65 / 64
+        _rans.probabilities(1000, 20, 6, s=32)[7:], _rans.probabilities(1000, 20, 6)[7:] * 65 / 64
     )
 
 
@@ -209,7 +209,7 @@ def test_compiled_level_contexts_match_the_numpy_reference():
     table = rng.integers(0, v + 1, (v, 5))  # index v: the zero pad
     activity = rng.integers(0, 30, v)
     verts = rng.permutation(v)[:70]
-    cls, sign = _contexts._context(rv, activity[verts], table[verts])
+    cls, sign = _contexts.row_contexts(rv, activity[verts], table[verts])
     got_cls, got_sign, order, counts = level_contexts(
         rv, activity, verts, np.ascontiguousarray(table[verts]), _contexts.EDGES
     )

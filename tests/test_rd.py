@@ -72,7 +72,7 @@ def test_decay_table_and_integer_frequencies_follow_the_spec():
                     acc = acc * r >> 32
                 r, e = r * r >> 32, e >> 1
             expect.append(max(1, acc))
-        assert _rans._magnitudes(j, 59).tolist() == expect
+        assert _rans.magnitudes(j, 59).tolist() == expect
 
 
 @settings(max_examples=150, deadline=None)

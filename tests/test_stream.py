@@ -9,7 +9,7 @@ import pytest
 
 import apca
 import jaxsimp
-from apca import _streaming
+from apca import _cli, _streaming
 from apca._cli import main
 
 
@@ -201,7 +201,7 @@ def test_cli_streams_automatically_above_the_size_threshold(tmp_path, tube, monk
     x, faces = tube
     src = tmp_path / "tube.pc2"
     apca.write_animation(src, x)
-    monkeypatch.setattr(apca._cli, "_STREAM_BYTES", x.nbytes - 1)
+    monkeypatch.setattr(_cli, "STREAM_BYTES", x.nbytes - 1)
     assert (
         main(
             [
@@ -218,7 +218,7 @@ def test_cli_streams_automatically_above_the_size_threshold(tmp_path, tube, monk
         == 0
     )
     assert "passes" in json.loads((tmp_path / "r.json").read_text())
-    monkeypatch.setattr(apca._cli, "_STREAM_BYTES", x.nbytes)
+    monkeypatch.setattr(_cli, "STREAM_BYTES", x.nbytes)
     assert (
         main(
             [

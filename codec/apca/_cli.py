@@ -20,7 +20,7 @@ from jaxsimp import JaxsimpError
 
 import apca
 
-_STREAM_BYTES = 2 << 30  # float32 frames above this are streamed even without --stream
+STREAM_BYTES = 2 << 30  # float32 frames above this are streamed even without --stream
 
 
 def _console(*, stderr: bool = False):
@@ -135,7 +135,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--stream",
         action="store_true",
-        help=f"read the input in chunks of frames, in several passes (apca.encode_chunks): memory stays flat as F grows; automatic above {_STREAM_BYTES >> 30} GiB of float32 frames",
+        help=f"read the input in chunks of frames, in several passes (apca.encode_chunks): memory stays flat as F grows; automatic above {STREAM_BYTES >> 30} GiB of float32 frames",
     )
     e.add_argument(
         "--chunk",
@@ -278,7 +278,7 @@ def _encode(args) -> int:
     plain = not (
         _is_usd(args.input) or args.prim or args.frames or args.bases
     )  # what --stream can read
-    if args.stream or (plain and _frame_bytes(args.input) > _STREAM_BYTES):
+    if args.stream or (plain and _frame_bytes(args.input) > STREAM_BYTES):
         return _encode_stream(args)
     t0 = time.perf_counter()
     anim = _read_input(args.input, prim=args.prim, frames=args.frames)
@@ -533,7 +533,7 @@ def _demo(args) -> int:
         )
     _console().print(table)
     print(
-        "errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)"
+        "errors: KG (Karni & Gotsman 2004); RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)"
     )
     return 0
 

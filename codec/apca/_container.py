@@ -1,7 +1,11 @@
-"""Framing of a .apca file: a 20-byte preamble, a msgpack chunk table, then chunk payloads.
+"""The container of a .apca file (spec/apca.md §2–4): byte constants, framing, HEAD schema.
 
-The container knows nothing of what chunks mean; `_decode.py` interprets them. Every byte of a
-file is covered by a CRC-32: the preamble and table by the table CRC, each payload by its own.
+A file is a 20-byte preamble, a msgpack chunk table, then the chunk payloads; every byte is
+covered by a CRC-32 (the preamble and table by the table CRC, each payload by its own). The
+HEAD chunk is a msgpack map: `head_map` writes it and `parse_head` checks every field and range
+of it, so the schema lives in one place. What the other chunks mean is the lossless stage's
+business (`_zstd_planes`, `_payloads`). tests/test_container.py checks the spec's tables
+against the constants here.
 """
 
 from __future__ import annotations

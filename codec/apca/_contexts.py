@@ -5,9 +5,8 @@ local), and it tends to share the sign of their sum (the parents' rounded mean l
 So each residual r of a level-ℓ vertex v is coded with a model chosen by the class of
 t = a(v) + 2 · max |r(parent)|, a(v) the decayed activity of the earlier rows at v (as in codec
 2), after multiplying it by σ(v) = −1 if the parents' residuals sum below 0, else +1; codec 3's
-sign-skewed models then learn the sign. Measured against codec 2's activity-only contexts on
-the shared sequences: bases −5 to −6 % on horse-gallop, −4 to −7 % on pdance, −0.3 to −2 % on
-chickenCrossing and pcow.
+sign-skewed models then learn the sign (a few percent fewer basis bytes than codec 2's
+activity-only contexts; figures in benchmarks/results/rd_notes.txt).
 
 Parents are decoded a level earlier, so the decoder walks each row level by level; within a
 level the symbols are ordered by class, then position (spec/apca.md §6.5).
@@ -44,7 +43,7 @@ def parent_table(levels: _prediction.Levels) -> np.ndarray:
     return table
 
 
-def _context(rv: np.ndarray, activity: np.ndarray, table: np.ndarray):
+def row_contexts(rv: np.ndarray, activity: np.ndarray, table: np.ndarray):
     """(class, sign) of the vertices in `table`'s rows from the residual row rv [V + 1]
     (rv[V] = 0 pads), activity of the same vertices."""
     pr = rv[table]
@@ -69,7 +68,7 @@ def write_row(
         writer.raw(r)
     if not top or top > MAX_MAGNITUDE:
         return
-    cls, sign = _context(rv, activity, table)
+    cls, sign = row_contexts(rv, activity, table)
     sym = rv[:v] * sign
     models = [writer.model(sym[cls == c]) for c in range(N_CLASSES)]
     # Symbols in decoding order: by level, then class, then position.

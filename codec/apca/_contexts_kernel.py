@@ -1,9 +1,8 @@
 """Per-level contexts of entropy codec 3's basis rows, compiled (numba).
 
-The decoder walks each basis row level by level (a level's parents must be decoded first), and
-pdance at KG 0.1 % has 135 rows × ~83 mesh levels: as a dozen NumPy calls per level the context
-step was 1.2 of the 1.7 s decode. One compiled call per level gives the same classes, signs and
-stable class order. `_contexts.read_row` imports this module on first use, so `import apca` does
+The decoder walks each basis row level by level (a level's parents must be decoded first), so
+rows × levels small steps: one compiled call per level instead of a dozen NumPy calls gives the
+same classes, signs and stable class order. `_contexts.read_row` imports this module on first use, so `import apca` does
 not pay numba's import.
 """
 

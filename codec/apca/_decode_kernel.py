@@ -2,10 +2,9 @@
 
 The decoder's GEMMs give three contiguous planes Y_a [F, V] (axis a of the normalised frames);
 the output is interleaved [F, V, 3] with X_t = A_t Y_t + b_t applied per vertex. In NumPy the
-strided interleave and the 3 × 3 mix take 3–6 passes over memory and made a tracked decode
-1.4–1.9× a float64 GEMM of the same bases; this loop reads each plane value once and writes
-each output once (float32 arithmetic: 2× faster than float64 here, and the output is float32;
-error ≤ 3e-7 of the bounding-box diagonal on the shared sequences). `decode_frames` imports
+strided interleave and the 3 × 3 mix take several passes over memory and cost more than the
+GEMMs; this loop reads each plane value once and writes each output once, in float32 (the
+output is float32; figures in benchmarks/results/decode.txt). `decode_frames` imports
 this module on first use, so `import apca` does not pay numba's import (compiled code is cached
 on disk after the first run).
 """

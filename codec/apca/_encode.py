@@ -1,12 +1,17 @@
-"""The encoder entry point. Quality or size targets (`kg`, `bpvf`, `max_error`) go to the
-rate–distortion encoder of format 1.1 (`_rd.py`), which `encode_chunks` runs over an input
-streamed in chunks of frames (`_streaming.py`); explicit `bases` keep the v1.0 fixed-precision
-policy below: affine track, per-axis PCA, uniform quantisation, entropy coding.
+"""The encoder policies, as entry points. Quality or size targets (`kg`, `bpvf`, `max_error`) go
+to the rate–distortion search (`_analysis`, `_search`), in memory or over chunks of frames
+(`encode_chunks`, `_streaming`), and make format-1.1/1.2 files; explicit `bases` keep the
+fixed-precision policy of format 1.0 below. Either way the policy yields integer codes and
+this module frames them (`_container.file_bytes`).
 
-Pipeline of the v1.0 policy (thesis ch. 5): fit the affine track → normalise the frames →
-per-axis PCA → keep the requested bases → quantise closed-loop (each stage sees the dequantised output of the one before, so
-quantisation errors are corrected downstream, not accumulated) → predict on the integers →
-entropy-code. The same input and options always give the same bytes.
+Pipeline of the fixed-precision policy (thesis ch. 5): fit the affine track → normalise the
+frames → per-axis PCA → keep the requested bases → quantise closed-loop (each stage sees the
+dequantised output of the one before, so quantisation errors are corrected downstream, not
+accumulated) → predict on the integers → entropy-code (codec 1). The same input and options
+always give the same bytes.
+
+based on: Lee, Kao, Tseng, Jong & Lin, "3D Animation Compression Using Affine Transformation
+Matrix and Principal Component Analysis", IEICE Trans. Inf. & Syst. E90-D(7), 2007.
 """
 
 from __future__ import annotations
@@ -76,13 +81,13 @@ def encode(
         faces: optional int [T, 3] triangles (stored losslessly; needed for OBJ and USD meshes).
         fps: playback rate in frames per second, e.g. 24.0 (> 0).
         bases: (k_x, k_y, k_z) PCA bases per axis, each in [0, min(F, V)]; exclusive with `kg`.
-        kg: target KG error in percent, e.g. 0.5 (> 0): the rate–distortion encoder (format 1.1)
+        kg: target KG error in percent, e.g. 0.5 (> 0): the rate–distortion encoder (format 1.1/1.2)
             writes the smallest file it finds with KG ≤ kg. Default 0.5 when no other target or
             `bases` is given.
         bpvf: size budget in bits per vertex per frame, e.g. 2.0 (> 0): the least-error file
-            whose whole size is ≤ bpvf · V · F / 8 bytes (format 1.1).
+            whose whole size is ≤ bpvf · V · F / 8 bytes (format 1.1/1.2).
         max_error: bound on every vertex's error as a fraction of the bounding-box diagonal of
-            all frames, e.g. 0.001 (> 0), at the fewest bytes (format 1.1).
+            all frames, e.g. 0.001 (> 0), at the fewest bytes (format 1.1/1.2).
         bits: with `bases` (format 1.0 fixed-precision encoder): precision of bases and
             coefficients in bits, 4..20 (default 12).
         affine: remove a per-frame affine motion before the PCA (default True).

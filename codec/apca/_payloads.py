@@ -1,4 +1,4 @@
-"""Format 1.1 payloads (entropy codec 2): integer codes <-> ANS blocks, with prediction.
+"""Chunk payloads of entropy codecs 2 and 3 (formats 1.1, 1.2): integer codes <-> ANS blocks.
 
 Block order per chunk (spec/apca.md §6.3, §6.4); "level order" is `_prediction.mesh_levels` over
 FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0):
@@ -205,8 +205,8 @@ def unpack_streams(
 def face_chain(faces: np.ndarray) -> np.ndarray:
     """FACES codes of entropy codec 2: (a_t − a_{t−1}, b_t − a_t, c_t − b_t), a_{−1} = 0.
 
-    Meshes list neighbouring triangles together, so the differences repeat; zstd (codec 1)
-    then codes them in 0.4–0.8 of the bytes of the raw indices on the shared sequences."""
+    Meshes list neighbouring triangles together, so the differences repeat and zstd (codec 1)
+    codes them in fewer bytes than the raw indices."""
     f = np.asarray(faces, dtype=np.int64)
     return np.stack([np.diff(f[:, 0], prepend=0), f[:, 1] - f[:, 0], f[:, 2] - f[:, 1]], 1)
 

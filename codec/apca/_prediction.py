@@ -1,4 +1,4 @@
-"""Closed-loop integer prediction of the quantised factors (format 1.1).
+"""Closed-loop integer prediction of the quantised factors (entropy codecs 2 and 3, spec §6.4).
 
 - Spatial (bases and mean shape): a per-vertex field over the mesh is smooth, so each vertex is
   predicted from its neighbours that the decoder already has, as in COBRA (Váša & Skala 2009).
@@ -12,6 +12,9 @@
 
 Prediction works on integers, so the decoder reproduces the encoder's predictions exactly: no
 drift. For integer sums S over n parents the prediction is ⌊(2S + n) / (2n)⌋.
+
+based on: Váša & Skala, "COBRA: Compression of the basis for PCA represented animations",
+Computer Graphics Forum 28(6), 2009.
 """
 
 from __future__ import annotations

@@ -1,11 +1,10 @@
-"""The adaptive lossless stage of format 1.1: signed integer blocks <-> bytes with rANS.
+"""The adaptive lossless stage of entropy codecs 2 and 3: signed integer blocks <-> bytes (rANS).
 
 Each block (one context: e.g. one activity class of one basis row) is modelled by its own
 probability of zero and a two-sided geometric tail over [−L, L] whose decay the encoder picks
-from a fixed table of 64 values; the decoder rebuilds the same table from three header bytes.
-(The zero-probability parameter closed most of the 16 % gap of a pure discrete Laplace to the
-blocks' empirical entropy: 4 % left on horse-gallop.)
-Entropy coding is asymmetric numeral systems (Duda 2013) through `constriction` (Bamler 2022).
+from a fixed table of 64 values; the decoder rebuilds the same table from three header bytes
+(the zero probability is a parameter of its own because real blocks hold more zeros than a
+discrete Laplace).
 
 Block header (spec/apca.md §6.3): a block of n ≤ 4 values is stored as n zigzag LEB128 varints.
 Otherwise a varint L = max |symbol|; L = 0: all zero; L > 2^14: n zigzag varints follow; else
@@ -16,6 +15,11 @@ headers alone (`BlockWriter.model`) and push their symbols in their own order.
 The model is exact on every platform (integer tables, no transcendental functions):
   P(0) = (z + 1/2)/4096;  g(m) = max(1, ⌊2^31 · ρ_j^(m−1)⌋) by binary powering in 32-bit fixed
   point, ρ_j = RHO[j]/2^16;  P(±m) = (1 − P(0)) · g(m) / (2 Σ g).
+
+based on: Duda, "Asymmetric numeral systems: entropy coding combining speed of Huffman coding
+with compression rate of arithmetic coding", arXiv:1311.2540, 2013;
+Bamler, "Understanding entropy coding with asymmetric numeral systems (ANS): a statistician's
+perspective", arXiv:2201.01741, 2022 (the `constriction` library).
 """
 
 from __future__ import annotations
@@ -100,7 +104,7 @@ RAW_SIZE = 4  # blocks this small are varints: a model would cost more than the 
 _ONE = np.uint64((1 << 32) - 1)
 
 
-def _magnitudes(j: int, top: int) -> np.ndarray:
+def magnitudes(j: int, top: int) -> np.ndarray:
     """g(m) = max(1, ⌊2^31 · ρ_j^(m−1)⌋) for m = 1..top (uint64), by binary powering in 32-bit
     fixed point: exact integers, so every platform builds the same table."""
     m = np.arange(top, dtype=np.uint64)
@@ -113,11 +117,11 @@ def _magnitudes(j: int, top: int) -> np.ndarray:
     return np.maximum(acc, np.uint64(1))
 
 
-def _probabilities(z: int, j: int, top: int, s: int | None = None) -> np.ndarray:
+def probabilities(z: int, j: int, top: int, s: int | None = None) -> np.ndarray:
     """P(v) for v = −top..top: P(0) = (z + 1/2)/4096, P(±m) = (1 − P(0)) · g(m) / (2 Σ g);
     with a sign index s (codec 3), P(+m) = (1 − P(0)) · g(m) · (2s + 1) / (128 Σ g) and
     P(−m) = (1 − P(0)) · g(m) · (127 − 2s) / (128 Σ g)."""
-    g = _magnitudes(j, top)
+    g = magnitudes(j, top)
     p0 = (z + 0.5) / 4096.0
     if s is None:
         side = (g.astype(np.float64) * (1.0 - p0)) / float(2 * int(g.sum(dtype=np.uint64)))
@@ -130,7 +134,7 @@ def _probabilities(z: int, j: int, top: int, s: int | None = None) -> np.ndarray
 
 
 def _model(z: int, j: int, top: int, s: int | None = None):
-    return constriction.stream.model.Categorical(_probabilities(z, j, top, s), perfect=False)
+    return constriction.stream.model.Categorical(probabilities(z, j, top, s), perfect=False)
 
 
 _LOG_RHO = np.log2(np.maximum(np.array(RHO, np.float64), 1.0) / 65536.0)

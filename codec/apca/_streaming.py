@@ -1,4 +1,4 @@
-"""The rate–distortion encoder (``_search``) over an input streamed in chunks of frames.
+"""The chunked encoder: the analysis of ``_analysis`` in sweeps over an input streamed in chunks.
 
 Peak memory is O((k + l)·V + F·l + chunk) instead of the in-memory encoder's few float64 copies
 of [F, V, 3]: every stage is a sequential sweep ("pass") over a re-iterable source of chunks,
@@ -14,6 +14,9 @@ second sweep; when l ≥ min(F, V) one pass is exact (Y Ω spans Y's column spac
 per candidate step of ``_search.search`` (coefficient refit and error per block). The searched k
 follows from the step; when it uses every computed triplet, ``_search.search_target`` redoes the PCA
 with twice the rank.
+
+based on: Halko, Martinsson & Tropp, "Finding structure with randomness: probabilistic
+algorithms for constructing approximate matrix decompositions", SIAM Review 53(2), 2011.
 """
 
 from __future__ import annotations

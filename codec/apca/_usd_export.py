@@ -1,7 +1,7 @@
 """Decoded .apca records as native USD playback assets (UsdSkel blend shapes + an animated matrix).
 
 The record's animation P_t = A_t (M + sum_i c_{t,i} B_i) (thesis ch. 5; Lee et al., IEICE E90-D(7),
-2007) maps one to one onto UsdSkel (DESIGN.md §4): the rest points are the mean shape, each
+2007) maps one to one onto UsdSkel (Pixar's skeletal schema: blend shapes and transforms): the rest points are the mean shape, each
 per-axis basis is one `BlendShape` whose offsets are e_a B_{a,i}, the coefficients are the
 time-sampled `blendShapeWeights` of a `SkelAnimation`, and A_t is the time-sampled
 `xformOp:transform` of the `SkelRoot` (USD multiplies row vectors, so the matrix stored is A_tᵀ).

@@ -1,6 +1,6 @@
 """Animated meshes read from USD stages, as frames ready to encode.
 
-Two sources are evaluated (DESIGN.md §4):
+Two sources are evaluated (see `_usd_export`):
 - a point cache: a Mesh (or Points) prim whose `points` are time-sampled;
 - a UsdSkel-skinned mesh (joints and/or blend shapes under a SkelRoot, such as `apca.to_usd`
   writes): Pixar's evaluator `UsdSkel.BakeSkinning` bakes it on the session layer (the file is
