@@ -19,11 +19,7 @@ sys.path[:0] = [
 
 import numpy as np  # noqa: E402
 
-from apca import (
-    _payloads,  # noqa: E402
-    _prediction,  # noqa: E402
-)
-from apca import _analysis, _search  # noqa: E402
+from apca import _analysis, _payloads, _prediction, _search  # noqa: E402
 from apca._rans import encode_blocks  # noqa: E402
 from apca._zstd_planes import encode_ints  # noqa: E402
 

@@ -34,8 +34,10 @@ sys.path[:0] = [
 import numpy as np  # noqa: E402
 
 import apca  # noqa: E402
-from apca import _analysis  # noqa: E402
-from apca import _streaming  # noqa: E402
+from apca import (
+    _analysis,  # noqa: E402
+    _streaming,  # noqa: E402
+)
 
 CHUNK = 64
 

@@ -102,7 +102,7 @@ def test_unknown_major_version_is_a_version_error():
 
 
 def _reframe(head_update=None, extra=None, drop=None, payload_for=None):
-    """Rebuild TINY with a modified HEAD or chunk list, with valid CRCs (so only content is hostile)."""
+    """Rebuild TINY with a modified HEAD or chunk list, valid CRCs (only content is hostile)."""
     _, chunks = unpack(TINY)
     out = []
     for c in chunks:

@@ -1,4 +1,4 @@
-"""Format 1.1 stages: ANS blocks, integer prediction, the rate–distortion encoder and its targets."""
+"""Format 1.1 stages: ANS blocks, integer prediction, the rate–distortion encoder, its targets."""
 
 import numpy as np
 import pytest

@@ -44,7 +44,7 @@ def test_randomized_pca_meets_the_target_within_a_percent_of_in_memory(tube):
     x, faces = tube
     for kg in (0.5, 0.1):
         mem = apca.encode(x, faces=faces, kg=kg)
-        # rank 4 < min(F, V): truncated, iterated, and grown by doubling while the search uses it all.
+        # rank 4 < min(F, V): truncated, iterated, grown by doubling while the search uses it all.
         data = apca.encode_chunks(_chunks(x, 16), n_frames=len(x), faces=faces, kg=kg, rank=4)
         got = jaxsimp.kg_error(x, apca.decode_frames(apca.decode(data)))
         assert 0.85 * kg <= got <= kg

@@ -91,7 +91,8 @@ def ref_radius(ref: np.ndarray) -> float:
 
 
 def frame_spread(block: np.ndarray) -> float:
-    """Σ ‖x_v − x̄‖² of a block of frames [b, V, 3] about each frame's centroid (KG's denominator)."""
+    """Σ ‖x_v − x̄‖² of a block of frames [b, V, 3] about each frame's centroid (KG's
+    denominator)."""
     c = block - block.mean(1, keepdims=True)
     return float(np.vdot(c, c))
 

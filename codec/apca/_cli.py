@@ -16,9 +16,8 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-from jaxsimp import JaxsimpError
-
 import apca
+from jaxsimp import JaxsimpError
 
 STREAM_BYTES = 2 << 30  # float32 frames above this are streamed even without --stream
 
@@ -85,19 +84,28 @@ def _parser() -> argparse.ArgumentParser:
         "--kg",
         type=_positive,
         metavar="T",
-        help=f"target KG error in percent, > 0: the smallest file with KG <= T (default {apca.DEFAULT_KG} when no other target is given)",
+        help=(
+            "target KG error in percent, > 0: the smallest file with KG <= T (default "
+            f"{apca.DEFAULT_KG} when no other target is given)"
+        ),
     )
     q.add_argument(
         "--bpvf",
         type=_positive,
         metavar="B",
-        help="size budget in bits per vertex per frame, > 0, e.g. 2: the least KG whose whole file fits",
+        help=(
+            "size budget in bits per vertex per frame, > 0, e.g. 2: the least KG whose whole "
+            "file fits"
+        ),
     )
     q.add_argument(
         "--max-error",
         type=_positive,
         metavar="E",
-        help="bound on every vertex's error as a fraction of the bounding-box diagonal, > 0, e.g. 0.001",
+        help=(
+            "bound on every vertex's error as a fraction of the bounding-box diagonal, > 0, "
+            "e.g. 0.001"
+        ),
     )
     e.add_argument(
         "--bits",
@@ -112,7 +120,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--no-faces",
         action="store_true",
-        help="leave out the input's faces (the optional FACES chunk): a vertex cache whose mesh lives elsewhere, as with .pc2/.mdd input",
+        help=(
+            "leave out the input's faces (the optional FACES chunk): a vertex cache whose mesh "
+            "lives elsewhere, as with .pc2/.mdd input"
+        ),
     )
     e.add_argument(
         "--fps",
@@ -124,7 +135,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--prim",
         metavar="PATH",
-        help="USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's only one)",
+        help=(
+            "USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's "
+            "only one)"
+        ),
     )
     e.add_argument(
         "--frames",
@@ -135,7 +149,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--stream",
         action="store_true",
-        help=f"read the input in chunks of frames, in several passes (apca.encode_chunks): memory stays flat as F grows; automatic above {STREAM_BYTES >> 30} GiB of float32 frames",
+        help=(
+            "read the input in chunks of frames, in several passes (apca.encode_chunks): memory "
+            f"stays flat as F grows; automatic above {STREAM_BYTES >> 30} GiB of float32 frames"
+        ),
     )
     e.add_argument(
         "--chunk",
@@ -150,7 +167,8 @@ def _parser() -> argparse.ArgumentParser:
         "decode",
         help="decode to a point cache or meshes",
         formatter_class=fmt,
-        description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).",
+        description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ "
+        "files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).",
     )
     d.add_argument("input", metavar="IN.apca")
     d.add_argument("-o", "--output", required=True, metavar="OUT")
@@ -312,8 +330,10 @@ def _encode(args) -> int:
     _write_report(args.report, report)
     b = summary["bases"]
     print(
-        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases {b['x']},{b['y']},{b['z']}, "
-        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s)"
+        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases "
+        f"{b['x']},{b['y']},{b['z']}, "
+        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % "
+        f"({t_encode:.2f} s)"
     )
     return 0
 
@@ -362,8 +382,10 @@ def _encode_stream(args) -> int:
     _write_report(args.report, report)
     b = summary["bases"]
     print(
-        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases {b['x']},{b['y']},{b['z']}, "
-        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s, {len(names)} passes of {args.chunk}-frame chunks)"
+        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases "
+        f"{b['x']},{b['y']},{b['z']}, "
+        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % "
+        f"({t_encode:.2f} s, {len(names)} passes of {args.chunk}-frame chunks)"
     )
     return 0
 
@@ -445,8 +467,10 @@ def _info(args) -> int:
         return 0
     b = summary["bases"]
     print(
-        f"{args.input}: .apca {summary['version']}, {summary['frames']} frames × {summary['vertices']} vertices, "
-        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}, entropy codec {summary['entropy']}"
+        f"{args.input}: .apca {summary['version']}, {summary['frames']} frames × "
+        f"{summary['vertices']} vertices, "
+        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, "
+        f"affine {summary['affine']}, entropy codec {summary['entropy']}"
     )
     from rich.table import Table
 
@@ -457,7 +481,8 @@ def _info(args) -> int:
         )
     _console().print(table)
     print(
-        f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)"
+        f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf "
+        f"({summary['bpvf_without_faces']:.3f} without faces)"
     )
     return 0
 
@@ -469,7 +494,8 @@ def _eval(args) -> int:
     record = apca.read(args.input)
     if (record.n_frames, record.n_vertices) != original.shape[:2]:
         raise apca.ApcaError(
-            f"{args.input} holds {record.n_frames} frames × {record.n_vertices} vertices, {args.original} {original.shape[0]} × {original.shape[1]}"
+            f"{args.input} holds {record.n_frames} frames × {record.n_vertices} vertices, "
+            f"{args.original} {original.shape[0]} × {original.shape[1]}"
         )
     errors = jaxsimp.animation_errors(original, apca.decode_frames(record))
     size = pathlib.Path(args.input).stat().st_size
@@ -484,7 +510,8 @@ def _eval(args) -> int:
         print(json.dumps(report, indent=2))
     else:
         print(
-            f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  {report['bpvf']:.3f} bpvf ({size} bytes)"
+            f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  "
+            f"{report['bpvf']:.3f} bpvf ({size} bytes)"
         )
     return 0
 
@@ -499,7 +526,8 @@ def _demo(args) -> int:
     )
     n_frames, n_vertices = frames.shape[:2]
     print(
-        f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, translating, scaling"
+        f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, "
+        "translating, scaling"
     )
     out = pathlib.Path(args.output) if args.output else None
     if out:
@@ -533,7 +561,8 @@ def _demo(args) -> int:
         )
     _console().print(table)
     print(
-        "errors: KG (Karni & Gotsman 2004); RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)"
+        "errors: KG (Karni & Gotsman 2004); RMS and max in percent of the bounding-box "
+        "diagonal; ratio against raw float32 (96 bpvf)"
     )
     return 0
 

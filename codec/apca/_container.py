@@ -132,7 +132,8 @@ def unpack(data: bytes) -> tuple[int, list[Chunk]]:
         )
     if table_len > min(MAX_TABLE_SIZE, len(data) - PREAMBLE_SIZE):
         raise ApcaFormatError(
-            f"chunk table length {table_len} exceeds the {len(data) - PREAMBLE_SIZE} bytes after the preamble",
+            f"chunk table length {table_len} exceeds the {len(data) - PREAMBLE_SIZE} bytes after "
+            "the preamble",
             offset=12,
         )
     end = PREAMBLE_SIZE + table_len
@@ -157,7 +158,8 @@ def unpack(data: bytes) -> tuple[int, list[Chunk]]:
         payload = data[offset : offset + length]
         if zlib.crc32(payload) != ccrc:
             raise ApcaFormatError(
-                f"chunk {i} (type {ctype}) CRC-32 mismatch: stored {ccrc:#010x}, computed {zlib.crc32(payload):#010x}",
+                f"chunk {i} (type {ctype}) CRC-32 mismatch: stored {ccrc:#010x}, computed "
+                f"{zlib.crc32(payload):#010x}",
                 offset=offset,
             )
         chunks.append(Chunk(ctype, payload, bool(cflags & CHUNK_REQUIRED), offset))
@@ -359,7 +361,8 @@ def parse_head(payload: bytes, at: int) -> dict[str, Any]:
         )
         if not good:
             raise ApcaFormatError(
-                f"HEAD steps.{name}: expected {'3 positive floats' if n else 'a positive float'}, got {v!r}",
+                f"HEAD steps.{name}: expected "
+                f"{'3 positive floats' if n else 'a positive float'}, got {v!r}",
                 offset=at,
             )
     return head

@@ -2,8 +2,8 @@
 
 The decoder walks each basis row level by level (a level's parents must be decoded first), so
 rows × levels small steps: one compiled call per level instead of a dozen NumPy calls gives the
-same classes, signs and stable class order. `_contexts.read_row` imports this module on first use, so `import apca` does
-not pay numba's import.
+same classes, signs and stable class order. `_contexts.read_row` imports this module on first
+use, so `import apca` does not pay numba's import.
 """
 
 from __future__ import annotations

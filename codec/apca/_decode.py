@@ -65,7 +65,8 @@ def decode(data: bytes) -> Record:
         count = int(np.prod(shape))
         if 4 * count > _RATIO * len(payload) + (1 << 20):
             raise ApcaFormatError(
-                f"{_container.CHUNK_NAMES[ctype]}: {count} values cannot come from {len(payload)} bytes",
+                f"{_container.CHUNK_NAMES[ctype]}: {count} values cannot come from "
+                f"{len(payload)} bytes",
                 offset=at,
             )
         codes[ctype] = decode_ints(
@@ -155,7 +156,8 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
     for a, e in enumerate(parts[2]):
         if e.size and (e.min() < 0 or e.max() > _MAX_EXPONENT):
             raise ApcaFormatError(
-                f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, {e.max()}]",
+                f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, "
+                f"{e.max()}]",
                 offset=by_type[_container.BASES][1],
             )
     mean, bases, coeffs, affine = dequantise_model(*parts, head["steps"])

@@ -39,7 +39,8 @@ def _mixed(planes, f0, a, out):
 
 
 def interleave(planes: np.ndarray, f0: int, affine: np.ndarray | None, out: np.ndarray) -> None:
-    """out float32 [n, V, 3] ← planes float32 [3, ≥ f0 + n, V] from row f0, through affine [n, 3|4, 4] if given."""
+    """out float32 [n, V, 3] ← planes float32 [3, ≥ f0 + n, V] from row f0, through affine
+    [n, 3|4, 4] if given."""
     if affine is None:
         _plain(planes, f0, out)
     else:

@@ -91,7 +91,8 @@ def encode(
         bits: with `bases` (format 1.0 fixed-precision encoder): precision of bases and
             coefficients in bits, 4..20 (default 12).
         affine: remove a per-frame affine motion before the PCA (default True).
-        metadata: user metadata stored verbatim (msgpack types: str keys, numbers, str, lists, maps).
+        metadata: user metadata stored verbatim (msgpack types: str keys, numbers, str, lists,
+            maps).
         progress: optional callback that receives the name of each pipeline step.
     """
     x = _check_frames(frames)
@@ -245,7 +246,8 @@ def encode_chunks(
     stats = _streaming.Stats(source)
     if stats.n_frames > MAX_FRAMES or stats.n_vertices > MAX_VERTICES:
         raise ValueError(
-            f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= {MAX_FRAMES}, V <= {MAX_VERTICES}"
+            f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= "
+            f"{MAX_FRAMES}, V <= {MAX_VERTICES}"
         )
     tri = _check_faces(faces, stats.n_vertices)
     levels = mesh_levels(tri, stats.n_vertices) if tri is not None else None
@@ -398,7 +400,8 @@ def _track_from_codes(q: np.ndarray, lin_step: float, trans_step: float) -> np.n
 
 
 def _quantise_axis(basis: np.ndarray, d: np.ndarray, bits: int):
-    """Quantise one axis' bases, then fit and quantise its coefficients against them (closed loop)."""
+    """Quantise one axis' bases, then fit and quantise its coefficients against them (closed
+    loop)."""
     if len(basis) == 0:
         return np.zeros((0, d.shape[1]), np.int64), 1.0, np.zeros((len(d), 0), np.int64), 1.0
     bstep = _pow2_step(np.abs(basis).max() or 1.0, bits - 1)

@@ -79,7 +79,8 @@ def check_frames(frames: np.ndarray, where: PathLike, *, first: int = 0) -> None
         t = int(bad[0])
         v = int(np.flatnonzero(~np.isfinite(frames[t]).all(axis=1))[0])
         raise ApcaError(
-            f"{where}: frame {first + t} (0-based) has NaN/Inf at vertex {v}: {frames[t, v].tolist()}"
+            f"{where}: frame {first + t} (0-based) has NaN/Inf at vertex {v}: "
+            f"{frames[t, v].tolist()}"
         )
 
 
@@ -94,7 +95,8 @@ def check_faces(faces: np.ndarray, n_vertices: int, where: PathLike) -> Int[np.n
         if lo < 0 or hi >= n_vertices:
             row = int(np.flatnonzero(((faces < 0) | (faces >= n_vertices)).any(axis=1))[0])
             raise ApcaError(
-                f"{where}: face {row} {faces[row].tolist()} indexes outside the {n_vertices} vertices "
+                f"{where}: face {row} {faces[row].tolist()} indexes outside the {n_vertices} "
+                "vertices "
                 f"(valid 0..{n_vertices - 1})"
             )
     return faces.astype(np.int32)

@@ -173,7 +173,8 @@ def _kind(path: PathLike, *, for_write: bool = False) -> str:
             return "obj"
         if suffix == ".obj":
             raise ApcaError(
-                f"{text}: OBJ animations are written as a folder of frame_NNNN.obj files; give a folder"
+                f"{text}: OBJ animations are written as a folder of frame_NNNN.obj files; give a "
+                "folder"
             )
     elif suffix == ".obj" or p.is_dir() or glob.has_magic(text):
         return "obj"

@@ -63,7 +63,8 @@ def cache_layout(path: pathlib.Path, kind: str) -> tuple[int, int, int, str, flo
         raise ApcaError(f"{path}: not a PC2 file: magic {head[:12]!r}, expected {PC2_MAGIC!r}")
     if len(head) < header.size:
         raise ApcaError(
-            f"{path}: truncated {kind.upper()} header: expected {header.size} bytes, got {len(head)}"
+            f"{path}: truncated {kind.upper()} header: expected {header.size} bytes, got "
+            f"{len(head)}"
         )
     if kind == "pc2":
         _, version, n_vertices, _, _, n_frames = PC2_HEADER.unpack(head)

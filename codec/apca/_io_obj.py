@@ -221,12 +221,14 @@ def _frames(files: list[pathlib.Path]) -> Iterator[tuple[int, pathlib.Path, _Mes
             first = mesh
         elif mesh.vertices.shape[0] != first.vertices.shape[0]:
             raise ApcaError(
-                f"{file}: {mesh.vertices.shape[0]} vertices, but {files[0].name} has {first.vertices.shape[0]} "
+                f"{file}: {mesh.vertices.shape[0]} vertices, but {files[0].name} has "
+                f"{first.vertices.shape[0]} "
                 "(every frame needs the same vertices)"
             )
         elif not _same_faces(mesh.faces, first.faces):
             raise ApcaError(
-                f"{file}: faces differ from {files[0].name} ({_face_difference(mesh.faces, first.faces)})"
+                f"{file}: faces differ from {files[0].name} "
+                f"({_face_difference(mesh.faces, first.faces)})"
             )
         yield t, file, mesh
 

@@ -6,8 +6,9 @@ FACES when HEAD.predict is 1, "index order" uses the previous vertex (predict 0)
   extrapolation weight HEAD.predict_w];
   predict 0: [code of vertex 0], [first differences along the vertex index].
 - BASES, per axis: [e_{a,0..k_a−1}], [w_{a,0..k_a−1}], then per row i its V residuals (level
-  order, extrapolation weight w_{a,i}; predict 0: first differences along the Morton order of the decoded mean
-  shape) split into 5 context blocks by the activity of the earlier rows at each position.
+  order, extrapolation weight w_{a,i}; predict 0: first differences along the Morton order of
+  the decoded mean shape) split into 5 context blocks by the activity of the earlier rows at
+  each position.
 - COEFFS, per axis and column i: [F first differences along time].
 - AFFINE: [12 codes of frame 0], [9·(F−1) differences of L − I], [3·(F−1) differences of u].
 Entropy codec 3 (1.2, mesh levels only) has the same blocks with sign-skewed models, except
@@ -166,7 +167,8 @@ def unpack_streams(
         w_rows = reader.read(k)
         if w_rows.size and (w_rows.min() < 0 or w_rows.max() > 4):
             raise ApcaFormatError(
-                f"BASES: extrapolation weights must lie in [0, 4], got [{w_rows.min()}, {w_rows.max()}]",
+                f"BASES: extrapolation weights must lie in [0, 4], got [{w_rows.min()}, "
+                f"{w_rows.max()}]",
                 offset=at,
             )
         rows = _read_context_bases(reader, k, levels, table) if skew else _read_bases(reader, k, V)

@@ -22,7 +22,8 @@ def quantise(x: np.ndarray, step: float, *, what: str) -> np.ndarray:
     q = np.rint(np.asarray(x, dtype=np.float64) / step)
     if q.size and np.abs(q).max() > _QMAX:
         raise ValueError(
-            f"{what}: step {step:g} too small for values up to {np.abs(x).max():g} (codes exceed int32)"
+            f"{what}: step {step:g} too small for values up to {np.abs(x).max():g} (codes exceed "
+            "int32)"
         )
     return q.astype(np.int64)
 

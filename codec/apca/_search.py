@@ -124,7 +124,8 @@ def _quantise_bases(s, vt, step, step_b, levels):
 
 def _deadzone_levels(t, levels, theta):
     """Integer codes for the real rows t [k, V]: in the decoder's level order, each vertex is its
-    prediction (the rounded mean of its parents' codes) plus the residual rounded with a dead zone θ."""
+    prediction (the rounded mean of its parents' codes) plus the residual rounded with a dead
+    zone θ."""
     q = np.zeros(t.shape[::-1])
     tt = t.T
     b = levels.bounds
@@ -157,7 +158,8 @@ def plan_frames(plan: Plan) -> np.ndarray:
 
 
 def block_frames(model, q_coeffs, steps, rows: slice) -> np.ndarray:
-    """The decoder's frames `rows` [b, V, 3] from `model` = `dequantise_model(...)` without coefficients
+    """The decoder's frames `rows` [b, V, 3] from `model` = `dequantise_model(...)` without
+    coefficients
     and the block's coefficient codes (per axis int64 [b, k])."""
     mean, bases, _, affine = model
     y = np.empty((len(q_coeffs[0]), len(mean), 3))
@@ -196,7 +198,8 @@ def predictor_weights(plan: Plan, levels: Levels | None) -> tuple[int, tuple]:
 
 def rate_bits(plan: Plan, levels: Levels | None) -> float:
     """Empirical zeroth-order entropy of the predicted blocks (weights 2/4) plus ~3 header bytes
-    per block; the ANS stage codes within a few percent of it (the exact size comes from `code_plan`)."""
+    per block; the ANS stage codes within a few percent of it (the exact size comes from
+    `code_plan`)."""
     blocks = mean_blocks(plan.q_mean, levels, 2)
     for qb, e, qc in zip(plan.q_bases, plan.e_sigma, plan.q_coeffs):
         blocks += [

@@ -53,7 +53,8 @@ class Source:
     def __init__(self, open_chunks: Chunks, *, n_frames: int | None, progress: Progress | None):
         if not callable(open_chunks):
             raise TypeError(
-                f"open_chunks must be a callable returning an iterable of [f, V, 3] chunks, got {type(open_chunks).__name__}"
+                "open_chunks must be a callable returning an iterable of [f, V, 3] chunks, got "
+                f"{type(open_chunks).__name__}"
             )
         self._open = open_chunks
         self.n_frames = n_frames
@@ -87,7 +88,8 @@ class Source:
             yield first, np.concatenate(pending) if len(pending) > 1 else pending[0]
         if self.n_frames is not None and seen != self.n_frames:
             raise ValueError(
-                f"open_chunks() yielded {seen} frames on pass {self.passes}, expected {self.n_frames} "
+                f"open_chunks() yielded {seen} frames on pass {self.passes}, expected "
+                f"{self.n_frames} "
                 "(it must return the same frames on every call)"
             )
         self.n_frames = seen
@@ -167,7 +169,8 @@ class Stats:
 def fit_track(
     source: Source, stats: Stats, affine: str | None
 ) -> tuple[np.ndarray | None, np.ndarray] | None:
-    """(track [F, 3, 4] or None, mean [V, 3] of the normalised frames) of ``_analysis.analyse``, in one
+    """(track [F, 3, 4] or None, mean [V, 3] of the normalised frames) of ``_analysis.analyse``,
+    in one
     sweep with the similarity track (none without); None when the track is unstable."""
     if affine is None:
         return None, stats.ref
@@ -237,7 +240,8 @@ def _centred_planes(source: Source, a: np.ndarray | None, mean: np.ndarray):
 
 def range_svd(planes, f: int, v: int, *, cols: int, passes: int, seed: int = 0) -> tuple:
     """Per axis (σ [r], Vᵀ [r, V]) of the leading singular triplets of the [F, V] planes that
-    `planes(name)` sweeps, by `passes` sweeps of randomized subspace iteration with `cols` columns."""
+    `planes(name)` sweeps, by `passes` sweeps of randomized subspace iteration with `cols`
+    columns."""
     rng = np.random.default_rng(seed)
     z = [rng.standard_normal((v, cols)) for _ in range(3)]
     out = None
@@ -257,7 +261,7 @@ def range_svd(planes, f: int, v: int, *, cols: int, passes: int, seed: int = 0) 
             yq.append(g[i] @ (vwt[keep].T / sw[keep]))  # Yᵀ Q, Q the orthonormal basis of W
             g[i] = w[i] = None
         if p + 1 < passes:
-            z = [np.linalg.qr(m)[0] if m.shape[1] else m for m in yq]
+            z = [np.linalg.qr(m)[0] if m.shape[1] else m for m in yq]  # noqa: F841 (next pass)
             del yq
             continue
         out = []

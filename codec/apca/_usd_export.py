@@ -1,14 +1,16 @@
 """Decoded .apca records as native USD playback assets (UsdSkel blend shapes + an animated matrix).
 
 The record's animation P_t = A_t (M + sum_i c_{t,i} B_i) (thesis ch. 5; Lee et al., IEICE E90-D(7),
-2007) maps one to one onto UsdSkel (Pixar's skeletal schema: blend shapes and transforms): the rest points are the mean shape, each
+2007) maps one to one onto UsdSkel (Pixar's skeletal schema: blend shapes and transforms): the
+rest points are the mean shape, each
 per-axis basis is one `BlendShape` whose offsets are e_a B_{a,i}, the coefficients are the
 time-sampled `blendShapeWeights` of a `SkelAnimation`, and A_t is the time-sampled
 `xformOp:transform` of the `SkelRoot` (USD multiplies row vectors, so the matrix stored is A_tᵀ).
 
 Blender clamps shape-key values to [0, 1] and UsdSkel does not, so each coefficient's range is
 folded into the asset, which is exact:
-    M' = M + sum_i cmin_i B_i,   B'_i = (cmax_i - cmin_i) B_i,   w_{t,i} = (c_{t,i} - cmin_i) / (cmax_i - cmin_i).
+    M' = M + sum_i cmin_i B_i,   B'_i = (cmax_i - cmin_i) B_i,
+    w_{t,i} = (c_{t,i} - cmin_i) / (cmax_i - cmin_i).
 A basis whose coefficient is constant (cmax == cmin) is folded into M' whole and emits no shape.
 
 Layout written under `prim_path` (e.g. /Anim):
@@ -16,7 +18,7 @@ Layout written under `prim_path` (e.g. /Anim):
       SkelRoot  Root                      xformOp:transform = A_tᵀ per time code
         Skeleton  Skeleton                no joints; skel:animationSource -> Animation
           SkelAnimation  Animation        blendShapes, blendShapeWeights per time code
-        Mesh  Mesh                        points = M', skel:blendShapes, one BlendShape child per basis
+        Mesh  Mesh                        points = M', skel:blendShapes, a BlendShape per basis
 A record without faces becomes a point cache instead: Xform /Anim -> Points `Points` whose
 points are the decoded frames X_t per time code.
 """
@@ -289,7 +291,8 @@ def _fold_ranges(
 
 
 def _normalised_chunks(record: Record):
-    """Yield (first frame, normalised frames Y [n, V, 3]) over the record, _CHUNK frames at a time."""
+    """Yield (first frame, normalised frames Y [n, V, 3]) over the record, _CHUNK frames at a
+    time."""
     for t0 in range(0, record.n_frames, _CHUNK):
         t1 = min(t0 + _CHUNK, record.n_frames)
         y = np.repeat(np.asarray(record.mean, dtype=np.float64)[None], t1 - t0, axis=0)

@@ -116,7 +116,8 @@ def _time_codes(
         if b is None:
             if not ranged:
                 raise ApcaError(
-                    f"{str(path)!r} has no time range (startTimeCode/endTimeCode); pass frames=(a, b)"
+                    f"{str(path)!r} has no time range (startTimeCode/endTimeCode); pass "
+                    "frames=(a, b)"
                 )
             b = math.floor(end) + 1
         if not (isinstance(a, int) and isinstance(b, int) and a < b):
