@@ -4,7 +4,7 @@
 
 For each sequence: encode (first call = compile + run, then a steady-state call), decode with
 NumPy (whole clip) and with the jit-compiled JAX decoder (compile apart), and the four figures
-of DESIGN.md §3. Baseline in the same run: raw float32 (96 bpvf) and float32 + zstd.
+(KG, RMS, max, bpvf). Baseline in the same run: raw float32 (96 bpvf) and float32 + zstd.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ meshoptimizer and point-cloud-utils, in one process, at equal output counts.
     OPENBLAS_NUM_THREADS=1 python benchmarks/points.py --scaling       # time / peak memory to 2M
     options: --inputs bunny,armadillo_50k,bunny_rangescans --fractions 0.1,0.03 --no-recon
 
-Quality (DESIGN.md §2, `jaxsimp.point_set_error`), ×1e-3 of the reference bbox diagonal:
+Quality (`jaxsimp.point_set_error`, Metro-style), ×1e-3 of the reference bbox diagonal:
 offset (output point → reference surface) RMS, coverage (200k reference samples → nearest
 output point) RMS and max, Hausdorff = max of both maxima. "rec": every method's points go
 through the same benchmark-only reconstruction (each point takes the oriented normal of its

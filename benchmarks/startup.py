@@ -39,7 +39,7 @@ import sys
 import tempfile
 import time
 
-# Two OpenBLAS threads ran 20-40x slower than one on these 2-core machines (DESIGN.md §5).
+# Two OpenBLAS threads ran 20-40x slower than one on these 2-core machines.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402

@@ -34,9 +34,10 @@ sys.path[:0] = [
 import numpy as np  # noqa: E402
 
 import apca  # noqa: E402
-from apca import _rd as R  # noqa: E402
-from apca import _rd_stream as RS  # noqa: E402
-from apca._cli import _streamed_errors  # noqa: E402
+from apca import (
+    _analysis,  # noqa: E402
+    _streaming,  # noqa: E402
+)
 
 CHUNK = 64
 
@@ -110,7 +111,9 @@ def run_child(mode: str, path: pathlib.Path, kg: float) -> dict:
         result.update(
             bytes=len(data),
             bpvf=apca.info(data)["bpvf"],
-            kg=_streamed_errors(str(path), apca.decode(data), CHUNK)["kg"],
+            kg=apca.streamed_errors(apca.iter_animation_chunks(path, CHUNK), apca.decode(data))[
+                "kg"
+            ],
             hash=hashlib.sha256(data).hexdigest(),
         )
     return result
@@ -171,11 +174,13 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
         ys = [clip[:, :, i] - mean[:, i] for i in range(3)]
         exact = [np.linalg.svd(y, compute_uv=False) for y in ys]
         planes = lambda name: (
-            (s, [y[s : s + R._BLOCK] for y in ys]) for s in range(0, f, R._BLOCK)
+            (s, [y[s : s + _analysis.BLOCK] for y in ys]) for s in range(0, f, _analysis.BLOCK)
         )  # noqa: E731
         for q in (0, 1, 2, 3):
             t0 = time.perf_counter()
-            svd = RS.range_svd(planes, f, v, cols=RS.DEFAULT_RANK + RS.OVERSAMPLE, passes=1 + q)
+            svd = _streaming.range_svd(
+                planes, f, v, cols=_streaming.DEFAULT_RANK + _streaming.OVERSAMPLE, passes=1 + q
+            )
             secs = time.perf_counter() - t0
             err_s = max(float(np.max(np.abs(s[:60] / e[:60] - 1))) for (s, _), e in zip(svd, exact))
             ratios = []

@@ -3,7 +3,7 @@
 import os
 import pathlib
 
-# Two OpenBLAS threads ran 20-40x slower than one on these 2-core machines (DESIGN.md §5).
+# Two OpenBLAS threads ran 20-40x slower than one on these 2-core machines.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from jaxtyping import install_import_hook
@@ -12,9 +12,13 @@ from jaxtyping import install_import_hook
 # now, while the hook is installed, so every module is checked. Subprocesses stay lazy.
 os.environ["EAGER_IMPORT"] = "1"
 with install_import_hook(["jaxsimp", "apca"], "beartype.beartype"):
-    import apca  # noqa: F401
-    import jaxsimp  # noqa: F401
-    import jaxsimp.internal  # noqa: F401
+    import apca
+    import jaxsimp
+    import jaxsimp.internal
+
+    for _package in (apca, jaxsimp, jaxsimp.internal):
+        for _name in _package.__all__:
+            getattr(_package, _name)
 del os.environ["EAGER_IMPORT"]
 
 import pytest

@@ -1,41 +1,34 @@
-"""apca: the .apca compressed-animation file format, its encoder, decoders and tools."""
+"""apca: the .apca compressed-animation file format, its encoder, decoders and tools.
 
-from ._decode import decode, decode_frames, info, read, write
-from ._encode import encode, encode_chunks
-from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
-from ._io import (
-    Animation,
-    AnimationHeader,
-    iter_animation_chunks,
-    read_animation,
-    read_animation_header,
-    write_animation,
+Imports are lazy (PEP 562, through lazy_loader as in jaxsimp): `import apca` loads no JAX,
+numba, USD or trimesh; each name loads its module on first use, and decoding a codec-1 file
+needs none of them.
+"""
+
+import lazy_loader as _lazy
+
+__version__ = "0.1.0"
+
+__getattr__, __dir__, __all__ = _lazy.attach(
+    __name__,
+    submod_attrs={
+        "_analysis": ["streamed_errors"],
+        "_decode": ["decode", "decode_frames", "info", "read", "write"],
+        "_decode_jax": ["jax_frames"],
+        "_encode": ["DEFAULT_BITS", "encode", "encode_chunks"],
+        "_errors": ["ApcaError", "ApcaFormatError", "ApcaVersionError"],
+        "_io": [
+            "Animation",
+            "AnimationHeader",
+            "iter_animation_chunks",
+            "read_animation",
+            "read_animation_header",
+            "write_animation",
+        ],
+        "_record": ["Record"],
+        "_search": ["DEFAULT_KG"],
+        "_usd_export": ["reference_usd", "to_usd"],
+        "_usd_import": ["read_usd_animation"],
+    },
 )
-from ._jax import jax_frames
-from ._record import Record
-from ._usd_export import reference_usd, to_usd
-from ._usd_import import read_usd_animation
-
-__all__ = [
-    "Animation",
-    "AnimationHeader",
-    "ApcaError",
-    "ApcaFormatError",
-    "ApcaVersionError",
-    "Record",
-    "decode",
-    "decode_frames",
-    "encode",
-    "encode_chunks",
-    "info",
-    "iter_animation_chunks",
-    "jax_frames",
-    "read",
-    "read_animation",
-    "read_animation_header",
-    "read_usd_animation",
-    "reference_usd",
-    "to_usd",
-    "write",
-    "write_animation",
-]
+__all__ = sorted(__all__)

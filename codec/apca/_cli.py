@@ -1,6 +1,7 @@
 """The `apca` command line: encode | decode | info | eval | demo. Uses only the public API.
 
-Exit codes: 0 success, 1 a library error (bad file, failed encode), 2 bad usage.
+Exit codes: 0 success, 1 a library error (bad file, failed encode), 2 bad usage. NumPy, rich
+and jaxsimp's math load inside the commands that need them, so `apca info F.apca` starts fast.
 """
 
 from __future__ import annotations
@@ -15,59 +16,32 @@ import time
 from collections.abc import Iterator
 from typing import Any
 
-import numpy as np
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
-
 import apca
-import jaxsimp
+from jaxsimp.internal import add_command, build_parser, cli_main, steps, write_report
 
-_STREAM_BYTES = 2 << 30  # float32 frames above this are streamed even without --stream
-_err = Console(stderr=True)  # progress bars
-_out = Console()
+STREAM_BYTES = 2 << 30  # float32 frames above this are streamed even without --stream
+
+
+def _console(*, stderr: bool = False):
+    """A rich console: stdout for tables, stderr for progress bars."""
+    from rich.console import Console
+
+    return Console(stderr=stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _parser()
-    args = parser.parse_args(argv)
-    try:
-        return args.run(args)
-    except (ValueError, TypeError) as err:
-        if args.debug:
-            raise
-        print(f"apca {args.command}: error: {err}", file=sys.stderr)
-        return 2
-    except (jaxsimp.JaxsimpError, OSError) as err:
-        if args.debug:
-            raise
-        print(f"apca {args.command}: {err}", file=sys.stderr)
-        return 1
-
-
-class _Help(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows a default only where there is one (help texts state the computed ones)."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        if action.default in (None, False, argparse.SUPPRESS):
-            return action.help or ""
-        return super()._get_help_string(action)
+    """Run `apca ARGS`; returns the exit code (0 ok, 1 data or file error, 2 usage)."""
+    return cli_main(_parser(), argv)
 
 
 def _parser() -> argparse.ArgumentParser:
-    fmt = _Help
-    p = argparse.ArgumentParser(
-        prog="apca",
-        description="Compress mesh animations into .apca files (affine track + per-axis PCA).",
-        formatter_class=fmt,
+    p, sub = build_parser(
+        "apca", "Compress mesh animations into .apca files (affine track + per-axis PCA)."
     )
-    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    e = sub.add_parser(
+    e = add_command(
+        sub,
         "encode",
         help="compress an animation",
-        formatter_class=fmt,
         description="Compress IN (.npz, PC2, MDD, OBJ folder or glob, USD) into OUT.apca.",
     )
     e.add_argument("input", metavar="IN")
@@ -83,24 +57,33 @@ def _parser() -> argparse.ArgumentParser:
         "--kg",
         type=_positive,
         metavar="T",
-        help=f"target KG error in percent, > 0: the smallest file with KG <= T (default {apca._rd.DEFAULT_KG} when no other target is given)",
+        help=(
+            "target KG error in percent, > 0: the smallest file with KG <= T (default "
+            f"{apca.DEFAULT_KG} when no other target is given)"
+        ),
     )
     q.add_argument(
         "--bpvf",
         type=_positive,
         metavar="B",
-        help="size budget in bits per vertex per frame, > 0, e.g. 2: the least KG whose whole file fits",
+        help=(
+            "size budget in bits per vertex per frame, > 0, e.g. 2: the least KG whose whole "
+            "file fits"
+        ),
     )
     q.add_argument(
         "--max-error",
         type=_positive,
         metavar="E",
-        help="bound on every vertex's error as a fraction of the bounding-box diagonal, > 0, e.g. 0.001",
+        help=(
+            "bound on every vertex's error as a fraction of the bounding-box diagonal, > 0, "
+            "e.g. 0.001"
+        ),
     )
     e.add_argument(
         "--bits",
         type=int,
-        default=apca._encode.DEFAULT_BITS,
+        default=apca.DEFAULT_BITS,
         metavar="B",
         help="with --bases: quantisation precision of bases and coefficients, 4..20",
     )
@@ -110,7 +93,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--no-faces",
         action="store_true",
-        help="leave out the input's faces (the optional FACES chunk): a vertex cache whose mesh lives elsewhere, as with .pc2/.mdd input",
+        help=(
+            "leave out the input's faces (the optional FACES chunk): a vertex cache whose mesh "
+            "lives elsewhere, as with .pc2/.mdd input"
+        ),
     )
     e.add_argument(
         "--fps",
@@ -122,7 +108,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--prim",
         metavar="PATH",
-        help="USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's only one)",
+        help=(
+            "USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's "
+            "only one)"
+        ),
     )
     e.add_argument(
         "--frames",
@@ -133,7 +122,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--stream",
         action="store_true",
-        help=f"read the input in chunks of frames, in several passes (apca.encode_chunks): memory stays flat as F grows; automatic above {_STREAM_BYTES >> 30} GiB of float32 frames",
+        help=(
+            "read the input in chunks of frames, in several passes (apca.encode_chunks): memory "
+            f"stays flat as F grows; automatic above {STREAM_BYTES >> 30} GiB of float32 frames"
+        ),
     )
     e.add_argument(
         "--chunk",
@@ -144,11 +136,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     e.set_defaults(run=_encode)
 
-    d = sub.add_parser(
+    d = add_command(
+        sub,
         "decode",
         help="decode to a point cache or meshes",
-        formatter_class=fmt,
-        description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).",
+        description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ "
+        "files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).",
     )
     d.add_argument("input", metavar="IN.apca")
     d.add_argument("-o", "--output", required=True, metavar="OUT")
@@ -174,22 +167,18 @@ def _parser() -> argparse.ArgumentParser:
     )
     d.set_defaults(run=_decode)
 
-    i = sub.add_parser("info", help="header, chunks, sizes, rate", formatter_class=fmt)
+    i = add_command(sub, "info", help="header, chunks, sizes, rate")
     i.add_argument("input", metavar="FILE.apca")
     i.add_argument("--json", action="store_true", help="print JSON instead of a table")
     i.set_defaults(run=_info)
 
-    v = sub.add_parser(
-        "eval", help="KG, RMS and max error against the original", formatter_class=fmt
-    )
+    v = add_command(sub, "eval", help="KG, RMS and max error against the original")
     v.add_argument("original", metavar="ORIGINAL")
     v.add_argument("input", metavar="FILE.apca")
     v.add_argument("--json", action="store_true", help="print JSON instead of a table")
     v.set_defaults(run=_eval)
 
-    m = sub.add_parser(
-        "demo", help="encode and decode a built-in procedural animation", formatter_class=fmt
-    )
+    m = add_command(sub, "demo", help="encode and decode a built-in procedural animation")
     m.add_argument(
         "-o",
         "--output",
@@ -235,24 +224,6 @@ def _frame_range(text: str) -> tuple[int, int | None]:
     return int(a), int(b) if b.strip() else None
 
 
-@contextlib.contextmanager
-def _steps(total: int) -> Iterator[Any]:
-    with Progress(
-        TextColumn("{task.description:<22}"),
-        BarColumn(),
-        TimeElapsedColumn(),
-        console=_err,
-        transient=True,
-    ) as bar:
-        task = bar.add_task("start", total=total)
-        yield lambda name: bar.update(task, advance=1, description=name)
-
-
-def _write_report(path: str | None, report: dict[str, Any]) -> None:
-    if path:
-        pathlib.Path(path).write_text(json.dumps(report, indent=2) + "\n")
-
-
 def _is_usd(path: str) -> bool:
     return pathlib.Path(path).suffix.lower() in (".usd", ".usda", ".usdc", ".usdz")
 
@@ -269,17 +240,19 @@ def _read_input(
 
 
 def _encode(args) -> int:
+    import jaxsimp  # its error metrics and test clips, on first use
+
     plain = not (
         _is_usd(args.input) or args.prim or args.frames or args.bases
     )  # what --stream can read
-    if args.stream or (plain and _frame_bytes(args.input) > _STREAM_BYTES):
+    if args.stream or (plain and _frame_bytes(args.input) > STREAM_BYTES):
         return _encode_stream(args)
     t0 = time.perf_counter()
     anim = _read_input(args.input, prim=args.prim, frames=args.frames)
     t_read = time.perf_counter() - t0
     fps = args.fps or anim.fps or 24.0
     t0 = time.perf_counter()
-    with _steps(7) as step:
+    with steps(7) as step:
         data = apca.encode(
             anim.frames,
             faces=None if args.no_faces else anim.faces,
@@ -303,11 +276,13 @@ def _encode(args) -> int:
         "errors_percent": errors,
         "seconds": {"read": t_read, "encode": t_encode},
     }
-    _write_report(args.report, report)
+    write_report(args.report, report)
     b = summary["bases"]
     print(
-        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases {b['x']},{b['y']},{b['z']}, "
-        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s)"
+        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases "
+        f"{b['x']},{b['y']},{b['z']}, "
+        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % "
+        f"({t_encode:.2f} s)"
     )
     return 0
 
@@ -341,7 +316,9 @@ def _encode_stream(args) -> int:
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
     summary = apca.info(data)
-    errors = _streamed_errors(args.input, apca.decode(data), args.chunk)
+    errors = apca.streamed_errors(
+        apca.iter_animation_chunks(args.input, args.chunk), apca.decode(data)
+    )
     report = {
         "input": args.input,
         "output": args.output,
@@ -351,11 +328,13 @@ def _encode_stream(args) -> int:
         "chunk_frames": args.chunk,
         "seconds": {"encode": t_encode},
     }
-    _write_report(args.report, report)
+    write_report(args.report, report)
     b = summary["bases"]
     print(
-        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases {b['x']},{b['y']},{b['z']}, "
-        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % ({t_encode:.2f} s, {len(names)} passes of {args.chunk}-frame chunks)"
+        f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases "
+        f"{b['x']},{b['y']},{b['z']}, "
+        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % "
+        f"({t_encode:.2f} s, {len(names)} passes of {args.chunk}-frame chunks)"
     )
     return 0
 
@@ -363,12 +342,14 @@ def _encode_stream(args) -> int:
 @contextlib.contextmanager
 def _passes() -> Iterator[Any]:
     """A progress bar per pass of apca.encode_chunks, and the names of the passes seen."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     with Progress(
         TextColumn("{task.description:<32}"),
         BarColumn(),
         TextColumn("{task.completed}/{task.total} frames"),
         TimeElapsedColumn(),
-        console=_err,
+        console=_console(stderr=True),
         transient=True,
     ) as bar:
         tasks: dict[str, Any] = {}
@@ -379,26 +360,6 @@ def _passes() -> Iterator[Any]:
             bar.update(tasks[name], completed=done, total=total or None)
 
         yield update, tasks
-
-
-def _streamed_errors(path: str, record: apca.Record, chunk: int) -> dict[str, float]:
-    """jaxsimp.animation_errors (KG, RMS, max in percent) in one more sweep over the input."""
-    sq, worst, spread, lo, hi, start = 0.0, 0.0, 0.0, np.inf, -np.inf, 0
-    for block in apca.iter_animation_chunks(path, chunk):
-        x = block.astype(np.float64)
-        d2 = ((apca.decode_frames(record, start, start + len(x)) - x) ** 2).sum(-1)
-        sq, worst = sq + float(d2.sum()), max(worst, float(d2.max()))
-        centred = x - x.mean(1, keepdims=True)
-        spread += float(np.vdot(centred, centred))
-        lo, hi = np.minimum(lo, x.min((0, 1))), np.maximum(hi, x.max((0, 1)))
-        start += len(x)
-    diag = float(np.linalg.norm(hi - lo)) or 1.0
-    kg = 100.0 * np.sqrt(sq / spread) if spread > 0 else (0.0 if sq == 0 else float("inf"))
-    return {
-        "kg": float(kg),
-        "rms": float(100.0 * np.sqrt(sq / (start * record.n_vertices)) / diag),
-        "max": float(100.0 * np.sqrt(worst) / diag),
-    }
 
 
 def _decode(args) -> int:
@@ -423,7 +384,7 @@ def _decode(args) -> int:
     else:
         apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
     seconds = time.perf_counter() - t0
-    _write_report(
+    write_report(
         args.report,
         {
             "input": args.input,
@@ -455,27 +416,35 @@ def _info(args) -> int:
         return 0
     b = summary["bases"]
     print(
-        f"{args.input}: .apca {summary['version']}, {summary['frames']} frames × {summary['vertices']} vertices, "
-        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, affine {summary['affine']}, entropy codec {summary['entropy']}"
+        f"{args.input}: .apca {summary['version']}, {summary['frames']} frames × "
+        f"{summary['vertices']} vertices, "
+        f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, "
+        f"affine {summary['affine']}, entropy codec {summary['entropy']}"
     )
+    from rich.table import Table
+
     table = Table("chunk", "offset", "bytes", "required")
     for c in summary["chunks"]:
         table.add_row(
             c["type"], str(c["offset"]), str(c["bytes"]), "yes" if c["required"] else "no"
         )
-    _out.print(table)
+    _console().print(table)
     print(
-        f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf ({summary['bpvf_without_faces']:.3f} without faces)"
+        f"{summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf "
+        f"({summary['bpvf_without_faces']:.3f} without faces)"
     )
     return 0
 
 
 def _eval(args) -> int:
+    import jaxsimp  # its error metrics and test clips, on first use
+
     original = _read_input(args.original).frames
     record = apca.read(args.input)
     if (record.n_frames, record.n_vertices) != original.shape[:2]:
         raise apca.ApcaError(
-            f"{args.input} holds {record.n_frames} frames × {record.n_vertices} vertices, {args.original} {original.shape[0]} × {original.shape[1]}"
+            f"{args.input} holds {record.n_frames} frames × {record.n_vertices} vertices, "
+            f"{args.original} {original.shape[0]} × {original.shape[1]}"
         )
     errors = jaxsimp.animation_errors(original, apca.decode_frames(record))
     size = pathlib.Path(args.input).stat().st_size
@@ -490,12 +459,15 @@ def _eval(args) -> int:
         print(json.dumps(report, indent=2))
     else:
         print(
-            f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  {report['bpvf']:.3f} bpvf ({size} bytes)"
+            f"KG {errors['kg']:.4f} %  RMS {errors['rms']:.4f} %  max {errors['max']:.4f} %  "
+            f"{report['bpvf']:.3f} bpvf ({size} bytes)"
         )
     return 0
 
 
 def _demo(args) -> int:
+    import jaxsimp  # its error metrics and test clips, on first use
+
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     frames, faces = jaxsimp.procedural_animation(
@@ -503,12 +475,15 @@ def _demo(args) -> int:
     )
     n_frames, n_vertices = frames.shape[:2]
     print(
-        f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, translating, scaling"
+        f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, "
+        "translating, scaling"
     )
     out = pathlib.Path(args.output) if args.output else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
         apca.write_animation(out / "original.npz", frames, faces=faces, fps=24.0)
+    from rich.table import Table
+
     table = Table(
         "target KG %", "bytes", "bpvf", "ratio", "KG %", "RMS %", "max %", "encode s", "decode s"
     )
@@ -533,9 +508,10 @@ def _demo(args) -> int:
             f"{t1 - t0:.2f}",
             f"{t2 - t1:.3f}",
         )
-    _out.print(table)
+    _console().print(table)
     print(
-        "errors: KG per DESIGN.md; RMS and max in percent of the bounding-box diagonal; ratio against raw float32 (96 bpvf)"
+        "errors: KG (Karni & Gotsman 2004); RMS and max in percent of the bounding-box "
+        "diagonal; ratio against raw float32 (96 bpvf)"
     )
     return 0
 

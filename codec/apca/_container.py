@@ -1,18 +1,80 @@
-"""Framing of a .apca file: a 20-byte preamble, a msgpack chunk table, then chunk payloads.
+"""The container of a .apca file (spec/apca.md §2–4): byte constants, framing, HEAD schema.
 
-The container knows nothing of what chunks mean; `_decode.py` interprets them. Every byte of a
-file is covered by a CRC-32: the preamble and table by the table CRC, each payload by its own.
+A file is a 20-byte preamble, a msgpack chunk table, then the chunk payloads; every byte is
+covered by a CRC-32 (the preamble and table by the table CRC, each payload by its own). The
+HEAD chunk is a msgpack map: `head_map` writes it and `parse_head` checks every field and range
+of it, so the schema lives in one place. What the other chunks mean is the lossless stage's
+business (`_zstd_planes`, `_payloads`). tests/test_container.py checks the spec's tables
+against the constants here.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import struct
 import zlib
+from typing import Any
 
 import msgpack
+import numpy as np
 
-from . import _layout as L
 from ._errors import ApcaFormatError, ApcaVersionError
+
+MAGIC = b"APCA"
+MAJOR = 1
+MINOR = 2
+
+# Preamble: magic, major, minor, flags, total length, table length, table CRC-32 (little-endian).
+PREAMBLE = struct.Struct("<4sBBHIII")
+PREAMBLE_SIZE = PREAMBLE.size  # 20 bytes
+KNOWN_FLAGS = 0x0000  # every preamble flag bit is reserved in 1.0
+
+# Chunk table entry flags.
+CHUNK_REQUIRED = 0x01
+
+# Chunk type ids.
+HEAD = 1
+MEAN = 2
+BASES = 3
+COEFFS = 4
+AFFINE = 5
+FACES = 6
+META = 7
+CHUNK_NAMES = {
+    HEAD: "HEAD",
+    MEAN: "MEAN",
+    BASES: "BASES",
+    COEFFS: "COEFFS",
+    AFFINE: "AFFINE",
+    FACES: "FACES",
+    META: "META",
+}
+
+# Lossless-stage codec ids (HEAD key "entropy").
+ENTROPY_ZSTD_PLANES = 1
+ENTROPY_ANS_BLOCKS = 2  # 1.1: rANS blocks with prediction (spec §6.3)
+ENTROPY_ANS_CONTEXT = 3  # 1.2: codec 2 with parent contexts and sign-skewed models (spec §6.5)
+ANS_CODECS = (ENTROPY_ANS_BLOCKS, ENTROPY_ANS_CONTEXT)
+
+# Spatial predictors of entropy codec 2 (HEAD key "predict").
+PREDICT_INDEX = 0
+PREDICT_MESH = 1
+
+# Implementation limits of this decoder (format limits are those of the u32 fields).
+MAX_FILE_SIZE = 2**32 - 1
+MAX_TABLE_SIZE = 1 << 16
+MAX_CHUNKS = 256
+MAX_FRAMES = 1 << 24
+MAX_VERTICES = 1 << 26
+MAX_BASES_PER_AXIS = 4096
+MAX_FACES = 1 << 27
+MAX_VALUES = 1 << 31  # integers in one entropy-coded stream
+_HEAD_MAX = 1 << 16  # bytes of the HEAD msgpack map
+_META_MAX = 1 << 24
+# Chunk ids by name, and the minor version each entropy codec's files carry: codec 1 files are
+# exactly format 1.0 and codec 2 files 1.1, so that older decoders still read them.
+CHUNK_IDS = {name: ctype for ctype, name in CHUNK_NAMES.items()}
+MINOR_OF_CODEC = {ENTROPY_ZSTD_PLANES: 0, ENTROPY_ANS_BLOCKS: 1, ENTROPY_ANS_CONTEXT: 2}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,37 +87,37 @@ class Chunk:
     offset: int = dataclasses.field(default=0, compare=False)
 
 
-def pack(chunks: list[Chunk], *, minor: int = L.MINOR) -> bytes:
+def pack(chunks: list[Chunk], *, minor: int = MINOR) -> bytes:
     """Frame `chunks` (in order) into the bytes of a .apca file of version 1.`minor`."""
     table = msgpack.packb(
         [
-            [c.type, L.CHUNK_REQUIRED if c.required else 0, len(c.payload), zlib.crc32(c.payload)]
+            [c.type, CHUNK_REQUIRED if c.required else 0, len(c.payload), zlib.crc32(c.payload)]
             for c in chunks
         ]
     )
-    total = L.PREAMBLE_SIZE + len(table) + sum(len(c.payload) for c in chunks)
-    if total > L.MAX_FILE_SIZE:
+    total = PREAMBLE_SIZE + len(table) + sum(len(c.payload) for c in chunks)
+    if total > MAX_FILE_SIZE:
         raise ApcaFormatError(
-            f"file would be {total} bytes, over the format limit of {L.MAX_FILE_SIZE}"
+            f"file would be {total} bytes, over the format limit of {MAX_FILE_SIZE}"
         )
-    head = L.PREAMBLE.pack(L.MAGIC, L.MAJOR, minor, 0, total, len(table), 0)[:16]
+    head = PREAMBLE.pack(MAGIC, MAJOR, minor, 0, total, len(table), 0)[:16]
     crc = zlib.crc32(table, zlib.crc32(head))
     return head + crc.to_bytes(4, "little") + table + b"".join(c.payload for c in chunks)
 
 
 def parse_preamble(data: bytes) -> tuple[int, int, int, int]:
     """Check magic and version; return (minor, flags, total_length, table_length)."""
-    if len(data) < L.PREAMBLE_SIZE:
+    if len(data) < PREAMBLE_SIZE:
         raise ApcaFormatError(
-            f"file is {len(data)} bytes, expected at least the {L.PREAMBLE_SIZE}-byte preamble",
+            f"file is {len(data)} bytes, expected at least the {PREAMBLE_SIZE}-byte preamble",
             offset=len(data),
         )
-    magic, major, minor, flags, total, table_len, _ = L.PREAMBLE.unpack_from(data)
-    if magic != L.MAGIC:
-        raise ApcaFormatError(f"bad magic: expected {L.MAGIC!r}, got {magic!r}", offset=0)
-    if major != L.MAJOR:
+    magic, major, minor, flags, total, table_len, _ = PREAMBLE.unpack_from(data)
+    if magic != MAGIC:
+        raise ApcaFormatError(f"bad magic: expected {MAGIC!r}, got {magic!r}", offset=0)
+    if major != MAJOR:
         raise ApcaVersionError(
-            f"unsupported .apca major version {major}.{minor}; this decoder reads {L.MAJOR}.x"
+            f"unsupported .apca major version {major}.{minor}; this decoder reads {MAJOR}.x"
         )
     return minor, flags, total, table_len
 
@@ -68,22 +130,23 @@ def unpack(data: bytes) -> tuple[int, list[Chunk]]:
         raise ApcaFormatError(
             f"total length field says {total} bytes, file has {len(data)}", offset=8
         )
-    if table_len > min(L.MAX_TABLE_SIZE, len(data) - L.PREAMBLE_SIZE):
+    if table_len > min(MAX_TABLE_SIZE, len(data) - PREAMBLE_SIZE):
         raise ApcaFormatError(
-            f"chunk table length {table_len} exceeds the {len(data) - L.PREAMBLE_SIZE} bytes after the preamble",
+            f"chunk table length {table_len} exceeds the {len(data) - PREAMBLE_SIZE} bytes after "
+            "the preamble",
             offset=12,
         )
-    end = L.PREAMBLE_SIZE + table_len
-    crc = zlib.crc32(data[L.PREAMBLE_SIZE : end], zlib.crc32(data[:16]))
+    end = PREAMBLE_SIZE + table_len
+    crc = zlib.crc32(data[PREAMBLE_SIZE:end], zlib.crc32(data[:16]))
     stored = int.from_bytes(data[16:20], "little")
     if crc != stored:
         raise ApcaFormatError(
             f"preamble/table CRC-32 mismatch: stored {stored:#010x}, computed {crc:#010x}",
             offset=16,
         )
-    if flags & ~L.KNOWN_FLAGS:
+    if flags & ~KNOWN_FLAGS:
         raise ApcaFormatError(f"reserved preamble flags set: {flags:#06x}", offset=6)
-    table = _unpack_table(data[L.PREAMBLE_SIZE : end])
+    table = _unpack_table(data[PREAMBLE_SIZE:end])
     chunks = []
     offset = end
     for i, (ctype, cflags, length, ccrc) in enumerate(table):
@@ -95,10 +158,11 @@ def unpack(data: bytes) -> tuple[int, list[Chunk]]:
         payload = data[offset : offset + length]
         if zlib.crc32(payload) != ccrc:
             raise ApcaFormatError(
-                f"chunk {i} (type {ctype}) CRC-32 mismatch: stored {ccrc:#010x}, computed {zlib.crc32(payload):#010x}",
+                f"chunk {i} (type {ctype}) CRC-32 mismatch: stored {ccrc:#010x}, computed "
+                f"{zlib.crc32(payload):#010x}",
                 offset=offset,
             )
-        chunks.append(Chunk(ctype, payload, bool(cflags & L.CHUNK_REQUIRED), offset))
+        chunks.append(Chunk(ctype, payload, bool(cflags & CHUNK_REQUIRED), offset))
         offset += length
     if offset != len(data):
         raise ApcaFormatError(
@@ -111,7 +175,7 @@ def _unpack_table(raw: bytes) -> list[tuple[int, int, int, int]]:
     try:
         table = msgpack.unpackb(
             raw,
-            max_array_len=L.MAX_CHUNKS,
+            max_array_len=MAX_CHUNKS,
             max_map_len=0,
             max_str_len=0,
             max_bin_len=0,
@@ -119,12 +183,12 @@ def _unpack_table(raw: bytes) -> list[tuple[int, int, int, int]]:
         )
     except (ValueError, msgpack.UnpackException) as err:
         raise ApcaFormatError(
-            f"chunk table is not valid msgpack: {err}", offset=L.PREAMBLE_SIZE
+            f"chunk table is not valid msgpack: {err}", offset=PREAMBLE_SIZE
         ) from err
     if not isinstance(table, list):
         raise ApcaFormatError(
             f"chunk table must be a msgpack array, got {type(table).__name__}",
-            offset=L.PREAMBLE_SIZE,
+            offset=PREAMBLE_SIZE,
         )
     entries = []
     for i, entry in enumerate(table):
@@ -135,7 +199,185 @@ def _unpack_table(raw: bytes) -> list[tuple[int, int, int, int]]:
         ):
             raise ApcaFormatError(
                 f"chunk table entry {i} must be 4 unsigned 32-bit integers, got {entry!r}",
-                offset=L.PREAMBLE_SIZE,
+                offset=PREAMBLE_SIZE,
             )
         entries.append(tuple(entry))
     return entries
+
+
+# -- the HEAD schema (spec/apca.md §4): written by `head_map`, checked by `parse_head` ---------
+
+
+@dataclasses.dataclass(frozen=True)
+class Envelope:
+    """What a file holds besides the coded model: rate, faces, user metadata, stored targets."""
+
+    fps: float  # HEAD.fps
+    n_faces: int = 0  # HEAD.T
+    faces: bytes | None = None  # FACES payload
+    faces_required: bool = False  # FACES is required where the decoder predicts over the mesh
+    meta: bytes | None = None  # META payload (msgpack map)
+    params: dict[str, Any] = dataclasses.field(default_factory=dict)  # extra HEAD.encoder entries
+
+
+def head_map(
+    envelope: Envelope,
+    *,
+    n_frames: int,
+    n_vertices: int,
+    ks,
+    affine: bool,
+    entropy: int,
+    steps: dict[str, Any],
+    params: dict[str, Any],
+    predict: int | None = None,
+    predict_w: int | None = None,
+) -> dict[str, Any]:
+    """The HEAD map of a file (key order fixed: it is part of the bytes)."""
+    extra = {} if predict is None else {"predict": predict, "predict_w": predict_w}
+    return {
+        "F": n_frames,
+        "V": n_vertices,
+        "T": envelope.n_faces,
+        "k": list(ks),
+        "fps": envelope.fps,
+        "affine": affine,
+        "entropy": entropy,
+        **extra,
+        "steps": steps,
+        "encoder": dict(params, **envelope.params),
+    }
+
+
+def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> bytes:
+    """A whole file: HEAD (`head_map(envelope, **head)`), the model chunks `streams` (by name:
+    MEAN, BASES, COEFFS, AFFINE), then FACES and META from the envelope."""
+    fields = head_map(envelope, **head)
+    chunks = [Chunk(HEAD, msgpack.packb(fields, use_bin_type=True))]
+    chunks += [
+        Chunk(CHUNK_IDS[name], streams[name])
+        for name in ("MEAN", "BASES", "COEFFS", "AFFINE")
+        if name in streams
+    ]
+    if envelope.faces is not None:
+        chunks.append(Chunk(FACES, envelope.faces, required=envelope.faces_required))
+    if envelope.meta is not None:
+        chunks.append(Chunk(META, envelope.meta, required=False))
+    return pack(chunks, minor=MINOR_OF_CODEC[fields["entropy"]])
+
+
+def parse_head(payload: bytes, at: int) -> dict[str, Any]:
+    """The HEAD map of spec/apca.md §4, every field checked; `at` is its file offset."""
+    if len(payload) > _HEAD_MAX:
+        raise ApcaFormatError(
+            f"HEAD is {len(payload)} bytes, over the limit of {_HEAD_MAX}", offset=at
+        )
+    try:
+        head = msgpack.unpackb(
+            payload,
+            max_array_len=64,
+            max_map_len=64,
+            max_str_len=256,
+            max_bin_len=0,
+            max_ext_len=0,
+            strict_map_key=True,
+        )
+    except (ValueError, msgpack.UnpackException) as err:
+        raise ApcaFormatError(f"HEAD is not valid msgpack: {err}", offset=at) from err
+    if not isinstance(head, dict):
+        raise ApcaFormatError(f"HEAD must be a msgpack map, got {type(head).__name__}", offset=at)
+
+    def field(name, kind, ok, expect):
+        value = head.get(name)
+        if (
+            not isinstance(value, kind)
+            or isinstance(value, bool)
+            and kind is not bool
+            or not ok(value)
+        ):
+            raise ApcaFormatError(
+                f"HEAD field {name!r}: expected {expect}, got {value!r}", offset=at
+            )
+        return value
+
+    F = field(
+        "F",
+        int,
+        lambda v: 1 <= v <= MAX_FRAMES,
+        f"an integer in [1, {MAX_FRAMES}]",
+    )
+    V = field(
+        "V",
+        int,
+        lambda v: 1 <= v <= MAX_VERTICES,
+        f"an integer in [1, {MAX_VERTICES}]",
+    )
+    field(
+        "T",
+        int,
+        lambda v: 0 <= v <= MAX_FACES,
+        f"an integer in [0, {MAX_FACES}]",
+    )
+    rank = min(F, V, MAX_BASES_PER_AXIS)
+    field(
+        "k",
+        list,
+        lambda v: len(v) == 3 and all(type(k) is int and 0 <= k <= rank for k in v),
+        f"three integers in [0, {rank}]",
+    )
+    field("fps", (int, float), lambda v: np.isfinite(v) and v > 0, "a positive number")
+    field("affine", bool, lambda v: True, "a boolean")
+    field(
+        "entropy",
+        int,
+        lambda v: v in (ENTROPY_ZSTD_PLANES, *ANS_CODECS),
+        "entropy codec 1, 2 or 3",
+    )
+    if head["entropy"] in ANS_CODECS:
+        field(
+            "predict",
+            int,
+            lambda v: v in (PREDICT_INDEX, PREDICT_MESH),
+            f"predictor {PREDICT_INDEX} or {PREDICT_MESH}",
+        )
+        field("predict_w", int, lambda v: 0 <= v <= 4, "an integer in [0, 4]")
+        if head["predict"] == PREDICT_MESH and head["T"] == 0:
+            raise ApcaFormatError("HEAD predict 1 (mesh) needs faces, but T is 0", offset=at)
+        if head["entropy"] == ENTROPY_ANS_CONTEXT and head["predict"] != PREDICT_MESH:
+            raise ApcaFormatError(
+                f"HEAD entropy 3 needs predict 1 (mesh), got predict {head['predict']}", offset=at
+            )
+    steps = field("steps", dict, lambda v: True, "a map")
+
+    def step(v):
+        return isinstance(v, float) and np.isfinite(v) and v > 0
+
+    for name, n in (("mean", 0), ("bases", 3), ("coeffs", 3), ("lin", 0), ("trans", 0)):
+        v = steps.get(name)
+        good = (
+            (isinstance(v, list) and len(v) == 3 and all(step(s) for s in v))
+            if n
+            else (step(v) or (name in ("lin", "trans") and not head["affine"] and v == 0.0))
+        )
+        if not good:
+            raise ApcaFormatError(
+                f"HEAD steps.{name}: expected "
+                f"{'3 positive floats' if n else 'a positive float'}, got {v!r}",
+                offset=at,
+            )
+    return head
+
+
+def parse_meta(payload: bytes, at: int) -> dict[str, Any]:
+    """The META chunk: user metadata, a msgpack map with str keys."""
+    if len(payload) > _META_MAX:
+        raise ApcaFormatError(
+            f"META is {len(payload)} bytes, over the limit of {_META_MAX}", offset=at
+        )
+    try:
+        meta = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except (ValueError, msgpack.UnpackException) as err:
+        raise ApcaFormatError(f"META is not valid msgpack: {err}", offset=at) from err
+    if not isinstance(meta, dict):
+        raise ApcaFormatError(f"META must be a msgpack map, got {type(meta).__name__}", offset=at)
+    return meta

@@ -1,12 +1,17 @@
-"""The encoder entry point. Quality or size targets (`kg`, `bpvf`, `max_error`) go to the
-rate–distortion encoder of format 1.1 (`_rd.py`), which `encode_chunks` runs over an input
-streamed in chunks of frames (`_rd_stream.py`); explicit `bases` keep the v1.0 fixed-precision
-policy below: affine track, per-axis PCA, uniform quantisation, entropy coding.
+"""The encoder policies, as entry points. Quality or size targets (`kg`, `bpvf`, `max_error`) go
+to the rate–distortion search (`_analysis`, `_search`), in memory or over chunks of frames
+(`encode_chunks`, `_streaming`), and make format-1.1/1.2 files; explicit `bases` keep the
+fixed-precision policy of format 1.0 below. Either way the policy yields integer codes and
+this module frames them (`_container.file_bytes`).
 
-Pipeline of the v1.0 policy (thesis ch. 5): fit the affine track → normalise the frames →
-per-axis PCA → keep the requested bases → quantise closed-loop (each stage sees the dequantised output of the one before, so
-quantisation errors are corrected downstream, not accumulated) → predict on the integers →
-entropy-code. The same input and options always give the same bytes.
+Pipeline of the fixed-precision policy (thesis ch. 5): fit the affine track → normalise the
+frames → per-axis PCA → keep the requested bases → quantise closed-loop (each stage sees the
+dequantised output of the one before, so quantisation errors are corrected downstream, not
+accumulated) → predict on the integers → entropy-code (codec 1). The same input and options
+always give the same bytes.
+
+based on: Lee, Kao, Tseng, Jong & Lin, "3D Animation Compression Using Affine Transformation
+Matrix and Principal Component Analysis", IEICE Trans. Inf. & Syst. E90-D(7), 2007.
 """
 
 from __future__ import annotations
@@ -18,17 +23,21 @@ from typing import Any
 import msgpack
 import numpy as np
 
-import jaxsimp
-from jaxsimp import fit_affine, normalise_frames
-from jaxsimp import axis_pca
-
-from . import _layout as L
-from . import _rd_stream
-from ._container import Chunk, pack
-from ._entropy import encode_ints
-from ._quant import delta, dequantise, quantise
-from ._rd import analyse, encode_rd
-from ._streams import face_chain
+from . import _streaming
+from ._analysis import analyse
+from ._container import (
+    ENTROPY_ZSTD_PLANES,
+    MAX_FACES,
+    MAX_FRAMES,
+    MAX_VERTICES,
+    Envelope,
+    file_bytes,
+)
+from ._payloads import face_chain
+from ._prediction import mesh_levels
+from ._quantisation import delta, dequantise, quantise
+from ._search import search_target
+from ._zstd_planes import encode_ints
 
 DEFAULT_BITS = 12
 _MAX_BITS = 20
@@ -72,17 +81,18 @@ def encode(
         faces: optional int [T, 3] triangles (stored losslessly; needed for OBJ and USD meshes).
         fps: playback rate in frames per second, e.g. 24.0 (> 0).
         bases: (k_x, k_y, k_z) PCA bases per axis, each in [0, min(F, V)]; exclusive with `kg`.
-        kg: target KG error in percent, e.g. 0.5 (> 0): the rate–distortion encoder (format 1.1)
+        kg: target KG error in percent, e.g. 0.5 (> 0): the rate–distortion encoder (format 1.2)
             writes the smallest file it finds with KG ≤ kg. Default 0.5 when no other target or
             `bases` is given.
         bpvf: size budget in bits per vertex per frame, e.g. 2.0 (> 0): the least-error file
-            whose whole size is ≤ bpvf · V · F / 8 bytes (format 1.1).
+            whose whole size is ≤ bpvf · V · F / 8 bytes (format 1.2).
         max_error: bound on every vertex's error as a fraction of the bounding-box diagonal of
-            all frames, e.g. 0.001 (> 0), at the fewest bytes (format 1.1).
+            all frames, e.g. 0.001 (> 0), at the fewest bytes (format 1.2).
         bits: with `bases` (format 1.0 fixed-precision encoder): precision of bases and
             coefficients in bits, 4..20 (default 12).
         affine: remove a per-frame affine motion before the PCA (default True).
-        metadata: user metadata stored verbatim (msgpack types: str keys, numbers, str, lists, maps).
+        metadata: user metadata stored verbatim (msgpack types: str keys, numbers, str, lists,
+            maps).
         progress: optional callback that receives the name of each pipeline step.
     """
     x = _check_frames(frames)
@@ -102,15 +112,19 @@ def encode(
             )
     if bases is None:
         say("rate-distortion search")
-        return encode_rd(
+        envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
+        coded = search_target(
             lambda track, rank: analyse(x, tri, affine=track),
             n_frames,
             kg=None if kg is None else float(kg),
             bpvf=bpvf,
             max_error=max_error,
             affine=affine,
-            assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error),
+            envelope=envelope,
         )
+        return coded.file(envelope)
+    import jaxsimp  # the fixed-precision policy's affine fit and PCA, on first use
+
     diag = jaxsimp.bbox_diagonal(x) or 1.0
 
     say("fit affine track")
@@ -119,7 +133,9 @@ def encode(
     )
     say("normalise frames")
     y = (
-        np.asarray(normalise_frames(x.astype(np.float32), track.astype(np.float32)), np.float64)
+        np.asarray(
+            jaxsimp.normalise_frames(x.astype(np.float32), track.astype(np.float32)), np.float64
+        )
         if track is not None
         else x
     )
@@ -135,7 +151,7 @@ def encode(
     d = y - dequantise(qmean, mean_step)
     say("per-axis PCA")
     pcas = [
-        tuple(np.asarray(v, np.float64) for v in axis_pca(d[:, :, a].astype(np.float32)))
+        tuple(np.asarray(v, np.float64) for v in jaxsimp.axis_pca(d[:, :, a].astype(np.float32)))
         for a in range(3)
     ]
 
@@ -156,7 +172,7 @@ def encode(
     result = fit(bases, bits)
     params = {"bits": bits, "affine": affine_mode, "target_kg": None, "reference": "temporal mean"}
     say("entropy coding")
-    return _assemble(
+    return _zstd_file(
         result,
         n_frames=n_frames,
         n_vertices=n_vertices,
@@ -179,7 +195,7 @@ def encode_chunks(
     affine: bool = True,
     metadata: dict[str, Any] | None = None,
     rank: int | None = None,
-    power_iters: int = _rd_stream.DEFAULT_POWER_ITERS,
+    power_iters: int = _streaming.DEFAULT_POWER_ITERS,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> bytes:
     """Compress an animation streamed in chunks of frames, for inputs larger than memory.
@@ -224,37 +240,40 @@ def encode_chunks(
     ):
         raise ValueError(f"power_iters must be an integer in [0, 10], got {power_iters!r}")
     meta = _pack_metadata(metadata)
-    source = _rd_stream.Source(
+    source = _streaming.Source(
         open_chunks, n_frames=None if n_frames is None else int(n_frames), progress=progress
     )
-    stats = _rd_stream.Stats(source)
-    if stats.n_frames > L.MAX_FRAMES or stats.n_vertices > L.MAX_VERTICES:
+    stats = _streaming.Stats(source)
+    if stats.n_frames > MAX_FRAMES or stats.n_vertices > MAX_VERTICES:
         raise ValueError(
-            f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}"
+            f"frames shape {(stats.n_frames, stats.n_vertices, 3)} exceeds the limits F <= "
+            f"{MAX_FRAMES}, V <= {MAX_VERTICES}"
         )
     tri = _check_faces(faces, stats.n_vertices)
-    levels = _rd_stream.P.mesh_levels(tri, stats.n_vertices) if tri is not None else None
+    levels = mesh_levels(tri, stats.n_vertices) if tri is not None else None
 
     fits = {}  # per track: a larger rank redoes only the PCA
 
     def analyse_stream(track, at_least):
         if track not in fits:
-            fits[track] = _rd_stream.fit_track(source, stats, track)
+            fits[track] = _streaming.fit_track(source, stats, track)
         if fits[track] is None:
             return None
-        return _rd_stream.analyse(
+        return _streaming.analyse(
             source, stats, fits[track], levels, rank=at_least or rank, power_iters=power_iters
         )
 
-    return encode_rd(
+    envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
+    coded = search_target(
         analyse_stream,
         stats.n_frames,
         kg=None if kg is None else float(kg),
         bpvf=bpvf,
         max_error=max_error,
         affine=affine,
-        assemble=_rd_assembler(tri, fps, meta, kg, bpvf, max_error),
+        envelope=envelope,
     )
+    return coded.file(envelope)
 
 
 def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
@@ -274,8 +293,8 @@ def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
         raise ValueError(f"kg must be a positive finite percentage, got {kg}")
 
 
-def _rd_assembler(faces, fps, meta, kg, bpvf, max_error):
-    """`assemble` of `encode_rd`: frames a format-1.1/1.2 file with the given target stored."""
+def _rd_envelope(faces, fps, meta, kg, bpvf, max_error) -> Envelope:
+    """Rate, faces, metadata and the one target given, as a format-1.1/1.2 file stores them."""
     target = None if kg is None else float(kg)
     # Only the target that was given: header bytes count on small clips.
     targets = {
@@ -283,21 +302,15 @@ def _rd_assembler(faces, fps, meta, kg, bpvf, max_error):
         for k, v in (("target_kg", target), ("target_bpvf", bpvf), ("target_max_error", max_error))
         if v is not None
     }
-
-    def assemble(plan, streams, weights, levels, params, entropy):
-        return _assemble_rd(
-            plan,
-            streams,
-            weights,
-            levels,
-            faces=faces,
-            fps=float(fps),
-            meta=meta,
-            params=dict(params, **targets),
-            entropy=entropy,
-        )
-
-    return assemble
+    return Envelope(
+        fps=float(fps),
+        n_faces=0 if faces is None else len(faces),
+        # Mesh prediction needs the connectivity: FACES is then required.
+        faces=None if faces is None else encode_ints(face_chain(faces)),
+        faces_required=faces is not None,
+        meta=meta,
+        params=targets,
+    )
 
 
 def _check_frames(frames) -> np.ndarray:
@@ -306,13 +319,13 @@ def _check_frames(frames) -> np.ndarray:
         raise ValueError(f"frames must have shape [F, V, 3], got {x.shape}")
     if x.shape[0] < 1 or x.shape[1] < 1:
         raise ValueError(f"frames must hold at least one frame and one vertex, got shape {x.shape}")
-    if x.shape[0] > L.MAX_FRAMES or x.shape[1] > L.MAX_VERTICES:
+    if x.shape[0] > MAX_FRAMES or x.shape[1] > MAX_VERTICES:
         raise ValueError(
-            f"frames shape {x.shape} exceeds the limits F <= {L.MAX_FRAMES}, V <= {L.MAX_VERTICES}"
+            f"frames shape {x.shape} exceeds the limits F <= {MAX_FRAMES}, V <= {MAX_VERTICES}"
         )
     if not np.issubdtype(x.dtype, np.number):
         raise TypeError(f"frames must be numeric, got dtype {x.dtype}")
-    x, bad = _rd_stream.float_frames(x)
+    x, bad = _streaming.float_frames(x)
     if bad is not None:
         raise ValueError(f"frames contain NaN or Inf (first at frame {bad})")
     return x
@@ -328,8 +341,8 @@ def _check_faces(faces, n_vertices: int) -> np.ndarray | None:
         raise ValueError(
             f"face indices must lie in [0, {n_vertices - 1}], got range [{f.min()}, {f.max()}]"
         )
-    if len(f) > L.MAX_FACES:
-        raise ValueError(f"at most {L.MAX_FACES} faces, got {len(f)}")
+    if len(f) > MAX_FACES:
+        raise ValueError(f"at most {MAX_FACES} faces, got {len(f)}")
     return f.astype(np.int64)
 
 
@@ -351,8 +364,10 @@ def _pow2_step(scale: float, bits: int) -> float:
 
 def _fit_track(x: np.ndarray, diag: float):
     """Quantised affine track: (codes [F, 12], dequantised [F, 4, 4], steps, mode)."""
+    import jaxsimp  # its least-squares affine fit, on first use
+
     track = np.asarray(
-        fit_affine(x.astype(np.float32), x.mean(axis=0).astype(np.float32)), np.float64
+        jaxsimp.fit_affine(x.astype(np.float32), x.mean(axis=0).astype(np.float32)), np.float64
     )
     lin = track[:, :3, :3]
     mode = "full"
@@ -385,7 +400,8 @@ def _track_from_codes(q: np.ndarray, lin_step: float, trans_step: float) -> np.n
 
 
 def _quantise_axis(basis: np.ndarray, d: np.ndarray, bits: int):
-    """Quantise one axis' bases, then fit and quantise its coefficients against them (closed loop)."""
+    """Quantise one axis' bases, then fit and quantise its coefficients against them (closed
+    loop)."""
     if len(basis) == 0:
         return np.zeros((0, d.shape[1]), np.int64), 1.0, np.zeros((len(d), 0), np.int64), 1.0
     bstep = _pow2_step(np.abs(basis).max() or 1.0, bits - 1)
@@ -397,100 +413,31 @@ def _quantise_axis(basis: np.ndarray, d: np.ndarray, bits: int):
     return qb, bstep, quantise(coeffs, cstep, what="coeffs"), cstep
 
 
-def _head(
-    n_frames: int,
-    n_vertices: int,
-    faces,
-    ks,
-    fps: float,
-    affine: bool,
-    entropy: int,
-    steps,
-    params,
-    **extra,
-) -> dict:
-    return {
-        "F": n_frames,
-        "V": n_vertices,
-        "T": 0 if faces is None else len(faces),
-        "k": list(ks),
-        "fps": fps,
-        "affine": affine,
-        "entropy": entropy,
-        **extra,
-        "steps": steps,
-        "encoder": params,
-    }
-
-
-def _assemble(f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, meta, params) -> bytes:
-    head = _head(
-        n_frames,
-        n_vertices,
-        faces,
-        [len(b) for b in f.qbases],
-        fps,
-        f.qaffine is not None,
-        L.ENTROPY_ZSTD_PLANES,
-        f.steps,
-        params,
-    )
-    coeffs = np.concatenate(f.qcoeffs, axis=1)
-    chunks = [
-        Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True)),
-        Chunk(L.MEAN, encode_ints(delta(f.qmean))),
-        Chunk(L.BASES, encode_ints(np.concatenate([b.ravel() for b in f.qbases]))),
-        Chunk(L.COEFFS, encode_ints(delta(coeffs))),
-    ]
-    if f.qaffine is not None:
-        chunks.append(Chunk(L.AFFINE, encode_ints(delta(f.qaffine))))
-    if faces is not None:
-        chunks.append(Chunk(L.FACES, encode_ints(faces), required=False))
-    if meta is not None:
-        chunks.append(Chunk(L.META, meta, required=False))
-    # Entropy codec 1 files are exactly format 1.0: a 1.0 decoder reads them.
-    return pack(chunks, minor=0)
-
-
-def _assemble_rd(
-    plan,
-    streams: dict[str, bytes],
-    weights,
-    levels,
-    *,
-    faces,
-    fps: float,
-    meta,
-    params,
-    entropy: int = L.ENTROPY_ANS_BLOCKS,
+def _zstd_file(
+    f: _Fit, *, n_frames: int, n_vertices: int, faces, fps: float, meta, params
 ) -> bytes:
-    """Frame a format-1.1 file (entropy codec 2, spec/apca.md §6.3) or, with entropy codec 3
-    (§6.5), a format-1.2 file."""
-    f, v = plan.q_coeffs[0].shape[0], plan.q_mean.shape[0]
-    predict = L.PREDICT_MESH if levels is not None else L.PREDICT_INDEX
-    head = _head(
-        f,
-        v,
-        faces,
-        [len(b) for b in plan.q_bases],
-        fps,
-        plan.q_affine is not None,
-        entropy,
-        plan.steps,
-        params,
-        predict=predict,
-        predict_w=int(weights),
+    """A format-1.0 file (entropy codec 1, spec/apca.md §6.1): a 1.0 decoder reads it."""
+    envelope = Envelope(
+        fps=fps,
+        n_faces=0 if faces is None else len(faces),
+        faces=None if faces is None else encode_ints(faces),
+        meta=meta,
     )
-    chunks = [Chunk(L.HEAD, msgpack.packb(head, use_bin_type=True))]
-    chunks += [
-        Chunk(getattr(L, name), streams[name])
-        for name in ("MEAN", "BASES", "COEFFS", "AFFINE")
-        if name in streams
-    ]
-    if faces is not None:
-        # Mesh prediction needs the connectivity: FACES is then required.
-        chunks.append(Chunk(L.FACES, encode_ints(face_chain(faces)), required=levels is not None))
-    if meta is not None:
-        chunks.append(Chunk(L.META, meta, required=False))
-    # Codec 2 files stay 1.1, so that a 1.1 decoder still reads them.
-    return pack(chunks, minor=2 if entropy == L.ENTROPY_ANS_CONTEXT else 1)
+    streams = {
+        "MEAN": encode_ints(delta(f.qmean)),
+        "BASES": encode_ints(np.concatenate([b.ravel() for b in f.qbases])),
+        "COEFFS": encode_ints(delta(np.concatenate(f.qcoeffs, axis=1))),
+    }
+    if f.qaffine is not None:
+        streams["AFFINE"] = encode_ints(delta(f.qaffine))
+    return file_bytes(
+        envelope,
+        streams=streams,
+        n_frames=n_frames,
+        n_vertices=n_vertices,
+        ks=[len(b) for b in f.qbases],
+        affine=f.qaffine is not None,
+        entropy=ENTROPY_ZSTD_PLANES,
+        steps=f.steps,
+        params=params,
+    )

@@ -31,8 +31,10 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from jaxsimp.internal import temporary_sibling
+
 from ._errors import ApcaError
-from ._io import Animation, PathLike, _open, check_frames, temporary_sibling
+from ._files import Animation, PathLike, check_frames, opening
 
 _OUR_FILES = re.compile(r"frame_\d+\.obj")
 
@@ -135,7 +137,7 @@ def parse_obj(path: pathlib.Path) -> _Mesh:
     all at once (about 35 ms for 8k vertices and 17k faces on a loaded 2-core machine, where
     trimesh.load(process=False) took 43 ms).
     """
-    with _open(path) as f:
+    with opening(path) as f:
         data = f.read()
     if b"#" in data:
         data = re.sub(rb"#[^\n]*", b"", data)
@@ -221,12 +223,14 @@ def _frames(files: list[pathlib.Path]) -> Iterator[tuple[int, pathlib.Path, _Mes
             first = mesh
         elif mesh.vertices.shape[0] != first.vertices.shape[0]:
             raise ApcaError(
-                f"{file}: {mesh.vertices.shape[0]} vertices, but {files[0].name} has {first.vertices.shape[0]} "
+                f"{file}: {mesh.vertices.shape[0]} vertices, but {files[0].name} has "
+                f"{first.vertices.shape[0]} "
                 "(every frame needs the same vertices)"
             )
         elif not _same_faces(mesh.faces, first.faces):
             raise ApcaError(
-                f"{file}: faces differ from {files[0].name} ({_face_difference(mesh.faces, first.faces)})"
+                f"{file}: faces differ from {files[0].name} "
+                f"({_face_difference(mesh.faces, first.faces)})"
             )
         yield t, file, mesh
 

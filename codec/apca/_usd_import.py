@@ -1,6 +1,6 @@
 """Animated meshes read from USD stages, as frames ready to encode.
 
-Two sources are evaluated (DESIGN.md §4):
+Two sources are evaluated (see `_usd_export`):
 - a point cache: a Mesh (or Points) prim whose `points` are time-sampled;
 - a UsdSkel-skinned mesh (joints and/or blend shapes under a SkelRoot, such as `apca.to_usd`
   writes): Pixar's evaluator `UsdSkel.BakeSkinning` bakes it on the session layer (the file is
@@ -20,7 +20,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel
 
 from ._errors import ApcaError
-from ._io import Animation
+from ._files import Animation
 
 
 def read_usd_animation(
@@ -116,7 +116,8 @@ def _time_codes(
         if b is None:
             if not ranged:
                 raise ApcaError(
-                    f"{str(path)!r} has no time range (startTimeCode/endTimeCode); pass frames=(a, b)"
+                    f"{str(path)!r} has no time range (startTimeCode/endTimeCode); pass "
+                    "frames=(a, b)"
                 )
             b = math.floor(end) + 1
         if not (isinstance(a, int) and isinstance(b, int) and a < b):

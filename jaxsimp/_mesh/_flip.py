@@ -1,19 +1,17 @@
 """Error-driven edge flips: the connectivity a reconstruction of few points should have.
 
-Dyn, Levin & Rippa, "Data dependent triangulations for piecewise linear interpolation", IMA J.
-Numer. Anal. 10, 1990 — here with the input cloud as the data. A locally Delaunay
-triangulation of sparse points is isotropic; on a curved patch (a limb, a toe) the edges that
-follow the direction of least curvature cut far less through the surface (given Poisson + QEM's
-own 1,500 Armadillo vertices, the reconstruction's triangles have RMS 2.0e-3 against QEM's
-connectivity's 9.6e-4). Every input point is assigned to its nearest vertex; each pass
-measures for every interior edge how much flipping it lowers the squared distance of the
-points of its two vertices to the quad's two faces (`_flip_kernel`), and flips the best edges, each face at most once a pass, where the new
-diagonal is not an edge yet and neither new face turns more than `max_turn` from the old pair
-(a larger turn lets a flip fold the surface where the points do not see it: Armadillo 3 %,
-RMS 1.39e-3 at 60°, 1.52e-3 at 90°, 1.81e-3 at 120°). Measured after `fit_vertices`, RMS of
-the diagonal (DSO simplification, reconstruct, fit): Armadillo 3 % 1.66e-3 → 1.41e-3, 10 %
-5.97e-4 → 5.07e-4; bunny 3 % 1.58e-3 → 1.37e-3, 10 % 9.66e-4 → 8.99e-4. Flipping before the
-fit gained less (1.53e-3 on the Armadillo at 3 %, in an earlier variant).
+Based on: Dyn, Levin & Rippa, "Data dependent triangulations for piecewise linear
+interpolation", IMA J. Numer. Anal. 10, 1990 — here with the input cloud as the data.
+
+A locally Delaunay triangulation of sparse points is isotropic; on a curved patch (a limb, a
+toe) the edges that follow the direction of least curvature cut far less through the surface.
+Every input point is assigned to its nearest vertex; each pass measures for every interior
+edge how much flipping it lowers the squared distance of the points of its two vertices to the
+quad's two faces (`_flip_kernel`), and flips the best edges, each face at most once a pass,
+where the new diagonal is not an edge yet and neither new face turns more than `max_turn` from
+the old pair (a larger turn lets a flip fold the surface where the points do not see it).
+Flips run after `fit_vertices`, so edges are judged against the vertices as they end up.
+Measured gains and the `max_turn` sweep: benchmarks/results/mesh_notes.txt.
 """
 
 from __future__ import annotations

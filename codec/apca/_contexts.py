@@ -5,9 +5,8 @@ local), and it tends to share the sign of their sum (the parents' rounded mean l
 So each residual r of a level-ℓ vertex v is coded with a model chosen by the class of
 t = a(v) + 2 · max |r(parent)|, a(v) the decayed activity of the earlier rows at v (as in codec
 2), after multiplying it by σ(v) = −1 if the parents' residuals sum below 0, else +1; codec 3's
-sign-skewed models then learn the sign. Measured against codec 2's activity-only contexts on
-the shared sequences: bases −5 to −6 % on horse-gallop, −4 to −7 % on pdance, −0.3 to −2 % on
-chickenCrossing and pcow.
+sign-skewed models then learn the sign (a few percent fewer basis bytes than codec 2's
+activity-only contexts; figures in benchmarks/results/rd_notes.txt).
 
 Parents are decoded a level earlier, so the decoder walks each row level by level; within a
 level the symbols are ordered by class, then position (spec/apca.md §6.5).
@@ -17,14 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _predict as P
-from ._range_coder import MAX_MAGNITUDE, BlockReader, BlockWriter
+from . import _prediction
+from ._rans import MAX_MAGNITUDE, BlockReader, BlockWriter
 
 EDGES = np.array([1, 2, 4, 7, 11, 17, 28])  # class of t: the number of edges ≤ t (0..7)
 N_CLASSES = len(EDGES) + 1
 
 
-def parent_table(levels: P.Levels) -> np.ndarray:
+def parent_table(levels: _prediction.Levels) -> np.ndarray:
     """int64 [V, d]: each vertex's parents (level-0 vertices have none), padded with V."""
     v = levels.order.size
     rows, cols = [], []
@@ -44,7 +43,7 @@ def parent_table(levels: P.Levels) -> np.ndarray:
     return table
 
 
-def _context(rv: np.ndarray, activity: np.ndarray, table: np.ndarray):
+def row_contexts(rv: np.ndarray, activity: np.ndarray, table: np.ndarray):
     """(class, sign) of the vertices in `table`'s rows from the residual row rv [V + 1]
     (rv[V] = 0 pads), activity of the same vertices."""
     pr = rv[table]
@@ -53,7 +52,11 @@ def _context(rv: np.ndarray, activity: np.ndarray, table: np.ndarray):
 
 
 def write_row(
-    writer: BlockWriter, r: np.ndarray, activity: np.ndarray, levels: P.Levels, table: np.ndarray
+    writer: BlockWriter,
+    r: np.ndarray,
+    activity: np.ndarray,
+    levels: _prediction.Levels,
+    table: np.ndarray,
 ) -> None:
     """Code one basis row: residuals r int64 [V] in level order, activity int64 [V] by vertex."""
     v = r.size
@@ -65,7 +68,7 @@ def write_row(
         writer.raw(r)
     if not top or top > MAX_MAGNITUDE:
         return
-    cls, sign = _context(rv, activity, table)
+    cls, sign = row_contexts(rv, activity, table)
     sym = rv[:v] * sign
     models = [writer.model(sym[cls == c]) for c in range(N_CLASSES)]
     # Symbols in decoding order: by level, then class, then position.
@@ -80,7 +83,9 @@ def write_row(
             writer.push(sym[levels.order[run]], *model)
 
 
-def level_plan(levels: P.Levels, table: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+def level_plan(
+    levels: _prediction.Levels, table: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per level: its vertices and their parent rows of `table`, the same for every row."""
     b = levels.bounds
     out = []
@@ -93,11 +98,11 @@ def level_plan(levels: P.Levels, table: np.ndarray) -> list[tuple[np.ndarray, np
 def read_row(
     reader: BlockReader,
     activity: np.ndarray,
-    levels: P.Levels,
+    levels: _prediction.Levels,
     plan: list[tuple[np.ndarray, np.ndarray]],
 ) -> np.ndarray:
     """Inverse of `write_row`: the residuals int64 [V] in level order (plan: `level_plan`)."""
-    from ._context_kernel import level_contexts, place
+    from ._contexts_kernel import level_contexts, place
 
     v = levels.order.size
     top = reader.varint()
