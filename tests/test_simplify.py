@@ -123,6 +123,15 @@ def test_stray_points_are_dropped_before_either_method():
         jaxsimp.isolated_points(cloud, np.zeros((1502, 1), np.int64), factor=1.0)
 
 
+def test_max_cost_is_reported_in_the_unit_it_is_given_in():
+    # A fraction of the squared bounding-box diagonal, both ways: the same for any scale.
+    x = _sphere(1500)
+    small = jaxsimp.simplify(x, method="dso", max_cost=1e-4)
+    large = jaxsimp.simplify(100.0 * x, method="dso", max_cost=1e-4)
+    assert 0 < small.max_cost <= 1e-4 and 0 < large.max_cost <= 1e-4
+    np.testing.assert_allclose(large.max_cost, small.max_cost, rtol=1e-3)
+
+
 def test_contraction_postpones_features():
     x = _cube_surface()
     nrm, _, nb = jaxsimp.estimate_normals(x, k=16)
@@ -156,8 +165,7 @@ def test_contraction_postpones_features():
     loose = jaxsimp.internal.contract(x, nrm, strength, max_cost=1e-4)
     tight = jaxsimp.internal.contract(x, nrm, strength, max_cost=1e-6)
     assert tight.indices.size > loose.indices.size
-    diag2 = np.sum((x.max(0) - x.min(0)) ** 2)
-    assert tight.max_cost <= 1e-6 * diag2 * (1 + 1e-9)
+    assert 0 < tight.max_cost <= 1e-6
 
 
 def test_contraction_takes_the_normals_neighbours():

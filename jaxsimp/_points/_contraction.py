@@ -40,7 +40,8 @@ from ._neighbours import knn
 @dataclasses.dataclass(frozen=True)
 class ContractionResult:
     """Kept input indices `indices` int64 [M] (ascending), the number of `rounds` run and the
-    largest contraction cost accepted (`max_cost`, in squared input units)."""
+    largest contraction cost accepted (`max_cost`, in the unit of `contract`'s max_cost: a
+    fraction of the squared bounding-box diagonal, e.g. 1e-6)."""
 
     indices: Int[np.ndarray, M]
     rounds: int
@@ -104,21 +105,39 @@ def contract(
 ) -> ContractionResult:
     """Contract point pairs until `target` points remain or no pair costs ≤ `max_cost`.
 
-    Args:
-        points, normals: [N, 3] positions and oriented unit normals.
-        strength: [N] DSO feature strength (1/length), e.g. `shape_operator(...).strength`.
-        target: points to keep, 1 ≤ target ≤ N, e.g. N // 10.
-        max_cost: cost threshold as a fraction of the squared bounding-box diagonal, ≥ 0,
-            e.g. 1e-6; with `target` too, whichever stops first.
-        k: candidate partners per point per round, e.g. 8.
-        neighbours: each point's nearest other points, nearest first, K ≥ k (e.g. the third
-            output of `estimate_normals`; its first k columns are used), or None to search them.
-        uniformity: β ≥ 0, weight of the squared reach of the merged cluster, e.g. 0.2.
-        feature_weight: w ≥ 0, how strongly feature points are postponed, e.g. 1.
-        progress: called with the number of points alive after each round.
+    points, normals: [N, 3] positions and oriented unit normals. strength: [N] DSO feature
+    strength (1/length), e.g. `shape_operator(...).strength`. target: points to keep,
+    1 ≤ target ≤ N, e.g. N // 10. max_cost: cost threshold as a fraction of the squared
+    bounding-box diagonal, ≥ 0, e.g. 1e-6; with `target` too, whichever stops first.
+    k: candidate partners per point per round, e.g. 8. neighbours: each point's nearest other
+    points, nearest first, K ≥ k (e.g. the third output of `estimate_normals`; its first k
+    columns are used), or None to search them. uniformity: β ≥ 0, weight of the squared reach
+    of the merged cluster, e.g. 0.2. feature_weight: w ≥ 0, how strongly feature points are
+    postponed, e.g. 1. progress: called with the number of points alive after each round.
     """
     x = np.asarray(points, dtype=np.float64)
     n = x.shape[0]
+    _check_contract(n, target, max_cost, uniformity, feature_weight)
+    # Work in units of the diagonal so that costs and β are scale free.
+    xs, unit = _to_unit_diagonal(x)
+    nb, spacing = _partners(xs, neighbours, k=min(k, n - 1))
+    q10 = _plane_quadrics10(xs, normals, nb)
+    feature = _feature_scores(strength, unit, spacing)
+    alive, rounds, worst = _contract_rounds(
+        xs,
+        q10,
+        feature,
+        nb,
+        target=1 if target is None else target,
+        threshold=np.inf if max_cost is None else max_cost,
+        uniformity=uniformity,
+        feature_weight=feature_weight,
+        progress=progress,
+    )
+    return ContractionResult(indices=np.flatnonzero(alive), rounds=rounds, max_cost=worst)
+
+
+def _check_contract(n, target, max_cost, uniformity, feature_weight) -> None:
     if target is None and max_cost is None:
         raise ValueError("give target or max_cost")
     if target is not None and not 1 <= target <= n:
@@ -129,36 +148,51 @@ def contract(
         raise ValueError(
             f"uniformity and feature_weight must be ≥ 0, got {uniformity}, {feature_weight}"
         )
-    target = 1 if target is None else target
+
+
+def _to_unit_diagonal(x: np.ndarray) -> tuple[np.ndarray, float]:
+    """The points centred on their bounding box and divided by its diagonal, and the diagonal."""
+    diag2 = float(np.sum((x.max(0) - x.min(0)) ** 2)) or 1.0
+    centre = 0.5 * (x.max(0) + x.min(0))
+    unit = np.sqrt(diag2)
+    return (x - centre) / unit, unit
+
+
+def _partners(xs: np.ndarray, neighbours, *, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's k candidate partners [N, k] and their mean distance [N] (the spacing)."""
+    n = xs.shape[0]
+    if neighbours is None:
+        nb, dist = knn(xs, k=k)
+        return nb, dist.mean(axis=1)
+    nb = np.asarray(neighbours)
+    if nb.ndim != 2 or nb.shape[0] != n or nb.shape[1] < k:
+        raise ValueError(f"neighbours must be [N={n}, K >= {k}], got shape {nb.shape}")
+    nb = nb[:, :k]
+    spacing = np.empty(n)
+    for s in range(0, n, CHUNK):  # row blocks: no [N, k, 3] temporary
+        rows = slice(s, s + CHUNK)
+        spacing[rows] = np.linalg.norm(xs[nb[rows]] - xs[rows, None], axis=2).mean(axis=1)
+    return nb, spacing
+
+
+def _feature_scores(strength, unit: float, spacing: np.ndarray) -> np.ndarray:
+    """F̃ ∈ [0, 1]: DSO strength made dimensionless by the spacing (`spacing` in units of the
+    diagonal `unit`), over its 90th percentile."""
+    dimless = np.asarray(strength, dtype=np.float64) * unit * spacing
+    ref = np.quantile(dimless, 0.9) or 1.0
+    return np.clip(dimless / ref, 0.0, 1.0)
+
+
+def _contract_rounds(
+    xs, q10, feature, nb, *, target, threshold, uniformity, feature_weight, progress
+) -> tuple[np.ndarray, int, float]:
+    """Matching rounds until `target` points are alive or no pair costs ≤ `threshold`: the
+    alive mask, the rounds run and the largest cost accepted (q10, feature: updated in place)."""
     # Imported on first use: `import jaxsimp` does not pay numba's import.
     from ._contraction_kernel import contraction_round
 
-    diag2 = float(np.sum((x.max(0) - x.min(0)) ** 2)) or 1.0
-    centre = 0.5 * (x.max(0) + x.min(0))
-    # Work in units of the diagonal so that costs and β are scale free.
-    unit = np.sqrt(diag2)
-    xs = (x - centre) / unit
-    if neighbours is None:
-        nb, dist = knn(xs, k=min(k, n - 1))
-        spacing = dist.mean(axis=1)
-        del dist
-    else:
-        nb = np.asarray(neighbours)
-        if nb.ndim != 2 or nb.shape[0] != n or nb.shape[1] < min(k, n - 1):
-            raise ValueError(
-                f"neighbours must be [N={n}, K >= {min(k, n - 1)}], got shape {nb.shape}"
-            )
-        nb = nb[:, : min(k, n - 1)]
-        spacing = np.empty(n)
-        for s in range(0, n, CHUNK):  # row blocks: no [N, k, 3] temporary
-            rows = slice(s, s + CHUNK)
-            spacing[rows] = np.linalg.norm(xs[nb[rows]] - xs[rows, None], axis=2).mean(axis=1)
-    q10 = _plane_quadrics10(xs, normals, nb)
-    dimless = np.asarray(strength, dtype=np.float64) * unit * spacing
-    ref = np.quantile(dimless, 0.9) or 1.0
-    feature = np.clip(dimless / ref, 0.0, 1.0)
+    n = xs.shape[0]
     homog = np.concatenate([xs, np.ones((n, 1))], axis=1)
-    threshold = np.inf if max_cost is None else max_cost
     # Candidate pairs: the kNN graph, each contraction moving the lost point's edges to its
     # survivor, so a cluster's partners are the clusters next to it.
     edge_i, edge_j = _dedup(
@@ -171,27 +205,40 @@ def contract(
         sel, survivor, cost, reach = contraction_round(
             homog, q10, feature, radius, edge_i, edge_j, uniformity, feature_weight
         )
-        cheap = cost <= threshold
-        sel, survivor, cost, reach = sel[cheap], survivor[cheap], cost[cheap], reach[cheap]
+        sel, survivor, cost, reach = _admit(
+            sel, survivor, cost, reach, threshold=threshold, excess=int(alive.sum()) - target
+        )
         if sel.size == 0:
             break
-        excess = int(alive.sum()) - target
-        if sel.size > excess:
-            first = np.argsort(cost, kind="stable")[:excess]
-            sel, survivor, cost, reach = sel[first], survivor[first], cost[first], reach[first]
         lost = np.where(survivor == edge_i[sel], edge_j[sel], edge_i[sel])
+        # The survivor stands for both: summed quadric, the stronger feature, the merged reach.
         q10[survivor] += q10[lost]
         feature[survivor] = np.maximum(feature[survivor], feature[lost])
         radius[survivor] = reach
         worst = max(worst, float(cost.max()))
-        to = np.arange(n, dtype=np.int32)
-        to[lost] = survivor
-        edge_i, edge_j = _dedup(to[edge_i], to[edge_j], n)
+        edge_i, edge_j = _hand_over(edge_i, edge_j, survivor, lost, n)
         alive[lost] = False
         rounds += 1
         if progress is not None:
             progress(int(alive.sum()))
-    return ContractionResult(indices=np.flatnonzero(alive), rounds=rounds, max_cost=worst * diag2)
+    return alive, rounds, worst
+
+
+def _admit(sel, survivor, cost, reach, *, threshold, excess):
+    """The round's pairs that cost ≤ threshold, at most `excess` of them (cheapest first)."""
+    cheap = cost <= threshold
+    sel, survivor, cost, reach = sel[cheap], survivor[cheap], cost[cheap], reach[cheap]
+    if sel.size > excess:
+        first = np.argsort(cost, kind="stable")[:excess]
+        sel, survivor, cost, reach = sel[first], survivor[first], cost[first], reach[first]
+    return sel, survivor, cost, reach
+
+
+def _hand_over(edge_i, edge_j, survivor, lost, n):
+    """The edges with each lost point renamed to its survivor (self loops and repeats gone)."""
+    to = np.arange(n, dtype=np.int32)
+    to[lost] = survivor
+    return _dedup(to[edge_i], to[edge_j], n)
 
 
 def _dedup(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

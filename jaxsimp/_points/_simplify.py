@@ -1,16 +1,19 @@
-"""Public point-cloud simplification: `simplify(points, method="octree" | "dso", ...)`.
+"""Point-cloud simplification: `simplify(points, method="octree" | "dso", ...)` keeps a subset
+of the input points, chosen by octree coplanarity or by DSO-aware pair contraction.
 
-Pipeline: check the cloud → Morton order (locality for every gather) → kNN → PCA normals and
-MST orientation (every point: the octree's near-surface test reads them in every cell it
-tests) → drop isolated points → the chosen method (octree coplanarity,
-thesis §4.1, whose flatness search builds the subdivision once; or DSO of every point and
-DSO-aware pair contraction, §4.2) → the DSO of the kept points → a frozen result.
+Both methods share the front of the pipeline: check the cloud, Morton order, kNN, PCA normals
+with MST orientation, drop isolated points; the DSO (curvature and feature strength) of the
+kept points comes with the result.
+
+Based on: thesis §4.1 (coplanarity octree) and §4.2 (DSO-aware pair contraction).
+Based on: Hoppe et al. 1992, "Surface reconstruction from unorganized points" (normals).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from jaxtyping import Bool, Float, Int
@@ -45,8 +48,11 @@ class Simplified:
         isolated int64 [K]: input points dropped as outliers before either method ran
             (`isolation`); never kept.
         method, flatness and min_depth (octree: the f and first stopping level used; pass
-        both back to `simplify` to repeat the result without the search), max_cost (dso: largest accepted pair cost,
-        squared input units), input_count.
+            both back to `simplify` to repeat the result without the search).
+        max_cost (dso): the largest pair cost accepted, in the unit of `simplify`'s max_cost
+            (a fraction of the squared bounding-box diagonal, e.g. 1e-6; never above the
+            max_cost given).
+        input_count: N.
     """
 
     indices: Int[np.ndarray, M]
@@ -76,7 +82,8 @@ def check_points(points: ArrayLike, *, name: str = "points") -> Float[np.ndarray
     bad = ~np.isfinite(x).all(axis=1)
     if bad.any():
         raise PointCloudError(
-            f"{name} has {int(bad.sum())} non-finite (NaN/Inf) points, first at index {int(np.argmax(bad))}"
+            f"{name} has {int(bad.sum())} non-finite (NaN/Inf) points, "
+            f"first at index {int(np.argmax(bad))}"
         )
     if x.shape[0] < 4:
         raise PointCloudError(f"{name} has N = {x.shape[0]} points; at least 4 are needed")
@@ -87,7 +94,8 @@ def check_points(points: ArrayLike, *, name: str = "points") -> Float[np.ndarray
         raise PointCloudError(f"{name}: all {x.shape[0]} points coincide")
     if lam[1] <= _COLLINEAR * lam[2]:
         raise PointCloudError(
-            f"{name}: all {x.shape[0]} points are collinear (λ1/λ2 = {lam[1] / lam[2]:.1e}); no surface"
+            f"{name}: all {x.shape[0]} points are collinear "
+            f"(λ1/λ2 = {lam[1] / lam[2]:.1e}); no surface"
         )
     return x
 
@@ -137,32 +145,92 @@ def simplify(
 ) -> Simplified:
     """Simplify an unorganised point cloud; the kept points are input points.
 
-    Args:
-        points: [N, 3] positions, N ≥ 4, finite, not collinear (checked here, so any
-            array-like is accepted and a bad one is named in the error).
-        method: "octree" (coplanarity octree, thesis §4.1) or "dso" (DSO-aware pair
-            contraction, §4.2).
-        flatness: octree only: the flatness f ∈ [0, 1/3], e.g. 0.005 (default when no target).
-        target: points to keep, 1 ≤ target ≤ N, e.g. N // 10. For "octree" the flatness is
-            searched so that the count is as close as the octree allows.
-        ratio: target as a fraction of N, in (0, 1], e.g. 0.1.
-        max_cost: dso only: stop when no pair costs ≤ max_cost (fraction of the squared
-            bounding-box diagonal, e.g. 1e-6); alone it gives the "unique simplified model".
-        k: neighbourhood size for normals and DSO, 3 ≤ k < N, e.g. 16.
-        max_depth, near_surface, dummies: octree options (see `octree_simplify`).
-        min_depth: octree: first level at which a cell may stop, e.g. 2 (the default with a
-            flatness); with a target it defaults to the coverage floor of `base_share`.
-        base_share: octree with a target count only: no cell stops above the deepest level
-            that has at most base_share·target occupied cells, in [0, 1], e.g. 0.9; 0 is the
-            plain thesis octree (flat regions end in few, large cells: worse coverage).
-        uniformity, feature_weight: dso options (see `contract`).
-        isolation: drop outliers first: points whose k-th neighbour is farther than
-            isolation × the median k-th-neighbour distance (`isolated_points`), > 1, e.g. 10.0;
-            None keeps every point.
-        progress: called with a short stage description as the work proceeds.
+    points: [N, 3] positions, N ≥ 4, finite, not collinear (checked here, so any array-like
+    is accepted and a bad one is named in the error). method: "octree" (coplanarity octree,
+    thesis §4.1) or "dso" (DSO-aware pair contraction, §4.2). flatness: octree only: the
+    flatness f ∈ [0, 1/3], e.g. 0.005 (the default when no target). target: points to keep,
+    1 ≤ target ≤ N, e.g. N // 10; for "octree" the flatness is searched so that the count is
+    as close as the octree allows. ratio: the target as a fraction of N, in (0, 1], e.g. 0.1.
+    max_cost: dso only: stop when no pair costs ≤ max_cost, as a fraction of the squared
+    bounding-box diagonal (of the points left after the isolation drop), ≥ 0, e.g. 1e-6;
+    alone it gives the "unique simplified model". k: neighbourhood size for normals and DSO,
+    3 ≤ k < N, e.g. 16. max_depth, near_surface, dummies: octree options (see
+    `octree_simplify`). min_depth: octree: first level at which a cell may stop, e.g. 2 (the
+    default with a flatness); with a target it defaults to the coverage floor of
+    `base_share`. base_share: octree with a target count only: no cell stops above the
+    deepest level that has at most base_share·target occupied cells, in [0, 1], e.g. 0.9; 0
+    is the plain thesis octree (flat regions end in few, large cells: worse coverage).
+    uniformity, feature_weight: dso options (see `contract`). isolation: drop outliers
+    first: points whose k-th neighbour is farther than isolation × the median k-th-neighbour
+    distance (`isolated_points`), > 1, e.g. 10.0; None keeps every point. progress: called
+    with a short stage description as the work proceeds.
 
     Give at most one of flatness / target / ratio (and max_cost only with "dso").
     """
+    _check_options(method, flatness, target, ratio, max_cost)
+    x_in = check_points(points)
+    count = _check_counts(x_in.shape[0], k, target, ratio, isolation, base_share)
+    if method == "dso" and count is None and max_cost is None:
+        raise ValueError("method='dso' needs target, ratio or max_cost")
+    note = progress or (lambda _stage: None)
+
+    # Points near in space near in memory: every later stage gathers neighbours.
+    order = spatial_order(x_in)
+    x = x_in[order]
+    note(f"normals of {x.shape[0]} points (k={k})")
+    # Every point's normal: the octree's near-surface test reads them in every cell it tests.
+    all_normals, _, nb = estimate_normals(x, k=k)
+    # A stray point would be kept (its own octree cell, or no pair to contract) and set the
+    # Hausdorff error: both methods run on the rest.
+    kept, x, normals, nb = _drop_isolated(x, all_normals, nb, k=k, isolation=isolation)
+    if count is not None:
+        count = min(count, kept.size)
+    padded = _pad(x, normals, nb)
+    if method == "octree":
+        choice = _choose_by_octree(
+            x,
+            normals,
+            padded,
+            count=count,
+            flatness=flatness,
+            base_share=base_share,
+            options=dict(
+                max_depth=max_depth, min_depth=min_depth, near_surface=near_surface, dummies=dummies
+            ),
+            note=note,
+        )
+    else:
+        choice = _choose_by_contraction(
+            x,
+            normals,
+            nb,
+            padded,
+            count=count,
+            max_cost=max_cost,
+            k=k,
+            uniformity=uniformity,
+            feature_weight=feature_weight,
+            note=note,
+        )
+    return _in_input_order(choice, x_in, all_normals, order, kept, method)
+
+
+class _Choice(NamedTuple):
+    """What a method kept, numbered in the sorted, non-isolated cloud, and its settings."""
+
+    indices: np.ndarray
+    dummy: np.ndarray
+    cells: OctreeCells | None
+    strength: np.ndarray
+    k1: np.ndarray
+    k2: np.ndarray
+    flatness: float | None = None
+    min_depth: int | None = None
+    max_cost: float | None = None
+
+
+def _check_options(method, flatness, target, ratio, max_cost) -> None:
+    """Misuse visible from the arguments alone, before the cloud is read."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     given = [
@@ -178,8 +246,10 @@ def simplify(
         )
     if method == "octree" and max_cost is not None:
         raise ValueError("max_cost applies to method='dso'")
-    x = check_points(points)
-    n = x.shape[0]
+
+
+def _check_counts(n, k, target, ratio, isolation, base_share) -> int | None:
+    """The options that depend on N checked; the target count (None: none asked)."""
     if not 3 <= k < n:
         raise ValueError(f"k must be in [3, N-1={n - 1}], got {k}")
     count = _count_target(n, target, ratio)
@@ -187,95 +257,94 @@ def simplify(
         raise ValueError(f"isolation must be > 1 or None, got {isolation}")
     if not 0.0 <= base_share <= 1.0:
         raise ValueError(f"base_share must be in [0, 1], got {base_share}")
-    if method == "dso" and count is None and max_cost is None:
-        raise ValueError("method='dso' needs target, ratio or max_cost")
-    note = progress or (lambda _stage: None)
+    return count
 
-    # Points near in space near in memory: every later stage gathers neighbours (kNN 2.9×
-    # and normals 1.8× faster on 2 million random-order samples).
-    order = spatial_order(x)
-    x_in, x = x, x[order]
-    note(f"normals of {n} points (k={k})")
-    all_normals, _, nb = estimate_normals(x, k=k)
-    # A stray point would be kept (its own octree cell, or no pair to contract) and set the
-    # Hausdorff error: both methods run on the rest.
+
+def _drop_isolated(x, normals, nb, *, k, isolation):
+    """The points that are not isolated (indices into x), their positions, normals and kNN."""
+    n = x.shape[0]
     kept = np.arange(n)
     if isolation is not None:
         kept = np.flatnonzero(~isolated_points(x, nb, factor=isolation))
-    normals = all_normals
-    if kept.size < n:
-        if kept.size <= k:
-            raise PointCloudError(
-                f"only {kept.size} of {n} points are not isolated (isolation={isolation}), not more than k={k}; "
-                "pass isolation=None to keep them all"
-            )
-        x, normals, nb = x[kept], all_normals[kept], _without(nb, kept, x)
-        n = kept.size
-        if count is not None:
-            count = min(count, n)
-    size = bucket(n)
-    padded = (pad_rows(x, size), pad_rows(normals, size), pad_rows(nb, size))
+    if kept.size == n:
+        return kept, x, normals, nb
+    if kept.size <= k:
+        raise PointCloudError(
+            f"only {kept.size} of {n} points are not isolated (isolation={isolation}), "
+            f"not more than k={k}; "
+            "pass isolation=None to keep them all"
+        )
+    return kept, x[kept], normals[kept], _without(nb, kept, x)
 
-    cells, dummy, used_f, used_depth, used_cost = None, None, None, None, None
-    if method == "octree":
-        options = dict(
-            max_depth=max_depth, min_depth=min_depth, near_surface=near_surface, dummies=dummies
+
+def _pad(x, normals, nb) -> tuple:
+    """Rows padded to a size bucket: the DSO kernel compiles once per bucket, not per N."""
+    size = bucket(x.shape[0])
+    return pad_rows(x, size), pad_rows(normals, size), pad_rows(nb, size)
+
+
+def _choose_by_octree(x, normals, padded, *, count, flatness, base_share, options, note):
+    """Octree coplanarity (thesis §4.1) at a flatness, or at the one searched for `count`."""
+    if count is None:
+        used_f = 0.005 if flatness is None else float(flatness)
+        used_depth = options["min_depth"] = (
+            2 if options["min_depth"] is None else options["min_depth"]
         )
-        if count is None:
-            used_f = 0.005 if flatness is None else float(flatness)
-            used_depth = options["min_depth"] = 2 if min_depth is None else min_depth
-            note(f"octree, flatness {used_f:g}")
-            res = octree_simplify(x, normals, flatness=used_f, **options)
-        else:
-            note(f"octree, searching the flatness for {count} points")
-            used_f, used_depth, res = octree_for_target(
-                x, normals, target=count, base_share=base_share, **options
-            )
-            if not 0.5 * count <= res.indices.size <= 2 * count:
-                raise PointCloudError(
-                    f"the octree keeps {res.indices.size} points at best for target {count} on this "
-                    f"input (flat cells stop at depth 2 for any flatness); use method='dso'"
-                )
-        indices, dummy, cells = res.indices, res.dummy, res.cells
-        # The octree needs no DSO: compute it at the kept points only.
-        strength, k1, k2 = _dso_at(padded, indices)
+        note(f"octree, flatness {used_f:g}")
+        res = octree_simplify(x, normals, flatness=used_f, **options)
     else:
-        note(f"DSO of {n} points")
-        strength, k1, k2 = _dso_at(padded, np.arange(n))
-        note(
-            f"pair contraction to {count if count is not None else 'cost ' + format(max_cost, 'g')}"
+        note(f"octree, searching the flatness for {count} points")
+        used_f, used_depth, res = octree_for_target(
+            x, normals, target=count, base_share=base_share, **options
         )
-        res = contract(
-            # The normals' kNN holds the contraction's: no second search.
-            x,
-            normals,
-            strength,
-            target=count,
-            max_cost=max_cost,
-            k=min(8, k),
-            neighbours=nb,
-            uniformity=uniformity,
-            feature_weight=feature_weight,
-            progress=lambda alive: note(f"pair contraction: {alive} points left"),
-        )
-        indices, used_cost = res.indices, res.max_cost
-        dummy = np.zeros(indices.size, bool)
-        strength, k1, k2 = strength[indices], k1[indices], k2[indices]
-    # Back to the caller's numbering: sorted space → not isolated → input.
+        if not 0.5 * count <= res.indices.size <= 2 * count:
+            raise PointCloudError(
+                f"the octree keeps {res.indices.size} points at best for target {count} on this "
+                f"input (flat cells stop at depth 2 for any flatness); use method='dso'"
+            )
+    # The octree needs no DSO: compute it at the kept points only.
+    strength, k1, k2 = _dso_at(padded, res.indices)
+    return _Choice(res.indices, res.dummy, res.cells, strength, k1, k2, used_f, used_depth)
+
+
+def _choose_by_contraction(
+    x, normals, nb, padded, *, count, max_cost, k, uniformity, feature_weight, note
+):
+    """DSO-aware pair contraction (thesis §4.2): the DSO of every point steers the costs."""
+    note(f"DSO of {x.shape[0]} points")
+    strength, k1, k2 = _dso_at(padded, np.arange(x.shape[0]))
+    note(f"pair contraction to {count if count is not None else 'cost ' + format(max_cost, 'g')}")
+    res = contract(
+        x,
+        normals,
+        strength,
+        target=count,
+        max_cost=max_cost,
+        k=min(8, k),
+        # The normals' kNN holds the contraction's: no second search.
+        neighbours=nb,
+        uniformity=uniformity,
+        feature_weight=feature_weight,
+        progress=lambda alive: note(f"pair contraction: {alive} points left"),
+    )
+    i = res.indices
+    dummy = np.zeros(i.size, bool)
+    return _Choice(i, dummy, None, strength[i], k1[i], k2[i], max_cost=res.max_cost)
+
+
+def _in_input_order(choice, x_in, all_normals, order, kept, method) -> Simplified:
+    """The result in the caller's numbering: sorted space → not isolated → input."""
     to_input = order[kept]
-    indices = to_input[indices]
+    indices = to_input[choice.indices]
+    strength, k1, k2, cells = choice.strength, choice.k1, choice.k2, choice.cells
     if cells is not None:
         cells = dataclasses.replace(
             cells, relevant=to_input[cells.relevant].astype(cells.relevant.dtype)
         )
     if method == "dso":
+        # Contraction keeps no order of its own: ascending input indices, like the octree.
         ascending = np.argsort(indices)
-        indices, strength, k1, k2 = (
-            indices[ascending],
-            strength[ascending],
-            k1[ascending],
-            k2[ascending],
-        )
+        indices, strength, k1, k2 = (a[ascending] for a in (indices, strength, k1, k2))
     input_normals = np.empty_like(all_normals)
     input_normals[order] = all_normals
     return Simplified(
@@ -285,14 +354,14 @@ def simplify(
         dso=strength,
         k1=k1,
         k2=k2,
-        dummy=dummy,
+        dummy=choice.dummy,
         cells=cells,
         input_normals=input_normals,
         isolated=np.sort(np.delete(order, kept)),
         method=method,
-        flatness=used_f,
-        min_depth=used_depth,
-        max_cost=used_cost,
+        flatness=choice.flatness,
+        min_depth=choice.min_depth,
+        max_cost=choice.max_cost,
         input_count=x_in.shape[0],
     )
 
