@@ -26,11 +26,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.spatial
 from jaxtyping import Bool, Float, Int
 
 from .._errors import ReconstructionError
 from .._keys import row_keys, unique_keys
+from .._points._dso import tangent_basis
+from .._points._neighbours import knn
 from .._types import ArrayLike, Points
 from ._topology import Mesh, drop_small_components, fill_small_holes, minor_fan_faces
 
@@ -38,17 +39,6 @@ from ._topology import Mesh, drop_small_components, fill_small_holes, minor_fan_
 Normals = Float[ArrayLike, "M 3"]
 
 _CHUNK = 2048  # points per kernel call: one compiled shape for every cloud size
-
-
-def tangent_frames(normals: Float[np.ndarray, "N 3"]) -> Float[np.ndarray, "N 2 3"]:
-    """Two unit tangent vectors per unit normal, so that (e1, e2, n) is right-handed."""
-    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
-    # The world axis least aligned with n is never parallel to it.
-    helper = np.eye(3)[np.argmin(np.abs(n), axis=1)]
-    e1 = np.cross(helper, n)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(n, e1)
-    return np.stack([e1, e2], axis=1)
 
 
 @jax.jit
@@ -68,7 +58,8 @@ def _fan_of_point(q, valid, max_r2):
     axb = jnp.cross(a, b)
     axb2 = jnp.sum(axb * axb, axis=-1)
     sq = jnp.sum(q * q, axis=-1)
-    # Circumcentre of (0, a, b) in the triangle's own plane: (|a|² b − |b|² a) × (a × b) / 2|a × b|².
+    # Circumcentre of (0, a, b) in the triangle's own plane:
+    # (|a|² b − |b|² a) × (a × b) / 2|a × b|².
     safe = jnp.where(axb2 > 0, axb2, 1.0)
     c = jnp.cross(sq[jj, None] * b - sq[ll, None] * a, axb) / (2 * safe[:, None])
     r2_pair = jnp.sum(c * c, axis=-1)
@@ -99,7 +90,7 @@ def _local_coordinates(points, normals, neighbours, *, max_normal_angle, max_pla
     p = points[:, None, :]
     q = points[neighbours]
     d = q - p
-    frames = tangent_frames(normals)
+    frames = tangent_basis(normals / np.linalg.norm(normals, axis=1, keepdims=True), xp=np)
     uv = np.einsum("nkc,nsc->nks", d, frames)
     height = np.einsum("nkc,nc->nk", d, normals)
     planar = np.linalg.norm(uv, axis=-1)
@@ -116,9 +107,7 @@ def _local_coordinates(points, normals, neighbours, *, max_normal_angle, max_pla
 def _candidate_triangles(points, normals, *, k, max_radius, max_normal_angle, max_plane_slope):
     """Fan triangles of every point: [M, 3] vertex indices (ccw about the owner) and r²/R²."""
     n = len(points)
-    tree = scipy.spatial.cKDTree(points)
-    _, neighbours = tree.query(points, k=min(k, n - 1) + 1)
-    neighbours = neighbours[:, 1:]
+    neighbours, _ = knn(points, k=min(k, n - 1), distances=False)
     local, valid, planar = _local_coordinates(
         points,
         normals,

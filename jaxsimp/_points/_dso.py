@@ -53,16 +53,18 @@ def _solve3(a: Array, b: Array) -> Array:
     return adj @ b / jnp.dot(a[0], adj[:, 0])
 
 
-def _tangent_basis(n: Array) -> Array:
-    """Rows e1, e2 with e1 × e2 = n; e1 is built from the axis least aligned with n."""
-    axis = jnp.eye(3, dtype=n.dtype)[jnp.argmin(jnp.abs(n))]
-    e1 = jnp.cross(n, axis)
-    e1 = e1 / jnp.linalg.norm(e1)
-    return jnp.stack([e1, jnp.cross(n, e1)])
+def tangent_basis(normals: Float[ArrayLike, "*B 3"], *, xp=jnp) -> Float[ArrayLike, "*B 2 3"]:
+    """Rows e1, e2 of a tangent basis of unit `normals` with e1 × e2 = n, for any leading
+    shape; e1 is built from the world axis least aligned with n (never parallel to it).
+    xp: the array namespace, jax.numpy (e.g. inside jit) or numpy (host code)."""
+    axis = xp.eye(3, dtype=normals.dtype)[xp.argmin(xp.abs(normals), axis=-1)]
+    e1 = xp.cross(normals, axis)
+    e1 = e1 / xp.linalg.norm(e1, axis=-1, keepdims=True)
+    return xp.stack([e1, xp.cross(normals, e1)], axis=-2)
 
 
 def _fit_one(p: Array, n: Array, q: Array, nq: Array, valid: Array) -> tuple[Array, Array]:
-    basis = _tangent_basis(n)
+    basis = tangent_basis(n)
     r = q - p
     d = r - (r @ n)[:, None] * n
     dist2 = jnp.sum(d * d, axis=1)
