@@ -1,7 +1,5 @@
-"""Interpolating surface reconstruction by local tangent-plane Delaunay (thesis 3.4, 4.1.7).
-
-Gopi, Krishnan & Silva, "Surface Reconstruction based on Lower Dimensional Localized Delaunay
-Triangulation", Eurographics 2000. The input points become the mesh vertices:
+"""Interpolating surface reconstruction by local tangent-plane Delaunay: the input points
+become the mesh vertices.
 
 1. Each point p takes its k nearest neighbours, drops those on another sheet (normal more than
    `max_normal_angle` away, or far off p's tangent plane) and projects the rest onto the plane.
@@ -19,6 +17,10 @@ Triangulation", Eurographics 2000. The input points become the mesh vertices:
 5. Boundary loops of at most `max_hole_edges` edges are closed by ear cutting; at a vertex
    where several fans meet only the largest stays, and the holes that leaves are closed the
    same way; last, scraps (components of fewer than `min_component_faces` faces) are dropped.
+
+Based on: thesis §3.4 and §4.1.7 (reconstruction of the simplified cloud).
+Based on: Gopi, Krishnan & Silva 2000, "Surface Reconstruction based on Lower Dimensional
+Localized Delaunay Triangulation", Eurographics.
 """
 
 from __future__ import annotations
@@ -219,16 +221,14 @@ def reconstruct(
     normals of points on one sheet, e.g. 90. max_plane_slope: |height| / tangent distance of a
     neighbour on one sheet, e.g. 1.0 (45°). min_votes: vertices of a triangle that must list
     it, 1–3, e.g. 1: triangles listed by more vertices are accepted first, so a one-vote
-    triangle only takes edges no better one wanted; against 2, the holes it closes would
-    otherwise be ear-cut (Armadillo RMS 10 % 8.9e-4 → 7.5e-4, 3 % 2.5e-3 → 2.0e-3; bunny 3 %
-    2.3e-3 → 2.0e-3). max_hole_edges, max_hole_width: boundary loops of at most this many edges
-    (e.g. 64; 0 closes none) and at most this width in edge lengths (e.g. 2.0) are closed
-    (see fill_small_holes); wider ones are holes of the input. min_component_faces: smaller
-    edge-connected pieces are dropped at the end; the default 2 drops lone triangles only (on
-    the Armadillo at 10 % dropping all pieces under 16 faces, fingertips among them, raised
-    the RMS error by half).
-    Returns a Mesh whose faces are counter-clockwise about the normals, with
-    every directed edge used at most once.
+    triangle only takes edges no better one wanted (a lower RMS error than 2 on the bunny and
+    Armadillo, whose holes 2 leaves to ear cutting). max_hole_edges, max_hole_width: boundary
+    loops of at most this many edges (e.g. 64; 0 closes none) and at most this width in edge
+    lengths (e.g. 2.0) are closed (see fill_small_holes); wider ones are holes of the input.
+    min_component_faces: smaller edge-connected pieces are dropped at the end, ≥ 1, e.g. 2
+    (the default: lone triangles only; larger thresholds drop fingertips too).
+    Returns a Mesh whose faces are counter-clockwise about the normals, with every directed
+    edge used at most once.
     """
     if not 8 <= k <= 64:
         raise ValueError(f"k must be in [8, 64], got {k}")

@@ -1,5 +1,4 @@
-"""DSO-aware point-pair contraction (thesis §4.2; Garland & Heckbert 1997, "Surface
-simplification using quadric error metrics").
+"""DSO-aware point-pair contraction: a point-cloud simplification that keeps input points.
 
 Every point starts with the plane quadric Q_i = mean over its neighbourhood (itself and its
 k nearest neighbours j) of K_j = [n_j; −n_j·p_j][n_j; −n_j·p_j]ᵀ, the squared distance to the
@@ -8,11 +7,11 @@ gives it Q_i + Q_j; its cost is vᵀ(Q_i + Q_j)v + β·R² (β = `uniformity`), 
 reach: max(r_v, |p_i − p_j| + r_lost), a bound on the distance from v to every input point it
 stands for. On flat parts the plane term is 0 and the reach keeps the density even; on thin
 parts (toes, ears) the plane term is small too, and the reach stops one point from swallowing
-the whole feature (against the pair distance alone: Armadillo 10 % RMS 9.3e-4 → 9.1e-4, Hausdorff
-1.8e-2 → 1.5e-2; bunny 3 % RMS 2.7e-3 → 2.3e-3, with β 0.05 → 0.2). Feature points are
-postponed: the cost is multiplied by 1 + w·F̃, where F̃ ∈ [0, 1] is the larger of the pair's
-DSO feature strengths made dimensionless by the local point spacing and scaled by their 90th
-percentile, and a pair that touches a feature keeps its feature point.
+the whole feature (lower RMS and Hausdorff errors on the bunny and Armadillo than the pair
+distance alone). Feature points are postponed: the cost is multiplied by 1 + w·F̃, where
+F̃ ∈ [0, 1] is the larger of the pair's DSO feature strengths made dimensionless by the local
+point spacing and scaled by their 90th percentile, and a pair that touches a feature keeps
+its feature point.
 
 Contraction runs in parallel rounds: the candidate pairs are the edges of the kNN graph, each
 contraction handing the lost point's edges to its survivor (so a cluster's partners are the
@@ -20,7 +19,11 @@ clusters next to it); a pair is contracted when it is the cheapest pair of both 
 independent set (a matching), so one compiled pass over the edges decides a whole round
 (`_contraction_kernel`). Rounds stop at the target count, or when no pair is cheaper than the
 cost threshold (the thesis' "unique simplified model": one result per threshold, whatever the
-order of the input).
+order of the input). Costs are computed in units of the bounding-box diagonal, so thresholds
+and β are scale free.
+
+Based on: thesis §4.2 (DSO-aware pair contraction).
+Based on: Garland & Heckbert 1997, "Surface simplification using quadric error metrics".
 """
 
 from __future__ import annotations
@@ -56,7 +59,12 @@ _UPPER = np.triu_indices(4)
 def plane_quadrics(
     points: Points, normals: Float[ArrayLike, "N 3"], neighbours: Int[ArrayLike, "N k"]
 ) -> Float[np.ndarray, "N 4 4"]:
-    """Q_i: mean plane quadric of the tangent planes of point i and its neighbours."""
+    """Q_i [N, 4, 4]: mean plane quadric of the tangent planes of point i and its neighbours.
+
+    points, normals: [N, 3] positions and oriented unit normals; neighbours: [N, k] indices of
+    each point's k nearest others (e.g. the third output of `estimate_normals`). Q_i is in the
+    points' squared unit (vᵀQ_i v: a mean squared distance to the planes).
+    """
     upper = _plane_quadrics10(points, normals, neighbours)
     q = np.empty((upper.shape[0], 4, 4))
     q[:, _UPPER[0], _UPPER[1]] = upper

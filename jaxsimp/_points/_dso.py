@@ -1,4 +1,4 @@
-"""Discrete Shape Operator (thesis §3.3): per-point 2×2 shape operator from normal changes.
+"""Discrete Shape Operator: per-point 2×2 shape operator from normal changes.
 
 For a point p with unit normal n and neighbours q_j (normals n_j), let d_j be the tangent part
 of q_j − p, t_j = d_j / |d_j| and Δn_j = n_j − n. Then
@@ -12,6 +12,8 @@ strength ("DSO value") is its Frobenius norm √(k1² + k2²), in 1/length.
 
 Everything is a pure jit/vmap function of the positions and normals, so it is differentiable
 in the point positions; `dso_from_points` also differentiates through the PCA normals.
+
+Based on: thesis §3.3 (the Discrete Shape Operator).
 """
 
 from __future__ import annotations
@@ -54,9 +56,12 @@ def _solve3(a: Array, b: Array) -> Array:
 
 
 def tangent_basis(normals: Float[ArrayLike, "*B 3"], *, xp=jnp) -> Float[ArrayLike, "*B 2 3"]:
-    """Rows e1, e2 of a tangent basis of unit `normals` with e1 × e2 = n, for any leading
-    shape; e1 is built from the world axis least aligned with n (never parallel to it).
-    xp: the array namespace, jax.numpy (e.g. inside jit) or numpy (host code)."""
+    """Rows e1, e2 [..., 2, 3] of a right-handed tangent basis (e1 × e2 = n) of unit normals.
+
+    normals: [..., 3] unit vectors, any leading shape. e1 is built from the world axis least
+    aligned with n (never parallel to it). xp: the array namespace, e.g. jax.numpy (inside
+    jit; the DSO) or numpy (host code; `reconstruct`).
+    """
     axis = xp.eye(3, dtype=normals.dtype)[xp.argmin(xp.abs(normals), axis=-1)]
     e1 = xp.cross(normals, axis)
     e1 = e1 / xp.linalg.norm(e1, axis=-1, keepdims=True)

@@ -1,9 +1,11 @@
-"""Point neighbourhoods (thesis §3.1): k nearest neighbours, the adaptive sphere of influence
-and uniform-grid cells.
+"""Point neighbourhoods: k nearest neighbours, the adaptive sphere of influence and
+uniform-grid cells.
 
-The spatial index is `scipy.spatial.cKDTree` on the host (DESIGN.md §2): a kd-tree query is
+The spatial index is `scipy.spatial.cKDTree` on the host, on purpose: a kd-tree query is
 O(N log N) and already multi-threaded C; a JAX grid search would need padded cells whose size
 depends on the data, which jit cannot specialise once for all inputs.
+
+Based on: thesis §3.1 (neighbourhoods and the sphere of influence).
 """
 
 from __future__ import annotations
@@ -22,15 +24,10 @@ def knn(
 ) -> tuple[Int[np.ndarray, "N k"], Float[np.ndarray, "N k"] | None]:
     """Indices and distances of the `k` nearest other points of every point, nearest first.
 
-    Args:
-        points: [N, 3] positions.
-        k: neighbours per point, 1 ≤ k < N, e.g. 16.
-        distances: also return the distances (False: None in their place, and 8·N·k bytes
-            less memory, e.g. 256 MB at 2 million points and k = 16).
-
-    Returns:
-        (indices int32 [N, k], distances float64 [N, k]); a point is never its own neighbour
-        (a duplicate of it at distance 0 may be).
+    points: [N, 3] positions. k: neighbours per point, 1 ≤ k < N, e.g. 16. distances: also
+    return the distances (False: None in their place, and 8·N·k bytes less memory, e.g.
+    256 MB at 2 million points and k = 16). Returns (indices int32 [N, k], distances float64
+    [N, k]); a point is never its own neighbour (a duplicate of it at distance 0 may be).
     """
     x = np.asarray(points, dtype=np.float64)
     n = x.shape[0]
@@ -61,13 +58,11 @@ def knn(
 
 
 def adaptive_radius(points: Points, *, scale: float = 2.0, rank: int = 4) -> Float[np.ndarray, N]:
-    """Radius of each point's sphere of influence: `scale` × distance to its `rank`-th closest point.
+    """Radius [N] of each point's sphere of influence: `scale` × its `rank`-th neighbour's distance.
 
-    Args:
-        points: [N, 3] positions, N > rank.
-        scale: multiplier ≥ 0, e.g. 2.0 (the sphere then holds roughly 4·scale² neighbours on a
-            surface).
-        rank: which neighbour sets the scale; the thesis uses the 4th-closest point.
+    points: [N, 3] positions, N > rank. scale: multiplier ≥ 0, e.g. 2.0 (the sphere then
+    holds roughly 4·scale² neighbours on a surface). rank: which neighbour sets the scale,
+    1 ≤ rank < N, e.g. 4 (the thesis uses the 4th-closest point).
     """
     if scale < 0:
         raise ValueError(f"scale must be ≥ 0, got {scale}")
@@ -78,16 +73,13 @@ def adaptive_radius(points: Points, *, scale: float = 2.0, rank: int = 4) -> Flo
 def isolated_points(
     points: Points, neighbours: Int[ArrayLike, "N k"], *, factor: float = 10.0
 ) -> Bool[np.ndarray, N]:
-    """Outliers: points whose farthest listed neighbour is more than `factor` × the median of
-    that distance over the cloud away (e.g. a stray scanner return, 92× on the bunny's range
-    scans; the clean bunny and Armadillo peak at 1.5× and 2.0×, the range scans' next at 3.7×).
+    """Outliers bool [N]: points whose farthest listed neighbour is over `factor` × its median.
 
-    Args:
-        points: [N, 3] positions.
-        neighbours: [N, k] indices of each point's k nearest others, nearest first (`knn`).
-        factor: > 1, e.g. 10.0.
-
-    Returns bool [N]; none where the median distance is 0 (a cloud of duplicates).
+    A stray scanner return stands far out (92× on the bunny's range scans; the clean bunny and
+    Armadillo peak at 1.5× and 2.0×, the range scans' next at 3.7×). points: [N, 3]
+    positions. neighbours: [N, k] indices of each point's k nearest others, nearest first
+    (`knn`). factor: > 1, e.g. 10.0. None are outliers where the median distance is 0 (a
+    cloud of duplicates).
     """
     if not factor > 1:
         raise ValueError(f"factor must be > 1, got {factor}")

@@ -5,8 +5,8 @@ Both methods share the front of the pipeline: check the cloud, Morton order, kNN
 with MST orientation, drop isolated points; the DSO (curvature and feature strength) of the
 kept points comes with the result.
 
-Based on: thesis §4.1 (coplanarity octree) and §4.2 (DSO-aware pair contraction).
-Based on: Hoppe et al. 1992, "Surface reconstruction from unorganized points" (normals).
+Based on: thesis §4.1 (coplanarity octree), §4.2 (DSO-aware pair contraction), §3.3 (DSO).
+Based on: Pauly et al. 2002 (PCA normals) and Hoppe et al. 1992 (their orientation).
 """
 
 from __future__ import annotations
