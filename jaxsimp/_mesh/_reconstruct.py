@@ -1,7 +1,5 @@
-"""Interpolating surface reconstruction by local tangent-plane Delaunay (thesis 3.4, 4.1.7).
-
-Gopi, Krishnan & Silva, "Surface Reconstruction based on Lower Dimensional Localized Delaunay
-Triangulation", Eurographics 2000. The input points become the mesh vertices:
+"""Interpolating surface reconstruction by local tangent-plane Delaunay: the input points
+become the mesh vertices.
 
 1. Each point p takes its k nearest neighbours, drops those on another sheet (normal more than
    `max_normal_angle` away, or far off p's tangent plane) and projects the rest onto the plane.
@@ -19,6 +17,10 @@ Triangulation", Eurographics 2000. The input points become the mesh vertices:
 5. Boundary loops of at most `max_hole_edges` edges are closed by ear cutting; at a vertex
    where several fans meet only the largest stays, and the holes that leaves are closed the
    same way; last, scraps (components of fewer than `min_component_faces` faces) are dropped.
+
+Based on: thesis §3.4 and §4.1.7 (reconstruction of the simplified cloud).
+Based on: Gopi, Krishnan & Silva 2000, "Surface Reconstruction based on Lower Dimensional
+Localized Delaunay Triangulation", Eurographics.
 """
 
 from __future__ import annotations
@@ -26,11 +28,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.spatial
 from jaxtyping import Bool, Float, Int
 
 from .._errors import ReconstructionError
 from .._keys import row_keys, unique_keys
+from .._points._dso import tangent_basis
+from .._points._neighbours import knn
 from .._types import ArrayLike, Points
 from ._topology import Mesh, drop_small_components, fill_small_holes, minor_fan_faces
 
@@ -38,17 +41,6 @@ from ._topology import Mesh, drop_small_components, fill_small_holes, minor_fan_
 Normals = Float[ArrayLike, "M 3"]
 
 _CHUNK = 2048  # points per kernel call: one compiled shape for every cloud size
-
-
-def tangent_frames(normals: Float[np.ndarray, "N 3"]) -> Float[np.ndarray, "N 2 3"]:
-    """Two unit tangent vectors per unit normal, so that (e1, e2, n) is right-handed."""
-    n = normals / np.linalg.norm(normals, axis=1, keepdims=True)
-    # The world axis least aligned with n is never parallel to it.
-    helper = np.eye(3)[np.argmin(np.abs(n), axis=1)]
-    e1 = np.cross(helper, n)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(n, e1)
-    return np.stack([e1, e2], axis=1)
 
 
 @jax.jit
@@ -68,7 +60,8 @@ def _fan_of_point(q, valid, max_r2):
     axb = jnp.cross(a, b)
     axb2 = jnp.sum(axb * axb, axis=-1)
     sq = jnp.sum(q * q, axis=-1)
-    # Circumcentre of (0, a, b) in the triangle's own plane: (|a|² b − |b|² a) × (a × b) / 2|a × b|².
+    # Circumcentre of (0, a, b) in the triangle's own plane:
+    # (|a|² b − |b|² a) × (a × b) / 2|a × b|².
     safe = jnp.where(axb2 > 0, axb2, 1.0)
     c = jnp.cross(sq[jj, None] * b - sq[ll, None] * a, axb) / (2 * safe[:, None])
     r2_pair = jnp.sum(c * c, axis=-1)
@@ -99,7 +92,7 @@ def _local_coordinates(points, normals, neighbours, *, max_normal_angle, max_pla
     p = points[:, None, :]
     q = points[neighbours]
     d = q - p
-    frames = tangent_frames(normals)
+    frames = tangent_basis(normals / np.linalg.norm(normals, axis=1, keepdims=True), xp=np)
     uv = np.einsum("nkc,nsc->nks", d, frames)
     height = np.einsum("nkc,nc->nk", d, normals)
     planar = np.linalg.norm(uv, axis=-1)
@@ -116,9 +109,7 @@ def _local_coordinates(points, normals, neighbours, *, max_normal_angle, max_pla
 def _candidate_triangles(points, normals, *, k, max_radius, max_normal_angle, max_plane_slope):
     """Fan triangles of every point: [M, 3] vertex indices (ccw about the owner) and r²/R²."""
     n = len(points)
-    tree = scipy.spatial.cKDTree(points)
-    _, neighbours = tree.query(points, k=min(k, n - 1) + 1)
-    neighbours = neighbours[:, 1:]
+    neighbours, _ = knn(points, k=min(k, n - 1), distances=False)
     local, valid, planar = _local_coordinates(
         points,
         normals,
@@ -230,16 +221,14 @@ def reconstruct(
     normals of points on one sheet, e.g. 90. max_plane_slope: |height| / tangent distance of a
     neighbour on one sheet, e.g. 1.0 (45°). min_votes: vertices of a triangle that must list
     it, 1–3, e.g. 1: triangles listed by more vertices are accepted first, so a one-vote
-    triangle only takes edges no better one wanted; against 2, the holes it closes would
-    otherwise be ear-cut (Armadillo RMS 10 % 8.9e-4 → 7.5e-4, 3 % 2.5e-3 → 2.0e-3; bunny 3 %
-    2.3e-3 → 2.0e-3). max_hole_edges, max_hole_width: boundary loops of at most this many edges
-    (e.g. 64; 0 closes none) and at most this width in edge lengths (e.g. 2.0) are closed
-    (see fill_small_holes); wider ones are holes of the input. min_component_faces: smaller
-    edge-connected pieces are dropped at the end; the default 2 drops lone triangles only (on
-    the Armadillo at 10 % dropping all pieces under 16 faces, fingertips among them, raised
-    the RMS error by half).
-    Returns a Mesh whose faces are counter-clockwise about the normals, with
-    every directed edge used at most once.
+    triangle only takes edges no better one wanted (a lower RMS error than 2 on the bunny and
+    Armadillo, whose holes 2 leaves to ear cutting). max_hole_edges, max_hole_width: boundary
+    loops of at most this many edges (e.g. 64; 0 closes none) and at most this width in edge
+    lengths (e.g. 2.0) are closed (see fill_small_holes); wider ones are holes of the input.
+    min_component_faces: smaller edge-connected pieces are dropped at the end, ≥ 1, e.g. 2
+    (the default: lone triangles only; larger thresholds drop fingertips too).
+    Returns a Mesh whose faces are counter-clockwise about the normals, with every directed
+    edge used at most once.
     """
     if not 8 <= k <= 64:
         raise ValueError(f"k must be in [8, 64], got {k}")
