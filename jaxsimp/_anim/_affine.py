@@ -17,7 +17,8 @@ from .._types import Affines, ArrayLike, Frames
 
 @jax.jit
 def fit_affine(frames: Frames, reference: Float[ArrayLike, "V 3"]) -> Float[Array, "F 4 4"]:
-    """Least-squares affine maps A_t [4, 4] (column vectors, last row 0 0 0 1) from `reference` to each frame."""
+    """Least-squares affine maps A_t [4, 4] from `reference` [V, 3] to each frame of `frames`
+    [F, V, 3] (column vectors, last row 0 0 0 1); jit-compiled, differentiable."""
     frames = jnp.asarray(frames)
     ref = jnp.asarray(reference, frames.dtype)
     # Centre on the reference centroid so the 4×4 system is well conditioned far from the origin.

@@ -70,7 +70,8 @@ def fit_vertices(
         and (f.ndim != 2 or f.shape[1] != 3 or f.min() < 0 or f.max() >= len(v0))
     ):
         raise ValueError(
-            f"faces must be [T, 3] indices in [0, {len(v0)}), got shape {f.shape}, range {f.min()}..{f.max()}"
+            f"faces must be [T, 3] indices in [0, {len(v0)}), got shape {f.shape}, "
+            f"range {f.min()}..{f.max()}"
         )
     if normals is None:
         n = estimate_normals(x, k=k, orient=False)[0].astype(np.float64)
