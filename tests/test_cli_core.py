@@ -124,3 +124,23 @@ def test_second_cli_call_reads_the_compilation_cache(tmp_path):
     hits = [line for line in again.stderr.splitlines() if "compilation cache hit" in line]
     assert len(hits) == len(entries)
     assert sorted(p.name for p in (cache / "jax").iterdir()) == entries
+
+
+def test_import_apca_and_a_codec_1_decode_load_no_heavy_module():
+    tiny = ROOT / "spec" / "vectors" / "tiny.apca"
+    code = (
+        "import sys, apca; before = [m for m in HEAVY if m in sys.modules]; "
+        f"record = apca.read({str(tiny)!r}); apca.info(open({str(tiny)!r}, 'rb').read()); "
+        "print(before, [m for m in HEAVY if m in sys.modules and m != 'numpy'], record.n_frames)"
+    )
+    assert _fresh(f"HEAVY = {HEAVY!r}; {code}") == "[] [] 3"
+
+
+def test_apca_info_command_loads_no_jax(tmp_path):
+    tiny = ROOT / "spec" / "vectors" / "tiny.apca"
+    code = (
+        "import sys, apca._cli; "
+        f"code = apca._cli.main(['info', {str(tiny)!r}, '--json']); "
+        "print(code, [m for m in ('jax', 'numba', 'pxr', 'trimesh', 'scipy') if m in sys.modules])"
+    )
+    assert _fresh(code).splitlines()[-1] == "0 []"

@@ -112,17 +112,11 @@ def encode(
             )
     if bases is None:
         say("rate-distortion search")
-        envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
-        coded = search_target(
-            lambda track, rank: analyse(x, tri, affine=track),
-            n_frames,
-            kg=None if kg is None else float(kg),
-            bpvf=bpvf,
-            max_error=max_error,
-            affine=affine,
-            envelope=envelope,
-        )
-        return coded.file(envelope)
+
+        def analyse_frames(track, rank):
+            return analyse(x, tri, affine=track)
+
+        return _searched_file(analyse_frames, n_frames, tri, fps, meta, kg, bpvf, max_error, affine)
     import jaxsimp  # the fixed-precision policy's affine fit and PCA, on first use
 
     diag = jaxsimp.bbox_diagonal(x) or 1.0
@@ -263,17 +257,9 @@ def encode_chunks(
             source, stats, fits[track], levels, rank=at_least or rank, power_iters=power_iters
         )
 
-    envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
-    coded = search_target(
-        analyse_stream,
-        stats.n_frames,
-        kg=None if kg is None else float(kg),
-        bpvf=bpvf,
-        max_error=max_error,
-        affine=affine,
-        envelope=envelope,
+    return _searched_file(
+        analyse_stream, stats.n_frames, tri, fps, meta, kg, bpvf, max_error, affine
     )
-    return coded.file(envelope)
 
 
 def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
@@ -293,8 +279,23 @@ def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
         raise ValueError(f"kg must be a positive finite percentage, got {kg}")
 
 
+def _searched_file(analyse_track, n_frames, tri, fps, meta, kg, bpvf, max_error, affine) -> bytes:
+    """The rate-distortion search over `analyse_track(track, rank)`, coded as a whole file."""
+    envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
+    coded = search_target(
+        analyse_track,
+        n_frames,
+        kg=None if kg is None else float(kg),
+        bpvf=bpvf,
+        max_error=max_error,
+        affine=affine,
+        envelope=envelope,
+    )
+    return coded.file(envelope)
+
+
 def _rd_envelope(faces, fps, meta, kg, bpvf, max_error) -> Envelope:
-    """Rate, faces, metadata and the one target given, as a format-1.1/1.2 file stores them."""
+    """Rate, faces, metadata and the one target given, as a format-1.2 file stores them."""
     target = None if kg is None else float(kg)
     # Only the target that was given: header bytes count on small clips.
     targets = {
