@@ -54,7 +54,11 @@ def main() -> None:
     except ImportError:
         blas = "threadpoolctl not installed"
     print(f"BLAS: {blas}")
-    header = f"{'sequence':<16} {'F':>4} {'V':>5} {'target':>6} {'bytes':>8} {'bpvf':>7} {'KG %':>7} {'RMS %':>8} {'max %':>8} {'bases':>10} {'enc 1st s':>9} {'enc s':>6} {'dec s':>6} {'jax 1st':>7} {'jax s':>6} {'zstd bpvf':>9}"
+    header = (
+        f"{'sequence':<16} {'F':>4} {'V':>5} {'target':>6} {'bytes':>8} {'bpvf':>7} {'KG %':>7} "
+        f"{'RMS %':>8} {'max %':>8} {'bases':>10} {'enc 1st s':>9} {'enc s':>6} {'dec s':>6} "
+        f"{'jax 1st':>7} {'jax s':>6} {'zstd bpvf':>9}"
+    )
     print(header)
     print("-" * len(header))
     for path in files:
@@ -78,8 +82,10 @@ def main() -> None:
             err = jaxsimp.animation_errors(frames, decoded)
             k = ",".join(map(str, rec.n_bases))
             print(
-                f"{path.stem:<16} {n_frames:>4} {n_vertices:>5} {kg:>6g} {len(data):>8} {jaxsimp.bpvf(len(data), n_frames, n_vertices):>7.3f} "
-                f"{err['kg']:>7.4f} {err['rms']:>8.5f} {err['max']:>8.5f} {k:>10} {first:>9.2f} {steady:>6.2f} {dec:>6.3f} {jax_first:>7.2f} {jax_s:>6.3f} "
+                f"{path.stem:<16} {n_frames:>4} {n_vertices:>5} {kg:>6g} {len(data):>8} "
+                f"{jaxsimp.bpvf(len(data), n_frames, n_vertices):>7.3f} "
+                f"{err['kg']:>7.4f} {err['rms']:>8.5f} {err['max']:>8.5f} {k:>10} "
+                f"{first:>9.2f} {steady:>6.2f} {dec:>6.3f} {jax_first:>7.2f} {jax_s:>6.3f} "
                 f"{jaxsimp.bpvf(zstd_bytes, n_frames, n_vertices):>9.2f}"
             )
 

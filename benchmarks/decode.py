@@ -54,7 +54,8 @@ def main() -> None:
     if not files:
         sys.exit(f"no .npz animations under {args.data}")
     header = (
-        f"{'sequence':<26} {'k':>15} {'gemm f64 s':>10} {'gemm f32 s':>10} {'decode s':>9} {'dec/f64':>7} {'err/diag':>9}"
+        f"{'sequence':<26} {'k':>15} {'gemm f64 s':>10} {'gemm f32 s':>10} {'decode s':>9} "
+        f"{'dec/f64':>7} {'err/diag':>9}"
         f" {'jax s':>8} {'jax/f64':>7} {'compile s':>9}"
     )
     print(header)
@@ -98,7 +99,8 @@ def main() -> None:
                     f"{label}: pca_frames is {jerr:.2e} of the diagonal off the record's formula"
                 )
             print(
-                f"{label:<26} {str(r.n_bases):>15} {g64:>10.4f} {g32:>10.4f} {dec:>9.4f} {dec / g64:>7.2f} {err:>9.2e}"
+                f"{label:<26} {str(r.n_bases):>15} {g64:>10.4f} {g32:>10.4f} {dec:>9.4f} "
+                f"{dec / g64:>7.2f} {err:>9.2e}"
                 f" {jx:>8.4f} {jx / g64:>7.2f} {compile_s:>9.2f}"
             )
 

@@ -4,7 +4,8 @@ Usage: OPENBLAS_NUM_THREADS=1 python benchmarks/io_formats.py [SEQUENCE.npz ...]
 (default: every $JAXSIMP_DATA/anim/*.npz, JAXSIMP_DATA defaulting to ../shared/data). Each figure
 is the best of 7 runs (2 for OBJ folders, ours and trimesh alike); every read is
 checked bit-for-bit against the source frames. "read" includes faces, fps and the NaN/Inf
-check. Peers, in the same process: np.load of vertices and faces for .npz, trimesh.load(process=False, maintain_order=True) per frame for the OBJ folder.
+check. Peers, in the same process: np.load of vertices and faces for .npz,
+trimesh.load(process=False, maintain_order=True) per frame for the OBJ folder.
 """
 
 import os
@@ -72,7 +73,8 @@ def main(paths):
                     peer_s, theirs = best(lambda: trimesh_folder(target), n)
                     assert np.array_equal(theirs, anim.frames)
                 print(
-                    f"{pathlib.Path(source).stem:<16} {name.strip('a./'):<7} {size(target) / 1e6:>7.2f} "
+                    f"{pathlib.Path(source).stem:<16} {name.strip('a./'):<7} "
+                    f"{size(target) / 1e6:>7.2f} "
                     f"{write_s:>8.3f} {read_s:>7.3f} {chunk_s:>8.3f} {peer:<16} {peer_s:>7.3f} "
                     f"{peer_s / read_s:>9.2f}"
                 )

@@ -36,7 +36,10 @@ def _zstd(*buffers: bytes) -> int:
 
 
 def _q12(a: np.ndarray, axis: int | None) -> tuple[bytes, np.ndarray, int]:
-    """12-bit uniform quantisation over each slice's range; bytes, dequantised array, range bytes."""
+    """12-bit uniform quantisation over each slice's range.
+
+    Returns the bytes, the dequantised array and the range bytes.
+    """
     lo = a.min(axis=axis, keepdims=axis is not None)
     hi = a.max(axis=axis, keepdims=axis is not None)
     span = np.where(hi > lo, hi - lo, 1.0)

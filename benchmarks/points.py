@@ -10,9 +10,9 @@ offset (output point → reference surface) RMS, coverage (200k reference sample
 output point) RMS and max, Hausdorff = max of both maxima. "rec": every method's points go
 through the same benchmark-only reconstruction (each point takes the oriented normal of its
 nearest input point, from `jaxsimp.estimate_normals` on the whole input; Open3D screened
-Poisson, depth 8) and `jaxsimp.mesh_error` of that mesh to the
-reference (two-sided RMS and Hausdorff, 100k samples each way). "int": the same points and
-normals through `jaxsimp.reconstruct`, which interpolates them (no vertex fit, no flips). Times are steady state
+Poisson, depth 8) and `jaxsimp.mesh_error` of that mesh to the reference (two-sided RMS and
+Hausdorff, 100k samples each way). "int": the same points and normals through
+`jaxsimp.reconstruct`, which interpolates them (no vertex fit, no flips). Times are steady state
 (median of --repeat runs after a warm-up); "compile" is the first call minus steady state.
 Our times are the whole `simplify()` at the parameter found for the count (normals, MST
 orientation, octree or DSO + contraction). Peers that take a size parameter (CGAL, voxel) are
@@ -208,10 +208,14 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
     x_normals = jaxsimp.estimate_normals(x, k=16)[0] if recon else None
     x_tree = cKDTree(x) if recon else None
     print(
-        f"\n### {name}: {x.shape[0]} points -> ~{target} ({fraction:.0%}); octree flatness found f = {f:.3g}, min_depth {depth}"
+        f"\n### {name}: {x.shape[0]} points -> ~{target} ({fraction:.0%}); "
+        f"octree flatness found f = {f:.3g}, min_depth {depth}"
     )
     print("errors x1e-3 of the reference bbox diagonal; times in ms (steady; compile apart)")
-    head = f"| {'method':30s} | {'count':>6s} | {'ms':>9s} | {'compile':>8s} | {'off rms':>7s} | {'cov rms':>7s} | {'cov max':>7s} | {'Hausd.':>7s} |"
+    head = (
+        f"| {'method':30s} | {'count':>6s} | {'ms':>9s} | {'compile':>8s} | {'off rms':>7s} | "
+        f"{'cov rms':>7s} | {'cov max':>7s} | {'Hausd.':>7s} |"
+    )
     if recon:
         head += f" {'rec rms':>7s} | {'rec Hd':>7s} | {'int rms':>7s} | {'int Hd':>7s} |"
     print(head)
@@ -234,8 +238,9 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
             row["int_rms"], row["int_hd"] = rec["rms"], rec["hausdorff"]
         rows[method] = row
         line = (
-            f"| {method:30s} | {row['count']:6d} | {ms:9.1f} | {row['compile']:8.0f} | {1e3 * err['offset_rms']:7.2f} | "
-            f"{1e3 * err['coverage_rms']:7.2f} | {1e3 * err['coverage_max']:7.2f} | {1e3 * err['hausdorff']:7.2f} |"
+            f"| {method:30s} | {row['count']:6d} | {ms:9.1f} | {row['compile']:8.0f} | "
+            f"{1e3 * err['offset_rms']:7.2f} | {1e3 * err['coverage_rms']:7.2f} | "
+            f"{1e3 * err['coverage_max']:7.2f} | {1e3 * err['hausdorff']:7.2f} |"
         )
         if recon:
             line += (
@@ -262,7 +267,8 @@ def table(name: str, fraction: float, repeat: int, recon: bool):
         print(f"{ours_name}: " + "; ".join(parts))
     hier = rows["CGAL hierarchy"]["ms"]
     print(
-        f"time: octree {rows['jaxsimp octree']['ms'] / hier:.2f}x, dso {rows['jaxsimp dso']['ms'] / hier:.2f}x CGAL hierarchy"
+        f"time: octree {rows['jaxsimp octree']['ms'] / hier:.2f}x, "
+        f"dso {rows['jaxsimp dso']['ms'] / hier:.2f}x CGAL hierarchy"
     )
 
 
@@ -270,7 +276,8 @@ def calibration():
     x, _, faces = load("bunny")
     print("### bunny calibration (thesis fig. 4.4 on its 34,838-point bunny)")
     print(
-        "| input | flatness f | thesis | leaves (relevant points) | + near-surface splits | + dummy vertices |"
+        "| input | flatness f | thesis | leaves (relevant points) | + near-surface splits "
+        "| + dummy vertices |"
     )
     print("|---|---|---|---|---|---|")
     # bun_zipper has 1,113 vertices no face uses; without them it is the 34,834-point variant.
@@ -285,7 +292,8 @@ def calibration():
             ).indices.size
             full = jaxsimp.internal.octree_simplify(pts, nrm, flatness=f)
             print(
-                f"| {label} | {f} | {thesis} | {plain} | {near} | {full.indices.size} ({int(full.dummy.sum())} dummies) |"
+                f"| {label} | {f} | {thesis} | {plain} | {near} | "
+                f"{full.indices.size} ({int(full.dummy.sum())} dummies) |"
             )
 
 
@@ -319,9 +327,8 @@ def scaling(sizes, methods):
             res = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT")]
             rss = [ln for ln in proc.stderr.splitlines() if "Maximum resident set size" in ln]
             if not res:
-                print(
-                    f"| {method} | {n} | failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr else proc.returncode} | | |"
-                )
+                why = proc.stderr.strip().splitlines()[-1] if proc.stderr else proc.returncode
+                print(f"| {method} | {n} | failed: {why} | | |")
                 continue
             kept, secs = res[0].split()[1:]
             mb = int(rss[0].split(":")[1]) / 1024 if rss else float("nan")

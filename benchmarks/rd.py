@@ -1,4 +1,5 @@
-"""Rate–distortion of .apca against the peers a user could pick instead (issue "apca rate–distortion").
+"""Rate–distortion of .apca against the peers a user could pick instead (issue
+"apca rate–distortion").
 
 For each sequence and KG target (1, 0.5, 0.1 %): our bpvf (whole file, and without the optional
 FACES chunk, which the peers other than Draco do not store either), each peer's cheapest bpvf at
@@ -157,7 +158,8 @@ def main() -> None:
             rows.append(
                 f"{name:16s} {t:5.2f} {o['bpvf']:6.2f} {o['bpvf_nf']:6.2f} "
                 + " ".join(cells)
-                + f" {best:6.2f} {o['bpvf_nf'] / ref:6.3f} {o['bpvf'] / ref:7.3f} {issue:6.2f} {o['enc']:6.1f} {o['dec']:6.2f}"
+                + f" {best:6.2f} {o['bpvf_nf'] / ref:6.3f} {o['bpvf'] / ref:7.3f} {issue:6.2f}"
+                f" {o['enc']:6.1f} {o['dec']:6.2f}"
             )
             print(rows[-1], f"  (kg {o['kg']:.3f}, affine {o['affine']}, k {o['k']})", flush=True)
         if not args.peers_from:
@@ -199,7 +201,8 @@ def headline(path):
         rec = apca.decode(data)
         kg = jaxsimp.kg_error(x, apca.decode_frames(rec))
         print(
-            f"  {label:40s} {8 * len(data) / x.shape[0] / x.shape[1]:6.2f}  (kg {kg:.3f}, affine {rec.params.get('affine')})"
+            f"  {label:40s} {8 * len(data) / x.shape[0] / x.shape[1]:6.2f}  "
+            f"(kg {kg:.3f}, affine {rec.params.get('affine')})"
         )
 
 

@@ -3,7 +3,8 @@
 For each sequence, the R-D search at KG 0.5 % (no affine track) gives one plan; its integers are
 then coded with each tool removed in turn and the bpvf (without FACES) is printed.
 
-    OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/rd_ablation.py [--data DIR] [--kg 0.5]
+    OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/rd_ablation.py \\
+        [--data DIR] [--kg 0.5]
 """
 
 import argparse

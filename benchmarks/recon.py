@@ -136,7 +136,8 @@ PIPELINES = {
 
 def run_table(models, fractions, samples):
     header = (
-        f"{'model':<14}{'frac':>5} {'pipeline':<15}{'first s':>9}{'steady s':>9}{'verts':>7}{'faces':>7}"
+        f"{'model':<14}{'frac':>5} {'pipeline':<15}{'first s':>9}{'steady s':>9}"
+        f"{'verts':>7}{'faces':>7}"
         f"{'RMS':>10}{'Hausdorff':>11}{'loops':>6}{'nm-edge':>8}{'orient':>7}{'t/b':>7}{'RMS/b':>7}"
     )
     print(header)
@@ -146,7 +147,8 @@ def run_table(models, fractions, samples):
         x, ref_faces = data["points"], data["faces"]
         ref = jaxsimp.topology_report(ref_faces, len(x))
         print(
-            f"{name:<14}  reference: {len(x)} points, {len(ref_faces)} faces, {ref.boundary_loops} boundary loops, "
+            f"{name:<14}  reference: {len(x)} points, {len(ref_faces)} faces, "
+            f"{ref.boundary_loops} boundary loops, "
             f"{ref.non_manifold_edges} non-manifold edges"
         )
         for frac in fractions:
@@ -165,7 +167,8 @@ def run_table(models, fractions, samples):
             b_time, b_rms = rows["b Poisson+QEM"][1], rows["b Poisson+QEM"][4]["rms"]
             for label, (first, steady, used, n_faces, err, topo) in rows.items():
                 print(
-                    f"{name:<14}{frac:>5.2f} {label:<15}{first:>9.3f}{steady:>9.3f}{used:>7d}{n_faces:>7d}"
+                    f"{name:<14}{frac:>5.2f} {label:<15}{first:>9.3f}{steady:>9.3f}"
+                    f"{used:>7d}{n_faces:>7d}"
                     f"{err['rms']:>10.2e}{err['hausdorff']:>11.2e}{topo.boundary_loops:>6d}"
                     f"{topo.non_manifold_edges:>8d}{topo.inconsistent_edges:>7d}"
                     f"{steady / b_time:>7.3f}{err['rms'] / b_rms:>7.2f}"
@@ -215,12 +218,13 @@ def render_lods(path: pathlib.Path, counts: list[int]):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="bunny at 10 % only, 30k samples")
+    parser.add_argument("--quick", action="store_true", help="bunny at 10 %% only, 30k samples")
     parser.add_argument("--no-render", action="store_true")
     args = parser.parse_args()
     blas = [f"{i['internal_api']}:{i['num_threads']}" for i in threadpool_info()]
     print(
-        f"BLAS threads: {', '.join(blas)}; OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}"
+        f"BLAS threads: {', '.join(blas)}; "
+        f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}"
     )
     if args.quick:
         run_table(["bunny"], [0.1], 30_000)

@@ -34,16 +34,15 @@ sys.path[:0] = [
 import numpy as np  # noqa: E402
 
 import apca  # noqa: E402
-from apca import (
-    _analysis,  # noqa: E402
-    _streaming,  # noqa: E402
-)
+from apca import _analysis, _streaming  # noqa: E402
 
 CHUNK = 64
 
 
 def long_clip(x: np.ndarray, repeats: int, seed: int = 0) -> np.ndarray:
-    """`repeats` × F frames: the clip forwards, backwards, forwards ..., drifting slowly, plus noise."""
+    """`repeats` × F frames: the clip forwards, backwards, forwards ..., drifting slowly, plus
+    noise.
+    """
     if repeats == 1:
         return x
     diag = float(np.linalg.norm(x.reshape(-1, 3).max(0) - x.reshape(-1, 3).min(0)))
@@ -125,11 +124,13 @@ def table(data: pathlib.Path, repeats, memory_max: int, targets) -> None:
     with tempfile.TemporaryDirectory(prefix="apca_stream_") as tmp:
         base = run_child("import", pathlib.Path(tmp) / "none.npz", 0.0)["rss_mb"]
         print(
-            f"### streaming vs in-memory encode (chunks of {CHUNK} frames); peak RSS of a child that only reads and encodes, "
+            f"### streaming vs in-memory encode (chunks of {CHUNK} frames); "
+            "peak RSS of a child that only reads and encodes, "
             f"and that minus the {base:.0f} MB of a child that only imports"
         )
         print(
-            "| input | F × V | float32 MB | KG target % | mode | bytes | bpvf | KG % | encode s | passes | peak RSS MB | above import MB |"
+            "| input | F × V | float32 MB | KG target % | mode | bytes | bpvf | KG % | encode s "
+            "| passes | peak RSS MB | above import MB |"
         )
         print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for r in repeats:
@@ -145,15 +146,19 @@ def table(data: pathlib.Path, repeats, memory_max: int, targets) -> None:
                     rows[mode] = res = run_child(mode, path, kg)
                     passes = res["passes"] if mode == "stream" else "–"
                     print(
-                        f"| {name} | {len(x) * r} × {x.shape[1]} | {mb:.0f} | {kg:g} | {mode} | {res['bytes']} | {res['bpvf']:.3f} | {res['kg']:.4f} "
-                        f"| {res['secs']:.1f} | {passes} | {res['rss_mb']:.0f} | {res['rss_mb'] - base:.0f} |",
+                        f"| {name} | {len(x) * r} × {x.shape[1]} | {mb:.0f} | {kg:g} | {mode} "
+                        f"| {res['bytes']} | {res['bpvf']:.3f} | {res['kg']:.4f} "
+                        f"| {res['secs']:.1f} | {passes} | {res['rss_mb']:.0f} "
+                        f"| {res['rss_mb'] - base:.0f} |",
                         flush=True,
                     )
                 if len(rows) == 2:
                     m, s = rows["memory"], rows["stream"]
                     print(
-                        f"|  |  |  |  | stream / memory | {s['bytes'] / m['bytes']:.4f}{' (identical)' if s['hash'] == m['hash'] else ''} |  |  "
-                        f"| {s['secs'] / m['secs']:.2f} |  | {s['rss_mb'] / m['rss_mb']:.2f} | {(s['rss_mb'] - base) / (m['rss_mb'] - base):.2f} |",
+                        f"|  |  |  |  | stream / memory | {s['bytes'] / m['bytes']:.4f}"
+                        f"{' (identical)' if s['hash'] == m['hash'] else ''} |  |  "
+                        f"| {s['secs'] / m['secs']:.2f} |  | {s['rss_mb'] / m['rss_mb']:.2f} "
+                        f"| {(s['rss_mb'] - base) / (m['rss_mb'] - base):.2f} |",
                         flush=True,
                     )
             path.unlink()
@@ -164,7 +169,8 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
     x = src["vertices"].astype(np.float32)
     print("\n### streaming PCA against the exact SVD (no track; per axis, worst of x, y, z)")
     print(
-        "| input | F × V | power iterations | passes | max rel. error σ_1..σ_60 | residual / optimal, k = 30 | k = 60 | seconds |"
+        "| input | F × V | power iterations | passes | max rel. error σ_1..σ_60 "
+        "| residual / optimal, k = 30 | k = 60 | seconds |"
     )
     print("|---|---|---|---|---|---|---|---|")
     for r in repeats:
@@ -173,9 +179,12 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
         mean = clip.mean(0)
         ys = [clip[:, :, i] - mean[:, i] for i in range(3)]
         exact = [np.linalg.svd(y, compute_uv=False) for y in ys]
-        planes = lambda name: (
-            (s, [y[s : s + _analysis.BLOCK] for y in ys]) for s in range(0, f, _analysis.BLOCK)
-        )  # noqa: E731
+
+        def planes(name):
+            return (
+                (s, [y[s : s + _analysis.BLOCK] for y in ys]) for s in range(0, f, _analysis.BLOCK)
+            )
+
         for q in (0, 1, 2, 3):
             t0 = time.perf_counter()
             svd = _streaming.range_svd(
@@ -195,7 +204,8 @@ def pca_accuracy(data: pathlib.Path, repeats) -> None:
                     )
                 )
             print(
-                f"| {'chickenCrossing' if r == 1 else f'chicken ×{r}'} | {f} × {v} | {q} | {1 + q} | {err_s:.2e} | {ratios[0]:.6f} | {ratios[1]:.6f} | {secs:.2f} |",
+                f"| {'chickenCrossing' if r == 1 else f'chicken ×{r}'} | {f} × {v} | {q} | {1 + q} "
+                f"| {err_s:.2e} | {ratios[0]:.6f} | {ratios[1]:.6f} | {secs:.2f} |",
                 flush=True,
             )
 

@@ -9,7 +9,8 @@ time and the .usdc size against the .apca size.
 
 Blender runs in its own interpreter (bpy==5.0.1 needs Python 3.11 and bundles its own USD), e.g.
     python3.11 -m venv /work/venvs/blender && /work/venvs/blender/bin/pip install bpy==5.0.1
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/usd_blender.py --blender-python /work/venvs/blender/bin/python
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/usd_blender.py \\
+        --blender-python /work/venvs/blender/bin/python
 This file is also the worker that process runs (`--worker`): that mode imports only bpy and NumPy.
 """
 
@@ -129,8 +130,8 @@ def main() -> None:
     threadpoolctl.threadpool_limits(1)
     header = (
         f"{'sequence':<17} {'F':>4} {'V':>5} {'bases':>9} {'KG %':>6} {'shapes':>6} {'write s':>7} "
-        f"{'bake/diag':>9} {'reread/diag':>11} {'blender/diag':>12} {'.usdc MB':>8} {'.apca MB':>8} "
-        f"{'usdc/apca':>9} {'raw MB':>7}"
+        f"{'bake/diag':>9} {'reread/diag':>11} {'blender/diag':>12} {'.usdc MB':>8} "
+        f"{'.apca MB':>8} {'usdc/apca':>9} {'raw MB':>7}"
     )
     print(header)
     print("-" * len(header))
@@ -187,12 +188,14 @@ def main() -> None:
             kg = jaxsimp.kg_error(frames, want)
             raw = want.shape[0] * want.shape[1] * 12
             print(
-                f"{name:<17} {record.n_frames:>4} {record.n_vertices:>5} {bases:>9} {kg:>6.3f} {shapes:>6} "
-                f"{statistics.median(writes):>7.3f} {bake:>9.2e} {reread:>11.2e} {blender:>12.2e} "
-                f"{usdc / 1e6:>8.2f} {len(data) / 1e6:>8.3f} {usdc / len(data):>9.1f} {raw / 1e6:>7.2f}"
+                f"{name:<17} {record.n_frames:>4} {record.n_vertices:>5} {bases:>9} {kg:>6.3f} "
+                f"{shapes:>6} {statistics.median(writes):>7.3f} {bake:>9.2e} {reread:>11.2e} "
+                f"{blender:>12.2e} {usdc / 1e6:>8.2f} {len(data) / 1e6:>8.3f} "
+                f"{usdc / len(data):>9.1f} {raw / 1e6:>7.2f}"
             )
     print(
-        "write s: median of 3 apca.to_usd calls; deviations: max |x - NumPy decoder| / bbox diagonal of the decoded clip;"
+        "write s: median of 3 apca.to_usd calls; "
+        "deviations: max |x - NumPy decoder| / bbox diagonal of the decoded clip;"
     )
     print(
         "KG: of the .apca against the input (the USD adds nothing to it); raw: float32 F*V*12 bytes"

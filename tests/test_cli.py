@@ -129,9 +129,12 @@ def test_usage_errors_exit_2(argv, capsys):
 
 def test_demo_and_module_entry_point(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    run = lambda *a: subprocess.run(
-        [sys.executable, "-m", "apca", *a], capture_output=True, text=True, timeout=300, env=env
-    )  # noqa: E731
+
+    def run(*a):
+        return subprocess.run(
+            [sys.executable, "-m", "apca", *a], capture_output=True, text=True, timeout=300, env=env
+        )
+
     proc = run("demo", "--frames", "12", "-o", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     assert "bpvf" in proc.stdout and (tmp_path / "kg0.5.apca").is_file()

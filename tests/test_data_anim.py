@@ -1,4 +1,7 @@
-"""Data-backed: every shared animation round-trips through the CLI (skipped without ../shared/data)."""
+"""Data-backed: every shared animation round-trips through the CLI.
+
+Skipped without ../shared/data.
+"""
 
 import json
 

@@ -190,11 +190,14 @@ def test_morton_face_neighbours_match_integer_coordinates():
     rng = np.random.default_rng(7)
     level = 5
     g = np.r_[rng.integers(0, 32, (200, 3)), [[0, 0, 0], [31, 31, 31], [0, 31, 7]]]
-    code = lambda h: (
-        (_spread(h[..., 0]) << np.uint64(2))
-        | (_spread(h[..., 1]) << np.uint64(1))
-        | _spread(h[..., 2])
-    )
+
+    def code(h):
+        return (
+            (_spread(h[..., 0]) << np.uint64(2))
+            | (_spread(h[..., 1]) << np.uint64(1))
+            | _spread(h[..., 2])
+        )
+
     nb, inside = _neighbour_codes(code(g), level)
     steps = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
     want = g[:, None, :] + steps[None]

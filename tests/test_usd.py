@@ -28,7 +28,7 @@ def hand_record(*, n_frames=12, ks=(3, 0, 2), faces=True, fps=30.0, seed=0) -> a
     n_vertices = frames.shape[1]
     t = np.linspace(0.0, 1.0, n_frames)
     bases, coeffs = [], []
-    for a, k in enumerate(ks):
+    for k in ks:
         q, _ = np.linalg.qr(rng.standard_normal((n_vertices, max(k, 1))))
         bases.append(np.ascontiguousarray(q[:, :k].T))
         track = np.sin(
@@ -221,6 +221,8 @@ def test_rewrite_is_seen_by_a_stage_opened_before(tmp_path):
     record = hand_record(seed=1)
     apca.to_usd(record, path)
     assert relative_max_error(apca.read_usd_animation(path).frames, decode(record)) < TOL
+    baked = baked_world_points(first, np.arange(record.n_frames))
+    assert relative_max_error(baked, decode(record)) < TOL
 
 
 def test_nested_prim_path_in_a_file(tmp_path):

@@ -13,7 +13,8 @@ from jaxsimp._cli import main
 def test_vertex_between_two_planes_moves_to_their_edge_by_the_closed_form():
     # Points on the planes x = 0 and y = 0 along the z axis; one vertex near the edge, one far
     # away so that every point is nearest the first. Minimiser of
-    # N₁x² + N₂y² + λ(|v − v₀|²) with λ = r(N₁ + N₂): x = λx₀ / (N₁ + λ), y = λy₀ / (N₂ + λ), z = z₀.
+    # N₁x² + N₂y² + λ(|v − v₀|²) with λ = r(N₁ + N₂):
+    # x = λx₀ / (N₁ + λ), y = λy₀ / (N₂ + λ), z = z₀.
     z = np.linspace(-0.2, 0.2, 21)
     on_x0 = np.stack([np.zeros(21), np.full(21, 0.01), z], 1)
     on_y0 = np.stack([np.full(30, 0.01), np.zeros(30), np.linspace(-0.2, 0.2, 30)], 1)
@@ -41,7 +42,8 @@ def test_flat_cloud_keeps_vertices_on_the_plane_and_shift_is_clamped():
         got = jaxsimp.fit_vertices(
             v0, points, normals=normals, regularization=0.01, iterations=iterations
         )
-        # Each pass leaves λ / (1 + λ) of the lift (λ = 0.01 per point); no tangential drift on a plane.
+        # Each pass leaves λ / (1 + λ) of the lift (λ = 0.01 per point); no tangential drift on
+        # a plane.
         np.testing.assert_allclose(got[:, 2], 0.05 * (0.01 / 1.01) ** iterations, rtol=1e-4)
         np.testing.assert_allclose(got[:, :2], v0[:, :2], atol=1e-6)
     # A lift of 0.5 would move 0.5: the total move is clamped to max_shift · spacing = 0.5 · 0.2.
