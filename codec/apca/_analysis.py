@@ -203,20 +203,12 @@ def streamed_errors(chunks: Iterable[np.ndarray], record: Record) -> dict[str, f
         {"kg": KG (Karni & Gotsman 2004), "rms": RMS vertex error, "max": largest vertex
         error}, the last two as percentages of the bounding-box diagonal of all frames.
     """
+    from jaxsimp.internal import ErrorSums
+
     from ._decode import decode_frames
 
-    sq, worst, spread, lo, hi, start = 0.0, 0.0, 0.0, np.inf, -np.inf, 0
+    sums, start = ErrorSums(), 0
     for block in chunks:
-        x = np.asarray(block, np.float64)
-        d2 = ((decode_frames(record, start, start + len(x)) - x) ** 2).sum(-1)
-        sq, worst = sq + float(d2.sum()), max(worst, float(d2.max()))
-        spread += frame_spread(x)
-        lo, hi = np.minimum(lo, x.min((0, 1))), np.maximum(hi, x.max((0, 1)))
-        start += len(x)
-    diag = float(np.linalg.norm(hi - lo)) or 1.0
-    kg = 100.0 * np.sqrt(sq / spread) if spread > 0 else (0.0 if sq == 0 else float("inf"))
-    return {
-        "kg": float(kg),
-        "rms": float(100.0 * np.sqrt(sq / (start * record.n_vertices)) / diag),
-        "max": float(100.0 * np.sqrt(worst) / diag),
-    }
+        sums.add(block, decode_frames(record, start, start + len(block)))
+        start += len(block)
+    return sums.errors()

@@ -33,25 +33,65 @@ def bbox_diagonal(frames: Frames) -> float:
     return float(np.linalg.norm(x.max(axis=0) - x.min(axis=0)))
 
 
+class ErrorSums:
+    """Running sums behind KG, RMS and max error, added block by block of frames.
+
+    `kg_error`, `vertex_errors` and `animation_errors` are one `add` of the whole clip; an
+    input streamed in chunks of frames adds each chunk with the decoded frames it stands for,
+    e.g. ``sums.add(chunk, apca.decode_frames(record, start, start + len(chunk)))``, so it
+    holds one chunk at a time. Sums are float64.
+    """
+
+    def __init__(self) -> None:
+        self.squared_error = 0.0  # Σ ‖x − x̂‖² over vertices and frames
+        self.worst_squared = 0.0  # max ‖x − x̂‖²
+        self.spread = 0.0  # Σ ‖x − x̄_t‖², x̄_t each frame's centroid (KG's denominator)
+        self.count = 0  # vertex-frames
+        self.low = np.full(3, np.inf)
+        self.high = np.full(3, -np.inf)
+
+    def add(self, original: Frames, decoded: OtherFrames) -> ErrorSums:
+        """Add frames `original` [f, V, 3] and their reconstruction `decoded` (same shape)."""
+        x, y = _as_pair(original, decoded)
+        d2 = ((x - y) ** 2).sum(axis=-1)
+        centred = x - x.mean(axis=1, keepdims=True)
+        self.squared_error += float(d2.sum())
+        self.worst_squared = max(self.worst_squared, float(d2.max(initial=0.0)))
+        self.spread += float(np.vdot(centred, centred))
+        self.count += d2.size
+        if x.size:
+            self.low = np.minimum(self.low, x.min(axis=(0, 1)))
+            self.high = np.maximum(self.high, x.max(axis=(0, 1)))
+        return self
+
+    def kg(self) -> float:
+        """KG error in percent (0 for a lossless reconstruction of a static clip, else inf)."""
+        if self.spread == 0.0:
+            return 0.0 if self.squared_error == 0.0 else float("inf")
+        return float(100.0 * np.sqrt(self.squared_error / self.spread))
+
+    def vertex_errors(self) -> dict[str, float]:
+        """{"rms", "max"}: vertex errors in percent of the bounding-box diagonal of all frames."""
+        diag = float(np.linalg.norm(self.high - self.low)) if self.count else 0.0
+        diag = diag or 1.0
+        return {
+            "rms": float(100.0 * np.sqrt(self.squared_error / max(self.count, 1)) / diag),
+            "max": float(100.0 * np.sqrt(self.worst_squared) / diag),
+        }
+
+    def errors(self) -> dict[str, float]:
+        """{"kg", "rms", "max"}, each in percent, as `animation_errors` returns them."""
+        return {"kg": self.kg(), **self.vertex_errors()}
+
+
 def kg_error(original: Frames, decoded: OtherFrames) -> float:
     """KG error in percent, e.g. 0.5 for a good lossy encode; 0 for a lossless one."""
-    x, y = _as_pair(original, decoded)
-    centred = x - x.mean(axis=1, keepdims=True)
-    denom = np.linalg.norm(centred)
-    if denom == 0.0:
-        return 0.0 if np.array_equal(x, y) else float("inf")
-    return float(100.0 * np.linalg.norm(x - y) / denom)
+    return ErrorSums().add(original, decoded).kg()
 
 
 def vertex_errors(original: Frames, decoded: OtherFrames) -> dict[str, float]:
     """RMS and max Euclidean vertex error in percent of the bounding-box diagonal of `original`."""
-    x, y = _as_pair(original, decoded)
-    dist = np.linalg.norm(x - y, axis=-1)
-    diag = bbox_diagonal(x) or 1.0
-    return {
-        "rms": float(100.0 * np.sqrt(np.mean(dist**2)) / diag),
-        "max": float(100.0 * dist.max() / diag),
-    }
+    return ErrorSums().add(original, decoded).vertex_errors()
 
 
 def bpvf(n_bytes: int, n_frames: int, n_vertices: int) -> float:
@@ -63,4 +103,4 @@ def bpvf(n_bytes: int, n_frames: int, n_vertices: int) -> float:
 
 def animation_errors(original: Frames, decoded: OtherFrames) -> dict[str, float]:
     """KG, RMS and max error in one call: {"kg", "rms", "max"}, each in percent."""
-    return {"kg": kg_error(original, decoded), **vertex_errors(original, decoded)}
+    return ErrorSums().add(original, decoded).errors()
