@@ -6,8 +6,9 @@ Call these to run one step alone (e.g. the octree at a fixed flatness, without t
 point drop and Morton order of `simplify`), or to reuse a kernel (`eigh3_smallest`,
 `covariance_eigh`, `plane_quadrics`).
 
-Tools build on two more groups, so that they use the library only through public names: the
-atomic file writers (`atomic_path`, `atomic_write`, `export_usd_layer`) and the command-line
+Tools build on three more groups, so that they use the library only through public names: the
+atomic file writers (`atomic_path`, `atomic_write`, `export_usd_layer`), the OBJ parser
+(`parse_obj`, which the `apca` codec reads its OBJ frames with) and the command-line
 core that the `jaxsimp` and `apca` tools share (`cli_main`, `build_parser`, `add_command`,
 `HelpFormatter`, `write_report`, `status`, `steps`).
 """
@@ -32,6 +33,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "_mesh._lod": ["level_counts"],
         "_mesh._topology": ["boundary_loops", "fill_small_holes"],
         "_io._meshes": ["MESH_SUFFIXES"],
+        "_io._obj": ["ObjMesh", "parse_obj"],
         "_io._files": ["atomic_path", "atomic_write", "export_usd_layer", "temporary_sibling"],
         "_cli._core": [
             "HelpFormatter",

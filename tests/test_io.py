@@ -189,6 +189,34 @@ def test_obj_parser_matches_trimesh_on_real_frames(tmp_path, data_dir):
     np.testing.assert_array_equal(ours.faces, theirs.faces)
 
 
+def test_read_points_and_read_animation_share_the_obj_parser(tmp_path):
+    import jaxsimp
+
+    text = (
+        "v 0 0 0\nv 1 0 0 1.0\nv 1 1 0\nv 0 1 0\nv 9 9 9\n"  # the last one is unreferenced
+        "vn 0 0 1\nvn 0 0 1\nvn 0 1 0\nvn 1 0 0 0.5\nvn 0 -1 0\nvt 0 0\n"
+        "f 1/1/1 2/1/2 3/1/3 4/1/4\nf -5//1 3//3 -2//4\n"
+    )
+    (tmp_path / "m.obj").write_text(text)
+    points = jaxsimp.read_points(tmp_path / "m.obj")
+    anim = apca.read_animation(tmp_path / "m.obj")
+    vertices = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [9, 9, 9]]
+    faces = [[0, 1, 2], [0, 2, 3], [0, 2, 3]]
+    assert points.points.tolist() == anim.frames[0].tolist() == vertices
+    assert points.faces.tolist() == anim.faces.tolist() == faces
+    assert points.points.dtype == np.float32 and points.faces.dtype == np.int32
+    normals = [[0, 0, 1], [0, 0, 1], [0, 1, 0], [1, 0, 0], [0, -1, 0]]
+    assert points.normals.dtype == np.float32 and points.normals.tolist() == normals
+    (tmp_path / "few.obj").write_text(text.replace("vn 0 -1 0\n", ""))
+    assert jaxsimp.read_points(tmp_path / "few.obj").normals is None  # one vn per v, or none
+    (tmp_path / "bad.obj").write_text(text.replace("f -5", "f 6"))
+    with pytest.raises(jaxsimp.PointFileError, match="line 13.*outside the 5 vertices"):
+        jaxsimp.read_points(tmp_path / "bad.obj")
+    _error(
+        ["bad.obj", "line 13", "outside the 5 vertices"], apca.read_animation, tmp_path / "bad.obj"
+    )
+
+
 def test_write_obj_replaces_only_a_folder_of_its_own_frames(tmp_path):
     frames, faces = _animation(n_frames=3)
     apca.write_animation(tmp_path / "out", frames, faces=faces)

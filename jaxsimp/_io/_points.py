@@ -3,9 +3,9 @@
 - PLY (ASCII or binary, read with trimesh; written as binary little-endian with float32
   x y z (float64 for float64 mesh vertices) and, when given, nx ny nz, plus an optional
   int32 triangle list).
-- OBJ: `v` / `vn` / `f` lines (read here, not with trimesh, which drops vertices that no face
-  uses: those are points too). Polygons are fanned into triangles; `vn` are taken as
-  per-point normals when there is one per `v`.
+- OBJ: `v` / `vn` / `f` lines (read with `_obj.parse_obj`, not with trimesh, which drops
+  vertices that no face uses: those are points too). Polygons are fanned into triangles; `vn`
+  are taken as per-point normals when there is one per `v`.
 - XYZ: whitespace-separated text, one point a line: x y z [nx ny nz]; `#` comments.
 - NPZ: `points` float [N, 3], optional `normals` [N, 3] and `faces` int [T, 3] (no pickles).
 """
@@ -22,6 +22,7 @@ from jaxtyping import Float, Int
 from .._errors import PointFileError
 from .._types import Points
 from ._files import atomic_path
+from ._obj import parse_obj
 
 FORMATS = (".ply", ".obj", ".xyz", ".npz")
 
@@ -63,29 +64,6 @@ def _from_trimesh(obj: object, path: pathlib.Path) -> PointData:
     return PointData(vertices, normals, faces)
 
 
-def _read_obj(path: pathlib.Path) -> PointData:
-    v, vn, tris = [], [], []
-    with open(path, encoding="utf-8", errors="replace") as fh:
-        for line in fh:
-            parts = line.split()
-            if not parts:
-                continue
-            if parts[0] == "v":
-                v.append([float(c) for c in parts[1:4]])
-            elif parts[0] == "vn":
-                vn.append([float(c) for c in parts[1:4]])
-            elif parts[0] == "f":
-                idx = [int(c.split("/")[0]) for c in parts[1:]]
-                idx = [i - 1 if i > 0 else len(v) + i for i in idx]
-                tris += [[idx[0], idx[i], idx[i + 1]] for i in range(1, len(idx) - 1)]
-    points = np.asarray(v, dtype=np.float32).reshape(-1, 3)
-    normals = np.asarray(vn, dtype=np.float32).reshape(-1, 3) if len(vn) == len(v) and vn else None
-    faces = np.asarray(tris, dtype=np.int32).reshape(-1, 3) if tris else None
-    if faces is not None and (faces.min() < 0 or faces.max() >= len(v)):
-        raise PointFileError(f"{path}: a face refers to a vertex outside 1..{len(v)}")
-    return PointData(points, normals, faces)
-
-
 def read_points(path: str | os.PathLike) -> PointData:
     """Read a PLY, OBJ, XYZ or NPZ file (by extension). Raises PointFileError on bad files."""
     path = pathlib.Path(path)
@@ -114,7 +92,8 @@ def read_points(path: str | os.PathLike) -> PointData:
                 None,
             )
         elif ext == ".obj":
-            data = _read_obj(path)
+            mesh = parse_obj(path)
+            data = PointData(mesh.vertices, mesh.normals, mesh.faces)
         else:
             import trimesh  # PLY (and what else trimesh reads); 1-2 s to import
 
