@@ -123,7 +123,7 @@ def _reframe(head_update=None, extra=None, drop=None, payload_for=None):
     [
         ({"F": 2**40}, "HEAD field 'F'"),
         ({"V": 0}, "HEAD field 'V'"),
-        ({"V": 1 << 26}, "cannot come from"),
+        ({"V": 1 << 26}, "MEAN: HEAD (F = 3, V = 67108864, T = 4, k = [1, 1, 1]) promises"),
         ({"k": [1, 1]}, "HEAD field 'k'"),
         ({"k": [99, 1, 1]}, "HEAD field 'k'"),
         ({"fps": -1.0}, "HEAD field 'fps'"),
@@ -157,6 +157,24 @@ def test_missing_duplicate_and_corrupt_chunks():
         apca.decode(_reframe(payload_for={_container.FACES: encode_ints(np.full((4, 3), 9))}))
 
 
+def test_chunk_errors_name_the_chunk():
+    # TINY's chunks: HEAD, MEAN, BASES (chunk 2, bytes 348..382), COEFFS, AFFINE, FACES.
+    data = bytearray(TINY)
+    data[350] ^= 0x01
+    with pytest.raises(apca.ApcaFormatError) as err:
+        apca.decode(bytes(data))
+    assert str(err.value).startswith("at byte 348: BASES (chunk 2) CRC-32 mismatch: stored ")
+    forged = pack([Chunk(_container.HEAD, b"h"), Chunk(42, b"x", required=False)])[:-1]
+    table_len = struct.unpack_from("<I", forged, 12)[0]
+    forged = bytearray(forged)
+    struct.pack_into("<I", forged, 8, len(forged))
+    struct.pack_into(
+        "<I", forged, 16, zlib.crc32(forged[20 : 20 + table_len], zlib.crc32(forged[:16]))
+    )
+    with pytest.raises(apca.ApcaFormatError, match=r"type 42 \(chunk 1\) needs 1 bytes, 0 remain"):
+        apca.decode(bytes(forged))
+
+
 def test_oversized_length_and_count_fields():
     data = bytearray(TINY)
     struct.pack_into("<I", data, 12, 2**32 - 1)
@@ -165,7 +183,7 @@ def test_oversized_length_and_count_fields():
     table = msgpack.packb([[1, 1, 2**32 - 1, 0]])
     head = _container.PREAMBLE.pack(b"APCA", 1, 0, 0, 20 + len(table), len(table), 0)[:16]
     forged = head + zlib.crc32(table, zlib.crc32(head)).to_bytes(4, "little") + table
-    with pytest.raises(apca.ApcaFormatError, match="needs 4294967295 bytes, 0 remain"):
+    with pytest.raises(apca.ApcaFormatError, match=r"HEAD \(chunk 0\) needs 4294967295 bytes, 0 r"):
         apca.decode(forged)
     many = msgpack.packb([[1, 0, 0, 0]] * 1000)
     head = _container.PREAMBLE.pack(b"APCA", 1, 0, 0, 20 + len(many), len(many), 0)[:16]

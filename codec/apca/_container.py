@@ -69,6 +69,11 @@ MAX_VERTICES = 1 << 26
 MAX_BASES_PER_AXIS = 4096
 MAX_FACES = 1 << 27
 MAX_VALUES = 1 << 31  # integers in one entropy-coded stream
+# Decoded-size bound of one integer stream (spec §9, normative): HEAD may promise a stream at
+# most STREAM_RATIO decoded bytes (CODE_BYTES per code) per payload byte plus STREAM_SLACK.
+CODE_BYTES = 4
+STREAM_RATIO = 1 << 16
+STREAM_SLACK = 1 << 20
 _HEAD_MAX = 1 << 16  # bytes of the HEAD msgpack map
 _META_MAX = 1 << 24
 # Chunk ids by name, and the minor version each entropy codec's files carry: codec 1 files are
@@ -150,15 +155,15 @@ def unpack(data: bytes) -> tuple[int, list[Chunk]]:
     chunks = []
     offset = end
     for i, (ctype, cflags, length, ccrc) in enumerate(table):
+        name = f"{chunk_name(ctype)} (chunk {i})"
         if length > len(data) - offset:
             raise ApcaFormatError(
-                f"chunk {i} (type {ctype}) needs {length} bytes, {len(data) - offset} remain",
-                offset=offset,
+                f"{name} needs {length} bytes, {len(data) - offset} remain", offset=offset
             )
         payload = data[offset : offset + length]
         if zlib.crc32(payload) != ccrc:
             raise ApcaFormatError(
-                f"chunk {i} (type {ctype}) CRC-32 mismatch: stored {ccrc:#010x}, computed "
+                f"{name} CRC-32 mismatch: stored {ccrc:#010x}, computed "
                 f"{zlib.crc32(payload):#010x}",
                 offset=offset,
             )
@@ -169,6 +174,11 @@ def unpack(data: bytes) -> tuple[int, list[Chunk]]:
             f"{len(data) - offset} trailing bytes after the last chunk", offset=offset
         )
     return minor, chunks
+
+
+def chunk_name(ctype: int) -> str:
+    """The spec's name of a chunk type (§3), e.g. "BASES"; "type 9" for an unknown one."""
+    return CHUNK_NAMES.get(ctype, f"type {ctype}")
 
 
 def _unpack_table(raw: bytes) -> list[tuple[int, int, int, int]]:
@@ -263,6 +273,7 @@ def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> byte
         chunks.append(Chunk(FACES, envelope.faces, required=envelope.faces_required))
     if envelope.meta is not None:
         chunks.append(Chunk(META, envelope.meta, required=False))
+    check_stream_sizes(fields, {c.type: (c.payload, 0) for c in chunks}, writing=True)
     return pack(chunks, minor=MINOR_OF_CODEC[fields["entropy"]])
 
 
@@ -366,6 +377,47 @@ def parse_head(payload: bytes, at: int) -> dict[str, Any]:
                 offset=at,
             )
     return head
+
+
+def stream_codes(head: dict[str, Any]) -> dict[int, int]:
+    """The number of codes HEAD makes each integer stream hold (spec §9), by chunk type; AFFINE
+    only when HEAD.affine, FACES only when HEAD.T > 0."""
+    F, V, T, k = head["F"], head["V"], head["T"], sum(head["k"])
+    ans = head["entropy"] in ANS_CODECS  # BASES adds the per-row e and w blocks (§6.4)
+    codes = {MEAN: 3 * V, BASES: k * V + (2 * k if ans else 0), COEFFS: F * k}
+    if head["affine"]:
+        codes[AFFINE] = 12 * F
+    if T:
+        codes[FACES] = 3 * T
+    return codes
+
+
+def stream_bound(payload_bytes: int) -> int:
+    """The most decoded bytes an integer stream of `payload_bytes` bytes may hold (spec §9)."""
+    return STREAM_RATIO * payload_bytes + STREAM_SLACK
+
+
+def check_stream_sizes(
+    head: dict[str, Any], chunks: dict[int, tuple[bytes, int]], *, writing: bool = False
+) -> None:
+    """Refuse a file whose HEAD (checked by `parse_head`) promises a stream more decoded bytes
+    than `stream_bound` of its payload, before anything is allocated for it: decoding n file
+    bytes then needs O(n) memory. `chunks` maps chunk types to (payload, file offset); a missing
+    chunk is the decoder's to report."""
+    for ctype, n in stream_codes(head).items():
+        if ctype not in chunks:
+            continue
+        payload, at = chunks[ctype]
+        promised, bound = CODE_BYTES * n, stream_bound(len(payload))
+        if promised > bound:
+            shape = ", ".join(f"{key} = {head[key]}" for key in ("F", "V", "T", "k"))
+            raise ApcaFormatError(
+                f"{chunk_name(ctype)}: HEAD ({shape}) promises {promised} decoded bytes "
+                f"({n} codes), over the bound of {bound} bytes for its {len(payload)}-byte "
+                f"payload ({STREAM_RATIO} per payload byte + {STREAM_SLACK}"
+                f"{'; the encoder would write a file that decoders refuse' if writing else ''})",
+                offset=None if writing else at,
+            )
 
 
 def parse_meta(payload: bytes, at: int) -> dict[str, Any]:

@@ -1,8 +1,11 @@
 """The NumPy decoder: .apca bytes → `Record` → frames, with random access to frame ranges.
 
 The decoder normalises everything once, at parse time (spec/apca.md §4): it checks the framing,
-then the HEAD chunk's fields and ranges, then decodes each known chunk into integer codes of
-exactly the shape the header promises; unknown optional chunks are skipped.
+then the HEAD chunk's fields and ranges, then that no stream is promised more decoded bytes than
+its payload may hold (§9), then decodes each known chunk into integer codes of exactly the shape
+the header promises; unknown optional chunks are skipped. So memory stays proportional to the
+file's bytes (plus the frames a caller asks `decode_frames` for): nothing is allocated from a
+HEAD count that no payload backs.
 """
 
 from __future__ import annotations
@@ -23,7 +26,6 @@ from ._quantisation import dequantise, dequantise_model, undelta
 from ._record import Record
 from ._zstd_planes import decode_ints
 
-_RATIO = 1 << 16  # implementation limit: decoded bytes per compressed byte of a stream
 _MAX_EXPONENT = 8 * 64  # basis row scale exponents e (row step 2^(-e/8)), format limit
 
 
@@ -33,6 +35,7 @@ def decode(data: bytes) -> Record:
     offsets = [c.offset for c in chunks]
     by_type = _index_chunks(chunks, offsets)
     head = parse_head(*by_type[_container.HEAD])
+    _container.check_stream_sizes(head, by_type)
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
     if head["entropy"] in _container.ANS_CODECS:
         return _decode_ans(data, head, by_type, offsets, minor)
@@ -63,12 +66,6 @@ def decode(data: bytes) -> Record:
             )
         payload, at = by_type[ctype]
         count = int(np.prod(shape))
-        if 4 * count > _RATIO * len(payload) + (1 << 20):
-            raise ApcaFormatError(
-                f"{_container.CHUNK_NAMES[ctype]}: {count} values cannot come from "
-                f"{len(payload)} bytes",
-                offset=at,
-            )
         codes[ctype] = decode_ints(
             payload, count, what=_container.CHUNK_NAMES[ctype], offset=at
         ).reshape(shape)
@@ -118,12 +115,6 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
             "AFFINE chunk present but HEAD says affine is false",
             offset=by_type[_container.AFFINE][1],
         )
-    values = V * 3 + (sum(ks) + 1) * V + F * sum(ks) + 12 * F
-    room = sum(len(p) for p, _ in payloads.values())
-    if values > _RATIO * room + (1 << 20):
-        raise ApcaFormatError(
-            f"{values} values cannot come from {room} bytes of streams", offset=offsets[0]
-        )
     faces = None
     if T:
         if _container.FACES not in by_type:
@@ -131,10 +122,6 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
                 f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0]
             )
         payload, at = by_type[_container.FACES]
-        if 12 * T > _RATIO * len(payload) + (1 << 20):
-            raise ApcaFormatError(
-                f"FACES: {3 * T} values cannot come from {len(payload)} bytes", offset=at
-            )
         faces = face_unchain(decode_ints(payload, 3 * T, what="FACES", offset=at).reshape(T, 3))
         if faces.size and (faces.min() < 0 or faces.max() >= V):
             raise ApcaFormatError(
@@ -162,7 +149,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
             )
     mean, bases, coeffs, affine = dequantise_model(*parts, head["steps"])
     if affine is None:
-        affine = np.broadcast_to(np.eye(4), (F, 4, 4)).copy()
+        affine = _identity_track(F)
     meta = parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
     params = dict(head.get("encoder") or {}, version=f"{_container.MAJOR}.{minor}")
     return Record(
@@ -183,7 +170,7 @@ def record_from_parts(
     """Dequantise integer codes with the formulas of spec/apca.md §5."""
     n_frames = len(qcoeffs[0])
     if qaffine is None:
-        affine = np.broadcast_to(np.eye(4), (n_frames, 4, 4)).copy()
+        affine = _identity_track(n_frames)
     else:
         affine = np.zeros((n_frames, 4, 4))
         affine[:, :3, :3] = dequantise(qaffine[:, :9], steps["lin"]).reshape(-1, 3, 3)
@@ -199,6 +186,12 @@ def record_from_parts(
         metadata=metadata or {},
         params=params or {},
     )
+
+
+def _identity_track(n_frames: int) -> np.ndarray:
+    """A_t = I for every frame, as a read-only broadcast view: no memory for the F frames a file
+    without AFFINE (and with k = 0, without COEFFS) may promise with no payload behind them."""
+    return np.broadcast_to(np.eye(4), (n_frames, 4, 4))
 
 
 def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np.ndarray:
