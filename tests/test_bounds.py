@@ -9,6 +9,7 @@ before anything is allocated.
 """
 
 import os
+import pathlib
 import resource
 import subprocess
 import sys
@@ -18,6 +19,7 @@ import tracemalloc
 import msgpack
 import numpy as np
 import pytest
+import zstandard
 
 import apca
 from apca import _container
@@ -268,3 +270,20 @@ def test_cli_decode_of_one_frame_of_a_long_file_is_bounded_by_the_model(tmp_path
     y = record.mean + np.stack([record.coeffs[a][0] @ record.bases[a] for a in range(3)], 1)
     expect = y @ record.affine[0, :3, :3].T + record.affine[0, :3, 3]
     np.testing.assert_allclose(frame, expect, rtol=0, atol=1e-5 * np.abs(expect).max())
+
+
+def test_zstd_frame_declaring_more_than_head_is_refused_before_allocating():
+    # spec/vectors/tiny.apca (codec 1, V = 4) with a MEAN whose zstd frame declares (and holds)
+    # 256 MiB of zeros: python-zstandard allocates a declared size whatever max_output_size says.
+    tiny = (pathlib.Path(__file__).parents[1] / "spec" / "vectors" / "tiny.apca").read_bytes()
+    minor, chunks = _container.unpack(tiny)
+    big = zstandard.ZstdCompressor(write_content_size=True).compress(bytes(1 << 28))
+    forged = pack(
+        [Chunk(c.type, big, c.required) if c.type == _container.MEAN else c for c in chunks],
+        minor=minor,
+    )
+    message = "MEAN: zstd frame declares 268435456 decoded bytes, expected 48"
+    peak = _traced_peak(lambda: pytest.raises(apca.ApcaFormatError, apca.decode, forged))
+    with pytest.raises(apca.ApcaFormatError, match=message):
+        apca.decode(forged)
+    assert peak < 20e6, peak

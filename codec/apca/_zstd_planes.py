@@ -3,8 +3,9 @@
 Encode: zigzag each int32 value (u = 2v for v ≥ 0, −2v − 1 for v < 0), split the uint32 values
 into four byte planes (all least-significant bytes first, then the next, ...), compress the
 4·n bytes as one zstd frame. Small residuals leave the upper planes zero, which zstd removes.
-Decode is bounded: the expected value count comes from the header, and zstd may not produce
-more than 4·n bytes.
+Decode is bounded: the expected value count comes from the header (itself bounded by the
+payload's size, spec §9.1), a frame that declares another content size is refused before
+anything is allocated, and zstd may not produce more than 4·n bytes.
 """
 
 from __future__ import annotations
@@ -37,6 +38,14 @@ def decode_ints(payload: bytes, count: int, *, what: str, offset: int) -> np.nda
             f"{what}: value count {count} outside [0, {_container.MAX_VALUES}]", offset=offset
         )
     try:
+        # python-zstandard allocates a frame's declared content size whatever max_output_size
+        # says, so a declared size is checked first: output never exceeds 4·count bytes.
+        declared = zstandard.frame_content_size(payload)
+        if declared not in (-1, 4 * count):
+            raise ApcaFormatError(
+                f"{what}: zstd frame declares {declared} decoded bytes, expected {4 * count}",
+                offset=offset,
+            )
         raw = zstandard.ZstdDecompressor().decompress(payload, max_output_size=4 * count)
     except zstandard.ZstdError as err:
         raise ApcaFormatError(
