@@ -25,8 +25,9 @@ import apca
 from apca import _container
 from apca._cli import main
 from apca._container import Chunk, Envelope, head_map, pack
-from apca._payloads import pack_streams
+from apca._payloads import face_chain, pack_streams
 from apca._rans import _varint, encode_blocks
+from apca._zstd_planes import encode_ints
 
 STEPS = {"mean": 1.0, "bases": [1.0, 1.0, 1.0], "coeffs": [1.0, 1.0, 1.0], "lin": 0.0, "trans": 0.0}
 AFFINE_STEPS = dict(STEPS, lin=2.0**-20, trans=2.0**-10)
@@ -287,3 +288,42 @@ def test_zstd_frame_declaring_more_than_head_is_refused_before_allocating():
     with pytest.raises(apca.ApcaFormatError, match=message):
         apca.decode(forged)
     assert peak < 20e6, peak
+
+
+def _fan(m: int) -> bytes:
+    """Codec 3 (mesh levels), k = 0: seed 0, a ring 1..m at level 1 and an apex m + 1 whose m
+    parents are the whole ring. A table of parents padded to the most parents is (m + 2) · m."""
+    i = np.arange(1, m)
+    faces = np.concatenate(
+        [np.stack([0 * i, i, i + 1], 1), np.stack([np.full_like(i, m + 1), i + 1, i], 1)]
+    )
+    V = m + 2
+    head = head_map(
+        Envelope(fps=24.0, n_faces=len(faces)),
+        n_frames=1,
+        n_vertices=V,
+        ks=(0, 0, 0),
+        affine=False,
+        entropy=_container.ENTROPY_ANS_CONTEXT,
+        steps=STEPS,
+        params={},
+        predict=_container.PREDICT_MESH,
+        predict_w=0,
+    )
+    chunks = [
+        Chunk(_container.HEAD, msgpack.packb(head, use_bin_type=True)),
+        Chunk(_container.MEAN, _zero_blocks([1, V - 1] * 3)),
+        Chunk(_container.BASES, _zero_blocks([])),
+        Chunk(_container.COEFFS, _zero_blocks([])),
+        Chunk(_container.FACES, encode_ints(face_chain(faces))),
+    ]
+    return pack(chunks, minor=_container.MINOR_OF_CODEC[_container.ENTROPY_ANS_CONTEXT])
+
+
+def test_codec3_parents_of_a_fan_cost_memory_linear_in_the_faces():
+    # 1.2 kB of file; the padded parent table of the decoder before was 8000² · 8 bytes = 0.5 GB.
+    data = _fan(8000)
+    assert len(data) < 1500
+    peak = _traced_peak(lambda: apca.decode(data))
+    assert peak < 20e6, peak
+    assert not apca.decode_frames(apca.decode(data), 0, 1).any()

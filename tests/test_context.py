@@ -55,14 +55,18 @@ def _round_trip(rows, levels):
     return out
 
 
-def test_parent_table_lists_each_vertex_parents_padded():
+def test_parent_table_lists_each_vertex_parents_by_rows():
     levels = _strip()
-    table = _contexts.parent_table(levels)
-    assert table.shape[0] == 12
-    # Vertex 0 is the seed; 1 and 2 are its neighbours (level 1); 3 and 4 touch only 1 and 2.
-    assert (table[0] == 12).all()
-    assert sorted(table[1][table[1] < 12]) == [0] and sorted(table[2][table[2] < 12]) == [0]
-    assert sorted(table[3][table[3] < 12]) == [1, 2]
+    start, index = _contexts.parent_table(levels)
+    assert start.shape == (13,) and start[-1] == index.size
+
+    def parents(v):
+        return sorted(index[start[v] : start[v + 1]])
+
+    # Vertex 0 is the seed (only the pad 12); 1 and 2 are its neighbours (level 1); 3 and 4
+    # touch only 1 and 2.
+    assert parents(0) == [12] and parents(1) == [0] and parents(2) == [0]
+    assert parents(3) == [1, 2]
 
 
 @settings(max_examples=60, deadline=None)
@@ -206,12 +210,16 @@ def test_compiled_level_contexts_match_the_numpy_reference():
     rng = np.random.default_rng(7)
     v = 200
     rv = np.r_[rng.integers(-40, 41, v), 0]
-    table = rng.integers(0, v + 1, (v, 5))  # index v: the zero pad
+    lens = rng.integers(1, 6, v)  # 1 to 5 parents each, index v: the zero pad
+    table = (np.r_[0, np.cumsum(lens)], rng.integers(0, v + 1, lens.sum()))
     activity = rng.integers(0, 30, v)
     verts = rng.permutation(v)[:70]
-    cls, sign = _contexts.row_contexts(rv, activity[verts], table[verts])
+    cls, sign = _contexts.row_contexts(rv, activity, table)
+    cls, sign = cls[verts], sign[verts]
+    ptr = np.r_[0, np.cumsum(lens[verts])]
+    parents = np.concatenate([table[1][table[0][u] : table[0][u + 1]] for u in verts])
     got_cls, got_sign, order, counts = level_contexts(
-        rv, activity, verts, np.ascontiguousarray(table[verts]), _contexts.EDGES
+        rv, activity, verts, ptr, parents, _contexts.EDGES
     )
     np.testing.assert_array_equal(got_cls, cls)
     np.testing.assert_array_equal(got_sign, sign)

@@ -23,8 +23,10 @@ EDGES = np.array([1, 2, 4, 7, 11, 17, 28])  # class of t: the number of edges â‰
 N_CLASSES = len(EDGES) + 1
 
 
-def parent_table(levels: _prediction.Levels) -> np.ndarray:
-    """int64 [V, d]: each vertex's parents (level-0 vertices have none), padded with V."""
+def parent_table(levels: _prediction.Levels) -> tuple[np.ndarray, np.ndarray]:
+    """Each vertex's parents, compressed by rows: (start int64 [V + 1], index int64 [start[V]]),
+    vertex v's parents index[start[v]:start[v + 1]]; a vertex without parents (level 0) lists
+    the zero pad V. O(V + edges) memory: a table padded to the most parents is VÂ² on a fan."""
     v = levels.order.size
     rows, cols = [], []
     b = levels.bounds
@@ -34,21 +36,21 @@ def parent_table(levels: _prediction.Levels) -> np.ndarray:
         cols.append(coo.col)
     rows = np.concatenate(rows) if rows else np.zeros(0, np.int64)
     cols = np.concatenate(cols) if cols else np.zeros(0, np.int64)
+    lone = np.flatnonzero(np.bincount(rows, minlength=v) == 0)
+    rows, cols = np.r_[rows, lone], np.r_[cols, np.full(lone.size, v)].astype(np.int64)
     srt = np.lexsort((cols, rows))
-    rows, cols = rows[srt], cols[srt]
-    count = np.bincount(rows, minlength=v)
-    table = np.full((v, max(int(count.max(initial=0)), 1)), v, np.int64)
-    slot = np.arange(rows.size) - np.repeat(np.cumsum(count) - count, count)
-    table[rows, slot] = cols
-    return table
+    start = np.r_[0, np.cumsum(np.bincount(rows, minlength=v))].astype(np.int64)
+    return start, cols[srt]
 
 
-def row_contexts(rv: np.ndarray, activity: np.ndarray, table: np.ndarray):
-    """(class, sign) of the vertices in `table`'s rows from the residual row rv [V + 1]
-    (rv[V] = 0 pads), activity of the same vertices."""
-    pr = rv[table]
-    t = activity + 2 * np.abs(pr).max(1)
-    return np.searchsorted(EDGES, t, side="right"), np.where(pr.sum(1) < 0, -1, 1)
+def row_contexts(rv: np.ndarray, activity: np.ndarray, table: tuple[np.ndarray, np.ndarray]):
+    """(class, sign) of every vertex from the residual row rv [V + 1] (rv[V] = 0 pads), the
+    activity int64 [V] and `parent_table`'s (start, index)."""
+    start, index = table
+    pr = rv[index]
+    top = np.maximum.reduceat(np.abs(pr), start[:-1])
+    total = np.add.reduceat(pr, start[:-1])
+    return np.searchsorted(EDGES, activity + 2 * top, side="right"), np.where(total < 0, -1, 1)
 
 
 def write_row(
@@ -56,7 +58,7 @@ def write_row(
     r: np.ndarray,
     activity: np.ndarray,
     levels: _prediction.Levels,
-    table: np.ndarray,
+    table: tuple[np.ndarray, np.ndarray],
 ) -> None:
     """Code one basis row: residuals r int64 [V] in level order, activity int64 [V] by vertex."""
     v = r.size
@@ -84,14 +86,19 @@ def write_row(
 
 
 def level_plan(
-    levels: _prediction.Levels, table: np.ndarray
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per level: its vertices and their parent rows of `table`, the same for every row."""
+    levels: _prediction.Levels, table: tuple[np.ndarray, np.ndarray]
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per level: its vertices and their parents compressed by rows (start [n + 1], index), the
+    same for every basis row."""
+    start, index = table
     b = levels.bounds
     out = []
     for ell in range(b.size - 1):
         verts = levels.order[b[ell] : b[ell + 1]]
-        out.append((verts, np.ascontiguousarray(table[verts])))
+        lens = start[verts + 1] - start[verts]
+        ptr = np.r_[0, np.cumsum(lens)].astype(np.int64)
+        at = np.repeat(start[verts] - ptr[:-1], lens) + np.arange(ptr[-1])
+        out.append((verts, ptr, index[at]))
     return out
 
 
@@ -99,7 +106,7 @@ def read_row(
     reader: BlockReader,
     activity: np.ndarray,
     levels: _prediction.Levels,
-    plan: list[tuple[np.ndarray, np.ndarray]],
+    plan: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
 ) -> np.ndarray:
     """Inverse of `write_row`: the residuals int64 [V] in level order (plan: `level_plan`)."""
     from ._contexts_kernel import level_contexts, place
@@ -112,8 +119,8 @@ def read_row(
         return np.zeros(v, np.int64)
     models = [reader.model() for _ in range(N_CLASSES)]
     rv = np.zeros(v + 1, np.int64)
-    for verts, parents in plan:
-        _, sign, srt, counts = level_contexts(rv, activity, verts, parents, EDGES)
+    for verts, ptr, parents in plan:
+        _, sign, srt, counts = level_contexts(rv, activity, verts, ptr, parents, EDGES)
         vals = np.zeros(verts.size, np.int64)
         at = 0
         for c, n in enumerate(counts.tolist()):

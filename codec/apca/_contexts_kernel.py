@@ -13,19 +13,20 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def level_contexts(rv, activity, verts, parents, edges):
-    """(class, sign, order, counts) of a level's vertices `verts`: class = the number of
-    `edges` ≤ activity[v] + 2·max |rv[parents]|, sign = −1 where the parents' residuals sum
-    below 0 else +1, order = the vertices stably sorted by class, counts per class."""
-    n, d = parents.shape
+def level_contexts(rv, activity, verts, ptr, parents, edges):
+    """(class, sign, order, counts) of a level's vertices `verts`, vertex i's parents
+    parents[ptr[i]:ptr[i + 1]]: class = the number of `edges` ≤ activity[v] + 2·max
+    |rv[parents]|, sign = −1 where the parents' residuals sum below 0 else +1, order = the
+    vertices stably sorted by class, counts per class."""
+    n = verts.size
     n_classes = edges.size + 1
     cls = np.empty(n, np.int64)
     sign = np.empty(n, np.int64)
     counts = np.zeros(n_classes, np.int64)
     for i in range(n):
         top, total = 0, 0
-        for j in range(d):
-            x = rv[parents[i, j]]
+        for j in range(ptr[i], ptr[i + 1]):
+            x = rv[parents[j]]
             total += x
             if abs(x) > top:
                 top = abs(x)
