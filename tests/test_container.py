@@ -130,7 +130,7 @@ def _reframe(head_update=None, extra=None, drop=None, payload_for=None):
         ({"affine": 1}, "HEAD field 'affine'"),
         ({"entropy": 7}, "HEAD field 'entropy'"),
         ({"steps": {"mean": 1.0}}, "HEAD steps.bases"),
-        ({"T": 5}, "FACES: expected 60 decoded bytes"),
+        ({"T": 5}, "FACES: zstd frame declares 48 decoded bytes, expected 60"),
         ({"F": 4}, "expected"),
     ],
 )
@@ -151,7 +151,11 @@ def test_missing_duplicate_and_corrupt_chunks():
         apca.decode(_reframe(drop=_container.BASES))
     with pytest.raises(apca.ApcaFormatError, match="COEFFS appears twice"):
         apca.decode(_reframe(extra=[Chunk(_container.COEFFS, b"")]))
+    # A zstd frame header that declares MEAN's 48 bytes, then garbage.
+    corrupt = encode_ints(np.zeros(12))[:6] + b" garbage"
     with pytest.raises(apca.ApcaFormatError, match="MEAN: entropy-coded stream is corrupt"):
+        apca.decode(_reframe(payload_for={_container.MEAN: corrupt}))
+    with pytest.raises(apca.ApcaFormatError, match="MEAN: zstd frame declares 103 decoded b"):
         apca.decode(_reframe(payload_for={_container.MEAN: b"\x28\xb5\x2f\xfd garbage"}))
     with pytest.raises(apca.ApcaFormatError, match="face indices must lie in"):
         apca.decode(_reframe(payload_for={_container.FACES: encode_ints(np.full((4, 3), 9))}))
