@@ -16,7 +16,13 @@ import lazy_loader as _lazy
 __version__ = "0.1.0"
 
 _SUBMODULE_ATTRS = {
-    "_errors": ["JaxsimpError", "PointCloudError", "PointFileError", "ReconstructionError"],
+    "_errors": [
+        "JaxsimpError",
+        "OutlierWarning",
+        "PointCloudError",
+        "PointFileError",
+        "ReconstructionError",
+    ],
     "_anim._affine": ["apply_affine", "fit_affine", "normalise_frames"],
     "_anim._metrics": ["animation_errors", "bbox_diagonal", "bpvf", "kg_error", "vertex_errors"],
     "_anim._pca": ["axis_pca", "pca_frames"],

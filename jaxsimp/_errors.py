@@ -21,3 +21,9 @@ class PointCloudError(JaxsimpError):
 
 class ReconstructionError(JaxsimpError):
     """The points cannot be triangulated (too few, non-finite, or no triangle found)."""
+
+
+class OutlierWarning(UserWarning):
+    """A point lies so far from the rest of its cloud or frame (`jaxsimp.internal.far_points`)
+    that statistics relative to the bounding box (error targets, flatness, costs) are set by it,
+    not by the shape."""

@@ -24,6 +24,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "_points._octree": ["OctreeResult", "octree_simplify"],
         "_points._contraction": ["ContractionResult", "contract", "plane_quadrics"],
         "_points._simplify": ["check_points"],
+        "_points._neighbours": ["far_points"],
         "_mesh._hierarchy": [
             "depth_first_hierarchy",
             "level_meshes",

@@ -25,6 +25,7 @@ import json
 import os
 import pathlib
 import sys
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -86,7 +87,12 @@ def cli_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None)
     args = parser.parse_args(argv)
     name = f"{parser.prog} {args.command}"
     try:
-        return args.run(args)
+        with warnings.catch_warnings():
+            # A library warning (e.g. jaxsimp.OutlierWarning) as one line, like an error.
+            warnings.showwarning = lambda message, *_, **__: print(
+                f"{name}: warning: {_one_line(message)}", file=sys.stderr
+            )
+            return args.run(args)
     except KeyboardInterrupt:
         print(f"{name}: interrupted", file=sys.stderr)
         return 130

@@ -10,6 +10,8 @@ Based on: thesis §3.1 (neighbourhoods and the sphere of influence).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from jaxtyping import Bool, Float, Int
 from scipy.spatial import cKDTree
@@ -87,6 +89,42 @@ def isolated_points(
     far = np.linalg.norm(x - x[np.asarray(neighbours)[:, -1]], axis=1)
     typical = float(np.median(far))
     return far > factor * typical if typical > 0 else np.zeros(x.shape[0], bool)
+
+
+class FarPoints(NamedTuple):
+    """Result of `far_points`: K far points, farthest first."""
+
+    index: np.ndarray  # int64 [K, ndim − 1]: as np.argwhere gives it, (point,) or (frame, vertex)
+    ratio: np.ndarray  # float64 [K]: distance from the centre over the median distance
+    median: np.ndarray  # float64 [...]: each cloud's median distance from its centre
+
+
+def far_points(points: ArrayLike, *, factor: float = 100.0) -> FarPoints:
+    """Points over `factor` × the median distance from the centre of their cloud.
+
+    One point far out sets a cloud's bounding box, so every quantity relative to it (an error
+    target, a flatness, a pair cost) is set by that point and not by the shape; this is the
+    statistic that says so. The centre is the per-axis median, not the mean, which the point
+    itself drags along (one point at 1e5 among 100 at the origin moves the mean by 1e3).
+
+    points: float [..., N, 3], a cloud [N, 3] or frames [F, V, 3] (each frame its own cloud).
+    factor: > 1, e.g. 100.0. Returns `FarPoints`: their indices (int64 [K, ndim − 1], as
+    `np.argwhere` gives them), their distance over their cloud's median, and the medians. None
+    are far in a cloud whose median distance is 0 (over half its points coincide).
+    """
+    if not factor > 1:
+        raise ValueError(f"factor must be > 1, got {factor}")
+    x = np.asarray(points, dtype=np.float64)
+    if x.ndim < 2 or x.shape[-1] != 3:
+        raise ValueError(f"points must have shape [..., N, 3], got {x.shape}")
+    dist = np.linalg.norm(x - np.median(x, axis=-2, keepdims=True), axis=-1)
+    median = np.median(dist, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(median[..., None] > 0, dist / median[..., None], 0.0)
+    index = np.argwhere(ratio > factor)
+    r = ratio[tuple(index.T)]
+    order = np.argsort(-r, kind="stable")
+    return FarPoints(index[order].astype(np.int64), r[order], median)
 
 
 def ball_neighbours(
