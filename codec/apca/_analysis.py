@@ -18,16 +18,23 @@ Karni & Gotsman, "Compression of soft-body animation sequences", Computers & Gra
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
 
+from ._errors import ApcaError
 from ._prediction import Levels, mesh_levels
 from ._record import Record
 
 # Frames per block of every sweep over the input: blocks start at multiples of it, so that the
 # arithmetic (and so the file) does not depend on how a streamed input is chunked.
 BLOCK = 32
+# Largest |coordinate| encoded. Decoded frames are float32 (max 3.4e38), and the encoder sums
+# squares of coordinates and errors in float64 (max 1.8e308): within ±1e30 neither overflows.
+MAX_COORD = 1e30
+# Distance from the frame's centre, over the median, beyond which a vertex warns (`FarVertices`).
+FAR = 100.0
 
 
 Blocks = Callable[[], Iterator[tuple[int, np.ndarray]]]
@@ -74,6 +81,69 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None)
     denom = kg_denominator(sum(frame_spread(b) for _, b in blocks()), x.shape, diag)
     levels = mesh_levels(faces, v) if faces is not None else None
     return Analysis(blocks, f, v, diag, a, ref_radius(ref), mean, svd, levels, denom, affine)
+
+
+def check_range(x: np.ndarray, first: int = 0) -> None:
+    """ApcaError naming the first coordinate of the frames x [b, V, 3] (frame `first` on)
+    beyond ±MAX_COORD."""
+    big = np.abs(x) > MAX_COORD
+    if big.any():
+        f, v, a = (int(i) for i in np.argwhere(big)[0])
+        raise ApcaError(
+            f"frames: vertex {v} at frame {first + f} has {'xyz'[a]} = {x[f, v, a]:g}, beyond "
+            f"the encoder's range ±{MAX_COORD:g}"
+        )
+
+
+class FarVertices:
+    """The vertices over FAR × the median distance from their frame's centre
+    (`jaxsimp.internal.far_points`), gathered block by block in a sweep over the frames."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.worst = None  # (ratio, frame, vertex, position [3], median distance of the frame)
+
+    def add(self, first: int, block: np.ndarray) -> None:
+        from jaxsimp.internal import far_points
+
+        far = far_points(block, factor=FAR)
+        self.count += len(far.ratio)
+        if far.ratio.size and (self.worst is None or far.ratio[0] > self.worst[0]):
+            f, v = (int(i) for i in far.index[0])
+            self.worst = (float(far.ratio[0]), first + f, v, block[f, v].copy(), far.median[f])
+
+    def _where(self) -> str:
+        ratio, f, v, p, _ = self.worst
+        xyz = ", ".join(f"{float(c):g}" for c in p)
+        return (
+            f"vertex {v} at frame {f} ({xyz}) lies {ratio:.3g}× the median distance from the "
+            "frame's centre"
+        )
+
+    def warn(self) -> None:
+        """OutlierWarning naming the farthest vertex, if any is over FAR×."""
+        if self.worst is None:
+            return
+        from jaxsimp import OutlierWarning
+
+        more = f" ({self.count - 1} more vertex-frames over {FAR:g}×)" if self.count > 1 else ""
+        warnings.warn(
+            f"frames: {self._where()}{more}: the error targets and the KG, RMS and max errors "
+            "are relative to the extent it sets, so the rest of the shape may be coded far more "
+            "coarsely than they suggest",
+            OutlierWarning,
+            stacklevel=3,
+        )
+
+    def check_step(self, step: float) -> None:
+        """ApcaError where the mean shape's quantisation step reaches the median distance of the
+        farthest vertex's frame: the rest of the shape would decode to a point."""
+        if self.worst is not None and step >= self.worst[4]:
+            raise ApcaError(
+                f"frames: {self._where()}: the mean shape's quantisation step ({step:.3g}) is "
+                f"over the rest of the shape's median radius ({self.worst[4]:.3g}), which would "
+                "decode to a point; remove that vertex or encode it apart"
+            )
 
 
 def array_blocks(x: np.ndarray) -> Blocks:

@@ -24,7 +24,7 @@ import msgpack
 import numpy as np
 
 from . import _streaming
-from ._analysis import analyse
+from ._analysis import FarVertices, analyse, array_blocks, check_range
 from ._container import (
     ENTROPY_ZSTD_PLANES,
     MAX_FACES,
@@ -77,7 +77,11 @@ def encode(
     """Compress an animation into the bytes of a .apca file.
 
     Args:
-        frames: float [F, V, 3] vertex positions, e.g. a float32 array from `apca.read_animation`.
+        frames: float [F, V, 3] vertex positions, e.g. a float32 array from `apca.read_animation`;
+            finite, within ±1e30 (ApcaError beyond). A vertex over 100× the median distance
+            from its frame's centre warns (`jaxsimp.OutlierWarning`: the targets are relative
+            to the extent it sets), and ApcaError where it leaves the rest of the shape under
+            one quantisation step (it would decode to a point).
         faces: optional int [T, 3] triangles (stored losslessly; needed for OBJ and USD meshes).
         fps: playback rate in frames per second, e.g. 24.0 (> 0).
         bases: (k_x, k_y, k_z) PCA bases per axis, each in [0, min(F, V)]; exclusive with `kg`.
@@ -98,6 +102,10 @@ def encode(
     x = _check_frames(frames)
     tri = _check_faces(faces, x.shape[1])
     _check_targets(fps=fps, bases=bases, kg=kg, bpvf=bpvf, max_error=max_error)
+    far = FarVertices()
+    for first, block in array_blocks(x)():
+        far.add(first, block)
+    far.warn()
     if not 4 <= bits <= _MAX_BITS:
         raise ValueError(f"bits must be in [4, {_MAX_BITS}], got {bits}")
     meta = _pack_metadata(metadata)
@@ -116,7 +124,9 @@ def encode(
         def analyse_frames(track, rank):
             return analyse(x, tri, affine=track)
 
-        return _searched_file(analyse_frames, n_frames, tri, fps, meta, kg, bpvf, max_error, affine)
+        return _searched_file(
+            analyse_frames, n_frames, tri, fps, meta, kg, bpvf, max_error, affine, far
+        )
     import jaxsimp  # the fixed-precision policy's affine fit and PCA, on first use
 
     diag = jaxsimp.bbox_diagonal(x) or 1.0
@@ -141,6 +151,7 @@ def encode(
         else 1.0
     )
     mean_step = _pow2_step(diag / gain, _MEAN_BITS)
+    far.check_step(mean_step)
     qmean = quantise(y.mean(axis=0), mean_step, what="mean")
     d = y - dequantise(qmean, mean_step)
     say("per-axis PCA")
@@ -204,7 +215,8 @@ def encode_chunks(
     Args:
         open_chunks: a callable that returns a fresh iterable of float [f_i, V, 3] chunks in
             frame order, the same frames on every call (it is called once per pass), e.g.
-            ``lambda: apca.iter_animation_chunks("clip.pc2", 64)``.
+            ``lambda: apca.iter_animation_chunks("clip.pc2", 64)``; coordinates and far
+            vertices are checked as `encode` checks its frames.
         n_frames: the total frame count when known (checked on every pass; shows progress).
         faces, fps, kg, bpvf, max_error, affine, metadata: as in `encode` (affine True tries the
             similarity track and none, and keeps the smaller file). Default target KG 0.5 %.
@@ -244,6 +256,7 @@ def encode_chunks(
             f"{MAX_FRAMES}, V <= {MAX_VERTICES}"
         )
     tri = _check_faces(faces, stats.n_vertices)
+    stats.far.warn()
     levels = mesh_levels(tri, stats.n_vertices) if tri is not None else None
 
     fits = {}  # per track: a larger rank redoes only the PCA
@@ -258,7 +271,7 @@ def encode_chunks(
         )
 
     return _searched_file(
-        analyse_stream, stats.n_frames, tri, fps, meta, kg, bpvf, max_error, affine
+        analyse_stream, stats.n_frames, tri, fps, meta, kg, bpvf, max_error, affine, stats.far
     )
 
 
@@ -279,8 +292,11 @@ def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
         raise ValueError(f"kg must be a positive finite percentage, got {kg}")
 
 
-def _searched_file(analyse_track, n_frames, tri, fps, meta, kg, bpvf, max_error, affine) -> bytes:
-    """The rate-distortion search over `analyse_track(track, rank)`, coded as a whole file."""
+def _searched_file(
+    analyse_track, n_frames, tri, fps, meta, kg, bpvf, max_error, affine, far: FarVertices
+) -> bytes:
+    """The rate-distortion search over `analyse_track(track, rank)`, coded as a whole file;
+    ApcaError where a far vertex (`far`) left the rest of the shape under one step."""
     envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
     coded = search_target(
         analyse_track,
@@ -291,6 +307,7 @@ def _searched_file(analyse_track, n_frames, tri, fps, meta, kg, bpvf, max_error,
         affine=affine,
         envelope=envelope,
     )
+    far.check_step(coded.plan.steps["mean"])
     return coded.file(envelope)
 
 
@@ -329,6 +346,7 @@ def _check_frames(frames) -> np.ndarray:
     x, bad = _streaming.float_frames(x)
     if bad is not None:
         raise ValueError(f"frames contain NaN or Inf (first at frame {bad})")
+    check_range(x)
     return x
 
 

@@ -29,7 +29,9 @@ from ._analysis import (
     BLOCK,
     Analysis,
     Blocks,
+    FarVertices,
     canonical_signs,
+    check_range,
     fit_similarity,
     frame_spread,
     kg_denominator,
@@ -123,6 +125,7 @@ class Source:
         x, bad = float_frames(chunk)
         if bad is not None:
             raise ValueError(f"{where}: NaN or Inf at frame {first + bad}")
+        check_range(x, first)
         return x
 
 
@@ -150,11 +153,14 @@ def _take(pending: list[np.ndarray], n: int) -> tuple[np.ndarray, list[np.ndarra
 
 
 class Stats:
-    """What the first pass learns: frame count, reference shape, extent, KG's denominator."""
+    """What the first pass learns: frame count, reference shape, extent, KG's denominator, far
+    vertices."""
 
     def __init__(self, source: Source):
         total, lo, hi, spread = None, None, None, 0.0
-        for _, block in source.sweep("mean and extent"):
+        self.far = FarVertices()
+        for first, block in source.sweep("mean and extent"):
+            self.far.add(first, block)
             total = block.sum(0) if total is None else total + block.sum(0)
             b_lo, b_hi = block.min((0, 1)), block.max((0, 1))
             lo = b_lo if lo is None else np.minimum(lo, b_lo)
