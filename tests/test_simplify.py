@@ -29,7 +29,7 @@ def _cube_surface(n=2500, seed=1):
         (np.zeros((0, 3)), "empty"),
         (
             np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, np.nan], [1, 1, 1]]),
-            "non-finite.*index 3",
+            r"1 point is not finite \(point 3: 0 0 nan\)",
         ),
         (np.eye(3), "N = 3"),
         (np.c_[np.linspace(0, 1, 50), 2 * np.linspace(0, 1, 50), np.zeros(50)], "collinear"),
@@ -256,7 +256,7 @@ def test_bad_point_files(tmp_path):
     with pytest.raises(jaxsimp.PointFileError, match="4 columns"):
         jaxsimp.read_points(tmp_path / "c.xyz")
     (tmp_path / "d.ply").write_bytes(b"ply\nformat nonsense\n")
-    with pytest.raises(jaxsimp.PointFileError, match="cannot read"):
+    with pytest.raises(jaxsimp.PointFileError, match="d.ply: not a valid PLY file: no end_header"):
         jaxsimp.read_points(tmp_path / "d.ply")
     with pytest.raises(ValueError, match="XYZ files cannot hold faces"):
         jaxsimp.write_points(tmp_path / "e.xyz", np.zeros((3, 3)), faces=np.zeros((1, 3), int))
@@ -297,7 +297,7 @@ def test_cli_simplify_report_and_exit_codes(tmp_path, capsys):
     capsys.readouterr()
     assert main(["simplify", str(bad), "-o", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err
-    assert "non-finite" in err and err.count("\n") == 1
+    assert f"{bad}: 1 point is not finite (point 2: nan 1 0)" in err and err.count("\n") == 1
     with pytest.raises(SystemExit) as usage:
         main(["simplify", str(src), "-o", str(out), "--flatness", "0.01", "--target", "5"])
     assert usage.value.code == 2

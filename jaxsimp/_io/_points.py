@@ -25,6 +25,17 @@ from ._files import atomic_path
 from ._obj import parse_obj
 
 FORMATS = (".ply", ".obj", ".xyz", ".npz")
+_PLY_HEADER_MAX = 1 << 16  # bytes searched for end_header
+_PLY_SIZES = {
+    t: n
+    for n, names in (
+        (1, ("char", "uchar", "int8", "uint8")),
+        (2, ("short", "ushort", "int16", "uint16")),
+        (4, ("int", "uint", "int32", "uint32", "float", "float32")),
+        (8, ("double", "float64")),
+    )
+    for t in names
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,8 +70,11 @@ def _from_trimesh(obj: object, path: pathlib.Path) -> PointData:
     faces = None if faces is None or len(faces) == 0 else np.asarray(faces, dtype=np.int32)
     normals = None
     ply = getattr(obj, "metadata", {}).get("_ply_raw", {}).get("vertex", {}).get("data")
-    if ply is not None and all(c in ply.dtype.names for c in ("nx", "ny", "nz")):
-        normals = np.stack([ply["nx"], ply["ny"], ply["nz"]], axis=1).astype(np.float32)
+    # Binary PLY: a structured array; ASCII: a dict of columns.
+    names = () if ply is None else ply.dtype.names if hasattr(ply, "dtype") else tuple(ply)
+    if all(c in names for c in ("nx", "ny", "nz")):
+        columns = [np.asarray(ply[c]).reshape(-1) for c in ("nx", "ny", "nz")]
+        normals = np.stack(columns, axis=1).astype(np.float32)
     return PointData(vertices, normals, faces)
 
 
@@ -95,13 +109,15 @@ def read_points(path: str | os.PathLike) -> PointData:
             mesh = parse_obj(path)
             data = PointData(mesh.vertices, mesh.normals, mesh.faces)
         else:
+            _check_ply(path)
             import trimesh  # PLY (and what else trimesh reads); 1-2 s to import
 
             data = _from_trimesh(trimesh.load(path, process=False, force=None), path)
     except (ValueError, KeyError, IndexError, OSError) as exc:
         if isinstance(exc, PointFileError):
             raise
-        raise PointFileError(f"{path}: cannot read as {ext[1:].upper()}: {exc}") from exc
+        what = "not a valid PLY file" if ext == ".ply" else f"cannot read as {ext[1:].upper()}"
+        raise PointFileError(f"{path}: {what}: {exc}") from exc
     p = data.points
     if p.ndim != 2 or p.shape[1] != 3:
         raise PointFileError(f"{path}: points have shape {p.shape}; expected [N, 3]")
@@ -111,7 +127,87 @@ def read_points(path: str | os.PathLike) -> PointData:
         )
     if data.faces is not None and (data.faces.ndim != 2 or data.faces.shape[1] != 3):
         raise PointFileError(f"{path}: faces have shape {data.faces.shape}; expected [T, 3]")
+    if (
+        data.faces is not None
+        and data.faces.size
+        and not (0 <= data.faces.min() and data.faces.max() < len(p))
+    ):
+        raise PointFileError(
+            f"{path}: face indices span [{data.faces.min()}, {data.faces.max()}], outside the "
+            f"{len(p)} points"
+        )
+    bad = ~np.isfinite(p).all(axis=1)
+    if bad.any():
+        i, count = int(np.argmax(bad)), int(bad.sum())
+        what = "1 point is" if count == 1 else f"{count} points are"
+        coords = " ".join(f"{float(v):g}" for v in p[i])
+        raise PointFileError(
+            f"{path}: {what} not finite ({'' if count == 1 else 'first: '}point {i}: {coords})"
+        )
     return data
+
+
+def _check_ply(path: pathlib.Path) -> None:
+    """PointFileError for a PLY file whose header is malformed or promises more data than the
+    file holds (what trimesh would fail on with an unrelated IndexError or read short)."""
+
+    def invalid(reason: str) -> PointFileError:
+        return PointFileError(f"{path}: not a valid PLY file: {reason}")
+
+    with open(path, "rb") as fh:
+        head = fh.read(_PLY_HEADER_MAX)
+    if head[:4] not in (b"ply\n", b"ply\r"):
+        raise invalid(f"it does not start with the line 'ply' (starts with {head[:8]!r})")
+    end = head.find(b"end_header")
+    body = head.find(b"\n", end) + 1 if end >= 0 else 0
+    if body == 0:
+        raise invalid(f"no end_header line in its first {_PLY_HEADER_MAX} bytes")
+    try:
+        lines = head[:end].decode("ascii").splitlines()[1:]
+    except UnicodeDecodeError:
+        raise invalid("its header is not ASCII text") from None
+    fmt, elements = None, []  # (name, count, minimum bytes per row)
+    for number, line in enumerate(lines, start=2):
+        words = line.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format" and len(words) == 3:
+            fmt = words[1]
+        elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
+            elements.append([words[1], int(words[2]), 0])
+        elif words[0] == "property" and elements and len(words) == 3 and words[1] in _PLY_SIZES:
+            elements[-1][2] += _PLY_SIZES[words[1]]
+        elif (
+            words[0] == "property"
+            and elements
+            and len(words) == 5
+            and words[1] == "list"
+            and words[2] in _PLY_SIZES
+            and words[3] in _PLY_SIZES
+        ):
+            elements[-1][2] += _PLY_SIZES[words[2]]  # at least the count
+        else:
+            raise invalid(f"header line {number} {line.strip()!r} is not a PLY header line")
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise invalid(f"format {fmt!r} (expected ascii, binary_little_endian or binary_big_endian)")
+    promised = ", ".join(f"{count} {name}" for name, count, _ in elements) or "no elements"
+    if fmt == "ascii":
+        need, rows = sum(count for _, count, _ in elements), 0
+        with open(path, "rb") as fh:
+            fh.seek(body)
+            for row in fh:
+                rows += bool(row.strip())
+                if rows >= need:
+                    break
+        if rows < need:
+            raise invalid(f"its header promises {promised} ({need} rows), but {rows} rows follow")
+    else:
+        need = sum(count * size for _, count, size in elements)
+        have = path.stat().st_size - body
+        if have < need:
+            raise invalid(
+                f"its header promises {promised} (at least {need} bytes), but {have} bytes follow"
+            )
 
 
 def write_obj(

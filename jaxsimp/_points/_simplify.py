@@ -12,24 +12,29 @@ Based on: Pauly et al. 2002 (PCA normals) and Hoppe et al. 1992 (their orientati
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-from .._errors import PointCloudError
+from .._errors import OutlierWarning, PointCloudError
 from .._padding import bucket, map_rows, pad_rows
 from .._types import ArrayLike
 from ._contraction import contract
 from ._dso import shape_operator
-from ._neighbours import isolated_points, knn
+from ._neighbours import far_points, isolated_points, knn
 from ._normals import estimate_normals
 from ._octree import OctreeCells, octree_for_target, octree_simplify, spatial_order
 
 METHODS = ("octree", "dso")
 # Relative second PCA eigenvalue below which a cloud is a line (no surface to simplify).
 _COLLINEAR = 1e-10
+# Largest spread, relative to the largest coordinate, of points that coincide (4 float32 ulps).
+_COINCIDE = 4.0 * float(np.finfo(np.float32).eps)
+# Distance from the centre, over the median, beyond which a point warns (`far_points`).
+_FAR = 100.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,27 +82,67 @@ def check_points(points: ArrayLike, *, name: str = "points") -> Float[np.ndarray
     x = np.asarray(points)
     if x.ndim != 2 or x.shape[1] != 3:
         raise ValueError(f"{name} must have shape [N, 3], got {x.shape}")
-    if x.shape[0] == 0:
+    n = x.shape[0]
+    if n == 0:
         raise PointCloudError(f"{name} is empty (0 points)")
     bad = ~np.isfinite(x).all(axis=1)
     if bad.any():
+        i = int(np.argmax(bad))
+        count = int(bad.sum())
+        what = "1 point is" if count == 1 else f"{count} points are"
         raise PointCloudError(
-            f"{name} has {int(bad.sum())} non-finite (NaN/Inf) points, "
-            f"first at index {int(np.argmax(bad))}"
+            f"{name}: {what} not finite ({'' if count == 1 else 'first: '}point {i}: "
+            f"{_coords(x[i])})"
         )
-    if x.shape[0] < 4:
-        raise PointCloudError(f"{name} has N = {x.shape[0]} points; at least 4 are needed")
-    x = x.astype(np.float32)
-    c = x - x.mean(axis=0)
-    lam = np.linalg.eigvalsh(c.T.astype(np.float64) @ c)
-    if lam[2] <= 0:
-        raise PointCloudError(f"{name}: all {x.shape[0]} points coincide")
+    if n < 4:
+        raise PointCloudError(f"{name} has N = {n} points; at least 4 are needed")
+    x32 = x.astype(np.float32)
+    if not np.isfinite(x32).all():
+        i = int(np.argmax(~np.isfinite(x32).all(axis=1)))
+        raise PointCloudError(f"{name}: point {i} ({_coords(x[i])}) is beyond float32's range")
+    x = x32
+    # Coincident to float32 precision: a spread of a few ulps of the coordinates (the
+    # eigenvalues of such a cloud are rounding noise, of either sign).
+    spread, scale = float(np.ptp(x, axis=0).max()), float(np.abs(x).max())
+    if spread <= _COINCIDE * scale:
+        raise PointCloudError(
+            f"{name}: all {n} points coincide (spread {spread:.3g} at coordinates up to "
+            f"{scale:.3g})"
+        )
+    c = x.astype(np.float64)
+    c -= c.mean(axis=0)
+    lam = np.linalg.eigvalsh(c.T @ c)
     if lam[1] <= _COLLINEAR * lam[2]:
         raise PointCloudError(
-            f"{name}: all {x.shape[0]} points are collinear "
-            f"(λ1/λ2 = {lam[1] / lam[2]:.1e}); no surface"
+            f"{name}: all {n} points are collinear "
+            f"(λ1/λ2 = {max(lam[1], 0.0) / lam[2]:.1e}); no surface"
         )
     return x
+
+
+def _coords(p: np.ndarray) -> str:
+    return " ".join(f"{float(v):g}" for v in p)
+
+
+def _warn_far(x: np.ndarray, dropped: np.ndarray) -> None:
+    """OutlierWarning for points over _FAR × the median distance from the centre
+    (`far_points`), which set the bounding box of every bounding-box-relative option."""
+    far = far_points(x, factor=_FAR)
+    if not far.index.size:
+        return
+    i = int(far.index[0, 0])
+    fate = (
+        "dropped as isolated"
+        if dropped[i]
+        else "kept: it sets the bounding box that max_cost and the octree are relative to"
+    )
+    more = f" and {len(far.ratio) - 1} more" if len(far.ratio) > 1 else ""
+    warnings.warn(
+        f"points: point {i} ({_coords(x[i])}) lies {far.ratio[0]:.3g}× the median distance "
+        f"from the centre{more} (over {_FAR:g}×); {fate}",
+        OutlierWarning,
+        stacklevel=3,
+    )
 
 
 def _count_target(n: int, target: int | None, ratio: float | None) -> int | None:
@@ -183,6 +228,9 @@ def simplify(
     # A stray point would be kept (its own octree cell, or no pair to contract) and set the
     # Hausdorff error: both methods run on the rest.
     kept, x, normals, nb = _drop_isolated(x, all_normals, nb, k=k, isolation=isolation)
+    dropped = np.ones(x_in.shape[0], bool)
+    dropped[order[kept]] = False
+    _warn_far(x_in, dropped)
     if count is not None:
         count = min(count, kept.size)
     padded = _pad(x, normals, nb)
