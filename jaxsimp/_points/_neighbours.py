@@ -117,14 +117,14 @@ def far_points(points: ArrayLike, *, factor: float = 100.0) -> FarPoints:
     x = np.asarray(points, dtype=np.float64)
     if x.ndim < 2 or x.shape[-1] != 3:
         raise ValueError(f"points must have shape [..., N, 3], got {x.shape}")
-    dist = np.linalg.norm(x - np.median(x, axis=-2, keepdims=True), axis=-1)
-    median = np.median(dist, axis=-1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(median[..., None] > 0, dist / median[..., None], 0.0)
-    index = np.argwhere(ratio > factor)
-    r = ratio[tuple(index.T)]
-    order = np.argsort(-r, kind="stable")
-    return FarPoints(index[order].astype(np.int64), r[order], median)
+    # Squared distances, medians along the last axis: one pass each over the frames.
+    diff = x - np.median(np.moveaxis(x, -1, -2), axis=-1)[..., None, :]
+    d2 = np.einsum("...i,...i->...", diff, diff)
+    m2 = np.median(d2, axis=-1)
+    index = np.argwhere((d2 > factor**2 * m2[..., None]) & (m2[..., None] > 0))
+    ratio = np.sqrt(d2[tuple(index.T)] / m2[tuple(index[:, :-1].T)])
+    order = np.argsort(-ratio, kind="stable")
+    return FarPoints(index[order].astype(np.int64), ratio[order], np.sqrt(m2))
 
 
 def ball_neighbours(
