@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import apca
+import jaxsimp
 from apca import _container
 from apca._container import Chunk, pack, unpack
 from apca._zstd_planes import encode_ints
@@ -44,20 +45,43 @@ def test_spec_tables_match_layout_constants():
     assert "`41 50 43 41`" in SPEC and _container.MAGIC.hex(" ") == "41 50 43 41"
     rows = dict((int(i), n) for i, n in re.findall(r"^\| (\d+) \| ([A-Z]+) \|", SPEC, re.M))
     assert rows == _container.CHUNK_NAMES
-    required = dict(
-        (n, flag == "set")
-        for n, flag in re.findall(r"^\| \d+ \| ([A-Z]+) \| (set|clear) \|", SPEC, re.M)
-    )
+    required = dict(re.findall(r"^\| \d+ \| ([A-Z]+) \| ([^|]+?) \|", SPEC, re.M))
     assert required == {
-        "HEAD": True,
-        "MEAN": True,
-        "BASES": True,
-        "COEFFS": True,
-        "AFFINE": True,
-        "FACES": False,
-        "META": False,
+        "HEAD": "set",
+        "MEAN": "set",
+        "BASES": "set",
+        "COEFFS": "set",
+        "AFFINE": "set",
+        "FACES": _FACES_FLAG,
+        "META": "clear",
     }
     assert f"### 6.1 Entropy codec {_container.ENTROPY_ZSTD_PLANES}:" in SPEC
+
+
+_FACES_FLAG = "set iff HEAD.predict = 1 (1.1+); else clear (so always in 1.0)"
+
+
+def _spec_faces_required(head: dict) -> bool:
+    """FACES's required flag as spec §3's table gives it for a file with this HEAD."""
+    cell = re.search(r"^\| 6 \| FACES \| ([^|]+?) \|", SPEC, re.M).group(1)
+    if cell in ("set", "clear"):
+        return cell == "set"
+    assert cell == _FACES_FLAG, f"spec §3 FACES flag {cell!r} has no rule here"
+    return head.get("predict") == 1
+
+
+@pytest.mark.parametrize("options", [{"bases": (1, 1, 1)}, {"kg": 1.0}], ids=["1.0", "1.2"])
+def test_faces_required_flag_is_what_the_spec_says(options):
+    frames, faces = jaxsimp.procedural_animation(n_frames=8, rings=5, segments=4)
+    minor, chunks = unpack(apca.encode(frames, faces=faces, **options))
+    head = msgpack.unpackb(chunks[0].payload)
+    (flag,) = [c.required for c in chunks if c.type == _container.FACES]
+    # The 1.0 encoder (explicit bases) never predicts over the mesh; the 1.1/1.2 one always
+    # does when there are faces.
+    assert (minor > 0, head.get("predict"), flag) == (
+        (False, None, False) if "bases" in options else (True, 1, True)
+    )
+    assert flag == _spec_faces_required(head)
 
 
 def _spec_preamble_matches() -> bool:
