@@ -32,6 +32,7 @@ _SUBMODULE_ATTRS = {
     "_points._normals": ["estimate_normals", "orient_normals", "pca_normals", "surface_variation"],
     "_points._octree": ["OctreeCells"],
     "_points._simplify": ["Simplified", "simplify"],
+    "_points._synthetic": ["procedural_points"],
     "_mesh._dummy_merge": ["merge_dummy_vertices"],
     "_mesh._flip": ["flip_edges"],
     "_mesh._hierarchy": ["Hierarchy"],

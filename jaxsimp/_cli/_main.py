@@ -1,4 +1,5 @@
-"""`jaxsimp simplify` and the `jaxsimp` parser; `reconstruct` and `lod` come from `_mesh`.
+"""`jaxsimp simplify` and the `jaxsimp` parser; `reconstruct` and `lod` come from `_mesh`,
+`demo` from `_demo`.
 
 Uses only the public jaxsimp API; exit codes and errors as in `_core` (0 ok, 1 data or file
 error, 2 usage).
@@ -81,11 +82,39 @@ def _add_simplify(commands) -> None:
     p.set_defaults(run=_run_simplify)
 
 
+def _add_demo(commands) -> None:
+    from ._demo import MIN_POINTS, run
+
+    p = add_command(
+        commands,
+        "demo",
+        help="simplify and reconstruct a built-in procedural point cloud (no downloads)",
+        description="Sample a torus, keep 10 % of its points (octree, dso), triangulate them as "
+        "'jaxsimp reconstruct' does and print each mesh's size, Metro error against the analytic "
+        "surface and time.",
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        metavar="DIR",
+        help="also write the input (torus.npz), the reference and the meshes (.ply) here",
+    )
+    p.add_argument(
+        "--points",
+        type=_positive_int,
+        default=20_000,
+        metavar="N",
+        help=f"points sampled on the torus, >= {MIN_POINTS}",
+    )
+    p.set_defaults(run=run)
+
+
 def parser() -> argparse.ArgumentParser:
-    """The `jaxsimp` parser: simplify, reconstruct, lod."""
+    """The `jaxsimp` parser: simplify, reconstruct, lod, demo."""
     top, commands = build_parser("jaxsimp", "Differentiable JAX simplification of 3D data.")
     _add_simplify(commands)
     add_mesh_commands(commands)
+    _add_demo(commands)
     return top
 
 
