@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import pathlib
+import tokenize
 import zipfile
 import zlib
 from collections.abc import Iterator
@@ -30,6 +31,10 @@ _NPZ_READ_BYTES = 1 << 20
 # What zipfile raises on damaged archives; it reports an unknown compression method with
 # NotImplementedError and an encrypted member with RuntimeError.
 _ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError, NotImplementedError, RuntimeError)
+# What NumPy raises on a damaged .npy header (it tokenizes the header's dict literal).
+_NPY_ERRORS = (*_ZIP_ERRORS, ValueError, SyntaxError, tokenize.TokenError)
+# Deflate expands at most 1032:1, so a zip entry claiming more is lying (a bomb without bytes).
+_DEFLATE_RATIO = 1032
 
 
 def npz_open(path: pathlib.Path) -> zipfile.ZipFile:
@@ -47,12 +52,45 @@ def npz_open(path: pathlib.Path) -> zipfile.ZipFile:
 
 def _npz_small(path: pathlib.Path, zf: zipfile.ZipFile, name: str) -> np.ndarray | None:
     try:
-        with zf.open(name + ".npy") as fp:
-            return np.lib.format.read_array(fp, allow_pickle=False)
+        info = zf.getinfo(name + ".npy")
     except KeyError:
         return None
-    except (*_ZIP_ERRORS, ValueError) as err:
+    try:
+        with zf.open(info) as fp:  # the header's size must match the member's, before reading
+            shape, _, dtype = _npy_header(fp)
+            _check_member_size(path, info, name, shape, dtype, info.file_size - fp.tell())
+        with zf.open(info) as fp:
+            return np.lib.format.read_array(fp, allow_pickle=False)
+    except _NPY_ERRORS as err:
         raise ApcaError(f"{path}: cannot read array {name!r}: {err}") from err
+
+
+def _npy_header(fp) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """(shape, fortran_order, dtype) of the .npy stream `fp`, left at its first value."""
+    fmt = np.lib.format
+    version = fmt.read_magic(fp)
+    readers = {(1, 0): fmt.read_array_header_1_0, (2, 0): fmt.read_array_header_2_0}
+    if version not in readers:
+        raise ValueError(f"unsupported .npy version {version}")
+    return readers[version](fp)
+
+
+def _check_member_size(path, info: zipfile.ZipInfo, name: str, shape, dtype, stored: int) -> None:
+    """The member's data must be exactly what its header's shape needs, and the zip entry's
+    uncompressed size must be one its compressed bytes can produce."""
+    if info.file_size > _DEFLATE_RATIO * info.compress_size + (1 << 10) or (
+        info.compress_type == zipfile.ZIP_STORED and info.file_size != info.compress_size
+    ):
+        raise ApcaError(
+            f"{path}: corrupt .npz archive: member {info.filename!r} claims {info.file_size} "
+            f"bytes from {info.compress_size} compressed"
+        )
+    expected = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if stored != expected:
+        problem = "truncated" if stored < expected else "trailing bytes in"
+        raise ApcaError(
+            f"{path}: {problem} {name!r} {list(shape)}: expected {expected} bytes, got {stored}"
+        )
 
 
 def npz_extras(
@@ -111,7 +149,6 @@ class _NpzVertices:
 
 def npz_vertices(path: pathlib.Path, zf: zipfile.ZipFile) -> _NpzVertices:
     """Open 'vertices' and check its .npy header against the member's stored size."""
-    fmt = np.lib.format
     try:
         info = zf.getinfo("vertices.npy")
     except KeyError as err:
@@ -121,12 +158,8 @@ def npz_vertices(path: pathlib.Path, zf: zipfile.ZipFile) -> _NpzVertices:
         ) from err
     try:
         fp = zf.open(info)
-        version = fmt.read_magic(fp)
-        readers = {(1, 0): fmt.read_array_header_1_0, (2, 0): fmt.read_array_header_2_0}
-        if version not in readers:
-            raise ValueError(f"unsupported .npy version {version}")
-        shape, fortran, dtype = readers[version](fp)
-    except (*_ZIP_ERRORS, ValueError) as err:
+        shape, fortran, dtype = _npy_header(fp)
+    except _NPY_ERRORS as err:
         raise ApcaError(f"{path}: cannot read array 'vertices': {err}") from err
     try:
         return _checknpz_vertices(path, info, fp, shape, fortran, dtype)
@@ -141,12 +174,7 @@ def _checknpz_vertices(path, info, fp, shape, fortran, dtype) -> _NpzVertices:
     if dtype.kind not in "iuf" or dtype.hasobject:
         raise ApcaError(f"{path}: 'vertices' must be real numbers, got dtype {dtype}")
     n_frames, n_vertices = int(shape[0]), int(shape[1])
-    expected, stored = n_frames * n_vertices * 3 * dtype.itemsize, info.file_size - fp.tell()
-    if stored != expected:
-        problem = "truncated" if stored < expected else "trailing bytes in"
-        raise ApcaError(
-            f"{path}: {problem} 'vertices' {list(shape)}: expected {expected} bytes, got {stored}"
-        )
+    _check_member_size(path, info, "vertices", shape, dtype, info.file_size - fp.tell())
     if n_frames == 0 or n_vertices == 0:
         raise ApcaError(f"{path}: empty animation: {n_frames} frames, {n_vertices} vertices")
     return _NpzVertices(fp, n_frames, n_vertices, dtype, fortran)

@@ -20,7 +20,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel
 
 from ._errors import ApcaError
-from ._files import Animation
+from ._files import Animation, check_faces, check_frames
 
 
 def read_usd_animation(
@@ -54,7 +54,16 @@ def read_usd_animation(
     try:
         stage = Usd.Stage.Open(str(path), load=Usd.Stage.LoadAll)
     except Tf.ErrorException as error:
-        raise ApcaError(f"USD cannot open {str(path)!r}: {error}") from None
+        raise ApcaError(f"USD cannot open {str(path)!r}: {_usd_message(error)}") from None
+    try:  # crate files load values lazily: damage shows up as Tf errors while evaluating
+        return _evaluate(stage, prim, frames, path)
+    except Tf.ErrorException as error:
+        raise ApcaError(f"USD cannot read {str(path)!r}: {_usd_message(error)}") from None
+
+
+def _evaluate(
+    stage: Usd.Stage, prim: str | None, frames: tuple[int, int | None] | None, path: pathlib.Path
+) -> Animation:
     geom = _find_geometry(stage, prim, path)
     skel_root = UsdSkel.Root.Find(geom.GetPrim())
     skinned = bool(skel_root) and geom.GetPrim().HasAPI(UsdSkel.BindingAPI)
@@ -66,12 +75,27 @@ def read_usd_animation(
         if not UsdSkel.BakeSkinning(skel_root, Gf.Interval(times[0], times[-1])):
             raise ApcaError(f"UsdSkel could not skin {skel_root.GetPath()} in {str(path)!r}")
     out = _world_points(geom, times)
+    where = f"{path} {geom.GetPath()}"
+    check_frames(out, where)  # NaN/Inf points, or a transform whose projective w is 0
     faces = _triangles(UsdGeom.Mesh(geom.GetPrim())) if geom.GetPrim().IsA(UsdGeom.Mesh) else None
-    if faces is not None and faces.size and faces.max() >= out.shape[1]:
-        raise ApcaError(
-            f"{geom.GetPath()} has face indices up to {faces.max()} but {out.shape[1]} points"
-        )
-    return Animation(out, faces, float(stage.GetTimeCodesPerSecond()))
+    if faces is not None:
+        faces = check_faces(faces, out.shape[1], where)
+    fps = float(stage.GetTimeCodesPerSecond())
+    if not (math.isfinite(fps) and fps > 0):
+        raise ApcaError(f"{path}: timeCodesPerSecond must be a positive number, got {fps}")
+    return Animation(out, faces, fps)
+
+
+def _usd_message(error: Tf.ErrorException) -> str:
+    """USD's error text on one line; its messages quote the file's bytes, which need not be
+    UTF-8 (str() of the exception then raises UnicodeDecodeError)."""
+    parts = []
+    for e in error.args:
+        try:
+            parts.append(" ".join(str(getattr(e, "commentary", e)).split()))
+        except UnicodeDecodeError:
+            parts.append("(message not valid UTF-8)")
+    return "; ".join(parts)
 
 
 def _mesh_prims(stage: Usd.Stage) -> list[str]:
