@@ -138,11 +138,14 @@ def Mesh "M"
     int[] faceVertexCounts = [3]
     int[] faceVertexIndices = [{indices}]
     point3f[] points.timeSamples = {{
-        0: [(0, 0, 0), (1, 0, 0), (0, 1, 0)],
+        0: {s0},
         1: [(0, 0, 0), ({x}, 0, 0), (0, 1, 0)],
     }}
 }}
 """
+
+
+_FIRST = "[(0, 0, 0), (1, 0, 0), (0, 1, 0)]"
 
 
 @pytest.mark.parametrize(
@@ -152,14 +155,18 @@ def Mesh "M"
         ({"x": "1e39"}, "frame 1 (0-based) has NaN/Inf at vertex 1"),  # float32 overflow
         ({"indices": "0, -1, 2"}, "face 0 [0, -1, 2] indexes outside the 3 vertices"),
         ({"fps": "-24"}, "timeCodesPerSecond must be a positive number, got -24.0"),
+        ({"s0": "None"}, "/M: no [N, 3] points at time code 0: None"),  # a blocked sample
     ],
 )
 def test_usd_garbage_found_by_the_fuzzer_is_an_apca_error(tmp_path, fields, message):
-    """read_usd_animation returned NaN frames, negative face indices and a negative rate."""
+    """read_usd_animation returned NaN frames, negative face indices and a negative rate, and
+    raised TypeError on a blocked points sample."""
     import apca
 
     path = tmp_path / "m.usda"
-    path.write_text(_USDA.format(**({"fps": 24, "indices": "0, 1, 2", "x": 1} | fields)))
+    path.write_text(
+        _USDA.format(**({"fps": 24, "indices": "0, 1, 2", "x": 1, "s0": _FIRST} | fields))
+    )
     with pytest.raises(apca.ApcaError, match=re.escape(message)) as info:
         apca.read_usd_animation(path)
     assert str(path) in str(info.value) and "\n" not in str(info.value)

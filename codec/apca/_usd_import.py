@@ -74,8 +74,8 @@ def _evaluate(
         stage.SetEditTarget(stage.GetSessionLayer())
         if not UsdSkel.BakeSkinning(skel_root, Gf.Interval(times[0], times[-1])):
             raise ApcaError(f"UsdSkel could not skin {skel_root.GetPath()} in {str(path)!r}")
-    out = _world_points(geom, times)
     where = f"{path} {geom.GetPath()}"
+    out = _world_points(geom, times, where)
     check_frames(out, where)  # NaN/Inf points, or a transform whose projective w is 0
     faces = _triangles(UsdGeom.Mesh(geom.GetPrim())) if geom.GetPrim().IsA(UsdGeom.Mesh) else None
     if faces is not None:
@@ -162,11 +162,14 @@ def _time_codes(
     return np.asarray(samples, dtype=np.float64)
 
 
-def _world_points(geom: UsdGeom.PointBased, times: np.ndarray) -> np.ndarray:
+def _world_points(geom: UsdGeom.PointBased, times: np.ndarray, where: str) -> np.ndarray:
     attr = geom.GetPointsAttr()
     out = None
     for t, time in enumerate(times):
-        points = np.asarray(attr.Get(time), dtype=np.float64)
+        value = attr.Get(time)  # None where the sample is blocked or the value unreadable
+        points = np.zeros(0) if value is None else np.asarray(value, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ApcaError(f"{where}: no [N, 3] points at time code {time:g}: {value!r:.80}")
         if out is None:
             out = np.empty((len(times), len(points), 3), dtype=np.float32)
         if points.shape != out.shape[1:]:
@@ -180,8 +183,9 @@ def _world_points(geom: UsdGeom.PointBased, times: np.ndarray) -> np.ndarray:
 
 def _transform(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """Row-vector points [N, 3] times a 4x4 matrix, with the projective divide Gf applies."""
-    h = points @ matrix[:3] + matrix[3]
-    return h[:, :3] / h[:, 3:]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # check_frames reports
+        h = points @ matrix[:3] + matrix[3]
+        return h[:, :3] / h[:, 3:]
 
 
 def _triangles(mesh: UsdGeom.Mesh) -> np.ndarray:
