@@ -412,6 +412,12 @@ def _apca_bomb(rnd: random.Random, data: bytes, other: bytes) -> bytes:
     return _container.pack(out, minor=minor)
 
 
+_DESCRS = (
+    "<f4", "<f8", ">f4", "<f2", "<i4", "<i8", "|u1", "|b1", "<c8", "|O", "<U4", "|S4", "|V12",
+    "<M8[s]", "<m8[s]", "f4", "x",
+)  # fmt: skip
+
+
 def _npy_read_header(fp: io.BytesIO, version: tuple[int, int]):
     fmt = np.lib.format
     if version == (1, 0):
@@ -447,29 +453,7 @@ def _npy_header(rnd: random.Random, member: bytes) -> bytes:
             dims.insert(rnd.randint(0, len(dims)), rnd.choice((0, 1, 3)))
         shape_text = repr(tuple(dims))
     elif what == "dtype":
-        descr = repr(
-            rnd.choice(
-                (
-                    "<f4",
-                    "<f8",
-                    ">f4",
-                    "<f2",
-                    "<i4",
-                    "<i8",
-                    "|u1",
-                    "|b1",
-                    "<c8",
-                    "|O",
-                    "<U4",
-                    "|S4",
-                    "|V12",
-                    "<M8[s]",
-                    "<m8[s]",
-                    "f4",
-                    "x",
-                )
-            )
-        )
+        descr = repr(rnd.choice(_DESCRS))
         if rnd.random() < 0.2:
             descr = "[('x', '<f4'), ('y', '<f4'), ('z', '<f4')]"
     elif what == "fortran":
