@@ -528,7 +528,7 @@ def _npz_fields(rnd: random.Random, data: bytes, other: bytes) -> bytes:
 
 
 def _npz_bomb(rnd: random.Random, data: bytes, other: bytes) -> bytes:
-    """An .npz whose first array claims a shape of 48 MiB to 12 GiB, with the zip directory's
+    """An .npz whose first array claims a shape of 4 MiB to 4 GiB, with the zip directory's
     uncompressed size agreeing (the data is absent: the CRC check would fail at the end)."""
     with zipfile.ZipFile(io.BytesIO(data)) as zf:
         members = [(i.filename, zf.read(i)) for i in zf.infolist()]
@@ -540,7 +540,8 @@ def _npz_bomb(rnd: random.Random, data: bytes, other: bytes) -> bytes:
         shape, fortran, dtype = _npy_read_header(fp, fmt.read_magic(fp))
     except ValueError:
         return body
-    frames = rnd.choice((1 << 20, 1 << 24, 1 << 28)) // max(1, int(np.prod(shape[1:])))
+    values = rnd.choice((1 << 20, 1 << 27, 1 << 29, 1 << 29))  # float32: 4 MiB to 2 GiB
+    frames = values // max(1, int(np.prod(shape[1:])))
     shape = (frames, *shape[1:]) if len(shape) > 1 else (frames,)
     buf = io.BytesIO()
     descr = fmt.dtype_to_descr(dtype)

@@ -77,9 +77,13 @@ def _npy_header(fp) -> tuple[tuple[int, ...], bool, np.dtype]:
 
 def _check_member_size(path, info: zipfile.ZipInfo, name: str, shape, dtype, stored: int) -> None:
     """The member's data must be exactly what its header's shape needs, and the zip entry's
-    uncompressed size must be one its compressed bytes can produce."""
-    if info.file_size > _DEFLATE_RATIO * info.compress_size + (1 << 10) or (
-        info.compress_type == zipfile.ZIP_STORED and info.file_size != info.compress_size
+    sizes must be ones the archive can hold (its compressed bytes inside the file, and able to
+    expand to the uncompressed size): a lying directory is refused before any allocation."""
+    method, size, packed = info.compress_type, info.file_size, info.compress_size
+    if (
+        info.header_offset + packed > pathlib.Path(path).stat().st_size
+        or (method == zipfile.ZIP_STORED and size != packed)
+        or (method == zipfile.ZIP_DEFLATED and size > _DEFLATE_RATIO * packed + (1 << 10))
     ):
         raise ApcaError(
             f"{path}: corrupt .npz archive: member {info.filename!r} claims {info.file_size} "
