@@ -83,7 +83,7 @@ def test_small_holes_are_filled_and_wide_ones_kept():
 
 def test_topology_report_on_hand_built_faces():
     tetra = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
-    assert jaxsimp.topology_report(tetra, 4) == jaxsimp.TopologyReport(0, 0, 0, 0, 0, 2)
+    assert jaxsimp.topology_report(tetra, 4) == jaxsimp.TopologyReport(0, 0, 0, 0, 0, 2, 0, 1)
     same_direction = np.array([[0, 1, 2], [0, 1, 3]])
     report = jaxsimp.topology_report(same_direction, 4)
     assert report.inconsistent_edges == 1 and report.boundary_loops == 1
@@ -93,6 +93,20 @@ def test_topology_report_on_hand_built_faces():
     report = jaxsimp.topology_report(bowtie, 5)
     assert report.non_manifold_vertices == 1 and report.boundary_loops == 2
     assert jaxsimp.topology_report(tetra[:3], 4).boundary_loops == 1
+
+
+def test_topology_report_counts_pieces_and_vertices_in_no_face():
+    tetra = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    # Two separate tetrahedra (vertices 0-3 and 5-8) and vertex 4 in no face.
+    report = jaxsimp.topology_report(np.concatenate([tetra, tetra + 5]), 9)
+    assert report.components == 2 and report.unreferenced_vertices == 1
+    assert report.euler_characteristic == 4  # 2 per closed sphere-like piece
+    assert report.boundary_loops == 0 and report.non_manifold_vertices == 0
+    # Two triangles meeting at one vertex are two edge-connected pieces.
+    bowtie = jaxsimp.topology_report(np.array([[0, 1, 2], [0, 3, 4]]), 7)
+    assert (bowtie.components, bowtie.unreferenced_vertices) == (2, 2)
+    empty = jaxsimp.topology_report(np.zeros((0, 3), np.int64), 3)
+    assert (empty.components, empty.unreferenced_vertices, empty.euler_characteristic) == (0, 3, 0)
 
 
 def test_pinches_and_scraps_on_hand_built_faces():

@@ -34,7 +34,10 @@ class Mesh(NamedTuple):
 
 
 class TopologyReport(NamedTuple):
-    """Counts that say whether a mesh is a clean oriented manifold (all 0 but `boundary_loops`)."""
+    """Counts that say whether a mesh is a clean oriented manifold: the edge and vertex counts
+    all 0 but `boundary_loops`; `components` the pieces the surface should have (1 for a
+    single-piece scan); `euler_characteristic` V − E + F over the referenced vertices (2 per
+    closed sphere-like piece, 2 − 2g − b for a piece of genus g with b boundary loops)."""
 
     boundary_loops: int
     boundary_edges: int
@@ -42,6 +45,8 @@ class TopologyReport(NamedTuple):
     inconsistent_edges: int
     non_manifold_vertices: int
     euler_characteristic: int
+    unreferenced_vertices: int  # of the n_vertices, those in no face
+    components: int  # edge-connected pieces of faces (faces sharing an edge are one piece)
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -103,9 +108,10 @@ def boundary_loops(faces: Faces, n_vertices: int) -> list[np.ndarray]:
 
 def topology_report(faces: Faces, n_vertices: int) -> TopologyReport:
     """Boundary loops and edges, non-manifold edges (> 2 faces), edges traversed twice in the
-    same direction, non-manifold vertices (> 1 fan; -1 when the orientation is inconsistent)
-    and V - E + F over referenced vertices. Without a consistent orientation the loops are
-    counted as connected groups of one-face edges."""
+    same direction, non-manifold vertices (> 1 fan; -1 when the orientation is inconsistent),
+    V - E + F over referenced vertices, vertices of [0, n_vertices) in no face and the
+    edge-connected pieces of faces. Without a consistent orientation the loops are counted as
+    connected groups of one-face edges."""
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     he = half_edges(f)
     undirected = np.sort(he, axis=1)
@@ -125,7 +131,21 @@ def topology_report(faces: Faces, n_vertices: int) -> TopologyReport:
         inconsistent_edges=int(np.sum(dir_count > 1)),
         non_manifold_vertices=_count_non_manifold_vertices(f, n_vertices) if consistent else -1,
         euler_characteristic=int(len(used) - len(und_count) + len(f)),
+        unreferenced_vertices=int(n_vertices - len(used)),
+        components=int(len(np.unique(_face_components(f, n_vertices)))),
     )
+
+
+def _face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Edge-connected component label of every face, [T] (faces sharing an edge share one)."""
+    if len(faces) == 0:
+        return np.zeros(0, dtype=np.int64)
+    keys = edge_keys(np.sort(half_edges(faces), axis=1), n_vertices)
+    order = np.argsort(keys, kind="stable")
+    same = keys[order][1:] == keys[order][:-1]
+    a, b = order[:-1][same] // 3, order[1:][same] // 3
+    graph = scipy.sparse.coo_matrix((np.ones(len(a)), (a, b)), shape=(len(faces), len(faces)))
+    return scipy.sparse.csgraph.connected_components(graph, directed=False)[1]
 
 
 def _undirected_loops(undirected: np.ndarray, n_vertices: int) -> int:
@@ -176,12 +196,7 @@ def drop_small_components(faces: Faces, n_vertices: int, *, min_faces: int) -> n
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if len(f) == 0:
         return f.astype(np.int32)
-    keys = edge_keys(np.sort(half_edges(f), axis=1), n_vertices)
-    order = np.argsort(keys, kind="stable")
-    same = keys[order][1:] == keys[order][:-1]
-    a, b = order[:-1][same] // 3, order[1:][same] // 3
-    graph = scipy.sparse.coo_matrix((np.ones(len(a)), (a, b)), shape=(len(f), len(f)))
-    _, label = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    label = _face_components(f, n_vertices)
     return f[np.bincount(label)[label] >= min_faces].astype(np.int32)
 
 
