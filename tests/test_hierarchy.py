@@ -156,6 +156,60 @@ def test_cli_reconstruct_writes_levels_and_a_metro_report(tmp_path):
     assert list(jaxsimp.read_lod_usd(out)) == ["lod0", "lod1", "lod2"]
 
 
+def _sphere_npz(tmp_path):
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    src = tmp_path / "sphere.npz"
+    np.savez(src, points=sphere.vertices.astype(np.float32), faces=sphere.faces.astype(np.int32))
+    return src
+
+
+def test_cli_summary_shows_the_topology_and_times_the_metro_error(tmp_path, capsys, monkeypatch):
+    import re
+    import time
+
+    real = jaxsimp.mesh_error
+    calls = []
+
+    def slow_error(*args, **kwargs):
+        calls.append(kwargs["samples"])
+        time.sleep(0.5)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(jaxsimp, "mesh_error", slow_error)
+    src, out = _sphere_npz(tmp_path), tmp_path / "s.ply"
+    report = tmp_path / "r.json"
+    argv = ["reconstruct", str(src), "-o", str(out), "--ratio", "0.5", "--counts", "400"]
+    assert main(argv + ["--samples", "2000", "--report", str(report)]) == 0
+    err = capsys.readouterr().err
+    assert calls == [2000, 2000]
+    # The printed time covers the Metro error too (2 × 0.5 s of sleep here).
+    total = float(re.search(r"level\(s\) in ([0-9.]+) s \(simplify", err).group(1))
+    assert total >= 1.0 and "Metro error" in err
+    seconds = json.loads(report.read_text())["seconds"]
+    assert seconds["total"] >= seconds["simplify"] + seconds["error"] and seconds["error"] >= 1.0
+    # Every level's line names the counts a broken surface shows.
+    lines = [line for line in err.splitlines() if line.strip().startswith("lod")]
+    assert len(lines) == 2
+    for line in lines:
+        assert re.search(r"\(0 in no face\), \d+ faces, 1 piece\(s\), χ 2, 0 boundary loops", line)
+    rows = json.loads(report.read_text())["levels"]
+    assert [(r["components"], r["unreferenced_vertices"]) for r in rows] == [(1, 0), (1, 0)]
+
+
+def test_cli_quiet_skips_the_metro_error_unless_it_is_stored(tmp_path, capsys, monkeypatch):
+    calls = []
+    real = jaxsimp.mesh_error
+    monkeypatch.setattr(jaxsimp, "mesh_error", lambda *a, **k: calls.append(1) or real(*a, **k))
+    src = _sphere_npz(tmp_path)
+    argv = ["--ratio", "0.5", "--levels", "2", "--samples", "500", "--quiet"]
+    assert main(["reconstruct", str(src), "-o", str(tmp_path / "s.ply"), *argv]) == 0
+    assert calls == [] and capsys.readouterr().err == ""
+    assert (tmp_path / "s_lod1.ply").exists()
+    # A USD file stores each level's error (jaxsimp:error): computed even when quiet.
+    assert main(["lod", str(src), "-o", str(tmp_path / "s.usda"), *argv]) == 0
+    assert calls == [1, 1]
+
+
 def test_cli_errors_exit_codes(tmp_path, capsys):
     assert main(["lod", str(tmp_path / "x.npz"), "-o", str(tmp_path / "x.ply")]) == 2
     assert main(["reconstruct", str(tmp_path / "missing.npz"), "-o", str(tmp_path / "y.ply")]) == 1

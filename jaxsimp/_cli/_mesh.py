@@ -19,7 +19,7 @@ import pathlib
 import sys
 import time
 
-from ._core import add_command, status, write_report
+from ._core import add_command, status, steps, write_report
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 _DEFAULT_RATIO = 0.1  # finest level when no amount is given to the (default) dso method
@@ -110,7 +110,12 @@ def _add_options(p: argparse.ArgumentParser, *, default_levels: int | None) -> N
         metavar="JSON",
         help="write a JSON report (per level: points, faces, topology, Metro error)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress and no summary; the Metro error (seconds per level) is then computed "
+        "only for --report or a USD output",
+    )
 
 
 def add_mesh_commands(commands) -> None:
@@ -169,8 +174,9 @@ def _run(args: argparse.Namespace) -> int:
         if args.flatness is not None:
             raise ValueError("--flatness applies to --method octree")
         ratio = _DEFAULT_RATIO
-    data = jaxsimp.read_points(args.input)
     start = time.perf_counter()
+    data = jaxsimp.read_points(args.input)
+    seconds = {"read": time.perf_counter() - start}
     with status("simplifying", quiet=args.quiet) as update:
         result = jaxsimp.reconstruct_lod(
             data.points,
@@ -185,9 +191,18 @@ def _run(args: argparse.Namespace) -> int:
             fit=args.fit,
             progress=update,
         )
-    seconds = time.perf_counter() - start
-    rows = _level_rows(result, data, samples=args.samples)
+    seconds["simplify"] = time.perf_counter() - start - seconds["read"]
+    # The Metro error costs more than the simplification on small clouds: only when the
+    # summary shows it, the report or a USD file (jaxsimp:error) stores it.
+    to_usd = pathlib.Path(args.output).suffix.lower() in USD_SUFFIXES
+    want_error = data.faces is not None and (not args.quiet or bool(args.report) or to_usd)
+    mark = time.perf_counter()
+    rows = _level_rows(result, data, samples=args.samples if want_error else None, quiet=args.quiet)
+    seconds["error"] = time.perf_counter() - mark
+    mark = time.perf_counter()
     written = _write_levels(args.output, result.meshes, rows)
+    seconds["write"] = time.perf_counter() - mark
+    seconds["total"] = time.perf_counter() - start
     if not args.quiet:
         _print_summary(args.input, result, rows, seconds, written)
     write_report(
@@ -206,19 +221,23 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _level_rows(result, data, *, samples: int) -> list[dict]:
-    """Per level: points, faces, topology and (when the input has faces) the Metro error."""
+def _level_rows(result, data, *, samples: int | None, quiet: bool) -> list[dict]:
+    """Per level: points, faces, topology and, with `samples`, the Metro error against the
+    input's faces (a bar of one step per level: 100k samples take seconds per level)."""
     import jaxsimp
 
     rows = []
     for mesh, idx in zip(result.meshes, result.indices):
         topo = jaxsimp.topology_report(mesh.faces, len(mesh.vertices))
-        row = {"points": int(len(idx)), "faces": int(len(mesh.faces)), **topo._asdict()}
-        if data.faces is not None:
+        rows.append({"points": int(len(idx)), "faces": int(len(mesh.faces)), **topo._asdict()})
+    if samples is None:
+        return rows
+    with steps(len(rows), quiet=quiet) as advance:
+        for i, (row, mesh) in enumerate(zip(rows, result.meshes)):
+            advance(f"Metro error lod{i}")
             row["error"] = jaxsimp.mesh_error(
                 mesh.vertices, mesh.faces, data.points, data.faces, samples=samples
             )
-        rows.append(row)
     return rows
 
 
@@ -235,8 +254,12 @@ def _write_levels(output: str, meshes, rows: list[dict]) -> list[str]:
     return written
 
 
-def _print_summary(source: str, result, rows: list[dict], seconds: float, written) -> None:
-    levels = f"{len(rows)} level(s) in {seconds:.2f} s → {', '.join(written)}"
+def _print_summary(source: str, result, rows: list[dict], seconds: dict, written) -> None:
+    parts = [f"simplify {seconds['simplify']:.2f} s"]
+    if rows and "error" in rows[0]:
+        parts.append(f"Metro error {seconds['error']:.2f} s")
+    timing = f"in {seconds['total']:.2f} s ({', '.join(parts)})"
+    levels = f"{len(rows)} level(s) {timing} → {', '.join(written)}"
     print(f"{source}: {result.simplified.input_count} points → {levels}", file=sys.stderr)
     for i, row in enumerate(rows):
         err = row.get("error")
@@ -246,8 +269,9 @@ def _print_summary(source: str, result, rows: list[dict], seconds: float, writte
             else ""
         )
         print(
-            f"  lod{i}: {row['points']} points, {row['faces']} faces, "
-            f"{row['boundary_loops']} boundary loops, "
+            f"  lod{i}: {row['points']} points ({row['unreferenced_vertices']} in no face), "
+            f"{row['faces']} faces, {row['components']} piece(s), "
+            f"χ {row['euler_characteristic']}, {row['boundary_loops']} boundary loops, "
             f"{row['non_manifold_edges']} non-manifold edges{figures}",
             file=sys.stderr,
         )
