@@ -25,6 +25,7 @@ from .._types import ArrayLike
 VerticesA, FacesA = Float[ArrayLike, "Va 3"], Int[ArrayLike, "Ta 3"]
 VerticesRef, FacesRef = Float[ArrayLike, "Vr 3"], Int[ArrayLike, "Tr 3"]
 _K = (16, 64)  # nearest tree points tried before a radius query
+_CHUNK = 1 << 14  # query points per pass
 
 
 def closest_points_on_triangles(
@@ -95,11 +96,19 @@ class TriangleIndex:
         self.slack = float((longest / levels).max() / np.sqrt(3.0))
 
     def distances(self, x: np.ndarray) -> np.ndarray:
+        """Exact distance from each point x [S, 3] to the nearest triangle, [S]."""
+        # In chunks: each holds [chunk, 64] neighbour arrays and their closest points, which
+        # for 100k samples at once peaked near 2 GB.
+        return np.concatenate(
+            [self._distances(x[s : s + _CHUNK]) for s in range(0, len(x), _CHUNK)] or [np.zeros(0)]
+        )
+
+    def _distances(self, x: np.ndarray) -> np.ndarray:
         best = np.full(len(x), np.inf)
         unsure = np.arange(len(x))
         for k in _K:
             k = min(k, len(self.owner))
-            near, slot = self.tree.query(x[unsure], k=k)
+            near, slot = self.tree.query(x[unsure], k=k, workers=-1)
             near, slot = near.reshape(-1, k), slot.reshape(-1, k)
             # Neighbouring tree points mostly share a triangle: measure each pair once.
             tris = np.sort(self.owner[slot], axis=1)
@@ -113,7 +122,7 @@ class TriangleIndex:
             if len(unsure) == 0 or k == len(self.owner):
                 return best
         if len(unsure):
-            hits = self.tree.query_ball_point(x[unsure], best[unsure] + self.slack)
+            hits = self.tree.query_ball_point(x[unsure], best[unsure] + self.slack, workers=-1)
             counts = np.array([len(h) for h in hits])
             rows = np.repeat(unsure, counts)
             tris = self.owner[np.concatenate(hits).astype(np.int64)]
