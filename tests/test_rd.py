@@ -114,6 +114,15 @@ def test_spatial_prediction_round_trips_exactly(w):
     assert np.abs(r[lv.bounds[1] :]).mean() < 0.2 * np.abs(q).mean()
 
 
+def test_spatial_residuals_equal_one_weight_at_a_time():
+    frames, faces = jaxsimp.procedural_animation(n_frames=3, rings=9, segments=7)
+    lv = _prediction.mesh_levels(faces, frames.shape[1])
+    q = np.rint(frames.transpose(1, 0, 2).reshape(frames.shape[1], -1) * 1e4).astype(np.int64)
+    together = _prediction.spatial_residuals(q, lv, range(5))
+    for w in range(5):
+        np.testing.assert_array_equal(together[w], _prediction.spatial_residual(q, lv, w))
+
+
 def test_morton_order_is_a_permutation_grouping_nearby_points():
     pts = np.random.default_rng(4).uniform(size=(500, 3))
     order = _prediction.morton_order(pts)
@@ -160,6 +169,27 @@ def test_bpvf_budget_is_kept_and_spent(clip):
         assert 0.9 * budget <= 8 * len(data) / (f * v) <= budget
         errors.append(jaxsimp.kg_error(frames, _decoded(data)))
     assert errors[1] < errors[0]
+
+
+def test_search_notes_every_candidate_and_codes_the_chosen_file_once(clip, monkeypatch):
+    from apca import _search
+
+    frames, faces = clip
+    plain = apca.encode(frames, faces=faces, bpvf=3.0)
+    codings, notes = [], []
+    real = _search._coded
+    monkeypatch.setattr(_search, "_coded", lambda *a: codings.append(1) or real(*a))
+    assert apca.encode(frames, faces=faces, bpvf=3.0, note=notes.append) == plain
+    coded_steps = [n for n in notes if "coded step" in n]
+    assert coded_steps and all(n.startswith(("similarity track: ", "no track: ")) for n in notes)
+    tracks = len({n.split(":")[0] for n in notes})
+    assert sum("about" in n for n in notes) == tracks * _search._BISECTIONS
+    # One coding per coded step and one per track for the framing overhead: the chosen file
+    # is not coded a second time.
+    assert len(codings) == len(coded_steps) + tracks
+    kg_notes = []
+    apca.encode(frames, faces=faces, kg=0.5, note=kg_notes.append)
+    assert kg_notes and all("of the target" in n for n in kg_notes)
 
 
 def test_rd_file_is_version_1_1_and_needs_its_faces(clip):

@@ -264,6 +264,7 @@ def _encode(args) -> int:
             bits=args.bits,
             affine=not args.no_affine,
             progress=step,
+            note=lambda text: step(f"rate-distortion search, {text}", step=0),
         )
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)

@@ -73,6 +73,7 @@ def encode(
     affine: bool = True,
     metadata: dict[str, Any] | None = None,
     progress: Progress | None = None,
+    note: Callable[[str], None] | None = None,
 ) -> bytes:
     """Compress an animation into the bytes of a .apca file.
 
@@ -94,6 +95,9 @@ def encode(
         metadata: user metadata stored verbatim (msgpack types: str keys, numbers, str, lists,
             maps).
         progress: optional callback that receives the name of each pipeline step.
+        note: optional callback that receives a one-line status of each candidate step of the
+            rate–distortion search (kg, bpvf, max_error; a dozen to a few dozen, each a sweep
+            over the frames), e.g. for a progress display.
     """
     x = _check_frames(frames)
     tri = _check_faces(faces, x.shape[1])
@@ -116,7 +120,9 @@ def encode(
         def analyse_frames(track, rank):
             return analyse(x, tri, affine=track)
 
-        return _searched_file(analyse_frames, n_frames, tri, fps, meta, kg, bpvf, max_error, affine)
+        return _searched_file(
+            analyse_frames, n_frames, tri, fps, meta, kg, bpvf, max_error, affine, note=note
+        )
     import jaxsimp  # the fixed-precision policy's affine fit and PCA, on first use
 
     diag = jaxsimp.bbox_diagonal(x) or 1.0
@@ -279,7 +285,9 @@ def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
         raise ValueError(f"kg must be a positive finite percentage, got {kg}")
 
 
-def _searched_file(analyse_track, n_frames, tri, fps, meta, kg, bpvf, max_error, affine) -> bytes:
+def _searched_file(
+    analyse_track, n_frames, tri, fps, meta, kg, bpvf, max_error, affine, *, note=None
+) -> bytes:
     """The rate-distortion search over `analyse_track(track, rank)`, coded as a whole file."""
     envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
     coded = search_target(
@@ -290,6 +298,7 @@ def _searched_file(analyse_track, n_frames, tri, fps, meta, kg, bpvf, max_error,
         max_error=max_error,
         affine=affine,
         envelope=envelope,
+        note=note,
     )
     return coded.file(envelope)
 

@@ -122,19 +122,29 @@ def spatial_residual(q: np.ndarray, levels: Levels, w: int = 0) -> np.ndarray:
     π1(v) is the rounded mean of v's parents' codes (a seed's own code), π2(v) the rounded mean
     of its parents' π1; the prediction is π1 + ⌊(w·(π1 − π2) + 2)/4⌋ for w in 0..4 quarters.
     """
+    return spatial_residuals(q, levels, (w,))[0]
+
+
+def spatial_residuals(q: np.ndarray, levels: Levels, weights) -> list[np.ndarray]:
+    """`spatial_residual(q, levels, w)` for each w of `weights`; π1 and π2 are computed once."""
     q = np.asarray(q, dtype=np.int64)
     pi1 = q.copy()
-    r = q[levels.order].copy()
     b = levels.bounds
     for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
         rows = levels.order[b[ell] : b[ell + 1]]
         pi1[rows] = _predict(m, n, q)
+    p1 = pi1[levels.order]
+    p2 = p1.copy()  # π2 in level order (only the rows past the seeds are used)
     for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
-        rows = levels.order[b[ell] : b[ell + 1]]
-        r[b[ell] : b[ell + 1]] -= (
-            _extrapolate(pi1[rows], _predict(m, n, pi1), w) if w else pi1[rows]
-        )
-    return r
+        p2[b[ell] : b[ell + 1]] = _predict(m, n, pi1)
+    out = []
+    for w in weights:
+        r = q[levels.order].copy()
+        if b.size > 1:
+            tail = slice(int(b[1]), None)
+            r[tail] -= _extrapolate(p1[tail], p2[tail], w) if w else p1[tail]
+        out.append(r)
+    return out
 
 
 def spatial_reconstruct(r: np.ndarray, levels: Levels, w: int = 0) -> np.ndarray:

@@ -29,8 +29,10 @@ import numpy as np
 from ._analysis import BLOCK, Analysis, Error, axis_plane, kg_quality, max_error_quality
 from ._container import PREDICT_INDEX, PREDICT_MESH, Envelope, file_bytes
 from ._payloads import basis_residuals, mean_blocks, pack_streams
-from ._prediction import Levels, delta_residual, spatial_residual
+from ._prediction import Levels, delta_residual, spatial_residuals
 from ._quantisation import E_SCALE, dequantise_affine, dequantise_model
+
+Note = Callable[[str], None]  # hears a one-line status of each candidate step
 
 AFFINE_ALPHA = 0.02
 RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
@@ -189,9 +191,10 @@ def predictor_weights(plan: Plan, levels: Levels | None) -> tuple[int, tuple]:
     )
     rows = []
     for qb in plan.q_bases:
-        bits = np.array(
-            [[_entropy_bits(r) for r in spatial_residual(qb.T, levels, w).T] for w in range(5)]
-        ).reshape(5, len(qb))
+        residuals = spatial_residuals(qb.T, levels, range(5))
+        bits = np.array([[_entropy_bits(r) for r in res.T] for res in residuals]).reshape(
+            5, len(qb)
+        )
         rows.append(np.argmin(bits, axis=0).astype(np.int64))
     return wm, tuple(rows)
 
@@ -236,22 +239,29 @@ def code_plan(plan: Plan, levels: Levels | None) -> tuple[dict[str, bytes], int,
 
 
 def search(
-    an: Analysis, quality: Callable[[Analysis, Error], float], *, ratios=(1.0,), iters: int = 12
+    an: Analysis,
+    quality: Callable[[Analysis, Error], float],
+    *,
+    ratios=(1.0,),
+    iters: int = 12,
+    note: Note | None = None,
 ) -> tuple[Plan, float] | None:
     """The plan of fewest estimated bits whose `quality(an, error) ≤ 1` (a normalised error).
 
     For each basis/coefficient step ratio, a secant search in log–log space finds the largest
     coefficient step that meets the target (error ∝ step near the optimum); returns the best
-    plan and its estimated bits.
+    plan and its estimated bits. `note(text)` hears each candidate step (one sweep each).
     """
+    say = note or _silent
     f, v = an.n_frames, an.n_vertices
     best = None
     for ratio in ratios:
         step = an.denom / np.sqrt(3.0 * f * v) * 1e-2
         passing, lo, hi = None, 0.0, np.inf  # largest passing and smallest failing steps
-        for _ in range(iters):
+        for i in range(iters):
             plan, err = quantise_plan(an, step=step, ratio=ratio)
             q = quality(an, err)
+            say(f"step {i + 1} (≤ {iters}): error {q:.0%} of the target")
             if q <= 1.0:
                 lo = max(lo, step)
                 if passing is None or step > passing[0]:
@@ -311,36 +321,45 @@ def search_target(
     max_error: float | None,
     affine: bool,
     envelope: Envelope,
+    note: Note | None = None,
 ) -> Coded:
     """The smallest coding meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction
     of the bounding-box diagonal), or a whole file (with `envelope`) ≤ bpvf (then the least KG).
     Affine on/off is decided by the same comparison. `analyse(track, rank)` gives the analysis of
     the input under a track (None where the track is unstable) with at least `rank` singular
     triplets per axis (None: its default); a search whose plan uses every triplet of a truncated
-    analysis is redone with twice the rank, and so is one that found no plan."""
+    analysis is redone with twice the rank, and so is one that found no plan. `note(text)`
+    hears a one-line status of every candidate step (each a sweep over the input, some a
+    whole file coding), e.g. for a progress display."""
     quality = (
         max_error_quality(max_error)
         if max_error is not None
         else kg_quality(kg if kg is not None else DEFAULT_KG)
     )
-    best = None  # (cost, plan, levels, params): only what the file needs, to bound memory
+    best = None  # (cost, plan, levels, params, coding or None): what the file needs, no more
     for track in ("similarity", None) if affine and n_frames > 1 else (None,):
         an = analyse(track, None)
         while an is not None:
+            say = _prefixed(note, f"{track or 'no'} track")
             budget = bpvf * an.n_frames * an.n_vertices / 8.0 if bpvf is not None else None
-            found = _fit_budget(an, budget, envelope) if budget is not None else search(an, quality)
+            found = (
+                _fit_budget(an, budget, envelope, note=say)
+                if budget is not None
+                else search(an, quality, note=say)
+            )
             if not (any(an.truncated) and (found is None or _rank_binds(an, found[0]))):
                 break
             an = analyse(track, 2 * max(len(s) for s, _ in an.svd))
         if an is None:
             continue  # a flat or collapsing shape has no stable inverse affine
         if found is not None and (best is None or found[1] < best[0]):
-            best = (found[1], found[0], an.levels, _params(an))
+            coded = found[2] if len(found) > 2 else None  # the budget search coded its plan
+            best = (found[1], found[0], an.levels, _params(an), coded)
         del an, found
     if best is None:
         raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
-    _, plan, levels, params = best
-    return _coded(plan, levels, params)
+    _, plan, levels, params, coded = best
+    return coded if coded is not None else _coded(plan, levels, params)
 
 
 def _coded(plan: Plan, levels: Levels | None, params: dict) -> Coded:
@@ -354,37 +373,53 @@ def _rank_binds(an: Analysis, plan: Plan) -> bool:
     return any(t and len(qb) >= len(s) for t, qb, (s, _) in zip(an.truncated, plan.q_bases, an.svd))
 
 
+def _silent(text: str) -> None:
+    pass
+
+
+def _prefixed(note: Note | None, prefix: str) -> Note:
+    return _silent if note is None else lambda text: note(f"{prefix}: {text}")
+
+
 def _params(an: Analysis) -> dict:
     return {"affine": an.track or "none"}
 
 
-def _fit_budget(an: Analysis, budget: float, envelope: Envelope) -> tuple[Plan, float] | None:
-    """(plan, squared error) with the least error whose whole file fits `budget` bytes.
+def _fit_budget(
+    an: Analysis, budget: float, envelope: Envelope, *, note: Note | None = None
+) -> tuple[Plan, float, Coded] | None:
+    """(plan, squared error, its coding) with the least error whose whole file fits `budget`
+    bytes.
 
     Bisection on log step with the estimated rate, then exact sizes of the framed file: the step
-    grows by 2 % until it fits."""
+    shrinks by 1 % while the file fits below 99 % of the budget (grows while it does not fit).
+    `note(text)` hears each candidate step."""
+    say = note or _silent
 
     def size(plan):
         coded = _coded(plan, an.levels, _params(an))
-        return len(coded.file(envelope)), sum(map(len, coded.streams.values()))
+        return len(coded.file(envelope)), sum(map(len, coded.streams.values())), coded
 
     lo, hi = np.log(an.denom * 1e-9 + 1e-30), np.log(an.denom + 1e-30)
     plan, _ = quantise_plan(an, step=float(np.exp(hi)), ratio=1.0)
-    total, streams = size(plan)
+    total, streams, _ = size(plan)
     overhead = total - streams  # HEAD, table, FACES, META
-    for _ in range(14):
+    for i in range(_BISECTIONS):
         mid = 0.5 * (lo + hi)
         plan, _ = quantise_plan(an, step=float(np.exp(mid)), ratio=1.0)
-        if rate_bits(plan, an.levels) / 8.0 <= budget - overhead:
+        estimate = rate_bits(plan, an.levels) / 8.0
+        say(f"step {i + 1} (of {_BISECTIONS}): about {estimate + overhead:.0f} of {budget:.0f} B")
+        if estimate <= budget - overhead:
             hi = mid
         else:
             lo = mid
     step, fit = float(np.exp(hi)), None
-    for _ in range(30):
+    for i in range(_SIZINGS):
         plan, err = quantise_plan(an, step=step, ratio=1.0)
-        n = size(plan)[0]
+        n, _, coded = size(plan)
+        say(f"coded step {i + 1} (≤ {_SIZINGS}): {n} of {budget:.0f} B")
         if n <= budget:
-            fit = (plan, err.sse)
+            fit = (plan, err.sse, coded)  # coded once: the file needs no second coding
             if n >= 0.99 * budget:
                 break
             step /= 1.01
@@ -393,3 +428,7 @@ def _fit_budget(an: Analysis, budget: float, envelope: Envelope) -> tuple[Plan, 
                 break
             step *= float(np.clip(n / budget, 1.01, 2.0))
     return fit
+
+
+_BISECTIONS = 14  # on the estimated rate
+_SIZINGS = 30  # whole-file codings at most

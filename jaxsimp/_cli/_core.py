@@ -130,8 +130,9 @@ def status(message: str, *, quiet: bool = False) -> Iterator[Callable[[str], Non
 
 
 @contextlib.contextmanager
-def steps(total: int, *, quiet: bool = False) -> Iterator[Callable[[str], None]]:
-    """A bar of `total` named steps; yields `advance(name)`, called as each step starts."""
+def steps(total: int, *, quiet: bool = False) -> Iterator[Callable[..., None]]:
+    """A bar of `total` named steps; yields `advance(name)`, called as each step starts
+    (`advance(text, step=0)` only shows `text`: a status within the current step)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     with Progress(
@@ -142,4 +143,4 @@ def steps(total: int, *, quiet: bool = False) -> Iterator[Callable[[str], None]]
         transient=True,
     ) as bar:
         task = bar.add_task("start", total=total)
-        yield lambda name: bar.update(task, advance=1, description=name)
+        yield lambda name, step=1: bar.update(task, advance=step, description=name)
