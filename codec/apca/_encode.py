@@ -73,6 +73,7 @@ def encode(
     affine: bool = True,
     metadata: dict[str, Any] | None = None,
     progress: Progress | None = None,
+    note: Callable[[str], None] | None = None,
 ) -> bytes:
     """Compress an animation into the bytes of a .apca file.
 
@@ -98,6 +99,9 @@ def encode(
         metadata: user metadata stored verbatim (msgpack types: str keys, numbers, str, lists,
             maps).
         progress: optional callback that receives the name of each pipeline step.
+        note: optional callback that receives a one-line status of each candidate step of the
+            rate–distortion search (kg, bpvf, max_error; a dozen to a few dozen, each a sweep
+            over the frames), e.g. for a progress display.
     """
     x = _check_frames(frames)
     tri = _check_faces(faces, x.shape[1])
@@ -125,7 +129,7 @@ def encode(
             return analyse(x, tri, affine=track)
 
         return _searched_file(
-            analyse_frames, n_frames, tri, fps, meta, kg, bpvf, max_error, affine, far
+            analyse_frames, n_frames, tri, fps, meta, kg, bpvf, max_error, affine, far, note=note
         )
     import jaxsimp  # the fixed-precision policy's affine fit and PCA, on first use
 
@@ -293,10 +297,22 @@ def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
 
 
 def _searched_file(
-    analyse_track, n_frames, tri, fps, meta, kg, bpvf, max_error, affine, far: FarVertices
+    analyse_track,
+    n_frames,
+    tri,
+    fps,
+    meta,
+    kg,
+    bpvf,
+    max_error,
+    affine,
+    far: FarVertices,
+    *,
+    note=None,
 ) -> bytes:
     """The rate-distortion search over `analyse_track(track, rank)`, coded as a whole file;
-    ApcaError where a far vertex (`far`) left the rest of the shape under one step."""
+    ApcaError where a far vertex (`far`) left the rest of the shape under one step. note:
+    called with a line of text per candidate step (progress)."""
     envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
     coded = search_target(
         analyse_track,
@@ -306,6 +322,7 @@ def _searched_file(
         max_error=max_error,
         affine=affine,
         envelope=envelope,
+        note=note,
     )
     far.check_step(coded.plan.steps["mean"])
     return coded.file(envelope)
