@@ -7,10 +7,11 @@ point drop and Morton order of `simplify`), or to reuse a kernel (`eigh3_smalles
 `covariance_eigh`, `plane_quadrics`).
 
 Tools build on three more groups, so that they use the library only through public names: the
-atomic file writers (`atomic_path`, `atomic_write`, `export_usd_layer`), the OBJ parser
-(`parse_obj`, which the `apca` codec reads its OBJ frames with) and the command-line
-core that the `jaxsimp` and `apca` tools share (`cli_main`, `build_parser`, `add_command`,
-`HelpFormatter`, `write_report`, `status`, `steps`).
+atomic file writers (`atomic_path`, `atomic_write`, `export_usd_layer`,
+`remove_stale_temporaries`), the OBJ parser (`parse_obj`, which the `apca` codec reads its OBJ
+frames with) and the command-line core that the `jaxsimp` and `apca` tools share (`cli_main`,
+`build_parser`, `add_command`, `check_output`, `HelpFormatter`, `write_report`, `status`,
+`steps`).
 """
 
 import lazy_loader as _lazy
@@ -34,11 +35,18 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "_mesh._topology": ["boundary_loops", "fill_small_holes"],
         "_io._meshes": ["MESH_SUFFIXES"],
         "_io._obj": ["ObjMesh", "parse_obj"],
-        "_io._files": ["atomic_path", "atomic_write", "export_usd_layer", "temporary_sibling"],
+        "_io._files": [
+            "atomic_path",
+            "atomic_write",
+            "export_usd_layer",
+            "remove_stale_temporaries",
+            "temporary_sibling",
+        ],
         "_cli._core": [
             "HelpFormatter",
             "add_command",
             "build_parser",
+            "check_output",
             "cli_main",
             "configure_process",
             "console",

@@ -1,5 +1,6 @@
 """The command-line core both tools share: exit codes, --debug on either side, atomic
-reports, the process set-up before NumPy loads, and the lazy public namespaces."""
+reports, output checks, Ctrl-C, unwrapped output off a terminal, the process set-up before
+NumPy loads, and the lazy public namespaces."""
 
 import json
 import os
@@ -11,7 +12,14 @@ import numpy as np
 import pytest
 
 import jaxsimp
-from jaxsimp.internal import add_command, build_parser, cli_main, write_report
+from jaxsimp.internal import (
+    add_command,
+    build_parser,
+    check_output,
+    cli_main,
+    console,
+    write_report,
+)
 
 ROOT = pathlib.Path(__file__).parents[1]
 
@@ -144,3 +152,96 @@ def test_apca_info_command_loads_no_jax(tmp_path):
         "print(code, [m for m in ('jax', 'numba', 'pxr', 'trimesh', 'scipy') if m in sys.modules])"
     )
     assert _fresh(code).splitlines()[-1] == "0 []"
+
+
+# -- outputs, Ctrl-C, line wrapping ----------------------------------------------------------
+
+
+def test_check_output_finds_the_input_under_any_name(tmp_path):
+    src = tmp_path / "in.npz"
+    src.write_bytes(b"data")
+    os.link(src, tmp_path / "hard.npz")
+    (tmp_path / "sub").mkdir()
+    for alias in (src, tmp_path / "sub" / ".." / "in.npz", tmp_path / "hard.npz"):
+        with pytest.raises(ValueError, match=r"hard.npz|in.npz") as info:
+            check_output(alias, inputs=[src])
+        assert "same file as the input" in str(info.value) and str(src) in str(info.value)
+    with pytest.raises(ValueError, match="holds the input"):
+        check_output(tmp_path, inputs=[src], folder=True)
+    with pytest.raises(ValueError, match="same file as the output"):
+        check_output(tmp_path / "r.json", outputs=[tmp_path / "r.json"], what="--report")
+    assert check_output(tmp_path / "out.npz", inputs=[src], suffixes=(".npz",)) == (
+        tmp_path / "out.npz"
+    )
+    assert check_output(None, inputs=[src]) is None
+
+
+def test_check_output_refuses_folders_it_cannot_use(tmp_path):
+    (tmp_path / "file").write_bytes(b"")
+    (tmp_path / "dir.npz").mkdir()
+    cases = [
+        (tmp_path / "nope" / "x.npz", {}, FileNotFoundError, "folder .*nope does not exist"),
+        (tmp_path / "file" / "x.npz", {}, NotADirectoryError, "file is not a folder"),
+        (tmp_path / "dir.npz", {}, IsADirectoryError, "is a folder; give a file name"),
+        (tmp_path / "file", {"folder": True}, FileExistsError, "exists and is not a folder"),
+        (tmp_path / "x.stl", {"suffixes": (".npz",)}, ValueError, "'.stl'; supported: .npz"),
+    ]
+    for path, kwargs, error, message in cases:
+        with pytest.raises(error, match=message):
+            check_output(path, **kwargs)
+
+
+def test_os_errors_print_their_file_not_errno_decoration(capsys):
+    def run(args):
+        raise PermissionError(13, "Permission denied", "/data/out.usdc")
+
+    assert cli_main(_tool(run), ["go"]) == 1
+    assert capsys.readouterr().err == "tool go: /data/out.usdc: Permission denied\n"
+
+
+# Runs `apca encode` with an encoder that reports when it has started, then waits.
+_INTERRUPTED = """
+import sys, time
+import apca, apca._cli
+def encode(*args, **kwargs):
+    print("started", flush=True)
+    time.sleep(120)
+apca.encode = encode
+sys.exit(apca._cli.main(["encode", sys.argv[1], "-o", sys.argv[2], "--kg", "1"]))
+"""
+
+
+def test_ctrl_c_is_one_line_and_exit_code_130(tmp_path):
+    import signal
+
+    frames, faces = jaxsimp.procedural_animation(n_frames=4, rings=4, segments=4)
+    np.savez(tmp_path / "in.npz", vertices=frames, faces=faces)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "codec")]))
+    env.pop("EAGER_IMPORT", None)
+    out = tmp_path / "out.apca"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _INTERRUPTED, str(tmp_path / "in.npz"), str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        assert proc.stdout.readline() == "started\n"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 130 and err == "apca encode: interrupted\n", err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.npz"]
+
+
+def test_consoles_do_not_wrap_off_a_terminal(capsys):
+    from apca._cli import _console
+
+    sentence = " ".join(f"word{i}" for i in range(60))  # about 400 columns
+    console().print(sentence)
+    _console().print(sentence)
+    captured = capsys.readouterr()
+    assert captured.err == sentence + "\n" and captured.out == sentence + "\n"

@@ -575,3 +575,136 @@ def test_every_truncation_and_random_flips_give_apca_errors(tmp_path, name):
     assert (
         errors >= len(data) - 4
     )  # every truncation (bar OBJ cuts inside trailing text) is refused
+
+
+# -- temporaries: named for the target, removed when their writer died ------------------------
+
+ROOT = pathlib.Path(__file__).parents[1]
+
+# Writes TARGET through the given writer, stopping midway: prints its pid, then sleeps.
+_SLOW_WRITER = """
+import os, sys, time, pathlib
+import numpy as np
+import apca
+from apca import _io_obj
+from jaxsimp.internal import atomic_write
+target = pathlib.Path(sys.argv[2])
+def stop(*args, **kwargs):
+    print(os.getpid(), flush=True)
+    time.sleep(120)
+if sys.argv[1] == "file":
+    atomic_write(target, lambda f: (f.write(b"x" * 4096), stop()))
+else:
+    _io_obj.open = lambda *a, **k: stop()
+    apca.write_animation(target, np.zeros((2, 3, 3)), faces=np.array([[0, 1, 2]]))
+"""
+
+
+def _killed_midway(kind: str, target: pathlib.Path) -> int:
+    """Run a writer of target in a subprocess, SIGKILL it midway; return its pid."""
+    import signal
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "codec")]))
+    env.pop("EAGER_IMPORT", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SLOW_WRITER, kind, str(target)],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        pid = int(proc.stdout.readline())
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+        proc.stdout.close()
+    return pid
+
+
+@pytest.mark.parametrize("kind, name", [("file", "t.npz"), ("folder", "frames")])
+def test_the_next_write_removes_what_a_killed_writer_left(tmp_path, kind, name):
+    target = tmp_path / name
+    pid = _killed_midway(kind, target)
+    left = _leftovers(tmp_path)
+    assert len(left) == 1 and left[0].startswith(f".{name}.{pid}-"), left
+    # A live writer's temporary of the same target (this process's own) must survive.
+    live = tmp_path / f".{name}.{os.getpid()}-0123456789ab.tmp"
+    live.write_bytes(b"in progress")
+    frames, faces = _animation()
+    apca.write_animation(target, frames, faces=faces)
+    assert _leftovers(tmp_path) == [live.name]
+    np.testing.assert_array_equal(apca.read_animation(target).frames, frames)
+
+
+def test_temporaries_of_live_processes_and_other_targets_are_kept(tmp_path):
+    import subprocess
+    import sys
+
+    from jaxsimp.internal import atomic_write, remove_stale_temporaries
+
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        kept = [
+            f".t.npz.{sleeper.pid}-0123456789ab.tmp",  # a live writer
+            f".u.npz.{2**22 + 1}-0123456789ab.tmp",  # another target
+            ".t.npz.0123456789ab.tmp",  # not our pattern
+        ]
+        for name in kept:
+            (tmp_path / name).write_bytes(b"")
+        dead = tmp_path / f".t.npz.{2**22 + 1}-0123456789ab.tmp.usdc"  # above pid_max
+        dead.write_bytes(b"")
+        assert remove_stale_temporaries(tmp_path / "t.npz") == [dead]
+        atomic_write(tmp_path / "t.npz", lambda f: f.write(b"new"))
+        assert sorted(p.name for p in tmp_path.iterdir()) == sorted(kept + ["t.npz"])
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+
+
+@pytest.mark.parametrize("name", ["a.npz", "a.mdd", "frames/", "a.usdc"])
+def test_a_failed_rename_names_the_target_not_the_temporary(tmp_path, monkeypatch, name):
+    frames, faces = _animation()
+
+    def refuse(src, dst, *args, **kwargs):
+        raise PermissionError(errno.EACCES, "Permission denied", os.fspath(src))
+
+    record = apca.decode(apca.encode(frames, faces=faces, bases=(2, 2, 2)))
+    monkeypatch.setattr(os, "replace", refuse)
+    if name.endswith(".usdc"):
+        err = _error([name, "Permission denied"], apca.to_usd, record, tmp_path / name)
+    else:
+        err = _error(
+            [name.rstrip("/"), "Permission denied"],
+            apca.write_animation,
+            tmp_path / name,
+            frames,
+            faces=faces,
+        )
+    assert ".tmp" not in str(err) and not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
+
+
+def test_jaxsimp_writers_name_the_target_not_the_temporary(tmp_path, monkeypatch):
+    import jaxsimp
+
+    def refuse(src, dst, *args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system", os.fspath(src), None, os.fspath(dst))
+
+    monkeypatch.setattr(os, "replace", refuse)
+    with pytest.raises(OSError) as info:
+        jaxsimp.write_points(tmp_path / "p.ply", np.zeros((4, 3)))
+    assert info.value.filename == str(tmp_path / "p.ply") and ".tmp" not in str(info.value)
+    assert info.value.errno == errno.EROFS and _leftovers(tmp_path) == []
+
+
+def test_mdd_and_pc2_of_a_later_range_keep_its_frame_times(tmp_path):
+    apca.write_animation(tmp_path / "p.mdd", GOLDEN_FRAMES, fps=24, start_frame=10)
+    times = np.fromfile(tmp_path / "p.mdd", dtype=">f4", count=2, offset=8)
+    np.testing.assert_allclose(times, [10 / 24, 11 / 24], rtol=1e-7)
+    assert apca.read_animation(tmp_path / "p.mdd").fps == 24.0
+    apca.write_animation(tmp_path / "p.pc2", GOLDEN_FRAMES, start_frame=10)
+    head = struct.unpack("<12siiffi", (tmp_path / "p.pc2").read_bytes()[:32])
+    assert head[3:5] == (10.0, 1.0)
+    with pytest.raises(ValueError, match="start_frame"):
+        apca.write_animation(tmp_path / "q.mdd", GOLDEN_FRAMES, start_frame=float("nan"))

@@ -10,6 +10,7 @@ import argparse
 import contextlib
 import dataclasses
 import json
+import os
 import pathlib
 import sys
 import time
@@ -17,16 +18,25 @@ from collections.abc import Iterator
 from typing import Any
 
 import apca
-from jaxsimp.internal import add_command, build_parser, cli_main, steps, write_report
+from jaxsimp.internal import (
+    add_command,
+    build_parser,
+    check_output,
+    cli_main,
+    console,
+    steps,
+    write_report,
+)
 
 STREAM_BYTES = 2 << 30  # float32 frames above this are streamed even without --stream
+CACHE_SUFFIXES = (".npz", ".pc2", ".mdd")
+USD_SUFFIXES = (".usd", ".usda", ".usdc")
+DECODE_FORMATS = ".npz, .pc2, .mdd, .usd, .usda, .usdc, or a folder (OUT/) of per-frame .obj files"
 
 
 def _console(*, stderr: bool = False):
-    """A rich console: stdout for tables, stderr for progress bars."""
-    from rich.console import Console
-
-    return Console(stderr=stderr)
+    """A rich console: stdout for tables, stderr for progress bars (no wrapping off a terminal)."""
+    return console(stderr=stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -242,6 +252,8 @@ def _read_input(
 def _encode(args) -> int:
     import jaxsimp  # its error metrics and test clips, on first use
 
+    check_output(args.output, inputs=[args.input], suffixes=(".apca",))
+    check_output(args.report, inputs=[args.input], outputs=[args.output], what="--report")
     plain = not (
         _is_usd(args.input) or args.prim or args.frames or args.bases
     )  # what --stream can read
@@ -344,12 +356,14 @@ def _passes() -> Iterator[Any]:
     """A progress bar per pass of apca.encode_chunks, and the names of the passes seen."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    bars = _console(stderr=True)
+    bars.quiet = not bars.is_terminal  # a bar cannot redraw off a terminal: show none
     with Progress(
         TextColumn("{task.description:<32}"),
         BarColumn(),
         TextColumn("{task.completed}/{task.total} frames"),
         TimeElapsedColumn(),
-        console=_console(stderr=True),
+        console=bars,
         transient=True,
     ) as bar:
         tasks: dict[str, Any] = {}
@@ -363,6 +377,17 @@ def _passes() -> Iterator[Any]:
 
 
 def _decode(args) -> int:
+    folder = _is_folder_output(args.output)
+    check_output(
+        args.output,
+        inputs=[args.input],
+        suffixes=CACHE_SUFFIXES + USD_SUFFIXES,
+        formats=DECODE_FORMATS,
+        folder=folder,
+    )
+    if folder and os.path.ismount(args.output):  # a folder of frames replaces the output folder
+        raise OSError(f"{args.output}: is a mount point; give a folder inside it")
+    check_output(args.report, inputs=[args.input], outputs=[args.output], what="--report")
     t0 = time.perf_counter()
     record = apca.read(args.input)
     start, stop = args.frames or (0, None)
@@ -382,7 +407,9 @@ def _decode(args) -> int:
             time_code_start=start,
         )
     else:
-        apca.write_animation(args.output, frames, faces=record.faces, fps=record.fps)
+        apca.write_animation(
+            args.output, frames, faces=record.faces, fps=record.fps, start_frame=start
+        )
     seconds = time.perf_counter() - t0
     write_report(
         args.report,
@@ -396,6 +423,12 @@ def _decode(args) -> int:
     )
     print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)")
     return 0
+
+
+def _is_folder_output(path: str) -> bool:
+    """Whether `apca decode -o path` writes a folder of OBJ frames (as apca.write_animation)."""
+    p = pathlib.Path(path)
+    return p.suffix == "" or path.endswith(("/", os.sep)) or p.is_dir()
 
 
 def _read_bytes(path: str) -> bytes:
@@ -470,6 +503,7 @@ def _demo(args) -> int:
 
     if args.frames < 1:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
+    out = check_output(args.output, folder=True)
     frames, faces = jaxsimp.procedural_animation(
         n_frames=args.frames, rings=32, segments=24, shear=0.1
     )
@@ -478,9 +512,8 @@ def _demo(args) -> int:
         f"procedural skinned tube: {n_frames} frames × {n_vertices} vertices, bending, spinning, "
         "translating, scaling"
     )
-    out = pathlib.Path(args.output) if args.output else None
     if out:
-        out.mkdir(parents=True, exist_ok=True)
+        out.mkdir(exist_ok=True)
         apca.write_animation(out / "original.npz", frames, faces=faces, fps=24.0)
     from rich.table import Table
 

@@ -4,7 +4,8 @@ writes.
 An animation is X[F, V, 3] float32 (frame, vertex, xyz) plus optional triangles [T, 3]
 (0-based int32, shared by every frame) and a frame rate. Writes are atomic: a temporary file
 (or folder, for OBJ) beside the target, then os.replace; a failed write leaves neither a
-partial file nor the temporary one.
+partial file nor the temporary one, and one that a killed process left is removed by the next
+write of the same target (`jaxsimp.internal.remove_stale_temporaries`).
 """
 
 from __future__ import annotations

@@ -127,6 +127,7 @@ def write_animation(
     *,
     faces: Faces | None = None,
     fps: float | int = 24.0,
+    start_frame: float | int = 0,
 ) -> None:
     """Write an animated mesh atomically, choosing the format from the path.
 
@@ -138,8 +139,16 @@ def write_animation(
         frames: [F, V, 3] vertex positions, any float dtype (stored as float32).
         faces: [T, 3] 0-based triangles; required for OBJ, stored in .npz, ignored by PC2/MDD.
         fps: frames per second (> 0), e.g. 24.0; stored in .npz and as MDD frame times.
+        start_frame: number of the first frame, e.g. 10 for frames 10-19 of a clip: MDD times
+            are (start_frame + i) / fps, PC2's startFrame is start_frame; .npz and OBJ ignore it.
     """
     fps = check_fps(fps, allow_none=False)
+    if (
+        isinstance(start_frame, bool)
+        or not isinstance(start_frame, (int, float, np.integer, np.floating))
+        or not np.isfinite(start_frame)
+    ):
+        raise ValueError(f"start_frame must be a finite number, e.g. 10, got {start_frame!r}")
     kind = _kind(path, for_write=True)
     target = pathlib.Path(path)
     frames = np.asarray(frames)
@@ -157,7 +166,8 @@ def write_animation(
     elif kind == "npz":
         atomic_write(target, lambda f: _io_npz.write_npz(f, frames, faces, fps))
     else:
-        atomic_write(target, lambda f: _io_cache.write_cache(f, kind, frames, fps))
+        start = float(start_frame)
+        atomic_write(target, lambda f: _io_cache.write_cache(f, kind, frames, fps, start=start))
 
 
 def _kind(path: PathLike, *, for_write: bool = False) -> str:

@@ -16,8 +16,9 @@ PC2 (Point Cache 2, 3ds Max / Blender / Maya), little-endian::
     32      float32[numSamples][V][3]   positions
 
 PC2 has no time unit, so ``Animation.fps`` is None for PC2; the reader returns the samples
-as frames and ignores startFrame / sampleRate. The writer stores startFrame 0.0 and
-sampleRate 1.0 (sample i is frame i).
+as frames and ignores startFrame / sampleRate. The writer stores startFrame = the number of
+the first frame written (0.0 unless a later range is written, e.g. 10.0 for frames 10-19) and
+sampleRate 1.0.
 
 MDD (LightWave Motion Designer), big-endian, no magic::
 
@@ -27,10 +28,11 @@ MDD (LightWave Motion Designer), big-endian, no magic::
     8       float32[F]                  time of each frame in seconds
     8+4F    float32[F][V][3]            positions
 
-The writer stores times i / fps (i = 0 ... F-1), as Blender does. The reader derives fps from
-evenly spaced times: 1 / step, snapped to 3 decimals when that lies within float32 rounding
-(24, 25, 29.97 come back exactly); None for a single frame or uneven times. Blender's optional
-"rest frame" is an ordinary first frame in the file and is read as one.
+The writer stores times (start + i) / fps (i = 0 ... F-1), start being the number of the
+first frame written (0 for a whole clip, as Blender does; 10 for frames 10-19). The reader
+derives fps from evenly spaced times: 1 / step, snapped to 3 decimals when that lies within
+float32 rounding (24, 25, 29.97 come back exactly); None for a single frame or uneven times.
+Blender's optional "rest frame" is an ordinary first frame in the file and is read as one.
 """
 
 from __future__ import annotations
@@ -132,12 +134,18 @@ def iter_cache_chunks(path: pathlib.Path, kind: str, chunk_frames: int) -> Itera
         yield block
 
 
-def write_cache(f: io.BufferedIOBase, kind: str, frames: np.ndarray, fps: float) -> None:
-    """A PC2 (sample i is frame i) or MDD (times i / fps) file of `frames` [F, V, 3]."""
+def write_cache(
+    f: io.BufferedIOBase, kind: str, frames: np.ndarray, fps: float, *, start: float = 0.0
+) -> None:
+    """A PC2 (startFrame `start`, one sample per frame) or MDD (times (start + i) / fps) file of
+    `frames` [F, V, 3]; `start` is the number of the first frame, e.g. 10.0 for frames 10-19."""
     if kind == "pc2":
-        header = PC2_HEADER.pack(PC2_MAGIC, PC2_VERSION, frames.shape[1], 0.0, 1.0, frames.shape[0])
+        header = PC2_HEADER.pack(
+            PC2_MAGIC, PC2_VERSION, frames.shape[1], start, 1.0, frames.shape[0]
+        )
         write_blocks(f, header, frames, "<f4")
     else:
-        times = (np.arange(frames.shape[0], dtype=np.float64) / fps).astype(">f4").tobytes()
+        frame_numbers = start + np.arange(frames.shape[0], dtype=np.float64)
+        times = (frame_numbers / fps).astype(">f4").tobytes()
         header = MDD_HEADER.pack(frames.shape[0], frames.shape[1]) + times
         write_blocks(f, header, frames, ">f4")

@@ -14,7 +14,8 @@ frames), coordinates as '%.9g' (9 significant digits: every float32 reads back i
 into place, so a failed write leaves nothing behind. An existing target folder is replaced only
 when it is empty (one atomic rename) or holds nothing but frame_*.obj files (renamed aside,
 the new one renamed in, the old one deleted; a failure in between renames the old one back),
-so no other file of the user's is ever deleted.
+so no other file of the user's is ever deleted. Temporary folders that a killed writer left
+beside the target (`.TARGET.<pid>-<hex>.tmp`, the pid gone) are removed by the next write.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from jaxsimp.internal import temporary_sibling
+from jaxsimp.internal import remove_stale_temporaries, temporary_sibling
 
 from ._errors import ApcaError
 from ._files import Animation, PathLike, check_frames
@@ -148,6 +149,7 @@ def iter_obj_chunks(path: PathLike, chunk_frames: int) -> Iterator[np.ndarray]:
 def write_obj_frames(target: pathlib.Path, frames: np.ndarray, faces: np.ndarray) -> None:
     """Write frame_NNNN.obj files into a fresh folder, then rename it onto target."""
     replace_old = _check_replaceable(target)
+    remove_stale_temporaries(target)
     tmp = temporary_sibling(target)
     try:
         os.mkdir(tmp)

@@ -28,6 +28,7 @@ import numpy as np
 
 from ._analysis import BLOCK, Analysis, Error, axis_plane, kg_quality, max_error_quality
 from ._container import PREDICT_INDEX, PREDICT_MESH, Envelope, file_bytes
+from ._errors import ApcaError
 from ._payloads import basis_residuals, mean_blocks, pack_streams
 from ._prediction import Levels, delta_residual, spatial_residual
 from ._quantisation import E_SCALE, dequantise_affine, dequantise_model
@@ -337,8 +338,15 @@ def search_target(
         if found is not None and (best is None or found[1] < best[0]):
             best = (found[1], found[0], an.levels, _params(an))
         del an, found
-    if best is None:
-        raise ValueError("no quantisation meets the target; loosen kg, max_error or bpvf")
+    if best is None:  # data-dependent (e.g. a budget below the fixed size of the file)
+        target = (
+            f"bpvf {bpvf:g}"
+            if bpvf is not None
+            else f"max_error {max_error:g}"
+            if max_error is not None
+            else f"kg {kg if kg is not None else DEFAULT_KG:g}"
+        )
+        raise ApcaError(f"no quantisation meets the target {target}; loosen it")
     _, plan, levels, params = best
     return _coded(plan, levels, params)
 

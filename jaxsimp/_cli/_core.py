@@ -6,6 +6,11 @@ a file that cannot be read or written, `JaxsimpError`/`OSError`; 2 bad usage, `V
 `TypeError` and argparse's own; 130 interrupted), one-line error messages, JSON reports
 written atomically, and rich progress on stderr.
 
+Every output path is checked by `check_output` before any work: one that is an input (or an
+output folder that holds one), or has a format the command does not write, is bad usage (2);
+one whose folder does not exist or cannot be written is refused (1). Folders are never
+created, except the output folder itself of `apca decode -o DIR/` and `apca demo -o DIR`.
+
 `configure_process` runs when the CLI package is imported, before NumPy or JAX load, because
 both read their settings once at import:
 - `OPENBLAS_NUM_THREADS=1` unless the caller set it: two OpenBLAS threads ran NumPy/SciPy
@@ -24,6 +29,7 @@ import contextlib
 import json
 import os
 import pathlib
+import re
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -83,7 +89,12 @@ def cli_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None)
     """Parse `argv`, run the chosen command's `run(args) -> int`, map failures to exit codes."""
     from .._errors import JaxsimpError
 
-    args = parser.parse_args(argv)
+    argv = _joined_ranges(sys.argv[1:] if argv is None else list(argv))
+    try:
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print(f"{parser.prog}: interrupted", file=sys.stderr)
+        return 130
     name = f"{parser.prog} {args.command}"
     try:
         return args.run(args)
@@ -102,8 +113,119 @@ def cli_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None)
         return 1
 
 
+_NEGATIVE_RANGE = re.compile(r"-\d+:-?\d*")
+
+
+def _joined_ranges(argv: list[str]) -> list[str]:
+    """`--frames -5:` as `--frames=-5:`: argparse takes a value that starts with '-' for an
+    option, so the option's own check (not "expected one argument") reports it."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if (
+            arg.startswith("--")
+            and "=" not in arg
+            and i + 1 < len(argv)
+            and _NEGATIVE_RANGE.fullmatch(argv[i + 1])
+        ):
+            out.append(f"{arg}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(arg)
+            i += 1
+    return out
+
+
 def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror and exc.filename is not None:
+        where = " -> ".join(
+            str(name) if isinstance(name, int) else os.fsdecode(name)
+            for name in (exc.filename, exc.filename2)
+            if name is not None
+        )
+        return " ".join(f"{where}: {exc.strerror}".split())
     return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def check_output(
+    path: str | os.PathLike | None,
+    *,
+    inputs: Sequence[str | os.PathLike] = (),
+    outputs: Sequence[str | os.PathLike] = (),
+    suffixes: Sequence[str] | None = None,
+    formats: str | None = None,
+    folder: bool = False,
+    what: str = "-o",
+) -> pathlib.Path | None:
+    """Refuse an output path before any work is done; None passes (an option not given).
+
+    Args:
+        path: the output file, or the output folder when `folder`.
+        inputs: paths the command reads; the output must be none of them (nor, as a folder,
+            hold one).
+        outputs: the command's other outputs, which this one must not overwrite either.
+        suffixes: the suffixes the command writes, e.g. (".apca",); None accepts any.
+        formats: how the error lists what is supported (default: the suffixes).
+        folder: the output is a folder, created by the command (its parent must exist), or an
+            existing one that must be writable; not a file.
+        what: the option's name in messages, e.g. "--report".
+
+    Raises:
+        ValueError: the output is an input or another output, or has an unsupported suffix
+            (exit code 2).
+        OSError: the folder the output goes into does not exist, is not a folder or cannot be
+            written; or a file output names a folder (exit code 1).
+    """
+    if path is None:
+        return None
+    out = pathlib.Path(path)
+    text = os.fspath(path)
+    for role, others in (("the input", inputs), ("the output", outputs)):
+        for other in others:
+            if _same_file(out, pathlib.Path(other)):
+                raise ValueError(
+                    f"{what} {text} is the same file as {role} {os.fspath(other)}; "
+                    "refusing to overwrite it"
+                )
+            if folder and _inside(pathlib.Path(other), out):
+                raise ValueError(
+                    f"{what} {text} is a folder that holds {role} {os.fspath(other)}; "
+                    "give another folder"
+                )
+    suffix = out.suffix.lower()
+    if not folder and suffixes is not None and suffix not in suffixes:
+        raise ValueError(
+            f"{what} {text}: unsupported output format {suffix or '(no suffix)'!r}; "
+            f"supported: {formats or ', '.join(suffixes)}"
+        )
+    parent = out.absolute().parent
+    if not parent.exists():
+        raise FileNotFoundError(f"{text}: folder {parent} does not exist")
+    if not parent.is_dir():
+        raise NotADirectoryError(f"{text}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK):
+        raise PermissionError(f"{text}: folder {parent} is not writable")
+    if folder and out.exists() and not out.is_dir():
+        raise FileExistsError(f"{text}: exists and is not a folder")
+    if folder and out.is_dir() and not os.access(out, os.W_OK):
+        raise PermissionError(f"{text}: folder {out.absolute()} is not writable")
+    if not folder and out.is_dir():
+        raise IsADirectoryError(f"{text}: is a folder; give a file name")
+    return out
+
+
+def _same_file(a: pathlib.Path, b: pathlib.Path) -> bool:
+    if a.resolve() == b.resolve():
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):  # either is missing (or not a path the system takes)
+        return False
+
+
+def _inside(path: pathlib.Path, folder: pathlib.Path) -> bool:
+    return folder.resolve() in path.resolve().parents
 
 
 def write_report(path: str | os.PathLike | None, report: dict[str, Any]) -> None:
@@ -115,17 +237,32 @@ def write_report(path: str | os.PathLike | None, report: dict[str, Any]) -> None
     atomic_write(path, lambda fh: fh.write(json.dumps(report, indent=2) + "\n"), mode="w")
 
 
-def console(*, quiet: bool = False):
-    """A rich console on stderr (progress and summaries; stdout stays for data)."""
+def console(*, quiet: bool = False, stderr: bool = True):
+    """A rich console, on stderr by default (progress and summaries; stdout stays for data).
+
+    Off a terminal (a pipe, a file) it neither wraps nor cuts lines at 80 columns, so that grep
+    finds whole lines.
+    """
     from rich.console import Console
 
-    return Console(stderr=True, quiet=quiet)
+    out = Console(stderr=stderr, quiet=quiet)
+    if not out.is_terminal:
+        out = Console(stderr=stderr, quiet=quiet, soft_wrap=True, width=1 << 16)
+    return out
+
+
+def _progress_console(*, quiet: bool):
+    """The console of spinners and bars: silent off a terminal, where a bar cannot redraw (rich
+    would leave a blank line on stderr, before the one-line result or error)."""
+    out = console(quiet=quiet)
+    out.quiet = out.quiet or not out.is_terminal
+    return out
 
 
 @contextlib.contextmanager
 def status(message: str, *, quiet: bool = False) -> Iterator[Callable[[str], None]]:
     """A spinner with a changing message; yields `update(message)`."""
-    with console(quiet=quiet).status(message) as spinner:
+    with _progress_console(quiet=quiet).status(message) as spinner:
         yield lambda text: spinner.update(text)
 
 
@@ -138,7 +275,7 @@ def steps(total: int, *, quiet: bool = False) -> Iterator[Callable[[str], None]]
         TextColumn("{task.description:<22}"),
         BarColumn(),
         TimeElapsedColumn(),
-        console=console(quiet=quiet),
+        console=_progress_console(quiet=quiet),
         transient=True,
     ) as bar:
         task = bar.add_task("start", total=total)

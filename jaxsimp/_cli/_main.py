@@ -11,7 +11,7 @@ import sys
 import time
 from collections.abc import Sequence
 
-from ._core import add_command, build_parser, cli_main, status, write_report
+from ._core import add_command, build_parser, check_output, cli_main, status, write_report
 from ._mesh import add_mesh_commands
 
 
@@ -89,9 +89,14 @@ def parser() -> argparse.ArgumentParser:
     return top
 
 
+POINT_SUFFIXES = (".ply", ".obj", ".xyz", ".npz")
+
+
 def _run_simplify(args: argparse.Namespace) -> int:
     import jaxsimp
 
+    check_output(args.output, inputs=[args.input], suffixes=POINT_SUFFIXES)
+    check_output(args.report, inputs=[args.input], outputs=[args.output], what="--report")
     if args.method == "dso" and args.flatness is not None:
         raise ValueError("--flatness applies to --method octree")
     if (

@@ -19,7 +19,7 @@ import pathlib
 import sys
 import time
 
-from ._core import add_command, status, write_report
+from ._core import add_command, check_output, status, write_report
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
 _DEFAULT_RATIO = 0.1  # finest level when no amount is given to the (default) dso method
@@ -153,15 +153,24 @@ def _level_paths(output: str, n: int) -> list[pathlib.Path]:
     return [out.with_name(f"{out.stem}_lod{i}{out.suffix}") for i in range(n)]
 
 
+def _output_paths(args: argparse.Namespace) -> list[pathlib.Path]:
+    """OUT, and OUT_lod0 … for each level asked for: every file -o may write."""
+    out = pathlib.Path(args.output)
+    if out.suffix.lower() in USD_SUFFIXES:
+        return [out]
+    n = len(args.counts) + 1 if args.counts else max(1, args.levels or 1)
+    return [out] + (_level_paths(args.output, n) if n > 1 else [])
+
+
 def _run(args: argparse.Namespace) -> int:
     import jaxsimp
 
-    suffix = pathlib.Path(args.output).suffix.lower()
-    mesh_suffixes = jaxsimp.internal.MESH_SUFFIXES
-    if suffix not in mesh_suffixes + USD_SUFFIXES:
-        raise ValueError(
-            f"-o must end in one of {mesh_suffixes + USD_SUFFIXES}, got {args.output!r}"
+    outputs = _output_paths(args)
+    for path in outputs:
+        check_output(
+            path, inputs=[args.input], suffixes=jaxsimp.internal.MESH_SUFFIXES + USD_SUFFIXES
         )
+    check_output(args.report, inputs=[args.input], outputs=outputs, what="--report")
     if args.samples < 1:
         raise ValueError(f"--samples must be >= 1, got {args.samples}")
     ratio = args.ratio
