@@ -245,3 +245,11 @@ def test_consoles_do_not_wrap_off_a_terminal(capsys):
     _console().print(sentence)
     captured = capsys.readouterr()
     assert captured.err == sentence + "\n" and captured.out == sentence + "\n"
+
+
+def test_the_clis_output_suffixes_are_the_writers():
+    from jaxsimp._cli import _main, _mesh
+    from jaxsimp._io._points import FORMATS
+
+    assert _mesh.MESH_SUFFIXES == jaxsimp.internal.MESH_SUFFIXES
+    assert _main.POINT_SUFFIXES == FORMATS

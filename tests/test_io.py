@@ -708,3 +708,23 @@ def test_mdd_and_pc2_of_a_later_range_keep_its_frame_times(tmp_path):
     assert head[3:5] == (10.0, 1.0)
     with pytest.raises(ValueError, match="start_frame"):
         apca.write_animation(tmp_path / "q.mdd", GOLDEN_FRAMES, start_frame=float("nan"))
+
+
+def test_a_read_only_file_system_is_reported_for_the_target(tmp_path, monkeypatch):
+    # There even unlinking a missing name fails with EROFS: the cleanup must not mask the error.
+    from jaxsimp.internal import atomic_write
+
+    def read_only(path, *args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system", os.fspath(path))
+
+    monkeypatch.setattr(os, "open", read_only)
+    monkeypatch.setattr(pathlib.Path, "unlink", read_only)
+    with pytest.raises(OSError) as info:
+        atomic_write(tmp_path / "r.json", lambda f: f.write(b"{}"))
+    assert info.value.errno == errno.EROFS and info.value.filename == str(tmp_path / "r.json")
+    _error(
+        ["a.npz: cannot write: Read-only file system"],
+        apca.write_animation,
+        tmp_path / "a.npz",
+        np.zeros((1, 3, 3)),
+    )

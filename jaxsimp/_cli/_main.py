@@ -89,7 +89,7 @@ def parser() -> argparse.ArgumentParser:
     return top
 
 
-POINT_SUFFIXES = (".ply", ".obj", ".xyz", ".npz")
+POINT_SUFFIXES = (".ply", ".obj", ".xyz", ".npz")  # what jaxsimp.write_points writes
 
 
 def _run_simplify(args: argparse.Namespace) -> int:

@@ -22,6 +22,9 @@ import time
 from ._core import add_command, check_output, status, write_report
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
+# jaxsimp.internal.MESH_SUFFIXES (a test checks they agree), here so that checking -o before
+# the work does not load JAX first.
+MESH_SUFFIXES = (".ply", ".obj", ".glb")
 _DEFAULT_RATIO = 0.1  # finest level when no amount is given to the (default) dso method
 
 
@@ -167,9 +170,7 @@ def _run(args: argparse.Namespace) -> int:
 
     outputs = _output_paths(args)
     for path in outputs:
-        check_output(
-            path, inputs=[args.input], suffixes=jaxsimp.internal.MESH_SUFFIXES + USD_SUFFIXES
-        )
+        check_output(path, inputs=[args.input], suffixes=MESH_SUFFIXES + USD_SUFFIXES)
     check_output(args.report, inputs=[args.input], outputs=outputs, what="--report")
     if args.samples < 1:
         raise ValueError(f"--samples must be >= 1, got {args.samples}")

@@ -94,8 +94,9 @@ def atomic_path(target: str | os.PathLike, *, suffix: str = "") -> Iterator[path
     except OSError as err:
         raise naming_target(err, tmp, target) from err
     finally:
-        if not done:
-            tmp.unlink(missing_ok=True)
+        if not done:  # on a read-only file system even a missing name fails (EROFS): that
+            with contextlib.suppress(OSError):  # would hide the error that matters
+                tmp.unlink(missing_ok=True)
 
 
 def naming_target(err: OSError, tmp: pathlib.Path, target: pathlib.Path) -> OSError:
