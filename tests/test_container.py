@@ -237,3 +237,14 @@ def test_random_overwrites_are_rejected_or_decode_exactly(pos, junk):
         return
     with pytest.raises(apca.ApcaError):
         apca.decode(data)
+
+
+@pytest.mark.parametrize("encoder", [[1, 2], "x", 3.5])
+def test_head_encoder_that_is_not_a_map_is_a_format_error(encoder):
+    data = (pathlib.Path(__file__).parents[1] / "spec" / "vectors" / "tiny.apca").read_bytes()
+    minor, chunks = _container.unpack(data)
+    head = msgpack.unpackb(chunks[0].payload)
+    head["encoder"] = encoder
+    chunks[0] = _container.Chunk(chunks[0].type, msgpack.packb(head), required=True)
+    with pytest.raises(apca.ApcaFormatError, match="HEAD field 'encoder'"):
+        apca.decode(_container.pack(chunks, minor=minor))

@@ -28,33 +28,7 @@ CAP_MIB = 1024
 TIMEOUT_S = 10.0  # the long run uses 5 s; twice that here, where the suite shares the CPUs
 
 # (reader, family) -> the crash it still shows, in a file that other work is fixing.
-_ASCII_PLY = (
-    "jaxsimp/_io/_points.py:62 _from_trimesh: AttributeError 'dict' object has no attribute "
-    "'dtype' on every ASCII PLY (trimesh gives its vertex data as a dict of columns)"
-)
-_NPZ_POINTS = "jaxsimp/_io/_points.py:75-79 read_points NPZ: np.load's errors escape"
-_ENCODER = "ValueError from dict(HEAD.encoder) when encoder is not a map (parse_head skips it)"
-XFAIL: dict[tuple[str, str], str] = {
-    ("apca-c1", "bomb"): (
-        "codec/apca/_decode.py:221 decode_frames: MemoryError allocating F x V x 3 frames that a "
-        "few-KiB file promises (no memory bound)"
-    ),
-    ("apca-c1", "fields"): f"codec/apca/_decode.py:92 decode: {_ENCODER}",
-    ("apca-read", "fields"): f"codec/apca/_decode.py:167 _decode_ans: {_ENCODER}",
-    ("points-ply-ascii", "truncate"): _ASCII_PLY,
-    ("points-ply-ascii", "runs"): _ASCII_PLY,
-    ("points-ply-ascii", "splice"): _ASCII_PLY,
-    ("points-ply-ascii", "fields"): _ASCII_PLY,
-    ("points-npz", "flip"): f"{_NPZ_POINTS} (zipfile.BadZipFile)",
-    ("points-npz", "truncate"): f"{_NPZ_POINTS} (zipfile.BadZipFile)",
-    ("points-npz", "runs"): f"{_NPZ_POINTS} (zipfile.BadZipFile)",
-    ("points-npz", "splice"): f"{_NPZ_POINTS} (zipfile.BadZipFile)",
-    ("points-npz", "fields"): (
-        f"{_NPZ_POINTS}: a 'points' of the wrong rank reaches PointData (TypeCheckError under "
-        "pytest's jaxtyping hook) before the shape check"
-    ),
-    ("points-npz", "bomb"): f"{_NPZ_POINTS} (EOFError; MemoryError for a bigger claim)",
-}
+XFAIL: dict[tuple[str, str], str] = {}
 
 
 @pytest.fixture(scope="module")

@@ -376,6 +376,15 @@ def parse_head(payload: bytes, at: int) -> dict[str, Any]:
                 f"{'3 positive floats' if n else 'a positive float'}, got {v!r}",
                 offset=at,
             )
+    encoder = head.get("encoder")
+    # Informative (the encoder's parameters), but decoders copy it into the record's params.
+    if encoder is not None and not (
+        isinstance(encoder, dict) and all(isinstance(key, str) for key in encoder)
+    ):
+        raise ApcaFormatError(
+            f"HEAD field 'encoder': expected a map with string keys, got {encoder!r:.80}",
+            offset=at,
+        )
     return head
 
 

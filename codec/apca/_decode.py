@@ -211,7 +211,15 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     from ._decode_kernel import interleave
 
     v = record.n_vertices
-    out = np.empty((stop - start, v, 3), np.float32)
+    try:
+        out = np.empty((stop - start, v, 3), np.float32)
+    except MemoryError as err:
+        # The output itself is what the caller asked for; say how large it is.
+        size = 12 * (stop - start) * v
+        raise ApcaError(
+            f"frames [{start}, {stop}) of {v} vertices need {size / 2**30:.1f} GiB, more than "
+            "this process can allocate; decode fewer frames at a time"
+        ) from err
     g = [_stack32([record.bases[r], record.mean[None, :, r]]) for r in range(3)]
     affine = record.affine[start:stop]
     if np.array_equal(affine, np.broadcast_to(np.eye(4), affine.shape)):

@@ -15,6 +15,9 @@ from __future__ import annotations
 import dataclasses
 import os
 import pathlib
+import tokenize
+import zipfile
+import zlib
 
 import numpy as np
 from jaxtyping import Float, Int
@@ -25,6 +28,9 @@ from ._files import atomic_path
 from ._obj import parse_obj
 
 FORMATS = (".ply", ".obj", ".xyz", ".npz")
+# What np.load raises on a damaged archive or .npy header, besides ValueError and OSError.
+_READ_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, SyntaxError)
+_READ_ERRORS += (tokenize.TokenError,)
 _PLY_HEADER_MAX = 1 << 16  # bytes searched for end_header
 _PLY_SIZES = {
     t: n
@@ -89,11 +95,20 @@ def read_points(path: str | os.PathLike) -> PointData:
             with np.load(path, allow_pickle=False) as z:
                 if "points" not in z:
                     raise PointFileError(f"{path}: no 'points' array (has {sorted(z.files)})")
-                data = PointData(
-                    np.asarray(z["points"], dtype=np.float32),
-                    np.asarray(z["normals"], dtype=np.float32) if "normals" in z else None,
-                    np.asarray(z["faces"], dtype=np.int32) if "faces" in z else None,
+                arrays = [
+                    np.asarray(z[name], dtype=dtype) if name in z else None
+                    for name, dtype in (("points", np.float32), ("normals", np.float32))
+                ] + [np.asarray(z["faces"], dtype=np.int32) if "faces" in z else None]
+            for name, array in zip(("points", "normals", "faces"), arrays):
+                if array is not None and (array.ndim != 2 or array.shape[1] != 3):
+                    raise PointFileError(
+                        f"{path}: {name} have shape {array.shape}; expected [N, 3]"
+                    )
+            if arrays[1] is not None and arrays[1].shape != arrays[0].shape:
+                raise PointFileError(
+                    f"{path}: normals have shape {arrays[1].shape}; points {arrays[0].shape}"
                 )
+            data = PointData(*arrays)
         elif ext == ".xyz":
             table = np.loadtxt(path, dtype=np.float64, comments="#", ndmin=2)
             if table.shape[1] not in (3, 6):
@@ -113,7 +128,9 @@ def read_points(path: str | os.PathLike) -> PointData:
             import trimesh  # PLY (and what else trimesh reads); 1-2 s to import
 
             data = _from_trimesh(trimesh.load(path, process=False, force=None), path)
-    except (ValueError, KeyError, IndexError, OSError) as exc:
+    except MemoryError as exc:
+        raise PointFileError(f"{path}: its arrays claim more memory than there is") from exc
+    except (*_READ_ERRORS, ValueError, KeyError, IndexError, OSError) as exc:
         if isinstance(exc, PointFileError):
             raise
         what = "not a valid PLY file" if ext == ".ply" else f"cannot read as {ext[1:].upper()}"
