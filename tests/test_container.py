@@ -248,3 +248,14 @@ def test_head_encoder_that_is_not_a_map_is_a_format_error(encoder):
     chunks[0] = _container.Chunk(chunks[0].type, msgpack.packb(head), required=True)
     with pytest.raises(apca.ApcaFormatError, match="HEAD field 'encoder'"):
         apca.decode(_container.pack(chunks, minor=minor))
+
+
+def test_steps_whose_products_overflow_float32_are_a_format_error():
+    data = (pathlib.Path(__file__).parents[1] / "spec" / "vectors" / "tiny.apca").read_bytes()
+    minor, chunks = _container.unpack(data)
+    head = msgpack.unpackb(chunks[0].payload)
+    head["steps"]["mean"] = 1e37  # each step is finite, the mean's codes times it are not
+    chunks[0] = _container.Chunk(chunks[0].type, msgpack.packb(head), required=True)
+    record = apca.decode(_container.pack(chunks, minor=minor))
+    with pytest.raises(apca.ApcaFormatError, match="beyond float32"):
+        apca.decode_frames(record)

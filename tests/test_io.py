@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import apca
+import jaxsimp
 from apca import _io_cache, _io_npz, _io_obj
 
 FORMATS = ["anim.npz", "anim.pc2", "anim.mdd", "frames/"]
@@ -728,3 +729,23 @@ def test_a_read_only_file_system_is_reported_for_the_target(tmp_path, monkeypatc
         tmp_path / "a.npz",
         np.zeros((1, 3, 3)),
     )
+
+
+def test_malformed_ply_elements_are_a_point_file_error(tmp_path):
+    # Found by benchmarks/fuzz.py: a face element without its list property (trimesh's parser
+    # then fails with UnboundLocalError) and a face list without its types.
+    header = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+    rows = "0 0 0\n1 0 0\n0 1 0\n0 0 1\n"
+    bad = {
+        "face_without_list.ply": header
+        + "property float z\nelement face 1\nend_header\n"
+        + rows
+        + "3 0 1 2\n",
+        "face_list_without_types.ply": header + "property float z\nelement face 1\n"
+        "property list vertex_indices\nend_header\n" + rows + "3 0 1 2\n",
+    }
+    for name, text in bad.items():
+        path = tmp_path / name
+        path.write_text(text)
+        with pytest.raises(jaxsimp.PointFileError, match=f"{name}: not a valid PLY file"):
+            jaxsimp.read_points(path)

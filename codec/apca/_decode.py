@@ -241,6 +241,12 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
             None if affine is None else affine[lo - start : hi - start],
             out[lo - start : hi - start],
         )
+    # Steps and codes are each in range, but their products can still overflow float32.
+    if not np.isfinite(out).all():
+        raise ApcaFormatError(
+            f"frames [{start}, {stop}) decode to values beyond float32 (the steps and codes of "
+            "the file overflow)"
+        )
     return out
 
 

@@ -127,7 +127,11 @@ def read_points(path: str | os.PathLike) -> PointData:
             _check_ply(path)
             import trimesh  # PLY (and what else trimesh reads); 1-2 s to import
 
-            data = _from_trimesh(trimesh.load(path, process=False, force=None), path)
+            try:
+                loaded = trimesh.load(path, process=False, force=None)
+            except (TypeError, NameError) as exc:  # trimesh's parser on malformed element data
+                raise PointFileError(f"{path}: not a valid PLY file: {exc}") from exc
+            data = _from_trimesh(loaded, path)
     except MemoryError as exc:
         raise PointFileError(f"{path}: its arrays claim more memory than there is") from exc
     except (*_READ_ERRORS, ValueError, KeyError, IndexError, OSError) as exc:
