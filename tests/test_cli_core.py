@@ -253,3 +253,11 @@ def test_the_clis_output_suffixes_are_the_writers():
 
     assert _mesh.MESH_SUFFIXES == jaxsimp.internal.MESH_SUFFIXES
     assert _main.POINT_SUFFIXES == FORMATS
+
+
+def test_usage_errors_are_one_line_with_exit_code_2(capsys):
+    with pytest.raises(SystemExit) as usage:
+        cli_main(_tool(lambda args: 0), ["go", "--no-such-option"])
+    assert usage.value.code == 2
+    err = capsys.readouterr().err
+    assert err == "tool: error: unrecognized arguments: --no-such-option (see --help)\n"
