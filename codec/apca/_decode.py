@@ -227,20 +227,24 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     # Blocks aligned to frame multiples of _BLOCK, each computed whole: BLAS rounding depends on
     # the GEMM's shape, so the same block shape for a frame gives the same bits in any range;
     # a block's planes also stay in cache for the interleave.
-    for b0 in range(start - start % _BLOCK, stop, _BLOCK):
-        b1 = min(b0 + _BLOCK, n)
-        planes = np.empty((3, b1 - b0, v), np.float32)
-        for r in range(3):
-            np.matmul(
-                _stack32([record.coeffs[r][b0:b1].T, np.ones((1, b1 - b0))]).T, g[r], out=planes[r]
+    # Overflow is checked once, below: a damaged file may overflow float32 on the way.
+    with np.errstate(over="ignore", invalid="ignore"):
+        for b0 in range(start - start % _BLOCK, stop, _BLOCK):
+            b1 = min(b0 + _BLOCK, n)
+            planes = np.empty((3, b1 - b0, v), np.float32)
+            for r in range(3):
+                np.matmul(
+                    _stack32([record.coeffs[r][b0:b1].T, np.ones((1, b1 - b0))]).T,
+                    g[r],
+                    out=planes[r],
+                )
+            lo, hi = max(start, b0), min(stop, b1)
+            interleave(
+                planes,
+                lo - b0,
+                None if affine is None else affine[lo - start : hi - start],
+                out[lo - start : hi - start],
             )
-        lo, hi = max(start, b0), min(stop, b1)
-        interleave(
-            planes,
-            lo - b0,
-            None if affine is None else affine[lo - start : hi - start],
-            out[lo - start : hi - start],
-        )
     # Steps and codes are each in range, but their products can still overflow float32.
     if not np.isfinite(out).all():
         raise ApcaFormatError(
@@ -257,9 +261,10 @@ def _stack32(rows) -> np.ndarray:
     """Row blocks stacked straight into one float32 array (no float64 temporary)."""
     out = np.empty((sum(len(r) for r in rows), rows[0].shape[1]), np.float32)
     at = 0
-    for r in rows:
-        out[at : at + len(r)] = r
-        at += len(r)
+    with np.errstate(over="ignore"):  # decode_frames checks its output for overflow
+        for r in rows:
+            out[at : at + len(r)] = r
+            at += len(r)
     return out
 
 
