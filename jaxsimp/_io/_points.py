@@ -29,8 +29,14 @@ from ._obj import parse_obj
 
 FORMATS = (".ply", ".obj", ".xyz", ".npz")
 # What np.load raises on a damaged archive or .npy header, besides ValueError and OSError.
-_READ_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, SyntaxError)
-_READ_ERRORS += (tokenize.TokenError,)
+_READ_ERRORS = (
+    zipfile.BadZipFile,
+    zlib.error,
+    EOFError,
+    NotImplementedError,
+    SyntaxError,
+    tokenize.TokenError,
+)
 _PLY_HEADER_MAX = 1 << 16  # bytes searched for end_header
 _PLY_SIZES = {
     t: n
