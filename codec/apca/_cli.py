@@ -109,6 +109,15 @@ def _parser() -> argparse.ArgumentParser:
         ),
     )
     e.add_argument(
+        "--reorder",
+        action="store_true",
+        help=(
+            "renumber the vertices in the connectivity coder's traversal order (faces about 3x "
+            "smaller; decoded vertices come in that order, apca.traversal_order gives it; "
+            "needs faces and a --kg/--bpvf/--max-error target; default: keep the input's order)"
+        ),
+    )
+    e.add_argument(
         "--fps",
         type=_positive,
         metavar="N",
@@ -275,13 +284,17 @@ def _encode(args) -> int:
             max_error=args.max_error,
             bits=args.bits,
             affine=not args.no_affine,
+            reorder=args.reorder,
             progress=step,
             note=lambda text: step(f"rate-distortion search, {text}", step=0),
         )
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
     summary = apca.info(data)
-    errors = jaxsimp.animation_errors(anim.frames, apca.decode_frames(apca.decode(data)))
+    original = anim.frames
+    if args.reorder:  # the decoder returns the vertices in traversal order
+        original = original[:, apca.traversal_order(anim.faces, original.shape[1])]
+    errors = jaxsimp.animation_errors(original, apca.decode_frames(apca.decode(data)))
     report = {
         "input": args.input,
         "output": args.output,
@@ -324,14 +337,17 @@ def _encode_stream(args) -> int:
             bpvf=args.bpvf,
             max_error=args.max_error,
             affine=not args.no_affine,
+            reorder=args.reorder,
             progress=progress,
         )
     t_encode = time.perf_counter() - t0
     apca.write(args.output, data)
     summary = apca.info(data)
-    errors = apca.streamed_errors(
-        apca.iter_animation_chunks(args.input, args.chunk), apca.decode(data)
-    )
+    chunks = apca.iter_animation_chunks(args.input, args.chunk)
+    if args.reorder:
+        order = apca.traversal_order(head.faces, head.n_vertices)
+        chunks = (c[:, order] for c in chunks)
+    errors = apca.streamed_errors(chunks, apca.decode(data))
     report = {
         "input": args.input,
         "output": args.output,
@@ -454,6 +470,8 @@ def _info(args) -> int:
         f"{summary['vertices']} vertices, "
         f"{summary['faces']} faces, {summary['fps']:g} fps, bases {b['x']},{b['y']},{b['z']}, "
         f"affine {summary['affine']}, entropy codec {summary['entropy']}"
+        + (f", faces codec {summary['faces_codec']}" if summary["faces_codec"] else "")
+        + (" (vertices in traversal order, --reorder)" if summary["reordered"] else "")
     )
     from rich.table import Table
 

@@ -22,7 +22,7 @@ from ._errors import ApcaFormatError, ApcaVersionError
 
 MAGIC = b"APCA"
 MAJOR = 1
-MINOR = 2
+MINOR = 3
 
 # Preamble: magic, major, minor, flags, total length, table length, table CRC-32 (little-endian).
 PREAMBLE = struct.Struct("<4sBBHIII")
@@ -55,6 +55,13 @@ ENTROPY_ZSTD_PLANES = 1
 ENTROPY_ANS_BLOCKS = 2  # 1.1: rANS blocks with prediction (spec §6.3)
 ENTROPY_ANS_CONTEXT = 3  # 1.2: codec 2 with parent contexts and sign-skewed models (spec §6.5)
 ANS_CODECS = (ENTROPY_ANS_BLOCKS, ENTROPY_ANS_CONTEXT)
+
+# FACES codecs of entropy codecs 2 and 3 (HEAD key "faces"; absent: chain differences).
+FACES_CHAIN = 1  # 1.1: chain differences, zstd byte planes (spec §6.4)
+FACES_TRAVERSAL = 2  # 1.3: gate traversal in the file's vertex numbering (spec §6.6)
+FACES_REORDERED = 3  # 1.3: the same, vertices numbered in traversal order (encode `reorder`)
+FACES_CODECS = (FACES_CHAIN, FACES_TRAVERSAL, FACES_REORDERED)
+MINOR_OF_FACES = {FACES_CHAIN: 0, FACES_TRAVERSAL: 3, FACES_REORDERED: 3}
 
 # Spatial predictors of entropy codec 2 (HEAD key "predict").
 PREDICT_INDEX = 0
@@ -226,6 +233,7 @@ class Envelope:
     n_faces: int = 0  # HEAD.T
     faces: bytes | None = None  # FACES payload
     faces_required: bool = False  # FACES is required where the decoder predicts over the mesh
+    faces_codec: int = FACES_CHAIN  # HEAD.faces (written only when not FACES_CHAIN)
     meta: bytes | None = None  # META payload (msgpack map)
     params: dict[str, Any] = dataclasses.field(default_factory=dict)  # extra HEAD.encoder entries
 
@@ -245,6 +253,8 @@ def head_map(
 ) -> dict[str, Any]:
     """The HEAD map of a file (key order fixed: it is part of the bytes)."""
     extra = {} if predict is None else {"predict": predict, "predict_w": predict_w}
+    if envelope.faces_codec != FACES_CHAIN:
+        extra["faces"] = envelope.faces_codec
     return {
         "F": n_frames,
         "V": n_vertices,
@@ -274,7 +284,8 @@ def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> byte
     if envelope.meta is not None:
         chunks.append(Chunk(META, envelope.meta, required=False))
     check_stream_sizes(fields, {c.type: (c.payload, 0) for c in chunks}, writing=True)
-    return pack(chunks, minor=MINOR_OF_CODEC[fields["entropy"]])
+    minor = max(MINOR_OF_CODEC[fields["entropy"]], MINOR_OF_FACES[envelope.faces_codec])
+    return pack(chunks, minor=minor)
 
 
 def parse_head(payload: bytes, at: int) -> dict[str, Any]:
@@ -354,6 +365,8 @@ def parse_head(payload: bytes, at: int) -> dict[str, Any]:
         field("predict_w", int, lambda v: 0 <= v <= 4, "an integer in [0, 4]")
         if head["predict"] == PREDICT_MESH and head["T"] == 0:
             raise ApcaFormatError("HEAD predict 1 (mesh) needs faces, but T is 0", offset=at)
+        if "faces" in head:
+            field("faces", int, lambda v: v in FACES_CODECS, f"FACES codec in {FACES_CODECS}")
         if head["entropy"] == ENTROPY_ANS_CONTEXT and head["predict"] != PREDICT_MESH:
             raise ApcaFormatError(
                 f"HEAD entropy 3 needs predict 1 (mesh), got predict {head['predict']}", offset=at

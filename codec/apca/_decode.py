@@ -122,7 +122,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
                 f"HEAD promises {T} faces but the FACES chunk is missing", offset=offsets[0]
             )
         payload, at = by_type[_container.FACES]
-        faces = face_unchain(decode_ints(payload, 3 * T, what="FACES", offset=at).reshape(T, 3))
+        faces = _decode_faces(payload, at, head, minor)
         if faces.size and (faces.min() < 0 or faces.max() >= V):
             raise ApcaFormatError(
                 f"face indices must lie in [0, {V - 1}], got [{faces.min()}, {faces.max()}]",
@@ -161,6 +161,29 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
         fps=float(head["fps"]),
         metadata=meta,
         params=params,
+    )
+
+
+def _decode_faces(payload: bytes, at: int, head: dict[str, Any], minor: int) -> np.ndarray:
+    """FACES of an entropy codec 2/3 file by its HEAD.faces codec (spec §6.4, §6.6)."""
+    T, V = head["T"], head["V"]
+    codec = head.get("faces", _container.FACES_CHAIN)
+    if codec == _container.FACES_CHAIN:
+        return face_unchain(decode_ints(payload, 3 * T, what="FACES", offset=at).reshape(T, 3))
+    if minor < _container.MINOR_OF_FACES[codec]:
+        raise ApcaFormatError(
+            f"HEAD faces {codec} needs format 1.{_container.MINOR_OF_FACES[codec]}, the file "
+            f"says 1.{minor}",
+            offset=at,
+        )
+    from ._connectivity import decode_faces  # numba on first use
+
+    return decode_faces(
+        payload,
+        n_faces=T,
+        n_vertices=V,
+        implicit=codec == _container.FACES_REORDERED,
+        offset=at,
     )
 
 
@@ -292,6 +315,7 @@ def info(data: bytes) -> dict[str, Any]:
     offsets = [c.offset for c in chunks]
     by_type = _index_chunks(chunks, offsets)
     head = parse_head(*by_type[_container.HEAD])
+    ans = head["entropy"] in _container.ANS_CODECS
     return {
         "version": f"{_container.MAJOR}.{minor}",
         "bytes": len(data),
@@ -302,6 +326,10 @@ def info(data: bytes) -> dict[str, Any]:
         "bases": dict(zip("xyz", head["k"])),
         "affine": head["affine"],
         "entropy": head["entropy"],
+        # HEAD.faces (spec §4): None where FACES is absent or raw (entropy codec 1)
+        "faces_codec": head.get("faces", _container.FACES_CHAIN) if head["T"] and ans else None,
+        # the vertices are numbered in the traversal's order (encoded with `reorder`)
+        "reordered": ans and head.get("faces") == _container.FACES_REORDERED,
         "bpvf": 8.0 * len(data) / (head["F"] * head["V"]),
         "bpvf_without_faces": 8.0
         * (

@@ -27,6 +27,9 @@ from . import _streaming
 from ._analysis import FarVertices, analyse, array_blocks, check_range
 from ._container import (
     ENTROPY_ZSTD_PLANES,
+    FACES_CHAIN,
+    FACES_REORDERED,
+    FACES_TRAVERSAL,
     MAX_FACES,
     MAX_FRAMES,
     MAX_VERTICES,
@@ -72,6 +75,7 @@ def encode(
     bits: int = DEFAULT_BITS,
     affine: bool = True,
     metadata: dict[str, Any] | None = None,
+    reorder: bool = False,
     progress: Progress | None = None,
     note: Callable[[str], None] | None = None,
 ) -> bytes:
@@ -98,6 +102,11 @@ def encode(
         affine: remove a per-frame affine motion before the PCA (default True).
         metadata: user metadata stored verbatim (msgpack types: str keys, numbers, str, lists,
             maps).
+        reorder: renumber the vertices in the order the connectivity coder's traversal reaches
+            them (`apca.traversal_order(faces, V)`: decoded vertex i is input vertex order[i]),
+            so the faces cost about a third of the bits; the decoder returns vertices and faces
+            in that order and `apca.info` says `reordered`. Needs faces and a quality or size
+            target (default False: the input's vertex order is kept).
         progress: optional callback that receives the name of each pipeline step.
         note: optional callback that receives a one-line status of each candidate step of the
             rate–distortion search (kg, bpvf, max_error; a dozen to a few dozen, each a sweep
@@ -106,10 +115,14 @@ def encode(
     x = _check_frames(frames)
     tri = _check_faces(faces, x.shape[1])
     _check_targets(fps=fps, bases=bases, kg=kg, bpvf=bpvf, max_error=max_error)
+    _check_reorder(reorder, tri, bases)
     far = FarVertices()
     for first, block in array_blocks(x)():
         far.add(first, block)
     far.warn()
+    if reorder:
+        perm, tri = _reordered(tri, x.shape[1])
+        x = x[:, perm]
     if not 4 <= bits <= _MAX_BITS:
         raise ValueError(f"bits must be in [4, {_MAX_BITS}], got {bits}")
     meta = _pack_metadata(metadata)
@@ -129,7 +142,19 @@ def encode(
             return analyse(x, tri, affine=track)
 
         return _searched_file(
-            analyse_frames, n_frames, tri, fps, meta, kg, bpvf, max_error, affine, far, note=note
+            analyse_frames,
+            n_frames,
+            tri,
+            fps,
+            meta,
+            kg,
+            bpvf,
+            max_error,
+            affine,
+            far,
+            note=note,
+            n_vertices=n_vertices,
+            reorder=reorder,
         )
     import jaxsimp  # the fixed-precision policy's affine fit and PCA, on first use
 
@@ -205,6 +230,7 @@ def encode_chunks(
     metadata: dict[str, Any] | None = None,
     rank: int | None = None,
     power_iters: int = _streaming.DEFAULT_POWER_ITERS,
+    reorder: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> bytes:
     """Compress an animation streamed in chunks of frames, for inputs larger than memory.
@@ -228,6 +254,7 @@ def encode_chunks(
             search uses all of them); None: 96.
         power_iters: subspace iterations of the randomized PCA after its first pass, 0..10
             (default 2: one extra pass each).
+        reorder: as in `encode` (the chunks' vertices are permuted on every pass).
         progress: optional callback (pass name, frames done, total frames or 0 when unknown).
 
     Each pass is one sweep: 1 for the extent, 1 for the similarity track, 1 + power_iters for
@@ -260,7 +287,18 @@ def encode_chunks(
             f"{MAX_FRAMES}, V <= {MAX_VERTICES}"
         )
     tri = _check_faces(faces, stats.n_vertices)
+    _check_reorder(reorder, tri, None)
     stats.far.warn()
+    if reorder:
+        perm, tri = _reordered(tri, stats.n_vertices)
+        permuted = _streaming.Source(
+            lambda: (np.asarray(c)[:, perm] for c in open_chunks()),
+            n_frames=stats.n_frames,
+            progress=progress,
+        )
+        permuted.n_vertices, permuted.passes = source.n_vertices, source.passes
+        source = permuted
+        stats.ref = stats.ref[perm]  # the other statistics do not depend on the vertex order
     levels = mesh_levels(tri, stats.n_vertices) if tri is not None else None
 
     fits = {}  # per track: a larger rank redoes only the PCA
@@ -275,7 +313,18 @@ def encode_chunks(
         )
 
     return _searched_file(
-        analyse_stream, stats.n_frames, tri, fps, meta, kg, bpvf, max_error, affine, stats.far
+        analyse_stream,
+        stats.n_frames,
+        tri,
+        fps,
+        meta,
+        kg,
+        bpvf,
+        max_error,
+        affine,
+        stats.far,
+        n_vertices=stats.n_vertices,
+        reorder=reorder,
     )
 
 
@@ -308,12 +357,14 @@ def _searched_file(
     affine,
     far: FarVertices,
     *,
+    n_vertices: int,
+    reorder: bool = False,
     note=None,
 ) -> bytes:
     """The rate-distortion search over `analyse_track(track, rank)`, coded as a whole file;
     ApcaError where a far vertex (`far`) left the rest of the shape under one step. note:
     called with a line of text per candidate step (progress)."""
-    envelope = _rd_envelope(tri, fps, meta, kg, bpvf, max_error)
+    envelope = _rd_envelope(tri, n_vertices, reorder, fps, meta, kg, bpvf, max_error)
     coded = search_target(
         analyse_track,
         n_frames,
@@ -328,8 +379,8 @@ def _searched_file(
     return coded.file(envelope)
 
 
-def _rd_envelope(faces, fps, meta, kg, bpvf, max_error) -> Envelope:
-    """Rate, faces, metadata and the one target given, as a format-1.2 file stores them."""
+def _rd_envelope(faces, n_vertices, reorder, fps, meta, kg, bpvf, max_error) -> Envelope:
+    """Rate, faces, metadata and the one target given, as a format-1.2/1.3 file stores them."""
     target = None if kg is None else float(kg)
     # Only the target that was given: header bytes count on small clips.
     targets = {
@@ -337,15 +388,55 @@ def _rd_envelope(faces, fps, meta, kg, bpvf, max_error) -> Envelope:
         for k, v in (("target_kg", target), ("target_bpvf", bpvf), ("target_max_error", max_error))
         if v is not None
     }
+    codec, payload = _faces_payload(faces, n_vertices, reorder)
     return Envelope(
         fps=float(fps),
         n_faces=0 if faces is None else len(faces),
         # Mesh prediction needs the connectivity: FACES is then required.
-        faces=None if faces is None else encode_ints(face_chain(faces)),
+        faces=payload,
         faces_required=faces is not None,
+        faces_codec=codec,
         meta=meta,
         params=targets,
     )
+
+
+def _faces_payload(faces, n_vertices: int, reorder: bool) -> tuple[int, bytes | None]:
+    """(HEAD.faces, FACES payload): the traversal (codec 2, or 3 with `reorder`), or the chain
+    differences of format 1.1 where they are smaller (a triangle soup)."""
+    if faces is None:
+        return FACES_CHAIN, None
+    chain = encode_ints(face_chain(faces))
+    if not len(faces):
+        return FACES_CHAIN, chain
+    from ._connectivity import encode_faces  # numba on first use
+
+    if reorder:
+        return FACES_REORDERED, encode_faces(faces, n_vertices, implicit=True)
+    traversal = encode_faces(faces, n_vertices)
+    return (FACES_TRAVERSAL, traversal) if len(traversal) < len(chain) else (FACES_CHAIN, chain)
+
+
+def _check_reorder(reorder, tri, bases) -> None:
+    if not isinstance(reorder, (bool, np.bool_)):
+        raise TypeError(f"reorder must be a bool, got {reorder!r}")
+    if reorder and (tri is None or not len(tri)):
+        raise ValueError("reorder=True needs faces (the traversal order comes from them)")
+    if reorder and bases is not None:
+        raise ValueError(
+            "reorder=True needs a quality or size target (kg, bpvf, max_error), not bases: "
+            "format 1.0 has no field for it"
+        )
+
+
+def _reordered(tri: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """(order, faces renumbered): new vertex i is old vertex order[i]."""
+    from ._connectivity import traversal_order
+
+    order = traversal_order(tri, n_vertices)
+    new = np.empty(n_vertices, np.int64)
+    new[order] = np.arange(n_vertices)
+    return order, new[tri]
 
 
 def _check_frames(frames) -> np.ndarray:
