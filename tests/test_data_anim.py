@@ -10,6 +10,7 @@ import pytest
 
 import apca
 from apca._cli import main
+from apca._connectivity import canonical_faces
 
 SEQUENCES = ["chickenCrossing", "horse-gallop", "pcow", "pdance"]
 
@@ -30,4 +31,6 @@ def test_cli_round_trip_and_eval(name, data_dir, tmp_path, capsys):
     y = apca.read_animation(back).frames.astype(np.float64)
     kg = 100 * np.linalg.norm(x - y) / np.linalg.norm(x - x.mean(axis=1, keepdims=True))
     assert report["kg"] == pytest.approx(kg, rel=1e-9) and kg <= 1.0
-    np.testing.assert_array_equal(apca.read_animation(back).faces, np.load(src)["faces"])
+    np.testing.assert_array_equal(  # the same oriented triangles (spec §6.6)
+        canonical_faces(apca.read_animation(back).faces), canonical_faces(np.load(src)["faces"])
+    )

@@ -49,34 +49,69 @@ def encode_faces(faces, n_vertices: int, *, implicit: bool = False) -> bytes:
     """FACES payload of codec 2 for `faces` int [T, 3] (T ≥ 1) over `n_vertices` vertices;
     `implicit`: the faces are numbered in traversal order (`traversal_order`), so new vertices
     are not coded (HEAD faces 3)."""
-    f = np.ascontiguousarray(faces, dtype=np.int64)
-    # The vertex-index heap follows coherent numberings; the spiral (LIFO) suits the others and
-    # the traversal's own numbering. Keep the smaller.
-    tries = [
-        _payload(f, int(n_vertices), bool(implicit), order)
-        for order in (0, 1)[: 1 + (not implicit)]
-    ]
-    return min(tries, key=len)
-
-
-def _payload(f: np.ndarray, n_vertices: int, implicit: bool, visit: int) -> bytes:
     k = _kernel()
-    sid, val, _ = k.encode_faces(f, n_vertices, implicit, visit)
-    order = np.argsort(sid, kind="stable")
-    counts = np.bincount(sid, minlength=k.N_STREAMS)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    tries = []
+    # The vertex-index heap (order 1) follows coherent numberings; the spiral (order 0) suits
+    # the others and the traversal's own numbering; fewer contexts suit small meshes. The
+    # choice goes by estimated bits (an ANS coder codes within a few bytes of them), and only
+    # the chosen symbols are coded.
+    for visit in (0, 1)[: 1 + (not implicit)]:
+        sid, val, _ = k.encode_faces(f, int(n_vertices), bool(implicit), visit)
+        tries += [(_estimate(sid, val, cap, k), visit, cap, sid, val) for cap in _CAPS]
+    _, visit, cap, sid, val = min(tries, key=lambda t: t[:3])
+    return _payload(sid, val, visit, cap, k)
+
+
+def _estimate(wide: np.ndarray, val: np.ndarray, cap: int, k) -> float:
+    """About the bits of a payload: each stream's empirical entropy plus 40 bits of header."""
+    narrow = narrow_streams(cap, k)[wide]
+    pairs = narrow * 64 + np.clip(val + 32, 0, 63)  # symbols beyond ±31 only in big streams
+    joint = np.bincount(pairs)
+    per_stream = np.bincount(np.arange(joint.size) // 64, weights=joint)
+    p = joint[joint > 0]
+    n = per_stream[np.arange(joint.size)[joint > 0] // 64]
+    return float(-(p * np.log2(p / n)).sum() + 40 * np.count_nonzero(per_stream))
+
+
+_CAPS = (0, 1, 2, 3, 5)  # context caps the encoder tries (any of 0..5 decodes)
+
+
+def narrow_streams(cap: int, k) -> np.ndarray:
+    """Payload stream of each wide-layout stream for context cap `cap` (spec §6.6):
+    FACE[κ], NEW[κ] with κ = (cap + 1) · min(nf[u] − 1, cap) + min(nf[v] − 1, cap), then the
+    rest."""
+    n = (cap + 1) ** 2
+    a, b = np.divmod(np.arange(k.N_CTX), k.MAX_CAP + 1)
+    ctx = (cap + 1) * np.minimum(a, cap) + np.minimum(b, cap)
+    rest = np.arange(k.N_STREAMS - 2 * k.N_CTX) + 2 * n
+    return np.concatenate([ctx, n + ctx, rest]).astype(np.int64)
+
+
+def _payload(wide: np.ndarray, val: np.ndarray, visit: int, cap: int, k) -> bytes:
+    """The payload of the symbols (wide-layout stream, value) in coding order."""
+    remap = narrow_streams(cap, k)
+    narrow = remap[wide]
+    order = np.argsort(narrow, kind="stable")  # each stream in coding order
+    n_streams = int(remap[-1]) + 1
+    counts = np.bincount(narrow, minlength=n_streams)
     blocks = np.split(val[order], np.cumsum(counts)[:-1])
-    head = bytes([visit]) + b"".join(_varint(int(n)) for n in counts[: k.N_COUNTED])
+    n_counted = int(remap[k.S_MANT])
+    head = bytes([visit, cap]) + b"".join(_varint(int(n)) for n in counts[:n_counted])
     writer = BlockWriter(skew=True)
-    for b in blocks:
-        writer.block(b)
+    for block in blocks:
+        writer.block(block)
     return head + writer.finish()
 
 
-def _mantissa_counts(values: np.ndarray, counts: list[int], k) -> list[int]:
+def _mantissa_counts(values: np.ndarray, counts: list[int], remap: np.ndarray, k) -> np.ndarray:
     """Symbols of each mantissa stream: one per value of exponent e ≥ 2 in the value streams."""
     starts = np.r_[0, np.cumsum(counts)]
     exps = np.concatenate(
-        [np.abs(values[starts[s] : starts[s + 1]]) for s in (k.S_OTHER, k.S_RANK, k.S_SEED_KNOWN)]
+        [
+            np.abs(values[starts[s] : starts[s + 1]])
+            for s in remap[[k.S_OTHER, k.S_RANK, k.S_SEED_KNOWN]]
+        ]
     )
     return np.bincount(np.clip(exps, 0, k.MAX_EXP + 1), minlength=k.MAX_EXP + 2)[2 : k.MAX_EXP + 1]
 
@@ -87,14 +122,16 @@ def decode_faces(
     """Inverse of `encode_faces`: int32 [T, 3]; ApcaFormatError on any inconsistency."""
     k = _kernel()
     data = bytes(payload)
-    if not data or data[0] > (0 if implicit else 1):
+    if len(data) < 2 or data[0] > (0 if implicit else 1) or data[1] > k.MAX_CAP:
         raise ApcaFormatError(
-            f"FACES codec 2: expected a visiting order {'0' if implicit else '0 or 1'}, got "
-            f"{data[:1].hex() or 'end of payload'}",
+            f"FACES codec 2: expected a visiting order {'0' if implicit else '0 or 1'} and a "
+            f"context cap in [0, {k.MAX_CAP}], got {data[:2].hex(' ') or 'end of payload'}",
             offset=offset,
         )
-    pos, counts = 1, []
-    for _ in range(k.N_COUNTED):
+    remap = narrow_streams(data[1], k)
+    n_counted = int(remap[k.S_MANT])
+    pos, counts = 2, []
+    for _ in range(n_counted):
         value, shift = 0, 0
         while True:
             if pos >= len(data) or shift > 35:
@@ -110,17 +147,18 @@ def decode_faces(
     if sum(counts) > bound:
         raise ApcaFormatError(
             f"FACES codec 2: {sum(counts)} symbols for {n_faces} triangles (at most {bound})",
-            offset=offset + 1,
+            offset=offset + 2,
         )
     reader = BlockReader(data[pos:], what="FACES", offset=offset + pos, skew=True)
     values = [reader.read(n) for n in counts]
-    counts += [int(n) for n in _mantissa_counts(np.concatenate(values), counts, k)]
-    values += [reader.read(n) for n in counts[k.N_COUNTED :]]
+    counts += [int(n) for n in _mantissa_counts(np.concatenate(values), counts, remap, k)]
+    values += [reader.read(n) for n in counts[n_counted:]]
     reader.finish()
     starts = np.r_[0, np.cumsum(counts)].astype(np.int64)
     out, code, stream = k.decode_faces(
         np.concatenate(values).astype(np.int64),
         starts,
+        remap,
         int(n_faces),
         int(n_vertices),
         bool(implicit),

@@ -16,8 +16,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-# Streams (spec/apca.md §6.6, table "streams"); OP_FACE and OP_NEW have N_CTX contexts each.
+# Streams in the kernels' wide layout: S_FACE and S_NEW have N_CTX contexts each, 6 · min(nf[u] −
+# 1, 5) + min(nf[v] − 1, 5) (a gate's ends lie on a decoded triangle: nf ≥ 1); a payload merges
+# them to (cap + 1)² (`_connectivity.narrow_streams`, spec/apca.md §6.6).
 N_CTX = 36
+MAX_CAP = 5
 S_FACE = 0  # [0, N_CTX): is there a face across the gate? 0 yes, 1 no (boundary)
 S_NEW = N_CTX  # [N_CTX, 2 N_CTX): is its apex new? 0 new, 1 reached before
 S_KNOWN = 2 * N_CTX  # which reached vertex: 0 the previous boundary vertex, 1 the next, 2 other
@@ -57,8 +60,9 @@ def _emit(sid, val, n, stream, r):
 
 
 @numba.njit(cache=True, nogil=True)
-def _take(values, cur, starts, stream):
-    """Inverse of `_emit`: (r, ok)."""
+def _take(values, cur, starts, stream, remap):
+    """Inverse of `_emit`: (r, ok); `stream` is a payload stream, `remap` maps the wide layout's
+    streams to the payload's."""
     if cur[stream] >= starts[stream + 1]:
         return 0, False
     x = values[cur[stream]]
@@ -68,7 +72,7 @@ def _take(values, cur, starts, stream):
         return x, True
     if e > MAX_EXP:
         return 0, False
-    s = S_MANT + e - 2
+    s = remap[S_MANT + e - 2]
     if cur[s] >= starts[s + 1]:
         return 0, False
     mant = values[cur[s]]
@@ -81,7 +85,7 @@ def _take(values, cur, starts, stream):
 
 @numba.njit(cache=True, nogil=True)
 def _context(nf, u, v):
-    return min(nf[u], 5) * 6 + min(nf[v], 5)
+    return min(nf[u] - 1, MAX_CAP) * (MAX_CAP + 1) + min(nf[v] - 1, MAX_CAP)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -277,19 +281,26 @@ def encode_faces(faces, n_vertices, implicit, order):
     faces must already be numbered in reach order (new apexes carry no symbols)."""
     T = faces.shape[0]
     V = n_vertices
-    # Half-edges p → q of every face, sorted by (p, q, face): the faces across a gate u → v are
-    # the run with key v · V + u.
-    key = np.empty(3 * T, np.int64)
+    # Half-edges by source vertex (counting sort, stable in face order): the faces across a
+    # gate u → v are those listed under v with target u, the lowest face index first.
+    ptr = np.zeros(V + 1, np.int64)
+    for f in range(T):
+        for k in range(3):
+            ptr[faces[f, k] + 1] += 1
+    for i in range(V):
+        ptr[i + 1] += ptr[i]
+    fill = ptr[:-1].copy()
+    target = np.empty(3 * T, np.int64)
     third = np.empty(3 * T, np.int64)
     owner = np.empty(3 * T, np.int64)
     for f in range(T):
         for k in range(3):
-            p, q, r = faces[f, k], faces[f, (k + 1) % 3], faces[f, (k + 2) % 3]
-            key[3 * f + k] = p * V + q
-            third[3 * f + k] = r
-            owner[3 * f + k] = f
-    srt = np.argsort(key, kind="mergesort")
-    key, third, owner = key[srt], third[srt], owner[srt]
+            p = faces[f, k]
+            j = fill[p]
+            fill[p] += 1
+            target[j] = faces[f, (k + 1) % 3]
+            third[j] = faces[f, (k + 2) % 3]
+            owner[j] = f
     used = np.zeros(T, np.bool_)
     seen = np.zeros(V, np.bool_)
     nf = np.zeros(V, np.int64)
@@ -343,15 +354,11 @@ def encode_faces(faces, n_vertices, implicit, order):
         galive[g] = False
         u, v, w = gsrc[g], gdst[g], gopp[g]
         ctx = _context(nf, u, v)
-        # the unused face across: lowest face index in the run of half-edges v → u
-        want = v * V + u
-        i = np.searchsorted(key, want)
         found = -1
-        while i < key.size and key[i] == want:
-            if not used[owner[i]]:
+        for i in range(ptr[v], ptr[v + 1]):
+            if target[i] == u and not used[owner[i]]:
                 found = i
                 break
-            i += 1
         if found < 0:
             sid[n], val[n] = S_FACE + ctx, 1
             n += 1
@@ -407,9 +414,10 @@ def encode_faces(faces, n_vertices, implicit, order):
 
 
 @numba.njit(cache=True, nogil=True)
-def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
-    """Faces int32 [T, 3] from the streams' symbols (stream s: values[starts[s]:starts[s + 1]]),
-    and a result code (0: success, else one of ERR_*) with the stream it concerns."""
+def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
+    """Faces int32 [T, 3] from the payload streams' symbols (stream s: values[starts[s]:starts[s +
+    1]]; wide stream w is payload stream remap[w]), and a result code (0: success, else one of
+    ERR_*) with the payload stream it concerns."""
     T = n_faces
     V = n_vertices
     out = np.zeros((T, 3), np.int32)
@@ -427,14 +435,14 @@ def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
     while done < T:
         if counts[1] == 0:
             for k in range(3):
-                s = S_SEED
+                s = remap[S_SEED]
                 if cur[s] >= starts[s + 1]:
                     return out, ERR_STREAM, s
                 flag = values[cur[s]]
                 cur[s] += 1
                 if flag == 1:
-                    s = S_SEED_KNOWN
-                    r, ok = _take(values, cur, starts, s)
+                    s = remap[S_SEED_KNOWN]
+                    r, ok = _take(values, cur, starts, s, remap)
                     if not ok:
                         return out, ERR_STREAM, s
                     c = last + r
@@ -446,8 +454,8 @@ def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
                     if implicit:
                         c = n_reach
                     else:
-                        s = S_RANK
-                        r, ok = _take(values, cur, starts, s)
+                        s = remap[S_RANK]
+                        r, ok = _take(values, cur, starts, s, remap)
                         if not ok:
                             return out, ERR_STREAM, s
                         rank = _fen_prefix(tree, min(last + 1, V)) + r
@@ -477,7 +485,7 @@ def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
         galive[g] = False
         u, v, w = gsrc[g], gdst[g], gopp[g]
         ctx = _context(nf, u, v)
-        s = S_FACE + ctx
+        s = remap[S_FACE + ctx]
         if cur[s] >= starts[s + 1]:
             return out, ERR_STREAM, s
         flag = values[cur[s]]
@@ -486,7 +494,7 @@ def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
             continue
         if flag != 0:
             return out, ERR_STREAM, s
-        s = S_NEW + ctx
+        s = remap[S_NEW + ctx]
         if cur[s] >= starts[s + 1]:
             return out, ERR_STREAM, s
         flag = values[cur[s]]
@@ -502,7 +510,7 @@ def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
                 for k in range(N_SLOTS):
                     if cand[k] < 0:
                         continue
-                    s = S_SLOT + k
+                    s = remap[S_SLOT + k]
                     if cur[s] >= starts[s + 1]:
                         return out, ERR_STREAM, s
                     miss = values[cur[s]]
@@ -513,8 +521,8 @@ def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
                     if miss != 1:
                         return out, ERR_STREAM, s
                 if c < 0:
-                    s = S_RANK
-                    r, ok = _take(values, cur, starts, s)
+                    s = remap[S_RANK]
+                    r, ok = _take(values, cur, starts, s, remap)
                     if not ok:
                         return out, ERR_STREAM, s
                     rank = _fen_prefix(tree, min(last + 1, V)) + r
@@ -526,7 +534,7 @@ def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
             n_reach += 1
             last = c
         elif flag == 1:
-            s = S_KNOWN
+            s = remap[S_KNOWN]
             if cur[s] >= starts[s + 1]:
                 return out, ERR_STREAM, s
             kind = values[cur[s]]
@@ -540,8 +548,8 @@ def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
                 if c < 0:
                     return out, ERR_CANDIDATE, s
             elif kind == 2:
-                s = S_OTHER
-                r, ok = _take(values, cur, starts, s)
+                s = remap[S_OTHER]
+                r, ok = _take(values, cur, starts, s, remap)
                 if not ok:
                     return out, ERR_STREAM, s
                 c = u + r
@@ -558,7 +566,7 @@ def decode_faces(values, starts, n_faces, n_vertices, implicit, order):
         nf[c] += 1
         _add_edge(c, v, u, st)
         _add_edge(u, c, v, st)
-    for s in range(N_STREAMS):
+    for s in range(starts.size - 1):
         if cur[s] != starts[s + 1]:
             return out, ERR_LEFTOVER, s
     return out, 0, -1
