@@ -8,7 +8,6 @@ from hypothesis import strategies as st
 import apca
 import jaxsimp
 from apca import _container, _prediction, _rans
-from apca._connectivity import canonical_faces
 from apca._container import pack, unpack
 
 # ---- ANS blocks -------------------------------------------------------------------------------
@@ -193,18 +192,14 @@ def test_search_notes_every_candidate_and_codes_the_chosen_file_once(clip, monke
     assert kg_notes and all("of the target" in n for n in kg_notes)
 
 
-def test_rd_file_is_version_1_3_and_needs_its_faces(clip):
+def test_rd_file_is_version_1_1_and_needs_its_faces(clip):
     frames, faces = clip
     data = apca.encode(frames, faces=faces, kg=0.5)
     minor, chunks = unpack(data)
-    assert minor == 3  # FACES codec 2, the traversal (spec §6.6)
-    np.testing.assert_array_equal(canonical_faces(apca.decode(data).faces), canonical_faces(faces))
+    assert minor == 1
+    np.testing.assert_array_equal(apca.decode(data).faces, faces)
     info = apca.info(data)
-    assert (
-        info["version"] == "1.3"
-        and info["faces_codec"] == 2
-        and {c["type"]: c["required"] for c in info["chunks"]}["FACES"]
-    )
+    assert info["version"] == "1.1" and {c["type"]: c["required"] for c in info["chunks"]}["FACES"]
     without = pack([c for c in chunks if c.type != _container.FACES])
     with pytest.raises(apca.ApcaFormatError):
         apca.decode(without)
