@@ -184,6 +184,19 @@ def test_reorder_decodes_to_the_input_permuted_as_the_file_says():
     assert apca.info(chunks)["reordered"]
 
 
+def test_cli_encode_reorder_and_info(tmp_path, capsys):
+    from apca._cli import main
+
+    frames, faces = _clip()
+    src, out = tmp_path / "clip.npz", tmp_path / "clip.apca"
+    apca.write_animation(src, frames, faces=faces, fps=24.0)
+    assert main(["encode", str(src), "-o", str(out), "--kg", "0.5", "--reorder"]) == 0
+    assert "KG 0.4" in capsys.readouterr().out  # errors measured against the reordered input
+    assert main(["info", str(out)]) == 0
+    assert "faces codec 3 (vertices in traversal order, --reorder)" in capsys.readouterr().out
+    assert main(["encode", str(src), "-o", str(out), "--kg", "0.5", "--reorder", "--no-faces"]) != 0
+
+
 def test_reorder_misuse_is_refused():
     frames, faces = _clip()
     with pytest.raises(ValueError, match="needs faces"):

@@ -13,7 +13,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     __name__,
     submod_attrs={
         "_analysis": ["streamed_errors"],
-        "_connectivity": ["traversal_order"],
+        "_connectivity": ["canonical_faces", "traversal_order"],
         "_decode": ["decode", "decode_frames", "info", "read", "write"],
         "_decode_jax": ["jax_frames"],
         "_encode": ["DEFAULT_BITS", "encode", "encode_chunks"],
