@@ -259,3 +259,101 @@ def test_steps_whose_products_overflow_float32_are_a_format_error():
     record = apca.decode(_container.pack(chunks, minor=minor))
     with pytest.raises(apca.ApcaFormatError, match="beyond float32"):
         apca.decode_frames(record)
+
+
+# ---- the error rules of spec §9.3, one file per rule ------------------------------------------
+
+ALL = (pathlib.Path(__file__).parents[1] / "spec" / "vectors" / "all_chunks.apca").read_bytes()
+
+
+def _with_payload(data: bytes, ctype: int, change) -> tuple[bytes, int]:
+    """`data` with chunk `ctype`'s payload replaced by change(payload), CRCs valid; and the
+    file offset of that payload."""
+    minor, chunks = unpack(data)
+    out = [
+        Chunk(c.type, change(c.payload) if c.type == ctype else c.payload, c.required)
+        for c in chunks
+    ]
+    data = pack(out, minor=minor)
+    return data, next(c.offset for c in unpack(data)[1] if c.type == ctype)
+
+
+def test_crc_mismatch_in_a_skipped_chunk_is_refused():
+    _, chunks = unpack(ALL)
+    at = next(c.offset for c in chunks if c.type == 200)
+    data = bytearray(ALL)
+    data[at + 3] ^= 0x20  # the unknown optional chunk, which a decoder otherwise skips
+    with pytest.raises(apca.ApcaFormatError, match=r"type 200 \(chunk 2\) CRC-32 mismatch") as err:
+        apca.decode(bytes(data))
+    assert err.value.offset == at
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [b"\0", encode_ints(np.zeros(12)), b"\x50\x2a\x4d\x18\0\0\0\0"],
+    ids=["one byte", "a second frame", "a skippable frame"],
+)
+@pytest.mark.parametrize("data, ctype", [(TINY, _container.MEAN), (ALL, _container.FACES)])
+def test_bytes_after_a_zstd_frame_are_refused_at_their_offset(data, ctype, extra):
+    bad, at = _with_payload(data, ctype, lambda p: p + extra)
+    length = len(unpack(data)[1][[c.type for c in unpack(data)[1]].index(ctype)].payload)
+    with pytest.raises(apca.ApcaFormatError, match="bytes after the zstd frame") as err:
+        apca.decode(bad)
+    assert err.value.offset == at + length
+
+
+@pytest.mark.parametrize("ctype", [_container.HEAD, _container.META])
+def test_bytes_after_a_msgpack_chunk_are_refused(ctype):
+    bad, at = _with_payload(ALL, ctype, lambda p: p + b"\xc0")
+    with pytest.raises(apca.ApcaFormatError, match="not valid msgpack: .*extra data") as err:
+        apca.decode(bad)
+    assert err.value.offset == at
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        lambda p: bytes([p[0] + 1]) + p[1 : 1 + p[0]] + b"\0" + p[1 + p[0] :],  # a header byte
+        lambda p: p + (1).to_bytes(4, "little"),  # a word
+        lambda p: p + b"\1",  # not a whole word
+    ],
+    ids=["header byte", "ANS word", "partial word"],
+)
+def test_leftover_bytes_in_an_ans_payload_are_refused(change):
+    _, chunks = unpack(ALL)
+    mean = next(c for c in chunks if c.type == _container.MEAN)
+    assert mean.payload[0] < 0x80  # a one-byte varint H
+    bad, at = _with_payload(ALL, _container.MEAN, change)
+    with pytest.raises(apca.ApcaFormatError, match="MEAN: ") as err:
+        apca.decode(bad)
+    assert at <= err.value.offset <= at + len(mean.payload) + 4
+
+
+def test_symbols_past_the_last_ans_word_are_defined_not_an_error():
+    """Spec §9.3: the rANS stream has no end marker. Symbol 0 (value −L) coded on an empty
+    coder emits no word, so a valid payload may hold symbols after its words run out."""
+    from apca import _rans
+
+    data = _rans.encode_blocks([np.array([1, -3, -3, -3, -3, -3])])
+    assert data.hex() == "040300e00300048000"  # H = 4, L = 3, model word, then one word
+    out = _rans.decode_blocks(data, [6], what="T", offset=0)
+    np.testing.assert_array_equal(out[0], [1, -3, -3, -3, -3, -3])
+    assert _rans.encode_blocks([np.full(5, -3)]).hex() == "040300e003"  # no words at all
+
+
+def test_faces_chunk_with_no_triangles_must_hold_no_codes():
+    """Spec §9.3: with T = 0 a FACES chunk may be present (it holds 0 codes); in codec 2 too."""
+    minor, chunks = unpack(ALL)
+    head = msgpack.unpackb(chunks[0].payload)
+    head["T"] = 0
+    empty = encode_ints(np.zeros(0, np.int64))
+    for payload, ok in ((empty, True), (chunks[6].payload, False)):
+        out = [Chunk(_container.HEAD, msgpack.packb(head))] + [
+            Chunk(c.type, payload if c.type == _container.FACES else c.payload, c.required)
+            for c in chunks[1:]
+        ]
+        if ok:
+            assert apca.decode(pack(out, minor=minor)).faces is None
+        else:
+            with pytest.raises(apca.ApcaFormatError, match="FACES: zstd frame declares"):
+                apca.decode(pack(out, minor=minor))

@@ -129,6 +129,11 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
                 offset=at,
             )
         faces = faces.astype(np.int32)
+    elif _container.FACES in by_type:
+        # T = 0: a FACES chunk may still be present (codec 1 writes one for an empty face
+        # list); it must then hold no codes (spec §9.3), as in the codec-1 path above.
+        payload, at = by_type[_container.FACES]
+        decode_ints(payload, 0, what="FACES", offset=at)
     levels = mesh_levels(faces, V) if head["predict"] == _container.PREDICT_MESH else None
     parts = unpack_streams(
         payloads,

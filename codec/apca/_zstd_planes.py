@@ -5,7 +5,8 @@ into four byte planes (all least-significant bytes first, then the next, ...), c
 4·n bytes as one zstd frame. Small residuals leave the upper planes zero, which zstd removes.
 Decode is bounded: the expected value count comes from the header (itself bounded by the
 payload's size, spec §9.1), a frame that declares another content size is refused before
-anything is allocated, and zstd may not produce more than 4·n bytes.
+anything is allocated, and zstd may not produce more than 4·n bytes. The payload is exactly
+one frame: bytes after it (a second frame, padding) are refused (spec §9.3).
 """
 
 from __future__ import annotations
@@ -46,8 +47,17 @@ def decode_ints(payload: bytes, count: int, *, what: str, offset: int) -> np.nda
                 f"{what}: zstd frame declares {declared} decoded bytes, expected {4 * count}",
                 offset=offset,
             )
-        raw = zstandard.ZstdDecompressor().decompress(payload, max_output_size=4 * count)
+        raw = zstandard.ZstdDecompressor().decompress(
+            payload, max_output_size=4 * count, allow_extra_data=False
+        )
     except zstandard.ZstdError as err:
+        end = _frame_end(payload, 4 * count)
+        if end is not None:
+            raise ApcaFormatError(
+                f"{what}: {len(payload) - end} bytes after the zstd frame (the payload must be "
+                "exactly one frame)",
+                offset=offset + end,
+            ) from err
         raise ApcaFormatError(
             f"{what}: entropy-coded stream is corrupt ({err})", offset=offset
         ) from err
@@ -57,3 +67,17 @@ def decode_ints(payload: bytes, count: int, *, what: str, offset: int) -> np.nda
         )
     u = np.frombuffer(raw, np.uint8).reshape(4, count).T.copy().view("<u4").ravel().astype(np.int64)
     return (u >> 1) ^ -(u & 1)
+
+
+def _frame_end(payload: bytes, limit: int) -> int | None:
+    """Where the payload's first zstd frame ends, when that frame is whole and decodes to at
+    most `limit` bytes but bytes follow it (spec §9.3); None when the frame itself is bad."""
+    try:
+        zstandard.ZstdDecompressor().decompress(
+            payload, max_output_size=limit, allow_extra_data=True
+        )
+        reader = zstandard.ZstdDecompressor().decompressobj()
+        reader.decompress(payload)  # bounded: the same first frame decoded just above
+    except zstandard.ZstdError:
+        return None
+    return len(payload) - len(reader.unused_data) if reader.eof else None
