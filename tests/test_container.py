@@ -85,7 +85,7 @@ def test_faces_required_flag_is_what_the_spec_says(options):
 
 
 def _spec_preamble_matches() -> bool:
-    block = SPEC[SPEC.index("## 11.") :]
+    block = SPEC[SPEC.index("## 11.") : SPEC.index("### 11.1")]
     spec_hex = " ".join(re.findall(r"^    ((?:[0-9a-f]{2} )+)", block, re.M)).split()
     return spec_hex == TINY[:20].hex(" ").split()
 
@@ -357,3 +357,14 @@ def test_faces_chunk_with_no_triangles_must_hold_no_codes():
         else:
             with pytest.raises(apca.ApcaFormatError, match="FACES: zstd frame declares"):
                 apca.decode(pack(out, minor=minor))
+
+
+def test_worked_escape_block_is_the_vectors_bytes():
+    """Spec §11.1 walks the first bytes of escape_2.apca's COEFFS payload."""
+    data = (pathlib.Path(__file__).parents[1] / "spec" / "vectors" / "escape_2.apca").read_bytes()
+    block = SPEC[SPEC.index("### 11.1") : SPEC.index("## 12.")]
+    start, stop = map(int, re.search(r"payload at bytes (\d+)\.\.(\d+)", block).groups())
+    coeffs = next(c for c in unpack(data)[1] if c.type == _container.COEFFS)
+    assert (coeffs.offset, coeffs.offset + len(coeffs.payload) - 1) == (start, stop)
+    spec_hex = " ".join(re.findall(r"^    ((?:[0-9a-f]{2}(?: |$))+)", block, re.M)).split()
+    assert len(spec_hex) == 21 and data[start : start + 21].hex(" ").split() == spec_hex
