@@ -368,3 +368,18 @@ def test_worked_escape_block_is_the_vectors_bytes():
     assert (coeffs.offset, coeffs.offset + len(coeffs.payload) - 1) == (start, stop)
     spec_hex = " ".join(re.findall(r"^    ((?:[0-9a-f]{2}(?: |$))+)", block, re.M)).split()
     assert len(spec_hex) == 21 and data[start : start + 21].hex(" ").split() == spec_hex
+
+
+def test_spec_row_scale_table_is_the_decoders_two_to_the_minus_e_over_8():
+    """Spec §5.1: X(e) = R[e mod 8] · 2^(−⌊e/8⌋) for every exponent the format allows."""
+    from apca._quantisation import dequantise_model
+
+    text = SPEC[SPEC.index("R[0..7] =") :]
+    r = [float.fromhex(h) for h in re.findall(r"0x1(?:\.[0-9a-f]+)?p[+-]\d+", text)[:8]]
+    e = np.arange(513)
+    steps = {"mean": 1.0, "bases": [1.0, 1.0, 1.0], "coeffs": [1.0] * 3}
+    ones = [np.ones((513, 1), np.int64), np.zeros((0, 1), np.int64), np.zeros((0, 1), np.int64)]
+    _, bases, _, _ = dequantise_model(
+        np.zeros((1, 3)), ones, [e, e[:0], e[:0]], [np.zeros((1, 0))] * 3, None, steps
+    )
+    np.testing.assert_array_equal(bases[0][:, 0], np.array(r)[e % 8] * 2.0 ** -(e // 8))
