@@ -223,3 +223,19 @@ def test_chain_codec_is_kept_where_smaller_and_still_decodes():
     data = apca.encode(np.asarray(frames), faces=np.asarray(faces), kg=0.5)
     assert apca.info(data)["faces_codec"] == 1 and apca.info(data)["version"] == "1.1"
     np.testing.assert_array_equal(apca.decode(data).faces, np.asarray(faces))
+
+
+def test_empty_face_list_encodes_without_mesh_prediction_and_round_trips():
+    # an empty list is no mesh: the search must not pick mesh prediction (HEAD predict 1
+    # needs T > 0); the file says T = 0 and decodes to an empty list, as in format 1.0
+    frames, _ = _clip()
+    empty = np.zeros((0, 3), int)
+    for options in ({"kg": 0.5}, {"bases": (1, 1, 1)}):
+        data = apca.encode(frames, faces=empty, **options)
+        info = apca.info(data)
+        assert info["faces"] == 0 and info["faces_codec"] is None
+        rec = apca.decode(data)
+        assert rec.faces.shape == (0, 3)
+        if "kg" in options:
+            assert jaxsimp.kg_error(frames, apca.decode_frames(rec)) <= 0.5
+    assert apca.decode(apca.encode(frames, kg=0.5)).faces is None  # no list stays no list

@@ -79,7 +79,7 @@ def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None)
 
     diag = jaxsimp.bbox_diagonal(x) or 1.0
     denom = kg_denominator(sum(frame_spread(b) for _, b in blocks()), x.shape, diag)
-    levels = mesh_levels(faces, v) if faces is not None else None
+    levels = mesh_levels(faces, v) if faces is not None and len(faces) else None
     return Analysis(blocks, f, v, diag, a, ref_radius(ref), mean, svd, levels, denom, affine)
 
 

@@ -134,6 +134,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
         # list); it must then hold no codes (spec §9.3), as in the codec-1 path above.
         payload, at = by_type[_container.FACES]
         decode_ints(payload, 0, what="FACES", offset=at)
+        faces = np.zeros((0, 3), np.int32)  # an empty face list, as the codec-1 path returns
     levels = mesh_levels(faces, V) if head["predict"] == _container.PREDICT_MESH else None
     parts = unpack_streams(
         payloads,

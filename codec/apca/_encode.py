@@ -299,7 +299,8 @@ def encode_chunks(
         permuted.n_vertices, permuted.passes = source.n_vertices, source.passes
         source = permuted
         stats.ref = stats.ref[perm]  # the other statistics do not depend on the vertex order
-    levels = mesh_levels(tri, stats.n_vertices) if tri is not None else None
+    # No triangle, no mesh levels: HEAD.predict 1 needs T > 0 (spec §4).
+    levels = mesh_levels(tri, stats.n_vertices) if tri is not None and len(tri) else None
 
     fits = {}  # per track: a larger rank redoes only the PCA
 
