@@ -107,6 +107,45 @@ def test_symbol_counts_on_hand_built_meshes():
     np.testing.assert_array_equal(traversal_order(_strip(9), 11), np.arange(11))
 
 
+def test_payload_states_only_the_counts_no_earlier_block_implies():
+    from apca._connectivity import _counted, narrow_streams
+
+    k = _connectivity_kernel
+    for cap in range(k.MAX_CAP + 1):
+        remap = narrow_streams(cap, k)
+        n_ctx = (cap + 1) * (cap + 2) // 2
+        assert int(remap[k.S_NEW]) == n_ctx and len(_counted(remap, k)) == n_ctx + 8
+        # unordered pairs: (nf[u], nf[v]) and (nf[v], nf[u]) share a context
+        a, b = np.divmod(np.arange(k.N_CTX), k.MAX_CAP + 1)
+        np.testing.assert_array_equal(
+            remap[a * (k.MAX_CAP + 1) + b], remap[b * (k.MAX_CAP + 1) + a]
+        )
+        assert set(remap[: k.N_CTX].tolist()) == set(range(n_ctx))
+    # K + 8 varints, then a block area that the derived counts read to its end, holding every
+    # symbol of the traversal
+    from apca._connectivity import _read_blocks
+    from apca._rans import BlockReader
+
+    faces, n = MESHES["two components, isolated vertices"]
+    data = encode_faces(faces, n)
+    remap = narrow_streams(data[1], k)
+    pos, stated = 2, []
+    for _ in range(len(_counted(remap, k))):
+        value, shift = 0, 0
+        while data[pos] & 0x80:
+            value, shift, pos = value | (data[pos] & 0x7F) << shift, shift + 7, pos + 1
+        stated.append(value | data[pos] << shift)
+        pos += 1
+    reader = BlockReader(data[pos:], what="FACES", offset=0, skew=True)
+    blocks = _read_blocks(reader, stated, remap, k)
+    reader.finish()
+    sid, val, _ = k.encode_faces(faces, n, False, data[0])
+    assert sum(map(len, blocks)) == len(val)
+    np.testing.assert_array_equal(
+        np.concatenate(blocks), val[np.argsort(remap[sid], kind="stable")]
+    )
+
+
 def test_coherent_and_traversal_numberings_cost_far_less_than_a_random_one():
     grid = _grid(20)  # 400 vertices, 722 triangles, numbered row by row
     perm = np.random.default_rng(1).permutation(400)

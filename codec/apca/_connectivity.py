@@ -9,8 +9,9 @@ coded against predictions that coherent numberings satisfy (the last new index +
 indices ± 1, the index parallelogram u + v − w), else as its rank among the unreached vertices
 relative to the last new index + 1 (Fenwick tree). Symbols go to context streams (the decision
 contexts are the gate ends' triangle counts, as valence coders use: Touma & Gotsman 1998); each
-stream is one rANS block of `_rans`. With `reorder` the vertices are renumbered in the order the
-traversal reaches them, so new vertices cost nothing (the Edgebreaker setting).
+stream is one rANS block of `_rans`, and only the counts that no earlier block implies are
+stated. With `reorder` the vertices are renumbered in the order the traversal reaches them, so
+new vertices cost nothing (the Edgebreaker setting).
 
 Kept exactly: the set of oriented triangles (each decoded triangle is a rotation of an input
 triangle with the same orientation, duplicates included), so every mesh is accepted — open,
@@ -79,13 +80,23 @@ _CAPS = (0, 1, 2, 3, 5)  # context caps the encoder tries (any of 0..5 decodes)
 
 def narrow_streams(cap: int, k) -> np.ndarray:
     """Payload stream of each wide-layout stream for context cap `cap` (spec §6.6):
-    FACE[κ], NEW[κ] with κ = (cap + 1) · min(nf[u] − 1, cap) + min(nf[v] − 1, cap), then the
+    FACE[κ], NEW[κ] with κ = h (h + 1) / 2 + l, h ≥ l the two of min(nf[u] − 1, cap) and
+    min(nf[v] − 1, cap) (the gate's direction adds little and doubles the contexts), then the
     rest."""
-    n = (cap + 1) ** 2
+    n = (cap + 1) * (cap + 2) // 2
     a, b = np.divmod(np.arange(k.N_CTX), k.MAX_CAP + 1)
-    ctx = (cap + 1) * np.minimum(a, cap) + np.minimum(b, cap)
+    a, b = np.minimum(a, cap), np.minimum(b, cap)
+    hi, lo = np.maximum(a, b), np.minimum(a, b)
+    ctx = hi * (hi + 1) // 2 + lo
     rest = np.arange(k.N_STREAMS - 2 * k.N_CTX) + 2 * n
     return np.concatenate([ctx, n + ctx, rest]).astype(np.int64)
+
+
+def _counted(remap: np.ndarray, k) -> np.ndarray:
+    """The payload streams whose symbol counts the header states: FACE[κ], SLOT[i], RANK and
+    SEED; the others' counts follow from the values of the blocks before them."""
+    n = int(remap[k.S_NEW])
+    return np.r_[np.arange(n), remap[k.S_SLOT : k.S_SEED + 1]].astype(np.int64)
 
 
 def _payload(wide: np.ndarray, val: np.ndarray, visit: int, cap: int, k) -> bytes:
@@ -96,24 +107,30 @@ def _payload(wide: np.ndarray, val: np.ndarray, visit: int, cap: int, k) -> byte
     n_streams = int(remap[-1]) + 1
     counts = np.bincount(narrow, minlength=n_streams)
     blocks = np.split(val[order], np.cumsum(counts)[:-1])
-    n_counted = int(remap[k.S_MANT])
-    head = bytes([visit, cap]) + b"".join(_varint(int(n)) for n in counts[:n_counted])
+    head = bytes([visit, cap]) + b"".join(_varint(int(n)) for n in counts[_counted(remap, k)])
     writer = BlockWriter(skew=True)
     for block in blocks:
         writer.block(block)
     return head + writer.finish()
 
 
-def _mantissa_counts(values: np.ndarray, counts: list[int], remap: np.ndarray, k) -> np.ndarray:
-    """Symbols of each mantissa stream: one per value of exponent e ≥ 2 in the value streams."""
-    starts = np.r_[0, np.cumsum(counts)]
-    exps = np.concatenate(
-        [
-            np.abs(values[starts[s] : starts[s + 1]])
-            for s in remap[[k.S_OTHER, k.S_RANK, k.S_SEED_KNOWN]]
-        ]
-    )
-    return np.bincount(np.clip(exps, 0, k.MAX_EXP + 1), minlength=k.MAX_EXP + 2)[2 : k.MAX_EXP + 1]
+def _read_blocks(reader, stated: list[int], remap: np.ndarray, k) -> list[np.ndarray]:
+    """Every stream's block in payload order; the counts not stated in the header are the
+    numbers of values that lead into each stream (spec §6.6): NEW[κ] the 0s of FACE[κ], KNOWN
+    the 1s of all NEW, OTHER the 2s of KNOWN, SEED_KNOWN the 1s of SEED, MANT[e] the values
+    ±e of OTHER, RANK and SEED_KNOWN."""
+    n = int(remap[k.S_NEW])
+    it = iter(stated)
+    blocks = [reader.read(next(it)) for _ in range(n)]  # FACE
+    blocks += [reader.read(int(np.count_nonzero(b == 0))) for b in blocks[:n]]  # NEW
+    blocks.append(reader.read(sum(int(np.count_nonzero(b == 1)) for b in blocks[n:])))  # KNOWN
+    blocks.append(reader.read(int(np.count_nonzero(blocks[-1] == 2))))  # OTHER
+    blocks += [reader.read(next(it)) for _ in range(k.N_SLOTS + 2)]  # SLOT, RANK, SEED
+    blocks.append(reader.read(int(np.count_nonzero(blocks[-1] == 1))))  # SEED_KNOWN
+    ints = np.concatenate([blocks[int(remap[s])] for s in (k.S_OTHER, k.S_RANK, k.S_SEED_KNOWN)])
+    exps = np.bincount(np.clip(np.abs(ints), 0, k.MAX_EXP + 1), minlength=k.MAX_EXP + 2)
+    blocks += [reader.read(int(c)) for c in exps[2 : k.MAX_EXP + 1]]
+    return blocks
 
 
 def decode_faces(
@@ -129,7 +146,7 @@ def decode_faces(
             offset=offset,
         )
     remap = narrow_streams(data[1], k)
-    n_counted = int(remap[k.S_MANT])
+    n_counted = len(_counted(remap, k))
     pos, counts = 2, []
     for _ in range(n_counted):
         value, shift = 0, 0
@@ -144,16 +161,17 @@ def decode_faces(
                 break
         counts.append(value)
     bound = 14 * n_faces + 16
+    # the derived counts are at most the stated ones (FACE ≥ NEW ≥ KNOWN ≥ OTHER, SEED ≥
+    # SEED_KNOWN) plus one mantissa per integer: bounding the stated ones bounds the work
     if sum(counts) > bound:
         raise ApcaFormatError(
             f"FACES codec 2: {sum(counts)} symbols for {n_faces} triangles (at most {bound})",
             offset=offset + 2,
         )
     reader = BlockReader(data[pos:], what="FACES", offset=offset + pos, skew=True)
-    values = [reader.read(n) for n in counts]
-    counts += [int(n) for n in _mantissa_counts(np.concatenate(values), counts, remap, k)]
-    values += [reader.read(n) for n in counts[n_counted:]]
+    values = _read_blocks(reader, counts, remap, k)
     reader.finish()
+    counts = [len(v) for v in values]
     starts = np.r_[0, np.cumsum(counts)].astype(np.int64)
     out, code, stream = k.decode_faces(
         np.concatenate(values).astype(np.int64),

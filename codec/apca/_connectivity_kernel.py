@@ -18,7 +18,7 @@ import numpy as np
 
 # Streams in the kernels' wide layout: S_FACE and S_NEW have N_CTX contexts each, 6 · min(nf[u] −
 # 1, 5) + min(nf[v] − 1, 5) (a gate's ends lie on a decoded triangle: nf ≥ 1); a payload merges
-# them to (cap + 1)² (`_connectivity.narrow_streams`, spec/apca.md §6.6).
+# them to (cap + 1)(cap + 2)/2 unordered pairs (`_connectivity.narrow_streams`, spec §6.6).
 N_CTX = 36
 MAX_CAP = 5
 S_FACE = 0  # [0, N_CTX): is there a face across the gate? 0 yes, 1 no (boundary)
@@ -34,7 +34,6 @@ S_SEED_KNOWN = S_SEED + 1  # reached seed corner: c − last
 # the e − 1 low bits of |r| go to stream S_MANT + e − 2 (its count follows from the exponents).
 S_MANT = S_SEED_KNOWN + 1
 MAX_EXP = 28
-N_COUNTED = S_MANT  # streams whose symbol counts the payload states
 N_STREAMS = S_MANT + MAX_EXP - 1
 
 # Decoder result codes (0: success).
