@@ -56,8 +56,11 @@ def encode_faces(faces, n_vertices: int, *, implicit: bool = False) -> bytes:
     # The vertex-index heap (order 1) follows coherent numberings; the spiral (order 0) suits
     # the others and the traversal's own numbering; fewer contexts suit small meshes. The
     # choice goes by estimated bits (an ANS coder codes within a few bytes of them), and only
-    # the chosen symbols are coded.
-    for visit in (0, 1)[: 1 + (not implicit)]:
+    # the chosen symbols are coded. The heap costs a second traversal: it is tried on meshes
+    # up to PRIORITY_TRY triangles, where it won 5 % (chickenCrossing); on the larger shared
+    # clips it won 1 % or lost 23 %.
+    tried = (0, 1) if not implicit and len(f) <= PRIORITY_TRY else (0,)
+    for visit in tried:
         sid, val, _ = k.encode_faces(f, int(n_vertices), bool(implicit), visit)
         tries += [(_estimate(sid, val, cap, k), visit, cap, sid, val) for cap in _CAPS]
     _, visit, cap, sid, val = min(tries, key=lambda t: t[:3])
@@ -76,6 +79,7 @@ def _estimate(wide: np.ndarray, val: np.ndarray, cap: int, k) -> float:
 
 
 _CAPS = (0, 1, 2, 3, 5)  # context caps the encoder tries (any of 0..5 decodes)
+PRIORITY_TRY = 8192  # most triangles for which the encoder also tries visiting order 1
 
 
 def narrow_streams(cap: int, k) -> np.ndarray:
