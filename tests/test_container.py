@@ -353,7 +353,8 @@ def test_faces_chunk_with_no_triangles_must_hold_no_codes():
             for c in chunks[1:]
         ]
         if ok:
-            assert apca.decode(pack(out, minor=minor)).faces is None
+            # an empty face list, as the codec-1 path decodes it
+            assert apca.decode(pack(out, minor=minor)).faces.shape == (0, 3)
         else:
             with pytest.raises(apca.ApcaFormatError, match="FACES: zstd frame declares"):
                 apca.decode(pack(out, minor=minor))
