@@ -7,11 +7,12 @@ triangle lies across it and whether that triangle's third corner is a vertex not
 the previous or next vertex on the boundary, or another reached vertex. A new vertex's index is
 coded against predictions that coherent numberings satisfy (the last new index + 1, the gate's
 indices ± 1, the index parallelogram u + v − w), else as its rank among the unreached vertices
-relative to the last new index + 1 (Fenwick tree). Symbols go to context streams (the decision
-contexts are the gate ends' triangle counts, as valence coders use: Touma & Gotsman 1998); each
-stream is one rANS block of `_rans`, and only the counts that no earlier block implies are
-stated. With `reorder` the vertices are renumbered in the order the traversal reaches them, so
-new vertices cost nothing (the Edgebreaker setting).
+relative to the gate's larger index + 1 (a seed corner: the last new index + 1; Fenwick
+tree). Symbols go to context streams (the decision contexts are the gate ends' triangle counts,
+as valence coders use: Touma & Gotsman 1998); each stream is one rANS block of `_rans`, and
+only the counts that no earlier block implies are stated. With `reorder` the vertices are
+renumbered in the order the traversal reaches them, so new vertices cost nothing (the
+Edgebreaker setting).
 
 Kept exactly: the set of oriented triangles (each decoded triangle is a rotation of an input
 triangle with the same orientation, duplicates included), so every mesh is accepted — open,

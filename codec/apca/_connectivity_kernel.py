@@ -382,7 +382,7 @@ def encode_faces(faces, n_vertices, implicit, order):
                         hit = True
                         break
                 if not hit:
-                    ref = min(last + 1, V)
+                    ref = min(max(u, v) + 1, V)
                     n = _emit(sid, val, n, S_RANK, _fen_prefix(tree, c) - _fen_prefix(tree, ref))
             seen[c] = True
             _fen_add(tree, c, -1)
@@ -524,7 +524,8 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
                     r, ok = _take(values, cur, starts, s, remap)
                     if not ok:
                         return out, ERR_STREAM, s
-                    rank = _fen_prefix(tree, min(last + 1, V)) + r
+                    ref = min(max(u, v) + 1, V)
+                    rank = _fen_prefix(tree, ref) + r
                     if rank < 0 or rank >= V - n_reach:
                         return out, ERR_VERTEX, s
                     c = _fen_find(tree, rank, top)
