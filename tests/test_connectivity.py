@@ -278,3 +278,5 @@ def test_empty_face_list_encodes_without_mesh_prediction_and_round_trips():
         if "kg" in options:
             assert jaxsimp.kg_error(frames, apca.decode_frames(rec)) <= 0.5
     assert apca.decode(apca.encode(frames, kg=0.5)).faces is None  # no list stays no list
+    streamed = apca.encode_chunks(lambda: iter([frames[:5], frames[5:]]), faces=empty, kg=0.5)
+    assert apca.decode(streamed).faces.shape == (0, 3)
