@@ -27,6 +27,7 @@ _SUBMODULE_ATTRS = {
     "_anim._metrics": ["animation_errors", "bbox_diagonal", "bpvf", "kg_error", "vertex_errors"],
     "_anim._pca": ["axis_pca", "pca_frames"],
     "_anim._synthetic": ["procedural_animation"],
+    "_padding": ["pad_stack"],
     "_points._dso": ["ShapeOperator", "dso_from_points", "shape_operator"],
     "_points._neighbours": [
         "adaptive_radius",

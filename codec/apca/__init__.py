@@ -13,6 +13,16 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     __name__,
     submod_attrs={
         "_analysis": ["streamed_errors"],
+        "_batch": [
+            "BATCH_STREAM_BYTES",
+            "BatchResult",
+            "decode_many",
+            "encode_many",
+            "eval_many",
+            "library_info",
+            "read_manifest",
+        ],
+        "_dataset": ["Dataset", "pad_records"],
         "_decode": ["decode", "decode_frames", "info", "read", "write"],
         "_decode_jax": ["jax_frames"],
         "_encode": ["DEFAULT_BITS", "encode", "encode_chunks"],

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import glob
 import json
 import os
 import pathlib
@@ -56,6 +57,161 @@ def _parser() -> argparse.ArgumentParser:
     )
     e.add_argument("input", metavar="IN")
     e.add_argument("-o", "--output", required=True, metavar="OUT.apca")
+    _quality_options(e)
+    e.add_argument("--report", metavar="R.json", help="write a JSON report")
+    e.add_argument(
+        "--prim",
+        metavar="PATH",
+        help=(
+            "USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's "
+            "only one)"
+        ),
+    )
+    e.add_argument(
+        "--frames",
+        type=_frame_range,
+        metavar="A:B",
+        help="USD input: time codes [A, B), B may be empty (default: the stage's time range)",
+    )
+    _stream_options(e, automatic=f"{STREAM_BYTES >> 30} GiB")
+    e.set_defaults(run=_encode)
+
+    d = add_command(
+        sub,
+        "decode",
+        help="decode to a point cache or meshes",
+        description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ "
+        "files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).",
+    )
+    d.add_argument("input", metavar="IN.apca")
+    d.add_argument("-o", "--output", required=True, metavar="OUT")
+    d.add_argument(
+        "--frames",
+        type=_frame_range,
+        metavar="A:B",
+        help="decode only frames [A, B) (default: all)",
+    )
+    d.add_argument("--report", metavar="R.json", help="write a JSON report")
+    d.add_argument(
+        "--up-axis",
+        choices=("Y", "Z"),
+        default="Y",
+        help="USD output: up axis of the decoded coordinates",
+    )
+    d.add_argument(
+        "--meters-per-unit",
+        type=_positive,
+        default=1.0,
+        metavar="M",
+        help="USD output: metres per unit of the coordinates, > 0, e.g. 0.01",
+    )
+    d.set_defaults(run=_decode)
+
+    i = add_command(
+        sub,
+        "info",
+        help="header, chunks, sizes, rate; or a library's totals",
+        description=(
+            "Header, chunks, sizes and rate of FILE.apca; or, for an encode-many folder or "
+            "manifest (or a folder of .apca files), the library's totals, ratio against raw "
+            "float32 and per-clip rate and errors."
+        ),
+    )
+    i.add_argument("input", metavar="FILE.apca|OUT/|MANIFEST")
+    i.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    i.set_defaults(run=_info)
+
+    v = add_command(sub, "eval", help="KG, RMS and max error against the original")
+    v.add_argument("original", metavar="ORIGINAL")
+    v.add_argument("input", metavar="FILE.apca")
+    v.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    v.set_defaults(run=_eval)
+
+    m = add_command(sub, "demo", help="encode and decode a built-in procedural animation")
+    m.add_argument(
+        "-o",
+        "--output",
+        metavar="DIR",
+        help="also write the original (.npz) and the .apca files here",
+    )
+    m.add_argument("--frames", type=int, default=120, metavar="F", help="number of frames, >= 1")
+    m.set_defaults(run=_demo)
+    _batch_commands(sub)
+    return p
+
+
+def _batch_commands(sub: Any) -> None:
+    """encode-many, decode-many, eval-many: one Dask task per clip (codec/apca/_batch.py)."""
+    e = add_command(
+        sub,
+        "encode-many",
+        help="compress a library of animations on Dask, resumably",
+        description=(
+            "Compress every input (files, folders, or quoted glob patterns such as "
+            "'caches/**/*.pc2') into OUT/, one Dask task per clip, each under its path below "
+            "the inputs' common folder with the suffix .apca. OUT/manifest.json records each "
+            "clip; a re-run skips what is done and redoes what changed (content or options). "
+            "A clip that fails is reported and the others go on; the exit code is then 1."
+        ),
+    )
+    e.add_argument("inputs", nargs="+", metavar="GLOB")
+    e.add_argument("-o", "--output", required=True, metavar="OUT/")
+    _quality_options(e)
+    _stream_options(e, automatic=f"{apca.BATCH_STREAM_BYTES >> 20} MiB per clip")
+    _cluster_options(e)
+    d = add_command(
+        sub,
+        "decode-many",
+        help="decode a library of .apca files on Dask, resumably",
+        description=(
+            "Decode every .apca input (files or quoted glob patterns) into OUT/ as point "
+            "caches, one Dask task per clip, with a resumable OUT/manifest.json."
+        ),
+    )
+    d.add_argument("inputs", nargs="+", metavar="GLOB")
+    d.add_argument("-o", "--output", required=True, metavar="OUT/")
+    d.add_argument(
+        "--format", choices=(".npz", ".pc2", ".mdd"), default=".npz", help="output format"
+    )
+    d.add_argument(
+        "--frames",
+        type=_frame_range,
+        metavar="A:B",
+        help="decode only frames [A, B) of each clip, B may be empty (default: all)",
+    )
+    _cluster_options(d)
+    v = add_command(
+        sub,
+        "eval-many",
+        help="KG, RMS and max error of a library against its inputs",
+        description="Evaluate every clip of an encode-many manifest against its input, on Dask.",
+    )
+    v.add_argument("manifest", metavar="OUT/|MANIFEST")
+    _cluster_options(v)
+    e.set_defaults(run=_encode_many)
+    d.set_defaults(run=_decode_many)
+    v.set_defaults(run=_eval_many)
+
+
+def _cluster_options(c: argparse.ArgumentParser) -> None:
+    where = c.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=_count,
+        metavar="N",
+        help="worker processes of a local Dask cluster, >= 1 (default: the CPUs available)",
+    )
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        help="a running Dask scheduler instead, e.g. tcp://10.0.0.5:8786",
+    )
+    c.add_argument("--report", metavar="R.json", help="write a JSON report of every clip")
+    c.add_argument("--json", action="store_true", help="print the JSON report instead of a summary")
+
+
+def _quality_options(e: argparse.ArgumentParser) -> None:
+    """The quality and content options of `encode`, shared by `encode-many`."""
     q = e.add_mutually_exclusive_group()
     q.add_argument(
         "--bases",
@@ -114,27 +270,16 @@ def _parser() -> argparse.ArgumentParser:
         metavar="N",
         help="frame rate, > 0 (default: from the input, else 24)",
     )
-    e.add_argument("--report", metavar="R.json", help="write a JSON report")
-    e.add_argument(
-        "--prim",
-        metavar="PATH",
-        help=(
-            "USD input: the Mesh or Points prim, e.g. /Anim/Root/Mesh (default: the stage's "
-            "only one)"
-        ),
-    )
-    e.add_argument(
-        "--frames",
-        type=_frame_range,
-        metavar="A:B",
-        help="USD input: time codes [A, B), B may be empty (default: the stage's time range)",
-    )
+
+
+def _stream_options(e: argparse.ArgumentParser, *, automatic: str) -> None:
+    """`--stream` and `--chunk`, shared by `encode` and `encode-many`."""
     e.add_argument(
         "--stream",
         action="store_true",
         help=(
             "read the input in chunks of frames, in several passes (apca.encode_chunks): memory "
-            f"stays flat as F grows; automatic above {STREAM_BYTES >> 30} GiB of float32 frames"
+            f"stays flat as F grows; automatic above {automatic} of float32 frames"
         ),
     )
     e.add_argument(
@@ -144,60 +289,6 @@ def _parser() -> argparse.ArgumentParser:
         metavar="N",
         help="with --stream: frames per chunk, >= 1",
     )
-    e.set_defaults(run=_encode)
-
-    d = add_command(
-        sub,
-        "decode",
-        help="decode to a point cache or meshes",
-        description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ "
-        "files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).",
-    )
-    d.add_argument("input", metavar="IN.apca")
-    d.add_argument("-o", "--output", required=True, metavar="OUT")
-    d.add_argument(
-        "--frames",
-        type=_frame_range,
-        metavar="A:B",
-        help="decode only frames [A, B) (default: all)",
-    )
-    d.add_argument("--report", metavar="R.json", help="write a JSON report")
-    d.add_argument(
-        "--up-axis",
-        choices=("Y", "Z"),
-        default="Y",
-        help="USD output: up axis of the decoded coordinates",
-    )
-    d.add_argument(
-        "--meters-per-unit",
-        type=_positive,
-        default=1.0,
-        metavar="M",
-        help="USD output: metres per unit of the coordinates, > 0, e.g. 0.01",
-    )
-    d.set_defaults(run=_decode)
-
-    i = add_command(sub, "info", help="header, chunks, sizes, rate")
-    i.add_argument("input", metavar="FILE.apca")
-    i.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    i.set_defaults(run=_info)
-
-    v = add_command(sub, "eval", help="KG, RMS and max error against the original")
-    v.add_argument("original", metavar="ORIGINAL")
-    v.add_argument("input", metavar="FILE.apca")
-    v.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    v.set_defaults(run=_eval)
-
-    m = add_command(sub, "demo", help="encode and decode a built-in procedural animation")
-    m.add_argument(
-        "-o",
-        "--output",
-        metavar="DIR",
-        help="also write the original (.npz) and the .apca files here",
-    )
-    m.add_argument("--frames", type=int, default=120, metavar="F", help="number of frames, >= 1")
-    m.set_defaults(run=_demo)
-    return p
 
 
 def _positive(text: str) -> float:
@@ -440,6 +531,8 @@ def _read_bytes(path: str) -> bytes:
 
 
 def _info(args) -> int:
+    if os.path.isdir(args.input) or args.input.endswith(".json"):
+        return _library_info(args)
     data = _read_bytes(args.input)
     try:
         summary = apca.info(data)
@@ -470,6 +563,42 @@ def _info(args) -> int:
     return 0
 
 
+def _library_info(args) -> int:
+    summary = apca.library_info(args.input)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    from rich.table import Table
+
+    table = Table("clip", "frames", "vertices", "bytes", "bpvf", "KG %", "RMS %", "max %")
+    fmt = lambda v, spec: "-" if v is None else format(v, spec)  # noqa: E731
+    for c in summary["per_clip"]:
+        e = c["errors_percent"] or {}
+        table.add_row(
+            c["output"],
+            str(c["frames"]),
+            str(c["vertices"]),
+            str(c["bytes"]),
+            fmt(c["bpvf"], ".3f"),
+            fmt(e.get("kg"), ".4f"),
+            fmt(e.get("rms"), ".4f"),
+            fmt(e.get("max"), ".4f"),
+        )
+    _console().print(table)
+    print(_library_line(args.input, summary))
+    return 0
+
+
+def _library_line(where: str, s: dict[str, Any]) -> str:
+    if not s["ok"]:
+        return f"{where}: {s['clips']} clips, none encoded"
+    return (
+        f"{where}: {s['ok']} of {s['clips']} clips, {s['frames']} frames, {s['bytes']} bytes, "
+        f"{s['bpvf']:.3f} bpvf, {s['ratio']:.1f}× smaller than raw float32 "
+        f"({s['raw_float32_bytes']} bytes)"
+    )
+
+
 def _eval(args) -> int:
     import jaxsimp  # its error metrics and test clips, on first use
 
@@ -497,6 +626,121 @@ def _eval(args) -> int:
             f"{report['bpvf']:.3f} bpvf ({size} bytes)"
         )
     return 0
+
+
+def _inputs(patterns: list[str]) -> list[str]:
+    """Files and folders named, quoted glob patterns expanded (recursive `**`), in order."""
+    found: dict[str, None] = {}
+    for pattern in patterns:
+        if any(c in pattern for c in "*?["):
+            matches = sorted(glob.glob(pattern, recursive=True))
+            if not matches:
+                raise ValueError(f"{pattern}: the pattern matches no file")
+        else:
+            matches = [pattern]
+        found.update(dict.fromkeys(matches))
+    return list(found)
+
+
+def _batch_run(args, command: str, total: int, run) -> int:
+    """Run a batch with a progress bar over its clips; print failures, a summary, a report."""
+    done = [0]
+
+    with steps(total) as step:
+
+        def progress(entry: dict[str, Any]) -> None:
+            done[0] += 1
+            step(f"{done[0]}/{total} {pathlib.Path(entry['input']).name}")
+
+        result = run(progress)
+    failed = result.failed
+    for c in failed:  # one line each, naming the clip once
+        where = "" if c["error"].startswith(c["input"]) else f"{c['input']}: "
+        print(f"apca {command}: {where}{c['error']}", file=sys.stderr)
+    report = {
+        "command": command,
+        "manifest": None if result.manifest is None else os.fspath(result.manifest),
+        "clips": len(result.clips),
+        "done": len(result.clips) - len(failed) - result.skipped,
+        "skipped": result.skipped,
+        "failed": len(failed),
+        "entries": result.clips,
+    }
+    write_report(args.report, report)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        where = "" if result.manifest is None else f"; manifest {result.manifest}"
+        print(
+            f"{len(result.clips)} clips: {report['done']} done, {report['skipped']} skipped "
+            f"(done before), {report['failed']} failed{where}"
+        )
+    return 1 if failed else 0
+
+
+def _batch_output(args, inputs: list[str]) -> None:
+    check_output(args.output, inputs=inputs, folder=True)
+    check_output(args.report, inputs=inputs, what="--report")
+
+
+def _encode_many(args) -> int:
+    inputs = _inputs(args.inputs)
+    _batch_output(args, inputs)
+    options = dict(
+        kg=args.kg,
+        bpvf=args.bpvf,
+        max_error=args.max_error,
+        bases=args.bases,
+        bits=args.bits if args.bases is not None else None,
+        affine=not args.no_affine,
+        faces=not args.no_faces,
+        fps=args.fps,
+        stream=args.stream,
+        chunk=args.chunk,
+        workers=args.workers,
+        scheduler=args.scheduler,
+    )
+    code = _batch_run(
+        args,
+        "encode-many",
+        len(inputs),
+        lambda progress: apca.encode_many(inputs, args.output, progress=progress, **options),
+    )
+    if not args.json:
+        print(_library_line(args.output, apca.library_info(args.output)))
+    return code
+
+
+def _decode_many(args) -> int:
+    inputs = _inputs(args.inputs)
+    _batch_output(args, inputs)
+    return _batch_run(
+        args,
+        "decode-many",
+        len(inputs),
+        lambda progress: apca.decode_many(
+            inputs,
+            args.output,
+            suffix=args.format,
+            frames=args.frames,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=progress,
+        ),
+    )
+
+
+def _eval_many(args) -> int:
+    total = len([c for c in apca.read_manifest(args.manifest)["clips"] if c["status"] == "ok"])
+    check_output(args.report, what="--report")
+    return _batch_run(
+        args,
+        "eval-many",
+        total,
+        lambda progress: apca.eval_many(
+            args.manifest, workers=args.workers, scheduler=args.scheduler, progress=progress
+        ),
+    )
 
 
 def _demo(args) -> int:

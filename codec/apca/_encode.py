@@ -105,7 +105,7 @@ def encode(
     """
     x = _check_frames(frames)
     tri = _check_faces(faces, x.shape[1])
-    _check_targets(fps=fps, bases=bases, kg=kg, bpvf=bpvf, max_error=max_error)
+    check_targets(fps=fps, bases=bases, kg=kg, bpvf=bpvf, max_error=max_error)
     far = FarVertices()
     for first, block in array_blocks(x)():
         far.add(first, block)
@@ -234,7 +234,7 @@ def encode_chunks(
     the PCA (1 when exact), then one per candidate step of the search (about 3–12 per track;
     about 45 with bpvf).
     """
-    _check_targets(fps=fps, bases=None, kg=kg, bpvf=bpvf, max_error=max_error)
+    check_targets(fps=fps, bases=None, kg=kg, bpvf=bpvf, max_error=max_error)
     if n_frames is not None and (
         isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1
     ):
@@ -279,7 +279,7 @@ def encode_chunks(
     )
 
 
-def _check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
+def check_targets(*, fps, bases, kg, bpvf, max_error) -> None:
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive finite number, got {fps}")
     given = [
