@@ -18,6 +18,7 @@ from __future__ import annotations
 import collections
 import os
 import pathlib
+import threading
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -69,6 +70,7 @@ class Dataset:
         self._items = np.array(items, np.int64).reshape(-1, 2)
         self._order = self.order(0)
         self._records: collections.OrderedDict[int, Record] = collections.OrderedDict()
+        self._lock = threading.Lock()  # grain reads items from several threads
 
     @property
     def max_frames(self) -> int:
@@ -107,9 +109,11 @@ class Dataset:
         return {"frames": decode_frames(record, start, stop), "clip": clip, "start": start}
 
     def _record(self, clip: int) -> Record:
-        if clip in self._records:
-            self._records.move_to_end(clip)
-            return self._records[clip]
+        with self._lock:
+            record = self._records.get(clip)
+            if record is not None:
+                self._records.move_to_end(clip)
+                return record
         from ._decode import read
 
         record = read(self.paths[clip])
@@ -119,9 +123,10 @@ class Dataset:
                 f"vertices, the manifest says {self.shapes[clip][0]} × {self.shapes[clip][1]}"
             )
         if self.cache:
-            self._records[clip] = record
-            while len(self._records) > self.cache:
-                self._records.popitem(last=False)
+            with self._lock:
+                self._records[clip] = record
+                while len(self._records) > self.cache:
+                    self._records.popitem(last=False)
         return record
 
     def collate(self, items: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:
@@ -165,8 +170,13 @@ class Dataset:
     def __getstate__(self) -> dict[str, Any]:
         # Grain's worker processes get a copy: without the decoded records, which each refills.
         state = dict(self.__dict__)
-        state["_records"] = collections.OrderedDict()
+        del state["_records"], state["_lock"]
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._records = collections.OrderedDict()
+        self._lock = threading.Lock()
 
     def __repr__(self) -> str:
         return (
