@@ -49,6 +49,7 @@ def load() -> str:
 
 
 def make_library(folder: pathlib.Path, n: int) -> list[pathlib.Path]:
+    folder.mkdir()
     rng = np.random.default_rng(0)
     paths = []
     for i in range(n):
@@ -79,13 +80,19 @@ def per_process(paths: list[pathlib.Path], out: pathlib.Path) -> float:
     return time.perf_counter() - t0
 
 
-def dask_run(paths: list[pathlib.Path], out: pathlib.Path, workers: int) -> float:
+def dask_run(paths: list[pathlib.Path], out: pathlib.Path, workers: int) -> tuple[float, ...]:
+    """Wall seconds of encode_many, the sum of its tasks' seconds, and its workers' CPU
+    seconds (children's CPU time: the worker processes are reaped when the cluster closes)."""
+    c0 = os.times()
     t0 = time.perf_counter()
     result = apca.encode_many(paths, out, workers=workers, kg=KG)
     seconds = time.perf_counter() - t0
+    c1 = os.times()
     if result.failed:
         raise SystemExit(f"failed clips: {result.failed[:3]}")
-    return seconds
+    tasks = sum(c["seconds"] for c in result.clips)
+    cpu = c1.children_user + c1.children_system - c0.children_user - c0.children_system
+    return seconds, tasks, cpu
 
 
 def same_bytes(a: pathlib.Path, b: pathlib.Path, names: list[str]) -> bool:
@@ -107,12 +114,18 @@ def throughput(args, tmp: pathlib.Path) -> None:
     for r in range(args.repeats):
         for workers in (1, 2) if r % 2 == 0 else (2, 1):
             out = tmp / f"dask{workers}-{r}"
-            s = dask_run(paths, out, workers)
+            s, tasks, cpu = dask_run(paths, out, workers)
             best[workers] = min(best.get(workers, s), s)
-            print(f"  run {r}: {workers} worker(s) {s:.1f} s (load {load()})", flush=True)
+            print(
+                f"  run {r}: {workers} worker(s) {s:.1f} s; tasks {tasks:.1f} s in all "
+                f"(mean {tasks / len(paths) * 1e3:.0f} ms, {tasks / s:.2f} running at once); "
+                f"workers' CPU {cpu:.1f} s (load {load()})",
+                flush=True,
+            )
     names = [f"{p.stem}.apca" for p in paths]
     assert same_bytes(tmp / "dask1-0", tmp / "dask2-0", names), "1 and 2 workers differ"
     subset = paths[: args.subset]
+    (tmp / "warm").mkdir()
     per_process(paths[-1:], tmp / "warm")  # fills the persistent compilation cache
     (tmp / "proc").mkdir()
     s_proc = per_process(subset, tmp / "proc")

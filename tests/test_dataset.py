@@ -135,7 +135,6 @@ def test_pad_records_vmap_decodes_every_clip(files):
     import jax
 
     records = [apca.read(p) for p in files]
-    records[2] = apca.read(files[2])
     padded = apca.pad_records(records)
     assert padded["mean"].shape == (3, 15, 3) and padded["affine"].shape == (3, 10, 4, 4)
     frames = jax.vmap(jaxsimp.pca_frames)(

@@ -102,7 +102,8 @@ def encode_many(
         workers: with no client, the size of a new `LocalCluster` of single-threaded worker
             processes, >= 1 (default: the CPUs this process may use).
         scheduler: with no client, the address of a running scheduler instead, e.g.
-            "tcp://10.0.0.5:8786"; exclusive with `workers`.
+            "tcp://10.0.0.5:8786"; exclusive with `workers`. Workers elsewhere must see the
+            inputs and the output folder under the same absolute paths (a shared file system).
         kg, bpvf, max_error, bases, bits, affine, fps: as in `apca.encode` (at most one target;
             KG 0.5 % when none is given; fps None: the input's rate, else 24).
         faces: keep the input's faces (False: leave them out, as `apca encode --no-faces`).
@@ -328,8 +329,10 @@ def _batch(
         for i, o in zip(inputs, outputs)
     ]
     writer = _ManifestWriter(path, command, known)
-    done = _run(jobs, task, client, workers, scheduler, progress, on_done=writer.add)
-    writer.write()
+    try:
+        done = _run(jobs, task, client, workers, scheduler, progress, on_done=writer.add)
+    finally:  # also on Ctrl-C: what finished stays recorded
+        writer.write()
     return BatchResult(done, path)
 
 
@@ -397,9 +400,11 @@ def _run(
             i = where[future.key]
             if future.status == "finished":
                 entry = future.result()
-            else:
+            elif future.status == "error":
                 err = future.exception()
                 entry = _failed(jobs[i], f"{type(err).__name__}: {_one_line(err)}", 0.0)
+            else:  # cancelled: its worker or the scheduler went away
+                entry = _failed(jobs[i], f"the task was {future.status}", 0.0)
             results[i] = entry
             if on_done is not None:
                 on_done(entry)
