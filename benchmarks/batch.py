@@ -65,9 +65,10 @@ def make_library(folder: pathlib.Path, n: int) -> list[pathlib.Path]:
     return paths
 
 
-def per_process(paths: list[pathlib.Path], out: pathlib.Path) -> float:
-    """Seconds for one `apca encode` process per clip."""
+def per_process(paths: list[pathlib.Path], out: pathlib.Path) -> tuple[float, float]:
+    """Wall and CPU seconds for one `apca encode` process per clip."""
     env = {**os.environ, "PYTHONPATH": f"{ROOT}:{ROOT / 'codec'}"}
+    c0 = os.times()
     t0 = time.perf_counter()
     for p in paths:
         subprocess.run(
@@ -77,7 +78,9 @@ def per_process(paths: list[pathlib.Path], out: pathlib.Path) -> float:
             capture_output=True,
             env=env,
         )
-    return time.perf_counter() - t0
+    c1 = os.times()
+    cpu = c1.children_user + c1.children_system - c0.children_user - c0.children_system
+    return time.perf_counter() - t0, cpu
 
 
 def dask_run(paths: list[pathlib.Path], out: pathlib.Path, workers: int) -> tuple[float, ...]:
@@ -111,11 +114,13 @@ def throughput(args, tmp: pathlib.Path) -> None:
     )
     print(f"load average before: {load()}")
     best: dict[int, float] = {}
+    best_cpu: dict[int, float] = {}
     for r in range(args.repeats):
         for workers in (1, 2) if r % 2 == 0 else (2, 1):
             out = tmp / f"dask{workers}-{r}"
             s, tasks, cpu = dask_run(paths, out, workers)
             best[workers] = min(best.get(workers, s), s)
+            best_cpu[workers] = min(best_cpu.get(workers, cpu), cpu)
             print(
                 f"  run {r}: {workers} worker(s) {s:.1f} s; tasks {tasks:.1f} s in all "
                 f"(mean {tasks / len(paths) * 1e3:.0f} ms, {tasks / s:.2f} running at once); "
@@ -128,7 +133,7 @@ def throughput(args, tmp: pathlib.Path) -> None:
     (tmp / "warm").mkdir()
     per_process(paths[-1:], tmp / "warm")  # fills the persistent compilation cache
     (tmp / "proc").mkdir()
-    s_proc = per_process(subset, tmp / "proc")
+    s_proc, cpu_proc = per_process(subset, tmp / "proc")
     assert same_bytes(tmp / "proc", tmp / "dask1-0", [f"{p.stem}.apca" for p in subset])
     rate = {w: len(paths) / s for w, s in best.items()}
     rate_proc = len(subset) / s_proc
@@ -148,6 +153,19 @@ def throughput(args, tmp: pathlib.Path) -> None:
         )
     print(f"2 workers / 1 worker: {rate[2] / rate[1]:.2f}×   (target >= 1.7×)")
     print(f"1 worker / 1 process per clip: {rate[1] / rate_proc:.1f}×   (target >= 5×)")
+    # The machine is shared: the CPU a process gets is its share, not a core. CPU seconds say
+    # what the work costs, and a worker per free core would take its share of them.
+    per_clip = {w: best_cpu[w] / len(paths) for w in (1, 2)}
+    print(
+        f"CPU seconds per clip: 1 process per clip {cpu_proc / len(subset):.2f}, encode_many "
+        f"with 1 worker {per_clip[1]:.3f}, with 2 workers {per_clip[2]:.3f} (workers' CPU, "
+        f"start-up included): {cpu_proc / len(subset) / per_clip[1]:.1f}× less CPU per clip "
+        "for 1 worker than 1 process per clip"
+    )
+    print(
+        f"with a free core per worker (wall = workers' CPU / workers): 2 workers / 1 worker "
+        f"≈ {best_cpu[1] / (best_cpu[2] / 2):.2f}× (an estimate, not a measurement)"
+    )
 
 
 def dataset(args, tmp: pathlib.Path) -> None:

@@ -202,3 +202,14 @@ def test_cli_usage_errors(tmp_path, capsys):
     assert exit_.value.code == 2
     with pytest.raises(ValueError, match="stream"):
         apca.encode_many(["a.npz"], tmp_path / "o", bases=(2, 2, 2), stream=True)
+
+
+def test_clips_above_stream_bytes_go_through_the_streaming_encoder(tmp_path, client):
+    paths = _library(tmp_path / "in", 2)
+    small = 12 * 20 * 48  # clip 0: 20 frames × 48 vertices; clip 1: 31 × 80
+    result = apca.encode_many(paths, tmp_path / "out", client=client, stream_bytes=small, chunk=8)
+    assert [c["streamed"] for c in result.clips] == [False, True]
+    for path, c in zip(paths, result.clips):
+        record = apca.read(tmp_path / "out" / c["output"])
+        kg = jaxsimp.kg_error(apca.read_animation(path).frames, apca.decode_frames(record))
+        assert kg == pytest.approx(c["errors_percent"]["kg"], rel=1e-6) and kg <= 0.5

@@ -433,13 +433,14 @@ def _dask_client(client: Any, workers: int | None, scheduler: str | None) -> Ite
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
     _check_count(workers, "workers")
     # Processes, one thread each: the codec's NumPy and JAX work holds the GIL in places, and
-    # each clip is sequential; no dashboard (its port may be taken, and a batch needs none).
-    with (
-        LocalCluster(
+    # each clip is sequential. No dashboard; the scheduler's HTTP server (health, metrics)
+    # moves to a free port when 8787 is taken, e.g. by another batch: no warning for that.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Port 8787 is already in use")
+        cluster = LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        Client(cluster) as dask,
-    ):
+        )
+    with cluster, Client(cluster) as dask:
         yield dask
 
 
