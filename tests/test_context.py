@@ -202,32 +202,3 @@ def test_codec_3_wins_on_horse_gallop():
         head["entropy"] == 3
         and jaxsimp.kg_error(frames, apca.decode_frames(apca.decode(data))) <= 0.5
     )
-
-
-def test_compiled_level_contexts_match_the_numpy_reference():
-    from apca._contexts_kernel import level_contexts, place
-
-    rng = np.random.default_rng(7)
-    v = 200
-    rv = np.r_[rng.integers(-40, 41, v), 0]
-    lens = rng.integers(1, 6, v)  # 1 to 5 parents each, index v: the zero pad
-    table = (np.r_[0, np.cumsum(lens)], rng.integers(0, v + 1, lens.sum()))
-    activity = rng.integers(0, 30, v)
-    verts = rng.permutation(v)[:70]
-    cls, sign = _contexts.row_contexts(rv, activity, table)
-    cls, sign = cls[verts], sign[verts]
-    ptr = np.r_[0, np.cumsum(lens[verts])]
-    parents = np.concatenate([table[1][table[0][u] : table[0][u + 1]] for u in verts])
-    got_cls, got_sign, order, counts = level_contexts(
-        rv, activity, verts, ptr, parents, _contexts.EDGES
-    )
-    np.testing.assert_array_equal(got_cls, cls)
-    np.testing.assert_array_equal(got_sign, sign)
-    np.testing.assert_array_equal(order, np.argsort(cls, kind="stable"))
-    np.testing.assert_array_equal(counts, np.bincount(cls, minlength=_contexts.N_CLASSES))
-    out = np.zeros(v + 1, np.int64)
-    vals = rng.integers(-9, 10, verts.size)
-    place(out, verts, order, sign, vals)
-    expect = np.zeros(v + 1, np.int64)
-    expect[verts[order]] = sign[order] * vals
-    np.testing.assert_array_equal(out, expect)

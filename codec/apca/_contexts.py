@@ -109,23 +109,34 @@ def read_row(
     plan: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
 ) -> np.ndarray:
     """Inverse of `write_row`: the residuals int64 [V] in level order (plan: `level_plan`)."""
-    from ._contexts_kernel import level_contexts, place
+    order = np.concatenate([verts for verts, _, _ in plan]).astype(np.int64)
+    lens = np.concatenate([np.diff(p) for _, p, _ in plan])
+    flat = _prediction.Levels(
+        order,
+        levels.bounds,
+        np.r_[0, np.cumsum(lens)].astype(np.int64),
+        np.concatenate([q for _, _, q in plan]).astype(np.int64),
+    )
+    return read_rows(reader, 1, np.array(activity, np.int64), flat)[0]
 
-    v = levels.order.size
-    top = reader.varint()
-    if top > MAX_MAGNITUDE:
-        return reader.raw(v)
-    if not top:
-        return np.zeros(v, np.int64)
-    models = [reader.model() for _ in range(N_CLASSES)]
-    rv = np.zeros(v + 1, np.int64)
-    for verts, ptr, parents in plan:
-        _, sign, srt, counts = level_contexts(rv, activity, verts, ptr, parents, EDGES)
-        vals = np.zeros(verts.size, np.int64)
-        at = 0
-        for c, n in enumerate(counts.tolist()):
-            if n and models[c] is not None:
-                vals[at : at + n] = reader.decode(*models[c], n)
-            at += n
-        place(rv, verts, srt, sign, vals)
-    return rv[levels.order]
+
+def read_rows(
+    reader: BlockReader, k: int, activity: np.ndarray, levels: _prediction.Levels
+) -> np.ndarray:
+    """k consecutive context rows [k, V] (level order) in one compiled call; activity int64 [V]
+    by vertex is updated after each row (a ← ⌊a/2⌋ + |r|), as `write_row`'s callers do."""
+    from ._rans_kernel import read_bases3
+
+    rows = np.zeros((int(k), levels.order.size), np.int64)
+    reader.run(
+        read_bases3,
+        int(k),
+        levels.order,
+        levels.bounds,
+        levels.ptr,
+        levels.index,
+        EDGES,
+        activity,
+        rows,
+    )
+    return rows

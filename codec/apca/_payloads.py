@@ -105,25 +105,15 @@ def basis_blocks(qb, e, w_rows, q_mean, levels):
 
 
 def _read_bases(reader, k: int, V: int) -> np.ndarray:
+    from ._rans_kernel import read_bases2
+
     rows = np.zeros((k, V), np.int64)
-    activity = np.zeros(V, np.int64)
-    for i in range(k):
-        c = _classes(activity)
-        for cls in range(len(ACTIVITY_EDGES) + 1):
-            at = c == cls
-            rows[i, at] = reader.read(int(at.sum()))
-        activity = (activity >> 1) + np.abs(rows[i])
+    reader.run(read_bases2, k, V, ACTIVITY_EDGES, rows)
     return rows
 
 
-def _read_context_bases(reader, k: int, levels: _prediction.Levels, table) -> np.ndarray:
-    rows = np.zeros((k, levels.order.size), np.int64)
-    activity = np.zeros(levels.order.size, np.int64)
-    plan = _contexts.level_plan(levels, table)
-    for i in range(k):
-        rows[i] = _contexts.read_row(reader, activity, levels, plan)
-        activity[levels.order] = (activity[levels.order] >> 1) + np.abs(rows[i])
-    return rows
+def _read_context_bases(reader, k: int, levels: _prediction.Levels) -> np.ndarray:
+    return _contexts.read_rows(reader, k, np.zeros(levels.order.size, np.int64), levels)
 
 
 def mean_blocks(q_mean, levels, w):
@@ -158,30 +148,7 @@ def unpack_streams(
         else _prediction.delta_reconstruct(r)
     )
     payload, at = payloads["BASES"]
-    reader = BlockReader(payload, what="BASES", offset=at, skew=skew)
-    order = None if levels is not None else _prediction.morton_order(q_mean)
-    table = _contexts.parent_table(levels) if skew else None
-    q_bases, e_sigma = [], []
-    for k in ks:
-        e_sigma.append(reader.read(k))
-        w_rows = reader.read(k)
-        if w_rows.size and (w_rows.min() < 0 or w_rows.max() > 4):
-            raise ApcaFormatError(
-                f"BASES: extrapolation weights must lie in [0, 4], got [{w_rows.min()}, "
-                f"{w_rows.max()}]",
-                offset=at,
-            )
-        rows = _read_context_bases(reader, k, levels, table) if skew else _read_bases(reader, k, V)
-        if levels is not None:
-            qb = np.zeros_like(rows)
-            for w in np.unique(w_rows):
-                sel = w_rows == w
-                qb[sel] = _prediction.spatial_reconstruct(rows[sel].T, levels, int(w)).T
-        else:
-            qb = np.empty_like(rows)
-            qb[:, order] = _prediction.delta_reconstruct(rows, axis=1)
-        q_bases.append(qb)
-    reader.finish()
+    q_bases, e_sigma, _ = unpack_bases(payload, at, ks=ks, q_mean=q_mean, levels=levels, skew=skew)
     payload, at = payloads["COEFFS"]
     cb = decode_blocks(payload, [F] * sum(ks), what="COEFFS", offset=at, skew=skew)
     split = np.cumsum([0, *ks])
@@ -202,6 +169,36 @@ def unpack_streams(
         )
         q_affine = _prediction.delta_reconstruct(d)
     return q_mean, q_bases, e_sigma, q_coeffs, q_affine
+
+
+def unpack_bases(payload: bytes, at: int, *, ks, q_mean, levels, skew: bool):
+    """The BASES payload: (q_bases, e_sigma, w_rows), per axis [k, V], [k], [k]."""
+    V = len(q_mean)
+    reader = BlockReader(payload, what="BASES", offset=at, skew=skew)
+    order = None if levels is not None else _prediction.morton_order(q_mean)
+    q_bases, e_sigma, weights = [], [], []
+    for k in ks:
+        e_sigma.append(reader.read(k))
+        w_rows = reader.read(k)
+        weights.append(w_rows)
+        if w_rows.size and (w_rows.min() < 0 or w_rows.max() > 4):
+            raise ApcaFormatError(
+                f"BASES: extrapolation weights must lie in [0, 4], got [{w_rows.min()}, "
+                f"{w_rows.max()}]",
+                offset=at,
+            )
+        rows = _read_context_bases(reader, k, levels) if skew else _read_bases(reader, k, V)
+        if levels is not None:
+            qb = np.zeros_like(rows)
+            for w in np.unique(w_rows):
+                sel = w_rows == w
+                qb[sel] = _prediction.spatial_reconstruct(rows[sel].T, levels, int(w)).T
+        else:
+            qb = np.empty_like(rows)
+            qb[:, order] = _prediction.delta_reconstruct(rows, axis=1)
+        q_bases.append(qb)
+    reader.finish()
+    return q_bases, e_sigma, weights
 
 
 def face_chain(faces: np.ndarray) -> np.ndarray:

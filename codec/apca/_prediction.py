@@ -5,7 +5,8 @@
   Vertices are visited in breadth-first levels over the face connectivity (level 0: the lowest
   index of each connected component); a level-ℓ vertex is predicted by the rounded mean of its
   level-(ℓ−1) neighbours, optionally extrapolated by the parents' own trend (w/4 of π1 − π2).
-  Every level decodes at once, so decoding is a loop over levels only.
+  The decoder's level walk is compiled (`_prediction_kernel`); the encoder predicts each
+  level at once with sparse products.
   Without faces, vertices are visited in Morton order of the decoded mean shape (the mean itself
   in index order) and predicted by the previous vertex.
 - Temporal (coefficients): the previous frame's integer (first difference along time).
@@ -20,6 +21,7 @@ Computer Graphics Forum 28(6), 2009.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -30,80 +32,54 @@ if TYPE_CHECKING:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Levels:
-    """Breadth-first levels of a vertex graph, each level with its parent matrix.
+    """Breadth-first levels of a vertex graph with each vertex's parents.
 
     Attributes:
         order: int64 [V], vertices sorted by level (ties by index).
         bounds: int64 [n_levels + 1], level ℓ is order[bounds[ℓ]:bounds[ℓ+1]].
-        parents: per level ℓ ≥ 1, a sparse int64 [n_ℓ, V] 0/1 matrix of its parents.
-        counts: per level ℓ ≥ 1, int64 [n_ℓ] parent counts (≥ 1).
+        ptr, index: int64 [V + 1] and [ptr[V]], the parents (neighbours one level up, sorted)
+            of vertex order[i] are index[ptr[i]:ptr[i + 1]]; none at level 0.
     """
 
     order: np.ndarray
     bounds: np.ndarray
-    parents: tuple
-    counts: tuple
+    ptr: np.ndarray
+    index: np.ndarray
+
+    @functools.cached_property
+    def parents(self) -> tuple:
+        """Per level ℓ ≥ 1, a sparse int64 [n_ℓ, V] 0/1 matrix of its parents (the encoder's
+        vectorised predictor)."""
+        import scipy.sparse as sp
+
+        b, p, v = self.bounds, self.ptr, self.order.size
+        return tuple(
+            sp.csr_matrix(
+                (
+                    np.ones(p[b[ell + 1]] - p[b[ell]], np.int64),
+                    self.index[p[b[ell]] : p[b[ell + 1]]],
+                    p[b[ell] : b[ell + 1] + 1] - p[b[ell]],
+                ),
+                shape=(b[ell + 1] - b[ell], v),
+            )
+            for ell in range(1, b.size - 1)
+        )
+
+    @functools.cached_property
+    def counts(self) -> tuple:
+        """Per level ℓ ≥ 1, int64 [n_ℓ] parent counts (≥ 1)."""
+        n = np.diff(self.ptr)
+        b = self.bounds
+        return tuple(n[b[ell] : b[ell + 1]] for ell in range(1, b.size - 1))
 
 
 def mesh_levels(faces: np.ndarray, n_vertices: int) -> Levels:
-    """Levels over the edges of `faces` int [T, 3] (isolated vertices are their own seeds)."""
-    import scipy.sparse as sp  # on first use: `import apca` and codec-1 decoding skip SciPy
-    from scipy.sparse import csgraph
+    """Levels over the edges of `faces` int [T, 3] (isolated vertices are their own seeds):
+    each connected component's BFS levels from its lowest vertex index."""
+    from ._prediction_kernel import levels, neighbours
 
-    f = np.asarray(faces, dtype=np.int64)
-    i = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
-    j = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
-    adj = sp.csr_matrix((np.ones(i.size, np.int64), (i, j)), shape=(n_vertices, n_vertices))
-    adj.data[:] = 1
-    _, comp = csgraph.connected_components(adj, directed=False)
-    # The lowest vertex index of each component is its seed; one BFS from a virtual source
-    # joined to every seed gives all components their levels at once.
-    seeds = np.unique(comp, return_index=True)[1]
-    src = np.full(seeds.size, n_vertices)
-    ext = sp.csr_matrix(
-        (np.ones(i.size + 2 * seeds.size, np.int64), (np.r_[i, src, seeds], np.r_[j, seeds, src])),
-        shape=(n_vertices + 1, n_vertices + 1),
-    )
-    nodes, pred = csgraph.breadth_first_order(ext, n_vertices, directed=False)
-    d = np.zeros(n_vertices + 1, np.int64)
-    for chunk in _parents_first(nodes, pred):
-        d[chunk] = d[pred[chunk]] + 1
-    level = d[:n_vertices] - 1
-    return _levels_from(level, adj)
-
-
-def _parents_first(nodes: np.ndarray, pred: np.ndarray):
-    """Yield the BFS nodes (seed excluded) in runs whose parents were all yielded before."""
-    done = np.zeros(pred.size, bool)
-    done[nodes[0]] = True
-    rest = nodes[1:]
-    while rest.size:
-        ready = done[pred[rest]]
-        # BFS order keeps parents ahead of children, so a prefix of `rest` is always ready.
-        stop = int(np.argmin(ready)) if not ready.all() else rest.size
-        yield rest[:stop]
-        done[rest[:stop]] = True
-        rest = rest[stop:]
-
-
-def _levels_from(level: np.ndarray, adj: sp.csr_matrix) -> Levels:
-    import scipy.sparse as sp
-
-    order = np.lexsort((np.arange(level.size), level))
-    n_levels = int(level.max()) + 1 if level.size else 0
-    bounds = np.searchsorted(level[order], np.arange(n_levels + 1))
-    parents, counts = [], []
-    for ell in range(1, n_levels):
-        rows = order[bounds[ell] : bounds[ell + 1]]
-        sub = adj[rows].tocoo()
-        keep = level[sub.col] == ell - 1
-        m = sp.csr_matrix(
-            (np.ones(keep.sum(), np.int64), (sub.row[keep], sub.col[keep])),
-            shape=(rows.size, level.size),
-        )
-        parents.append(m)
-        counts.append(np.asarray(m.sum(axis=1)).ravel().astype(np.int64))
-    return Levels(order, bounds, tuple(parents), tuple(counts))
+    f = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+    return Levels(*levels(*neighbours(f, int(n_vertices)), int(n_vertices)))
 
 
 def _predict(m: sp.csr_matrix, n: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -149,17 +125,12 @@ def spatial_residuals(q: np.ndarray, levels: Levels, weights) -> list[np.ndarray
 
 def spatial_reconstruct(r: np.ndarray, levels: Levels, w: int = 0) -> np.ndarray:
     """Inverse of `spatial_residual`: integer fields int64 [V, k] in vertex order."""
-    q = np.zeros(r.shape, np.int64)
-    b = levels.bounds
-    if b.size > 1:
-        q[levels.order[: b[1]]] = r[: b[1]]
-    pi1 = q.copy()
-    for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
-        rows = levels.order[b[ell] : b[ell + 1]]
-        pi1[rows] = _predict(m, n, q)
-        pred = _extrapolate(pi1[rows], _predict(m, n, pi1), w) if w else pi1[rows]
-        q[rows] = r[b[ell] : b[ell + 1]] + pred
-    return q
+    from ._prediction_kernel import reconstruct
+
+    r = np.ascontiguousarray(r, dtype=np.int64)
+    flat = r.reshape(r.shape[0], -1)
+    q = reconstruct(flat, levels.order, levels.bounds, levels.ptr, levels.index, int(w))
+    return q.reshape(r.shape)
 
 
 def morton_order(points: np.ndarray) -> np.ndarray:

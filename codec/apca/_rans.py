@@ -16,6 +16,12 @@ The model is exact on every platform (integer tables, no transcendental function
   P(0) = (z + 1/2)/4096;  g(m) = max(1, ⌊2^31 · ρ_j^(m−1)⌋) by binary powering in 32-bit fixed
   point, ρ_j = RHO[j]/2^16;  P(±m) = (1 − P(0)) · g(m) / (2 Σ g).
 
+The coder itself (rANS with 32-bit words and a 64-bit state, and the 24-bit quantisation of
+these probabilities) is compiled in `_rans_kernel`, bit-exact with constriction 0.5, which wrote
+the format's first files and is the test oracle. This module keeps the block logic the encoder
+needs and the Python `BlockReader`/`BlockWriter` API; whole payloads decode in one compiled
+call (`decode_blocks`, `BlockReader.run`).
+
 based on: Duda, "Asymmetric numeral systems: entropy coding combining speed of Huffman coding
 with compression rate of arithmetic coding", arXiv:1311.2540, 2013;
 Bamler, "Understanding entropy coding with asymmetric numeral systems (ANS): a statistician's
@@ -26,7 +32,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import constriction
 import numpy as np
 
 from ._errors import ApcaFormatError
@@ -133,8 +138,11 @@ def probabilities(z: int, j: int, top: int, s: int | None = None) -> np.ndarray:
     )
 
 
-def _model(z: int, j: int, top: int, s: int | None = None):
-    return constriction.stream.model.Categorical(probabilities(z, j, top, s), perfect=False)
+def _model(z: int, j: int, top: int, s: int | None = None) -> np.ndarray:
+    """The quantised model (cumulative frequencies uint32 [2·top + 2], spec §6.3.2)."""
+    from ._rans_kernel import model_cdf
+
+    return model_cdf(z, j, top, -1 if s is None else s)
 
 
 _LOG_RHO = np.log2(np.maximum(np.array(RHO, np.float64), 1.0) / 65536.0)
@@ -221,14 +229,15 @@ class BlockWriter:
         self.coded.append((np.asarray(v, np.int64) + top, model))
 
     def finish(self) -> bytes:
-        coder = constriction.stream.stack.AnsCoder()
-        for symbols, model in reversed(self.coded):
-            coder.encode_reverse(symbols.astype(np.int32), model)
-        return (
-            _varint(len(self.header))
-            + bytes(self.header)
-            + coder.get_compressed().astype("<u4").tobytes()
-        )
+        from ._rans_kernel import encode
+
+        symbols = np.concatenate([np.zeros(0, np.int64)] + [v for v, _ in self.coded])
+        cdfs = np.concatenate([np.zeros(0, np.uint32)] + [c for _, c in self.coded])
+        run_at = np.cumsum([0] + [v.size for v, _ in self.coded], dtype=np.int64)
+        cdf_at = np.cumsum([0] + [c.size for _, c in self.coded], dtype=np.int64)
+        words = np.empty(symbols.size + 2, np.uint32)
+        n = encode(symbols, cdfs, cdf_at, run_at, words)
+        return _varint(len(self.header)) + bytes(self.header) + words[:n].astype("<u4").tobytes()
 
 
 def encode_blocks(blocks: Sequence[np.ndarray], *, skew: bool = False) -> bytes:
@@ -242,74 +251,84 @@ def encode_blocks(blocks: Sequence[np.ndarray], *, skew: bool = False) -> bytes:
 def decode_blocks(
     data: bytes, sizes: Sequence[int], *, what: str, offset: int, skew: bool = False
 ) -> list[np.ndarray]:
-    """Inverse of `encode_blocks` for blocks of the given value counts; int64 arrays."""
+    """Inverse of `encode_blocks` for blocks of the given value counts; int64 arrays (one
+    compiled call for the whole payload)."""
+    from ._rans_kernel import read_blocks
+
     reader = BlockReader(data, what=what, offset=offset, skew=skew)
-    out = [reader.read(n) for n in sizes]
+    sizes = np.asarray(sizes, np.int64).reshape(-1)
+    flat = reader.run(read_blocks, sizes, skew)
     reader.finish()
-    return out
+    return np.split(flat, np.cumsum(sizes)[:-1]) if sizes.size else []
 
 
 class BlockReader:
     """Reads the blocks of one payload in order; a block's size may depend on earlier blocks
-    (context splitting), so headers are parsed as blocks are requested."""
+    (context splitting), so headers are parsed as blocks are requested. The header position,
+    the words left and the ANS state live in `st` (see `_rans_kernel`), so whole runs of blocks
+    can be handed to a compiled reader (`run`) and resumed here."""
 
     def __init__(self, data: bytes, *, what: str, offset: int, skew: bool = False):
-        self.data, self.what, self.offset, self.pos, self.skew = bytes(data), what, offset, 0, skew
+        from . import _rans_kernel as kernel
+
+        self._k = kernel
+        self.what, self.offset, self.skew = what, offset, skew
+        self.data = np.frombuffer(bytes(data), np.uint8).copy()
+        self.st = np.zeros(4, np.int64)
+        self.st[kernel.END] = self.data.size
+        self.words = np.zeros(0, np.uint32)
         n = self.varint()
-        if n > len(self.data) - self.pos:
+        if n > self.data.size - self.pos:
             raise ApcaFormatError(
                 f"{what}: block header area of {n} bytes exceeds the payload", offset=offset
             )
         self.end = self.pos + n
+        self.st[kernel.END] = self.end
         words = self.data[self.end :]
-        if len(words) % 4:
+        if words.size % 4:
             raise ApcaFormatError(
-                f"{what}: ANS stream of {len(words)} bytes is not whole words",
+                f"{what}: ANS stream of {words.size} bytes is not whole words",
                 offset=offset + self.end,
             )
-        stream = np.frombuffer(words, "<u4").astype(np.uint32)
-        if stream.size and stream[-1] == 0:
+        self.words = words.view("<u4").astype(np.uint32)
+        if self.words.size and self.words[-1] == 0:
             raise ApcaFormatError(
-                f"{what}: ANS stream ends in a zero word", offset=offset + len(self.data) - 4
+                f"{what}: ANS stream ends in a zero word", offset=offset + self.data.size - 4
             )
-        self.ans = constriction.stream.stack.AnsCoder(stream)
+        kernel.start(self.words, self.st)
+
+    @property
+    def pos(self) -> int:
+        return int(self.st[self._k.POS])
 
     def _fail(self, message: str):
         raise ApcaFormatError(f"{self.what}: {message}", offset=self.offset + self.pos)
 
+    def run(self, kernel, *args):
+        """kernel(data, words, st, *args), a compiled reader of `_rans_kernel`; its ValueError
+        becomes an ApcaFormatError at the header position it stopped at."""
+        try:
+            return kernel(self.data, self.words, self.st, *args)
+        except ValueError as err:
+            self._fail(str(err))
+
     def varint(self) -> int:
-        value, shift = 0, 0
-        limit = getattr(self, "end", len(self.data))
-        while True:
-            if self.pos >= limit or shift > 35:
-                self._fail("block header truncated or overlong varint")
-            byte = self.data[self.pos]
-            self.pos += 1
-            value |= (byte & 0x7F) << shift
-            shift += 7
-            if not byte & 0x80:
-                return value
+        try:
+            return int(self._k.varint(self.data, self.words, self.st))
+        except ValueError as err:
+            self._fail(str(err))
 
     def raw(self, n: int) -> np.ndarray:
         """n zigzag varints from the header area."""
-        if n > self.end - self.pos:
-            self._fail(f"{n} varints cannot fit in {self.end - self.pos} header bytes")
-        u = np.array([self.varint() for _ in range(n)], dtype=np.int64)
-        if u.size and u.max() >= 2**32:
-            self._fail(f"varint value {u.max()} exceeds 32 bits")
-        return (u >> 1) ^ -(u & 1)
+        out = np.empty(int(n), np.int64)
+        self.run(self._k.raw_into, out, 0, int(n))
+        return out
 
     def read(self, size: int) -> np.ndarray:
         """The next block of `size` values (int64)."""
-        size = int(size)
-        if size <= RAW_SIZE:
-            return self.raw(size)
-        top = self.varint()
-        if top > MAX_MAGNITUDE:
-            return self.raw(size)
-        if top == 0:
-            return np.zeros(size, dtype=np.int64)
-        return self.decode(top, self._model_word(top), size)
+        out = np.empty(int(size), np.int64)
+        self.run(self._k.read_block, out, 0, int(size), self.skew)
+        return out
 
     def model(self):
         """A model header (`BlockWriter.model`): (L, model), or None for an all-zero run."""
@@ -318,29 +337,18 @@ class BlockReader:
             self._fail(f"expected a model bound ≤ {MAX_MAGNITUDE}, got {top}")
         return (top, self._model_word(top)) if top else None
 
-    def _model_word(self, top: int):
-        if self.pos + 3 > self.end:
-            self._fail("expected a 3-byte block model, got end of header")
-        word = int.from_bytes(self.data[self.pos : self.pos + 3], "little")
-        z, j = word & 0xFFF, word >> 12
-        s = None
-        if self.skew:
-            j, s = j & 63, word >> 18
-        if j >= 64:
-            self._fail(f"expected decay index < 64, got {j}")
-        self.pos += 3
-        return _model(z, j, top, s)
+    def _model_word(self, top: int) -> np.ndarray:
+        return self.run(self._k.model_word, int(top), self.skew)
 
     def decode(self, top: int, model, size: int) -> np.ndarray:
         """`size` symbols of one model from the ANS stream, as int64 values in [−top, top]."""
-        try:
-            return self.ans.decode(model, int(size)).astype(np.int64) - top
-        except (ValueError, RuntimeError) as err:  # constriction's report of an invalid stream
-            self._fail(f"invalid ANS stream ({err})")
+        out = np.empty(int(size), np.int64)
+        self._k.decode_into(self.words, self.st, model, int(top), out, 0, int(size), 1)
+        return out
 
     def finish(self) -> None:
         """Check that the headers and the ANS stream were consumed exactly."""
         if self.pos != self.end:
             self._fail(f"{self.end - self.pos} unread block header bytes")
-        if not self.ans.is_empty():
+        if self.st[self._k.STATE] or self.st[self._k.WORD]:
             self._fail("ANS stream has data left after the last symbol")

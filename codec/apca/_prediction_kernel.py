@@ -1,0 +1,142 @@
+"""Breadth-first mesh levels and the spatial predictor's reconstruction, compiled (numba).
+
+The decoder of entropy codecs 2 and 3 needs the levels of the face graph (spec §6.4) and then
+rebuilds each basis row level by level. With SciPy's graph routines and one sparse product per
+level and row, that took longer than the entropy stage (pdance: ~80 levels × 3 axes); these
+loops visit each vertex and parent once. `_prediction` imports this module on first use.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def neighbours(faces, v):
+    """The undirected edge graph of faces int64 [T, 3] as CSR (start [V + 1], index), each
+    vertex's neighbours sorted and unique (a repeated corner gives a self-loop, as a sparse
+    adjacency would)."""
+    deg = np.zeros(v + 1, np.int64)
+    for t in range(faces.shape[0]):
+        for c in range(3):
+            deg[faces[t, c] + 1] += 2
+    for i in range(v):
+        deg[i + 1] += deg[i]
+    fill = deg[:-1].copy()
+    raw = np.empty(deg[v], np.int64)
+    for t in range(faces.shape[0]):
+        for c in range(3):
+            a, b = faces[t, c], faces[t, (c + 1) % 3]
+            raw[fill[a]] = b
+            fill[a] += 1
+            raw[fill[b]] = a
+            fill[b] += 1
+    start = np.zeros(v + 1, np.int64)
+    index = np.empty(deg[v], np.int64)
+    n = 0
+    for i in range(v):
+        row = raw[deg[i] : deg[i + 1]]
+        for j in range(1, row.size):  # insertion sort: rows are short (~12)
+            x = row[j]
+            m = j - 1
+            while m >= 0 and row[m] > x:
+                row[m + 1] = row[m]
+                m -= 1
+            row[m + 1] = x
+        for j in range(row.size):
+            if j == 0 or row[j] != row[j - 1]:
+                index[n] = row[j]
+                n += 1
+        start[i + 1] = n
+    return start, index[:n]
+
+
+@numba.njit(cache=True, nogil=True)
+def levels(start, index, v):
+    """(order, bounds, ptr, parents): the BFS level of each vertex from the lowest index of its
+    component, vertices sorted by (level, index) into `order`, level ℓ = order[bounds[ℓ]:
+    bounds[ℓ + 1]]; the parents (neighbours one level up) of order[i] are parents[ptr[i]:
+    ptr[i + 1]] (none at level 0)."""
+    level = np.full(v, -1, np.int64)
+    queue = np.empty(v, np.int64)
+    for seed in range(v):
+        if level[seed] >= 0:
+            continue
+        level[seed] = 0
+        head, tail = 0, 1
+        queue[0] = seed
+        while head < tail:
+            u = queue[head]
+            head += 1
+            for j in range(start[u], start[u + 1]):
+                x = index[j]
+                if level[x] < 0:
+                    level[x] = level[u] + 1
+                    queue[tail] = x
+                    tail += 1
+    n_levels = 0
+    for i in range(v):
+        n_levels = max(n_levels, level[i] + 1)
+    bounds = np.zeros(n_levels + 1, np.int64)
+    for i in range(v):
+        bounds[level[i] + 1] += 1
+    for ell in range(n_levels):
+        bounds[ell + 1] += bounds[ell]
+    fill = bounds[:-1].copy()
+    order = np.empty(v, np.int64)
+    for i in range(v):  # ascending index within each level
+        order[fill[level[i]]] = i
+        fill[level[i]] += 1
+    ptr = np.zeros(v + 1, np.int64)
+    for t in range(v):
+        u = order[t]
+        n = 0
+        for j in range(start[u], start[u + 1]):
+            if level[index[j]] == level[u] - 1:
+                n += 1
+        ptr[t + 1] = ptr[t] + n
+    parents = np.empty(ptr[v], np.int64)
+    for t in range(v):
+        u = order[t]
+        n = ptr[t]
+        for j in range(start[u], start[u + 1]):
+            if level[index[j]] == level[u] - 1:
+                parents[n] = index[j]
+                n += 1
+    return order, bounds, ptr, parents
+
+
+@numba.njit(cache=True, nogil=True)
+def reconstruct(r, order, bounds, ptr, parents, w):
+    """Inverse of the spatial residual (spec §6.4): fields q int64 [V, k] by vertex from the
+    residuals r [V, k] in level order, extrapolation weight w in quarters (floor divisions)."""
+    v, k = r.shape
+    q = np.zeros((v, k), np.int64)
+    pi1 = np.zeros((v, k), np.int64)
+    b1 = bounds[1] if bounds.size > 1 else 0
+    for t in range(b1):
+        for c in range(k):
+            q[order[t], c] = r[t, c]
+            pi1[order[t], c] = r[t, c]
+    s1 = np.empty(k, np.int64)
+    s2 = np.empty(k, np.int64)
+    for t in range(b1, v):
+        u = order[t]
+        n = ptr[t + 1] - ptr[t]
+        s1[:] = 0
+        s2[:] = 0
+        for j in range(ptr[t], ptr[t + 1]):
+            p = parents[j]
+            for c in range(k):
+                s1[c] += q[p, c]
+                s2[c] += pi1[p, c]
+        for c in range(k):
+            p1 = (2 * s1[c] + n) // (2 * n)
+            pi1[u, c] = p1
+            pred = p1
+            if w:
+                p2 = (2 * s2[c] + n) // (2 * n)
+                pred = p1 + (w * (p1 - p2) + 2) // 4
+            q[u, c] = r[t, c] + pred
+    return q

@@ -1,0 +1,364 @@
+"""The rANS coder and model quantisation of entropy codecs 2 and 3, compiled (numba).
+
+Bit-exact with constriction 0.5's `stack.AnsCoder` (32-bit words, 64-bit state) and its
+`Categorical(perfect=False)` model (`from_floating_point_probabilities_fast`, 24-bit
+precision), which wrote the format's first files and stays the test oracle (spec/apca.md §6.3
+restates both). Compiled so that a whole payload decodes in one call: the Python stage called
+the library once per block (tens of thousands of times per file) and spent more time there than
+in reconstruction.
+
+A reader's state is a small int64 array `st` (header position, header end, next word, ANS
+state as a bit pattern) so that the Python `BlockReader` and the whole-payload kernels share
+one implementation. Errors raise ValueError with a fixed message; `st[POS]` holds the header
+position for the caller's ApcaFormatError.
+
+based on: Duda, "Asymmetric numeral systems", arXiv:1311.2540, 2013; Bamler, "Understanding
+entropy coding with asymmetric numeral systems (ANS)", arXiv:2201.01741, 2022.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ._rans import MAX_MAGNITUDE, RAW_SIZE, RHO
+
+PRECISION = 24
+POS, END, WORD, STATE = 0, 1, 2, 3  # fields of a reader's state array
+_LOW = np.uint64(1 << 32)  # the decoder refills below 2^32
+_RHO = np.array(RHO, np.uint64)
+
+
+@numba.njit(cache=True, nogil=True)
+def magnitudes(j, top):
+    """g(m) = max(1, ⌊2^31 · ρ_j^(m−1)⌋) for m = 1..top (uint64), by binary powering: the
+    powering of e = m − 1 multiplies by r^(2^b) for its set bits b, lowest first, so its last
+    step is its highest bit's and acc(e) = ⌊acc(e − 2^b) · r^(2^b) / 2^32⌋ (b = e's highest
+    bit) gives the same integers in O(1) each."""
+    acc = np.empty(top, np.uint64)
+    g = np.empty(top, np.uint64)
+    if top == 0:
+        return g
+    acc[0] = np.uint64(1 << 31)
+    r = _RHO[j] << np.uint64(16)
+    bit = 1
+    for e in range(1, top):
+        if e == bit << 1:
+            bit <<= 1
+            r = (r * r) >> np.uint64(32)
+        acc[e] = (acc[e - bit] * r) >> np.uint64(32)
+    for e in range(top):
+        g[e] = acc[e] if acc[e] > 0 else np.uint64(1)
+    return g
+
+
+@numba.njit(cache=True, nogil=True)
+def probabilities(z, j, top, s):
+    """P(v) for v = −top..top (float64, the operations and order of spec §6.3/§6.5); s < 0:
+    codec 2's symmetric model, else codec 3's sign index."""
+    g = magnitudes(j, top)
+    total = np.uint64(0)
+    for m in range(top):
+        total += g[m]
+    p0 = (z + 0.5) / 4096.0
+    p = np.empty(2 * top + 1, np.float64)
+    p[top] = p0
+    if s < 0:
+        den = float(2 * total)
+        for m in range(top):
+            v = (float(g[m]) * (1.0 - p0)) / den
+            p[top + 1 + m] = v
+            p[top - 1 - m] = v
+    else:
+        den = float(128 * total)
+        for m in range(top):
+            lift = float(g[m]) * (1.0 - p0)
+            p[top + 1 + m] = lift * (2 * s + 1) / den
+            p[top - 1 - m] = lift * (127 - 2 * s) / den
+    return p
+
+
+@numba.njit(cache=True, nogil=True)
+def quantise(p):
+    """constriction 0.5's fast quantisation: cdf[i] = ⌊(Σ_{i'<i} p) · scale⌋ + i with scale =
+    (2^24 − n) / Σ p (sequential binary64 sums), cdf[n] = 2^24 (uint32 [n + 1]); every symbol
+    keeps a frequency ≥ 1."""
+    n = p.size
+    total = 0.0
+    for i in range(n):
+        total += p[i]
+    scale = float((1 << PRECISION) - n) / total
+    cdf = np.empty(n + 1, np.uint32)
+    acc = 0.0
+    for i in range(n):
+        cdf[i] = np.uint32(np.uint64(acc * scale) + np.uint64(i))
+        acc += p[i]
+    cdf[n] = 1 << PRECISION
+    return cdf
+
+
+@numba.njit(cache=True, nogil=True)
+def model_cdf(z, j, top, s):
+    """The quantised model of one model word over symbols 0..2·top (value + top)."""
+    return quantise(probabilities(z, j, top, s))
+
+
+@numba.njit(cache=True, nogil=True)
+def encode(symbols, cdfs, cdf_at, run_at, words):
+    """Code all runs into `words` (uint32, room for 2 + symbols.size words) and return the word
+    count: run r is symbols[run_at[r]:run_at[r + 1]] (values 0..n−1) under the cdf stored at
+    cdfs[cdf_at[r]:cdf_at[r + 1]]. The decoder pops the runs in order, so they are pushed last
+    symbol first (constriction's `encode_reverse` of the runs in reverse)."""
+    state = np.uint64(0)
+    n = 0
+    for r in range(run_at.size - 2, -1, -1):
+        c0 = cdf_at[r]
+        for i in range(run_at[r + 1] - 1, run_at[r] - 1, -1):
+            x = symbols[i]
+            left = np.uint64(cdfs[c0 + x])
+            freq = np.uint64(cdfs[c0 + x + 1]) - left
+            if (state >> np.uint64(64 - PRECISION)) >= freq:
+                words[n] = np.uint32(state & np.uint64(0xFFFFFFFF))
+                n += 1
+                state >>= np.uint64(32)
+            state = ((state // freq) << np.uint64(PRECISION)) | (left + state % freq)
+    if state >> np.uint64(32):
+        words[n] = np.uint32(state & np.uint64(0xFFFFFFFF))
+        words[n + 1] = np.uint32(state >> np.uint64(32))
+        n += 2
+    elif state:
+        words[n] = np.uint32(state)
+        n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def start(words, st):
+    """Initial state: pop words from the end until the state reaches 2^32 (at most two)."""
+    w = words.size
+    state = np.uint64(0)
+    if w:
+        state = np.uint64(words[w - 1])
+        w -= 1
+        if w:
+            state = (state << np.uint64(32)) | np.uint64(words[w - 1])
+            w -= 1
+    st[WORD] = w
+    st[STATE] = np.int64(state)
+
+
+@numba.njit(cache=True, nogil=True)
+def decode_into(words, st, cdf, top, out, at, n, sign):
+    """Pop n symbols under `cdf` into out[at:at + n] as values (symbol − top) · sign."""
+    state = np.uint64(st[STATE])
+    w = st[WORD]
+    mask = np.uint64((1 << PRECISION) - 1)
+    m = cdf.size - 1
+    mid0 = np.uint64(cdf[top])
+    mid1 = np.uint64(cdf[top + 1])
+    for i in range(n):
+        q = state & mask
+        # The models put most mass on 0 (symbol top): test it before searching either side.
+        if q < mid0:
+            lo, hi = 0, top
+        elif q >= mid1:
+            lo, hi = top + 1, m
+        else:
+            lo, hi = top, top + 1
+        while hi - lo > 1:
+            mid = (lo + hi) >> 1
+            if np.uint64(cdf[mid]) <= q:
+                lo = mid
+            else:
+                hi = mid
+        left = np.uint64(cdf[lo])
+        state = (state >> np.uint64(PRECISION)) * (np.uint64(cdf[lo + 1]) - left) + (q - left)
+        if state < _LOW and w > 0:
+            w -= 1
+            state = (state << np.uint64(32)) | np.uint64(words[w])
+        out[at + i] = (lo - top) * sign
+    st[WORD] = w
+    st[STATE] = np.int64(state)
+
+
+@numba.njit(cache=True, nogil=True)
+def varint(data, words, st):
+    value, shift = 0, 0
+    while True:
+        if st[POS] >= st[END] or shift > 35:
+            raise ValueError("block header truncated or overlong varint")
+        byte = np.int64(data[st[POS]])
+        st[POS] += 1
+        value |= (byte & 0x7F) << shift
+        shift += 7
+        if not byte & 0x80:
+            return value
+
+
+@numba.njit(cache=True, nogil=True)
+def raw_into(data, words, st, out, at, n):
+    """n zigzag varints from the header area into out[at:at + n]."""
+    if n > st[END] - st[POS]:
+        raise ValueError("zigzag varints cannot fit in the header bytes left")
+    for i in range(n):
+        u = varint(data, words, st)
+        if u >= np.int64(1) << 32:
+            st[POS] -= 1
+            raise ValueError("varint value exceeds 32 bits")
+        out[at + i] = (u >> 1) ^ -(u & 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def model_word(data, words, st, top, skew):
+    """The 3-byte model word after a bound L = top: its quantised cdf."""
+    if st[POS] + 3 > st[END]:
+        raise ValueError("expected a 3-byte block model, got end of header")
+    p = st[POS]
+    word = np.int64(data[p]) | (np.int64(data[p + 1]) << 8) | (np.int64(data[p + 2]) << 16)
+    z, j, s = word & 0xFFF, word >> 12, -1
+    if skew:
+        j, s = j & 63, word >> 18
+    if j >= 64:
+        raise ValueError("expected decay index < 64")
+    st[POS] += 3
+    return model_cdf(z, j, top, s)
+
+
+@numba.njit(cache=True, nogil=True)
+def read_block(data, words, st, out, at, n, skew):
+    """One block of n values into out[at:at + n] (spec §6.3)."""
+    if n <= RAW_SIZE:
+        raw_into(data, words, st, out, at, n)
+        return
+    top = varint(data, words, st)
+    if top > MAX_MAGNITUDE:
+        raw_into(data, words, st, out, at, n)
+    elif top == 0:
+        out[at : at + n] = 0
+    else:
+        decode_into(words, st, model_word(data, words, st, top, skew), top, out, at, n, 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def read_blocks(data, words, st, sizes, skew):
+    """Blocks of the given sizes, concatenated (int64)."""
+    total = 0
+    for n in sizes:
+        total += n
+    out = np.empty(total, np.int64)
+    at = 0
+    for n in sizes:
+        read_block(data, words, st, out, at, n, skew)
+        at += n
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def read_bases2(data, words, st, k, v, edges, rows):
+    """Codec 2 basis rows of one axis into rows [k, V]: per row, 5 context blocks by the
+    decayed activity of the rows before (spec §6.4)."""
+    activity = np.zeros(v, np.int64)
+    n_classes = edges.size + 1
+    cls = np.empty(v, np.int64)
+    counts = np.zeros(n_classes, np.int64)
+    buf = np.empty(v, np.int64)
+    for i in range(k):
+        counts[:] = 0
+        for p in range(v):
+            c = 0
+            while c < edges.size and edges[c] <= activity[p]:
+                c += 1
+            cls[p] = c
+            counts[c] += 1
+        for c in range(n_classes):
+            read_block(data, words, st, buf, 0, counts[c], False)
+            t = 0
+            for p in range(v):
+                if cls[p] == c:
+                    rows[i, p] = buf[t]
+                    t += 1
+        for p in range(v):
+            activity[p] = (activity[p] >> 1) + abs(rows[i, p])
+
+
+@numba.njit(cache=True, nogil=True)
+def read_bases3(data, words, st, k, order, bounds, ptr, parents, edges, activity, rows):
+    """Codec 3 context rows of one axis into rows [k, V] (level order; spec §6.5). order: the
+    vertices in level order, bounds: the level starts in it; vertex order[i]'s parents are
+    parents[ptr[i]:ptr[i + 1]] (the pad V for a level-0 vertex); activity int64 [V] by vertex,
+    updated after each row."""
+    v = order.size
+    n_classes = edges.size + 1
+    rv = np.zeros(v + 1, np.int64)
+    cls = np.empty(v, np.int64)
+    sign = np.empty(v, np.int64)
+    srt = np.empty(v, np.int64)
+    vals = np.empty(v, np.int64)
+    tops = np.zeros(n_classes, np.int64)
+    counts = np.zeros(n_classes, np.int64)
+    first = np.zeros(n_classes, np.int64)
+    cdf_at = np.zeros(n_classes + 1, np.int64)
+    cdfs = np.empty(n_classes * (2 * MAX_MAGNITUDE + 2), np.uint32)
+    for i in range(k):
+        top = varint(data, words, st)
+        if top > MAX_MAGNITUDE:
+            raw_into(data, words, st, rows[i], 0, v)
+        elif top == 0:
+            rows[i, :] = 0
+        else:
+            for c in range(n_classes):
+                tops[c] = varint(data, words, st)
+                if tops[c] > MAX_MAGNITUDE:
+                    raise ValueError("expected a model bound of at most 16384")
+                cdf_at[c + 1] = cdf_at[c]
+                if tops[c]:
+                    cdf = model_word(data, words, st, tops[c], True)
+                    cdfs[cdf_at[c] : cdf_at[c] + cdf.size] = cdf
+                    cdf_at[c + 1] += cdf.size
+            rv[:] = 0
+            for ell in range(bounds.size - 1):
+                b0, b1 = bounds[ell], bounds[ell + 1]
+                counts[:] = 0
+                for t in range(b0, b1):
+                    mag, total = 0, 0
+                    for q in range(ptr[t], ptr[t + 1]):
+                        x = rv[parents[q]]
+                        total += x
+                        if abs(x) > mag:
+                            mag = abs(x)
+                    a = activity[order[t]] + 2 * mag
+                    c = 0
+                    while c < edges.size and edges[c] <= a:
+                        c += 1
+                    cls[t] = c
+                    sign[t] = -1 if total < 0 else 1
+                    counts[c] += 1
+                first[0] = 0
+                for c in range(1, n_classes):
+                    first[c] = first[c - 1] + counts[c - 1]
+                for t in range(b0, b1):
+                    srt[first[cls[t]]] = t
+                    first[cls[t]] += 1
+                at = 0
+                for c in range(n_classes):
+                    if counts[c] and tops[c]:
+                        decode_into(
+                            words,
+                            st,
+                            cdfs[cdf_at[c] : cdf_at[c + 1]],
+                            tops[c],
+                            vals,
+                            at,
+                            counts[c],
+                            1,
+                        )
+                    elif counts[c]:
+                        vals[at : at + counts[c]] = 0
+                    at += counts[c]
+                for q in range(b1 - b0):
+                    t = srt[q]
+                    rv[order[t]] = sign[t] * vals[q]
+            for t in range(v):
+                rows[i, t] = rv[order[t]]
+        for t in range(v):
+            activity[order[t]] = (activity[order[t]] >> 1) + abs(rows[i, t])
