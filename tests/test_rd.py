@@ -256,3 +256,14 @@ def test_bad_targets_name_the_value(clip):
         apca.encode(frames, bpvf=-1.0)
     with pytest.raises(ValueError, match="at most one of"):
         apca.encode(frames, kg=0.5, max_error=0.01)
+
+
+def test_spatial_reconstruct_rows_inverts_each_rows_weight():
+    frames, faces = jaxsimp.procedural_animation(n_frames=4, rings=5, segments=6)
+    lv = _prediction.mesh_levels(faces, frames.shape[1])
+    q = np.random.default_rng(2).integers(-500, 500, (frames.shape[1], 7))
+    weights = [0, 1, 2, 3, 4, 4, 0]
+    rows = np.stack(
+        [_prediction.spatial_residual(q[:, [i]], lv, w)[:, 0] for i, w in enumerate(weights)]
+    )
+    np.testing.assert_array_equal(_prediction.spatial_reconstruct_rows(rows, lv, weights), q.T)

@@ -189,10 +189,7 @@ def unpack_bases(payload: bytes, at: int, *, ks, q_mean, levels, skew: bool):
             )
         rows = _read_context_bases(reader, k, levels) if skew else _read_bases(reader, k, V)
         if levels is not None:
-            qb = np.zeros_like(rows)
-            for w in np.unique(w_rows):
-                sel = w_rows == w
-                qb[sel] = _prediction.spatial_reconstruct(rows[sel].T, levels, int(w)).T
+            qb = _prediction.spatial_reconstruct_rows(rows, levels, w_rows)
         else:
             qb = np.empty_like(rows)
             qb[:, order] = _prediction.delta_reconstruct(rows, axis=1)

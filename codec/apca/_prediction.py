@@ -125,12 +125,24 @@ def spatial_residuals(q: np.ndarray, levels: Levels, weights) -> list[np.ndarray
 
 def spatial_reconstruct(r: np.ndarray, levels: Levels, w: int = 0) -> np.ndarray:
     """Inverse of `spatial_residual`: integer fields int64 [V, k] in vertex order."""
-    from ._prediction_kernel import reconstruct
-
-    r = np.ascontiguousarray(r, dtype=np.int64)
+    r = np.asarray(r, dtype=np.int64)
     flat = r.reshape(r.shape[0], -1)
-    q = reconstruct(flat, levels.order, levels.bounds, levels.ptr, levels.index, int(w))
-    return q.reshape(r.shape)
+    return spatial_reconstruct_rows(flat.T, levels, np.full(flat.shape[1], w)).T.reshape(r.shape)
+
+
+def spatial_reconstruct_rows(rows: np.ndarray, levels: Levels, weights) -> np.ndarray:
+    """`spatial_reconstruct` of each residual row of rows int64 [k, V] (level order) with its
+    own weight weights[i], in one compiled pass: fields [k, V] in vertex order."""
+    from ._prediction_kernel import reconstruct_rows
+
+    return reconstruct_rows(
+        np.ascontiguousarray(rows, dtype=np.int64),
+        levels.order,
+        levels.bounds,
+        levels.ptr,
+        levels.index,
+        np.asarray(weights, np.int64).reshape(-1),
+    )
 
 
 def morton_order(points: np.ndarray) -> np.ndarray:

@@ -108,35 +108,44 @@ def levels(start, index, v):
 
 
 @numba.njit(cache=True, nogil=True)
-def reconstruct(r, order, bounds, ptr, parents, w):
-    """Inverse of the spatial residual (spec §6.4): fields q int64 [V, k] by vertex from the
-    residuals r [V, k] in level order, extrapolation weight w in quarters (floor divisions)."""
-    v, k = r.shape
-    q = np.zeros((v, k), np.int64)
-    pi1 = np.zeros((v, k), np.int64)
+def reconstruct_rows(rows, order, bounds, ptr, parents, w):
+    """Inverse of the spatial residual (spec §6.4) of k fields, row i with extrapolation
+    weight w[i] in quarters (floor divisions): residual rows int64 [k, V] in level order →
+    fields [k, V] by vertex. Works on level positions in a [V, k] buffer, so that a vertex's
+    parents' values are contiguous."""
+    k, v = rows.shape
+    at = np.empty(v, np.int64)
+    for t in range(v):
+        at[order[t]] = t
+    q = np.empty((v, k), np.int64)
+    pi1 = np.empty((v, k), np.int64)
+    for c in range(k):
+        for t in range(v):
+            q[t, c] = rows[c, t]
     b1 = bounds[1] if bounds.size > 1 else 0
-    for t in range(b1):
-        for c in range(k):
-            q[order[t], c] = r[t, c]
-            pi1[order[t], c] = r[t, c]
+    pi1[:b1] = q[:b1]
     s1 = np.empty(k, np.int64)
     s2 = np.empty(k, np.int64)
     for t in range(b1, v):
-        u = order[t]
         n = ptr[t + 1] - ptr[t]
         s1[:] = 0
         s2[:] = 0
         for j in range(ptr[t], ptr[t + 1]):
-            p = parents[j]
+            p = at[parents[j]]
             for c in range(k):
                 s1[c] += q[p, c]
                 s2[c] += pi1[p, c]
         for c in range(k):
             p1 = (2 * s1[c] + n) // (2 * n)
-            pi1[u, c] = p1
+            pi1[t, c] = p1
             pred = p1
-            if w:
+            if w[c]:
                 p2 = (2 * s2[c] + n) // (2 * n)
-                pred = p1 + (w * (p1 - p2) + 2) // 4
-            q[u, c] = r[t, c] + pred
-    return q
+                pred = p1 + (w[c] * (p1 - p2) + 2) // 4
+            q[t, c] += pred
+    out = np.empty((k, v), np.int64)
+    for t in range(v):
+        u = order[t]
+        for c in range(k):
+            out[c, u] = q[t, c]
+    return out

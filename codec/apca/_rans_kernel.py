@@ -24,6 +24,7 @@ import numpy as np
 from ._rans import MAX_MAGNITUDE, RAW_SIZE, RHO
 
 PRECISION = 24
+SLOT_BITS = 8  # decoding's slot table: 2^8 entries per model
 POS, END, WORD, STATE = 0, 1, 2, 3  # fields of a reader's state array
 _LOW = np.uint64(1 << 32)  # the decoder refills below 2^32
 _RHO = np.array(RHO, np.uint64)
@@ -147,36 +148,44 @@ def start(words, st):
     st[STATE] = np.int64(state)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _slots(cdfs, c0, n, tabs, t0):
+    """tabs[t0 + i] = the symbol holding quantile i · 2^(24 − SLOT_BITS), for the n-symbol cdf
+    at cdfs[c0:]: decoding starts its search there (a few steps at most for likely symbols)."""
+    s = 0
+    for i in range(1 << SLOT_BITS):
+        lo = np.uint32(i << (PRECISION - SLOT_BITS))
+        while cdfs[c0 + s + 1] <= lo:
+            s += 1
+        tabs[t0 + i] = s
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pop(words, w, state, cdfs, c0, tabs, t0):
+    """One symbol under the cdf at cdfs[c0:] (slot table at tabs[t0:]): (symbol, words left,
+    state), spec §6.3.3."""
+    q = state & np.uint64((1 << PRECISION) - 1)
+    s = tabs[t0 + np.int64(q >> np.uint64(PRECISION - SLOT_BITS))]
+    while np.uint64(cdfs[c0 + s + 1]) <= q:
+        s += 1
+    left = np.uint64(cdfs[c0 + s])
+    state = (state >> np.uint64(PRECISION)) * (np.uint64(cdfs[c0 + s + 1]) - left) + (q - left)
+    if state < _LOW and w > 0:
+        w -= 1
+        state = (state << np.uint64(32)) | np.uint64(words[w])
+    return s, w, state
+
+
 @numba.njit(cache=True, nogil=True)
 def decode_into(words, st, cdf, top, out, at, n, sign):
     """Pop n symbols under `cdf` into out[at:at + n] as values (symbol − top) · sign."""
-    state = np.uint64(st[STATE])
+    tabs = np.empty(1 << SLOT_BITS, np.int64)
+    _slots(cdf, 0, cdf.size - 1, tabs, 0)
     w = st[WORD]
-    mask = np.uint64((1 << PRECISION) - 1)
-    m = cdf.size - 1
-    mid0 = np.uint64(cdf[top])
-    mid1 = np.uint64(cdf[top + 1])
+    state = np.uint64(st[STATE])
     for i in range(n):
-        q = state & mask
-        # The models put most mass on 0 (symbol top): test it before searching either side.
-        if q < mid0:
-            lo, hi = 0, top
-        elif q >= mid1:
-            lo, hi = top + 1, m
-        else:
-            lo, hi = top, top + 1
-        while hi - lo > 1:
-            mid = (lo + hi) >> 1
-            if np.uint64(cdf[mid]) <= q:
-                lo = mid
-            else:
-                hi = mid
-        left = np.uint64(cdf[lo])
-        state = (state >> np.uint64(PRECISION)) * (np.uint64(cdf[lo + 1]) - left) + (q - left)
-        if state < _LOW and w > 0:
-            w -= 1
-            state = (state << np.uint64(32)) | np.uint64(words[w])
-        out[at + i] = (lo - top) * sign
+        s, w, state = _pop(words, w, state, cdf, 0, tabs, 0)
+        out[at + i] = (s - top) * sign
     st[WORD] = w
     st[STATE] = np.int64(state)
 
@@ -285,26 +294,42 @@ def read_bases2(data, words, st, k, v, edges, rows):
 def read_bases3(data, words, st, k, order, bounds, ptr, parents, edges, activity, rows):
     """Codec 3 context rows of one axis into rows [k, V] (level order; spec §6.5). order: the
     vertices in level order, bounds: the level starts in it; vertex order[i]'s parents are
-    parents[ptr[i]:ptr[i + 1]] (the pad V for a level-0 vertex); activity int64 [V] by vertex,
-    updated after each row."""
+    parents[ptr[i]:ptr[i + 1]] (none, or the pad V, at level 0); activity int64 [V] by vertex,
+    updated after each row. Works on level positions throughout (parents mapped to their
+    positions), so a row is written straight into rows[i]."""
     v = order.size
     n_classes = edges.size + 1
-    rv = np.zeros(v + 1, np.int64)
+    at = np.empty(v + 1, np.int64)  # level position of each vertex; the pad V → v
+    for t in range(v):
+        at[order[t]] = t
+    at[v] = v
+    par = np.empty(parents.size, np.int64)
+    for j in range(parents.size):
+        par[j] = at[parents[j]]
+    act = np.empty(v, np.int64)
+    for t in range(v):
+        act[t] = activity[order[t]]
+    lut = np.empty(edges[-1] + 1, np.int64)  # class of t ≤ the last edge; above it, the last
+    for x in range(lut.size):
+        c = 0
+        while c < edges.size and edges[c] <= x:
+            c += 1
+        lut[x] = c
+    rv = np.zeros(v + 1, np.int64)  # rv[v] = 0: the pad
     cls = np.empty(v, np.int64)
     sign = np.empty(v, np.int64)
-    srt = np.empty(v, np.int64)
-    vals = np.empty(v, np.int64)
     tops = np.zeros(n_classes, np.int64)
     counts = np.zeros(n_classes, np.int64)
-    first = np.zeros(n_classes, np.int64)
     cdf_at = np.zeros(n_classes + 1, np.int64)
     cdfs = np.empty(n_classes * (2 * MAX_MAGNITUDE + 2), np.uint32)
+    tabs = np.empty(n_classes << SLOT_BITS, np.int64)
     for i in range(k):
+        row = rows[i]
         top = varint(data, words, st)
         if top > MAX_MAGNITUDE:
-            raw_into(data, words, st, rows[i], 0, v)
+            raw_into(data, words, st, row, 0, v)
         elif top == 0:
-            rows[i, :] = 0
+            row[:] = 0
         else:
             for c in range(n_classes):
                 tops[c] = varint(data, words, st)
@@ -315,50 +340,39 @@ def read_bases3(data, words, st, k, order, bounds, ptr, parents, edges, activity
                     cdf = model_word(data, words, st, tops[c], True)
                     cdfs[cdf_at[c] : cdf_at[c] + cdf.size] = cdf
                     cdf_at[c + 1] += cdf.size
-            rv[:] = 0
+                    _slots(cdfs, cdf_at[c], cdf.size - 1, tabs, c << SLOT_BITS)
+            w = st[WORD]
+            state = np.uint64(st[STATE])
             for ell in range(bounds.size - 1):
                 b0, b1 = bounds[ell], bounds[ell + 1]
                 counts[:] = 0
                 for t in range(b0, b1):
                     mag, total = 0, 0
-                    for q in range(ptr[t], ptr[t + 1]):
-                        x = rv[parents[q]]
+                    for j in range(ptr[t], ptr[t + 1]):
+                        x = rv[par[j]]
                         total += x
-                        if abs(x) > mag:
-                            mag = abs(x)
-                    a = activity[order[t]] + 2 * mag
-                    c = 0
-                    while c < edges.size and edges[c] <= a:
-                        c += 1
+                        mag = max(mag, abs(x))
+                    a = act[t] + 2 * mag
+                    c = lut[a] if a < lut.size else n_classes - 1
                     cls[t] = c
                     sign[t] = -1 if total < 0 else 1
                     counts[c] += 1
-                first[0] = 0
-                for c in range(1, n_classes):
-                    first[c] = first[c - 1] + counts[c - 1]
-                for t in range(b0, b1):
-                    srt[first[cls[t]]] = t
-                    first[cls[t]] += 1
-                at = 0
+                    rv[t] = 0
                 for c in range(n_classes):
-                    if counts[c] and tops[c]:
-                        decode_into(
-                            words,
-                            st,
-                            cdfs[cdf_at[c] : cdf_at[c + 1]],
-                            tops[c],
-                            vals,
-                            at,
-                            counts[c],
-                            1,
-                        )
-                    elif counts[c]:
-                        vals[at : at + counts[c]] = 0
-                    at += counts[c]
-                for q in range(b1 - b0):
-                    t = srt[q]
-                    rv[order[t]] = sign[t] * vals[q]
-            for t in range(v):
-                rows[i, t] = rv[order[t]]
+                    if counts[c] == 0 or tops[c] == 0:
+                        continue
+                    tc, c0, left = tops[c], cdf_at[c], counts[c]
+                    for t in range(b0, b1):
+                        if cls[t] == c:
+                            sym, w, state = _pop(words, w, state, cdfs, c0, tabs, c << SLOT_BITS)
+                            rv[t] = sign[t] * (sym - tc)
+                            left -= 1
+                            if left == 0:
+                                break
+            st[WORD] = w
+            st[STATE] = np.int64(state)
+            row[:] = rv[:v]
         for t in range(v):
-            activity[order[t]] = (activity[order[t]] >> 1) + abs(rows[i, t])
+            act[t] = (act[t] >> 1) + abs(row[t])
+    for t in range(v):
+        activity[order[t]] = act[t]
