@@ -19,6 +19,8 @@ memory to float32 [F, V, 3]:
 - random access: `decode_frames(decode(bytes), F/2, F/2 + 10)` before and after;
 - encode: `apca.encode(frames, faces, kg)` before and after, alternating, best of 2 (of 1 on
   clips over 500k vertex-frames); the two files must be byte-identical.
+All decode timings of a clip are taken round-robin (one of each per round), so that the load of
+a shared machine falls on all columns alike.
 The first call of each numba kernel compiles it (or loads it from numba's on-disk cache):
 measured apart in fresh processes, with an empty cache (cold) and with the cache filled (warm).
 """
@@ -65,12 +67,15 @@ def load_baseline(rev: str, folder: pathlib.Path):
     return module
 
 
-def best(fn, repeat: int) -> float:
-    out = float("inf")
+def best(fns: dict, repeat: int) -> dict:
+    """Best wall time of each callable, taken round-robin so that the machine's load (shared
+    with other jobs) falls on all of them alike."""
+    out = dict.fromkeys(fns, float("inf"))
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        out = min(out, time.perf_counter() - t0)
+        for key, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            out[key] = min(out[key], time.perf_counter() - t0)
     return out
 
 
@@ -212,19 +217,31 @@ def main() -> None:
         if not np.array_equal(ref, got):
             sys.exit(f"{name}: the two decoders disagree")
         rec_a = apca.decode(data)
-        t_full_b = best(lambda: before.decode_frames(before.decode(data)), args.repeat)
-        t_full_a = best(lambda: apca.decode_frames(apca.decode(data)), args.repeat)
-        t_parse_b = best(lambda: before.decode(data), args.repeat)
-        t_parse_a = best(lambda: apca.decode(data), args.repeat)
-        t_recon = best(lambda: apca.decode_frames(rec_a), args.repeat)
         _, mo = meshopt_file(frames, args.kg)
         _, fz = f32_file(frames)
-        t_mo = best(mo, args.repeat)
-        t_fz = best(fz, args.repeat)
         a = n_f // 2
         b = min(n_f, a + 10)
-        t_ra_b = best(lambda: before.decode_frames(before.decode(data), a, b), args.repeat)
-        t_ra_a = best(lambda: apca.decode_frames(apca.decode(data), a, b), args.repeat)
+        t = best(
+            {
+                "full_b": lambda: before.decode_frames(before.decode(data)),
+                "full_a": lambda: apca.decode_frames(apca.decode(data)),
+                "parse_b": lambda: before.decode(data),
+                "parse_a": lambda: apca.decode(data),
+                "recon": lambda: apca.decode_frames(rec_a),
+                "mo": mo,
+                "fz": fz,
+                "ra_b": lambda: before.decode_frames(before.decode(data), a, b),
+                "ra_a": lambda: apca.decode_frames(apca.decode(data), a, b),
+            },
+            args.repeat,
+        )
+        t_full_b, t_full_a, t_parse_b, t_parse_a = (
+            t["full_b"],
+            t["full_a"],
+            t["parse_b"],
+            t["parse_a"],
+        )
+        t_recon, t_mo, t_fz, t_ra_b, t_ra_a = t["recon"], t["mo"], t["fz"], t["ra_b"], t["ra_a"]
         row = (
             f"{name:<17} {vf:>9} {len(data):>7} {vf / t_full_b / 1e6:>8.2f} "
             f"{vf / t_full_a / 1e6:>8.2f} {t_full_b / t_full_a:>5.1f} {vf / t_parse_b / 1e6:>9.2f} "
