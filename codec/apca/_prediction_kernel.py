@@ -107,6 +107,15 @@ def levels(start, index, v):
     return order, bounds, ptr, parents
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _floor_div(a, d, df):
+    """⌊a / d⌋ for d > 0. Through binary64 when |a| < 2^52: the quotient is then rounded by
+    less than 1/d, so its floor is exact (a 64-bit integer division costs several times more)."""
+    if -(1 << 52) < a < (1 << 52):
+        return np.int64(np.floor(float(a) / df))
+    return a // d
+
+
 @numba.njit(cache=True, nogil=True)
 def reconstruct_rows(rows, order, bounds, ptr, parents, w):
     """Inverse of the spatial residual (spec §6.4) of k fields, row i with extrapolation
@@ -135,13 +144,15 @@ def reconstruct_rows(rows, order, bounds, ptr, parents, w):
             for c in range(k):
                 s1[c] += q[p, c]
                 s2[c] += pi1[p, c]
+        d = 2 * n
+        df = float(d)
         for c in range(k):
-            p1 = (2 * s1[c] + n) // (2 * n)
+            p1 = _floor_div(2 * s1[c] + n, d, df)
             pi1[t, c] = p1
             pred = p1
             if w[c]:
-                p2 = (2 * s2[c] + n) // (2 * n)
-                pred = p1 + (w[c] * (p1 - p2) + 2) // 4
+                p2 = _floor_div(2 * s2[c] + n, d, df)
+                pred = p1 + ((w[c] * (p1 - p2) + 2) >> 2)  # arithmetic shift: ⌊x / 4⌋
             q[t, c] += pred
     out = np.empty((k, v), np.int64)
     for t in range(v):

@@ -273,7 +273,7 @@ class BlockReader:
 
         self._k = kernel
         self.what, self.offset, self.skew = what, offset, skew
-        self.data = np.frombuffer(bytes(data), np.uint8).copy()
+        self.data = np.frombuffer(data, np.uint8).copy()
         self.st = np.zeros(4, np.int64)
         self.st[kernel.END] = self.data.size
         self.words = np.zeros(0, np.uint32)
