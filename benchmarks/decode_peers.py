@@ -2,7 +2,8 @@
 against meshoptimizer's vertex codec + zstd and float32 + zstd (issue 15).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/decode_peers.py [--data ../shared/data/anim]
-        [--kg 0.5] [--baseline 662383c] [--repeat 5] [--out benchmarks/results/decode_peers.txt]
+        [--kg 0.5] [--baseline 662383c] [--repeat 5] [--encode-repeat 2]
+        [--out benchmarks/results/decode_peers.txt]
 
 "Before" is the codec package at git revision --baseline (the constriction coder, one library
 call per block), extracted to a temporary folder and imported as `apca_before` into this same
@@ -17,8 +18,8 @@ memory to float32 [F, V, 3]:
   as zstd → `decode_vertex_buffer` per frame → cumulative sum → float32;
 - f32+zstd: the frames as float32 through zstd-19, decoded to a float32 array;
 - random access: `decode_frames(decode(bytes), F/2, F/2 + 10)` before and after;
-- encode: `apca.encode(frames, faces, kg)` before and after, alternating, best of 2 (of 1 on
-  clips over 500k vertex-frames); the two files must be byte-identical.
+- encode: `apca.encode(frames, faces, kg)` before and after, alternating, best of
+  --encode-repeat; the two files must be byte-identical.
 All decode timings of a clip are taken round-robin (one of each per round), so that the load of
 a shared machine falls on all columns alike.
 The first call of each numba kernel compiles it (or loads it from numba's on-disk cache):
@@ -178,6 +179,7 @@ def main() -> None:
     parser.add_argument("--kg", type=float, default=0.5, help="KG target in percent")
     parser.add_argument("--baseline", default="662383c", help="git revision of 'before'")
     parser.add_argument("--repeat", type=int, default=5, help="best of this many (≥ 5)")
+    parser.add_argument("--encode-repeat", type=int, default=2, help="best of this many encodes")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "decode_peers.txt"))
     args = parser.parse_args()
     if os.environ.get("OPENBLAS_NUM_THREADS") != "1":
@@ -203,7 +205,7 @@ def main() -> None:
         n_f, n_v = frames.shape[:2]
         vf = n_f * n_v
         enc_b, enc_a = float("inf"), float("inf")
-        for _ in range(1 if vf > 500_000 else 2):
+        for _ in range(args.encode_repeat):
             t0 = time.perf_counter()
             data_b = before.encode(frames, faces=faces, kg=args.kg)
             t1 = time.perf_counter()
