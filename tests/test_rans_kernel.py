@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 
 import apca
-from apca import _container, _payloads, _prediction, _rans
+from apca import _container, _decode, _payloads, _prediction, _rans
 from apca import _rans_kernel as kernel
-from apca._zstd_planes import decode_ints
 
 ROOT = pathlib.Path(__file__).parents[1]
 VECTORS = ROOT / "spec" / "vectors"
@@ -218,13 +217,14 @@ def test_stream_errors_name_the_payload():
 
 def _ans_parts(data: bytes):
     """HEAD, payloads and levels of an entropy-2/3 file."""
-    _, chunks = _container.unpack(data)
+    minor, chunks = _container.unpack(data)
     by_type = {c.type: (c.payload, c.offset) for c in chunks}
     head = _container.parse_head(*by_type[_container.HEAD])
     levels = None
     if head["predict"] == _container.PREDICT_MESH:
-        codes = decode_ints(by_type[_container.FACES][0], 3 * head["T"], what="F", offset=0)
-        levels = _prediction.mesh_levels(_payloads.face_unchain(codes.reshape(-1, 3)), head["V"])
+        # FACES by its own codec (chain differences, or the 1.3 traversal of §6.6).
+        faces = _decode._decode_faces(*by_type[_container.FACES], head, minor)
+        levels = _prediction.mesh_levels(faces, head["V"])
     names = ["MEAN", "BASES", "COEFFS"] + (["AFFINE"] if head["affine"] else [])
     return head, {n: by_type[getattr(_container, n)] for n in names}, levels
 
@@ -267,7 +267,8 @@ def test_vector_payloads_pack_again_to_the_same_bytes(name, oracle_finish):
 
 @pytest.mark.data
 @pytest.mark.skipif(not DATA.exists(), reason="needs ../shared/data/anim")
-@pytest.mark.parametrize("clip", ["chickenCrossing", "horse-gallop", "pcow", "pdance"])
+# One clip in the suite (about 20 s); benchmarks/decode_peers.py checks all four for equal bytes.
+@pytest.mark.parametrize("clip", ["horse-gallop"])
 def test_shared_clips_code_as_constriction_does(clip, oracle_finish):
     anim = apca.read_animation(DATA / f"{clip}.npz")
     data = apca.encode(anim.frames, faces=anim.faces, kg=0.5)  # every payload tried is checked
