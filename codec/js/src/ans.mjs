@@ -1,0 +1,229 @@
+// The lossless stage of entropy codecs 2 and 3 (spec/apca.md §6.3, §6.5): the geometric-tail
+// categorical models, their 24-bit fixed-point quantisation and the 32-bit-word rANS decoder
+// (Duda 2013, "Asymmetric numeral systems"), stack convention: words are popped from the end.
+
+import { ApcaFormatError, Cursor } from './bytes.mjs';
+
+const PRECISION = 24;
+const ONE = 1 << PRECISION; // 2^24
+const MASK = ONE - 1;
+const TWO32 = 4294967296;
+
+/** Largest L coded through a model; above it the block is stored as varints (§6.3). */
+export const MAX_MODEL_L = 16384;
+
+/** RHO[j] = 65536 − round(65536 · 2^(−j/4)), j = 0..63 (§6.3). */
+export const RHO = Array.from({ length: 64 }, (_, j) => 65536 - Math.round(65536 * 2 ** (-j / 4)));
+
+/** floor(a · b / 2^32) for integers 0 ≤ a, b < 2^32, exact in binary64. */
+function mulhi32(a, b) {
+  const bh = Math.floor(b / 65536);
+  const bl = b % 65536;
+  return Math.floor((a * bh + Math.floor((a * bl) / 65536)) / 65536);
+}
+
+// Per j: g(m) for m = 1..len (index m − 1) and prefix sums, grown on demand; g does not depend
+// on L, only on j and m.
+const G_CACHE = new Map();
+
+function gTable(j, L) {
+  let entry = G_CACHE.get(j);
+  if (entry && entry.g.length >= L) return entry;
+  const size = Math.max(L, entry ? entry.g.length * 2 : 64);
+  // r^(2^b) in 32-bit fixed point, b = 0..14 (m − 1 < 2^14 + 1 needs 15 bits).
+  const powers = [];
+  let r = RHO[j] * 65536;
+  for (let b = 0; b < 16; b++) {
+    powers.push(r);
+    r = mulhi32(r, r);
+  }
+  const g = new Float64Array(size);
+  const prefix = new Float64Array(size + 1);
+  for (let m = 1; m <= size; m++) {
+    let acc = 2147483648;
+    let e = m - 1;
+    for (let b = 0; e > 0 && acc > 0; b++, e >>>= 1) if (e & 1) acc = mulhi32(acc, powers[b]);
+    g[m - 1] = acc > 1 ? acc : 1;
+    prefix[m] = prefix[m - 1] + g[m - 1];
+  }
+  entry = { g, prefix };
+  G_CACHE.set(j, entry);
+  return entry;
+}
+
+/**
+ * The quantised CDF of the model over s ∈ [−L, L] (index s + L), as constriction 0.5's
+ * `Categorical(perfect=False)` builds it from binary64 probabilities: every symbol gets one
+ * slot plus ⌊cum · (2^24 − N) / Σp⌋ of the rest, cum the running binary64 sum of the
+ * probabilities before it. Returns an Int32Array of N + 1 entries (cdf[N] = 2^24).
+ *
+ * `word` is the 3-byte model word; `signed` selects §6.5's sign-skewed model (codec 3).
+ */
+export function modelCdf(L, word, signed) {
+  const z = word & 0xfff;
+  const j = (word >>> 12) & 63;
+  const s = signed ? word >>> 18 : 0;
+  const { g, prefix } = gTable(j, L);
+  const n = 2 * L + 1;
+  const p = new Float64Array(n);
+  const p0 = (z + 0.5) / 4096;
+  const q = 1 - p0;
+  p[L] = p0;
+  if (signed) {
+    const den = 128 * prefix[L];
+    const up = 2 * s + 1;
+    const down = 127 - 2 * s;
+    for (let m = 1; m <= L; m++) {
+      const qg = q * g[m - 1];
+      p[L + m] = (qg * up) / den;
+      p[L - m] = (qg * down) / den;
+    }
+  } else {
+    const den = 2 * prefix[L];
+    for (let m = 1; m <= L; m++) {
+      const v = (q * g[m - 1]) / den;
+      p[L + m] = v;
+      p[L - m] = v;
+    }
+  }
+  let norm = 0;
+  for (let i = 0; i < n; i++) norm += p[i];
+  const scale = (ONE - n) / norm;
+  const cdf = new Int32Array(n + 1);
+  let cum = 0;
+  for (let i = 0; i < n; i++) {
+    cdf[i] = Math.trunc(cum * scale) + i;
+    cum += p[i];
+  }
+  cdf[n] = ONE;
+  for (let i = 0; i < n; i++) {
+    if (cdf[i + 1] <= cdf[i]) throw new ApcaFormatError(`ANS model (L=${L}, word 0x${word.toString(16)}) is not invertible`);
+  }
+  return cdf;
+}
+
+/** constriction's AnsCoder<u32, u64> decoder over the stream's words (a stack). */
+export class AnsDecoder {
+  constructor(bytes, start, end, what) {
+    if ((end - start) % 4 !== 0) {
+      throw new ApcaFormatError(`${what}: ANS stream of ${end - start} bytes is not whole 32-bit words`, start);
+    }
+    this.what = what;
+    this.start = start;
+    const n = (end - start) / 4;
+    const words = new Uint32Array(n);
+    const dv = new DataView(bytes.buffer, bytes.byteOffset + start, end - start);
+    for (let i = 0; i < n; i++) words[i] = dv.getUint32(4 * i, true);
+    this.words = words;
+    this.ptr = n;
+    // state = hi · 2^32 + lo
+    this.hi = 0;
+    this.lo = 0;
+    if (n > 0) {
+      const first = words[--this.ptr];
+      if (first === 0) throw new ApcaFormatError(`${what}: ANS stream ends in a zero word`, end - 4);
+      this.lo = first;
+      if (this.ptr > 0) {
+        this.hi = this.lo;
+        this.lo = words[--this.ptr];
+      }
+    }
+  }
+
+  /** Pops one symbol index with the quantised CDF `cdf` of `n` symbols. */
+  pop(cdf, n) {
+    const lo = this.lo;
+    const quantile = lo & MASK;
+    // Binary search for cdf[i] ≤ quantile < cdf[i + 1].
+    let a = 0;
+    let b = n;
+    while (b - a > 1) {
+      const mid = (a + b) >>> 1;
+      if (cdf[mid] <= quantile) a = mid;
+      else b = mid;
+    }
+    const prob = cdf[a + 1] - cdf[a];
+    const rem = quantile - cdf[a];
+    // state >> 24 = ah · 2^24 + bl, ah < 2^16, bl < 2^24; new = (state >> 24) · prob + rem.
+    const hi = this.hi;
+    const ah = hi >>> 16;
+    const bl = ((hi & 0xffff) << 8) | (lo >>> 24);
+    const y = ah * prob; // < 2^40, contributes y · 2^24
+    const x = bl * prob + rem + (y % 256) * ONE; // < 2^49
+    let nhi = Math.floor(y / 256) + Math.floor(x / TWO32);
+    let nlo = x % TWO32;
+    if (nhi === 0 && this.ptr > 0) {
+      nhi = nlo;
+      nlo = this.words[--this.ptr];
+    }
+    this.hi = nhi;
+    this.lo = nlo;
+    return a;
+  }
+
+  isEmpty() {
+    return this.hi === 0 && this.lo === 0 && this.ptr === 0;
+  }
+}
+
+/**
+ * The block reader of an ANS payload (§6.3): a varint H, H header bytes, then the rANS words.
+ * `signed` is true for codec 3 (§6.5's model word).
+ */
+export class BlockStream {
+  constructor(bytes, start, end, what, signed) {
+    const c = new Cursor(bytes, start, end, what);
+    const h = c.varint();
+    if (h > end - c.pos) {
+      throw new ApcaFormatError(`${what}: header area of ${h} bytes, only ${end - c.pos} in the payload`, start);
+    }
+    this.header = new Cursor(bytes, c.pos, c.pos + h, `${what} header area`);
+    this.ans = new AnsDecoder(bytes, c.pos + h, end, what);
+    this.signed = signed;
+    this.what = what;
+  }
+
+  /** Reads one model word after a varint L (1 ≤ L ≤ MAX_MODEL_L); returns the CDF. */
+  model(L) {
+    const pos = this.header.pos;
+    const w = this.header.u24();
+    if (!this.signed && w >>> 12 >= 64) {
+      throw new ApcaFormatError(`${this.what}: model word's j = ${w >>> 12}, expected < 64`, pos);
+    }
+    return modelCdf(L, w, this.signed);
+  }
+
+  /** Decodes one block of n values into out[0..n) (an Int32Array or Float64Array). */
+  block(n, out) {
+    const h = this.header;
+    if (n <= 4) {
+      for (let i = 0; i < n; i++) out[i] = h.zigzag();
+      return out;
+    }
+    const L = h.varint();
+    if (L === 0) {
+      out.fill(0, 0, n);
+    } else if (L > MAX_MODEL_L) {
+      for (let i = 0; i < n; i++) out[i] = h.zigzag();
+    } else {
+      const cdf = this.model(L);
+      const size = 2 * L + 1;
+      const ans = this.ans;
+      for (let i = 0; i < n; i++) out[i] = ans.pop(cdf, size) - L;
+    }
+    return out;
+  }
+
+  /** Checks that every header byte and every ANS word was used (§6.3: the stream MUST be empty). */
+  finish() {
+    if (this.header.pos !== this.header.end) {
+      throw new ApcaFormatError(
+        `${this.what}: ${this.header.end - this.header.pos} header byte(s) left after the last block`,
+        this.header.pos,
+      );
+    }
+    if (!this.ans.isEmpty()) {
+      throw new ApcaFormatError(`${this.what}: ANS stream not empty after the last block`, this.ans.start);
+    }
+  }
+}

@@ -1,0 +1,655 @@
+// An independent decoder of the .apca mesh-animation format, written from spec/apca.md alone.
+// The model is P_t = A_t (M + Σ_i c_{t,i} B_i) per axis (Lee et al., "3D Animation Compression
+// Using Affine Transformation Matrix and Principal Component Analysis", IEICE E90-D(7), 2007).
+//
+//   import { decode } from './src/apca.mjs';
+//   const { frames, F, V, faces, fps } = decode(bytes);  // frames: Float32Array F·V·3
+
+import { decompress as zstdDecompress } from 'fzstd';
+
+import { BlockStream, MAX_MODEL_L } from './ans.mjs';
+import {
+  ApcaError,
+  ApcaFormatError,
+  ApcaVersionError,
+  crc32,
+  readMsgpackWhole,
+} from './bytes.mjs';
+import { checkFaces, meshLevels, mortonOrder, unpredictLevels } from './predict.mjs';
+
+export { ApcaError, ApcaFormatError, ApcaVersionError };
+
+const MAGIC = [0x41, 0x50, 0x43, 0x41];
+const CHUNK = { HEAD: 1, MEAN: 2, BASES: 3, COEFFS: 4, AFFINE: 5, FACES: 6, META: 7 };
+const CHUNK_NAME = Object.fromEntries(Object.entries(CHUNK).map(([k, v]) => [v, k]));
+const AXES = 'xyz';
+
+// ---------------------------------------------------------------------------------------------
+// Container (§2, §3)
+
+function u32(bytes, pos) {
+  return (bytes[pos] | (bytes[pos + 1] << 8) | (bytes[pos + 2] << 16) | (bytes[pos + 3] << 24)) >>> 0;
+}
+
+/** Parses the preamble and chunk table; returns {major, minor, chunks: [{type, flags, start, length}]}. */
+export function readContainer(bytes) {
+  if (!(bytes instanceof Uint8Array)) throw new TypeError('decode: bytes must be a Uint8Array');
+  if (bytes.length < 20) throw new ApcaFormatError(`file of ${bytes.length} bytes, expected at least 20`, 0);
+  for (let i = 0; i < 4; i++) {
+    if (bytes[i] !== MAGIC[i]) throw new ApcaFormatError('magic: expected "APCA"', 0);
+  }
+  const major = bytes[4];
+  const minor = bytes[5];
+  if (major !== 1) throw new ApcaVersionError(`version ${major}.${minor}: this decoder implements major version 1`);
+  const flags = bytes[6] | (bytes[7] << 8);
+  if (flags !== 0) throw new ApcaFormatError(`flags: expected 0, got 0x${flags.toString(16)}`, 6);
+  const total = u32(bytes, 8);
+  if (total !== bytes.length) {
+    throw new ApcaFormatError(`total_length: header says ${total} bytes, the file has ${bytes.length}`, 8);
+  }
+  const tableLength = u32(bytes, 12);
+  if (20 + tableLength > total) {
+    throw new ApcaFormatError(`table_length ${tableLength} runs past the end of the file (${total} bytes)`, 12);
+  }
+  const tableCrc = u32(bytes, 16);
+  const crc = crc32(bytes, 20, 20 + tableLength, crc32(bytes, 0, 16));
+  if (crc !== tableCrc) {
+    throw new ApcaFormatError(`table_crc: expected 0x${tableCrc.toString(16)}, computed 0x${crc.toString(16)}`, 16);
+  }
+  const table = readMsgpackWhole(bytes, 20, 20 + tableLength, 'chunk table');
+  if (!Array.isArray(table)) throw new ApcaFormatError('chunk table: expected a msgpack array', 20);
+  const chunks = [];
+  let pos = 20 + tableLength;
+  const seen = new Set();
+  for (const [i, entry] of table.entries()) {
+    if (!Array.isArray(entry) || entry.length !== 4 || !entry.every((x) => Number.isInteger(x) && x >= 0)) {
+      throw new ApcaFormatError(`chunk table entry ${i}: expected [type, flags, length, crc] of unsigned integers`, 20);
+    }
+    const [type, cflags, length, ccrc] = entry;
+    if (pos + length > total) {
+      throw new ApcaFormatError(`chunk ${i} (type ${type}): payload of ${length} bytes runs past the end of the file`, pos);
+    }
+    if (type in CHUNK_NAME) {
+      if (seen.has(type)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]} appears twice`, pos);
+      seen.add(type);
+    } else if (cflags & 1) {
+      throw new ApcaFormatError(`chunk ${i}: unknown chunk type ${type} with the required flag set`, pos);
+    }
+    const got = crc32(bytes, pos, pos + length);
+    if (got !== ccrc) {
+      throw new ApcaFormatError(
+        `chunk ${CHUNK_NAME[type] ?? type}: CRC-32 expected 0x${ccrc.toString(16)}, computed 0x${got.toString(16)}`,
+        pos,
+      );
+    }
+    chunks.push({ type, flags: cflags, start: pos, length });
+    pos += length;
+  }
+  if (pos !== total) {
+    throw new ApcaFormatError(`chunk payloads end at byte ${pos}, total_length is ${total}`, pos);
+  }
+  if (chunks.length === 0 || chunks[0].type !== CHUNK.HEAD) {
+    throw new ApcaFormatError('the first chunk must be HEAD', 20 + tableLength);
+  }
+  return { major, minor, chunks };
+}
+
+// ---------------------------------------------------------------------------------------------
+// HEAD (§4)
+
+function headError(msg) {
+  return new ApcaFormatError(`HEAD: ${msg}`);
+}
+
+function intField(head, key, lo, hi = Number.MAX_SAFE_INTEGER) {
+  const v = head.get(key);
+  if (!Number.isInteger(v) || v < lo || v > hi) {
+    throw headError(`${key} = ${JSON.stringify(v)}, expected an integer in [${lo}, ${hi}]`);
+  }
+  return v;
+}
+
+function positive(v, name, allowZero = false) {
+  if (typeof v !== 'number' || !Number.isFinite(v) || (allowZero ? v < 0 : v <= 0)) {
+    throw headError(`${name} = ${JSON.stringify(v)}, expected a finite number ${allowZero ? '≥' : '>'} 0`);
+  }
+  return v;
+}
+
+/** Validates every HEAD field (§4) and returns a plain object. */
+export function readHead(map) {
+  if (!(map instanceof Map)) throw headError('expected a msgpack map');
+  const F = intField(map, 'F', 1);
+  const V = intField(map, 'V', 1);
+  const T = intField(map, 'T', 0);
+  const k = map.get('k');
+  if (!Array.isArray(k) || k.length !== 3) throw headError(`k = ${JSON.stringify(k)}, expected 3 integers`);
+  for (const ka of k) {
+    if (!Number.isInteger(ka) || ka < 0 || ka > Math.min(F, V)) {
+      throw headError(`k = ${JSON.stringify(k)}, each expected in [0, min(F, V) = ${Math.min(F, V)}]`);
+    }
+  }
+  const fps = positive(map.get('fps'), 'fps');
+  const affine = map.get('affine');
+  if (typeof affine !== 'boolean') throw headError(`affine = ${JSON.stringify(affine)}, expected a bool`);
+  const entropy = intField(map, 'entropy', 1, 3);
+  let predict = 0;
+  let predictW = 0;
+  if (entropy >= 2) {
+    predict = intField(map, 'predict', 0, 1);
+    predictW = intField(map, 'predict_w', 0, 4);
+    if (predict === 1 && T === 0) throw headError('predict = 1 requires T > 0');
+    if (entropy === 3 && predict !== 1) throw headError('entropy 3 requires predict = 1');
+    if (predict === 0 && predictW !== 0) throw headError(`predict_w = ${predictW}, expected 0 with predict 0`);
+  }
+  const steps = map.get('steps');
+  if (!(steps instanceof Map)) throw headError('steps: expected a map');
+  const triple = (key) => {
+    const v = steps.get(key);
+    if (!Array.isArray(v) || v.length !== 3) throw headError(`steps.${key}: expected 3 numbers`);
+    return v.map((x, a) => positive(x, `steps.${key}[${a}]`));
+  };
+  const st = {
+    mean: positive(steps.get('mean'), 'steps.mean'),
+    bases: triple('bases'),
+    coeffs: triple('coeffs'),
+    lin: positive(steps.get('lin'), 'steps.lin', !affine),
+    trans: positive(steps.get('trans'), 'steps.trans', !affine),
+  };
+  if (!affine && (st.lin !== 0 || st.trans !== 0)) {
+    throw headError(`steps.lin/trans = ${st.lin}/${st.trans}, expected 0 when affine is false`);
+  }
+  const encoder = map.get('encoder');
+  if (encoder !== undefined && !(encoder instanceof Map)) throw headError('encoder: expected a map');
+  return { F, V, T, k, fps, affine, entropy, predict, predictW, steps: st, encoder: encoder ?? new Map() };
+}
+
+// ---------------------------------------------------------------------------------------------
+// Entropy codec 1: zstd byte planes (§6.1)
+
+function zstdContentSize(bytes, start, end, what) {
+  if (end - start < 6 || u32(bytes, start) !== 0xfd2fb528) {
+    throw new ApcaFormatError(`${what}: expected a zstd frame`, start);
+  }
+  const fhd = bytes[start + 4];
+  const fcsFlag = fhd >> 6;
+  const single = (fhd >> 5) & 1;
+  const didFlag = fhd & 3;
+  let p = start + 5 + (single ? 0 : 1) + [0, 1, 2, 4][didFlag];
+  const size = [single ? 1 : 0, 2, 4, 8][fcsFlag];
+  if (p + size > end) throw new ApcaFormatError(`${what}: zstd frame header runs past the payload`, start);
+  if (size === 0) return null;
+  let v = 0;
+  for (let i = size - 1; i >= 0; i--) v = v * 256 + bytes[p + i];
+  return size === 2 ? v + 256 : v;
+}
+
+/** n signed codes from a zstd byte-plane payload, as an Int32Array. */
+function zstdPlanes(bytes, start, end, n, what) {
+  const declared = zstdContentSize(bytes, start, end, what);
+  if (declared !== null && declared !== 4 * n) {
+    throw new ApcaFormatError(`${what}: zstd frame declares ${declared} bytes, expected 4·${n} = ${4 * n}`, start);
+  }
+  let raw;
+  try {
+    raw = zstdDecompress(bytes.subarray(start, end));
+  } catch (e) {
+    throw new ApcaFormatError(`${what}: zstd: ${e.message}`, start);
+  }
+  if (raw.length !== 4 * n) {
+    throw new ApcaFormatError(`${what}: zstd frame decodes to ${raw.length} bytes, expected ${4 * n}`, start);
+  }
+  const out = new Int32Array(n);
+  for (let i = 0; i < n; i++) {
+    const z = (raw[i] | (raw[n + i] << 8) | (raw[2 * n + i] << 16) | (raw[3 * n + i] << 24)) >>> 0;
+    out[i] = z & 1 ? -((z >>> 1) + 1) : z >>> 1;
+  }
+  return out;
+}
+
+/** Cumulative sums along the first axis of rows × cols codes (§6.2), in place, int32-checked. */
+function cumsumRows(codes, rows, cols, what) {
+  for (let i = 1; i < rows; i++) {
+    for (let c = 0; c < cols; c++) {
+      const v = codes[i * cols + c] + codes[(i - 1) * cols + c];
+      if (v > 2147483647 || v < -2147483648) throw new ApcaFormatError(`${what}: code beyond int32 after the predictor`);
+      codes[i * cols + c] = v;
+    }
+  }
+  return codes;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Entropy codecs 2 and 3 (§6.3–§6.5)
+
+const EDGES2 = [1, 3, 8, 20];
+const EDGES3 = [1, 2, 4, 7, 11, 17, 28];
+
+function classOf(a, edges) {
+  let c = 0;
+  while (c < edges.length && edges[c] <= a) c++;
+  return c;
+}
+
+function decodeMeanAns(stream, head, lv, what) {
+  const V = head.V;
+  const mean = new Float64Array(3 * V); // codes, [V, 3]
+  const res = new Float64Array(V);
+  const code = new Float64Array(V);
+  for (let a = 0; a < 3; a++) {
+    if (head.predict === 1) {
+      const n0 = lv.levelStart[1];
+      const b0 = stream.block(n0, new Float64Array(n0));
+      const b1 = stream.block(V - n0, new Float64Array(V - n0));
+      for (let p = 0; p < V; p++) res[lv.order[p]] = p < n0 ? b0[p] : b1[p - n0];
+      unpredictLevels(lv, res, head.predictW, code);
+    } else {
+      const b0 = stream.block(1, new Float64Array(1));
+      const b1 = stream.block(V - 1, new Float64Array(V - 1));
+      code[0] = b0[0];
+      for (let v = 1; v < V; v++) code[v] = code[v - 1] + b1[v - 1];
+    }
+    for (let v = 0; v < V; v++) mean[3 * v + a] = code[v];
+  }
+  return mean;
+}
+
+/** BASES of codec 2/3: per axis {exps, weights, codes: Float64Array k_a·V (row-major)}. */
+function decodeBasesAns(stream, head, lv, morton, what) {
+  const V = head.V;
+  const out = [];
+  for (let a = 0; a < 3; a++) {
+    const ka = head.k[a];
+    const exps = stream.block(ka, new Float64Array(ka));
+    const weights = stream.block(ka, new Float64Array(ka));
+    for (let i = 0; i < ka; i++) {
+      if (!Number.isInteger(exps[i]) || exps[i] < 0 || exps[i] > 512) {
+        throw new ApcaFormatError(`${what}: exponent e_${AXES[a]},${i} = ${exps[i]}, expected in [0, 512]`);
+      }
+      if (weights[i] < 0 || weights[i] > 4 || (head.predict === 0 && weights[i] !== 0)) {
+        throw new ApcaFormatError(`${what}: weight w_${AXES[a]},${i} = ${weights[i]}, expected in [0, ${head.predict ? 4 : 0}]`);
+      }
+    }
+    const codes = new Float64Array(ka * V);
+    const act = new Float64Array(V); // by position (level order or Morton order)
+    const rpos = new Float64Array(V); // residuals by position
+    const res = new Float64Array(V); // residuals by vertex
+    const code = new Float64Array(V);
+    const order = head.predict === 1 ? lv.order : morton;
+    for (let i = 0; i < ka; i++) {
+      if (head.entropy === 2) {
+        const cls = new Uint8Array(V);
+        const count = [0, 0, 0, 0, 0];
+        for (let p = 0; p < V; p++) count[(cls[p] = classOf(act[p], EDGES2))]++;
+        const blocks = count.map((n) => stream.block(n, new Float64Array(n)));
+        const at = [0, 0, 0, 0, 0];
+        for (let p = 0; p < V; p++) rpos[p] = blocks[cls[p]][at[cls[p]]++];
+      } else {
+        contextRow(stream, lv, act, rpos, what);
+      }
+      for (let p = 0; p < V; p++) {
+        act[p] = Math.floor(act[p] / 2) + Math.abs(rpos[p]);
+        res[order[p]] = rpos[p];
+      }
+      if (head.predict === 1) {
+        unpredictLevels(lv, res, weights[i], code);
+      } else {
+        let prev = 0;
+        for (let p = 0; p < V; p++) {
+          prev += rpos[p];
+          code[order[p]] = prev;
+        }
+      }
+      codes.set(code, i * V);
+    }
+    out.push({ exps, weights, codes });
+  }
+  return out;
+}
+
+/** One codec-3 context row (§6.5): residuals by position (level order) into rpos. */
+function contextRow(stream, lv, act, rpos, what) {
+  const h = stream.header;
+  const { order, levelStart, nLevels, parStart, parList } = lv;
+  const V = order.length;
+  const L = h.varint();
+  if (L === 0) {
+    rpos.fill(0);
+    return;
+  }
+  if (L > MAX_MODEL_L) {
+    for (let p = 0; p < V; p++) rpos[p] = h.zigzag();
+    return;
+  }
+  const models = [];
+  for (let c = 0; c < 8; c++) {
+    const pos = h.pos;
+    const Lc = h.varint();
+    if (Lc > L) throw new ApcaFormatError(`${what}: class ${c}'s L = ${Lc} above the row's L = ${L}`, pos);
+    models.push(Lc > 0 ? { L: Lc, cdf: stream.model(Lc), n: 2 * Lc + 1 } : null);
+  }
+  // Residuals by vertex for the parents' lookups; positions map back through `order`.
+  const rv = new Float64Array(V);
+  const posOf = new Uint32Array(V);
+  for (let p = 0; p < V; p++) posOf[order[p]] = p;
+  const ans = stream.ans;
+  const cls = new Uint8Array(V);
+  const sign = new Int8Array(V);
+  for (let l = 0; l < nLevels; l++) {
+    const s = levelStart[l];
+    const e = levelStart[l + 1];
+    for (let p = s; p < e; p++) {
+      const v = order[p];
+      let t = act[p];
+      let sg = 1;
+      if (l > 0) {
+        let mx = 0;
+        let sum = 0;
+        for (let k = parStart[v]; k < parStart[v + 1]; k++) {
+          const r = rv[parList[k]];
+          if (Math.abs(r) > mx) mx = Math.abs(r);
+          sum += r;
+        }
+        t += 2 * mx;
+        if (sum < 0) sg = -1;
+      }
+      cls[p] = classOf(t, EDGES3);
+      sign[p] = sg;
+    }
+    for (let c = 0; c < 8; c++) {
+      const m = models[c];
+      for (let p = s; p < e; p++) {
+        if (cls[p] !== c) continue;
+        const sym = m ? ans.pop(m.cdf, m.n) - m.L : 0;
+        const r = sign[p] * sym;
+        rpos[p] = r;
+        rv[order[p]] = r;
+      }
+    }
+  }
+}
+
+function decodeColumnsAns(stream, F, k, what) {
+  // C_a [F, k_a] per axis, codes.
+  const out = [];
+  for (let a = 0; a < 3; a++) {
+    const c = new Float64Array(F * k[a]);
+    for (let i = 0; i < k[a]; i++) {
+      const d = stream.block(F, new Float64Array(F));
+      let acc = 0;
+      for (let t = 0; t < F; t++) {
+        acc += d[t];
+        c[t * k[a] + i] = acc;
+      }
+    }
+    out.push(c);
+  }
+  return out;
+}
+
+function decodeAffineAns(stream, F) {
+  // [F, 12] codes: 9 L − I codes then 3 u codes per frame.
+  const codes = new Float64Array(12 * F);
+  const first = stream.block(12, new Float64Array(12));
+  codes.set(first, 0);
+  const dl = stream.block(9 * (F - 1), new Float64Array(9 * (F - 1)));
+  const du = stream.block(3 * (F - 1), new Float64Array(3 * (F - 1)));
+  for (let t = 1; t < F; t++) {
+    for (let c = 0; c < 9; c++) codes[12 * t + c] = codes[12 * (t - 1) + c] + dl[9 * (t - 1) + c];
+    for (let c = 0; c < 3; c++) codes[12 * t + 9 + c] = codes[12 * (t - 1) + 9 + c] + du[3 * (t - 1) + c];
+  }
+  return codes;
+}
+
+// ---------------------------------------------------------------------------------------------
+// The decoder
+
+/** The decoded-size bound of §9.1 per present stream, checked before any stream is decoded. */
+function checkDecodedSizes(head, byType) {
+  const kSum = head.k[0] + head.k[1] + head.k[2];
+  const codes = {
+    [CHUNK.MEAN]: 3 * head.V,
+    [CHUNK.BASES]: kSum * head.V + (head.entropy >= 2 ? 2 * kSum : 0),
+    [CHUNK.COEFFS]: head.F * kSum,
+  };
+  if (head.affine) codes[CHUNK.AFFINE] = 12 * head.F;
+  if (head.T > 0) codes[CHUNK.FACES] = 3 * head.T;
+  for (const [type, n] of Object.entries(codes)) {
+    const ch = byType.get(Number(type));
+    const bound = 65536 * ch.length + 1048576;
+    if (4 * n > bound) {
+      throw new ApcaFormatError(
+        `${CHUNK_NAME[type]}: HEAD promises a decoded size of ${4 * n} bytes, above the bound ${bound} (§9.1)`,
+        ch.start,
+      );
+    }
+  }
+}
+
+/**
+ * Decodes the model of an .apca file (everything but the frames).
+ * Returns {F, V, T, k, fps, affine, entropy, predict, version, head, meta, faces, mean,
+ * bases: [Float64Array k_a·V] ×3, coeffs: [Float64Array F·k_a] ×3, affine: Float64Array F·12
+ * | null, bytes (file size), bpvf}.
+ */
+export function decodeModel(bytes) {
+  const { major, minor, chunks } = readContainer(bytes);
+  const byType = new Map(chunks.filter((c) => c.type in CHUNK_NAME).map((c) => [c.type, c]));
+  const headChunk = byType.get(CHUNK.HEAD);
+  const head = readHead(readMsgpackWhole(bytes, headChunk.start, headChunk.start + headChunk.length, 'HEAD'));
+  const { F, V, T, k } = head;
+  for (const type of [CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS]) {
+    if (!byType.has(type)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]} is missing`);
+  }
+  if (head.affine !== byType.has(CHUNK.AFFINE)) {
+    throw new ApcaFormatError(`chunk AFFINE ${head.affine ? 'is missing' : 'present'} with HEAD.affine ${head.affine}`);
+  }
+  if ((T > 0) !== byType.has(CHUNK.FACES)) {
+    throw new ApcaFormatError(`chunk FACES ${T > 0 ? 'is missing' : 'present'} with HEAD.T = ${T}`);
+  }
+  for (const type of [CHUNK.HEAD, CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS, CHUNK.AFFINE]) {
+    const ch = byType.get(type);
+    if (ch && !(ch.flags & 1)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]}: required flag clear`, ch.start);
+  }
+  if (head.predict === 1 && !(byType.get(CHUNK.FACES).flags & 1)) {
+    throw new ApcaFormatError('chunk FACES: required flag clear with HEAD.predict = 1', byType.get(CHUNK.FACES).start);
+  }
+  checkDecodedSizes(head, byType);
+  const span = (type) => {
+    const c = byType.get(type);
+    return [c.start, c.start + c.length];
+  };
+
+  let faces = null;
+  if (T > 0) {
+    const codes = zstdPlanes(bytes, ...span(CHUNK.FACES), 3 * T, 'FACES');
+    faces = new Uint32Array(3 * T);
+    if (head.entropy >= 2) {
+      let a = 0;
+      for (let t = 0; t < T; t++) {
+        a += codes[3 * t];
+        const b = a + codes[3 * t + 1];
+        const c = b + codes[3 * t + 2];
+        for (const [j, x] of [a, b, c].entries()) {
+          if (x < 0 || x >= V) throw new ApcaFormatError(`FACES: triangle ${t} has vertex index ${x}, expected in [0, ${V})`);
+          faces[3 * t + j] = x;
+        }
+      }
+    } else {
+      for (let i = 0; i < 3 * T; i++) {
+        if (codes[i] < 0 || codes[i] >= V) {
+          throw new ApcaFormatError(`FACES: vertex index ${codes[i]} at position ${i}, expected in [0, ${V})`);
+        }
+        faces[i] = codes[i];
+      }
+    }
+    checkFaces(faces, V);
+  }
+
+  const st = head.steps;
+  let meanCodes, basesCodes, basesSteps, coeffCodes, affineCodes = null;
+  if (head.entropy === 1) {
+    meanCodes = cumsumRows(zstdPlanes(bytes, ...span(CHUNK.MEAN), 3 * V, 'MEAN'), V, 3, 'MEAN');
+    const kSum = k[0] + k[1] + k[2];
+    const b = zstdPlanes(bytes, ...span(CHUNK.BASES), kSum * V, 'BASES');
+    basesCodes = [];
+    basesSteps = [];
+    let off = 0;
+    for (let a = 0; a < 3; a++) {
+      basesCodes.push(b.subarray(off, off + k[a] * V));
+      basesSteps.push(new Float64Array(k[a]).fill(st.bases[a]));
+      off += k[a] * V;
+    }
+    const c = cumsumRows(zstdPlanes(bytes, ...span(CHUNK.COEFFS), F * kSum, 'COEFFS'), F, kSum, 'COEFFS');
+    coeffCodes = [0, 1, 2].map((a) => {
+      const out = new Float64Array(F * k[a]);
+      const o = a === 0 ? 0 : a === 1 ? k[0] : k[0] + k[1];
+      for (let t = 0; t < F; t++) for (let i = 0; i < k[a]; i++) out[t * k[a] + i] = c[t * kSum + o + i];
+      return out;
+    });
+    if (head.affine) affineCodes = cumsumRows(zstdPlanes(bytes, ...span(CHUNK.AFFINE), 12 * F, 'AFFINE'), F, 12, 'AFFINE');
+  } else {
+    const signed = head.entropy === 3;
+    const lv = head.predict === 1 ? meshLevels(V, faces) : null;
+    const ms = new BlockStream(bytes, ...span(CHUNK.MEAN), 'MEAN', signed);
+    meanCodes = decodeMeanAns(ms, head, lv, 'MEAN');
+    ms.finish();
+    let morton = null;
+    if (head.predict === 0) {
+      const m = new Float64Array(3 * V);
+      for (let i = 0; i < 3 * V; i++) m[i] = meanCodes[i] * st.mean;
+      morton = mortonOrder(m, V);
+    }
+    const bs = new BlockStream(bytes, ...span(CHUNK.BASES), 'BASES', signed);
+    const axes = decodeBasesAns(bs, head, lv, morton, 'BASES');
+    bs.finish();
+    basesCodes = axes.map((x) => x.codes);
+    basesSteps = axes.map((x, a) => Float64Array.from(x.exps, (e) => st.bases[a] * 2 ** (-e / 8)));
+    const cs = new BlockStream(bytes, ...span(CHUNK.COEFFS), 'COEFFS', signed);
+    coeffCodes = decodeColumnsAns(cs, F, k, 'COEFFS');
+    cs.finish();
+    if (head.affine) {
+      const as = new BlockStream(bytes, ...span(CHUNK.AFFINE), 'AFFINE', signed);
+      affineCodes = decodeAffineAns(as, F);
+      as.finish();
+    }
+  }
+
+  // Dequantisation (§5, §5.1), binary64.
+  const mean = Float64Array.from(meanCodes, (q) => q * st.mean);
+  const bases = [0, 1, 2].map((a) => {
+    const out = new Float64Array(k[a] * V);
+    for (let i = 0; i < k[a]; i++) {
+      const step = basesSteps[a][i];
+      for (let v = 0; v < V; v++) out[i * V + v] = basesCodes[a][i * V + v] * step;
+    }
+    return out;
+  });
+  const coeffs = [0, 1, 2].map((a) => Float64Array.from(coeffCodes[a], (q) => q * st.coeffs[a]));
+  let affine = null;
+  if (head.affine) {
+    affine = new Float64Array(12 * F);
+    for (let t = 0; t < F; t++) {
+      for (let c = 0; c < 12; c++) {
+        const q = affineCodes[12 * t + c];
+        if (c < 9) {
+          const id = head.entropy >= 2 && c % 4 === 0 ? 1 : 0;
+          affine[12 * t + c] = id + q * st.lin;
+        } else {
+          affine[12 * t + c] = q * st.trans;
+        }
+      }
+    }
+  }
+  let meta = null;
+  const metaChunk = byType.get(CHUNK.META);
+  if (metaChunk) {
+    meta = readMsgpackWhole(bytes, metaChunk.start, metaChunk.start + metaChunk.length, 'META');
+    if (!(meta instanceof Map)) throw new ApcaFormatError('META: expected a msgpack map', metaChunk.start);
+  }
+  return {
+    version: `${major}.${minor}`,
+    F,
+    V,
+    T,
+    k: k.slice(),
+    fps: head.fps,
+    affine: head.affine,
+    entropy: head.entropy,
+    predict: head.predict,
+    head,
+    meta,
+    faces,
+    mean,
+    bases,
+    coeffs,
+    affineTrack: affine,
+    bytes: bytes.length,
+    bpvf: (8 * bytes.length) / (F * V),
+  };
+}
+
+/** Frames [start, end) of a decoded model as float32 [end − start, V, 3] (binary64, rounded once). */
+export function decodeFrames(model, start = 0, end = model.F) {
+  const { F, V, k, mean, bases, coeffs, affineTrack } = model;
+  if (!Number.isInteger(start) || !Number.isInteger(end) || start < 0 || end > F || start > end) {
+    throw new RangeError(`decodeFrames: frames [${start}, ${end}) outside [0, ${F})`);
+  }
+  const out = new Float32Array((end - start) * V * 3);
+  const y = [new Float64Array(V), new Float64Array(V), new Float64Array(V)];
+  for (let t = start; t < end; t++) {
+    for (let a = 0; a < 3; a++) {
+      const ya = y[a];
+      for (let v = 0; v < V; v++) ya[v] = mean[3 * v + a];
+      const ka = k[a];
+      const B = bases[a];
+      const C = coeffs[a];
+      for (let i = 0; i < ka; i++) {
+        const c = C[t * ka + i];
+        const off = i * V;
+        for (let v = 0; v < V; v++) ya[v] += c * B[off + v];
+      }
+    }
+    const o = (t - start) * V * 3;
+    if (affineTrack) {
+      const A = affineTrack.subarray(12 * t, 12 * t + 12);
+      const [yx, yy, yz] = y;
+      for (let v = 0; v < V; v++) {
+        const x0 = yx[v];
+        const x1 = yy[v];
+        const x2 = yz[v];
+        out[o + 3 * v] = A[0] * x0 + A[1] * x1 + A[2] * x2 + A[9];
+        out[o + 3 * v + 1] = A[3] * x0 + A[4] * x1 + A[5] * x2 + A[10];
+        out[o + 3 * v + 2] = A[6] * x0 + A[7] * x1 + A[8] * x2 + A[11];
+      }
+    } else {
+      for (let v = 0; v < V; v++) {
+        out[o + 3 * v] = y[0][v];
+        out[o + 3 * v + 1] = y[1][v];
+        out[o + 3 * v + 2] = y[2][v];
+      }
+    }
+  }
+  return out;
+}
+
+/**
+ * Decodes a whole .apca file: {frames: Float32Array F·V·3, F, V, T, faces: Uint32Array | null,
+ * fps, meta, bpvf, model}. Throws ApcaFormatError / ApcaVersionError on a bad file.
+ */
+export function decode(bytes, { start = 0, end } = {}) {
+  const model = decodeModel(bytes);
+  const frames = decodeFrames(model, start, end ?? model.F);
+  return {
+    frames,
+    F: model.F,
+    V: model.V,
+    T: model.T,
+    faces: model.faces,
+    fps: model.fps,
+    meta: model.meta,
+    bpvf: model.bpvf,
+    version: model.version,
+    model,
+  };
+}
