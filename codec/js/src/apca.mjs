@@ -24,6 +24,17 @@ const CHUNK = { HEAD: 1, MEAN: 2, BASES: 3, COEFFS: 4, AFFINE: 5, FACES: 6, META
 const CHUNK_NAME = Object.fromEntries(Object.entries(CHUNK).map(([k, v]) => [v, k]));
 const AXES = 'xyz';
 
+// 2^(−i/8), i = 0..7, correctly rounded to binary64: 2^(−e/8) = EIGHTHS[e mod 8] · 2^(−⌊e/8⌋)
+// exactly, where a library pow (V8's among them) may be off by one unit in the last place.
+const EIGHTHS = [
+  1.0, 0.9170040432046712, 0.8408964152537145, 0.7711054127039704, 0.7071067811865476,
+  0.6484197773255048, 0.5946035575013605, 0.5452538663326288,
+];
+
+function pow2Eighths(e) {
+  return EIGHTHS[e % 8] * 2 ** -Math.floor(e / 8);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Container (§2, §3)
 
@@ -524,7 +535,7 @@ export function decodeModel(bytes) {
     const axes = decodeBasesAns(bs, head, lv, morton, 'BASES');
     bs.finish();
     basesCodes = axes.map((x) => x.codes);
-    basesSteps = axes.map((x, a) => Float64Array.from(x.exps, (e) => st.bases[a] * 2 ** (-e / 8)));
+    basesSteps = axes.map((x, a) => Float64Array.from(x.exps, (e) => st.bases[a] * pow2Eighths(e)));
     const cs = new BlockStream(bytes, ...span(CHUNK.COEFFS), 'COEFFS', signed);
     coeffCodes = decodeColumnsAns(cs, F, k, 'COEFFS');
     cs.finish();

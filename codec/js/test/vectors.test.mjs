@@ -1,0 +1,79 @@
+// Every conformance vector of spec/vectors/ decodes to its expected frames (within 1e-6 of the
+// bounding-box diagonal, §10) and its dequantised model equals the reference's exactly.
+
+import assert from 'node:assert/strict';
+import { createHash } from 'node:crypto';
+import test from 'node:test';
+
+import { decode, decodeFrames, decodeModel, readContainer } from '../src/apca.mjs';
+import { readMsgpackWhole } from '../src/bytes.mjs';
+import { errorOverDiagonal, vectorBytes, vectorIndex, vectorNpz } from './util.mjs';
+
+const INDEX = vectorIndex();
+
+test('the index lists the vectors of every codec', () => {
+  const names = Object.keys(INDEX);
+  assert.ok(names.length >= 7, `only ${names.length} vectors`);
+  const codecs = new Set(names.map((n) => decodeModel(vectorBytes(n)).entropy));
+  assert.deepEqual([...codecs].sort(), [1, 2, 3]);
+});
+
+for (const [name, entry] of Object.entries(INDEX)) {
+  test(`vector ${name}`, () => {
+    const bytes = vectorBytes(name);
+    assert.equal(bytes.length, entry.bytes);
+    assert.equal(createHash('sha256').update(bytes).digest('hex'), entry.sha256);
+    const hex = Array.from(bytes.subarray(0, 20), (b) => b.toString(16).padStart(2, '0')).join(' ');
+    assert.equal(hex, entry.preamble_hex);
+
+    const npz = vectorNpz(name);
+    const r = decode(bytes);
+    assert.equal(r.version, entry.version);
+    const [F, V] = npz.frames.shape;
+    assert.equal(r.F, F);
+    assert.equal(r.V, V);
+    assert.equal(r.frames.length, F * V * 3);
+    const err = errorOverDiagonal(r.frames, npz.frames.data);
+    assert.ok(err <= 1e-6, `${name}: max error ${err} of the diagonal`);
+
+    // The dequantised model (§5) is q·Δ in binary64: equal bit for bit.
+    const m = r.model;
+    assert.deepEqual(Array.from(m.mean), Array.from(npz.mean.data), 'mean');
+    for (const [a, axis] of ['x', 'y', 'z'].entries()) {
+      assert.deepEqual(npz[`bases_${axis}`].shape, [m.k[a], V]);
+      assert.deepEqual(Array.from(m.bases[a]), Array.from(npz[`bases_${axis}`].data), `bases_${axis}`);
+      assert.deepEqual(Array.from(m.coeffs[a]), Array.from(npz[`coeffs_${axis}`].data), `coeffs_${axis}`);
+    }
+    const A = npz.affine.data; // [F, 4, 4]
+    for (let t = 0; t < F; t++) {
+      for (let i = 0; i < 3; i++) {
+        for (let j = 0; j < 4; j++) {
+          const want = A[16 * t + 4 * i + j];
+          const got = m.affineTrack ? m.affineTrack[j < 3 ? 12 * t + 3 * i + j : 12 * t + 9 + i] : +(i === j);
+          assert.equal(got, want, `affine[${t}][${i}][${j}]`);
+        }
+      }
+    }
+
+    // A frame range is the same frames.
+    const mid = Math.floor(F / 2);
+    const part = decodeFrames(m, mid, F);
+    assert.deepEqual(part, r.frames.subarray(mid * V * 3));
+  });
+}
+
+test('worked example of §11: tiny.apca', () => {
+  const bytes = vectorBytes('tiny');
+  const { chunks } = readContainer(bytes);
+  assert.deepEqual(
+    chunks.map((c) => [c.type, c.flags, c.length]),
+    [[1, 1, 226], [2, 1, 46], [3, 1, 35], [4, 1, 35], [5, 1, 82], [6, 0, 29]],
+  );
+  assert.deepEqual(chunks.map((c) => c.start), [76, 302, 348, 383, 418, 500]);
+  const head = readMsgpackWhole(bytes, 76, 302, 'HEAD');
+  assert.equal(head.get('F'), 3);
+  assert.deepEqual(head.get('steps').get('coeffs'), [2 ** -27, 2 ** -27, 2 ** -26]);
+  const r = decode(bytes);
+  assert.deepEqual(Array.from(r.faces), [0, 1, 2, 0, 1, 3, 0, 2, 3, 1, 2, 3]);
+  assert.equal(r.fps, 30);
+});
