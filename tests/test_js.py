@@ -1,0 +1,105 @@
+"""The independent JavaScript decoder (codec/js/) under Node: its own suite over every vector of
+spec/vectors/, and the same frames as the Python decoder on files encoded here."""
+
+import json
+import pathlib
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import apca
+import jaxsimp
+
+ROOT = pathlib.Path(__file__).parents[1]
+JS = ROOT / "codec" / "js"
+
+
+def _node_or_skip() -> str:
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (CI installs Node 20; the JS decoder needs it)")
+    return node
+
+
+@pytest.fixture(scope="session")
+def node() -> str:
+    """The node executable, with codec/js's npm dependencies installed (`npm ci` when absent)."""
+    exe = _node_or_skip()
+    if not (JS / "node_modules" / "fzstd").is_dir():
+        npm = shutil.which("npm")
+        assert npm is not None, "node without npm: cannot install codec/js's dependencies"
+        run = subprocess.run(
+            [npm, "ci", "--no-audit", "--no-fund"], cwd=JS, capture_output=True, text=True
+        )
+        assert run.returncode == 0, f"npm ci failed in {JS}:\n{run.stdout}\n{run.stderr}"
+    return exe
+
+
+def test_node_suite_passes(node):
+    """codec/js/test/: every vector exact, every truncation and byte flip refused."""
+    run = subprocess.run(
+        [node, "--test", "test/"], cwd=JS, capture_output=True, text=True, timeout=300
+    )
+    assert run.returncode == 0, run.stdout[-6000:] + run.stderr[-3000:]
+    assert "# fail 0" in run.stdout
+    passed = int(run.stdout.split("# pass ")[1].split()[0])
+    assert passed >= len(json.loads((ROOT / "spec/vectors/vectors.json").read_text())) + 4
+
+
+def _js_frames(node: str, path: pathlib.Path, shape: tuple[int, ...]) -> np.ndarray:
+    out = path.with_suffix(".f32")
+    run = subprocess.run(
+        [node, str(JS / "cli.mjs"), "decode", str(path), str(out)], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    return np.fromfile(out, np.float32).reshape(shape)
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return jaxsimp.procedural_animation(n_frames=16, rings=6, segments=5, shear=0.1)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"faces": True, "kg": 0.5},  # format 1.1/1.2, mesh levels
+        {"kg": 0.2, "affine": False},  # Morton order
+    ],
+    ids=["mesh", "morton"],
+)
+def test_js_decodes_what_python_encodes(node, clip, options, tmp_path):
+    frames, faces = clip
+    opts = dict(options)
+    if opts.pop("faces", False):
+        opts["faces"] = faces
+    data = apca.encode(frames, **opts)
+    path = tmp_path / "clip.apca"
+    path.write_bytes(data)
+    rec = apca.decode(data)
+    want = apca.decode_frames(rec)
+    got = _js_frames(node, path, want.shape)
+    assert np.abs(got - want).max() <= 1e-6 * jaxsimp.bbox_diagonal(want)
+    info = json.loads(
+        subprocess.run(
+            [node, str(JS / "cli.mjs"), "info", str(path)], capture_output=True, text=True
+        ).stdout
+    )
+    assert (info["F"], info["V"], info["T"]) == (16, 30, len(faces) if "faces" in opts else 0)
+    assert info["bpvf"] == pytest.approx(8 * len(data) / (16 * 30))
+
+
+def test_js_refuses_a_damaged_file(node, tmp_path):
+    data = bytearray((ROOT / "spec/vectors/rd_context.apca").read_bytes())
+    data[-3] ^= 0x10
+    path = tmp_path / "bad.apca"
+    path.write_bytes(bytes(data))
+    run = subprocess.run(
+        [node, str(JS / "cli.mjs"), "decode", str(path), str(tmp_path / "out.f32")],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 1 and "CRC-32" in run.stderr
+    assert not (tmp_path / "out.f32").exists()
