@@ -1,10 +1,15 @@
 """The independent JavaScript decoder (codec/js/) under Node: its own suite over every vector of
-spec/vectors/, and the same frames as the Python decoder on files encoded here."""
+spec/vectors/, the same frames as the Python decoder on files encoded here, and the viewer page
+in a real headless Chromium."""
 
+import contextlib
+import functools
+import http.server
 import json
 import pathlib
 import shutil
 import subprocess
+import threading
 
 import numpy as np
 import pytest
@@ -103,3 +108,68 @@ def test_js_refuses_a_damaged_file(node, tmp_path):
     )
     assert run.returncode == 1 and "CRC-32" in run.stderr
     assert not (tmp_path / "out.f32").exists()
+
+
+CHROMIUM = pathlib.Path("/usr/bin/chromium")
+
+
+@contextlib.contextmanager
+def _serve(root: pathlib.Path):
+    """A localhost HTTP server of `root` (ES modules as text/javascript); yields its base URL."""
+
+    class Handler(http.server.SimpleHTTPRequestHandler):
+        extensions_map = {
+            **http.server.SimpleHTTPRequestHandler.extensions_map,
+            ".mjs": "text/javascript",
+            ".js": "text/javascript",
+        }
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(
+        ("127.0.0.1", 0), functools.partial(Handler, directory=str(root))
+    )
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}"
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def test_viewer_shows_the_decoded_frame_in_chromium(node, tmp_path):
+    """viewer.html loads a vector and its reference, reaches frame t, and the mesh's buffer holds
+    the Python decoder's frame t (within 1e-6 of the diagonal); the canvas shows the mesh."""
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} is absent (Debian package chromium; .ci/run installs it)")
+    name, t = "rd_mesh", 11
+    data = (ROOT / f"spec/vectors/{name}.apca").read_bytes()
+    want = apca.decode_frames(apca.decode(data))
+    shot = tmp_path / f"viewer_{name}_frame{t}.png"
+    out = tmp_path / "viewer.json"
+    with _serve(ROOT) as base:
+        url = (
+            f"{base}/codec/js/viewer.html?file=/spec/vectors/{name}.apca"
+            f"&ref=/spec/vectors/{name}.npz"
+        )
+        run = subprocess.run(
+            [node, str(JS / "browser" / "check_viewer.mjs"), "--url", url, "--frame", str(t)]
+            + ["--out", str(out), "--screenshot", str(shot), "--chromium", str(CHROMIUM)],
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
+    assert run.returncode == 0, run.stdout + run.stderr
+    print(run.stdout.strip())
+    result = json.loads(out.read_text())
+    got = np.asarray(result["positions"], np.float32).reshape(want.shape[1:])
+    assert np.abs(got - want[t]).max() <= 1e-6 * jaxsimp.bbox_diagonal(want)
+    info = result["info"]
+    assert (info["F"], info["V"], info["frame"]) == (want.shape[0], want.shape[1], t)
+    assert info["bpvf"] == pytest.approx(8 * len(data) / (want.shape[0] * want.shape[1]))
+    assert info["targetKg"] == 0.5 and info["kg"] == pytest.approx(0.0, abs=1e-4)
+    assert result["played"] > 0, "play did not advance the frame"
+    assert result["pixels"]["drawn"] > 0.01 * result["pixels"]["total"], result["pixels"]
+    assert shot.stat().st_size > 1000 and not result["console"], result["console"]

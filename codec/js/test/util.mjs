@@ -7,7 +7,7 @@ import { fileURLToPath } from 'node:url';
 
 import { crc32, readMsgpackWhole } from '../src/bytes.mjs';
 import { readContainer } from '../src/apca.mjs';
-import { readNpz } from './npz.mjs';
+import { readNpz } from '../src/npz.mjs';
 
 export const VECTORS = join(dirname(fileURLToPath(import.meta.url)), '..', '..', '..', 'spec', 'vectors');
 
@@ -20,7 +20,7 @@ export function vectorBytes(name) {
 }
 
 export function vectorNpz(name) {
-  return readNpz(readFileSync(join(VECTORS, `${name}.npz`)));
+  return readNpz(new Uint8Array(readFileSync(join(VECTORS, `${name}.npz`))));
 }
 
 /** MessagePack encoding of JS values (Map/object → map, Array → array, number → int or f64). */

@@ -19,14 +19,14 @@ test('the index lists the vectors of every codec', () => {
 });
 
 for (const [name, entry] of Object.entries(INDEX)) {
-  test(`vector ${name}`, () => {
+  test(`vector ${name}`, async () => {
     const bytes = vectorBytes(name);
     assert.equal(bytes.length, entry.bytes);
     assert.equal(createHash('sha256').update(bytes).digest('hex'), entry.sha256);
     const hex = Array.from(bytes.subarray(0, 20), (b) => b.toString(16).padStart(2, '0')).join(' ');
     assert.equal(hex, entry.preamble_hex);
 
-    const npz = vectorNpz(name);
+    const npz = await vectorNpz(name);
     const r = decode(bytes);
     assert.equal(r.version, entry.version);
     const [F, V] = npz.frames.shape;
