@@ -14,6 +14,7 @@ import {
   ApcaVersionError,
   crc32,
   readMsgpackWhole,
+  unbox,
 } from './bytes.mjs';
 import { checkFaces, meshLevels, mortonOrder, unpredictLevels } from './predict.mjs';
 
@@ -120,11 +121,14 @@ function intField(head, key, lo, hi = Number.MAX_SAFE_INTEGER) {
   return v;
 }
 
-function positive(v, name, allowZero = false) {
-  if (typeof v !== 'number' || !Number.isFinite(v) || (allowZero ? v < 0 : v <= 0)) {
-    throw headError(`${name} = ${JSON.stringify(v)}, expected a finite number ${allowZero ? '≥' : '>'} 0`);
+// HEAD is read with boxed floats: a Number object is a msgpack float, a primitive an integer.
+function positive(v, name, allowZero = false, floatOnly = false) {
+  const x = v instanceof Number ? v.valueOf() : v;
+  if (typeof x !== 'number' || !Number.isFinite(x) || (allowZero ? x < 0 : x <= 0)) {
+    throw headError(`${name} = ${JSON.stringify(x)}, expected a finite number ${allowZero ? '≥' : '>'} 0`);
   }
-  return v;
+  if (floatOnly && !(v instanceof Number)) throw headError(`${name} = ${x}, expected a msgpack float, not an integer`);
+  return x;
 }
 
 /** Validates every HEAD field (§4) and returns a plain object. */
@@ -151,53 +155,78 @@ export function readHead(map) {
     predictW = intField(map, 'predict_w', 0, 4);
     if (predict === 1 && T === 0) throw headError('predict = 1 requires T > 0');
     if (entropy === 3 && predict !== 1) throw headError('entropy 3 requires predict = 1');
-    if (predict === 0 && predictW !== 0) throw headError(`predict_w = ${predictW}, expected 0 with predict 0`);
+    if (predict === 0) predictW = 0; // encoders write 0; decoders ignore it (§4)
   }
   const steps = map.get('steps');
   if (!(steps instanceof Map)) throw headError('steps: expected a map');
   const triple = (key) => {
     const v = steps.get(key);
     if (!Array.isArray(v) || v.length !== 3) throw headError(`steps.${key}: expected 3 numbers`);
-    return v.map((x, a) => positive(x, `steps.${key}[${a}]`));
+    return v.map((x, a) => positive(x, `steps.${key}[${a}]`, false, true));
   };
   const st = {
-    mean: positive(steps.get('mean'), 'steps.mean'),
+    mean: positive(steps.get('mean'), 'steps.mean', false, true),
     bases: triple('bases'),
     coeffs: triple('coeffs'),
-    lin: positive(steps.get('lin'), 'steps.lin', !affine),
-    trans: positive(steps.get('trans'), 'steps.trans', !affine),
+    lin: positive(steps.get('lin'), 'steps.lin', !affine, true),
+    trans: positive(steps.get('trans'), 'steps.trans', !affine, true),
   };
   if (!affine && (st.lin !== 0 || st.trans !== 0)) {
     throw headError(`steps.lin/trans = ${st.lin}/${st.trans}, expected 0 when affine is false`);
   }
   const encoder = map.get('encoder');
   if (encoder !== undefined && !(encoder instanceof Map)) throw headError('encoder: expected a map');
-  return { F, V, T, k, fps, affine, entropy, predict, predictW, steps: st, encoder: encoder ?? new Map() };
+  return { F, V, T, k, fps, affine, entropy, predict, predictW, steps: st, encoder: unbox(encoder ?? new Map()) };
 }
 
 // ---------------------------------------------------------------------------------------------
 // Entropy codec 1: zstd byte planes (§6.1)
 
-function zstdContentSize(bytes, start, end, what) {
+/**
+ * The declared content size (or null) and the end of the one zstd frame (RFC 8878 §3.1.1) at
+ * bytes[start, end), found by walking its block headers.
+ */
+function zstdFrame(bytes, start, end, what) {
   if (end - start < 6 || u32(bytes, start) !== 0xfd2fb528) {
     throw new ApcaFormatError(`${what}: expected a zstd frame`, start);
   }
   const fhd = bytes[start + 4];
   const fcsFlag = fhd >> 6;
   const single = (fhd >> 5) & 1;
-  const didFlag = fhd & 3;
-  let p = start + 5 + (single ? 0 : 1) + [0, 1, 2, 4][didFlag];
+  const checksum = (fhd >> 2) & 1;
+  if (fhd & 8) throw new ApcaFormatError(`${what}: zstd frame header's reserved bit is set`, start + 4);
+  let p = start + 5 + (single ? 0 : 1) + [0, 1, 2, 4][fhd & 3];
   const size = [single ? 1 : 0, 2, 4, 8][fcsFlag];
   if (p + size > end) throw new ApcaFormatError(`${what}: zstd frame header runs past the payload`, start);
-  if (size === 0) return null;
-  let v = 0;
-  for (let i = size - 1; i >= 0; i--) v = v * 256 + bytes[p + i];
-  return size === 2 ? v + 256 : v;
+  let content = null;
+  if (size > 0) {
+    content = 0;
+    for (let i = size - 1; i >= 0; i--) content = content * 256 + bytes[p + i];
+    if (size === 2) content += 256;
+  }
+  p += size;
+  for (;;) {
+    if (p + 3 > end) throw new ApcaFormatError(`${what}: zstd block header runs past the payload`, p);
+    const h = bytes[p] | (bytes[p + 1] << 8) | (bytes[p + 2] << 16);
+    const type = (h >> 1) & 3;
+    const blockSize = h >>> 3;
+    p += 3 + (type === 1 ? 1 : type === 3 ? 0 : blockSize);
+    if (type === 3) throw new ApcaFormatError(`${what}: reserved zstd block type`, p - 3);
+    if (p > end) throw new ApcaFormatError(`${what}: zstd block runs past the payload`, end);
+    if (h & 1) break;
+  }
+  p += checksum ? 4 : 0;
+  if (p > end) throw new ApcaFormatError(`${what}: zstd checksum runs past the payload`, end);
+  return { content, end: p };
 }
 
 /** n signed codes from a zstd byte-plane payload, as an Int32Array. */
 function zstdPlanes(bytes, start, end, n, what) {
-  const declared = zstdContentSize(bytes, start, end, what);
+  const frame = zstdFrame(bytes, start, end, what);
+  const declared = frame.content;
+  if (frame.end !== end) {
+    throw new ApcaFormatError(`${what}: ${end - frame.end} byte(s) after the zstd frame`, frame.end);
+  }
   if (declared !== null && declared !== 4 * n) {
     throw new ApcaFormatError(`${what}: zstd frame declares ${declared} bytes, expected 4·${n} = ${4 * n}`, start);
   }
@@ -277,8 +306,8 @@ function decodeBasesAns(stream, head, lv, morton, what) {
       if (!Number.isInteger(exps[i]) || exps[i] < 0 || exps[i] > 512) {
         throw new ApcaFormatError(`${what}: exponent e_${AXES[a]},${i} = ${exps[i]}, expected in [0, 512]`);
       }
-      if (weights[i] < 0 || weights[i] > 4 || (head.predict === 0 && weights[i] !== 0)) {
-        throw new ApcaFormatError(`${what}: weight w_${AXES[a]},${i} = ${weights[i]}, expected in [0, ${head.predict ? 4 : 0}]`);
+      if (weights[i] < 0 || weights[i] > 4) {
+        throw new ApcaFormatError(`${what}: weight w_${AXES[a]},${i} = ${weights[i]}, expected in [0, 4]`);
       }
     }
     const codes = new Float64Array(ka * V);
@@ -424,7 +453,7 @@ function checkDecodedSizes(head, byType) {
     [CHUNK.COEFFS]: head.F * kSum,
   };
   if (head.affine) codes[CHUNK.AFFINE] = 12 * head.F;
-  if (head.T > 0) codes[CHUNK.FACES] = 3 * head.T;
+  if (byType.has(CHUNK.FACES)) codes[CHUNK.FACES] = 3 * head.T;
   for (const [type, n] of Object.entries(codes)) {
     const ch = byType.get(Number(type));
     const bound = 65536 * ch.length + 1048576;
@@ -447,7 +476,7 @@ export function decodeModel(bytes) {
   const { major, minor, chunks } = readContainer(bytes);
   const byType = new Map(chunks.filter((c) => c.type in CHUNK_NAME).map((c) => [c.type, c]));
   const headChunk = byType.get(CHUNK.HEAD);
-  const head = readHead(readMsgpackWhole(bytes, headChunk.start, headChunk.start + headChunk.length, 'HEAD'));
+  const head = readHead(readMsgpackWhole(bytes, headChunk.start, headChunk.start + headChunk.length, 'HEAD', true));
   const { F, V, T, k } = head;
   for (const type of [CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS]) {
     if (!byType.has(type)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]} is missing`);
@@ -455,8 +484,8 @@ export function decodeModel(bytes) {
   if (head.affine !== byType.has(CHUNK.AFFINE)) {
     throw new ApcaFormatError(`chunk AFFINE ${head.affine ? 'is missing' : 'present'} with HEAD.affine ${head.affine}`);
   }
-  if ((T > 0) !== byType.has(CHUNK.FACES)) {
-    throw new ApcaFormatError(`chunk FACES ${T > 0 ? 'is missing' : 'present'} with HEAD.T = ${T}`);
+  if (T > 0 && !byType.has(CHUNK.FACES)) {
+    throw new ApcaFormatError(`chunk FACES is missing with HEAD.T = ${T}`);
   }
   for (const type of [CHUNK.HEAD, CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS, CHUNK.AFFINE]) {
     const ch = byType.get(type);
@@ -472,7 +501,9 @@ export function decodeModel(bytes) {
   };
 
   let faces = null;
-  if (T > 0) {
+  if (T === 0 && byType.has(CHUNK.FACES)) {
+    zstdPlanes(bytes, ...span(CHUNK.FACES), 0, 'FACES'); // MAY be present, then with 0 codes (§3)
+  } else if (T > 0) {
     const codes = zstdPlanes(bytes, ...span(CHUNK.FACES), 3 * T, 'FACES');
     faces = new Uint32Array(3 * T);
     if (head.entropy >= 2) {
@@ -525,12 +556,7 @@ export function decodeModel(bytes) {
     const ms = new BlockStream(bytes, ...span(CHUNK.MEAN), 'MEAN', signed);
     meanCodes = decodeMeanAns(ms, head, lv, 'MEAN');
     ms.finish();
-    let morton = null;
-    if (head.predict === 0) {
-      const m = new Float64Array(3 * V);
-      for (let i = 0; i < 3 * V; i++) m[i] = meanCodes[i] * st.mean;
-      morton = mortonOrder(m, V);
-    }
+    const morton = head.predict === 0 ? mortonOrder(meanCodes, V) : null;
     const bs = new BlockStream(bytes, ...span(CHUNK.BASES), 'BASES', signed);
     const axes = decodeBasesAns(bs, head, lv, morton, 'BASES');
     bs.finish();
@@ -638,6 +664,11 @@ export function decodeFrames(model, start = 0, end = model.F) {
         out[o + 3 * v] = y[0][v];
         out[o + 3 * v + 1] = y[1][v];
         out[o + 3 * v + 2] = y[2][v];
+      }
+    }
+    for (let i = o; i < o + V * 3; i++) {
+      if (!Number.isFinite(out[i])) {
+        throw new ApcaFormatError(`frame ${t}: vertex ${Math.floor((i - o) / 3)} overflows float32 (§5: an invalid file)`);
       }
     }
   }

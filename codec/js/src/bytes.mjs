@@ -74,7 +74,7 @@ export class Cursor {
       value += (b & 0x7f) * scale;
       if (!(b & 0x80)) break;
       scale *= 128;
-      if (scale > 2 ** 35) throw new ApcaFormatError(`${this.what}: varint longer than 5 bytes`, start);
+      if (scale > 2 ** 35) throw new ApcaFormatError(`${this.what}: varint longer than 6 bytes`, start);
     }
     if (value > 0xffffffff) {
       throw new ApcaFormatError(`${this.what}: varint ${value} above 2^32 - 1`, start);
@@ -105,9 +105,11 @@ const TEXT = new TextDecoder('utf-8', { fatal: true });
 
 /**
  * Reads one MessagePack value at bytes[pos] (no extension types; bin is returned as a
- * Uint8Array view). Returns [value, nextPos]. Throws ApcaFormatError naming `what`.
+ * Uint8Array view; maps as Map). Returns [value, nextPos]. Throws ApcaFormatError naming `what`.
+ * With `boxFloats`, msgpack floats come back as Number objects so that a caller can tell 2.0
+ * from the integer 2 (HEAD's steps must be floats, §4).
  */
-export function readMsgpack(bytes, pos, end, what, depth = 0) {
+export function readMsgpack(bytes, pos, end, what, depth = 0, boxFloats = false) {
   const view = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength);
   const need = (n) => {
     if (pos + n > end) throw new ApcaFormatError(`${what}: msgpack value runs past the end`, pos);
@@ -131,7 +133,7 @@ export function readMsgpack(bytes, pos, end, what, depth = 0) {
     const out = [];
     for (let i = 0; i < n; i++) {
       let v;
-      [v, pos] = readMsgpack(bytes, pos, end, what, depth + 1);
+      [v, pos] = readMsgpack(bytes, pos, end, what, depth + 1, boxFloats);
       out.push(v);
     }
     return out;
@@ -141,9 +143,9 @@ export function readMsgpack(bytes, pos, end, what, depth = 0) {
     for (let i = 0; i < n; i++) {
       let k, v;
       const kpos = pos;
-      [k, pos] = readMsgpack(bytes, pos, end, what, depth + 1);
+      [k, pos] = readMsgpack(bytes, pos, end, what, depth + 1, boxFloats);
       if (typeof k !== 'string') throw new ApcaFormatError(`${what}: msgpack map key is not a string`, kpos);
-      [v, pos] = readMsgpack(bytes, pos, end, what, depth + 1);
+      [v, pos] = readMsgpack(bytes, pos, end, what, depth + 1, boxFloats);
       out.set(k, v);
     }
     return out;
@@ -217,14 +219,23 @@ export function readMsgpack(bytes, pos, end, what, depth = 0) {
         throw new ApcaFormatError(`${what}: unsupported msgpack type byte 0x${t.toString(16)}`, start);
     }
   }
+  if (boxFloats && (t === 0xca || t === 0xcb)) value = new Number(value); // eslint-disable-line no-new-wrappers
   return [value, pos];
 }
 
 /** Reads exactly one msgpack value filling bytes[pos, end). */
-export function readMsgpackWhole(bytes, pos, end, what) {
-  const [value, next] = readMsgpack(bytes, pos, end, what);
+export function readMsgpackWhole(bytes, pos, end, what, boxFloats = false) {
+  const [value, next] = readMsgpack(bytes, pos, end, what, 0, boxFloats);
   if (next !== end) {
     throw new ApcaFormatError(`${what}: ${end - next} byte(s) after the msgpack value`, next);
   }
+  return value;
+}
+
+/** The value with every boxed float (readMsgpack's `boxFloats`) turned back into a number. */
+export function unbox(value) {
+  if (value instanceof Number) return value.valueOf();
+  if (Array.isArray(value)) return value.map(unbox);
+  if (value instanceof Map) return new Map([...value].map(([k, v]) => [k, unbox(v)]));
   return value;
 }

@@ -128,27 +128,26 @@ export function unpredictLevels(lv, residual, w, out) {
 }
 
 /**
- * Morton order of the vertices on the mean's bounding box (§6.4, `predict` 0): 10 bits per axis,
- * x in the lowest bit, ties by index. `mean` is the dequantised [V, 3] mean (binary64).
+ * Morton order of the vertices (§6.4, `predict` 0) from the decoded MEAN codes (integers, [V, 3]):
+ * per axis g = trunc(((q − lo) / d) · 1023) with d the axis' extent (1 where it is 0), 10 bits per
+ * axis interleaved with x in the lowest bit; vertices by (key, index).
  */
-export function mortonOrder(mean, V) {
+export function mortonOrder(codes, V) {
   const lo = [Infinity, Infinity, Infinity];
   const hi = [-Infinity, -Infinity, -Infinity];
   for (let v = 0; v < V; v++) {
     for (let a = 0; a < 3; a++) {
-      const x = mean[3 * v + a];
+      const x = codes[3 * v + a];
       if (x < lo[a]) lo[a] = x;
       if (x > hi[a]) hi[a] = x;
     }
   }
+  const d = [0, 1, 2].map((a) => hi[a] - lo[a] || 1);
   const keys = new Float64Array(V);
+  const cell = [0, 0, 0];
   for (let v = 0; v < V; v++) {
+    for (let a = 0; a < 3; a++) cell[a] = Math.trunc(((codes[3 * v + a] - lo[a]) / d[a]) * 1023);
     let key = 0;
-    const cell = [0, 0, 0];
-    for (let a = 0; a < 3; a++) {
-      const ext = hi[a] - lo[a];
-      cell[a] = ext > 0 ? Math.min(1023, Math.max(0, Math.floor(((mean[3 * v + a] - lo[a]) / ext) * 1023))) : 0;
-    }
     for (let bit = 9; bit >= 0; bit--) {
       for (let a = 2; a >= 0; a--) key = key * 2 + ((cell[a] >> bit) & 1);
     }

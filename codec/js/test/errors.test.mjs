@@ -3,7 +3,7 @@
 import assert from 'node:assert/strict';
 import test from 'node:test';
 
-import { ApcaError, ApcaFormatError, ApcaVersionError, decode } from '../src/apca.mjs';
+import { ApcaError, ApcaFormatError, ApcaVersionError, decode, readContainer } from '../src/apca.mjs';
 import { msgpack, pack, unpack, vectorBytes, vectorIndex, withHead, withPayload } from './util.mjs';
 
 const NAMES = Object.keys(vectorIndex());
@@ -97,13 +97,17 @@ test('HEAD fields are validated before any stream', () => {
     [(h) => h.delete('V'), /V = /],
     [(h) => h.set('T', 0), /predict = 1 requires T > 0/],
     [(h) => h.set('affine', true), /lin|AFFINE/],
-    [(h) => h.set('predict', 0), /predict_w/],
+    [(h) => h.get('steps').set('mean', 1), /steps.mean = 1, expected a msgpack float/],
+    [(h) => h.get('steps').set('coeffs', [new Number(0.5), 2, new Number(0.5)]), /steps.coeffs\[1\] = 2, expected a msgpack float/],
+    [(h) => h.get('steps').set('lin', new Number(Infinity)), /steps.lin/],
   ];
   for (const [edit, pattern] of cases) refused(withHead(bytes, edit), ApcaFormatError, pattern);
   const ctx = vectorBytes('rd_context');
   refused(withHead(ctx, (h) => { h.set('predict', 0); h.set('predict_w', 0); }), ApcaFormatError, /entropy 3 requires predict = 1/);
-  // Unknown keys are ignored.
+  // Unknown keys are ignored, and so is predict_w with predict 0.
   assert.deepEqual(decode(withHead(bytes, (h) => h.set('future', [1, 2]))).frames, decode(bytes).frames);
+  const idx = vectorBytes('rd_index');
+  assert.deepEqual(decode(withHead(idx, (h) => h.set('predict_w', 3))).frames, decode(idx).frames);
 });
 
 test('the decoded-size bound of §9.1 is checked before decoding, naming the chunk', () => {
@@ -116,7 +120,13 @@ test('the decoded-size bound of §9.1 is checked before decoding, naming the chu
 test('codec 1: a zstd frame of the wrong declared size is refused before decompressing', () => {
   const tiny = vectorBytes('tiny');
   refused(withHead(tiny, (h) => h.set('V', 5)), ApcaFormatError, /MEAN: zstd frame declares 48 bytes, expected 4·15/);
-  refused(withPayload(tiny, 2, (p) => Uint8Array.of(...p, 0)), ApcaFormatError, /MEAN: zstd/);
+  refused(withPayload(tiny, 2, (p) => Uint8Array.of(...p, 0)), ApcaFormatError, /MEAN: 1 byte\(s\) after the zstd frame/);
+  // A skippable frame after the frame (zstd tools skip it; the format does not).
+  const skippable = [0x50, 0x2a, 0x4d, 0x18, 1, 0, 0, 0, 7];
+  const bad = withPayload(tiny, 3, (p) => Uint8Array.of(...p, ...skippable));
+  const e = refused(bad, ApcaFormatError, /BASES: 9 byte\(s\) after/);
+  const bases = readContainer(bad).chunks.find((c) => c.type === 3);
+  assert.equal(e.offset, bases.start + bases.length - skippable.length);
   refused(withPayload(tiny, 2, (p) => p.subarray(0, p.length - 1)), ApcaFormatError, /MEAN: zstd/);
 });
 
@@ -170,4 +180,22 @@ test('errors are ApcaError subclasses with a byte offset where one is known', ()
   assert.equal(e.offset, 0);
   assert.throws(() => decode([1, 2, 3]), TypeError);
   assert.deepEqual(Array.from(msgpack({ a: 1 })), [0xdf, 0, 0, 0, 1, 0xdb, 0, 0, 0, 1, 0x61, 1]);
+});
+
+test('FACES with T = 0: MAY be present with 0 codes, refused with any', () => {
+  const idx = vectorBytes('rd_index');
+  const tiny = unpack(vectorBytes('tiny'));
+  const chunks = unpack(idx);
+  // A zstd frame of empty content: magic, single-segment header with FCS 0, one empty raw block.
+  const empty = Uint8Array.of(0x28, 0xb5, 0x2f, 0xfd, 0x20, 0x00, 0x01, 0x00, 0x00);
+  const ok = decode(pack([...chunks, { type: 6, flags: 0, payload: empty }], { minor: 1 }));
+  assert.deepEqual(ok.frames, decode(idx).frames);
+  assert.equal(ok.faces, null);
+  const faces = tiny.find((c) => c.type === 6);
+  refused(pack([...chunks, faces], { minor: 1 }), ApcaFormatError, /FACES: zstd frame declares 48 bytes, expected 4·0 = 0/);
+});
+
+test('frames that overflow float32 are refused', () => {
+  const bytes = vectorBytes('rd_index');
+  refused(withHead(bytes, (h) => h.get('steps').set('mean', new Number(1e36))), ApcaFormatError, /overflows float32/);
 });

@@ -23,7 +23,10 @@ export function vectorNpz(name) {
   return readNpz(new Uint8Array(readFileSync(join(VECTORS, `${name}.npz`))));
 }
 
-/** MessagePack encoding of JS values (Map/object → map, Array → array, number → int or f64). */
+/**
+ * MessagePack encoding of JS values (Map/object → map, Array → array, an integer number → int,
+ * another number or a Number object → float64).
+ */
 export function msgpack(value) {
   const out = [];
   const u8 = (...b) => out.push(...b);
@@ -34,6 +37,11 @@ export function msgpack(value) {
     if (v === null || v === undefined) u8(0xc0);
     else if (v === true) u8(0xc3);
     else if (v === false) u8(0xc2);
+    else if (v instanceof Number) {
+      const buf = new DataView(new ArrayBuffer(8));
+      buf.setFloat64(0, v.valueOf());
+      u8(0xcb, ...new Uint8Array(buf.buffer));
+    }
     else if (typeof v === 'number' && Number.isInteger(v) && !Object.is(v, -0) && Math.abs(v) < 2 ** 53) {
       if (v >= 0 && v < 128) u8(v);
       else if (v < 0 && v >= -32) u8(v + 256);
@@ -100,10 +108,10 @@ export function pack(chunks, { major = 1, minor = 2 } = {}) {
   return out;
 }
 
-/** The HEAD map of a file. */
+/** The HEAD map of a file, floats boxed (Number objects) so that they are written back as floats. */
 export function headOf(bytes) {
   const head = unpack(bytes)[0];
-  return readMsgpackWhole(head.payload, 0, head.payload.length, 'HEAD');
+  return readMsgpackWhole(head.payload, 0, head.payload.length, 'HEAD', true);
 }
 
 /** The file with its HEAD map edited by `edit(map)`. */
