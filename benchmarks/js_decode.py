@@ -1,9 +1,10 @@
 """The JavaScript decoder (codec/js, Node) against the Python decoder, full decode from bytes.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/js_decode.py [--data ../shared/data/anim] [--kg 0.5]
-        [--rounds 3] [--repeat 5] [--out benchmarks/results/js_decode.txt]
+        [--rounds 3] [--repeat 5] [--out benchmarks/results/js_decode.txt] [--keep DIR]
 
-Each clip is encoded with the `apca encode --kg` CLI into a temporary folder. Mvf/s = million
+Each clip is encoded with the `apca encode --kg` CLI into a temporary folder (or into --keep DIR,
+where files already there are reused: the encode takes minutes). Mvf/s = million
 vertex-frames per second from the compressed bytes in memory to float32 [F, V, 3]: Python is
 `apca.decode_frames(apca.decode(data))`, JS is `decodeFrames(decodeModel(bytes))` in one Node
 process (codec/js/bench.mjs, after one warm-up decode). A/B alternate for --rounds rounds, best
@@ -62,14 +63,20 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="A/B rounds (default 3)")
     parser.add_argument("--repeat", type=int, default=5, help="best of N per round (default 5)")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "js_decode.txt"))
+    parser.add_argument("--keep", help="folder for the encoded clips, reused when present")
     args = parser.parse_args()
     clips = sorted(pathlib.Path(args.data).glob("*.npz"))
     if not clips:
         sys.exit(f"no .npz animations under {args.data}")
     with tempfile.TemporaryDirectory() as tmp:
+        folder = pathlib.Path(args.keep or tmp)
+        folder.mkdir(parents=True, exist_ok=True)
         files = []
         for clip in clips:
-            out = pathlib.Path(tmp) / f"{clip.stem}.apca"
+            out = folder / f"{clip.stem}_kg{args.kg:g}.apca"
+            files.append(out)
+            if out.exists():
+                continue
             subprocess.run(
                 [sys.executable, "-m", "apca", "encode", str(clip), "-o", str(out)]
                 + ["--kg", str(args.kg)],
@@ -77,11 +84,10 @@ def main() -> None:
                 env={**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{ROOT / 'codec'}"},
                 stdout=subprocess.DEVNULL,
             )
-            files.append(out)
         datas = {f.name: f.read_bytes() for f in files}
         for f in files:  # the two decoders agree
             want = apca.decode_frames(apca.decode(datas[f.name]))
-            js = f.with_suffix(".f32")
+            js = pathlib.Path(tmp) / f"{f.stem}.f32"
             subprocess.run(["node", str(JS / "cli.mjs"), "decode", str(f), str(js)], check=True)
             got = np.fromfile(js, np.float32).reshape(want.shape)
             err = float(np.abs(got - want).max()) / jaxsimp.bbox_diagonal(want)
@@ -114,8 +120,9 @@ def main() -> None:
         d = js[name]
         vf = d["F"] * d["V"] / 1e6
         ratios.append(py[name] / d["full_s"])
+        clip = name.removesuffix(f"_kg{args.kg:g}.apca")
         lines.append(
-            f"{name.removesuffix('.apca'):<16} {d['F']:>5} {d['V']:>6} {d['entropy']:>5} "
+            f"{clip:<16} {d['F']:>5} {d['V']:>6} {d['entropy']:>5} "
             f"{d['bytes']:>8} {py[name]:>9.4f} {vf / py[name]:>8.2f} {d['full_s']:>8.4f} "
             f"{vf / d['full_s']:>8.2f} {ratios[-1]:>6.2f} {d['model_s']:>10.4f} "
             f"{d['frames_s']:>11.4f}"

@@ -55,7 +55,8 @@ function gTable(j, L) {
  * The quantised CDF of the model over s ∈ [−L, L] (index s + L), as constriction 0.5's
  * `Categorical(perfect=False)` builds it from binary64 probabilities: every symbol gets one
  * slot plus ⌊cum · (2^24 − N) / Σp⌋ of the rest, cum the running binary64 sum of the
- * probabilities before it. Returns an Int32Array of N + 1 entries (cdf[N] = 2^24).
+ * probabilities before it. Returns {cdf: Int32Array of N + 1 entries (cdf[N] = 2^24), lut, shift}:
+ * lut[b] is the last symbol whose cdf is ≤ b · 2^shift, where a decoder's search starts.
  *
  * `word` is the 3-byte model word; `signed` selects §6.5's sign-skewed model (codec 3).
  */
@@ -99,7 +100,15 @@ export function modelCdf(L, word, signed) {
   for (let i = 0; i < n; i++) {
     if (cdf[i + 1] <= cdf[i]) throw new ApcaFormatError(`ANS model (L=${L}, word 0x${word.toString(16)}) is not invertible`);
   }
-  return cdf;
+  const bits = Math.min(12, Math.max(4, Math.ceil(Math.log2(n)) + 1));
+  const shift = PRECISION - bits;
+  const lut = new Int32Array(1 << bits);
+  for (let b = 0, sym = 0; b < 1 << bits; b++) {
+    const q = b << shift;
+    while (cdf[sym + 1] <= q) sym++;
+    lut[b] = sym;
+  }
+  return { cdf, lut, shift };
 }
 
 /** constriction's AnsCoder<u32, u64> decoder over the stream's words (a stack). */
@@ -130,28 +139,27 @@ export class AnsDecoder {
     }
   }
 
-  /** Pops one symbol index with the quantised CDF `cdf` of `n` symbols. */
-  pop(cdf, n) {
+  /** Pops one symbol index under a model of modelCdf. */
+  pop(model) {
     const lo = this.lo;
     const quantile = lo & MASK;
-    // Binary search for cdf[i] ≤ quantile < cdf[i + 1].
-    let a = 0;
-    let b = n;
-    while (b - a > 1) {
-      const mid = (a + b) >>> 1;
-      if (cdf[mid] <= quantile) a = mid;
-      else b = mid;
-    }
+    // The symbol a with cdf[a] ≤ quantile < cdf[a + 1], from the lookup table's start.
+    const cdf = model.cdf;
+    let a = model.lut[quantile >>> model.shift];
+    while (cdf[a + 1] <= quantile) a++;
     const prob = cdf[a + 1] - cdf[a];
     const rem = quantile - cdf[a];
     // state >> 24 = ah · 2^24 + bl, ah < 2^16, bl < 2^24; new = (state >> 24) · prob + rem.
     const hi = this.hi;
     const ah = hi >>> 16;
     const bl = ((hi & 0xffff) << 8) | (lo >>> 24);
+    // (Floors, not %: a binary64 remainder is a slow library call.)
     const y = ah * prob; // < 2^40, contributes y · 2^24
-    const x = bl * prob + rem + (y % 256) * ONE; // < 2^49
-    let nhi = Math.floor(y / 256) + Math.floor(x / TWO32);
-    let nlo = x % TWO32;
+    const yh = Math.floor(y / 256);
+    const x = bl * prob + rem + (y - yh * 256) * ONE; // < 2^49
+    const xh = Math.floor(x / TWO32);
+    let nhi = yh + xh;
+    let nlo = x - xh * TWO32;
     if (nhi === 0 && this.ptr > 0) {
       nhi = nlo;
       nlo = this.words[--this.ptr];
@@ -206,10 +214,9 @@ export class BlockStream {
     } else if (L > MAX_MODEL_L) {
       for (let i = 0; i < n; i++) out[i] = h.zigzag();
     } else {
-      const cdf = this.model(L);
-      const size = 2 * L + 1;
+      const model = this.model(L);
       const ans = this.ans;
-      for (let i = 0; i < n; i++) out[i] = ans.pop(cdf, size) - L;
+      for (let i = 0; i < n; i++) out[i] = ans.pop(model) - L;
     }
     return out;
   }

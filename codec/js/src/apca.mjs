@@ -271,6 +271,9 @@ function classOf(a, edges) {
   return c;
 }
 
+// classOf(t, EDGES3) for t = 0..28 (t ≥ 28: class 7).
+const CLASS3 = Uint8Array.from({ length: 29 }, (_, t) => classOf(t, EDGES3));
+
 function decodeMeanAns(stream, head, lv, what) {
   const V = head.V;
   const mean = new Float64Array(3 * V); // codes, [V, 3]
@@ -366,15 +369,15 @@ function contextRow(stream, lv, act, rpos, what) {
     const pos = h.pos;
     const Lc = h.varint();
     if (Lc > L) throw new ApcaFormatError(`${what}: class ${c}'s L = ${Lc} above the row's L = ${L}`, pos);
-    models.push(Lc > 0 ? { L: Lc, cdf: stream.model(Lc), n: 2 * Lc + 1 } : null);
+    models.push(Lc > 0 ? { L: Lc, model: stream.model(Lc) } : null);
   }
-  // Residuals by vertex for the parents' lookups; positions map back through `order`.
+  // Residuals by vertex, for the parents' lookups.
   const rv = new Float64Array(V);
-  const posOf = new Uint32Array(V);
-  for (let p = 0; p < V; p++) posOf[order[p]] = p;
   const ans = stream.ans;
   const cls = new Uint8Array(V);
   const sign = new Int8Array(V);
+  const byClass = new Uint32Array(V);
+  const count = new Int32Array(9);
   for (let l = 0; l < nLevels; l++) {
     const s = levelStart[l];
     const e = levelStart[l + 1];
@@ -393,15 +396,20 @@ function contextRow(stream, lv, act, rpos, what) {
         t += 2 * mx;
         if (sum < 0) sg = -1;
       }
-      cls[p] = classOf(t, EDGES3);
+      cls[p] = t >= 28 ? 7 : CLASS3[t];
       sign[p] = sg;
     }
+    // The level's positions by class (a counting sort keeps level order within a class).
+    count.fill(0);
+    for (let p = s; p < e; p++) count[cls[p] + 1]++;
+    for (let c = 0; c < 8; c++) count[c + 1] += count[c];
+    for (let p = s; p < e; p++) byClass[s + count[cls[p]]++] = p;
+    let q = s;
     for (let c = 0; c < 8; c++) {
       const m = models[c];
-      for (let p = s; p < e; p++) {
-        if (cls[p] !== c) continue;
-        const sym = m ? ans.pop(m.cdf, m.n) - m.L : 0;
-        const r = sign[p] * sym;
+      for (; q < e && cls[byClass[q]] === c; q++) {
+        const p = byClass[q];
+        const r = m ? sign[p] * (ans.pop(m.model) - m.L) : 0;
         rpos[p] = r;
         rv[order[p]] = r;
       }
@@ -573,7 +581,8 @@ export function decodeModel(bytes) {
   }
 
   // Dequantisation (§5, §5.1), binary64.
-  const mean = Float64Array.from(meanCodes, (q) => q * st.mean);
+  const mean = new Float64Array(3 * V);
+  for (let i = 0; i < 3 * V; i++) mean[i] = meanCodes[i] * st.mean;
   const bases = [0, 1, 2].map((a) => {
     const out = new Float64Array(k[a] * V);
     for (let i = 0; i < k[a]; i++) {
@@ -582,7 +591,12 @@ export function decodeModel(bytes) {
     }
     return out;
   });
-  const coeffs = [0, 1, 2].map((a) => Float64Array.from(coeffCodes[a], (q) => q * st.coeffs[a]));
+  const coeffs = [0, 1, 2].map((a) => {
+    const c = coeffCodes[a];
+    const out = new Float64Array(c.length);
+    for (let i = 0; i < c.length; i++) out[i] = c[i] * st.coeffs[a];
+    return out;
+  });
   let affine = null;
   if (head.affine) {
     affine = new Float64Array(12 * F);
@@ -626,50 +640,94 @@ export function decodeModel(bytes) {
   };
 }
 
+// The reconstruction runs over blocks of 4 frames: per vertex, the dot products of its basis
+// values (bases transposed to [V, k_a], contiguous) with 4 frames' coefficients accumulate in
+// registers; the sum runs in basis order i = 0, 1, … from M (§5's formula, binary64).
+
+function transposedBases(model) {
+  if (!model._basesT) {
+    const { V, k, bases } = model;
+    model._basesT = bases.map((B, a) => {
+      const ka = k[a];
+      const t = new Float64Array(V * ka);
+      for (let i = 0; i < ka; i++) for (let v = 0; v < V; v++) t[v * ka + i] = B[i * V + v];
+      return t;
+    });
+  }
+  return model._basesT;
+}
+
 /** Frames [start, end) of a decoded model as float32 [end − start, V, 3] (binary64, rounded once). */
 export function decodeFrames(model, start = 0, end = model.F) {
-  const { F, V, k, mean, bases, coeffs, affineTrack } = model;
+  const { F, V, k, mean, coeffs, affineTrack } = model;
   if (!Number.isInteger(start) || !Number.isInteger(end) || start < 0 || end > F || start > end) {
     throw new RangeError(`decodeFrames: frames [${start}, ${end}) outside [0, ${F})`);
   }
+  const BT = transposedBases(model);
   const out = new Float32Array((end - start) * V * 3);
-  const y = [new Float64Array(V), new Float64Array(V), new Float64Array(V)];
-  for (let t = start; t < end; t++) {
+  const cb = [0, 1, 2].map((a) => new Float64Array(4 * k[a]));
+  const y = new Float64Array(12); // y[4a + j]: axis a of frame t0 + j
+  const A = new Float64Array(48); // 4 frames' affine, identity when there is no track
+  const stride = V * 3;
+  for (let t0 = start; t0 < end; t0 += 4) {
+    const n = Math.min(4, end - t0);
     for (let a = 0; a < 3; a++) {
-      const ya = y[a];
-      for (let v = 0; v < V; v++) ya[v] = mean[3 * v + a];
       const ka = k[a];
-      const B = bases[a];
       const C = coeffs[a];
-      for (let i = 0; i < ka; i++) {
-        const c = C[t * ka + i];
-        const off = i * V;
-        for (let v = 0; v < V; v++) ya[v] += c * B[off + v];
+      const c = cb[a];
+      for (let i = 0; i < ka; i++) for (let j = 0; j < 4; j++) c[4 * i + j] = j < n ? C[(t0 + j) * ka + i] : 0;
+    }
+    for (let j = 0; j < 4; j++) {
+      for (let e = 0; e < 12; e++) {
+        A[12 * j + e] = affineTrack && j < n ? affineTrack[12 * (t0 + j) + e] : e % 4 === 0 && e < 9 ? 1 : 0;
       }
     }
-    const o = (t - start) * V * 3;
-    if (affineTrack) {
-      const A = affineTrack.subarray(12 * t, 12 * t + 12);
-      const [yx, yy, yz] = y;
-      for (let v = 0; v < V; v++) {
-        const x0 = yx[v];
-        const x1 = yy[v];
-        const x2 = yz[v];
-        out[o + 3 * v] = A[0] * x0 + A[1] * x1 + A[2] * x2 + A[9];
-        out[o + 3 * v + 1] = A[3] * x0 + A[4] * x1 + A[5] * x2 + A[10];
-        out[o + 3 * v + 2] = A[6] * x0 + A[7] * x1 + A[8] * x2 + A[11];
+    const o0 = (t0 - start) * stride;
+    for (let v = 0; v < V; v++) {
+      for (let a = 0; a < 3; a++) {
+        const ka = k[a];
+        const B = BT[a];
+        const c = cb[a];
+        const m = mean[3 * v + a];
+        let y0 = m;
+        let y1 = m;
+        let y2 = m;
+        let y3 = m;
+        const off = v * ka;
+        for (let i = 0; i < ka; i++) {
+          const b = B[off + i];
+          y0 += c[4 * i] * b;
+          y1 += c[4 * i + 1] * b;
+          y2 += c[4 * i + 2] * b;
+          y3 += c[4 * i + 3] * b;
+        }
+        y[4 * a] = y0;
+        y[4 * a + 1] = y1;
+        y[4 * a + 2] = y2;
+        y[4 * a + 3] = y3;
       }
-    } else {
-      for (let v = 0; v < V; v++) {
-        out[o + 3 * v] = y[0][v];
-        out[o + 3 * v + 1] = y[1][v];
-        out[o + 3 * v + 2] = y[2][v];
+      for (let j = 0; j < n; j++) {
+        const o = o0 + j * stride + 3 * v;
+        const x0 = y[j];
+        const x1 = y[4 + j];
+        const x2 = y[8 + j];
+        if (affineTrack) {
+          const q = 12 * j;
+          out[o] = A[q] * x0 + A[q + 1] * x1 + A[q + 2] * x2 + A[q + 9];
+          out[o + 1] = A[q + 3] * x0 + A[q + 4] * x1 + A[q + 5] * x2 + A[q + 10];
+          out[o + 2] = A[q + 6] * x0 + A[q + 7] * x1 + A[q + 8] * x2 + A[q + 11];
+        } else {
+          out[o] = x0;
+          out[o + 1] = x1;
+          out[o + 2] = x2;
+        }
       }
     }
-    for (let i = o; i < o + V * 3; i++) {
-      if (!Number.isFinite(out[i])) {
-        throw new ApcaFormatError(`frame ${t}: vertex ${Math.floor((i - o) / 3)} overflows float32 (§5: an invalid file)`);
-      }
+  }
+  for (let i = 0; i < out.length; i++) {
+    if (!Number.isFinite(out[i])) {
+      const t = start + Math.floor(i / stride);
+      throw new ApcaFormatError(`frame ${t}: vertex ${Math.floor((i % stride) / 3)} overflows float32 (§5: an invalid file)`);
     }
   }
   return out;

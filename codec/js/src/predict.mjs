@@ -46,7 +46,7 @@ export function meshLevels(V, faces) {
   const nbStart = new Uint32Array(V + 1);
   const nb = [];
   for (let v = 0; v < V; v++) {
-    const list = Array.from(adj.subarray(start[v], start[v + 1])).sort((x, y) => x - y);
+    const list = adj.subarray(start[v], start[v + 1]).sort(); // a typed array sorts numerically
     let last = -1;
     for (const w of list) {
       if (w !== last && w !== v) nb.push(w);

@@ -55,10 +55,10 @@ for (const [name, entry] of Object.entries(INDEX)) {
       }
     }
 
-    // A frame range is the same frames.
-    const mid = Math.floor(F / 2);
-    const part = decodeFrames(m, mid, F);
-    assert.deepEqual(part, r.frames.subarray(mid * V * 3));
+    // A frame range (blocks of 4 frames from an odd start) is the same frames.
+    for (const [a, b] of [[1, F], [F - 1, F], [0, Math.min(F, 5)]]) {
+      assert.deepEqual(decodeFrames(m, a, b), r.frames.slice(a * V * 3, b * V * 3), `frames [${a}, ${b})`);
+    }
   });
 }
 
