@@ -74,25 +74,26 @@ export function readContainer(bytes) {
   let pos = 20 + tableLength;
   const seen = new Set();
   for (const [i, entry] of table.entries()) {
-    if (!Array.isArray(entry) || entry.length !== 4 || !entry.every((x) => Number.isInteger(x) && x >= 0)) {
-      throw new ApcaFormatError(`chunk table entry ${i}: expected [type, flags, length, crc] of unsigned integers`, 20);
+    if (!Array.isArray(entry) || entry.length !== 4 || !entry.every((x) => Number.isInteger(x) && x >= 0 && x <= 0xffffffff)) {
+      throw new ApcaFormatError(`chunk table entry ${i}: expected [type, flags, length, crc] of unsigned 32-bit integers`, 20);
     }
     const [type, cflags, length, ccrc] = entry;
     if (pos + length > total) {
       throw new ApcaFormatError(`chunk ${i} (type ${type}): payload of ${length} bytes runs past the end of the file`, pos);
     }
-    if (type in CHUNK_NAME) {
-      if (seen.has(type)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]} appears twice`, pos);
-      seen.add(type);
-    } else if (cflags & 1) {
-      throw new ApcaFormatError(`chunk ${i}: unknown chunk type ${type} with the required flag set`, pos);
-    }
+    // The CRC first, also for a chunk that is skipped (§9.3).
     const got = crc32(bytes, pos, pos + length);
     if (got !== ccrc) {
       throw new ApcaFormatError(
         `chunk ${CHUNK_NAME[type] ?? type}: CRC-32 expected 0x${ccrc.toString(16)}, computed 0x${got.toString(16)}`,
         pos,
       );
+    }
+    if (type in CHUNK_NAME) {
+      if (seen.has(type)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]} appears twice`, pos);
+      seen.add(type);
+    } else if (cflags & 1) {
+      throw new ApcaFormatError(`chunk ${i}: unknown chunk type ${type} with the required flag set`, pos);
     }
     chunks.push({ type, flags: cflags, start: pos, length });
     pos += length;
@@ -127,7 +128,7 @@ function positive(v, name, allowZero = false, floatOnly = false) {
   if (typeof x !== 'number' || !Number.isFinite(x) || (allowZero ? x < 0 : x <= 0)) {
     throw headError(`${name} = ${JSON.stringify(x)}, expected a finite number ${allowZero ? '≥' : '>'} 0`);
   }
-  if (floatOnly && !(v instanceof Number)) throw headError(`${name} = ${x}, expected a msgpack float, not an integer`);
+  if (floatOnly && x > 0 && !(v instanceof Number)) throw headError(`${name} = ${x}, expected a msgpack float, not an integer`);
   return x;
 }
 

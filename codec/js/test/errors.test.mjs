@@ -78,6 +78,12 @@ test('unknown chunks: optional ones are skipped, required ones refused', () => {
   assert.deepEqual(ok.frames, decode(vectorBytes('rd_mesh')).frames);
   refused(pack([...chunks, { ...extra, flags: 1 }]), ApcaFormatError, /unknown chunk type 201/);
   refused(pack([...chunks, chunks[1]]), ApcaFormatError, /twice/);
+  // A skipped chunk's CRC is checked too.
+  const table = unpack(pack([...chunks, extra]));
+  const bad = pack([...chunks, extra]);
+  bad[bad.length - 1] ^= 1;
+  assert.equal(table.length, chunks.length + 1);
+  refused(bad, ApcaFormatError, /chunk 201: CRC-32/);
   refused(pack([chunks[1], chunks[0], ...chunks.slice(2)]), ApcaFormatError, /first chunk must be HEAD/);
   refused(pack(chunks.filter((c) => c.type !== 3)), ApcaFormatError, /BASES is missing/);
   refused(pack(chunks.map((c) => (c.type === 6 ? { ...c, flags: 0 } : c))), ApcaFormatError, /FACES: required flag/);
@@ -100,6 +106,7 @@ test('HEAD fields are validated before any stream', () => {
     [(h) => h.get('steps').set('mean', 1), /steps.mean = 1, expected a msgpack float/],
     [(h) => h.get('steps').set('coeffs', [new Number(0.5), 2, new Number(0.5)]), /steps.coeffs\[1\] = 2, expected a msgpack float/],
     [(h) => h.get('steps').set('lin', new Number(Infinity)), /steps.lin/],
+    [(h) => h.get('steps').set('lin', new Number(0.5)), /lin\/trans = 0.5\/0, expected 0 when affine is false/],
   ];
   for (const [edit, pattern] of cases) refused(withHead(bytes, edit), ApcaFormatError, pattern);
   const ctx = vectorBytes('rd_context');
@@ -108,6 +115,9 @@ test('HEAD fields are validated before any stream', () => {
   assert.deepEqual(decode(withHead(bytes, (h) => h.set('future', [1, 2]))).frames, decode(bytes).frames);
   const idx = vectorBytes('rd_index');
   assert.deepEqual(decode(withHead(idx, (h) => h.set('predict_w', 3))).frames, decode(idx).frames);
+  // lin and trans of 0 may be msgpack integers (only a positive step must be a float).
+  const zeroInts = (h) => { h.get('steps').set('lin', 0); h.get('steps').set('trans', 0); };
+  assert.deepEqual(decode(withHead(idx, zeroInts)).frames, decode(idx).frames);
 });
 
 test('the decoded-size bound of §9.1 is checked before decoding, naming the chunk', () => {
