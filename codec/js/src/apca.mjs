@@ -658,6 +658,26 @@ function transposedBases(model) {
   return model._basesT;
 }
 
+/** Vertex v of the block's n frames from y[base + 4a + j], through the affine track if any. */
+function writeVertex(out, o0, stride, v, y, base, n, A, affine) {
+  for (let j = 0; j < n; j++) {
+    const o = o0 + j * stride + 3 * v;
+    const x0 = y[base + j];
+    const x1 = y[base + 4 + j];
+    const x2 = y[base + 8 + j];
+    if (affine) {
+      const q = 12 * j;
+      out[o] = A[q] * x0 + A[q + 1] * x1 + A[q + 2] * x2 + A[q + 9];
+      out[o + 1] = A[q + 3] * x0 + A[q + 4] * x1 + A[q + 5] * x2 + A[q + 10];
+      out[o + 2] = A[q + 6] * x0 + A[q + 7] * x1 + A[q + 8] * x2 + A[q + 11];
+    } else {
+      out[o] = x0;
+      out[o + 1] = x1;
+      out[o + 2] = x2;
+    }
+  }
+}
+
 /** Frames [start, end) of a decoded model as float32 [end − start, V, 3] (binary64, rounded once). */
 export function decodeFrames(model, start = 0, end = model.F) {
   const { F, V, k, mean, coeffs, affineTrack } = model;
@@ -667,7 +687,7 @@ export function decodeFrames(model, start = 0, end = model.F) {
   const BT = transposedBases(model);
   const out = new Float32Array((end - start) * V * 3);
   const cb = [0, 1, 2].map((a) => new Float64Array(4 * k[a]));
-  const y = new Float64Array(12); // y[4a + j]: axis a of frame t0 + j
+  const y = new Float64Array(24); // y[12u + 4a + j]: vertex v + u, axis a, frame t0 + j
   const A = new Float64Array(48); // 4 frames' affine, identity when there is no track
   const stride = V * 3;
   for (let t0 = start; t0 < end; t0 += 4) {
@@ -684,7 +704,54 @@ export function decodeFrames(model, start = 0, end = model.F) {
       }
     }
     const o0 = (t0 - start) * stride;
-    for (let v = 0; v < V; v++) {
+    let v = 0;
+    for (; v + 2 <= V; v += 2) {
+      // Two vertices × four frames: 8 accumulators share each basis and coefficient load.
+      for (let a = 0; a < 3; a++) {
+        const ka = k[a];
+        const B = BT[a];
+        const c = cb[a];
+        const m = mean[3 * v + a];
+        const mm = mean[3 * v + 3 + a];
+        let y0 = m;
+        let y1 = m;
+        let y2 = m;
+        let y3 = m;
+        let z0 = mm;
+        let z1 = mm;
+        let z2 = mm;
+        let z3 = mm;
+        const off = v * ka;
+        const off2 = off + ka;
+        for (let i = 0; i < ka; i++) {
+          const b = B[off + i];
+          const d = B[off2 + i];
+          const c0 = c[4 * i];
+          const c1 = c[4 * i + 1];
+          const c2 = c[4 * i + 2];
+          const c3 = c[4 * i + 3];
+          y0 += c0 * b;
+          y1 += c1 * b;
+          y2 += c2 * b;
+          y3 += c3 * b;
+          z0 += c0 * d;
+          z1 += c1 * d;
+          z2 += c2 * d;
+          z3 += c3 * d;
+        }
+        y[4 * a] = y0;
+        y[4 * a + 1] = y1;
+        y[4 * a + 2] = y2;
+        y[4 * a + 3] = y3;
+        y[12 + 4 * a] = z0;
+        y[12 + 4 * a + 1] = z1;
+        y[12 + 4 * a + 2] = z2;
+        y[12 + 4 * a + 3] = z3;
+      }
+      writeVertex(out, o0, stride, v, y, 0, n, A, affineTrack !== null);
+      writeVertex(out, o0, stride, v + 1, y, 12, n, A, affineTrack !== null);
+    }
+    for (; v < V; v++) {
       for (let a = 0; a < 3; a++) {
         const ka = k[a];
         const B = BT[a];
@@ -707,22 +774,7 @@ export function decodeFrames(model, start = 0, end = model.F) {
         y[4 * a + 2] = y2;
         y[4 * a + 3] = y3;
       }
-      for (let j = 0; j < n; j++) {
-        const o = o0 + j * stride + 3 * v;
-        const x0 = y[j];
-        const x1 = y[4 + j];
-        const x2 = y[8 + j];
-        if (affineTrack) {
-          const q = 12 * j;
-          out[o] = A[q] * x0 + A[q + 1] * x1 + A[q + 2] * x2 + A[q + 9];
-          out[o + 1] = A[q + 3] * x0 + A[q + 4] * x1 + A[q + 5] * x2 + A[q + 10];
-          out[o + 2] = A[q + 6] * x0 + A[q + 7] * x1 + A[q + 8] * x2 + A[q + 11];
-        } else {
-          out[o] = x0;
-          out[o + 1] = x1;
-          out[o + 2] = x2;
-        }
-      }
+      writeVertex(out, o0, stride, v, y, 0, n, A, affineTrack !== null);
     }
   }
   for (let i = 0; i < out.length; i++) {

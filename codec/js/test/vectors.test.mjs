@@ -11,6 +11,38 @@ import { errorOverDiagonal, vectorBytes, vectorIndex, vectorNpz } from './util.m
 
 const INDEX = vectorIndex();
 
+/** §5's formula, one frame, vertex and axis at a time, in binary64 (the kernel's reference). */
+function naiveFrames(m) {
+  const { F, V, k, mean, bases, coeffs, affineTrack: A } = m;
+  const out = new Float32Array(F * V * 3);
+  for (let t = 0; t < F; t++) {
+    for (let v = 0; v < V; v++) {
+      const y = [0, 1, 2].map((a) => {
+        let s = mean[3 * v + a];
+        for (let i = 0; i < k[a]; i++) s += coeffs[a][t * k[a] + i] * bases[a][i * V + v];
+        return s;
+      });
+      for (let r = 0; r < 3; r++) {
+        out[(t * V + v) * 3 + r] = A
+          ? A[12 * t + 3 * r] * y[0] + A[12 * t + 3 * r + 1] * y[1] + A[12 * t + 3 * r + 2] * y[2] + A[12 * t + 9 + r]
+          : y[r];
+      }
+    }
+  }
+  return out;
+}
+
+/** The model restricted to its first V − 1 vertices (an odd count where V is even). */
+function dropLastVertex(m) {
+  const V = m.V - 1;
+  const bases = m.bases.map((B, a) => {
+    const out = new Float64Array(m.k[a] * V);
+    for (let i = 0; i < m.k[a]; i++) out.set(B.subarray(i * m.V, i * m.V + V), i * V);
+    return out;
+  });
+  return { ...m, V, mean: m.mean.slice(0, 3 * V), bases, _basesT: undefined };
+}
+
 test('the index lists the vectors of every codec', () => {
   const names = Object.keys(INDEX);
   assert.ok(names.length >= 7, `only ${names.length} vectors`);
@@ -55,6 +87,12 @@ for (const [name, entry] of Object.entries(INDEX)) {
       }
     }
 
+    // The blocked kernel is §5's formula, for even and odd vertex counts.
+    assert.deepEqual(r.frames, naiveFrames(m));
+    if (V > 1) {
+      const odd = dropLastVertex(m);
+      assert.deepEqual(decodeFrames(odd), naiveFrames(odd));
+    }
     // A frame range (blocks of 4 frames from an odd start) is the same frames.
     for (const [a, b] of [[1, F], [F - 1, F], [0, Math.min(F, 5)]]) {
       assert.deepEqual(decodeFrames(m, a, b), r.frames.slice(a * V * 3, b * V * 3), `frames [${a}, ${b})`);
