@@ -171,5 +171,6 @@ def test_viewer_shows_the_decoded_frame_in_chromium(node, tmp_path):
     assert info["bpvf"] == pytest.approx(8 * len(data) / (want.shape[0] * want.shape[1]))
     assert info["targetKg"] == 0.5 and info["kg"] == pytest.approx(0.0, abs=1e-4)
     assert result["played"] > 0, "play did not advance the frame"
-    assert result["pixels"]["drawn"] > 0.01 * result["pixels"]["total"], result["pixels"]
+    pixels = result["pixels"]  # the decoded mesh on the left half, the reference on the right
+    assert min(pixels["left"], pixels["right"]) > 0.005 * pixels["total"], pixels
     assert shot.stat().st_size > 1000 and not result["console"], result["console"]

@@ -6,7 +6,7 @@
 //       --frame T --out result.json --screenshot shot.png [--chromium /usr/bin/chromium]
 //
 // result.json: {info, positions (frame T, V·3 numbers as the mesh's buffer holds them), pixels
-// (canvas pixels that differ from the background), played (frames advanced while playing),
+// (canvas pixels that differ from the background, in all and per half: decoded | reference), played (frames advanced while playing),
 // webgl (the renderer string), console (page errors)}. Exit 1 when the page reports an error.
 
 import { mkdtempSync, rmSync, writeFileSync } from 'node:fs';
@@ -75,10 +75,14 @@ try {
     g.drawImage(src, 0, 0);
     const d = g.getImageData(0, 0, c.width, c.height).data;
     let n = 0;
+    let left = 0;
     for (let i = 0; i < d.length; i += 4) {
-      if (Math.abs(d[i] - 0x20) + Math.abs(d[i + 1] - 0x24) + Math.abs(d[i + 2] - 0x2b) > 24) n++;
+      if (Math.abs(d[i] - 0x20) + Math.abs(d[i + 1] - 0x24) + Math.abs(d[i + 2] - 0x2b) > 24) {
+        n++;
+        if ((i / 4) % c.width < c.width / 2) left++;
+      }
     }
-    return { drawn: n, total: c.width * c.height };
+    return { drawn: n, left, right: n - left, total: c.width * c.height };
   });
   await page.screenshot({ path: opts.screenshot });
   // Play for a moment: the frame moves on.
