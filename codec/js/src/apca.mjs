@@ -16,6 +16,7 @@ import {
   readMsgpackWhole,
   unbox,
 } from './bytes.mjs';
+import { wasmReconstructor } from './kernel_wasm.mjs';
 import { checkFaces, meshLevels, mortonOrder, unpredictLevels } from './predict.mjs';
 
 export { ApcaError, ApcaFormatError, ApcaVersionError };
@@ -678,12 +679,88 @@ function writeVertex(out, o0, stride, v, y, base, n, A, affine) {
   }
 }
 
-/** Frames [start, end) of a decoded model as float32 [end − start, V, 3] (binary64, rounded once). */
-export function decodeFrames(model, start = 0, end = model.F) {
-  const { F, V, k, mean, coeffs, affineTrack } = model;
+/**
+ * Frames [start, end) of a decoded model as float32 [end − start, V, 3] (binary64, rounded once).
+ * `kernel`: 'auto' (WebAssembly SIMD where the engine has it), 'wasm' or 'js'; the same bits.
+ */
+export function decodeFrames(model, start = 0, end = model.F, { kernel = 'auto' } = {}) {
+  const { F, V, k, mean, bases, affineTrack } = model;
   if (!Number.isInteger(start) || !Number.isInteger(end) || start < 0 || end > F || start > end) {
     throw new RangeError(`decodeFrames: frames [${start}, ${end}) outside [0, ${F})`);
   }
+  if (!['auto', 'wasm', 'js'].includes(kernel)) throw new TypeError(`decodeFrames: kernel = ${kernel}, expected 'auto', 'wasm' or 'js'`);
+  let out;
+  if (kernel !== 'js') {
+    if (model._wasm === undefined) model._wasm = wasmReconstructor(V, k, mean, bases);
+    if (model._wasm) out = framesWasm(model, start, end);
+    else if (kernel === 'wasm') throw new Error('decodeFrames: this engine has no WebAssembly SIMD');
+  }
+  out ??= framesJs(model, start, end);
+  const stride = V * 3;
+  for (let i = 0; i < out.length; i++) {
+    if (!Number.isFinite(out[i])) {
+      const t = start + Math.floor(i / stride);
+      throw new ApcaFormatError(`frame ${t}: vertex ${Math.floor((i % stride) / 3)} overflows float32 (§5: an invalid file)`);
+    }
+  }
+  return out;
+}
+
+/** The block's 4 frames' affine matrices (identity without a track) into A (48 values). */
+function blockAffine(A, affineTrack, t0, n) {
+  for (let j = 0; j < 4; j++) {
+    for (let e = 0; e < 12; e++) {
+      A[12 * j + e] = affineTrack && j < n ? affineTrack[12 * (t0 + j) + e] : e % 4 === 0 && e < 9 ? 1 : 0;
+    }
+  }
+}
+
+function framesWasm(model, start, end) {
+  const { V, k, coeffs, affineTrack } = model;
+  const R = model._wasm;
+  const out = new Float32Array((end - start) * V * 3);
+  const A = new Float64Array(48);
+  const stride = V * 3;
+  const Vp = R.Vp;
+  for (let t0 = start; t0 < end; t0 += 4) {
+    const n = Math.min(4, end - t0);
+    for (let a = 0; a < 3; a++) {
+      const ka = k[a];
+      const C = coeffs[a];
+      const c = R.c[a];
+      for (let i = 0; i < ka; i++) for (let j = 0; j < 4; j++) c[4 * i + j] = j < n ? C[(t0 + j) * ka + i] : 0;
+      R.run(a);
+    }
+    blockAffine(A, affineTrack, t0, n);
+    const [yx, yy, yz] = R.y;
+    for (let j = 0; j < n; j++) {
+      const o = (t0 - start + j) * stride;
+      const yo = j * Vp;
+      if (affineTrack) {
+        const q = 12 * j;
+        const [a0, a1, a2, a3, a4, a5, a6, a7, a8, u0, u1, u2] = A.subarray(q, q + 12);
+        for (let v = 0; v < V; v++) {
+          const x0 = yx[yo + v];
+          const x1 = yy[yo + v];
+          const x2 = yz[yo + v];
+          out[o + 3 * v] = a0 * x0 + a1 * x1 + a2 * x2 + u0;
+          out[o + 3 * v + 1] = a3 * x0 + a4 * x1 + a5 * x2 + u1;
+          out[o + 3 * v + 2] = a6 * x0 + a7 * x1 + a8 * x2 + u2;
+        }
+      } else {
+        for (let v = 0; v < V; v++) {
+          out[o + 3 * v] = yx[yo + v];
+          out[o + 3 * v + 1] = yy[yo + v];
+          out[o + 3 * v + 2] = yz[yo + v];
+        }
+      }
+    }
+  }
+  return out;
+}
+
+function framesJs(model, start, end) {
+  const { V, k, mean, coeffs, affineTrack } = model;
   const BT = transposedBases(model);
   const out = new Float32Array((end - start) * V * 3);
   const cb = [0, 1, 2].map((a) => new Float64Array(4 * k[a]));
@@ -698,11 +775,7 @@ export function decodeFrames(model, start = 0, end = model.F) {
       const c = cb[a];
       for (let i = 0; i < ka; i++) for (let j = 0; j < 4; j++) c[4 * i + j] = j < n ? C[(t0 + j) * ka + i] : 0;
     }
-    for (let j = 0; j < 4; j++) {
-      for (let e = 0; e < 12; e++) {
-        A[12 * j + e] = affineTrack && j < n ? affineTrack[12 * (t0 + j) + e] : e % 4 === 0 && e < 9 ? 1 : 0;
-      }
-    }
+    blockAffine(A, affineTrack, t0, n);
     const o0 = (t0 - start) * stride;
     let v = 0;
     for (; v + 2 <= V; v += 2) {
@@ -775,12 +848,6 @@ export function decodeFrames(model, start = 0, end = model.F) {
         y[4 * a + 3] = y3;
       }
       writeVertex(out, o0, stride, v, y, 0, n, A, affineTrack !== null);
-    }
-  }
-  for (let i = 0; i < out.length; i++) {
-    if (!Number.isFinite(out[i])) {
-      const t = start + Math.floor(i / stride);
-      throw new ApcaFormatError(`frame ${t}: vertex ${Math.floor((i % stride) / 3)} overflows float32 (§5: an invalid file)`);
     }
   }
   return out;

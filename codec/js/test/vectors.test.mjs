@@ -40,7 +40,7 @@ function dropLastVertex(m) {
     for (let i = 0; i < m.k[a]; i++) out.set(B.subarray(i * m.V, i * m.V + V), i * V);
     return out;
   });
-  return { ...m, V, mean: m.mean.slice(0, 3 * V), bases, _basesT: undefined };
+  return { ...m, V, mean: m.mean.slice(0, 3 * V), bases, _basesT: undefined, _wasm: undefined };
 }
 
 test('the index lists the vectors of every codec', () => {
@@ -87,15 +87,22 @@ for (const [name, entry] of Object.entries(INDEX)) {
       }
     }
 
-    // The blocked kernel is §5's formula, for even and odd vertex counts.
-    assert.deepEqual(r.frames, naiveFrames(m));
-    if (V > 1) {
-      const odd = dropLastVertex(m);
-      assert.deepEqual(decodeFrames(odd), naiveFrames(odd));
+    // Both blocked kernels (WebAssembly SIMD, JavaScript) are §5's formula, bit for bit, for
+    // even and odd vertex counts.
+    const naive = naiveFrames(m);
+    assert.deepEqual(r.frames, naive);
+    for (const kernel of ['wasm', 'js']) {
+      assert.deepEqual(decodeFrames(m, 0, F, { kernel }), naive, kernel);
+      if (V > 1) {
+        const odd = dropLastVertex(m);
+        assert.deepEqual(decodeFrames(odd, 0, F, { kernel }), naiveFrames(odd), `${kernel}, V − 1`);
+      }
     }
     // A frame range (blocks of 4 frames from an odd start) is the same frames.
-    for (const [a, b] of [[1, F], [F - 1, F], [0, Math.min(F, 5)]]) {
-      assert.deepEqual(decodeFrames(m, a, b), r.frames.slice(a * V * 3, b * V * 3), `frames [${a}, ${b})`);
+    for (const [a, b] of [[1, F], [F - 1, F], [0, Math.min(F, 5)], [2, 2]]) {
+      for (const kernel of ['wasm', 'js']) {
+        assert.deepEqual(decodeFrames(m, a, b, { kernel }), r.frames.slice(a * V * 3, b * V * 3), `frames [${a}, ${b}), ${kernel}`);
+      }
     }
   });
 }
