@@ -299,6 +299,38 @@ function decodeMeanAns(stream, head, lv, what) {
   return mean;
 }
 
+// (Small functions: V8 optimises them better than the same loops inside a long one.)
+
+/** a ← ⌊a/2⌋ + |r| after a row (§6.4), and the residuals by vertex. */
+function updateActivity(act, rpos, res, order) {
+  for (let p = 0; p < act.length; p++) {
+    const r = rpos[p];
+    act[p] = Math.floor(act[p] / 2) + (r < 0 ? -r : r);
+    res[order[p]] = r;
+  }
+}
+
+/** Codes from Morton-order differences (`predict` 0): a running sum in position order. */
+function unpredictMorton(rpos, order, code) {
+  let prev = 0;
+  for (let p = 0; p < rpos.length; p++) {
+    prev += rpos[p];
+    code[order[p]] = prev;
+  }
+}
+
+/** out[offset + i] = src[offset + i] · step for i < n (binary64). */
+function scaledRow(src, step, n, out, offset) {
+  for (let i = offset; i < offset + n; i++) out[i] = src[i] * step;
+}
+
+/** out[i] = src[i] · step for i < n (binary64). */
+function scaled(src, step, n) {
+  const out = new Float64Array(n);
+  for (let i = 0; i < n; i++) out[i] = src[i] * step;
+  return out;
+}
+
 /** BASES of codec 2/3: per axis {exps, weights, codes: Float64Array k_a·V (row-major)}. */
 function decodeBasesAns(stream, head, lv, morton, what) {
   const V = head.V;
@@ -332,19 +364,9 @@ function decodeBasesAns(stream, head, lv, morton, what) {
       } else {
         contextRow(stream, lv, act, rpos, what);
       }
-      for (let p = 0; p < V; p++) {
-        act[p] = Math.floor(act[p] / 2) + Math.abs(rpos[p]);
-        res[order[p]] = rpos[p];
-      }
-      if (head.predict === 1) {
-        unpredictLevels(lv, res, weights[i], code);
-      } else {
-        let prev = 0;
-        for (let p = 0; p < V; p++) {
-          prev += rpos[p];
-          code[order[p]] = prev;
-        }
-      }
+      updateActivity(act, rpos, res, order);
+      if (head.predict === 1) unpredictLevels(lv, res, weights[i], code);
+      else unpredictMorton(rpos, order, code);
       codes.set(code, i * V);
     }
     out.push({ exps, weights, codes });
@@ -583,22 +605,13 @@ export function decodeModel(bytes) {
   }
 
   // Dequantisation (§5, §5.1), binary64.
-  const mean = new Float64Array(3 * V);
-  for (let i = 0; i < 3 * V; i++) mean[i] = meanCodes[i] * st.mean;
+  const mean = scaled(meanCodes, st.mean, 3 * V);
   const bases = [0, 1, 2].map((a) => {
     const out = new Float64Array(k[a] * V);
-    for (let i = 0; i < k[a]; i++) {
-      const step = basesSteps[a][i];
-      for (let v = 0; v < V; v++) out[i * V + v] = basesCodes[a][i * V + v] * step;
-    }
+    for (let i = 0; i < k[a]; i++) scaledRow(basesCodes[a], basesSteps[a][i], V, out, i * V);
     return out;
   });
-  const coeffs = [0, 1, 2].map((a) => {
-    const c = coeffCodes[a];
-    const out = new Float64Array(c.length);
-    for (let i = 0; i < c.length; i++) out[i] = c[i] * st.coeffs[a];
-    return out;
-  });
+  const coeffs = [0, 1, 2].map((a) => scaled(coeffCodes[a], st.coeffs[a], coeffCodes[a].length));
   let affine = null;
   if (head.affine) {
     affine = new Float64Array(12 * F);
