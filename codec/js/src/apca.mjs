@@ -284,9 +284,8 @@ function decodeMeanAns(stream, head, lv, what) {
   for (let a = 0; a < 3; a++) {
     if (head.predict === 1) {
       const n0 = lv.levelStart[1];
-      const b0 = stream.block(n0, new Float64Array(n0));
-      const b1 = stream.block(V - n0, new Float64Array(V - n0));
-      for (let p = 0; p < V; p++) res[lv.order[p]] = p < n0 ? b0[p] : b1[p - n0];
+      stream.block(n0, res);
+      res.set(stream.block(V - n0, new Float64Array(V - n0)), n0); // by position (level order)
       unpredictLevels(lv, res, head.predictW, code);
     } else {
       const b0 = stream.block(1, new Float64Array(1));
@@ -301,12 +300,11 @@ function decodeMeanAns(stream, head, lv, what) {
 
 // (Small functions: V8 optimises them better than the same loops inside a long one.)
 
-/** a ← ⌊a/2⌋ + |r| after a row (§6.4), and the residuals by vertex. */
-function updateActivity(act, rpos, res, order) {
+/** a ← ⌊a/2⌋ + |r| after a row (§6.4), by position. */
+function updateActivity(act, rpos) {
   for (let p = 0; p < act.length; p++) {
     const r = rpos[p];
     act[p] = Math.floor(act[p] / 2) + (r < 0 ? -r : r);
-    res[order[p]] = r;
   }
 }
 
@@ -350,9 +348,9 @@ function decodeBasesAns(stream, head, lv, morton, what) {
     const codes = new Float64Array(ka * V);
     const act = new Float64Array(V); // by position (level order or Morton order)
     const rpos = new Float64Array(V); // residuals by position
-    const res = new Float64Array(V); // residuals by vertex
     const code = new Float64Array(V);
     const order = head.predict === 1 ? lv.order : morton;
+    const scratch = { cls: new Uint8Array(V), sign: new Int8Array(V), byClass: new Uint32Array(V) };
     for (let i = 0; i < ka; i++) {
       if (head.entropy === 2) {
         const cls = new Uint8Array(V);
@@ -362,10 +360,10 @@ function decodeBasesAns(stream, head, lv, morton, what) {
         const at = [0, 0, 0, 0, 0];
         for (let p = 0; p < V; p++) rpos[p] = blocks[cls[p]][at[cls[p]]++];
       } else {
-        contextRow(stream, lv, act, rpos, what);
+        contextRow(stream, lv, act, rpos, scratch, what);
       }
-      updateActivity(act, rpos, res, order);
-      if (head.predict === 1) unpredictLevels(lv, res, weights[i], code);
+      updateActivity(act, rpos);
+      if (head.predict === 1) unpredictLevels(lv, rpos, weights[i], code);
       else unpredictMorton(rpos, order, code);
       codes.set(code, i * V);
     }
@@ -375,10 +373,10 @@ function decodeBasesAns(stream, head, lv, morton, what) {
 }
 
 /** One codec-3 context row (§6.5): residuals by position (level order) into rpos. */
-function contextRow(stream, lv, act, rpos, what) {
+function contextRow(stream, lv, act, rpos, scratch, what) {
   const h = stream.header;
-  const { order, levelStart, nLevels, parStart, parList } = lv;
-  const V = order.length;
+  const { levelStart, nLevels, parStart, parList } = lv;
+  const V = levelStart[nLevels];
   const L = h.varint();
   if (L === 0) {
     rpos.fill(0);
@@ -395,26 +393,22 @@ function contextRow(stream, lv, act, rpos, what) {
     if (Lc > L) throw new ApcaFormatError(`${what}: class ${c}'s L = ${Lc} above the row's L = ${L}`, pos);
     models.push(Lc > 0 ? { L: Lc, model: stream.model(Lc) } : null);
   }
-  // Residuals by vertex, for the parents' lookups.
-  const rv = new Float64Array(V);
   const ans = stream.ans;
-  const cls = new Uint8Array(V);
-  const sign = new Int8Array(V);
-  const byClass = new Uint32Array(V);
+  const { cls, sign, byClass } = scratch;
   const count = new Int32Array(9);
   for (let l = 0; l < nLevels; l++) {
     const s = levelStart[l];
     const e = levelStart[l + 1];
     for (let p = s; p < e; p++) {
-      const v = order[p];
       let t = act[p];
       let sg = 1;
       if (l > 0) {
         let mx = 0;
         let sum = 0;
-        for (let k = parStart[v]; k < parStart[v + 1]; k++) {
-          const r = rv[parList[k]];
-          if (Math.abs(r) > mx) mx = Math.abs(r);
+        for (let k = parStart[p]; k < parStart[p + 1]; k++) {
+          const r = rpos[parList[k]]; // a parent, decoded with the level before
+          const m = r < 0 ? -r : r;
+          if (m > mx) mx = m;
           sum += r;
         }
         t += 2 * mx;
@@ -433,9 +427,7 @@ function contextRow(stream, lv, act, rpos, what) {
       const m = models[c];
       for (; q < e && cls[byClass[q]] === c; q++) {
         const p = byClass[q];
-        const r = m ? sign[p] * (ans.pop(m.model) - m.L) : 0;
-        rpos[p] = r;
-        rv[order[p]] = r;
+        rpos[p] = m ? sign[p] * (ans.pop(m.model) - m.L) : 0;
       }
     }
   }

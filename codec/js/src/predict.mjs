@@ -3,18 +3,11 @@
 
 import { ApcaFormatError } from './bytes.mjs';
 
-/** ⌊a / b⌋ for integers (b > 0), exact for |a| < 2^53. */
-export function floorDiv(a, b) {
-  let q = Math.floor(a / b);
-  if (q * b > a) q -= 1;
-  else if ((q + 1) * b <= a) q += 1;
-  return q;
-}
-
 /**
  * Mesh levels of V vertices over the undirected edges of `faces` (Uint32Array, 3 per triangle).
  * Returns {order (vertices by (level, index)), level (per vertex), levelStart (offsets of each
- * level in `order`), parStart/parList (CSR of each vertex's level − 1 neighbours)}.
+ * level in `order`), parStart/parList (CSR of each position's parents, its level − 1
+ * neighbours, as positions in `order`)}.
  */
 export function meshLevels(V, faces) {
   const T = faces.length / 3;
@@ -84,46 +77,55 @@ export function meshLevels(V, faces) {
   const pos = levelStart.slice(0, maxLevel + 1);
   const order = new Uint32Array(V);
   for (let v = 0; v < V; v++) order[pos[level[v]]++] = v;
+  // Parents in position space (level order): position p's parents are parList[parStart[p]..).
+  const posOf = new Uint32Array(V);
+  for (let p = 0; p < V; p++) posOf[order[p]] = p;
   const parStart = new Uint32Array(V + 1);
   const par = [];
-  for (let v = 0; v < V; v++) {
+  for (let p = 0; p < V; p++) {
+    const v = order[p];
     for (let k = nbStart[v]; k < nbStart[v + 1]; k++) {
       const w = nbList[k];
-      if (level[w] === level[v] - 1) par.push(w);
+      if (level[w] === level[v] - 1) par.push(posOf[w]);
     }
-    parStart[v + 1] = par.length;
+    parStart[p + 1] = par.length;
   }
   return { order, level, levelStart, nLevels: maxLevel + 1, parStart, parList: Uint32Array.from(par) };
 }
 
-/** ⌊(2S + n) / (2n)⌋: the rounded mean of `values` over the n parents of v (§6.4). */
-function roundedMean(values, parStart, parList, v) {
-  const n = parStart[v + 1] - parStart[v];
-  let S = 0;
-  for (let k = parStart[v]; k < parStart[v + 1]; k++) S += values[parList[k]];
-  return floorDiv(2 * S + n, 2 * n);
-}
-
 /**
- * Reconstructs codes (by vertex) from residuals (by vertex) with the level predictor of weight
- * w: code = residual + π1 + ⌊(w·(π1 − π2) + 2)/4⌋; a level-0 vertex's code is its residual.
+ * Codes by vertex (into `out`) from residuals by position (level order) with the level predictor
+ * of weight w (§6.4): code = r + π1 + ⌊(w·(π1 − π2) + 2)/4⌋; a level-0 code is its residual.
+ * The divisions are exact as Math.floor(a / b): |a| < 2^53 and b > 0 are integers, so the
+ * rounded quotient never reaches the next integer.
  */
-export function unpredictLevels(lv, residual, w, out) {
+export function unpredictLevels(lv, rpos, w, out) {
   const { order, levelStart, parStart, parList } = lv;
   const V = order.length;
+  const code = new Float64Array(V); // by position
   const pi1 = new Float64Array(V);
-  for (let p = 0; p < levelStart[1]; p++) {
-    const v = order[p];
-    out[v] = residual[v];
-    pi1[v] = out[v];
+  const n0 = levelStart[1];
+  for (let p = 0; p < n0; p++) {
+    code[p] = rpos[p];
+    pi1[p] = rpos[p];
   }
-  for (let p = levelStart[1]; p < V; p++) {
-    const v = order[p];
-    const a = roundedMean(out, parStart, parList, v);
-    const b = roundedMean(pi1, parStart, parList, v);
-    pi1[v] = a;
-    out[v] = residual[v] + a + floorDiv(w * (a - b) + 2, 4);
+  for (let p = n0; p < V; p++) {
+    let s1 = 0;
+    let s2 = 0;
+    const k0 = parStart[p];
+    const k1 = parStart[p + 1];
+    for (let k = k0; k < k1; k++) {
+      const u = parList[k];
+      s1 += code[u];
+      s2 += pi1[u];
+    }
+    const n = k1 - k0;
+    const a = Math.floor((2 * s1 + n) / (2 * n));
+    const b = Math.floor((2 * s2 + n) / (2 * n));
+    pi1[p] = a;
+    code[p] = rpos[p] + a + Math.floor((w * (a - b) + 2) / 4);
   }
+  for (let p = 0; p < V; p++) out[order[p]] = code[p];
   return out;
 }
 
