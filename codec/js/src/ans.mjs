@@ -169,6 +169,43 @@ export class AnsDecoder {
     return a;
   }
 
+  /**
+   * Decodes symbols into out[index[q]] for q in [from, to), each times sign[index[q]], minus L:
+   * pop() unrolled with the state in locals (codec-3 classes, plain blocks with index null).
+   */
+  runAt(model, L, out, index, from, to, sign) {
+    const { cdf, lut, shift } = model;
+    const words = this.words;
+    let hi = this.hi;
+    let lo = this.lo;
+    let ptr = this.ptr;
+    for (let q = from; q < to; q++) {
+      const quantile = lo & MASK;
+      let a = lut[quantile >>> shift];
+      while (cdf[a + 1] <= quantile) a++;
+      const c0 = cdf[a];
+      const prob = cdf[a + 1] - c0;
+      const y = (hi >>> 16) * prob;
+      const yh = Math.floor(y / 256);
+      const x = (((hi & 0xffff) << 8) | (lo >>> 24)) * prob + (quantile - c0) + (y - yh * 256) * ONE;
+      const xh = Math.floor(x / TWO32);
+      hi = yh + xh;
+      lo = x - xh * TWO32;
+      if (hi === 0 && ptr > 0) {
+        hi = lo;
+        lo = words[--ptr];
+      }
+      if (index === null) out[q] = a - L;
+      else {
+        const p = index[q];
+        out[p] = sign[p] * (a - L);
+      }
+    }
+    this.hi = hi;
+    this.lo = lo;
+    this.ptr = ptr;
+  }
+
   isEmpty() {
     return this.hi === 0 && this.lo === 0 && this.ptr === 0;
   }
@@ -214,9 +251,7 @@ export class BlockStream {
     } else if (L > MAX_MODEL_L) {
       for (let i = 0; i < n; i++) out[i] = h.zigzag();
     } else {
-      const model = this.model(L);
-      const ans = this.ans;
-      for (let i = 0; i < n; i++) out[i] = ans.pop(model) - L;
+      this.ans.runAt(this.model(L), L, out, null, 0, n, null);
     }
     return out;
   }

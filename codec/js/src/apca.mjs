@@ -422,13 +422,13 @@ function contextRow(stream, lv, act, rpos, scratch, what) {
     for (let p = s; p < e; p++) count[cls[p] + 1]++;
     for (let c = 0; c < 8; c++) count[c + 1] += count[c];
     for (let p = s; p < e; p++) byClass[s + count[cls[p]]++] = p;
-    let q = s;
-    for (let c = 0; c < 8; c++) {
+    // count[c] is now the end of class c's run in byClass (from s).
+    for (let c = 0, q = s; c < 8; c++) {
+      const end = s + count[c];
       const m = models[c];
-      for (; q < e && cls[byClass[q]] === c; q++) {
-        const p = byClass[q];
-        rpos[p] = m ? sign[p] * (ans.pop(m.model) - m.L) : 0;
-      }
+      if (m) ans.runAt(m.model, m.L, rpos, byClass, q, end, sign);
+      else for (let r = q; r < end; r++) rpos[byClass[r]] = 0;
+      q = end;
     }
   }
 }
