@@ -139,39 +139,13 @@ export class AnsDecoder {
     }
   }
 
-  /** Pops one symbol index under a model of modelCdf. */
-  pop(model) {
-    const lo = this.lo;
-    const quantile = lo & MASK;
-    // The symbol a with cdf[a] ≤ quantile < cdf[a + 1], from the lookup table's start.
-    const cdf = model.cdf;
-    let a = model.lut[quantile >>> model.shift];
-    while (cdf[a + 1] <= quantile) a++;
-    const prob = cdf[a + 1] - cdf[a];
-    const rem = quantile - cdf[a];
-    // state >> 24 = ah · 2^24 + bl, ah < 2^16, bl < 2^24; new = (state >> 24) · prob + rem.
-    const hi = this.hi;
-    const ah = hi >>> 16;
-    const bl = ((hi & 0xffff) << 8) | (lo >>> 24);
-    // (Floors, not %: a binary64 remainder is a slow library call.)
-    const y = ah * prob; // < 2^40, contributes y · 2^24
-    const yh = Math.floor(y / 256);
-    const x = bl * prob + rem + (y - yh * 256) * ONE; // < 2^49
-    const xh = Math.floor(x / TWO32);
-    let nhi = yh + xh;
-    let nlo = x - xh * TWO32;
-    if (nhi === 0 && this.ptr > 0) {
-      nhi = nlo;
-      nlo = this.words[--this.ptr];
-    }
-    this.hi = nhi;
-    this.lo = nlo;
-    return a;
-  }
-
   /**
-   * Decodes symbols into out[index[q]] for q in [from, to), each times sign[index[q]], minus L:
-   * pop() unrolled with the state in locals (codec-3 classes, plain blocks with index null).
+   * Decodes the symbols of model (over [−L, L]) into out[index[q]] for q in [from, to), each
+   * (s − L) · sign[index[q]], or into out[q] when index is null (§6.3.3's step per symbol: the
+   * symbol a with cdf[a] ≤ x mod 2^24 < cdf[a + 1] from the lookup table's start, then
+   * x = ⌊x / 2^24⌋ · f + (x mod 2^24) − cdf[a] with x = hi · 2^32 + lo split so that every
+   * product stays below 2^53 (floors, not %: a binary64 remainder is a slow library call), then
+   * a refill when x < 2^32 and words are left).
    */
   runAt(model, L, out, index, from, to, sign) {
     const { cdf, lut, shift } = model;
