@@ -40,6 +40,8 @@ def test_vector_decodes_to_expected_frames(name):
     for i, a in enumerate("xyz"):
         np.testing.assert_array_equal(rec.bases[i], expected[f"bases_{a}"])
         np.testing.assert_array_equal(rec.coeffs[i], expected[f"coeffs_{a}"])
+    if "faces" in expected:  # since 1.3 the decoded triangle list is pinned too
+        np.testing.assert_array_equal(rec.faces, expected["faces"])
 
 
 @pytest.mark.parametrize("name", sorted(INDEX))
@@ -66,6 +68,8 @@ def test_vectors_cover_the_format_features():
     assert 0 in recs["no_affine"].n_bases and np.array_equal(recs["no_affine"].affine[0], np.eye(4))
     assert recs["procedural"].metadata == {"name": "tube", "take": 3}
     assert any(c["type"].startswith("unknown") for c in info["unknown_chunk"]["chunks"])
+    assert info["faces_mixed"]["faces_codec"] == 2 and not info["faces_mixed"]["reordered"]
+    assert info["faces_reorder"]["faces_codec"] == 3 and info["faces_reorder"]["reordered"]
     for name, entropy in (("affine_2", 2), ("affine_3", 3)):
         assert info[name]["entropy"] == entropy and info[name]["affine"]
         assert not np.array_equal(recs[name].affine[1:, :3], recs[name].affine[:-1, :3])

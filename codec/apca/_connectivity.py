@@ -1,0 +1,191 @@
+"""FACES codec 2 (format 1.3): the triangle list by a gate traversal, in the caller's vertex
+numbering or in the traversal's own (`reorder`).
+
+The decoder grows the mesh one triangle at a time across the open edges ("gates") of the
+triangles it already has, as Edgebreaker does (Rossignac 1999): each gate says whether a
+triangle lies across it and whether that triangle's third corner is a vertex not reached yet,
+the previous or next vertex on the boundary, or another reached vertex. A new vertex's index is
+coded against predictions that coherent numberings satisfy (the last new index + 1, the gate's
+indices ± 1, the index parallelogram u + v − w), else as its rank among the unreached vertices
+relative to the last new index + 1 (Fenwick tree). Symbols go to context streams (the decision
+contexts are the gate ends' triangle counts, as valence coders use: Touma & Gotsman 1998); each
+stream is one rANS block of `_rans`. With `reorder` the vertices are renumbered in the order the
+traversal reaches them, so new vertices cost nothing (the Edgebreaker setting).
+
+Kept exactly: the set of oriented triangles (each decoded triangle is a rotation of an input
+triangle with the same orientation, duplicates included), so every mesh is accepted — open,
+closed, several components, isolated (unreferenced) vertices, non-manifold and inconsistently
+oriented edges, degenerate triangles; what the traversal cannot cross it restarts from a seed
+triangle. Not kept: the triangle order and the first corner of each triangle (spec §6.6).
+
+based on: Rossignac, "Edgebreaker: connectivity compression for triangle meshes", IEEE TVCG
+5(1), 1999; Touma & Gotsman, "Triangle mesh compression", Graphics Interface 1998; Fenwick, "A
+new data structure for cumulative frequency tables", Software: Practice and Experience 24(3),
+1994.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._errors import ApcaFormatError
+from ._rans import BlockReader, BlockWriter, _varint
+
+_MESSAGES = {
+    1: "a symbol stream ran out or holds a value outside its range",
+    2: "a vertex index outside [0, V) or a new vertex when all are reached",
+    3: "a boundary neighbour that does not exist",
+    4: "symbols left over after the last triangle",
+}
+
+
+def _kernel():
+    from . import _connectivity_kernel  # numba on first use
+
+    return _connectivity_kernel
+
+
+def encode_faces(faces, n_vertices: int, *, implicit: bool = False) -> bytes:
+    """FACES payload of codec 2 for `faces` int [T, 3] (T ≥ 1) over `n_vertices` vertices;
+    `implicit`: the faces are numbered in traversal order (`traversal_order`), so new vertices
+    are not coded (HEAD faces 3)."""
+    k = _kernel()
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    tries = []
+    # The vertex-index heap (order 1) follows coherent numberings; the spiral (order 0) suits
+    # the others and the traversal's own numbering; fewer contexts suit small meshes. The
+    # choice goes by estimated bits (an ANS coder codes within a few bytes of them), and only
+    # the chosen symbols are coded.
+    for visit in (0, 1)[: 1 + (not implicit)]:
+        sid, val, _ = k.encode_faces(f, int(n_vertices), bool(implicit), visit)
+        tries += [(_estimate(sid, val, cap, k), visit, cap, sid, val) for cap in _CAPS]
+    _, visit, cap, sid, val = min(tries, key=lambda t: t[:3])
+    return _payload(sid, val, visit, cap, k)
+
+
+def _estimate(wide: np.ndarray, val: np.ndarray, cap: int, k) -> float:
+    """About the bits of a payload: each stream's empirical entropy plus 40 bits of header."""
+    narrow = narrow_streams(cap, k)[wide]
+    pairs = narrow * 64 + np.clip(val + 32, 0, 63)  # symbols beyond ±31 only in big streams
+    joint = np.bincount(pairs)
+    per_stream = np.bincount(np.arange(joint.size) // 64, weights=joint)
+    p = joint[joint > 0]
+    n = per_stream[np.arange(joint.size)[joint > 0] // 64]
+    return float(-(p * np.log2(p / n)).sum() + 40 * np.count_nonzero(per_stream))
+
+
+_CAPS = (0, 1, 2, 3, 5)  # context caps the encoder tries (any of 0..5 decodes)
+
+
+def narrow_streams(cap: int, k) -> np.ndarray:
+    """Payload stream of each wide-layout stream for context cap `cap` (spec §6.6):
+    FACE[κ], NEW[κ] with κ = (cap + 1) · min(nf[u] − 1, cap) + min(nf[v] − 1, cap), then the
+    rest."""
+    n = (cap + 1) ** 2
+    a, b = np.divmod(np.arange(k.N_CTX), k.MAX_CAP + 1)
+    ctx = (cap + 1) * np.minimum(a, cap) + np.minimum(b, cap)
+    rest = np.arange(k.N_STREAMS - 2 * k.N_CTX) + 2 * n
+    return np.concatenate([ctx, n + ctx, rest]).astype(np.int64)
+
+
+def _payload(wide: np.ndarray, val: np.ndarray, visit: int, cap: int, k) -> bytes:
+    """The payload of the symbols (wide-layout stream, value) in coding order."""
+    remap = narrow_streams(cap, k)
+    narrow = remap[wide]
+    order = np.argsort(narrow, kind="stable")  # each stream in coding order
+    n_streams = int(remap[-1]) + 1
+    counts = np.bincount(narrow, minlength=n_streams)
+    blocks = np.split(val[order], np.cumsum(counts)[:-1])
+    n_counted = int(remap[k.S_MANT])
+    head = bytes([visit, cap]) + b"".join(_varint(int(n)) for n in counts[:n_counted])
+    writer = BlockWriter(skew=True)
+    for block in blocks:
+        writer.block(block)
+    return head + writer.finish()
+
+
+def _mantissa_counts(values: np.ndarray, counts: list[int], remap: np.ndarray, k) -> np.ndarray:
+    """Symbols of each mantissa stream: one per value of exponent e ≥ 2 in the value streams."""
+    starts = np.r_[0, np.cumsum(counts)]
+    exps = np.concatenate(
+        [
+            np.abs(values[starts[s] : starts[s + 1]])
+            for s in remap[[k.S_OTHER, k.S_RANK, k.S_SEED_KNOWN]]
+        ]
+    )
+    return np.bincount(np.clip(exps, 0, k.MAX_EXP + 1), minlength=k.MAX_EXP + 2)[2 : k.MAX_EXP + 1]
+
+
+def decode_faces(
+    payload: bytes, *, n_faces: int, n_vertices: int, implicit: bool, offset: int
+) -> np.ndarray:
+    """Inverse of `encode_faces`: int32 [T, 3]; ApcaFormatError on any inconsistency."""
+    k = _kernel()
+    data = bytes(payload)
+    if len(data) < 2 or data[0] > (0 if implicit else 1) or data[1] > k.MAX_CAP:
+        raise ApcaFormatError(
+            f"FACES codec 2: expected a visiting order {'0' if implicit else '0 or 1'} and a "
+            f"context cap in [0, {k.MAX_CAP}], got {data[:2].hex(' ') or 'end of payload'}",
+            offset=offset,
+        )
+    remap = narrow_streams(data[1], k)
+    n_counted = int(remap[k.S_MANT])
+    pos, counts = 2, []
+    for _ in range(n_counted):
+        value, shift = 0, 0
+        while True:
+            if pos >= len(data) or shift > 35:
+                raise ApcaFormatError("FACES codec 2: stream counts truncated", offset=offset + pos)
+            byte = data[pos]
+            pos += 1
+            value |= (byte & 0x7F) << shift
+            shift += 7
+            if not byte & 0x80:
+                break
+        counts.append(value)
+    bound = 14 * n_faces + 16
+    if sum(counts) > bound:
+        raise ApcaFormatError(
+            f"FACES codec 2: {sum(counts)} symbols for {n_faces} triangles (at most {bound})",
+            offset=offset + 2,
+        )
+    reader = BlockReader(data[pos:], what="FACES", offset=offset + pos, skew=True)
+    values = [reader.read(n) for n in counts]
+    counts += [int(n) for n in _mantissa_counts(np.concatenate(values), counts, remap, k)]
+    values += [reader.read(n) for n in counts[n_counted:]]
+    reader.finish()
+    starts = np.r_[0, np.cumsum(counts)].astype(np.int64)
+    out, code, stream = k.decode_faces(
+        np.concatenate(values).astype(np.int64),
+        starts,
+        remap,
+        int(n_faces),
+        int(n_vertices),
+        bool(implicit),
+        int(data[0]),
+    )
+    if code:
+        raise ApcaFormatError(
+            f"FACES codec 2: {_MESSAGES[int(code)]} (stream {int(stream)})", offset=offset
+        )
+    return out
+
+
+def traversal_order(faces, n_vertices: int) -> np.ndarray:
+    """The vertex order of `reorder`: int64 [V], new vertex i is input vertex order[i] — the
+    vertices in the order the traversal reaches them, then the unreferenced ones by index."""
+    k = _kernel()
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    _, _, reach = k.encode_faces(f, int(n_vertices), False, 0)
+    rest = np.setdiff1d(np.arange(n_vertices), reach)
+    return np.concatenate([reach, rest]).astype(np.int64)
+
+
+def canonical_faces(faces) -> np.ndarray:
+    """The triangles rotated to start at their smallest index, sorted: equal for two face lists
+    exactly when they hold the same oriented triangles (what codec 2 keeps)."""
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    r = np.argmin(f, axis=1)
+    rows = np.arange(len(f))[:, None]
+    g = f[rows, (r[:, None] + np.arange(3)) % 3]
+    return g[np.lexsort(g.T[::-1])] if len(g) else g
