@@ -16,6 +16,7 @@ import {
   readMsgpackWhole,
   unbox,
 } from './bytes.mjs';
+import { decodeTraversal } from './faces.mjs';
 import { wasmReconstructor } from './kernel_wasm.mjs';
 import { checkFaces, meshLevels, mortonOrder, unpredictLevels } from './predict.mjs';
 
@@ -152,7 +153,9 @@ export function readHead(map) {
   const entropy = intField(map, 'entropy', 1, 3);
   let predict = 0;
   let predictW = 0;
+  let faces = 1;
   if (entropy >= 2) {
+    if (map.has('faces')) faces = intField(map, 'faces', 1, 3);
     predict = intField(map, 'predict', 0, 1);
     predictW = intField(map, 'predict_w', 0, 4);
     if (predict === 1 && T === 0) throw headError('predict = 1 requires T > 0');
@@ -178,7 +181,7 @@ export function readHead(map) {
   }
   const encoder = map.get('encoder');
   if (encoder !== undefined && !(encoder instanceof Map)) throw headError('encoder: expected a map');
-  return { F, V, T, k, fps, affine, entropy, predict, predictW, steps: st, encoder: unbox(encoder ?? new Map()) };
+  return { F, V, T, k, fps, affine, entropy, predict, predictW, faces, steps: st, encoder: unbox(encoder ?? new Map()) };
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -502,6 +505,7 @@ export function decodeModel(bytes) {
   const headChunk = byType.get(CHUNK.HEAD);
   const head = readHead(readMsgpackWhole(bytes, headChunk.start, headChunk.start + headChunk.length, 'HEAD', true));
   const { F, V, T, k } = head;
+  if (head.faces >= 2 && minor < 3) throw new ApcaFormatError(`HEAD: faces = ${head.faces} requires minor ≥ 3, the file is ${major}.${minor}`);
   for (const type of [CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS]) {
     if (!byType.has(type)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]} is missing`);
   }
@@ -527,6 +531,8 @@ export function decodeModel(bytes) {
   let faces = null;
   if (T === 0 && byType.has(CHUNK.FACES)) {
     zstdPlanes(bytes, ...span(CHUNK.FACES), 0, 'FACES'); // MAY be present, then with 0 codes (§3)
+  } else if (T > 0 && head.faces >= 2) {
+    faces = decodeTraversal(bytes, ...span(CHUNK.FACES), T, V, head.faces);
   } else if (T > 0) {
     const codes = zstdPlanes(bytes, ...span(CHUNK.FACES), 3 * T, 'FACES');
     faces = new Uint32Array(3 * T);

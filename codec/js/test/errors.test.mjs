@@ -209,3 +209,16 @@ test('frames that overflow float32 are refused', () => {
   const bytes = vectorBytes('rd_index');
   refused(withHead(bytes, (h) => h.get('steps').set('mean', new Number(1e36))), ApcaFormatError, /overflows float32/);
 });
+
+test('FACES codecs 2 and 3 (§6.6): version, order byte, cap, leftover symbols', () => {
+  const mixed = vectorBytes('faces_mixed');
+  const reorder = vectorBytes('faces_reorder');
+  refused(pack(unpack(mixed), { minor: 2 }), ApcaFormatError, /faces = 2 requires minor ≥ 3/);
+  refused(withHead(mixed, (h) => h.set('faces', 4)), ApcaFormatError, /faces = 4/);
+  refused(withPayload(mixed, 6, (p) => Uint8Array.of(2, ...p.subarray(1))), ApcaFormatError, /order byte 2/);
+  refused(withPayload(reorder, 6, (p) => Uint8Array.of(1, ...p.subarray(1))), ApcaFormatError, /order byte 1, expected 0/);
+  refused(withPayload(mixed, 6, (p) => Uint8Array.of(p[0], 6, ...p.subarray(2))), ApcaFormatError, /cap byte 6/);
+  refused(withPayload(mixed, 6, (p) => Uint8Array.of(...p, 1, 0, 0, 0)), ApcaFormatError);
+  // Read as codec 1 chain differences, the traversal payload is no zstd frame.
+  refused(withHead(mixed, (h) => h.set('faces', 1)), ApcaFormatError, /FACES: expected a zstd frame/);
+});

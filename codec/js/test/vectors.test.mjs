@@ -68,6 +68,8 @@ for (const [name, entry] of Object.entries(INDEX)) {
     const err = errorOverDiagonal(r.frames, npz.frames.data);
     assert.ok(err <= 1e-6, `${name}: max error ${err} of the diagonal`);
 
+    // The decoded triangle list, where the vector records it (FACES codecs 2 and 3, §6.6).
+    if (npz.faces) assert.deepEqual(Array.from(r.faces), Array.from(npz.faces.data), 'faces');
     // The dequantised model (§5) is q·Δ in binary64: equal bit for bit.
     const m = r.model;
     assert.deepEqual(Array.from(m.mean), Array.from(npz.mean.data), 'mean');

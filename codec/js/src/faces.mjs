@@ -1,0 +1,319 @@
+// FACES codecs 2 and 3 (spec/apca.md §6.6, since 1.3): the triangle list grown one triangle at
+// a time across the open edges ("gates") of the triangles decoded so far, in the manner of
+// Edgebreaker (Rossignac 1999), with valence-like contexts (Touma & Gotsman 1998).
+
+import { BlockStream } from './ans.mjs';
+import { ApcaFormatError, Cursor } from './bytes.mjs';
+
+const WHAT = 'FACES';
+
+function fail(msg) {
+  return new ApcaFormatError(`${WHAT}: ${msg}`);
+}
+
+/** A decoded stream with a read cursor and a range check. */
+class Stream {
+  constructor(values, name, lo, hi) {
+    this.values = values;
+    this.pos = 0;
+    this.name = name;
+    this.lo = lo;
+    this.hi = hi;
+  }
+
+  next() {
+    if (this.pos >= this.values.length) throw fail(`stream ${this.name} runs out`);
+    const x = this.values[this.pos++];
+    if (x < this.lo || x > this.hi) throw fail(`stream ${this.name} holds ${x}, expected in [${this.lo}, ${this.hi}]`);
+    return x;
+  }
+}
+
+/** Binary min-heap of gate ids by (min(src, dst), max(src, dst), id). */
+class GateHeap {
+  constructor(src, dst) {
+    this.src = src;
+    this.dst = dst;
+    this.items = [];
+  }
+
+  less(a, b) {
+    const { src, dst } = this;
+    const a0 = Math.min(src[a], dst[a]);
+    const b0 = Math.min(src[b], dst[b]);
+    if (a0 !== b0) return a0 < b0;
+    const a1 = Math.max(src[a], dst[a]);
+    const b1 = Math.max(src[b], dst[b]);
+    if (a1 !== b1) return a1 < b1;
+    return a < b;
+  }
+
+  push(g) {
+    const h = this.items;
+    h.push(g);
+    let i = h.length - 1;
+    while (i > 0) {
+      const p = (i - 1) >> 1;
+      if (!this.less(h[i], h[p])) break;
+      [h[i], h[p]] = [h[p], h[i]];
+      i = p;
+    }
+  }
+
+  pop() {
+    const h = this.items;
+    const top = h[0];
+    const last = h.pop();
+    if (h.length) {
+      h[0] = last;
+      let i = 0;
+      for (;;) {
+        const l = 2 * i + 1;
+        const r = l + 1;
+        let m = i;
+        if (l < h.length && this.less(h[l], h[m])) m = l;
+        if (r < h.length && this.less(h[r], h[m])) m = r;
+        if (m === i) break;
+        [h[i], h[m]] = [h[m], h[i]];
+        i = m;
+      }
+    }
+    return top;
+  }
+
+  get length() {
+    return this.items.length;
+  }
+}
+
+/** Unreached vertices as a Fenwick tree: rank queries and selection by rank. */
+class Unreached {
+  constructor(V) {
+    this.V = V;
+    this.tree = new Int32Array(V + 1);
+    for (let i = 1; i <= V; i++) {
+      this.tree[i] += 1;
+      const j = i + (i & -i);
+      if (j <= V) this.tree[j] += this.tree[i];
+    }
+    this.count = V;
+    this.top = 1;
+    while (this.top * 2 <= V) this.top *= 2;
+  }
+
+  /** ρ(i): unreached vertices of index < i. */
+  rank(i) {
+    let s = 0;
+    for (; i > 0; i -= i & -i) s += this.tree[i];
+    return s;
+  }
+
+  /** The unreached vertex of 0-based rank k. */
+  select(k) {
+    let pos = 0;
+    for (let step = this.top; step > 0; step >>= 1) {
+      if (pos + step <= this.V && this.tree[pos + step] <= k) {
+        pos += step;
+        k -= this.tree[pos];
+      }
+    }
+    return pos; // index pos (0-based) is the (k+1)-th one
+  }
+
+  remove(v) {
+    for (let i = v + 1; i <= this.V; i += i & -i) this.tree[i] -= 1;
+    this.count -= 1;
+  }
+}
+
+/** The T triangles (Uint32Array, 3 per triangle) of a FACES payload of codec `codec` (2 or 3). */
+export function decodeTraversal(bytes, start, end, T, V, codec) {
+  const c0 = new Cursor(bytes, start, end, WHAT);
+  c0.need(2);
+  const order = bytes[c0.pos++];
+  const cap = bytes[c0.pos++];
+  if (order > 1 || (codec === 3 && order !== 0)) throw fail(`order byte ${order}, expected ${codec === 3 ? 0 : '0 or 1'}`);
+  if (cap > 5) throw fail(`cap byte ${cap}, expected in [0, 5]`);
+  const K = (cap + 1) ** 2;
+  const NC = 2 * K + 11;
+  const counts = [];
+  for (let s = 0; s < NC; s++) counts.push(c0.varint());
+  const bs = new BlockStream(bytes, c0.pos, end, WHAT, true);
+  const blocks = counts.map((n) => bs.block(n, new Float64Array(n)));
+  // Mantissa counts: the values ±e (e ≥ 2) of the integer streams OTHER, RANK, SEED_KNOWN.
+  const intStreams = [2 * K + 1, 2 * K + 8, 2 * K + 10];
+  const mcount = new Array(29).fill(0);
+  for (const s of intStreams) {
+    for (const x of blocks[s]) {
+      const e = Math.abs(x);
+      if (e > 28) throw fail(`an integer of bit length ${e} (at most 28)`);
+      if (e >= 2) mcount[e]++;
+    }
+  }
+  const mant = [];
+  for (let e = 2; e <= 28; e++) mant[e] = new Stream(bs.block(mcount[e], new Float64Array(mcount[e])), `MANT[${e}]`, 0, 2 ** (e - 1) - 1);
+  bs.finish();
+
+  const FACE = [];
+  const NEW = [];
+  for (let i = 0; i < K; i++) {
+    FACE.push(new Stream(blocks[i], `FACE[${i}]`, 0, 1));
+    NEW.push(new Stream(blocks[K + i], `NEW[${i}]`, 0, 1));
+  }
+  const KNOWN = new Stream(blocks[2 * K], 'KNOWN', 0, 2);
+  const OTHER = new Stream(blocks[2 * K + 1], 'OTHER', -28, 28);
+  const SLOT = [];
+  for (let i = 0; i < 6; i++) SLOT.push(new Stream(blocks[2 * K + 2 + i], `SLOT[${i}]`, 0, 1));
+  const RANK = new Stream(blocks[2 * K + 8], 'RANK', -28, 28);
+  const SEED = new Stream(blocks[2 * K + 9], 'SEED', 0, 1);
+  const SEED_KNOWN = new Stream(blocks[2 * K + 10], 'SEED_KNOWN', -28, 28);
+  const integer = (s) => {
+    const v = s.next();
+    const e = Math.abs(v);
+    if (e <= 1) return v;
+    const m = mant[e].next();
+    return Math.sign(v) * (2 ** (e - 1) + m);
+  };
+
+  const reached = new Uint8Array(V);
+  const nf = new Int32Array(V);
+  const unreached = new Unreached(V);
+  let R = 0;
+  let last = -1;
+  // Gates: src, dst, opp, open; lookups of open gates by (src, dst), by dst and by src.
+  const gsrc = [];
+  const gdst = [];
+  const gopp = [];
+  const gopen = [];
+  const byEdge = new Map();
+  const entering = Array.from({ length: V }, () => []);
+  const leaving = Array.from({ length: V }, () => []);
+  const stack = [];
+  const heap = new GateHeap(gsrc, gdst);
+  const queued = () => (order === 0 ? stack.length : heap.length);
+  const latestOpen = (list) => {
+    while (list.length && !gopen[list[list.length - 1]]) list.pop();
+    return list.length ? list[list.length - 1] : -1;
+  };
+  const add = (p, q, r) => {
+    const back = byEdge.get(q * V + p);
+    const g = back ? latestOpen(back) : -1;
+    if (g >= 0) {
+      gopen[g] = 0; // glue
+      return;
+    }
+    const id = gsrc.length;
+    gsrc.push(p);
+    gdst.push(q);
+    gopp.push(r);
+    gopen.push(1);
+    const key = p * V + q;
+    if (!byEdge.has(key)) byEdge.set(key, []);
+    byEdge.get(key).push(id);
+    entering[q].push(id);
+    leaving[p].push(id);
+    if (order === 0) stack.push(id);
+    else heap.push(id);
+  };
+  const reach = (c) => {
+    reached[c] = 1;
+    unreached.remove(c);
+    R += 1;
+    last = c;
+  };
+  const byRank = () => {
+    const r = integer(RANK);
+    const k = unreached.rank(Math.min(last + 1, V)) + r;
+    if (!(k >= 0 && k < unreached.count)) throw fail(`rank ${k} among ${unreached.count} unreached vertices`);
+    return unreached.select(k);
+  };
+  const newVertex = () => {
+    if (R >= V) throw fail('a new vertex after all V are reached');
+    return codec === 3 ? R : byRank();
+  };
+  const reachedVertex = (c) => {
+    if (!(Number.isInteger(c) && c >= 0 && c < V && reached[c])) throw fail(`vertex ${c} is not a reached vertex`);
+    return c;
+  };
+
+  const faces = new Uint32Array(3 * T);
+  let t = 0;
+  const emit = (a, b, c) => {
+    faces[3 * t] = a;
+    faces[3 * t + 1] = b;
+    faces[3 * t + 2] = c;
+    t += 1;
+    nf[a] += 1;
+    nf[b] += 1;
+    nf[c] += 1;
+  };
+  while (t < T) {
+    if (!queued()) {
+      const c = [];
+      for (let j = 0; j < 3; j++) {
+        if (SEED.next() === 1) {
+          c.push(reachedVertex(last + integer(SEED_KNOWN)));
+        } else {
+          const v = newVertex();
+          reach(v);
+          c.push(v);
+        }
+      }
+      emit(c[0], c[1], c[2]);
+      add(c[0], c[1], c[2]);
+      add(c[1], c[2], c[0]);
+      add(c[2], c[0], c[1]);
+      continue;
+    }
+    const g = order === 0 ? stack.pop() : heap.pop();
+    if (!gopen[g]) continue;
+    gopen[g] = 0;
+    const u = gsrc[g];
+    const v = gdst[g];
+    const w = gopp[g];
+    const kappa = (cap + 1) * Math.min(nf[u] - 1, cap) + Math.min(nf[v] - 1, cap);
+    if (FACE[kappa].next() === 1) continue;
+    let c;
+    if (NEW[kappa].next() === 0) {
+      if (R >= V) throw fail('a new vertex after all V are reached');
+      if (codec === 3) c = R;
+      else {
+        const cand = [last + 1, Math.max(u, v) + 1, u + v - w, Math.min(u, v) + 1, Math.max(u, v) - 1, Math.min(u, v) - 1];
+        const seen = [];
+        c = -1;
+        for (let i = 0; i < 6; i++) {
+          const x = cand[i];
+          if (x < 0 || x >= V || reached[x] || seen.includes(x)) continue;
+          seen.push(x);
+          if (SLOT[i].next() === 0) {
+            c = x;
+            break;
+          }
+        }
+        if (c < 0) c = byRank();
+      }
+      reach(c);
+    } else {
+      const kind = KNOWN.next();
+      if (kind === 0) {
+        const ge = latestOpen(entering[u]);
+        if (ge < 0) throw fail(`no open gate enters vertex ${u}`);
+        c = gsrc[ge];
+      } else if (kind === 1) {
+        const gl = latestOpen(leaving[v]);
+        if (gl < 0) throw fail(`no open gate leaves vertex ${v}`);
+        c = gdst[gl];
+      } else {
+        c = reachedVertex(u + integer(OTHER));
+      }
+    }
+    emit(v, u, c);
+    add(c, v, u);
+    add(u, c, v);
+  }
+  const streams = [...FACE, ...NEW, KNOWN, OTHER, ...SLOT, RANK, SEED, SEED_KNOWN, ...mant.slice(2)];
+  for (const s of streams) {
+    if (s.pos !== s.values.length) throw fail(`stream ${s.name} has ${s.values.length - s.pos} symbol(s) left after the last triangle`);
+  }
+  return faces;
+}
