@@ -138,6 +138,12 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
   const NC = 2 * K + 11;
   const counts = [];
   for (let s = 0; s < NC; s++) counts.push(c0.varint());
+  // A valid payload uses every symbol, and T triangles read fewer than 32·T + 64 of them (each
+  // of the ≤ 3T gates one FACE, each triangle ≤ 6 SLOT, ≤ 3 SEED, …): more is refused before any
+  // stream is allocated (the counts are varints: without the bound a few bytes could ask for
+  // gigabytes).
+  const total = counts.reduce((a, b) => a + b, 0);
+  if (total > 32 * T + 64) throw fail(`stream counts add up to ${total} symbols, more than T = ${T} triangles can read`);
   const bs = new BlockStream(bytes, c0.pos, end, WHAT, true);
   const blocks = counts.map((n) => bs.block(n, new Float64Array(n)));
   // Mantissa counts: the values ±e (e ≥ 2) of the integer streams OTHER, RANK, SEED_KNOWN.

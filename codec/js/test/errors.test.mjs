@@ -219,6 +219,12 @@ test('FACES codecs 2 and 3 (§6.6): version, order byte, cap, leftover symbols',
   refused(withPayload(reorder, 6, (p) => Uint8Array.of(1, ...p.subarray(1))), ApcaFormatError, /order byte 1, expected 0/);
   refused(withPayload(mixed, 6, (p) => Uint8Array.of(p[0], 6, ...p.subarray(2))), ApcaFormatError, /cap byte 6/);
   refused(withPayload(mixed, 6, (p) => Uint8Array.of(...p, 1, 0, 0, 0)), ApcaFormatError);
+  // A huge stream count (FACE[0] = 2^32 − 1 symbols) is refused before anything is allocated.
+  const huge = (p) => {
+    const [, m] = varint(p.subarray(2)); // n_0, after the order and cap bytes
+    return Uint8Array.of(p[0], p[1], ...leb128(2 ** 32 - 1), ...p.subarray(2 + m));
+  };
+  refused(withPayload(mixed, 6, huge), ApcaFormatError, /stream counts add up to/);
   // Read as codec 1 chain differences, the traversal payload is no zstd frame.
   refused(withHead(mixed, (h) => h.set('faces', 1)), ApcaFormatError, /FACES: expected a zstd frame/);
 });
