@@ -1,0 +1,126 @@
+// Every conformance vector of spec/vectors/ decodes to its expected frames (within 1e-6 of the
+// bounding-box diagonal, §10) and its dequantised model equals the reference's exactly.
+
+import assert from 'node:assert/strict';
+import { createHash } from 'node:crypto';
+import test from 'node:test';
+
+import { decode, decodeFrames, decodeModel, readContainer } from '../src/apca.mjs';
+import { readMsgpackWhole } from '../src/bytes.mjs';
+import { errorOverDiagonal, vectorBytes, vectorIndex, vectorNpz } from './util.mjs';
+
+const INDEX = vectorIndex();
+
+/** §5's formula, one frame, vertex and axis at a time, in binary64 (the kernel's reference). */
+function naiveFrames(m) {
+  const { F, V, k, mean, bases, coeffs, affineTrack: A } = m;
+  const out = new Float32Array(F * V * 3);
+  for (let t = 0; t < F; t++) {
+    for (let v = 0; v < V; v++) {
+      const y = [0, 1, 2].map((a) => {
+        let s = mean[3 * v + a];
+        for (let i = 0; i < k[a]; i++) s += coeffs[a][t * k[a] + i] * bases[a][i * V + v];
+        return s;
+      });
+      for (let r = 0; r < 3; r++) {
+        out[(t * V + v) * 3 + r] = A
+          ? A[12 * t + 3 * r] * y[0] + A[12 * t + 3 * r + 1] * y[1] + A[12 * t + 3 * r + 2] * y[2] + A[12 * t + 9 + r]
+          : y[r];
+      }
+    }
+  }
+  return out;
+}
+
+/** The model restricted to its first V − 1 vertices (an odd count where V is even). */
+function dropLastVertex(m) {
+  const V = m.V - 1;
+  const bases = m.bases.map((B, a) => {
+    const out = new Float64Array(m.k[a] * V);
+    for (let i = 0; i < m.k[a]; i++) out.set(B.subarray(i * m.V, i * m.V + V), i * V);
+    return out;
+  });
+  return { ...m, V, mean: m.mean.slice(0, 3 * V), bases, _basesT: undefined, _wasm: undefined };
+}
+
+test('the index lists the vectors of every codec', () => {
+  const names = Object.keys(INDEX);
+  assert.ok(names.length >= 7, `only ${names.length} vectors`);
+  const codecs = new Set(names.map((n) => decodeModel(vectorBytes(n)).entropy));
+  assert.deepEqual([...codecs].sort(), [1, 2, 3]);
+});
+
+for (const [name, entry] of Object.entries(INDEX)) {
+  test(`vector ${name}`, async () => {
+    const bytes = vectorBytes(name);
+    assert.equal(bytes.length, entry.bytes);
+    assert.equal(createHash('sha256').update(bytes).digest('hex'), entry.sha256);
+    const hex = Array.from(bytes.subarray(0, 20), (b) => b.toString(16).padStart(2, '0')).join(' ');
+    assert.equal(hex, entry.preamble_hex);
+
+    const npz = await vectorNpz(name);
+    const r = decode(bytes);
+    assert.equal(r.version, entry.version);
+    const [F, V] = npz.frames.shape;
+    assert.equal(r.F, F);
+    assert.equal(r.V, V);
+    assert.equal(r.frames.length, F * V * 3);
+    const err = errorOverDiagonal(r.frames, npz.frames.data);
+    assert.ok(err <= 1e-6, `${name}: max error ${err} of the diagonal`);
+
+    // The decoded triangle list, where the vector records it (FACES codecs 2 and 3, §6.6).
+    if (npz.faces) assert.deepEqual(Array.from(r.faces), Array.from(npz.faces.data), 'faces');
+    // The dequantised model (§5) is q·Δ in binary64: equal bit for bit.
+    const m = r.model;
+    assert.deepEqual(Array.from(m.mean), Array.from(npz.mean.data), 'mean');
+    for (const [a, axis] of ['x', 'y', 'z'].entries()) {
+      assert.deepEqual(npz[`bases_${axis}`].shape, [m.k[a], V]);
+      assert.deepEqual(Array.from(m.bases[a]), Array.from(npz[`bases_${axis}`].data), `bases_${axis}`);
+      assert.deepEqual(Array.from(m.coeffs[a]), Array.from(npz[`coeffs_${axis}`].data), `coeffs_${axis}`);
+    }
+    const A = npz.affine.data; // [F, 4, 4]
+    for (let t = 0; t < F; t++) {
+      for (let i = 0; i < 3; i++) {
+        for (let j = 0; j < 4; j++) {
+          const want = A[16 * t + 4 * i + j];
+          const got = m.affineTrack ? m.affineTrack[j < 3 ? 12 * t + 3 * i + j : 12 * t + 9 + i] : +(i === j);
+          assert.equal(got, want, `affine[${t}][${i}][${j}]`);
+        }
+      }
+    }
+
+    // Both blocked kernels (WebAssembly SIMD, JavaScript) are §5's formula, bit for bit, for
+    // even and odd vertex counts.
+    const naive = naiveFrames(m);
+    assert.deepEqual(r.frames, naive);
+    for (const kernel of ['wasm', 'js']) {
+      assert.deepEqual(decodeFrames(m, 0, F, { kernel }), naive, kernel);
+      if (V > 1) {
+        const odd = dropLastVertex(m);
+        assert.deepEqual(decodeFrames(odd, 0, F, { kernel }), naiveFrames(odd), `${kernel}, V − 1`);
+      }
+    }
+    // A frame range (blocks of 4 frames from an odd start) is the same frames.
+    for (const [a, b] of [[1, F], [F - 1, F], [0, Math.min(F, 5)], [2, 2]]) {
+      for (const kernel of ['wasm', 'js']) {
+        assert.deepEqual(decodeFrames(m, a, b, { kernel }), r.frames.slice(a * V * 3, b * V * 3), `frames [${a}, ${b}), ${kernel}`);
+      }
+    }
+  });
+}
+
+test('worked example of §11: tiny.apca', () => {
+  const bytes = vectorBytes('tiny');
+  const { chunks } = readContainer(bytes);
+  assert.deepEqual(
+    chunks.map((c) => [c.type, c.flags, c.length]),
+    [[1, 1, 226], [2, 1, 46], [3, 1, 35], [4, 1, 35], [5, 1, 82], [6, 0, 29]],
+  );
+  assert.deepEqual(chunks.map((c) => c.start), [76, 302, 348, 383, 418, 500]);
+  const head = readMsgpackWhole(bytes, 76, 302, 'HEAD');
+  assert.equal(head.get('F'), 3);
+  assert.deepEqual(head.get('steps').get('coeffs'), [2 ** -27, 2 ** -27, 2 ** -26]);
+  const r = decode(bytes);
+  assert.deepEqual(Array.from(r.faces), [0, 1, 2, 0, 1, 3, 0, 2, 3, 1, 2, 3]);
+  assert.equal(r.fps, 30);
+});
