@@ -3,9 +3,10 @@
 The public names are flat (`jaxsimp.simplify`), defined in one private subpackage per domain:
 `_points` (neighbourhoods, normals, DSO, octree, pair contraction), `_mesh` (reconstruction,
 topology, hierarchy and levels of detail, Metro error), `_anim` (affine track, per-axis PCA,
-animation metrics), and the tools beside them, which the kernels never import: `_io` (point and
-mesh files, USD) and `_cli` (the `jaxsimp` command). Semi-public steps live in
-`jaxsimp.internal`.
+animation metrics), `_losses` (differentiable losses: KG, chamfer, point–mesh distance,
+surface sampling, mesh regularisers, device kNN), and the tools beside them, which the
+kernels never import: `_io` (point and mesh files, USD) and `_cli` (the `jaxsimp` command).
+Semi-public steps live in `jaxsimp.internal`.
 
 Names load on first use (PEP 562), so `import jaxsimp` costs no JAX, SciPy, trimesh or USD
 import until a function that needs one is called.
@@ -27,6 +28,22 @@ _SUBMODULE_ATTRS = {
     "_anim._metrics": ["animation_errors", "bbox_diagonal", "bpvf", "kg_error", "vertex_errors"],
     "_anim._pca": ["axis_pca", "pca_frames"],
     "_anim._synthetic": ["procedural_animation"],
+    "_losses._animation_errors": ["kg_loss", "vertex_max_loss", "vertex_rms_loss"],
+    "_losses._chamfer": ["chamfer_distance"],
+    "_losses._knn": ["knn_points"],
+    "_losses._regularisers": [
+        "mesh_edge_loss",
+        "mesh_laplacian_smoothing",
+        "mesh_normal_consistency",
+    ],
+    "_losses._sampling": ["sample_mesh_points"],
+    "_losses._triangle_distance": [
+        "face_point_distance",
+        "mesh_candidates",
+        "point_face_distance",
+        "point_mesh_face_distance",
+        "point_triangle_distance",
+    ],
     "_points._dso": ["ShapeOperator", "dso_from_points", "shape_operator"],
     "_points._neighbours": [
         "adaptive_radius",
