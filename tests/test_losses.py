@@ -11,18 +11,18 @@ TRI = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
 
 
 def _fd_check(fn, args, *, n=2, h=1e-6, seed=0):
-    """Directional central differences of a scalar fn (x64) against its gradient in all args."""
-    fn = fn if hasattr(fn, "lower") else jax.jit(fn)  # a jitted fn keeps its cache
-    grads = jax.jit(jax.grad(fn, argnums=tuple(range(len(args)))))(*args)
+    """Directional central differences of a scalar fn (x64) against its gradient in all args
+    (one compiled value-and-gradient serves both)."""
+    both = jax.jit(jax.value_and_grad(fn, argnums=tuple(range(len(args)))))
+    _, grads = both(*args)
     assert all(np.isfinite(np.asarray(g)).all() for g in grads)
     rng = np.random.default_rng(seed)
     for _ in range(n):
         dirs = [rng.normal(size=np.shape(a)) for a in args]
-        plus = [a + h * d for a, d in zip(args, dirs)]
-        minus = [a - h * d for a, d in zip(args, dirs)]
-        fd = (float(fn(*plus)) - float(fn(*minus))) / (2 * h)
+        plus = float(both(*[a + h * d for a, d in zip(args, dirs)])[0])
+        minus = float(both(*[a - h * d for a, d in zip(args, dirs)])[0])
         exact = sum(float(np.sum(np.asarray(g) * d)) for g, d in zip(grads, dirs))
-        np.testing.assert_allclose(exact, fd, rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(exact, (plus - minus) / (2 * h), rtol=1e-5, atol=1e-9)
 
 
 # --- KG and vertex errors ---------------------------------------------------------------

@@ -42,24 +42,22 @@ def nearest_both(x: Array, y: Array, x_ok: Array, y_ok: Array, *, tile: int) -> 
     centre = jnp.sum(jnp.where(y_ok[:, None], y, 0), 0) / jnp.maximum(jnp.sum(y_ok), 1)
     x, y = x - centre, y - centre
     tx, ty = min(tile, x.shape[0]), min(tile, y.shape[0])
-    x_t, x_okt = _tiles(x, tx, 0), _tiles(x_ok, tx, False)
-    y_t, y_okt = _tiles(y, ty, 0), _tiles(y_ok, ty, False)
-    xn, yn = jnp.sum(x_t * x_t, -1), jnp.sum(y_t * y_t, -1)
     inf = jnp.asarray(jnp.inf, x.dtype)
+    # Masked points get an infinite squared norm: every distance to them is inf.
+    x_t, y_t = _tiles(x, tx, 0), _tiles(y, ty, 0)
+    xn = jnp.where(_tiles(x_ok, tx, False), jnp.sum(x_t * x_t, -1), inf)
+    yn = jnp.where(_tiles(y_ok, ty, False), jnp.sum(y_t * y_t, -1), inf)
     n_x, n_y = x_t.shape[0], y_t.shape[0]
 
     def x_step(col, i):
         def y_step(carry, j):
             row_d, row_i, col_d, col_i = carry
             d = _block(x_t[i], xn[i], y_t[j], yn[j])
-            d = jnp.where(x_okt[i][:, None] & y_okt[j][None, :], d, inf)
-            at = jnp.argmin(d, axis=1).astype(jnp.int32)
-            dmin = jnp.take_along_axis(d, at[:, None], 1)[:, 0]
+            dmin, at = jnp.min(d, axis=1), jnp.argmin(d, axis=1).astype(jnp.int32)
             better = dmin < row_d  # strict: ties keep the earlier (lower-index) tile
             row_d = jnp.where(better, dmin, row_d)
             row_i = jnp.where(better, j * ty + at, row_i)
-            at = jnp.argmin(d, axis=0).astype(jnp.int32)
-            dmin = jnp.take_along_axis(d, at[None, :], 0)[0]
+            dmin, at = jnp.min(d, axis=0), jnp.argmin(d, axis=0).astype(jnp.int32)
             old_d = lax.dynamic_slice(col_d, (j * ty,), (ty,))
             old_i = lax.dynamic_slice(col_i, (j * ty,), (ty,))
             better = dmin < old_d
@@ -108,7 +106,7 @@ def chamfer_distance(
     point_reduction: str | None = "mean",
     batch_reduction: str | None = "mean",
     single_directional: bool = False,
-    tile: int = 2048,
+    tile: int = 1024,
 ) -> Float[Array, "*C"] | tuple[Float[Array, "*B N"], Float[Array, "*B M"]]:
     """Chamfer distance (squared Euclidean, PyTorch3D's definition; jit, vmap, grad).
 
@@ -124,7 +122,7 @@ def chamfer_distance(
         batch_reduction: "mean" (default: sum / B, or / Σ weights), "sum", or None (per
             batch element [B]; a scalar for unbatched input).
         single_directional: only x → y (PyTorch3D's `single_directional`).
-        tile: rows and columns per distance block (static), e.g. 2048 (16 MB in float32).
+        tile: rows and columns per distance block (static), e.g. 1024 (4 MB in float32).
 
     The tiled search is jitted once per shape and tile; the reductions around it are plain
     `jax.numpy`, so other reduction options cost no compile.
