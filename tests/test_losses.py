@@ -124,6 +124,8 @@ def _grid_mesh(n=5):
 
 
 def test_point_mesh_distances_all_candidates_and_host_agree():
+    import trimesh
+
     verts, faces = _grid_mesh(5)
     verts = verts + 0.1 * np.sin(3 * verts[:, [1, 0, 0]]) * [0, 0, 1]  # a gentle bump
     rng = np.random.default_rng(2)
@@ -136,9 +138,11 @@ def test_point_mesh_distances_all_candidates_and_host_agree():
         np.testing.assert_allclose(
             jaxsimp.point_face_distance(p, verts, faces, candidates=pc), want, rtol=1e-9
         )
-        # Face → point: brute force over the whole table.
-        table = jaxsimp.point_triangle_distance(p[None], verts[faces][:, None])
-        fp_want = np.asarray(table).min(axis=1)
+        # Face → point: brute force over the whole table (trimesh's closest points).
+        tri = np.repeat(verts[faces], len(p), axis=0)
+        pts = np.tile(p, (len(faces), 1))
+        table = np.sum((trimesh.triangles.closest_point(tri, pts) - pts) ** 2, axis=1)
+        fp_want = table.reshape(len(faces), len(p)).min(axis=1)
         np.testing.assert_allclose(jaxsimp.face_point_distance(p, verts, faces), fp_want)
         np.testing.assert_allclose(
             jaxsimp.face_point_distance(p, verts, faces, candidates=fc), fp_want
@@ -159,14 +163,19 @@ def test_point_mesh_distances_all_candidates_and_host_agree():
 
 
 def test_point_mesh_face_distance_hand_built_and_vmapped():
-    pts = np.array([[0.25, 0.25, 1.0], [2.0, 0.0, 0.0]], np.float32)
-    # Points → face: 1 and 1 (vertex b); face → points: the nearest point is 1 away.
-    got = jaxsimp.point_mesh_face_distance(pts, TRI, np.array([[0, 1, 2]]))
-    assert float(got) == pytest.approx(1.0 + 1.0)
-    verts, faces = _grid_mesh(4)
-    clouds = np.random.default_rng(3).random((3, 20, 3)).astype(np.float32)
-    batch = jax.vmap(lambda c: jaxsimp.point_mesh_face_distance(c, verts, faces))(clouds)
-    loop = [jaxsimp.point_mesh_face_distance(c, verts, faces) for c in clouds]
+    clouds = np.array(
+        [
+            # Points → face: 1 (above the face) and 1 (beyond vertex b); face → points: 1.
+            [[0.25, 0.25, 1.0], [2.0, 0.0, 0.0]],
+            # Points → face: 0 (on edge bc) and 4 (beside edge ac); face → points: 0.
+            [[0.5, 0.5, 0.0], [-2.0, 0.5, 0.0]],
+        ],
+        np.float32,
+    )
+    faces = np.array([[0, 1, 2]])
+    batch = jax.vmap(lambda c: jaxsimp.point_mesh_face_distance(c, TRI, faces))(clouds)
+    np.testing.assert_allclose(batch, [1.0 + 1.0, 2.0 + 0.0], rtol=1e-6)
+    loop = [jaxsimp.point_mesh_face_distance(c, TRI, faces) for c in clouds]
     np.testing.assert_allclose(batch, loop, rtol=1e-6)
 
 
