@@ -4,8 +4,9 @@
     OPENBLAS_NUM_THREADS=1 python benchmarks/losses.py --save   # and results/losses.txt
     options: --chamfer-n 100000 --knn-n 2000,10000,30000 --repeat 3
 
-1. chamfer_distance of two N-point clouds (float32, unit cube, default tile 1024): compile
-   time (first call minus steady), steady time of the loss and of loss + gradient, and the
+1. chamfer_distance of two N-point clouds (float32, unit cube, default tile 1024), by the
+   tiled device search and by the cKDTree callback (`method="kdtree"`): compile time (first
+   call minus steady), steady time of the loss and of loss + gradient, and the
    peak resident memory of a child process running exactly that (`/usr/bin/time -v`,
    "Maximum resident set size", which includes the Python + JAX runtime; the runtime alone is
    reported as its own row). Baseline in the same process: SciPy cKDTree queries both ways
@@ -28,6 +29,7 @@ import re
 import subprocess
 import sys
 import time
+from functools import partial
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -66,10 +68,11 @@ def child(mode: str, n: int) -> None:
     x, y = clouds(n)
     if mode == "runtime":  # JAX imported and one tiny jitted call: the floor of every row
         jax.block_until_ready(jax.jit(lambda a: a * 2)(x[:10]))
-    elif mode == "chamfer":
-        jax.block_until_ready(jaxsimp.chamfer_distance(x, y))
-    elif mode == "chamfer_grad":
-        jax.block_until_ready(jax.grad(jaxsimp.chamfer_distance, argnums=(0, 1))(x, y))
+    elif mode.startswith("chamfer_grad_"):
+        loss = partial(jaxsimp.chamfer_distance, method=mode.rsplit("_", 1)[1])
+        jax.block_until_ready(jax.grad(loss, argnums=(0, 1))(x, y))
+    elif mode.startswith("chamfer_"):
+        jax.block_until_ready(jaxsimp.chamfer_distance(x, y, method=mode.rsplit("_", 1)[1]))
     elif mode == "ckdtree":
         from scipy.spatial import cKDTree
 
@@ -89,38 +92,47 @@ def peak_mb(mode: str, n: int) -> float:
     return kb / 1024
 
 
-def chamfer_table(n: int, repeat: int) -> list[str]:
+def chamfer_table(n: int, repeat: int, methods: list[str]) -> list[str]:
     import jax
     from scipy.spatial import cKDTree
 
     import jaxsimp
 
     x, y = clouds(n)
-    loss = jaxsimp.chamfer_distance
-    grad = jax.jit(jax.value_and_grad(loss, argnums=(0, 1)))
-    first, steady, value = best_of(lambda: loss(x, y), repeat)
-    gfirst, gsteady, (gvalue, _) = best_of(lambda: grad(x, y), repeat)
 
     def host():
         dx, _ = cKDTree(y.astype(np.float64)).query(x.astype(np.float64), k=1)
         dy, _ = cKDTree(x.astype(np.float64)).query(y.astype(np.float64), k=1)
         return np.mean(dx**2) + np.mean(dy**2)
 
-    hfirst, hsteady, hvalue = best_of(host, repeat)
+    _, hsteady, hvalue = best_of(host, repeat)
     rows = [
         f"### chamfer_distance, two {n:,}-point float32 clouds (tile 1024)",
         "| method | compile ms | steady ms | vs cKDTree | peak RSS MB (child) | value |",
         "|---|---|---|---|---|---|",
         f"| JAX runtime alone (import + one tiny jit) | | | | {peak_mb('runtime', n):.0f} | |",
-        f"| chamfer_distance (loss) | {1e3 * (first - steady):.0f} | {1e3 * steady:.0f} | "
-        f"{steady / hsteady:.1f}x | {peak_mb('chamfer', n):.0f} | {float(value):.9f} |",
-        f"| chamfer_distance (loss + grad both clouds) | {1e3 * (gfirst - gsteady):.0f} | "
-        f"{1e3 * gsteady:.0f} | {gsteady / hsteady:.1f}x | {peak_mb('chamfer_grad', n):.0f} | "
-        f"{float(gvalue):.9f} |",
+    ]
+    for method in methods:
+        loss = partial(jaxsimp.chamfer_distance, method=method)
+        grad = jax.jit(jax.value_and_grad(loss, argnums=(0, 1)))
+        first, steady, value = best_of(lambda: loss(x, y), repeat)
+        gfirst, gsteady, (gvalue, _) = best_of(lambda: grad(x, y), repeat)
+        rows += [
+            f"| {method}: loss | {1e3 * (first - steady):.0f} | {1e3 * steady:.0f} | "
+            f"{steady / hsteady:.1f}x | {peak_mb('chamfer_' + method, n):.0f} | "
+            f"{float(value):.9f} |",
+            f"| {method}: loss + grad of both clouds | {1e3 * (gfirst - gsteady):.0f} | "
+            f"{1e3 * gsteady:.0f} | {gsteady / hsteady:.1f}x | "
+            f"{peak_mb('chamfer_grad_' + method, n):.0f} | {float(gvalue):.9f} |",
+        ]
+        rows.append(
+            f"relative difference ({method} vs cKDTree): {abs(float(value) - hvalue) / hvalue:.1e}"
+        )
+    rows.insert(
+        4,
         f"| SciPy cKDTree both ways (float64, baseline) | | {1e3 * hsteady:.0f} | 1.0x | "
         f"{peak_mb('ckdtree', n):.0f} | {hvalue:.9f} |",
-        f"relative difference of the values: {abs(float(value) - hvalue) / hvalue:.1e}",
-    ]
+    )
     return rows
 
 
@@ -185,7 +197,9 @@ def mesh_table(repeat: int) -> list[str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--chamfer-n", type=int, default=100_000)
+    ap.add_argument("--chamfer-methods", default="tiled,kdtree")
     ap.add_argument("--knn-n", default="2000,10000,30000")
+    ap.add_argument("--only", help="one table: chamfer, knn or mesh")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--save", action="store_true")
     ap.add_argument("--child", help=argparse.SUPPRESS)
@@ -198,11 +212,17 @@ def main() -> None:
         f"{os.cpu_count()}-core CPU, load {os.getloadavg()[0]:.1f}"
     )
     out = [head, ""]
-    for rows in (
-        chamfer_table(args.chamfer_n, args.repeat),
-        knn_table([int(s) for s in args.knn_n.split(",")], args.repeat),
-        mesh_table(args.repeat),
-    ):
+    tables = {
+        "chamfer": lambda: chamfer_table(
+            args.chamfer_n, args.repeat, args.chamfer_methods.split(",")
+        ),
+        "knn": lambda: knn_table([int(s) for s in args.knn_n.split(",")], args.repeat),
+        "mesh": lambda: mesh_table(args.repeat),
+    }
+    for name, table in tables.items():
+        if args.only and name != args.only:
+            continue
+        rows = table()
         print("\n".join(rows), flush=True)
         out += rows + [""]
     if args.save:

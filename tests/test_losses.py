@@ -217,9 +217,10 @@ def test_chamfer_tiles_masks_batches_and_weights():
     for b in range(2):
         rx, ry = _chamfer_reference(x[b, : nx[b]], y[b, : ny[b]])
         per.append(rx.mean() + ry.mean())
-    for tile in (32, 2048):  # several tiles with a remainder, and one tile
+    # Several tiles with a remainder, one tile, and the host k-d tree through the callback.
+    for tile, method in ((32, "tiled"), (2048, "tiled"), (32, "kdtree")):
         got = jaxsimp.chamfer_distance(
-            x, y, x_mask=x_mask, y_mask=y_mask, batch_reduction=None, tile=tile
+            x, y, x_mask=x_mask, y_mask=y_mask, batch_reduction=None, tile=tile, method=method
         )
         np.testing.assert_allclose(got, per, rtol=1e-5)
     mean = jaxsimp.chamfer_distance(x, y, x_mask=x_mask, y_mask=y_mask, tile=32)
@@ -253,6 +254,10 @@ def test_chamfer_gradients_match_finite_differences_and_are_finite_on_duplicates
         )
         nn = np.argmin(np.sum((x[:, None] - y[None]) ** 2, -1), 1)
         np.testing.assert_allclose(g, 2 * (x - y[nn]) / 30, rtol=1e-10)
+        g_kd = jax.grad(
+            lambda a: jaxsimp.chamfer_distance(a, y, single_directional=True, method="kdtree")
+        )(x)
+        np.testing.assert_allclose(g_kd, g, rtol=1e-12)
     dup = rng.random((20, 3)).astype(np.float32)
     dup[5] = dup[3]
     g = jax.grad(lambda a, b: jaxsimp.chamfer_distance(a, b), argnums=(0, 1))(dup, dup.copy())

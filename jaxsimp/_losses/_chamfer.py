@@ -11,7 +11,9 @@ Memory is bounded: the nearest neighbours of both directions are found in one pa
 tile × tile blocks of squared distances (`lax.scan` over tiles of x, an inner scan over
 tiles of y, carrying the running minima of both sides), with no gradient; the loss is then
 recomputed from the matched pairs, so memory is O(N + M) plus one block, forward and
-backward. The gradient is the gradient at the argmin, as in PyTorch3D.
+backward. The gradient is the gradient at the argmin, as in PyTorch3D. `method="kdtree"`
+finds the same pairs with SciPy's cKDTree on the host (`jax.pure_callback`), for large
+clouds on a CPU, where the O(N·M) search is slow.
 
 Based on: Fan, Su & Guibas 2017 ("A Point Set Generation Network for 3D Object
 Reconstruction from a Single Image", the chamfer loss); PyTorch3D `chamfer_distance`
@@ -24,6 +26,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 from jaxtyping import Array, Bool, Float
 
@@ -76,17 +79,43 @@ def nearest_both(x: Array, y: Array, x_ok: Array, y_ok: Array, *, tile: int) -> 
     return row_i.reshape(-1)[: x.shape[0]], col_i[: y.shape[0]]
 
 
-def _one_pair(x, y, x_ok, y_ok, tile):
-    ix, iy = nearest_both(x, y, x_ok, y_ok, tile=tile)
+def _nearest_host(x, y, x_ok, y_ok):
+    """cKDTree over each cloud's valid points; indices into the padded arrays."""
+    from scipy.spatial import cKDTree
+
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    x_ok, y_ok = np.asarray(x_ok, bool), np.asarray(y_ok, bool)
+    ix, iy = np.zeros(len(x), np.int32), np.zeros(len(y), np.int32)
+    xs, ys = np.flatnonzero(x_ok), np.flatnonzero(y_ok)
+    if xs.size and ys.size:
+        ix[xs] = ys[cKDTree(y[ys]).query(x[xs], k=1, workers=-1)[1]]
+        iy[ys] = xs[cKDTree(x[xs]).query(y[ys], k=1, workers=-1)[1]]
+    return ix, iy
+
+
+def _nearest_kdtree(x, y, x_ok, y_ok):
+    shapes = (
+        jax.ShapeDtypeStruct(x.shape[:1], jnp.int32),
+        jax.ShapeDtypeStruct(y.shape[:1], jnp.int32),
+    )
+    args = [lax.stop_gradient(a) for a in (x, y)] + [x_ok, y_ok]
+    return jax.pure_callback(_nearest_host, shapes, *args, vmap_method="sequential")
+
+
+def _one_pair(x, y, x_ok, y_ok, tile, method):
+    if method == "kdtree":
+        ix, iy = _nearest_kdtree(x, y, x_ok, y_ok)
+    else:
+        ix, iy = nearest_both(x, y, x_ok, y_ok, tile=tile)
     dx = jnp.sum((x - y[ix]) ** 2, -1)
     dy = jnp.sum((y - x[iy]) ** 2, -1)
     return jnp.where(x_ok, dx, 0), jnp.where(y_ok, dy, 0)
 
 
-@partial(jax.jit, static_argnames=("tile",))
-def _pair_distances(x: Array, y: Array, x_ok: Array, y_ok: Array, *, tile: int):
+@partial(jax.jit, static_argnames=("tile", "method"))
+def _pair_distances(x: Array, y: Array, x_ok: Array, y_ok: Array, *, tile: int, method: str):
     """Per-point squared distances to the other cloud, [B, N] and [B, M] (0 where masked)."""
-    return jax.vmap(partial(_one_pair, tile=tile))(x, y, x_ok, y_ok)
+    return jax.vmap(partial(_one_pair, tile=tile, method=method))(x, y, x_ok, y_ok)
 
 
 def _reduce_points(d: Array, ok: Array, how: str) -> Array:
@@ -107,6 +136,7 @@ def chamfer_distance(
     batch_reduction: str | None = "mean",
     single_directional: bool = False,
     tile: int = 1024,
+    method: str = "tiled",
 ) -> Float[Array, "*C"] | tuple[Float[Array, "*B N"], Float[Array, "*B M"]]:
     """Chamfer distance (squared Euclidean, PyTorch3D's definition; jit, vmap, grad).
 
@@ -123,6 +153,10 @@ def chamfer_distance(
             batch element [B]; a scalar for unbatched input).
         single_directional: only x → y (PyTorch3D's `single_directional`).
         tile: rows and columns per distance block (static), e.g. 1024 (4 MB in float32).
+        method: "tiled" (default: the brute-force search above, on the device, O(N·M)
+            work) or "kdtree" (the nearest neighbours from SciPy's cKDTree on the host
+            through `jax.pure_callback`, O((N + M) log), e.g. for large clouds on a CPU;
+            the same loss and gradient, up to ties).
 
     The tiled search is jitted once per shape and tile; the reductions around it are plain
     `jax.numpy`, so other reduction options cost no compile.
@@ -139,6 +173,8 @@ def chamfer_distance(
         )
     if tile < 1:
         raise ValueError(f"tile must be ≥ 1, got {tile}")
+    if method not in ("tiled", "kdtree"):
+        raise ValueError(f"method must be 'tiled' or 'kdtree', got {method!r}")
     dtype = float_dtype(x, y)
     xs, ys = jnp.asarray(x, dtype), jnp.asarray(y, dtype)
     if xs.ndim != ys.ndim or xs.ndim not in (2, 3) or xs.shape[:-2] != ys.shape[:-2]:
@@ -159,7 +195,7 @@ def chamfer_distance(
         if y_mask is None
         else jnp.asarray(y_mask, bool).reshape(ys.shape[:2])
     )
-    dx, dy = _pair_distances(xs, ys, x_ok, y_ok, tile=tile)
+    dx, dy = _pair_distances(xs, ys, x_ok, y_ok, tile=tile, method=method)
     w = None if weights is None else jnp.asarray(weights, dtype).reshape(xs.shape[0])
     if w is not None:
         dx, dy = dx * w[:, None], dy * w[:, None]
