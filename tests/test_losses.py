@@ -14,7 +14,7 @@ def _fd_check(fn, args, *, n=2, h=1e-6, seed=0):
     """Directional central differences of a scalar fn (x64) against its gradient in all args
     (one compiled value-and-gradient serves both)."""
     both = jax.jit(jax.value_and_grad(fn, argnums=tuple(range(len(args)))))
-    _, grads = both(*args)
+    value, grads = both(*args)
     assert all(np.isfinite(np.asarray(g)).all() for g in grads)
     rng = np.random.default_rng(seed)
     for _ in range(n):
@@ -23,6 +23,7 @@ def _fd_check(fn, args, *, n=2, h=1e-6, seed=0):
         minus = float(both(*[a - h * d for a, d in zip(args, dirs)])[0])
         exact = sum(float(np.sum(np.asarray(g) * d)) for g, d in zip(grads, dirs))
         np.testing.assert_allclose(exact, (plus - minus) / (2 * h), rtol=1e-5, atol=1e-9)
+    return value
 
 
 # --- KG and vertex errors ---------------------------------------------------------------
@@ -33,21 +34,24 @@ def test_animation_losses_equal_the_host_metrics():
     x = rng.normal(size=(5, 40, 3)) + [3.0, -1, 2]
     y = x + 0.01 * rng.normal(size=x.shape)
     host = jaxsimp.vertex_errors(x, y)
+    want = {
+        jaxsimp.kg_loss: jaxsimp.kg_error(x, y),
+        jaxsimp.vertex_rms_loss: host["rms"],
+        jaxsimp.vertex_max_loss: host["max"],
+    }
     with jax.enable_x64(True):
-        assert float(jaxsimp.kg_loss(x, y)) == pytest.approx(jaxsimp.kg_error(x, y), rel=1e-12)
-        assert float(jaxsimp.vertex_rms_loss(x, y)) == pytest.approx(host["rms"], rel=1e-12)
-        assert float(jaxsimp.vertex_max_loss(x, y)) == pytest.approx(host["max"], rel=1e-12)
-        assert jaxsimp.kg_loss(x, y).dtype == jnp.float64
-        for loss in (jaxsimp.kg_loss, jaxsimp.vertex_rms_loss, jaxsimp.vertex_max_loss):
-            _fd_check(loss, (x, y))
+        for loss, value in want.items():
+            got = _fd_check(loss, (x, y))  # differentiable in both arguments
+            assert got.dtype == jnp.float64
+            assert float(got) == pytest.approx(value, rel=1e-12)
     x32, y32 = x.astype(np.float32), y.astype(np.float32)
     assert jaxsimp.kg_loss(x32, y32).dtype == jnp.float32
     assert float(jaxsimp.kg_loss(x32, y32)) == pytest.approx(jaxsimp.kg_error(x, y), rel=1e-4)
     # Lossless: value 0 and a zero gradient, not the NaN of d√u/du at 0.
-    for loss in (jaxsimp.kg_loss, jaxsimp.vertex_rms_loss, jaxsimp.vertex_max_loss):
-        assert float(loss(x32, x32)) == 0.0
-        g = np.asarray(jax.grad(loss, argnums=(0, 1))(x32, x32)[1])
-        assert np.isfinite(g).all() and not g.any()
+    for loss in want:
+        value, g = jax.jit(jax.value_and_grad(loss, argnums=1))(x32, x32)
+        assert float(value) == 0.0
+        assert np.isfinite(np.asarray(g)).all() and not np.asarray(g).any()
     static = np.ones((3, 4, 3), np.float32)  # no spread: 0 when lossless, else inf
     assert float(jaxsimp.kg_loss(static, static)) == 0.0
     assert (
