@@ -3,6 +3,13 @@
 For the matrix D = Y_a − m_a [F, V] (frames × vertices, centred over frames) the bases are the
 right singular vectors of D and the coefficients its left singular vectors times the singular
 values (a thin SVD costs O(min(F, V)² · max(F, V)), like the Gram-matrix route, F ≪ V).
+
+The SVD carries its own JVP (`jax.custom_jvp`; the rule of Townsend 2016, "Differentiating
+the singular value decomposition", as in JAX) with its two divisions guarded: the factor
+1/(s_j² − s_i²) becomes d / (d² + ε²) and 1/s_i becomes s_i / (s_i² + ε'²), ε = √eps · s_0²,
+ε' = √eps · s_0 (relative (ε/d)² from exact for distinct, nonzero singular values). So an axis
+of zero variance, or repeated singular values, has finite gradients; the forward values are
+LAPACK's, untouched.
 """
 
 from __future__ import annotations
@@ -14,6 +21,41 @@ from jaxtyping import Array, Float
 from .._types import ArrayLike
 
 
+def _guarded_inverse(d: Array, eps2: Array) -> Array:
+    den = d * d + eps2
+    return jnp.where(den > 0, d / jnp.where(den > 0, den, 1.0), 0.0)
+
+
+@jax.custom_jvp
+def _svd(d: Array) -> tuple[Array, Array, Array]:
+    u, s, vt = jnp.linalg.svd(d, full_matrices=False)
+    return u, s, vt
+
+
+@_svd.defjvp
+def _svd_jvp(primals, tangents):
+    (a,), (da,) = primals, tangents
+    u, s, vt = _svd(a)
+    v = vt.T
+    dp = u.T @ da @ v
+    eps = jnp.finfo(s.dtype).eps
+    s0 = s[0]
+    s2 = s * s
+    f = _guarded_inverse(s2[None, :] - s2[:, None], eps * (s0 * s0) ** 2)
+    f = f * (1.0 - jnp.eye(s.shape[0], dtype=s.dtype))
+    s_inv = _guarded_inverse(s, eps * s0 * s0)
+    du = u @ (f * (dp * s[None, :] + (dp * s[None, :]).T))
+    dv = v @ (f * (dp * s[:, None] + (dp * s[:, None]).T))
+    m, n = a.shape
+    if m > n:
+        dav = da @ v
+        du = du + (dav - u @ (u.T @ dav)) * s_inv[None, :]
+    if n > m:
+        dau = da.T @ u
+        dv = dv + (dau - v @ (vt @ dau)) * s_inv[None, :]
+    return (u, s, vt), (du, jnp.diagonal(dp), dv.T)
+
+
 @jax.jit
 def axis_pca(
     data: Float[ArrayLike, "F V"],
@@ -22,14 +64,15 @@ def axis_pca(
 
     R = min(F, V). Components are sorted by decreasing variance (squared singular value);
     each basis has its largest-magnitude entry positive, so the result is deterministic.
-    Components of zero variance have zero bases and coefficients.
+    Components of zero variance have zero bases and coefficients. Differentiable, with
+    finite gradients for a constant axis or repeated singular values (module docstring).
     """
     y = jnp.asarray(data)
     mean = y.mean(axis=0)
     d = y - mean
     # A thin SVD rather than the eigenvectors of a Gram matrix: the Gram matrix squares the
     # condition number, and in float32 it loses every component below ~3e-4 of the largest.
-    u, s, vt = jnp.linalg.svd(d, full_matrices=False)
+    u, s, vt = _svd(d)
     # The SVD is accurate to about eps·s[0]; below that a component is rounding noise. (The
     # rank tolerance eps·max(F, V)·s[0] would drop real components of long, detailed clips.)
     keep = s > 16 * jnp.finfo(d.dtype).eps * jnp.maximum(s[0], jnp.finfo(d.dtype).tiny)

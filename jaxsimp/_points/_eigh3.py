@@ -6,6 +6,15 @@ the smallest one as the longest cross product of two rows of A − λ0·I. Branc
 elementwise, so it vectorises where LAPACK's batched `eigh` loops (on the CPU here it is
 about 50× faster for 32k matrices). It serves the PCA of neighbourhoods and octree cells,
 where only λ and the normal are needed; `jnp.linalg.eigh` stays the reference in tests.
+
+Both this solve and the batched `eigh` (`safe_eigh`) carry their own JVP (`jax.custom_jvp`),
+with today's forward values untouched: the eigenvalue derivative vᵢᵀ dA vᵢ (first-order
+perturbation theory; Magnus 1985, "On differentiating eigenvalues and eigenvectors",
+Econometric Theory 1(2)), and the eigenvector term Σⱼ vⱼ (vⱼᵀ dA vᵢ) / (λᵢ − λⱼ) with the gap
+factor regularised, d / (d² + ε²) with ε = √eps · max|λ|: equal to 1/d to relative (ε/d)²
+for distinct eigenvalues, bounded by 1/(2ε) as two of them meet. Differentiating the closed
+form itself is not usable: the arccos of the cubic is infinitely steep at repeated
+eigenvalues (every point of a regular grid), and LAPACK's rule divides by the gap.
 """
 
 from __future__ import annotations
@@ -17,16 +26,45 @@ from jaxtyping import Array, Float
 from .._types import ArrayLike
 
 
-@jax.jit
-def eigh3_smallest(
-    cov: Float[ArrayLike, "B 3 3"],
-) -> tuple[Float[Array, "B 3"], Float[Array, "B 3"]]:
-    """Ascending eigenvalues [B, 3] and the unit eigenvector of the smallest one [B, 3].
+def _gap_inverse(d: Array, scale: Array) -> Array:
+    """1/d regularised below the gap ε = √eps · scale (0 where d = ε = 0)."""
+    eps2 = jnp.finfo(d.dtype).eps * scale * scale
+    den = d * d + eps2
+    return jnp.where(den > 0, d / jnp.where(den > 0, den, 1.0), 0.0)
 
-    Where λ0 is not simple (e.g. collinear or coincident points) the vector is one unit
-    vector of its eigenspace; where A = 0 it is (0, 0, 1).
-    """
-    a = jnp.asarray(cov)
+
+def _sym(da: Array) -> Array:
+    return 0.5 * (da + jnp.swapaxes(da, -1, -2))
+
+
+@jax.custom_jvp
+def _safe_eigh(a: Array) -> tuple[Array, Array]:
+    w, v = jnp.linalg.eigh(a)
+    return w, v
+
+
+@_safe_eigh.defjvp
+def _safe_eigh_jvp(primals, tangents):
+    (a,), (da,) = primals, tangents
+    w, v = _safe_eigh(a)
+    dp = jnp.swapaxes(v, -1, -2) @ _sym(da) @ v
+    scale = jnp.max(jnp.abs(w), axis=-1)[..., None, None]
+    # f[i, j] = 1 / (w_j − w_i) off the diagonal, regularised; 0 on it.
+    f = _gap_inverse(w[..., None, :] - w[..., :, None], scale)
+    f = f * (1.0 - jnp.eye(w.shape[-1], dtype=w.dtype))
+    return (w, v), (jnp.diagonal(dp, axis1=-2, axis2=-1), v @ (f * dp))
+
+
+@jax.jit
+def safe_eigh(
+    a: Float[ArrayLike, "*B n n"],
+) -> tuple[Float[Array, "*B n"], Float[Array, "*B n n"]]:
+    """`jnp.linalg.eigh` (ascending eigenvalues, eigenvectors as columns) with finite
+    gradients at repeated eigenvalues (the gap factor regularised; module docstring)."""
+    return _safe_eigh(jnp.asarray(a))
+
+
+def _smallest(a: Array) -> tuple[Array, Array]:
     # Scale by the trace so float32 neither under- nor overflows on tiny or huge clouds.
     tr = jnp.trace(a, axis1=-2, axis2=-1)
     s = jnp.where(tr > 0, tr, 1.0)
@@ -64,3 +102,50 @@ def eigh3_smallest(
         jnp.where(altn > thresh, alt / jnp.where(altn > thresh, altn, 1.0), z),
     )
     return lam * s[:, None], vec
+
+
+def _complement(v: Array) -> Array:
+    """Rows e1, e2 [B, 2, 3] of an orthonormal basis of the plane orthogonal to unit v."""
+    axis = jnp.eye(3, dtype=v.dtype)[jnp.argmin(jnp.abs(v), axis=-1)]
+    e1 = jnp.cross(v, axis)
+    e1 = e1 / jnp.linalg.norm(e1, axis=-1, keepdims=True)
+    return jnp.stack([e1, jnp.cross(v, e1)], axis=-2)
+
+
+_smallest_jvp = jax.custom_jvp(_smallest)
+
+
+@_smallest_jvp.defjvp
+def _smallest_rule(primals, tangents):
+    (a,), (da,) = primals, tangents
+    lam, v0 = _smallest_jvp(a)
+    da = _sym(da)
+    # The other two eigenvectors: the 2×2 eigenproblem of A on v0's orthogonal plane
+    # (Jacobi rotation angle); any pair when λ1 = λ2, which the gap factor then ignores.
+    e = _complement(v0)
+    b = jnp.einsum("bri,bij,bsj->brs", e, a, e)
+    theta = 0.5 * jnp.arctan2(2.0 * b[:, 0, 1], b[:, 0, 0] - b[:, 1, 1])
+    c, s = jnp.cos(theta)[:, None], jnp.sin(theta)[:, None]
+    v2 = c * e[:, 0] + s * e[:, 1]
+    v1 = c * e[:, 1] - s * e[:, 0]
+    quad = lambda x, y: jnp.einsum("bi,bij,bj->b", x, da, y)  # noqa: E731
+    dlam = jnp.stack([quad(v0, v0), quad(v1, v1), quad(v2, v2)], axis=1)
+    scale = jnp.max(jnp.abs(lam), axis=1)
+    dv0 = (
+        v1 * (quad(v1, v0) * _gap_inverse(lam[:, 0] - lam[:, 1], scale))[:, None]
+        + v2 * (quad(v2, v0) * _gap_inverse(lam[:, 0] - lam[:, 2], scale))[:, None]
+    )
+    return (lam, v0), (dlam, dv0)
+
+
+@jax.jit
+def eigh3_smallest(
+    cov: Float[ArrayLike, "B 3 3"],
+) -> tuple[Float[Array, "B 3"], Float[Array, "B 3"]]:
+    """Ascending eigenvalues [B, 3] and the unit eigenvector of the smallest one [B, 3].
+
+    Where λ0 is not simple (e.g. collinear or coincident points) the vector is one unit
+    vector of its eigenspace; where A = 0 it is (0, 0, 1). Differentiable, with finite
+    gradients at repeated eigenvalues (module docstring).
+    """
+    return _smallest_jvp(jnp.asarray(cov))

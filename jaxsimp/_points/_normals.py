@@ -15,7 +15,7 @@ from jaxtyping import Array, Float, Int
 
 from .._padding import bucket, map_rows, pad_rows
 from .._types import ArrayLike, Points
-from ._eigh3 import eigh3_smallest
+from ._eigh3 import eigh3_smallest, safe_eigh
 from ._neighbours import knn
 
 _ORIENT_K = 6
@@ -35,9 +35,10 @@ def covariance_eigh(
 ) -> tuple[Float[Array, "N 3"], Float[Array, "N 3 3"]]:
     """Eigenvalues (ascending) and eigenvectors (columns) of each neighbourhood's covariance.
 
-    The neighbourhood of point i is i itself and `points[neighbours[i]]`; vmapped `eigh`.
+    The neighbourhood of point i is i itself and `points[neighbours[i]]`; batched `eigh` with
+    finite gradients at repeated eigenvalues (`_eigh3.safe_eigh`).
     """
-    return jax.vmap(jnp.linalg.eigh)(_covariances(jnp.asarray(points), neighbours))
+    return safe_eigh(_covariances(jnp.asarray(points), neighbours))
 
 
 def surface_variation(eigenvalues: Float[ArrayLike, "*B 3"]) -> Float[Array, "*B"]:
