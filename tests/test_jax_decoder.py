@@ -76,3 +76,31 @@ def test_gradient_matches_finite_differences():
             )
         )
         np.testing.assert_allclose(float(analytic), float(fd), rtol=2e-3)
+
+
+def test_record_is_a_pytree_jit_and_vmap_of_jax_frames():
+    rec = _record()
+    leaves, treedef = jax.tree_util.tree_flatten(rec)
+    assert len(leaves) == 1 + 3 + 3 + 1  # mean, bases, coeffs, affine; the rest is static
+    np.testing.assert_array_equal(jax.jit(apca.jax_frames)(rec), apca.jax_frames(rec))
+    other = jax.tree_util.tree_map(lambda a: 0.5 * a, rec)
+    assert other.faces is rec.faces and other.params == rec.params
+    batch = jax.tree_util.tree_map(lambda *a: np.stack(a), rec, other)
+    out = jax.jit(jax.vmap(apca.jax_frames))(batch)
+    np.testing.assert_allclose(out[0], apca.jax_frames(rec), atol=1e-6)
+    np.testing.assert_allclose(out[1], apca.jax_frames(other), atol=1e-6)
+    grad = jax.grad(lambda r: jnp.sum(apca.jax_frames(r, 2, 5) ** 2))(rec)
+    assert isinstance(grad, apca.Record) and grad.mean.shape == rec.mean.shape
+    assert not np.asarray(grad.coeffs[0][:2]).any() and np.asarray(grad.coeffs[0][2:5]).any()
+
+
+def test_jax_frames_follows_x64():
+    rec = _record()
+    assert apca.jax_frames(rec).dtype == jnp.float32
+    with jax.enable_x64(True):
+        frames = apca.jax_frames(rec)
+        assert frames.dtype == jnp.float64
+        y = np.stack([rec.mean[:, a] + rec.coeffs[a] @ rec.bases[a] for a in range(3)], -1)
+        exact = np.einsum("fij,fvj->fvi", rec.affine[:, :3, :3], y) + rec.affine[:, None, :3, 3]
+        np.testing.assert_allclose(frames, exact, rtol=0, atol=1e-12)
+        assert apca.jax_frames(rec, dtype=jnp.float32).dtype == jnp.float32

@@ -38,7 +38,7 @@ def covariance_eigh(
     The neighbourhood of point i is i itself and `points[neighbours[i]]`; batched `eigh` with
     finite gradients at repeated eigenvalues (`_eigh3.safe_eigh`).
     """
-    return safe_eigh(_covariances(jnp.asarray(points), neighbours))
+    return safe_eigh(_covariances(jnp.asarray(points), jnp.asarray(neighbours)))
 
 
 def surface_variation(eigenvalues: Float[ArrayLike, "*B 3"]) -> Float[Array, "*B"]:
