@@ -194,3 +194,19 @@ def test_fit_affine_far_from_the_origin_in_float32_is_near_float64_least_squares
         best = residual(np.asarray(jaxsimp.fit_affine(x, ref)))
     got = residual(np.asarray(jaxsimp.fit_affine(x32, ref32), np.float64))
     assert got <= best * (1 + 1e-3)
+
+
+def test_host_steps_state_their_dtype():
+    nrm32, sigma32, _ = jaxsimp.estimate_normals(POINTS.astype(np.float32), k=6)
+    assert nrm32.dtype == sigma32.dtype == np.float32
+    with jax.enable_x64(True):
+        nrm, sigma, nb = jaxsimp.estimate_normals(POINTS, k=6)
+        assert nrm.dtype == sigma.dtype == np.float64
+        np.testing.assert_array_equal(nb, NB)
+        ref = np.asarray(jaxsimp.pca_normals(POINTS, NB)[1])
+        np.testing.assert_allclose(sigma, ref, rtol=1e-12)  # computed in float64
+    np.testing.assert_allclose(np.abs(np.sum(nrm * nrm32, axis=1)), 1.0, atol=1e-5)
+    # simplify's checks round once to float32, the precision of all its steps (documented).
+    checked = internal.check_points(POINTS)
+    assert checked.dtype == np.float32
+    np.testing.assert_array_equal(checked, POINTS.astype(np.float32))

@@ -90,10 +90,15 @@ def estimate_normals(
     Args:
         points: [N, 3] positions, N > k.
         k: neighbourhood size ≥ 3, e.g. 16.
+
+    Normals and σ follow the input's dtype: float64 input gives float64 results, computed in
+    float64 when JAX's x64 is enabled (else in float32, as JAX computes); other input float32.
     """
     if k < 3:
         raise ValueError(f"k must be ≥ 3 for a plane fit, got {k}")
-    x = np.asarray(points, dtype=np.float32)
+    x = np.asarray(points)
+    dtype = np.float64 if x.dtype == np.float64 else np.float32
+    x = x.astype(dtype, copy=False)
     nb, _ = knn(x, k=k, distances=False)
     n = x.shape[0]
     size = bucket(n)
@@ -102,4 +107,4 @@ def estimate_normals(
     nrm = nrm.astype(np.float64)
     if orient:
         nrm = nrm * orient_normals(x, nrm, nb)[:, None]
-    return nrm.astype(np.float32), np.asarray(sigma, dtype=np.float32), nb
+    return nrm.astype(dtype), np.asarray(sigma, dtype=dtype), nb

@@ -78,7 +78,12 @@ class Simplified:
 
 
 def check_points(points: ArrayLike, *, name: str = "points") -> Float[np.ndarray, "N 3"]:
-    """The cloud as float32 [N, 3], or PointCloudError naming what is wrong with it."""
+    """The cloud as float32 [N, 3], or PointCloudError naming what is wrong with it.
+
+    Float32 on purpose, whatever the input dtype: it is the precision of every step of
+    `simplify` (octree keys, contraction kernels, the coincidence test below), so float64
+    input is rounded here once, and a value beyond float32's range is an error, not an inf.
+    """
     x = np.asarray(points)
     if x.ndim != 2 or x.shape[1] != 3:
         raise ValueError(f"{name} must have shape [N, 3], got {x.shape}")
@@ -190,12 +195,15 @@ def simplify(
 ) -> Simplified:
     """Simplify an unorganised point cloud; the kept points are input points.
 
-    points: [N, 3] positions, N ≥ 4, finite, not collinear (checked here, so any array-like
-    is accepted and a bad one is named in the error). method: "octree" (coplanarity octree,
-    thesis §4.1) or "dso" (DSO-aware pair contraction, §4.2). flatness: octree only: the
-    flatness f ∈ [0, 1/3], e.g. 0.005 (the default when no target). target: points to keep,
-    1 ≤ target ≤ N, e.g. N // 10; for "octree" the flatness is searched so that the count is
-    as close as the octree allows. ratio: the target as a fraction of N, in (0, 1], e.g. 0.1.
+    points: [N, 3] positions, N ≥ 4, finite, not collinear (checked here, so any array-like is
+    accepted and a bad one is named in the error). The work is float32 whatever the input dtype
+    (`check_points`): float64 input is rounded once and every float output is float32;
+    `points[result.indices]` gives the kept points at the input's precision. method: "octree"
+    (coplanarity octree, thesis §4.1) or "dso" (DSO-aware pair contraction, §4.2). flatness:
+    octree only: the flatness f ∈ [0, 1/3], e.g. 0.005 (the default when no target). target:
+    points to keep, 1 ≤ target ≤ N, e.g. N // 10; for "octree" the flatness is searched so that
+    the count is as close as the octree allows. ratio: the target as a fraction of N, in (0, 1],
+    e.g. 0.1.
     max_cost: dso only: stop when no pair costs ≤ max_cost, as a fraction of the squared
     bounding-box diagonal (of the points left after the isolation drop), ≥ 0, e.g. 1e-6;
     alone it gives the "unique simplified model". k: neighbourhood size for normals and DSO,
