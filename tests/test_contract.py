@@ -92,7 +92,8 @@ def _loss(fn, weights):
 
 def _weights(fn, x):
     rng = np.random.default_rng(0)
-    return [rng.normal(size=np.shape(leaf)) for leaf in jax.tree_util.tree_leaves(fn(x))]
+    shapes = jax.tree_util.tree_leaves(jax.eval_shape(fn, x))
+    return [rng.normal(size=leaf.shape) for leaf in shapes]
 
 
 def _as(x, dtype):
@@ -111,22 +112,24 @@ def test_jit_vmap_dtype_and_gradient_vs_central_differences(name):
         x = _as(x0, jnp.float64)
         assert _dtypes(fn, x) == {jnp.dtype("float64")}
         weights = _weights(fn, x)
-        loss = jax.jit(jax.value_and_grad(_loss(fn, weights)))
-        # vmap over two inputs equals a loop (through the weighted sum of each output).
         y = jax.tree_util.tree_map(lambda a: a * 1.1 + 0.01, x)
         batch = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), x, y)
-        got = jax.tree_util.tree_leaves(jax.jit(jax.vmap(fn))(batch))
+        # One compiled function (the compiles dominate): value and gradient, and the vmap.
+        step = jax.jit(lambda x, b: (jax.value_and_grad(_loss(fn, weights))(x), jax.vmap(fn)(b)))
+        (_, grad), out = step(x, batch)
+        # vmap over two inputs equals a loop (through the weighted sum of each output).
+        got = jax.tree_util.tree_leaves(out)
         for i, xi in enumerate((x, y)):
             total = sum(jnp.sum(w * leaf[i]) for w, leaf in zip(weights, got))
-            np.testing.assert_allclose(total, loss(xi)[0], rtol=1e-10, atol=1e-10)
+            np.testing.assert_allclose(total, step(xi, batch)[0][0], rtol=1e-10, atol=1e-10)
         flat, unravel = ravel_pytree(x)
-        g = ravel_pytree(loss(x)[1])[0]
+        g = ravel_pytree(grad)[0]
         rng = np.random.default_rng(1)
         h = 1e-6
         for _ in range(2):
             d = jnp.asarray(rng.normal(size=flat.shape))
-            fd = (loss(unravel(flat + h * d))[0] - loss(unravel(flat - h * d))[0]) / (2 * h)
-            np.testing.assert_allclose(float(g @ d), float(fd), rtol=2e-6, atol=1e-8)
+            plus, minus = (step(unravel(flat + e * h * d), batch)[0][0] for e in (1, -1))
+            np.testing.assert_allclose(float(g @ d), float((plus - minus) / (2 * h)), rtol=2e-6)
 
 
 def _grid(n, jitter=0.0):
@@ -145,12 +148,11 @@ def test_point_gradients_are_finite_on_a_regular_grid(jitter):
     x = jnp.asarray(_grid(8, jitter))
     nb = jnp.asarray(jaxsimp.knn(np.asarray(x), k=8, distances=False)[0])
     up = jnp.tile(jnp.array([0.0, 0.0, 1.0]), (x.shape[0], 1))
-    # σ alone, the normals, LAPACK's eigenvectors, the DSO through them: one gradient, finite
-    # only if each term's is.
+    # σ (NaN alone before), the normals, LAPACK's eigenvectors, the DSO through them: one
+    # gradient, finite only if each term's is.
     assert _finite(
         lambda p: [
-            jaxsimp.pca_normals(p, nb)[1],
-            jaxsimp.pca_normals(p, nb)[0],
+            jaxsimp.pca_normals(p, nb),
             internal.covariance_eigh(p, nb),
             jaxsimp.dso_from_points(p, nb, up)[2:],
         ],
