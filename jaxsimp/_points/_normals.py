@@ -15,7 +15,7 @@ from jaxtyping import Array, Float, Int
 
 from .._padding import bucket, map_rows, pad_rows
 from .._types import ArrayLike, Points
-from ._eigh3 import eigh3_smallest
+from ._eigh3 import eigh3_smallest, safe_eigh
 from ._neighbours import knn
 
 _ORIENT_K = 6
@@ -35,9 +35,10 @@ def covariance_eigh(
 ) -> tuple[Float[Array, "N 3"], Float[Array, "N 3 3"]]:
     """Eigenvalues (ascending) and eigenvectors (columns) of each neighbourhood's covariance.
 
-    The neighbourhood of point i is i itself and `points[neighbours[i]]`; vmapped `eigh`.
+    The neighbourhood of point i is i itself and `points[neighbours[i]]`; batched `eigh` with
+    finite gradients at repeated eigenvalues (`_eigh3.safe_eigh`).
     """
-    return jax.vmap(jnp.linalg.eigh)(_covariances(jnp.asarray(points), neighbours))
+    return safe_eigh(_covariances(jnp.asarray(points), jnp.asarray(neighbours)))
 
 
 def surface_variation(eigenvalues: Float[ArrayLike, "*B 3"]) -> Float[Array, "*B"]:
@@ -89,10 +90,15 @@ def estimate_normals(
     Args:
         points: [N, 3] positions, N > k.
         k: neighbourhood size ≥ 3, e.g. 16.
+
+    Normals and σ follow the input's dtype: float64 input gives float64 results, computed in
+    float64 when JAX's x64 is enabled (else in float32, as JAX computes); other input float32.
     """
     if k < 3:
         raise ValueError(f"k must be ≥ 3 for a plane fit, got {k}")
-    x = np.asarray(points, dtype=np.float32)
+    x = np.asarray(points)
+    dtype = np.float64 if x.dtype == np.float64 else np.float32
+    x = x.astype(dtype, copy=False)
     nb, _ = knn(x, k=k, distances=False)
     n = x.shape[0]
     size = bucket(n)
@@ -101,4 +107,4 @@ def estimate_normals(
     nrm = nrm.astype(np.float64)
     if orient:
         nrm = nrm * orient_normals(x, nrm, nb)[:, None]
-    return nrm.astype(np.float32), np.asarray(sigma, dtype=np.float32), nb
+    return nrm.astype(dtype), np.asarray(sigma, dtype=dtype), nb
