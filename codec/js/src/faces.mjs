@@ -134,18 +134,30 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
   const cap = bytes[c0.pos++];
   if (order > 1 || (codec === 3 && order !== 0)) throw fail(`order byte ${order}, expected ${codec === 3 ? 0 : '0 or 1'}`);
   if (cap > 5) throw fail(`cap byte ${cap}, expected in [0, 5]`);
-  const K = (cap + 1) ** 2;
-  const NC = 2 * K + 11;
-  const counts = [];
-  for (let s = 0; s < NC; s++) counts.push(c0.varint());
+  // Unordered pairs of capped triangle counts: K contexts. The header states the counts of
+  // FACE[κ], SLOT[i], RANK and SEED; the others follow from the blocks before them.
+  const K = ((cap + 1) * (cap + 2)) / 2;
+  const NC = K + 8;
+  const stated = [];
+  for (let s = 0; s < NC; s++) stated.push(c0.varint());
   // A valid payload uses every symbol, and T triangles read fewer than 32·T + 64 of them (each
   // of the ≤ 3T gates one FACE, each triangle ≤ 6 SLOT, ≤ 3 SEED, …): more is refused before any
   // stream is allocated (the counts are varints: without the bound a few bytes could ask for
-  // gigabytes).
-  const total = counts.reduce((a, b) => a + b, 0);
+  // gigabytes). The derived counts are at most the stated ones they follow from.
+  const total = stated.reduce((a, b) => a + b, 0);
   if (total > 32 * T + 64) throw fail(`stream counts add up to ${total} symbols, more than T = ${T} triangles can read`);
   const bs = new BlockStream(bytes, c0.pos, end, WHAT, true);
-  const blocks = counts.map((n) => bs.block(n, new Float64Array(n)));
+  const read = (n) => bs.block(n, new Float64Array(n));
+  const countOf = (block, x) => block.reduce((a, y) => a + (y === x ? 1 : 0), 0);
+  const blocks = [];
+  for (let i = 0; i < K; i++) blocks.push(read(stated[i])); // FACE
+  for (let i = 0; i < K; i++) blocks.push(read(countOf(blocks[i], 0))); // NEW: the 0s of FACE
+  let ones = 0;
+  for (let i = K; i < 2 * K; i++) ones += countOf(blocks[i], 1);
+  blocks.push(read(ones)); // KNOWN: the 1s of all NEW
+  blocks.push(read(countOf(blocks[2 * K], 2))); // OTHER: the 2s of KNOWN
+  for (let i = 0; i < 8; i++) blocks.push(read(stated[K + i])); // SLOT[0..5], RANK, SEED
+  blocks.push(read(countOf(blocks[2 * K + 9], 1))); // SEED_KNOWN: the 1s of SEED
   // Mantissa counts: the values ±e (e ≥ 2) of the integer streams OTHER, RANK, SEED_KNOWN.
   const intStreams = [2 * K + 1, 2 * K + 8, 2 * K + 10];
   const mcount = new Array(29).fill(0);
@@ -157,7 +169,7 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
     }
   }
   const mant = [];
-  for (let e = 2; e <= 28; e++) mant[e] = new Stream(bs.block(mcount[e], new Float64Array(mcount[e])), `MANT[${e}]`, 0, 2 ** (e - 1) - 1);
+  for (let e = 2; e <= 28; e++) mant[e] = new Stream(read(mcount[e]), `MANT[${e}]`, 0, 2 ** (e - 1) - 1);
   bs.finish();
 
   const FACE = [];
@@ -227,15 +239,15 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
     R += 1;
     last = c;
   };
-  const byRank = () => {
+  const byRank = (ref) => {
     const r = integer(RANK);
-    const k = unreached.rank(Math.min(last + 1, V)) + r;
+    const k = unreached.rank(Math.min(ref, V)) + r;
     if (!(k >= 0 && k < unreached.count)) throw fail(`rank ${k} among ${unreached.count} unreached vertices`);
     return unreached.select(k);
   };
   const newVertex = () => {
     if (R >= V) throw fail('a new vertex after all V are reached');
-    return codec === 3 ? R : byRank();
+    return codec === 3 ? R : byRank(last + 1);
   };
   const reachedVertex = (c) => {
     if (!(Number.isInteger(c) && c >= 0 && c < V && reached[c])) throw fail(`vertex ${c} is not a reached vertex`);
@@ -277,7 +289,10 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
     const u = gsrc[g];
     const v = gdst[g];
     const w = gopp[g];
-    const kappa = (cap + 1) * Math.min(nf[u] - 1, cap) + Math.min(nf[v] - 1, cap);
+    const a = Math.min(nf[u] - 1, cap);
+    const b = Math.min(nf[v] - 1, cap);
+    const h = Math.max(a, b);
+    const kappa = (h * (h + 1)) / 2 + Math.min(a, b);
     if (FACE[kappa].next() === 1) continue;
     let c;
     if (NEW[kappa].next() === 0) {
@@ -296,7 +311,7 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
             break;
           }
         }
-        if (c < 0) c = byRank();
+        if (c < 0) c = byRank(Math.max(u, v) + 1);
       }
       reach(c);
     } else {
