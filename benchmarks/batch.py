@@ -4,11 +4,12 @@ training data source (apca.Dataset) in padded batches.
 Table 1: a library of procedural clips of varied size (jaxsimp.procedural_animation: 16..120
 frames, 36..384 vertices, written as .npz to a temporary folder) encoded at KG 0.5 %: clips/s
 of `apca.encode_many` on a new LocalCluster of 1 and of 2 worker processes (the whole call:
-cluster start and each worker's imports and compiles included; runs alternate, best of
-`--repeats`), and of one `python -m apca encode` process per clip, timed on a subset and
-extrapolated per clip (its persistent JAX compilation cache warmed by one untimed process
-first, as a user's would be). The outputs are checked: both Dask runs and the per-clip
-processes write the same bytes.
+cluster start and each worker's imports and compiles included; with `--warm`, on a cluster
+already up whose workers have each encoded one clip, as a pipeline that keeps its cluster sees
+it; runs alternate, best of `--repeats`), and of one `python -m apca encode` process per clip,
+timed on a subset and extrapolated per clip (its persistent JAX compilation cache warmed by one
+untimed process first, as a user's would be). The outputs are checked: both Dask runs and the
+per-clip processes write the same bytes.
 Table 2: apca.Dataset over the files of ../shared/data/anim/ encoded at KG 0.5 %: padded
 batches of 8 windows of `--window` frames per second, on one core (sched_setaffinity), in a
 plain loop over shuffled epochs and through grain's MapDataset, after a first epoch that fills
@@ -16,7 +17,7 @@ the Dataset's cache of decoded records; wall-clock rate and rate per CPU second 
 (the machine is shared: the second is what one free core would give).
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/batch.py [--clips 200]
-        [--subset 8] [--repeats 2] [--data DIR] [--window 32]
+        [--subset 8] [--repeats 2] [--data DIR] [--window 32] [--warm]
 """
 
 from __future__ import annotations
@@ -91,11 +92,43 @@ def dask_run(paths: list[pathlib.Path], out: pathlib.Path, workers: int) -> tupl
     result = apca.encode_many(paths, out, workers=workers, kg=KG)
     seconds = time.perf_counter() - t0
     c1 = os.times()
+    return _checked(result, seconds, c0, c1)
+
+
+def warm_run(paths: list[pathlib.Path], out: pathlib.Path, workers: int) -> tuple[float, ...]:
+    """As `dask_run`, on a cluster that is already up with its workers warm (imports and
+    compiled kernels: one untimed clip per worker first), as a pipeline that keeps a Dask
+    cluster for many batches sees it. Workers' CPU covers the timed batch only."""
+    from distributed import Client, LocalCluster
+
+    with (
+        LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        apca.encode_many(paths[:workers], out.with_name(out.name + "-warm"), client=client, kg=KG)
+
+        def cpu() -> float:
+            times = client.run(lambda: sum(os.times()[:2]))
+            return sum(times.values())
+
+        cpu0 = cpu()
+        t0 = time.perf_counter()
+        result = apca.encode_many(paths, out, client=client, kg=KG)
+        seconds = time.perf_counter() - t0
+        return seconds, _task_seconds(result), cpu() - cpu0
+
+
+def _checked(result, seconds, c0, c1) -> tuple[float, ...]:
+    cpu = c1.children_user + c1.children_system - c0.children_user - c0.children_system
+    return seconds, _task_seconds(result), cpu
+
+
+def _task_seconds(result) -> float:
     if result.failed:
         raise SystemExit(f"failed clips: {result.failed[:3]}")
-    tasks = sum(c["seconds"] for c in result.clips)
-    cpu = c1.children_user + c1.children_system - c0.children_user - c0.children_system
-    return seconds, tasks, cpu
+    return sum(c["seconds"] for c in result.clips)
 
 
 def same_bytes(a: pathlib.Path, b: pathlib.Path, names: list[str]) -> bool:
@@ -115,10 +148,11 @@ def throughput(args, tmp: pathlib.Path) -> None:
     print(f"load average before: {load()}")
     best: dict[int, float] = {}
     best_cpu: dict[int, float] = {}
+    run = warm_run if args.warm else dask_run
     for r in range(args.repeats):
         for workers in (1, 2) if r % 2 == 0 else (2, 1):
             out = tmp / f"dask{workers}-{r}"
-            s, tasks, cpu = dask_run(paths, out, workers)
+            s, tasks, cpu = run(paths, out, workers)
             best[workers] = min(best.get(workers, s), s)
             best_cpu[workers] = min(best_cpu.get(workers, cpu), cpu)
             print(
@@ -146,9 +180,10 @@ def throughput(args, tmp: pathlib.Path) -> None:
         f"{s_proc / len(subset) * len(paths):>9.1f} {rate_proc:>9.2f} {1.0:>17.1f}×"
         f"   (timed on {len(subset)} clips: {s_proc:.1f} s, extrapolated per clip)"
     )
+    warm = ", warm" if args.warm else ""
     for w in (1, 2):
         print(
-            f"{f'encode_many, LocalCluster of {w} worker(s)':<44} {best[w]:>9.1f} "
+            f"{f'encode_many, LocalCluster of {w} worker(s){warm}':<44} {best[w]:>9.1f} "
             f"{rate[w]:>9.2f} {rate[w] / rate_proc:>17.1f}×"
         )
     print(f"2 workers / 1 worker: {rate[2] / rate[1]:.2f}×   (target >= 1.7×)")
@@ -238,6 +273,11 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--seconds", type=float, default=5.0, help="per Dataset row")
     p.add_argument("--only", choices=("throughput", "dataset"))
+    p.add_argument(
+        "--warm",
+        action="store_true",
+        help="time encode_many on a cluster already started and warmed (default: the whole call)",
+    )
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         tmp = pathlib.Path(folder)
