@@ -324,6 +324,9 @@ def test_codec3_parents_of_a_fan_cost_memory_linear_in_the_faces():
     # 1.2 kB of file; the padded parent table of the decoder before was 8000² · 8 bytes = 0.5 GB.
     data = _fan(8000)
     assert len(data) < 1500
+    # Once untraced first: loading (or compiling) the numba kernels allocates tens of MB of
+    # Python objects the first time a process decodes, whatever the file.
+    apca.decode(_fan(8))
     peak = _traced_peak(lambda: apca.decode(data))
     assert peak < 20e6, peak
     assert not apca.decode_frames(apca.decode(data), 0, 1).any()
