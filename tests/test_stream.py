@@ -91,6 +91,9 @@ def test_peak_memory_is_far_below_the_input():
                 base + np.sin(t) * d1 + np.cos(2.3 * t) * d2 + 1e-3 * np.sin(7.1 * t + base)
             ).astype(np.float32)
 
+    # Once untraced first, on a few frames: loading (or compiling) the numba kernels and JAX's
+    # first compiles allocate tens of MB of Python objects once per process, whatever the input.
+    apca.encode_chunks(lambda: (c[:, :40] for c in open_chunks()), kg=0.5, rank=8, affine=False)
     tracemalloc.start()
     try:
         data = apca.encode_chunks(open_chunks, kg=0.5, rank=8, affine=False)
