@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import apca
-from apca import _container, _decode, _payloads, _prediction, _rans
+from apca import _decode, _payloads, _rans
 from apca import _rans_kernel as kernel
 
 ROOT = pathlib.Path(__file__).parents[1]
@@ -215,34 +215,10 @@ def test_stream_errors_name_the_payload():
     assert info.value.offset == 102  # the model word's byte, after H and the varint L
 
 
-def _ans_parts(data: bytes):
-    """HEAD, payloads and levels of an entropy-2/3 file."""
-    minor, chunks = _container.unpack(data)
-    by_type = {c.type: (c.payload, c.offset) for c in chunks}
-    head = _container.parse_head(*by_type[_container.HEAD])
-    levels = None
-    if head["predict"] == _container.PREDICT_MESH:
-        # FACES by its own codec (chain differences, or the 1.3 traversal of §6.6).
-        faces = _decode._decode_faces(*by_type[_container.FACES], head, minor)
-        levels = _prediction.mesh_levels(faces, head["V"])
-    names = ["MEAN", "BASES", "COEFFS"] + (["AFFINE"] if head["affine"] else [])
-    return head, {n: by_type[getattr(_container, n)] for n in names}, levels
-
-
 def _reencoded(data: bytes) -> tuple[dict, dict]:
     """(the file's ANS payloads, the same codes packed again by this encoder)."""
-    head, payloads, levels = _ans_parts(data)
+    head, payloads, levels, parts = _decode.ans_codes(data)
     skew = head["entropy"] == 3
-    parts = _payloads.unpack_streams(
-        payloads,
-        F=head["F"],
-        V=head["V"],
-        ks=head["k"],
-        affine=head["affine"],
-        levels=levels,
-        w_mean=head["predict_w"],
-        entropy=head["entropy"],
-    )
     _, _, w_rows = _payloads.unpack_bases(
         *payloads["BASES"], ks=head["k"], q_mean=parts[0], levels=levels, skew=skew
     )

@@ -10,9 +10,7 @@ import pytest
 
 import apca
 import jaxsimp
-from apca import _container, _payloads, _prediction
-from apca._container import parse_head, unpack
-from apca._zstd_planes import decode_ints
+from apca import _decode, _payloads, _prediction
 
 VECTORS = pathlib.Path(__file__).parents[1] / "spec" / "vectors"
 INDEX = json.loads((VECTORS / "vectors.json").read_text())
@@ -90,26 +88,7 @@ def test_vectors_cover_the_format_features():
 
 def _codes(name: str):
     """(HEAD, mesh levels or None, integer codes of `_payloads.unpack_streams`) of a vector."""
-    _, chunks = unpack(_data(name))
-    by_type = {c.type: (c.payload, c.offset) for c in chunks}
-    head = parse_head(*by_type[_container.HEAD])
-    levels = None
-    if head["predict"] == _container.PREDICT_MESH:
-        codes = decode_ints(by_type[_container.FACES][0], 3 * head["T"], what="FACES", offset=0)
-        levels = _prediction.mesh_levels(_payloads.face_unchain(codes.reshape(-1, 3)), head["V"])
-    payloads = {n: by_type[_container.CHUNK_IDS[n]] for n in ("MEAN", "BASES", "COEFFS")}
-    if head["affine"]:
-        payloads["AFFINE"] = by_type[_container.AFFINE]
-    parts = _payloads.unpack_streams(
-        payloads,
-        F=head["F"],
-        V=head["V"],
-        ks=head["k"],
-        affine=head["affine"],
-        levels=levels,
-        w_mean=head["predict_w"],
-        entropy=head["entropy"],
-    )
+    head, _, levels, parts = _decode.ans_codes(_data(name))
     return head, levels, parts
 
 

@@ -100,8 +100,48 @@ def decode(data: bytes) -> Record:
     )
 
 
+def ans_codes(data: bytes) -> tuple[dict[str, Any], dict, Any, tuple]:
+    """(HEAD, {chunk name: (payload, offset)}, mesh levels or None, the integer codes of
+    `unpack_streams`) of an entropy codec 2/3 file, by the decoder's own steps (tests and tools
+    that look at the codes: spec vectors, re-packing)."""
+    minor, chunks = unpack(data)
+    offsets = [c.offset for c in chunks]
+    by_type = _index_chunks(chunks, offsets)
+    head = parse_head(*by_type[_container.HEAD])
+    payloads, _, levels, parts = _ans_parts(data, head, by_type, offsets, minor)
+    return head, payloads, levels, parts
+
+
 def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int) -> Record:
     """Format 1.1/1.2 streams (entropy codec 2 or 3): ANS blocks with mesh or index prediction."""
+    payloads, faces, levels, parts = _ans_parts(data, head, by_type, offsets, minor)
+    for a, e in enumerate(parts[2]):
+        if e.size and (e.min() < 0 or e.max() > _MAX_EXPONENT):
+            raise ApcaFormatError(
+                f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, "
+                f"{e.max()}]",
+                offset=by_type[_container.BASES][1],
+            )
+    F = head["F"]
+    mean, bases, coeffs, affine = dequantise_model(*parts, head["steps"])
+    if affine is None:
+        affine = _identity_track(F)
+    meta = parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
+    params = dict(head.get("encoder") or {}, version=f"{_container.MAJOR}.{minor}")
+    return Record(
+        mean=mean,
+        bases=bases,
+        coeffs=coeffs,
+        affine=affine,
+        faces=faces,
+        fps=float(head["fps"]),
+        metadata=meta,
+        params=params,
+    )
+
+
+def _ans_parts(data: bytes, head: dict[str, Any], by_type, offsets, minor: int):
+    """The payloads, faces, mesh levels and integer codes of an entropy 2/3 file."""
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
     need = ["MEAN", "BASES", "COEFFS"] + (["AFFINE"] if head["affine"] else [])
     payloads = {}
@@ -146,28 +186,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
         w_mean=head["predict_w"],
         entropy=head["entropy"],
     )
-    for a, e in enumerate(parts[2]):
-        if e.size and (e.min() < 0 or e.max() > _MAX_EXPONENT):
-            raise ApcaFormatError(
-                f"BASES: axis {a} exponents must lie in [0, {_MAX_EXPONENT}], got [{e.min()}, "
-                f"{e.max()}]",
-                offset=by_type[_container.BASES][1],
-            )
-    mean, bases, coeffs, affine = dequantise_model(*parts, head["steps"])
-    if affine is None:
-        affine = _identity_track(F)
-    meta = parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
-    params = dict(head.get("encoder") or {}, version=f"{_container.MAJOR}.{minor}")
-    return Record(
-        mean=mean,
-        bases=bases,
-        coeffs=coeffs,
-        affine=affine,
-        faces=faces,
-        fps=float(head["fps"]),
-        metadata=meta,
-        params=params,
-    )
+    return payloads, faces, levels, parts
 
 
 def _decode_faces(payload: bytes, at: int, head: dict[str, Any], minor: int) -> np.ndarray:
