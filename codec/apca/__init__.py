@@ -36,7 +36,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
             "read_animation_header",
             "write_animation",
         ],
-        "_record": ["Record"],
+        "_record": ["Record", "Skin", "quaternion_matrices"],
         "_search": ["DEFAULT_KG"],
         "_usd_export": ["reference_usd", "to_usd"],
         "_usd_import": ["read_usd_animation"],

@@ -23,7 +23,7 @@ from ._files import atomic_write
 from ._payloads import face_unchain, unpack_streams
 from ._prediction import mesh_levels
 from ._quantisation import dequantise, dequantise_model, undelta
-from ._record import Record
+from ._record import Record, Skin, quaternion_matrices
 from ._zstd_planes import decode_ints
 
 _MAX_EXPONENT = 8 * 64  # basis row scale exponents e (row step 2^(-e/8)), format limit
@@ -287,12 +287,20 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
                     out=planes[r],
                 )
             lo, hi = max(start, b0), min(stop, b1)
-            interleave(
-                planes,
-                lo - b0,
-                None if affine is None else affine[lo - start : hi - start],
-                out[lo - start : hi - start],
-            )
+            block = out[lo - start : hi - start]
+            if record.skin is None:
+                interleave(
+                    planes,
+                    lo - b0,
+                    None if affine is None else affine[lo - start : hi - start],
+                    block,
+                )
+            else:
+                interleave(planes, lo - b0, None, block)
+                _skin_block(record.skin, lo, block)
+                if affine is not None:
+                    a = affine[lo - start : hi - start].astype(np.float32)
+                    block[:] = np.einsum("nvj,nij->nvi", block, a[:, :3, :3]) + a[:, None, :3, 3]
     # Steps and codes are each in range, but their products can still overflow float32.
     if not np.isfinite(out).all():
         raise ApcaFormatError(
@@ -303,6 +311,19 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
 
 
 _BLOCK = 64
+
+
+def _skin_block(skin: Skin, t0: int, block: np.ndarray) -> None:
+    """block float32 [n, V, 3] of rest-space shapes Y_t, t = t0 … t0 + n − 1, skinned in place:
+    S_t(v) = sum_k w_{v,k} (R_{t,b} Y_t(v) + tau_{t,b}) (spec/apca.md, skinned records)."""
+    w = skin.weights.astype(np.float32)[:, :, None, None]
+    m = np.empty((len(block), skin.n_bones, 3, 4), np.float32)
+    m[..., :3] = quaternion_matrices(skin.rotations[t0 : t0 + len(block)])
+    m[..., 3] = skin.translations[t0 : t0 + len(block)]
+    for f, y in enumerate(block):
+        # The blended matrix per vertex (V × 12) rather than K skinned copies (V × K × 3).
+        blend = (w * m[f][skin.indices]).sum(axis=1)
+        block[f] = np.einsum("vij,vj->vi", blend[:, :, :3], y) + blend[:, :, 3]
 
 
 def _stack32(rows) -> np.ndarray:

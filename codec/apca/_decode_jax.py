@@ -28,9 +28,36 @@ def jax_frames(record: Record, start: int = 0, stop: int | None = None, *, dtype
     if dtype is None:
         dtype = jnp.result_type(record.mean, jnp.float32)
     cast = lambda v: jnp.asarray(v, dtype)  # noqa: E731
-    return pca_frames(
-        cast(record.mean),
-        tuple(cast(b) for b in record.bases),
-        tuple(cast(c[start:stop]) for c in record.coeffs),
-        cast(record.affine[start:stop]),
+    bases = tuple(cast(b) for b in record.bases)
+    coeffs = tuple(cast(c[start:stop]) for c in record.coeffs)
+    if record.skin is None:
+        return pca_frames(cast(record.mean), bases, coeffs, cast(record.affine[start:stop]))
+    identity = jnp.broadcast_to(jnp.eye(4, dtype=dtype), (stop - start, 4, 4))
+    shapes = pca_frames(cast(record.mean), bases, coeffs, identity)
+    skin = record.skin
+    m = jnp.concatenate(
+        [
+            _rotations(cast(skin.rotations[start:stop])),
+            cast(skin.translations[start:stop])[..., None],
+        ],
+        axis=-1,
     )
+    # Per vertex the blended bone matrix sum_k w_k [R|tau]_b, then one 3 × 4 product.
+    blend = jnp.einsum("vk,fvkij->fvij", cast(skin.weights), m[:, jnp.asarray(skin.indices)])
+    skinned = jnp.einsum("fvij,fvj->fvi", blend[..., :3], shapes) + blend[..., 3]
+    affine = cast(record.affine[start:stop])
+    return jnp.einsum("fij,fvj->fvi", affine[:, :3, :3], skinned) + affine[:, None, :3, 3]
+
+
+def _rotations(q: jax.Array) -> jax.Array:
+    """`apca._record.quaternion_matrices` in JAX: a rotation for any non-zero q (s = 2 / |q|²,
+    s = 0 at q = 0 with a zero gradient there)."""
+    w, x, y, z = jnp.moveaxis(q, -1, 0)
+    n = w * w + x * x + y * y + z * z
+    s = jnp.where(n > 0, 2.0 / jnp.where(n > 0, n, 1.0), 0.0)
+    rows = [
+        [1 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
+        [s * (x * y + w * z), 1 - s * (x * x + z * z), s * (y * z - w * x)],
+        [s * (x * z - w * y), s * (y * z + w * x), 1 - s * (x * x + y * y)],
+    ]
+    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)

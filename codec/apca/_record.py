@@ -4,10 +4,16 @@ A record describes the animation P_t = A_t (M + sum_i c_{t,i} B_i) per axis:
 for axis a in (x, y, z), Y_t[:, a] = mean[:, a] + coeffs[a][t] @ bases[a], and the frame is
 X_t = Y_t @ affine[t, :3, :3].T + affine[t, :3, 3].
 
+A skinned record (`Record.skin`, format 1.4) puts linear blend skinning between the two:
+S_t(v) = sum_k w_{v,k} (R(q_{t,b}) Y_t(v) + tau_{t,b}) with b = indices[v, k], and
+X_t = A_t S_t; the mean is then the rest pose and the bases are corrective shapes in rest space,
+applied before skinning as UsdSkel blend shapes and glTF morph targets are.
+
 A `Record` is a JAX pytree once JAX is loaded (registered by `register_pytree`, which
 `apca.jax_frames`' module calls, and at import of this module when JAX is already imported):
 `mean`, `bases`, `coeffs` and `affine` are its leaves; `faces`, `fps`, `metadata` and `params`
-are static. So `jax.jit(apca.jax_frames)(record)` works, and `jax.vmap` over records whose
+are static (a skin adds its weights, rotations and translations as leaves; its indices are
+static). So `jax.jit(apca.jax_frames)(record)` works, and `jax.vmap` over records whose
 leaves are stacked along a new first axis (equal shapes and equal static fields) decodes a
 batch. Importing this module never imports JAX.
 """
@@ -24,6 +30,76 @@ AXES = ("x", "y", "z")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
+class Skin:
+    """Linear blend skinning of a record's shapes by B bones with K influences per vertex.
+
+    Attributes:
+        indices: int32 [V, K], the bone of each influence (0 <= index < B).
+        weights: float64 [V, K], non-negative, each row summing to 1 (unused slots weigh 0).
+        rotations: float64 [F, B, 4], per frame and bone a quaternion (w, x, y, z); its rotation
+            is `quaternion_matrices`' (a non-unit quaternion is normalised, zero gives I).
+        translations: float64 [F, B, 3], per frame and bone the translation tau.
+
+    Vertex v of frame t is S_t(v) = sum_k weights[v, k] (R_{t,b} Y_t(v) + tau_{t,b}),
+    b = indices[v, k], where Y_t is the record's per-axis PCA shape of frame t.
+    """
+
+    indices: np.ndarray
+    weights: np.ndarray
+    rotations: np.ndarray
+    translations: np.ndarray
+
+    def __post_init__(self):
+        idx, w = np.shape(self.indices), np.shape(self.weights)
+        rot, tr = np.shape(self.rotations), np.shape(self.translations)
+        if len(idx) != 2 or idx != w:
+            raise ValueError(f"Skin indices {idx} and weights {w} must both be [V, K]")
+        if len(rot) != 3 or rot[2] != 4:
+            raise ValueError(f"Skin rotations must be [F, B, 4] quaternions, got shape {rot}")
+        if tr != rot[:2] + (3,):
+            raise ValueError(f"Skin translations must be [F, B, 3] = {rot[:2] + (3,)}, got {tr}")
+        if not np.issubdtype(np.asarray(self.indices).dtype, np.integer):
+            raise TypeError(f"Skin indices must be integers, got {np.asarray(self.indices).dtype}")
+        if (
+            idx[0]
+            and idx[1]
+            and not 0 <= int(np.min(self.indices)) <= int(np.max(self.indices)) < max(rot[1], 1)
+        ):
+            raise ValueError(f"Skin indices must lie in [0, {rot[1]}) (B bones)")
+
+    @property
+    def n_bones(self) -> int:
+        return int(np.shape(self.rotations)[1])
+
+    @property
+    def influences(self) -> int:
+        return int(np.shape(self.indices)[1])
+
+
+def quaternion_matrices(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices [..., 3, 3] of quaternions [..., 4] (w, x, y, z), float64.
+
+    R = I + s [[-(y²+z²), xy−wz, xz+wy], [xy+wz, −(x²+z²), yz−wx], [xz−wy, yz+wx, −(x²+y²)]]
+    with s = 2 / |q|² (s = 0 for q = 0): a rotation for any non-zero q, whatever its norm.
+    """
+    q = np.asarray(q, np.float64)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    n = w * w + x * x + y * y + z * z
+    s = np.divide(2.0, n, out=np.zeros_like(n), where=n > 0)
+    out = np.empty(q.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1 - s * (y * y + z * z)
+    out[..., 0, 1] = s * (x * y - w * z)
+    out[..., 0, 2] = s * (x * z + w * y)
+    out[..., 1, 0] = s * (x * y + w * z)
+    out[..., 1, 1] = 1 - s * (x * x + z * z)
+    out[..., 1, 2] = s * (y * z - w * x)
+    out[..., 2, 0] = s * (x * z - w * y)
+    out[..., 2, 1] = s * (y * z + w * x)
+    out[..., 2, 2] = 1 - s * (x * x + y * y)
+    return out
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class Record:
     """Dequantised parameters of one compressed animation.
 
@@ -36,6 +112,7 @@ class Record:
         fps: frames per second of playback, e.g. 24.0.
         metadata: user metadata (str keys; msgpack-representable values).
         params: the encoder's parameters as stored in the file (informative).
+        skin: linear blend skinning between the PCA shapes and the affine track, or None.
     """
 
     mean: np.ndarray
@@ -46,6 +123,7 @@ class Record:
     fps: float = 24.0
     metadata: dict[str, Any] = dataclasses.field(default_factory=dict)
     params: dict[str, Any] = dataclasses.field(default_factory=dict)
+    skin: Skin | None = None
 
     @property
     def n_frames(self) -> int:
@@ -61,28 +139,27 @@ class Record:
 
 
 _LEAVES = ("mean", "bases", "coeffs", "affine")
+_SKIN_LEAVES = ("weights", "rotations", "translations")
 
 
 class _Static:
-    """The static fields of a flattened Record: equal when faces, fps, metadata and params
-    are equal (JAX compares treedefs to reuse a compiled function), hashed cheaply."""
+    """The static fields of a flattened Record: equal when faces, fps, metadata, params and the
+    skin's indices are equal (JAX compares treedefs to reuse a compiled function), hashed
+    cheaply."""
 
-    __slots__ = ("faces", "fps", "metadata", "params")
+    __slots__ = ("faces", "fps", "metadata", "params", "indices")
 
     def __init__(self, record: Record):
         self.faces, self.fps = record.faces, record.fps
         self.metadata, self.params = record.metadata, record.params
+        self.indices = None if record.skin is None else record.skin.indices
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, _Static):
             return NotImplemented
-        if (self.faces is None) != (other.faces is None):
-            return False
-        same_faces = self.faces is None or (
-            self.faces is other.faces or np.array_equal(self.faces, other.faces)
-        )
         return (
-            same_faces
+            _same_array(self.faces, other.faces)
+            and _same_array(self.indices, other.indices)
             and self.fps == other.fps
             and self.metadata == other.metadata
             and self.params == other.params
@@ -90,20 +167,36 @@ class _Static:
 
     def __hash__(self) -> int:
         shape = None if self.faces is None else tuple(np.shape(self.faces))
-        return hash((shape, self.fps))
+        skin = None if self.indices is None else tuple(np.shape(self.indices))
+        return hash((shape, skin, self.fps))
+
+
+def _same_array(a, b) -> bool:
+    if (a is None) != (b is None):
+        return False
+    return a is None or a is b or np.array_equal(a, b)
 
 
 def _flatten(record: Record):
-    return tuple(getattr(record, f) for f in _LEAVES), _Static(record)
+    leaves = tuple(getattr(record, f) for f in _LEAVES)
+    if record.skin is not None:
+        leaves += (tuple(getattr(record.skin, f) for f in _SKIN_LEAVES),)
+    return leaves, _Static(record)
 
 
 def _unflatten(static: _Static, leaves) -> Record:
     # Not through __init__: under a transformation the leaves are tracers (or placeholders),
     # not the NumPy arrays the annotations describe.
     record = object.__new__(Record)
-    mean, bases, coeffs, affine = leaves
+    mean, bases, coeffs, affine = leaves[:4]
+    skin = None
+    if static.indices is not None:
+        skin = object.__new__(Skin)
+        object.__setattr__(skin, "indices", static.indices)
+        for name, value in zip(_SKIN_LEAVES, leaves[4]):
+            object.__setattr__(skin, name, value)
     values = dict(mean=mean, bases=tuple(bases), coeffs=tuple(coeffs), affine=affine)
-    values.update(faces=static.faces, fps=static.fps, metadata=static.metadata)
+    values.update(faces=static.faces, fps=static.fps, metadata=static.metadata, skin=skin)
     for name, value in dict(values, params=static.params).items():
         object.__setattr__(record, name, value)
     return record
