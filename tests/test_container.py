@@ -384,3 +384,66 @@ def test_spec_row_scale_table_is_the_decoders_two_to_the_minus_e_over_8():
         np.zeros((1, 3)), ones, [e, e[:0], e[:0]], [np.zeros((1, 0))] * 3, None, steps
     )
     np.testing.assert_array_equal(bases[0][:, 0], np.array(r)[e % 8] * 2.0 ** -(e // 8))
+
+
+def _with_flags_and_payloads(data: bytes, flags=None, payloads=None) -> bytes:
+    minor, chunks = unpack(data)
+    out = []
+    for c in chunks:
+        required = (flags or {}).get(c.type, c.required)
+        out.append(Chunk(c.type, (payloads or {}).get(c.type, c.payload), required))
+    return pack(out, minor=minor)
+
+
+def test_a_known_chunk_with_its_required_flag_cleared_is_refused():
+    frames, faces = jaxsimp.procedural_animation(n_frames=8, rings=5, segments=4)
+    data = apca.encode(frames, faces=faces, kg=1.0)
+    want = apca.decode_frames(apca.decode(data))
+    for ctype in (_container.HEAD, _container.MEAN, _container.BASES, _container.COEFFS):
+        name = _container.CHUNK_NAMES[ctype]
+        with pytest.raises(apca.ApcaFormatError, match=f"{name} has its required flag clear"):
+            apca.decode(_with_flags_and_payloads(data, flags={ctype: False}))
+    # HEAD predict 1 here: the mean and bases cannot be decoded without FACES.
+    with pytest.raises(apca.ApcaFormatError, match="FACES has its required flag clear with"):
+        apca.info(_with_flags_and_payloads(data, flags={_container.FACES: False}))
+    # A set flag where §3 says clear is valid.
+    meta = apca.encode(frames, faces=faces, kg=1.0, metadata={"a": 1})
+    same = apca.decode(_with_flags_and_payloads(meta, flags={_container.META: True}))
+    np.testing.assert_array_equal(apca.decode_frames(same), want)
+
+
+def _varint(n: int, size: int | None = None) -> bytes:
+    """LEB128 of n in `size` bytes (zero groups after the last significant one: non-minimal)."""
+    groups = []
+    while True:
+        groups.append(n & 0x7F)
+        n >>= 7
+        if not n:
+            break
+    groups += [0] * ((size or len(groups)) - len(groups))
+    return bytes([g | 0x80 for g in groups[:-1]] + [groups[-1]])
+
+
+def test_varints_may_be_padded_but_not_longer_than_6_bytes_or_above_32_bits():
+    assert _varint(5, 2) == b"\x85\x00" and _varint(300) == b"\xac\x02"
+    frames, faces = jaxsimp.procedural_animation(n_frames=8, rings=5, segments=4)
+    data = apca.encode(frames, faces=faces, kg=1.0)
+    want = apca.decode_frames(apca.decode(data))
+    minor, chunks = unpack(data)
+    (mean,) = [c.payload for c in chunks if c.type == _container.MEAN]
+    # The payload opens with the varint H, the size of its block header area.
+    h, at = 0, 0
+    while mean[at] & 0x80:
+        h |= (mean[at] & 0x7F) << (7 * at)
+        at += 1
+    h |= mean[at] << (7 * at)
+    rest = mean[at + 1 :]
+    padded = _varint(h, 6) + rest
+    got = apca.decode(_with_flags_and_payloads(data, payloads={_container.MEAN: padded}))
+    np.testing.assert_array_equal(apca.decode_frames(got), want)
+    seven = _varint(h, 7) + rest
+    with pytest.raises(apca.ApcaFormatError, match="overlong varint"):
+        apca.decode(_with_flags_and_payloads(data, payloads={_container.MEAN: seven}))
+    big = _varint(h + (1 << 32)) + rest
+    with pytest.raises(apca.ApcaFormatError, match="exceeds 32 bits"):
+        apca.decode(_with_flags_and_payloads(data, payloads={_container.MEAN: big}))

@@ -174,3 +174,110 @@ def test_viewer_shows_the_decoded_frame_in_chromium(node, tmp_path):
     pixels = result["pixels"]  # the decoded mesh on the left half, the reference on the right
     assert min(pixels["left"], pixels["right"]) > 0.005 * pixels["total"], pixels
     assert shot.stat().st_size > 1000 and not result["console"], result["console"]
+
+
+def _hostile_variants(clip) -> dict[str, bytes]:
+    """Files at the edges of spec §3, §6.3, §6.5 and §6.6 that a decoder must accept or refuse."""
+    from apca import _container, _contexts, _search
+    from apca._container import Chunk, pack, unpack
+
+    frames, faces = clip
+    saved, _search.CODECS = _search.CODECS, (3,)
+    try:
+        data = apca.encode(frames, faces=faces, kg=0.2)
+        # L written one below the row's true bound: its largest class's L_c is then above L.
+        write_row, varint = _contexts.write_row, _contexts.BlockWriter.varint
+        first = []
+
+        def short_bound(self, n):
+            if first and first.pop():
+                n -= 1
+            varint(self, n)
+
+        def row(writer, r, *args):
+            first.append(int(np.abs(r).max(initial=0)) > 1)
+            write_row(writer, r, *args)
+
+        _contexts.write_row, _contexts.BlockWriter.varint = row, short_bound
+        try:
+            lc_above_l = apca.encode(frames, faces=faces, kg=0.2)
+        finally:
+            _contexts.write_row, _contexts.BlockWriter.varint = write_row, varint
+    finally:
+        _search.CODECS = saved
+    assert apca.info(data)["entropy"] == 3 and lc_above_l != data
+    minor, chunks = unpack(data)
+
+    def rebuilt(flags=None, payloads=None):
+        return pack(
+            [
+                Chunk(
+                    c.type,
+                    (payloads or {}).get(c.type, c.payload),
+                    (flags or {}).get(c.type, c.required),
+                )
+                for c in chunks
+            ],
+            minor=minor,
+        )
+
+    mean = next(c.payload for c in chunks if c.type == _container.MEAN)
+    leb = lambda n, k: bytes([((n >> 7 * i) & 0x7F) | (0x80 * (i < k - 1)) for i in range(k)])  # noqa: E731
+    # FACES codec 2 (the tube above keeps codec 1): its first stated count made 14·T + 17.
+    minor_t, traversal = unpack((ROOT / "spec/vectors/faces_mixed.apca").read_bytes())
+    head = apca.info((ROOT / "spec/vectors/faces_mixed.apca").read_bytes())
+    at = next(i for i, c in enumerate(traversal) if c.type == _container.FACES)
+    face = traversal[at].payload
+    end = 2 + next(i for i, b in enumerate(face[2:]) if b < 0x80) + 1
+    assert head["faces_codec"] == 2
+    over = face[:2] + leb(14 * head["faces"] + 17, 5) + face[end:]
+    traversal[at] = Chunk(_container.FACES, over, traversal[at].required)
+    size = 0
+    while mean[size] & 0x80:
+        size += 1
+    rest = mean[size + 1 :]
+    h = sum((mean[i] & 0x7F) << (7 * i) for i in range(size + 1))
+    return {
+        "valid": (data, True),
+        "padded_varint": (rebuilt(payloads={_container.MEAN: leb(h, 6) + rest}), True),
+        "meta_flag_set": (rebuilt(flags={_container.META: True}), True),
+        "varint_7_bytes": (rebuilt(payloads={_container.MEAN: leb(h, 7) + rest}), False),
+        "varint_2_32": (rebuilt(payloads={_container.MEAN: leb(h + 2**32, 5) + rest}), False),
+        "mean_flag_clear": (rebuilt(flags={_container.MEAN: False}), False),
+        "faces_flag_clear": (rebuilt(flags={_container.FACES: False}), False),
+        "lc_above_l": (lc_above_l, False),
+        "faces_counts_over_bound": (pack(traversal, minor=minor_t), False),
+    }
+
+
+# What each decoder says (Python's, JS's), where the reason is the point of the variant.
+_WHY = {
+    "lc_above_l": ("L_c above its row's bound L", "above the row's L"),
+    "faces_counts_over_bound": ("at most", "14·T + 16"),
+    "varint_2_32": ("exceeds 32 bits", "above 2^32 - 1"),
+    "mean_flag_clear": ("MEAN has its required flag clear", "MEAN: required flag clear"),
+}
+
+
+def test_python_and_js_agree_on_the_edges_of_the_spec(node, clip, tmp_path):
+    """Each variant: both decoders refuse it, or both decode it to the same frames."""
+    for name, (data, valid) in _hostile_variants(clip).items():
+        path = tmp_path / f"{name}.apca"
+        path.write_bytes(data)
+        out = path.with_suffix(".f32")
+        run = subprocess.run(
+            [node, str(JS / "cli.mjs"), "decode", str(path), str(out)],
+            capture_output=True,
+            text=True,
+        )
+        if not valid:
+            py, js = _WHY.get(name, ("", ""))
+            with pytest.raises(apca.ApcaFormatError, match=py):
+                apca.decode_frames(apca.decode(data))
+            assert run.returncode == 1 and js in run.stderr, (name, run.stderr)
+            assert not out.exists(), name
+            continue
+        want = apca.decode_frames(apca.decode(data))
+        assert run.returncode == 0, (name, run.stderr)
+        got = np.fromfile(out, np.float32).reshape(want.shape)
+        assert np.abs(got - want).max() <= 1e-6 * jaxsimp.bbox_diagonal(want), name

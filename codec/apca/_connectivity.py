@@ -164,6 +164,10 @@ def decode_faces(
             shift += 7
             if not byte & 0x80:
                 break
+        if value >= 1 << 32:
+            raise ApcaFormatError(
+                f"FACES codec 2: stream count {value} exceeds 32 bits", offset=offset + pos - 1
+            )
         counts.append(value)
     bound = 14 * n_faces + 16
     # the derived counts are at most the stated ones (FACE ≥ NEW ≥ KNOWN ≥ OTHER, SEED ≥

@@ -33,8 +33,7 @@ def decode(data: bytes) -> Record:
     """Parse and dequantise a .apca file held in memory; raises `ApcaFormatError` on bad bytes."""
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
-    by_type = _index_chunks(chunks, offsets)
-    head = parse_head(*by_type[_container.HEAD])
+    by_type, head = _index_chunks(chunks, offsets)
     _container.check_stream_sizes(head, by_type)
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
     if head["entropy"] in _container.ANS_CODECS:
@@ -106,8 +105,7 @@ def ans_codes(data: bytes) -> tuple[dict[str, Any], dict, Any, tuple]:
     that look at the codes: spec vectors, re-packing)."""
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
-    by_type = _index_chunks(chunks, offsets)
-    head = parse_head(*by_type[_container.HEAD])
+    by_type, head = _index_chunks(chunks, offsets)
     payloads, _, levels, parts = _ans_parts(data, head, by_type, offsets, minor)
     return head, payloads, levels, parts
 
@@ -359,8 +357,7 @@ def info(data: bytes) -> dict[str, Any]:
     """Header fields, chunk sizes and rate of a .apca file, as a JSON-ready dict."""
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
-    by_type = _index_chunks(chunks, offsets)
-    head = parse_head(*by_type[_container.HEAD])
+    by_type, head = _index_chunks(chunks, offsets)
     ans = head["entropy"] in _container.ANS_CODECS
     return {
         "version": f"{_container.MAJOR}.{minor}",
@@ -397,7 +394,17 @@ def info(data: bytes) -> dict[str, Any]:
     }
 
 
-def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[bytes, int]]:
+# Known chunks whose required flag §3 makes "set" in every file: a writer that clears it breaks
+# the format (an older reader would skip the chunk), so a reader refuses it.
+_ALWAYS_REQUIRED = (_container.HEAD, _container.MEAN, _container.BASES, _container.COEFFS)
+
+
+def _index_chunks(
+    chunks: list[Chunk], offsets: list[int]
+) -> tuple[dict[int, tuple[bytes, int]], dict[str, Any]]:
+    """({known type: (payload, offset)}, parsed HEAD), refusing what §3 and §9.3 refuse of the
+    chunk list: HEAD not first, a known type twice, an unknown required chunk, a required flag
+    clear where §3 makes it set."""
     if not chunks or chunks[0].type != _container.HEAD:
         raise ApcaFormatError(
             "the first chunk must be HEAD",
@@ -413,4 +420,16 @@ def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[by
             found[c.type] = (c.payload, at)
         elif c.required:
             raise ApcaFormatError(f"unknown chunk type {c.type} is marked required", offset=at)
-    return found
+    head = parse_head(*found[_container.HEAD])
+    must = list(_ALWAYS_REQUIRED) + [_container.AFFINE]
+    if head.get("predict") == _container.PREDICT_MESH:
+        must.append(_container.FACES)
+    for c, at in zip(chunks, offsets):
+        if c.type in must and not c.required:
+            why = " with HEAD predict 1" if c.type == _container.FACES else ""
+            raise ApcaFormatError(
+                f"chunk {_container.CHUNK_NAMES[c.type]} has its required flag clear{why} "
+                "(spec §3: it must be set)",
+                offset=at,
+            )
+    return found, head

@@ -201,6 +201,8 @@ def varint(data, words, st):
         value |= (byte & 0x7F) << shift
         shift += 7
         if not byte & 0x80:
+            if value >= np.int64(1) << 32:
+                raise ValueError("varint value exceeds 32 bits")
             return value
 
 
@@ -211,9 +213,6 @@ def raw_into(data, words, st, out, at, n):
         raise ValueError("zigzag varints cannot fit in the header bytes left")
     for i in range(n):
         u = varint(data, words, st)
-        if u >= np.int64(1) << 32:
-            st[POS] -= 1
-            raise ValueError("varint value exceeds 32 bits")
         out[at + i] = (u >> 1) ^ -(u & 1)
 
 
@@ -333,8 +332,8 @@ def read_bases3(data, words, st, k, order, bounds, ptr, parents, edges, activity
         else:
             for c in range(n_classes):
                 tops[c] = varint(data, words, st)
-                if tops[c] > MAX_MAGNITUDE:
-                    raise ValueError("expected a model bound of at most 16384")
+                if tops[c] > top:
+                    raise ValueError("a class bound L_c above its row's bound L")
                 cdf_at[c + 1] = cdf_at[c]
                 if tops[c]:
                     cdf = model_word(data, words, st, tops[c], True)

@@ -140,12 +140,10 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
   const NC = K + 8;
   const stated = [];
   for (let s = 0; s < NC; s++) stated.push(c0.varint());
-  // A valid payload uses every symbol, and T triangles read fewer than 32·T + 64 of them (each
-  // of the ≤ 3T gates one FACE, each triangle ≤ 6 SLOT, ≤ 3 SEED, …): more is refused before any
-  // stream is allocated (the counts are varints: without the bound a few bytes could ask for
-  // gigabytes). The derived counts are at most the stated ones they follow from.
+  // §6.6 bounds the stated counts (a few varint bytes could otherwise ask for gigabytes); the
+  // derived counts are at most the stated ones they follow from.
   const total = stated.reduce((a, b) => a + b, 0);
-  if (total > 32 * T + 64) throw fail(`stream counts add up to ${total} symbols, more than T = ${T} triangles can read`);
+  if (total > 14 * T + 16) throw fail(`stream counts add up to ${total} symbols, more than 14·T + 16 = ${14 * T + 16}`);
   const bs = new BlockStream(bytes, c0.pos, end, WHAT, true);
   const read = (n) => bs.block(n, new Float64Array(n));
   const countOf = (block, x) => block.reduce((a, y) => a + (y === x ? 1 : 0), 0);
