@@ -4,7 +4,8 @@
 `simplify` → `reconstruct` → `one_ring_hierarchy` / `depth_first_hierarchy` → `level_meshes`.
 Call these to run one step alone (e.g. the octree at a fixed flatness, without the isolated
 point drop and Morton order of `simplify`), or to reuse a kernel (`eigh3_smallest`,
-`covariance_eigh`, `plane_quadrics`).
+`eigh3_values`, `covariance_eigh`, `cell_variation` (the octree's per-cell PCA),
+`plane_quadrics`).
 
 Tools build on three more groups, so that they use the library only through public names: the
 atomic file writers (`atomic_path`, `atomic_write`, `export_usd_layer`,
@@ -20,7 +21,8 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     "jaxsimp",  # the steps live in sibling subpackages of this module
     submod_attrs={
         "_anim._metrics": ["ErrorSums"],
-        "_points._eigh3": ["eigh3_smallest"],
+        "_points._eigh3": ["eigh3_smallest", "eigh3_values"],
+        "_points._coplanarity": ["cell_variation"],
         "_points._normals": ["covariance_eigh"],
         "_points._octree": ["OctreeResult", "octree_simplify"],
         "_points._contraction": ["ContractionResult", "contract", "plane_quadrics"],

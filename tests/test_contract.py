@@ -19,6 +19,8 @@ NB = np.asarray(jaxsimp.knn(POINTS, k=6, distances=False)[0], np.int32)
 NORMALS = np.asarray(jaxsimp.estimate_normals(POINTS, k=6)[0], np.float64)
 FRAMES = RNG.normal(size=(4, 10, 3))
 REFERENCE = RNG.normal(size=(10, 3))
+CELL_RNG = np.random.default_rng(14)  # apart, so that the cases above keep their inputs
+CELLS = np.repeat(np.arange(4, dtype=np.int32), 6)  # four octree cells of six points
 AFFINE = np.asarray(jaxsimp.fit_affine(FRAMES + 3.0 * REFERENCE, REFERENCE), np.float64)
 
 
@@ -73,6 +75,12 @@ CASES = {
     "pca_normals": (
         lambda p: (lambda n, s: (_outer(n), s))(*jaxsimp.pca_normals(p, NB)),
         POINTS,
+    ),
+    "eigh3_values": (lambda p: internal.eigh3_values(_hoods(p)), CELL_RNG.normal(size=(5, 6, 3))),
+    "cell_variation": (
+        lambda p: internal.cell_variation(p, CELLS, CELLS, level=1, num_cells=5)[0],
+        # Root unit coordinates away from the level-1 grid lines (the cell frame's floor).
+        0.5 * CELL_RNG.integers(0, 2, size=(24, 3)) + 0.05 + 0.4 * CELL_RNG.random((24, 3)),
     ),
     "surface_variation": (jaxsimp.surface_variation, RNG.random((7, 3)) + 0.1),
     "shape_operator": (lambda p: jaxsimp.shape_operator(p, _c(NORMALS, p), NB)[2:], POINTS),
@@ -167,6 +175,24 @@ def test_point_gradients_are_finite_on_duplicate_and_collinear_points():
     for x in (dup, line):
         assert _finite(lambda p: [jaxsimp.pca_normals(p, nb), internal.covariance_eigh(p, nb)], x)
     assert _finite(lambda c: internal.eigh3_smallest(c), jnp.zeros((2, 3, 3)))
+
+
+def test_cell_variation_gradients_are_finite_on_grids_and_duplicates():
+    # Octree cells of a regular planar grid (λ0 = 0, λ1 = λ2 in each), of one point repeated
+    # (a zero covariance), of collinear points, and an empty one.
+    g = np.stack(np.meshgrid(np.arange(4), np.arange(4)), -1).reshape(-1, 2) / 8 + 0.05
+    grid = np.concatenate([np.c_[g + [dx, 0.0], np.full(16, 0.3)] for dx in (0.0, 0.5)])
+    dup = np.tile([[0.3, 0.6, 0.2]], (6, 1))
+    line = 0.1 + np.outer(np.linspace(0, 0.3, 5), [1.0, 0.5, 0.25])
+    x = jnp.asarray(np.concatenate([grid, dup, line]), jnp.float32)
+    cells = np.repeat(np.arange(4, dtype=np.int32), [16, 16, 6, 5])
+
+    def sigma(p):
+        return internal.cell_variation(p, cells, cells, num_cells=5)[0]
+
+    np.testing.assert_allclose(sigma(x), 0.0, atol=1e-6)
+    assert _finite(sigma, x)
+    assert _finite(lambda c: internal.eigh3_values(c), jnp.zeros((2, 3, 3)))
 
 
 def test_axis_pca_gradients_are_finite_on_static_and_repeated_components():

@@ -64,7 +64,8 @@ def safe_eigh(
     return _safe_eigh(jnp.asarray(a))
 
 
-def _smallest(a: Array) -> tuple[Array, Array]:
+def _scaled_values(a: Array) -> tuple[Array, Array, Array]:
+    """Ascending eigenvalues of a / trace, the scaled matrix and the trace scale."""
     # Scale by the trace so float32 neither under- nor overflows on tiny or huge clouds.
     tr = jnp.trace(a, axis1=-2, axis2=-1)
     s = jnp.where(tr > 0, tr, 1.0)
@@ -81,6 +82,12 @@ def _smallest(a: Array) -> tuple[Array, Array]:
     lo = q + 2.0 * p * jnp.cos(phi + 2.0 * jnp.pi / 3.0)
     mid = 3.0 * q - hi - lo
     lam = jnp.where(p[:, None] > 0, jnp.stack([lo, mid, hi], axis=1), q[:, None])
+    return lam, a, s
+
+
+def _smallest(a: Array) -> tuple[Array, Array]:
+    lam, a, s = _scaled_values(a)
+    lo = lam[:, 0]
     m = a - lo[:, None, None] * jnp.eye(3, dtype=a.dtype)
     crosses = jnp.stack(
         [jnp.cross(m[:, 0], m[:, 1]), jnp.cross(m[:, 0], m[:, 2]), jnp.cross(m[:, 1], m[:, 2])],
@@ -115,9 +122,9 @@ def _complement(v: Array) -> Array:
 _smallest_jvp = jax.custom_jvp(_smallest)
 
 
-@_smallest_jvp.defjvp
-def _smallest_rule(primals, tangents):
-    (a,), (da,) = primals, tangents
+def _perturbation(a: Array, da: Array) -> tuple[Array, Array, Array, Array]:
+    """(λ, v0) of `_smallest` and their first-order changes along da (module docstring)."""
+    # Through the custom rule again, so that derivatives of derivatives stay guarded.
     lam, v0 = _smallest_jvp(a)
     da = _sym(da)
     # The other two eigenvectors: the 2×2 eigenproblem of A on v0's orthogonal plane
@@ -135,7 +142,66 @@ def _smallest_rule(primals, tangents):
         v1 * (quad(v1, v0) * _gap_inverse(lam[:, 0] - lam[:, 1], scale))[:, None]
         + v2 * (quad(v2, v0) * _gap_inverse(lam[:, 0] - lam[:, 2], scale))[:, None]
     )
+    return lam, v0, dlam, dv0
+
+
+@_smallest_jvp.defjvp
+def _smallest_rule(primals, tangents):
+    (a,), (da,) = primals, tangents
+    lam, v0, dlam, dv0 = _perturbation(a, da)
     return (lam, v0), (dlam, dv0)
+
+
+def _upper(a: Array) -> Array:
+    """The six distinct entries (xx, yy, zz, xy, xz, yz) [B, 6] of symmetric [B, 3, 3]."""
+    return jnp.stack(
+        [a[:, 0, 0], a[:, 1, 1], a[:, 2, 2], a[:, 0, 1], a[:, 0, 2], a[:, 1, 2]], axis=1
+    )
+
+
+def _full(six: Array) -> Array:
+    xx, yy, zz, xy, xz, yz = (six[:, i] for i in range(6))
+    return jnp.stack(
+        [jnp.stack(r, axis=1) for r in ((xx, xy, xz), (xy, yy, yz), (xz, yz, zz))], axis=1
+    )
+
+
+@jax.custom_jvp
+def _values(six: Array) -> Array:
+    # The solve of `_scaled_values` on six separate entries: the same arithmetic, but XLA's
+    # CPU loops over [B] arrays run about 3× faster than over the entries of [B, 3, 3].
+    tr = six[:, 0] + six[:, 1] + six[:, 2]
+    s = jnp.where(tr > 0, tr, 1.0)
+    xx, yy, zz, xy, xz, yz = (six[:, i] / s for i in range(6))
+    q = (xx + yy + zz) / 3.0
+    p = jnp.sqrt(
+        ((xx - q) ** 2 + (yy - q) ** 2 + (zz - q) ** 2 + 2.0 * (xy**2 + xz**2 + yz**2)) / 6.0
+    )
+    safe_p = jnp.where(p > 0, p, 1.0)
+    a, b, c = (xx - q) / safe_p, (yy - q) / safe_p, (zz - q) / safe_p
+    d, e, f = xy / safe_p, xz / safe_p, yz / safe_p
+    det = a * (b * c - f * f) - d * (d * c - f * e) + e * (d * f - b * e)
+    phi = jnp.arccos(jnp.clip(det / 2.0, -1.0, 1.0)) / 3.0
+    hi = q + 2.0 * p * jnp.cos(phi)
+    lo = q + 2.0 * p * jnp.cos(phi + 2.0 * jnp.pi / 3.0)
+    lam = jnp.where(p[:, None] > 0, jnp.stack([lo, 3.0 * q - hi - lo, hi], axis=1), q[:, None])
+    return lam * s[:, None]
+
+
+@_values.defjvp
+def _values_rule(primals, tangents):
+    (six,), (dsix,) = primals, tangents
+    # The eigenvectors only where a derivative is asked for: the forward pass skips them.
+    _, _, dlam, _ = _perturbation(_full(six), _full(dsix))
+    return _values(six), dlam
+
+
+@jax.jit
+def eigh3_values(cov: Float[ArrayLike, "B 3 3"]) -> Float[Array, "B 3"]:
+    """The ascending eigenvalues of `eigh3_smallest` alone (the same closed form, equal to
+    rounding), without the eigenvector: the octree's coplanarity test needs σ only. Reads the
+    upper triangle; the same guarded JVP (symmetric tangents)."""
+    return _values(_upper(jnp.asarray(cov)))
 
 
 @jax.jit

@@ -18,7 +18,8 @@ as a dummy vertex (flagged, so a reconstruction can merge it away, §4.1.6).
 None of a cell's statistics depends on f, so the subdivision is computed once for every
 flatness: the points are sorted by Morton code, so that every cell at every level is a run of
 them, and each level's sums are `np.add.reduceat` over those runs (NumPy, no padding or
-compile; faster here than the jitted segment sums it replaced). A cell c then stops for
+compile), or, with `backend="jax"`, the jitted segment sums of `_coplanarity` (the same σ
+and relevant points; slower on this CPU, benchmarks/octree.py). A cell c then stops for
 f ≥ t_c (t_c = σ_c, −∞ for forced stops, +∞ where it may not stop) and is visited for
 f < m_c = min of t over its ancestors, so the points kept at any f — and the flatness that
 keeps a target count — are read from those thresholds without subdividing again.
@@ -35,8 +36,10 @@ import math
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
+from .._padding import bucket, pad_rows
 from .._types import ArrayLike, Points
 
+BACKENDS = ("numpy", "jax")
 MAX_DEPTH = 21  # three 21-bit coordinates fill the 63 bits of an int64 key
 _AUX = np.array(
     [[0.5, 0.5, 0.5]] + [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], np.float64
@@ -176,6 +179,34 @@ def _level_stats(
     return sigma, np.minimum.reduceat(np.where(nearest, idx, np.iinfo(idx.dtype).max), starts)
 
 
+def _level_stats_jax(
+    pos: np.ndarray, idx: np.ndarray, starts: np.ndarray, level: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """σ and relevant point of every cell of a level (runs starting at `starts` of the points
+    `pos`, in root unit coordinates, with input indices `idx`), by the jitted kernel of
+    `_coplanarity`, in float64 as the NumPy path (one-point cells: σ 0, the point itself)."""
+    import jax
+
+    from ._coplanarity import cell_variation
+
+    n = pos.shape[0]
+    size = bucket(n)
+    cells = np.zeros(size, np.int32)
+    cells[starts[1:]] = 1
+    cells = np.cumsum(cells, dtype=np.int32)
+    cells[n:] = starts.size  # the padding rows: one cell of their own, dropped below
+    with jax.enable_x64(True):
+        sigma, relevant = cell_variation(
+            pad_rows(pos, size),
+            cells,
+            pad_rows(idx.astype(np.int32), size),
+            level=np.int32(level),
+            # Far fewer cells than points above the finest levels: σ only where cells are.
+            num_cells=bucket(starts.size + 1),
+        )
+        return np.asarray(sigma)[: starts.size], np.asarray(relevant)[: starts.size]
+
+
 def _two_sheets(
     local: np.ndarray, nrm: np.ndarray, normals: np.ndarray, idx: np.ndarray, count: np.ndarray
 ) -> np.ndarray:
@@ -263,6 +294,7 @@ def _build(
     min_depth: int,
     flatness: float | None = None,
     children_of_leaves: bool = True,
+    backend: str = "numpy",
 ) -> _Tree:
     """Subdivide every cell of ≥ 2 points down to `max_depth` (`code`, `idx` from
     `_morton_order`); with a `flatness` only cells visited at it are subdivided (and, with
@@ -304,9 +336,15 @@ def _build(
         near = np.zeros(starts.size, bool)
         multi = count >= 2
         if multi.any():
-            rows = np.repeat(multi, count)
-            local = pos[rows] * float(1 << level) - np.repeat(coords[multi], count[multi], axis=0)
-            sigma[multi], relevant[multi] = _level_stats(local, idx[rows], count[multi])
+            if backend == "jax":
+                sigma_all, relevant_all = _level_stats_jax(pos, idx, starts, level)
+                sigma[multi], relevant[multi] = sigma_all[multi], relevant_all[multi]
+            else:
+                rows = np.repeat(multi, count)
+                local = pos[rows] * float(1 << level) - np.repeat(
+                    coords[multi], count[multi], axis=0
+                )
+                sigma[multi], relevant[multi] = _level_stats(local, idx[rows], count[multi])
             test = multi & (level >= min_depth) & (level < max_depth) & (sigma < m)
             if flatness is not None:
                 test &= (sigma <= flatness) & (flatness < m)
@@ -459,6 +497,7 @@ def octree_simplify(
     min_depth: int = 2,
     near_surface: bool = True,
     dummies: bool = True,
+    backend: str = "numpy",
 ) -> OctreeResult:
     """Simplify by coplanar octree cells; see the module docstring.
 
@@ -472,10 +511,14 @@ def octree_simplify(
             worth of points rather than 1).
         near_surface: split coplanar cells that hold two sheets (§4.1.4).
         dummies: add dummy vertices in leaves much larger than their neighbours (§4.1.5).
+        backend: what computes each level's cell PCA: "numpy" (`np.add.reduceat` over the
+            Morton runs) or "jax" (the jitted segment-sum kernel `cell_variation`); both in
+            float64, the same kept points. "numpy" is the faster here (benchmarks/octree.py).
     """
     if not 0.0 <= flatness <= 1.0 / 3.0:
         raise ValueError(f"flatness must be in [0, 1/3], got {flatness}")
     _check_depths(max_depth, min_depth)
+    _check_backend(backend)
     u, lo, size = _unit_cube(points)
     nrm = np.asarray(normals, dtype=np.float64) if near_surface else None
     code, idx = _morton_order(u, max_depth)
@@ -490,8 +533,14 @@ def octree_simplify(
         min_depth=min_depth,
         flatness=flatness,
         children_of_leaves=dummies,
+        backend=backend,
     )
     return _Cut(tree, dummies=dummies).result(flatness)
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
 
 
 def _check_depths(max_depth: int, min_depth: int) -> None:
@@ -522,6 +571,7 @@ def octree_for_target(
     min_depth: int | None,
     near_surface: bool,
     dummies: bool,
+    backend: str = "numpy",
 ) -> tuple[float, int, OctreeResult]:
     """Bisect log f so that the octree keeps the count closest to `target` (f in [1e-7, 1/3]).
 
@@ -532,6 +582,7 @@ def octree_for_target(
     Returns (f, min_depth, result); options as in `octree_simplify`.
     """
     _check_depths(max_depth, 0)
+    _check_backend(backend)
     u, lo, size = _unit_cube(points)
     code, idx = _morton_order(u, max_depth)
     if min_depth is None:
@@ -541,7 +592,9 @@ def octree_for_target(
     _check_depths(max_depth, min_depth)
     nrm = np.asarray(normals, np.float64) if near_surface else None
     cut = _Cut(
-        _build(u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth),
+        _build(
+            u, lo, size, nrm, code, idx, max_depth=max_depth, min_depth=min_depth, backend=backend
+        ),
         dummies=dummies,
     )
     lo_f, hi_f = math.log(1e-7), math.log(1.0 / 3.0)
