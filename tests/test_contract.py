@@ -1,7 +1,10 @@
 """The README's contract: every function it marks differentiable works under jit and vmap,
 follows the input's float dtype, and its gradient equals central finite differences in x64;
 on degenerate inputs (regular grids, a static axis, repeated singular values, duplicate
-points) the gradients are finite."""
+points) the gradients are finite; and the table names every public function of both packages."""
+
+import pathlib
+import re
 
 import jax
 import jax.numpy as jnp
@@ -238,3 +241,15 @@ def test_host_steps_state_their_dtype():
     checked = internal.check_points(POINTS)
     assert checked.dtype == np.float32
     np.testing.assert_array_equal(checked, POINTS.astype(np.float32))
+
+
+def test_readme_table_names_every_public_name():
+    text = (pathlib.Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
+    table = text[text.index("## JAX or host") : text.index("## Layout")]
+    rows = "\n".join(line for line in table.splitlines() if line.startswith("| "))
+    listed = set(re.findall(r"`([A-Za-z_]\w*)", rows))
+    for package in (jaxsimp, apca):
+        assert [n for n in package.__all__ if n not in listed] == [], package.__name__
+    # The kernels of `internal` that the contract covers are named in the text under it.
+    for name in ("eigh3_smallest", "eigh3_values", "covariance_eigh", "cell_variation"):
+        assert f"`{name}`" in table and name in CASES

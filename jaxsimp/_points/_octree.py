@@ -19,7 +19,8 @@ None of a cell's statistics depends on f, so the subdivision is computed once fo
 flatness: the points are sorted by Morton code, so that every cell at every level is a run of
 them, and each level's sums are `np.add.reduceat` over those runs (NumPy, no padding or
 compile), or, with `backend="jax"`, the jitted segment sums of `_coplanarity` (the same σ
-and relevant points; slower on this CPU, benchmarks/octree.py). A cell c then stops for
+and relevant points; as fast at steady state on a CPU, plus a compile per padded level size,
+so not the default: benchmarks/octree.py). A cell c then stops for
 f ≥ t_c (t_c = σ_c, −∞ for forced stops, +∞ where it may not stop) and is visited for
 f < m_c = min of t over its ancestors, so the points kept at any f — and the flatness that
 keeps a target count — are read from those thresholds without subdividing again.
@@ -513,7 +514,8 @@ def octree_simplify(
         dummies: add dummy vertices in leaves much larger than their neighbours (§4.1.5).
         backend: what computes each level's cell PCA: "numpy" (`np.add.reduceat` over the
             Morton runs) or "jax" (the jitted segment-sum kernel `cell_variation`); both in
-            float64, the same kept points. "numpy" is the faster here (benchmarks/octree.py).
+            float64, the same kept points. "numpy" is the default: equal steady times on a
+            CPU, and no compile (benchmarks/octree.py).
     """
     if not 0.0 <= flatness <= 1.0 / 3.0:
         raise ValueError(f"flatness must be in [0, 1/3], got {flatness}")
