@@ -190,11 +190,11 @@ def test_cell_variation_gradients_are_finite_on_grids_and_duplicates():
     x = jnp.asarray(np.concatenate([grid, dup, line]), jnp.float32)
     cells = np.repeat(np.arange(4, dtype=np.int32), [16, 16, 6, 5])
 
-    def sigma(p):
-        return internal.cell_variation(p, cells, cells, num_cells=5)[0]
-
-    np.testing.assert_allclose(sigma(x), 0.0, atol=1e-6)
-    assert _finite(sigma, x)
+    # σ ≥ 0, so a zero sum is σ = 0 in every cell; value and gradient in one compile.
+    total, grad = jax.value_and_grad(
+        lambda p: jnp.sum(internal.cell_variation(p, cells, cells, num_cells=5)[0])
+    )(x)
+    assert abs(float(total)) < 1e-6 and np.isfinite(np.asarray(grad)).all()
     assert _finite(lambda c: internal.eigh3_values(c), jnp.zeros((2, 3, 3)))
 
 

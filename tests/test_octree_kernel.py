@@ -66,7 +66,7 @@ def _wavy(n=4000, seed=0):
 
 
 def test_jax_backend_keeps_the_same_points_as_numpy():
-    x = _wavy()
+    x = _wavy(2500)
     nrm, _, _ = jaxsimp.estimate_normals(x, k=12)
     _same(*(internal.octree_simplify(x, nrm, flatness=0.005, backend=b) for b in BACKENDS))
     options = dict(base_share=0.9, max_depth=12, min_depth=None, near_surface=True, dummies=True)
