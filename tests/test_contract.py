@@ -1,7 +1,10 @@
 """The README's contract: every function it marks differentiable works under jit and vmap,
 follows the input's float dtype, and its gradient equals central finite differences in x64;
 on degenerate inputs (regular grids, a static axis, repeated singular values, duplicate
-points) the gradients are finite."""
+points) the gradients are finite; and the table names every public function of both packages."""
+
+import pathlib
+import re
 
 import jax
 import jax.numpy as jnp
@@ -19,6 +22,8 @@ NB = np.asarray(jaxsimp.knn(POINTS, k=6, distances=False)[0], np.int32)
 NORMALS = np.asarray(jaxsimp.estimate_normals(POINTS, k=6)[0], np.float64)
 FRAMES = RNG.normal(size=(4, 10, 3))
 REFERENCE = RNG.normal(size=(10, 3))
+CELL_RNG = np.random.default_rng(14)  # apart, so that the cases above keep their inputs
+CELLS = np.repeat(np.arange(4, dtype=np.int32), 6)  # four octree cells of six points
 AFFINE = np.asarray(jaxsimp.fit_affine(FRAMES + 3.0 * REFERENCE, REFERENCE), np.float64)
 
 
@@ -73,6 +78,12 @@ CASES = {
     "pca_normals": (
         lambda p: (lambda n, s: (_outer(n), s))(*jaxsimp.pca_normals(p, NB)),
         POINTS,
+    ),
+    "eigh3_values": (lambda p: internal.eigh3_values(_hoods(p)), CELL_RNG.normal(size=(5, 6, 3))),
+    "cell_variation": (
+        lambda p: internal.cell_variation(p, CELLS, CELLS, level=1, num_cells=5)[0],
+        # Root unit coordinates away from the level-1 grid lines (the cell frame's floor).
+        0.5 * CELL_RNG.integers(0, 2, size=(24, 3)) + 0.05 + 0.4 * CELL_RNG.random((24, 3)),
     ),
     "surface_variation": (jaxsimp.surface_variation, RNG.random((7, 3)) + 0.1),
     "shape_operator": (lambda p: jaxsimp.shape_operator(p, _c(NORMALS, p), NB)[2:], POINTS),
@@ -169,6 +180,24 @@ def test_point_gradients_are_finite_on_duplicate_and_collinear_points():
     assert _finite(lambda c: internal.eigh3_smallest(c), jnp.zeros((2, 3, 3)))
 
 
+def test_cell_variation_gradients_are_finite_on_grids_and_duplicates():
+    # Octree cells of a regular planar grid (λ0 = 0, λ1 = λ2 in each), of one point repeated
+    # (a zero covariance), of collinear points, and an empty one.
+    g = np.stack(np.meshgrid(np.arange(4), np.arange(4)), -1).reshape(-1, 2) / 8 + 0.05
+    grid = np.concatenate([np.c_[g + [dx, 0.0], np.full(16, 0.3)] for dx in (0.0, 0.5)])
+    dup = np.tile([[0.3, 0.6, 0.2]], (6, 1))
+    line = 0.1 + np.outer(np.linspace(0, 0.3, 5), [1.0, 0.5, 0.25])
+    x = jnp.asarray(np.concatenate([grid, dup, line]), jnp.float32)
+    cells = np.repeat(np.arange(4, dtype=np.int32), [16, 16, 6, 5])
+
+    # σ ≥ 0, so a zero sum is σ = 0 in every cell; value and gradient in one compile.
+    total, grad = jax.value_and_grad(
+        lambda p: jnp.sum(internal.cell_variation(p, cells, cells, num_cells=5)[0])
+    )(x)
+    assert abs(float(total)) < 1e-6 and np.isfinite(np.asarray(grad)).all()
+    assert _finite(lambda c: internal.eigh3_values(c), jnp.zeros((2, 3, 3)))
+
+
 def test_axis_pca_gradients_are_finite_on_static_and_repeated_components():
     static = jnp.zeros((8, 12))
     u, _ = np.linalg.qr(RNG.normal(size=(8, 3)))
@@ -212,3 +241,15 @@ def test_host_steps_state_their_dtype():
     checked = internal.check_points(POINTS)
     assert checked.dtype == np.float32
     np.testing.assert_array_equal(checked, POINTS.astype(np.float32))
+
+
+def test_readme_table_names_every_public_name():
+    text = (pathlib.Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
+    table = text[text.index("## JAX or host") : text.index("## Layout")]
+    rows = "\n".join(line for line in table.splitlines() if line.startswith("| "))
+    listed = set(re.findall(r"`([A-Za-z_]\w*)", rows))
+    for package in (jaxsimp, apca):
+        assert [n for n in package.__all__ if n not in listed] == [], package.__name__
+    # The kernels of `internal` that the contract covers are named in the text under it.
+    for name in ("eigh3_smallest", "eigh3_values", "covariance_eigh", "cell_variation"):
+        assert f"`{name}`" in table and name in CASES
