@@ -31,9 +31,11 @@ import pathlib
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
+from ._assets import fold_ranges as _fold_ranges
+from ._assets import skin_joints, skinned_extent
 from ._decode import decode_frames
 from ._errors import ApcaError
-from ._record import AXES, Record
+from ._record import Record
 
 _SUFFIXES = (".usda", ".usdc", ".usd")
 # Frames decoded at once while scanning extents: bounds memory at _CHUNK * V * 3 float64.
@@ -211,6 +213,9 @@ def _author_asset(
     if record.faces is None:
         _author_points(record, stage, root.AppendChild("Points"), times)
         return
+    if record.skin is not None:
+        _author_skinned(record, stage, root, times)
+        return
     lo, hi = _normalised_extent(record)
     skel_root = UsdSkel.Root.Define(stage, root.AppendChild("Root"))
     matrix = skel_root.AddTransformOp()
@@ -253,33 +258,6 @@ def _author_asset(
         weight_attr.Set(Vt.FloatArray.FromNumpy(weights32[t]), time)
 
 
-def _fold_ranges(
-    record: Record,
-) -> tuple[np.ndarray, dict[str, tuple[int, np.ndarray]], np.ndarray]:
-    """Fold every coefficient's range into the shapes so that each weight lies in [0, 1].
-
-    Returns the rest points M' [V, 3]; by shape name (axis order x, y, z, then basis order) the
-    axis a and the scaled basis B'_i [V], so that the shape's offsets are e_a B'_i; and the
-    weights [F, n_shapes].
-    """
-    rest = np.array(record.mean, dtype=np.float64)
-    shapes: dict[str, tuple[int, np.ndarray]] = {}
-    weights = []
-    for a, axis in enumerate(AXES):
-        coeffs = np.asarray(record.coeffs[a], dtype=np.float64)
-        bases = np.asarray(record.bases[a], dtype=np.float64)
-        if bases.shape[0] == 0:
-            continue
-        cmin, cmax = coeffs.min(axis=0), coeffs.max(axis=0)
-        rest[:, a] += cmin @ bases
-        span = cmax - cmin
-        for i in np.flatnonzero(span > 0):
-            shapes[f"{axis}{i:03d}"] = (a, span[i] * bases[i])
-            weights.append(np.clip((coeffs[:, i] - cmin[i]) / span[i], 0.0, 1.0))
-    weights = np.stack(weights, axis=1) if weights else np.zeros((record.n_frames, 0))
-    return rest, shapes, weights
-
-
 def _normalised_chunks(record: Record):
     """Yield (first frame, normalised frames Y [n, V, 3]) over the record, _CHUNK frames at a
     time."""
@@ -313,3 +291,97 @@ def _author_points(record: Record, stage: Usd.Stage, path: Sdf.Path, times: np.n
     width = _POINT_WIDTH * float(np.linalg.norm(hi - lo))
     points.CreateWidthsAttr(Vt.FloatArray([width]))
     points.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+
+
+def _author_skinned(record: Record, stage: Usd.Stage, root: Sdf.Path, times: np.ndarray) -> None:
+    """A skinned record as a UsdSkel skeleton with joints, weights and corrective blend shapes.
+
+    Layout under `root`:
+        SkelRoot  Root        xformOp:transform = A_tᵀ (one value when the track is constant)
+          Skeleton  Skeleton  joints joint_000 … (flat), bind = rest = translation by c_j
+            SkelAnimation  Animation   translations R c_j + τ, rotations q per time code;
+                                       scales 1 (one value); blendShapeWeights per time code
+          Mesh  Mesh          points = M' (rest pose with folded ranges), jointIndices and
+                              jointWeights (vertex, elementSize K), geomBindTransform = I, one
+                              BlendShape per corrective basis (sparse pointIndices where smaller)
+    """
+    skin = record.skin
+    joints = skin_joints(record)
+    n_bones, influences = skin.n_bones, skin.influences
+    skel_root = UsdSkel.Root.Define(stage, root.AppendChild("Root"))
+    matrix = skel_root.AddTransformOp()
+    affine = np.asarray(record.affine, np.float64)
+    if np.all(affine == affine[:1]):
+        matrix.Set(Gf.Matrix4d(affine[0].T.tolist()))
+    else:
+        for t, time in enumerate(times):
+            matrix.Set(Gf.Matrix4d(affine[t].T.tolist()), time)
+    lo, hi = skinned_extent(record)
+    skel_root.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([lo, hi]).astype(np.float32)))
+
+    names = [f"joint_{j:03d}" for j in range(n_bones)]
+    skeleton = UsdSkel.Skeleton.Define(stage, skel_root.GetPath().AppendChild("Skeleton"))
+    skeleton.CreateJointsAttr(Vt.TokenArray(names))
+    bind = np.broadcast_to(np.eye(4), (n_bones, 4, 4)).copy()
+    bind[:, 3, :3] = joints.centres  # row vectors: the translation is the last row
+    bind_array = Vt.Matrix4dArray.FromNumpy(bind)
+    skeleton.CreateBindTransformsAttr(bind_array)
+    skeleton.CreateRestTransformsAttr(bind_array)
+    animation = UsdSkel.Animation.Define(stage, skeleton.GetPath().AppendChild("Animation"))
+    UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets(
+        [animation.GetPath()]
+    )
+    animation.CreateJointsAttr(Vt.TokenArray(names))
+    translations = animation.CreateTranslationsAttr()
+    rotations = animation.CreateRotationsAttr()
+    tracks = joints.translations.astype(np.float32)
+    # GfQuatf's memory order is (x, y, z, w): imaginary part first.
+    quats = np.ascontiguousarray(joints.rotations[..., [1, 2, 3, 0]], dtype=np.float32)
+    for t, time in enumerate(times):
+        translations.Set(Vt.Vec3fArray.FromNumpy(tracks[t]), time)
+        rotations.Set(Vt.QuatfArray.FromNumpy(quats[t]), time)
+    animation.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((n_bones, 3), np.float16)))
+
+    rest, shapes, weights = _fold_ranges(record)
+    mesh = UsdGeom.Mesh.Define(stage, skel_root.GetPath().AppendChild("Mesh"))
+    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(rest.astype(np.float32)))
+    faces = np.asarray(record.faces, dtype=np.int32)
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(faces), 3, dtype=np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.reshape(-1)))
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateExtentAttr(
+        Vt.Vec3fArray.FromNumpy(np.stack([rest.min(axis=0), rest.max(axis=0)]).astype(np.float32))
+    )
+    binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
+    binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
+    binding.CreateJointIndicesPrimvar(False, influences).Set(
+        Vt.IntArray.FromNumpy(np.ascontiguousarray(skin.indices, dtype=np.int32).reshape(-1))
+    )
+    binding.CreateJointWeightsPrimvar(False, influences).Set(
+        Vt.FloatArray.FromNumpy(np.asarray(skin.weights, np.float32).reshape(-1))
+    )
+    binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+    if not shapes:
+        return
+    targets = []
+    for name, (axis, scaled) in shapes.items():
+        shape = UsdSkel.BlendShape.Define(stage, mesh.GetPath().AppendChild(name))
+        nonzero = np.flatnonzero(scaled)
+        # Sparse offsets cost 16 bytes a point (index + vec3f) against 12 dense.
+        if 4 * len(nonzero) < 3 * len(scaled):
+            offsets = np.zeros((len(nonzero), 3), np.float32)
+            offsets[:, axis] = scaled[nonzero]
+            shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(nonzero.astype(np.int32)))
+        else:
+            offsets = np.zeros((len(scaled), 3), np.float32)
+            offsets[:, axis] = scaled
+        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(offsets))
+        targets.append(shape.GetPath())
+    names = list(shapes)
+    binding.CreateBlendShapesAttr(Vt.TokenArray(names))
+    binding.CreateBlendShapeTargetsRel().SetTargets(targets)
+    animation.CreateBlendShapesAttr(Vt.TokenArray(names))
+    weight_attr = animation.CreateBlendShapeWeightsAttr()
+    weights32 = weights.astype(np.float32)
+    for t, time in enumerate(times):
+        weight_attr.Set(Vt.FloatArray.FromNumpy(weights32[t]), time)
