@@ -28,6 +28,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "_decode_jax": ["jax_frames"],
         "_encode": ["DEFAULT_BITS", "encode", "encode_chunks"],
         "_errors": ["ApcaError", "ApcaFormatError", "ApcaVersionError"],
+        "_gltf_export": ["to_gltf"],
         "_io": [
             "Animation",
             "AnimationHeader",
