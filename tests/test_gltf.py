@@ -151,3 +151,22 @@ def test_three_js_plays_the_decoder_frames(node, tmp_path, name):
     for t in frames:
         got = np.asarray(result["positions"][str(t)], np.float64).reshape(want.shape[1:])
         assert np.abs(got - want[t]).max() <= TOL * diag, t
+
+
+def test_cli_decodes_to_glb_and_gltf(tmp_path, capsys):
+    from apca._cli import main
+
+    frames, faces = jaxsimp.procedural_animation(n_frames=20, shear=0.3)
+    src = tmp_path / "clip.apca"
+    apca.write(src, apca.encode(frames, faces=faces, fps=30.0, bases=(4, 4, 4)))
+    glb, gltf = tmp_path / "clip.glb", tmp_path / "clip.gltf"
+    assert main(["decode", str(src), "-o", str(glb), "--frames", "2:10"]) == 0
+    assert main(["decode", str(src), "-o", str(gltf)]) == 0
+    doc = _json_chunk(glb)
+    sampler = doc["animations"][0]["samplers"][0]
+    assert doc["accessors"][sampler["input"]]["count"] == 8
+    assert doc["accessors"][sampler["input"]]["max"][0] == pytest.approx(7 / 30.0)
+    text = json.loads(gltf.read_text())
+    assert text["buffers"][0]["uri"].startswith("data:application/octet-stream;base64,")
+    assert text["accessors"][text["animations"][0]["samplers"][0]["input"]]["count"] == 20
+    assert "clip.glb: 8 frames" in capsys.readouterr().out

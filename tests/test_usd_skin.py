@@ -164,3 +164,15 @@ def test_identity_affine_is_one_value_and_sparse_shapes_when_smaller(tmp_path):
     assert len(dense.GetOffsetsAttr().Get()) == n
     baked = baked_world_points(stage, np.arange(record.n_frames))
     assert relative_max_error(baked, decode(record)) < TOL
+
+
+def test_cli_clip_slices_the_joint_tracks(tmp_path):
+    from apca._cli import _clip_record
+
+    record = skinned_record()
+    clip = _clip_record(record, 3, 8)
+    assert clip.skin.rotations.shape[0] == clip.n_frames == 5
+    path = tmp_path / "clip.usdc"
+    apca.to_usd(clip, path)
+    baked = baked_world_points(Usd.Stage.Open(str(path)), np.arange(5))
+    assert relative_max_error(baked, decode(record)[3:8]) < TOL

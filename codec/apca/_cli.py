@@ -32,7 +32,10 @@ from jaxsimp.internal import (
 STREAM_BYTES = 2 << 30  # float32 frames above this are streamed even without --stream
 CACHE_SUFFIXES = (".npz", ".pc2", ".mdd")
 USD_SUFFIXES = (".usd", ".usda", ".usdc")
-DECODE_FORMATS = ".npz, .pc2, .mdd, .usd, .usda, .usdc, or a folder (OUT/) of per-frame .obj files"
+GLTF_SUFFIXES = (".glb", ".gltf")
+DECODE_FORMATS = (
+    ".npz, .pc2, .mdd, .usd, .usda, .usdc, .glb, .gltf, or a folder (OUT/) of per-frame .obj files"
+)
 
 
 def _console(*, stderr: bool = False):
@@ -81,7 +84,8 @@ def _parser() -> argparse.ArgumentParser:
         "decode",
         help="decode to a point cache or meshes",
         description="Decode IN.apca to OUT.npz, OUT.pc2, OUT.mdd, a folder of per-frame OBJ "
-        "files (OUT/) or a USD asset (OUT.usd, .usda, .usdc).",
+        "files (OUT/), a USD asset (OUT.usd, .usda, .usdc; UsdSkel skeleton and blend shapes) or "
+        "a glTF 2.0 asset (OUT.glb, .gltf; skin and morph targets).",
     )
     d.add_argument("input", metavar="IN.apca")
     d.add_argument("-o", "--output", required=True, metavar="OUT")
@@ -489,7 +493,7 @@ def _decode(args) -> int:
     check_output(
         args.output,
         inputs=[args.input],
-        suffixes=CACHE_SUFFIXES + USD_SUFFIXES,
+        suffixes=CACHE_SUFFIXES + USD_SUFFIXES + GLTF_SUFFIXES,
         formats=DECODE_FORMATS,
         folder=folder,
     )
@@ -500,20 +504,18 @@ def _decode(args) -> int:
     record = apca.read(args.input)
     start, stop = args.frames or (0, None)
     frames = apca.decode_frames(record, start, stop)
-    if _is_usd(args.output):
-        stop = record.n_frames if stop is None else stop
-        clip = dataclasses.replace(
-            record,
-            coeffs=tuple(c[start:stop] for c in record.coeffs),
-            affine=record.affine[start:stop],
-        )
-        apca.to_usd(
-            clip,
-            args.output,
-            up_axis=args.up_axis,
-            meters_per_unit=args.meters_per_unit,
-            time_code_start=start,
-        )
+    if _is_usd(args.output) or _is_gltf(args.output):
+        clip = _clip_record(record, start, record.n_frames if stop is None else stop)
+        if _is_gltf(args.output):
+            apca.to_gltf(clip, args.output)
+        else:
+            apca.to_usd(
+                clip,
+                args.output,
+                up_axis=args.up_axis,
+                meters_per_unit=args.meters_per_unit,
+                time_code_start=start,
+            )
     else:
         apca.write_animation(
             args.output, frames, faces=record.faces, fps=record.fps, start_frame=start
@@ -531,6 +533,25 @@ def _decode(args) -> int:
     )
     print(f"{args.output}: {frames.shape[0]} frames × {frames.shape[1]} vertices ({seconds:.2f} s)")
     return 0
+
+
+def _is_gltf(path: str) -> bool:
+    return pathlib.Path(path).suffix.lower() in GLTF_SUFFIXES
+
+
+def _clip_record(record: apca.Record, start: int, stop: int) -> apca.Record:
+    """The record's frames [start, stop): every per-frame track sliced, the shapes shared."""
+    skin = record.skin
+    if skin is not None:
+        skin = dataclasses.replace(
+            skin, rotations=skin.rotations[start:stop], translations=skin.translations[start:stop]
+        )
+    return dataclasses.replace(
+        record,
+        coeffs=tuple(c[start:stop] for c in record.coeffs),
+        affine=record.affine[start:stop],
+        skin=skin,
+    )
 
 
 def _is_folder_output(path: str) -> bool:
