@@ -20,6 +20,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     "jaxsimp",  # the steps live in sibling subpackages of this module
     submod_attrs={
         "_anim._metrics": ["ErrorSums"],
+        "_anim._synthetic": ["SkinnedCharacter", "skinned_character"],
         "_points._eigh3": ["eigh3_smallest"],
         "_points._normals": ["covariance_eigh"],
         "_points._octree": ["OctreeResult", "octree_simplify"],
