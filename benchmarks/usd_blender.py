@@ -55,6 +55,8 @@ def blender_worker(usd_path: str, out_path: str, frames: list[int], fps: float) 
         )
     mesh, root = meshes[0], roots[0]
     keys = mesh.data.shape_keys
+    armatures = [ob for ob in bpy.data.objects if ob.type == "ARMATURE"]
+    deformers = [m for m in mesh.modifiers if m.type == "ARMATURE" and m.object is not None]
     out = []
     for frame in frames:
         scene.frame_set(frame)
@@ -74,6 +76,11 @@ def blender_worker(usd_path: str, out_path: str, frames: list[int], fps: float) 
         frames=np.stack(out),
         import_s=import_s,
         shape_keys=0 if keys is None else len(keys.key_blocks) - 1,
+        # A skinned asset: the armature's bones, the mesh's vertex groups (one per joint that
+        # weighs a vertex) and whether an armature modifier deforms the mesh.
+        bones=sum(len(a.data.bones) for a in armatures),
+        vertex_groups=len(mesh.vertex_groups),
+        armature_modifier=bool(deformers),
         root_matrix=np.array(root.matrix_world),
     )
 
