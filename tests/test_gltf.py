@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from test_js import CHROMIUM, _serve
 from test_usd import hand_record
-from test_usd_skin import skinned_record
+from test_usd_skin import character_record, skinned_record
 
 import apca
 import jaxsimp
@@ -49,7 +49,8 @@ def _json_chunk(path: pathlib.Path) -> dict:
 RECORDS = {
     "skin4": lambda: skinned_record(),
     "skin8": lambda: skinned_record(influences=8, n_bones=10, ks=(1, 1, 1)),
-    "skin-points": lambda: skinned_record(faces=False, shear=False, ks=(0, 0, 0)),
+    "skin2-points": lambda: skinned_record(faces=False, shear=False, ks=(0, 0, 0), influences=2),
+    "character": character_record,
     "blend-shapes": lambda: hand_record(),
 }
 
@@ -115,7 +116,7 @@ def test_rejects_other_suffixes(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("name", ["skin4", "blend-shapes"])
+@pytest.mark.parametrize("name", ["character", "blend-shapes"])
 def test_three_js_plays_the_decoder_frames(node, tmp_path, name):
     """GLTFLoader + AnimationMixer.setTime(key t) + getVertexPosition per vertex, in world space,
     within 1e-5 of the diagonal of the decoder's frames (three.js skins with 4 influences)."""
@@ -156,7 +157,7 @@ def test_three_js_plays_the_decoder_frames(node, tmp_path, name):
 def test_cli_decodes_to_glb_and_gltf(tmp_path, capsys):
     from apca._cli import main
 
-    frames, faces = jaxsimp.procedural_animation(n_frames=20, shear=0.3)
+    frames, faces = jaxsimp.procedural_animation(n_frames=20, rings=8, segments=8, shear=0.3)
     src = tmp_path / "clip.apca"
     apca.write(src, apca.encode(frames, faces=faces, fps=30.0, bases=(4, 4, 4)))
     glb, gltf = tmp_path / "clip.glb", tmp_path / "clip.gltf"

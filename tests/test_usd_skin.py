@@ -85,6 +85,37 @@ def skinned_record(
     )
 
 
+def character_record(*, n_frames=8) -> apca.Record:
+    """`jaxsimp.internal.skinned_character` (a walking biped: 20 joints, K = 4) with its
+    ground-truth skin as the record's, no corrective shape and no affine track."""
+    from apca._assets import matrix_quaternions
+    from jaxsimp.internal import skinned_character
+
+    c = skinned_character(n_frames=n_frames)
+    return apca.Record(
+        mean=c.rest.astype(np.float64),
+        bases=(np.zeros((0, len(c.rest))),) * 3,
+        coeffs=(np.zeros((n_frames, 0)),) * 3,
+        affine=np.broadcast_to(np.eye(4), (n_frames, 4, 4)).copy(),
+        faces=c.faces,
+        fps=24.0,
+        skin=apca.Skin(
+            indices=c.indices,
+            weights=c.weights.astype(np.float64),
+            rotations=matrix_quaternions(c.rotations),
+            translations=c.translations.astype(np.float64),
+        ),
+    )
+
+
+def test_character_record_reproduces_its_bake():
+    from jaxsimp.internal import skinned_character
+
+    want = skinned_character(n_frames=8).frames
+    got = apca.decode_frames(character_record())
+    assert np.abs(got - want).max() < 1e-5 * jaxsimp.bbox_diagonal(want)
+
+
 def decode(record: apca.Record) -> np.ndarray:
     return apca.decode_frames(record).astype(np.float64)
 
@@ -95,10 +126,11 @@ def decode(record: apca.Record) -> np.ndarray:
         (".usdc", {}),
         (".usda", {"shear": False, "ks": (0, 0, 0)}),
         (".usdc", {"influences": 8, "n_bones": 10, "ks": (1, 1, 1)}),
+        (".usdc", None),
     ],
 )
 def test_bake_skinning_reproduces_the_skinned_decoder(tmp_path, suffix, options):
-    record = skinned_record(**options)
+    record = character_record() if options is None else skinned_record(**options)
     path = tmp_path / f"skin{suffix}"
     apca.to_usd(record, path)
     stage = Usd.Stage.Open(str(path))
