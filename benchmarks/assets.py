@@ -190,7 +190,12 @@ def main() -> None:
         default="/work/venvs/blender/bin/python",
         help="interpreter with bpy==5.0.1 (default %(default)s); '' skips Blender",
     )
-    parser.add_argument("--bones", type=int, default=24, help="bones B (default 24)")
+    parser.add_argument(
+        "--bones",
+        default="24",
+        help="bones B: N for every clip and CLIP=N for one, comma-separated (default 24), e.g. "
+        "24,chickenCrossing=40",
+    )
     parser.add_argument("--kg", type=float, default=0.5, help="KG target in %% (default 0.5)")
     parser.add_argument("--fps", type=float, default=24.0, help="frame rate (default 24)")
     parser.add_argument("clips", nargs="*", help="clip names (default: character and all data)")
@@ -203,6 +208,10 @@ def main() -> None:
     import jaxsimp
 
     threadpoolctl.threadpool_limits(1)
+    bones = {"": 24}
+    for part in args.bones.split(","):
+        clip, _, count = part.rpartition("=")
+        bones[clip] = int(count)
     node = shutil.which("node")
     blender = (
         args.blender_python if args.blender_python and os.path.exists(args.blender_python) else ""
@@ -222,8 +231,9 @@ def main() -> None:
                     truth.translations, faces, args.fps,
                 )  # fmt: skip
             else:
-                source = f"ssdr{args.bones}"
-                sk = jaxsimp.skin_decompose(frames, faces=faces, n_bones=args.bones, influences=4)
+                n_bones = bones.get(name, bones[""])
+                source = f"ssdr{n_bones}"
+                sk = jaxsimp.skin_decompose(frames, faces=faces, n_bones=n_bones, influences=4)
                 skinned = _record(
                     sk.rest, sk.indices, sk.weights, sk.rotations, sk.translations, faces,
                     args.fps,
