@@ -128,6 +128,18 @@ def _corrected(frames, skinned, target_kg):
     return best
 
 
+def _sparse_shapes(path: pathlib.Path) -> int:
+    """Blend shapes of the asset written with sparse pointIndices."""
+    from pxr import Usd, UsdSkel
+
+    stage = Usd.Stage.Open(str(path))
+    return sum(
+        1
+        for p in stage.Traverse()
+        if p.IsA(UsdSkel.BlendShape) and UsdSkel.BlendShape(p).GetPointIndicesAttr().HasValue()
+    )
+
+
 def _validator_errors(node: str | None, path: pathlib.Path) -> str:
     if node is None or not (JS / "node_modules" / "gltf-validator").is_dir():
         return "n/a"
@@ -251,6 +263,7 @@ def main() -> None:
                     (tmp / f"{tag}.glb").stat().st_size,
                 )
             usdc = tmp / "skin.usdc"
+            sparse = _sparse_shapes(usdc)
             bake = float(np.abs(_baked(usdc, skinned.n_frames) - want).max() / diag)
             reread = float(np.abs(apca.read_usd_animation(usdc).frames - want).max() / diag)
             n = skinned.n_frames
@@ -274,7 +287,7 @@ def main() -> None:
                     fit_s=fit_s,
                     kg_blend=jaxsimp.kg_error(frames, apca.decode_frames(blend)),
                     kg_skin=kg_skin,
-                    shapes=n_shapes,
+                    shapes=f"{n_shapes}/{sparse}",
                     apca=len(data),
                     blend_usdc=sizes["blend"][0],
                     skin_usdc=sizes["skin"][0],
@@ -294,7 +307,7 @@ def main() -> None:
             _print(rows[-1:], header=len(rows) == 1)
     print(
         "KG %: against the input (blend: the .apca at the default target; skin: skin_decompose "
-        "+ corrective shapes); shapes: corrective blend shapes; sizes in kB;"
+        "+ corrective shapes); shapes: corrective blend shapes / of them sparse; sizes in kB;"
     )
     print(
         "ratio: skinned .usdc / blend-shape .usdc (target <= 0.3); deviations: max |x - NumPy "
