@@ -208,3 +208,15 @@ def test_cli_clip_slices_the_joint_tracks(tmp_path):
     apca.to_usd(clip, path)
     baked = baked_world_points(Usd.Stage.Open(str(path)), np.arange(5))
     assert relative_max_error(baked, decode(record)[3:8]) < TOL
+
+
+def test_pixar_validators_find_nothing(tmp_path):
+    """USD's own validation framework (UsdSkel binding rules, attribute types, metadata)."""
+    from pxr import UsdValidation
+
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    assert any(v.GetMetadata().name.startswith("usdSkelValidators:") for v in validators)
+    path = tmp_path / "skin.usdc"
+    apca.to_usd(skinned_record(), path)
+    errors = UsdValidation.ValidationContext(validators).Validate(Usd.Stage.Open(str(path)))
+    assert [e.GetMessage() for e in errors] == []
