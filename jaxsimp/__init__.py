@@ -3,9 +3,10 @@
 The public names are flat (`jaxsimp.simplify`), defined in one private subpackage per domain:
 `_points` (neighbourhoods, normals, DSO, octree, pair contraction), `_mesh` (reconstruction,
 topology, hierarchy and levels of detail, Metro error), `_anim` (affine track, per-axis PCA,
-animation metrics), `_losses` (differentiable losses: KG, chamfer, point–mesh distance,
-surface sampling, mesh regularisers, device kNN), and the tools beside them, which the
-kernels never import: `_io` (point and mesh files, USD) and `_cli` (the `jaxsimp` command).
+animation metrics, skinning decomposition), `_losses` (differentiable losses: KG, chamfer,
+point–mesh distance, surface sampling, mesh regularisers, device kNN), and the tools beside
+them, which the kernels never import: `_io` (point and mesh files, USD) and `_cli` (the
+`jaxsimp` command).
 Semi-public steps live in `jaxsimp.internal`.
 
 Names load on first use (PEP 562), so `import jaxsimp` costs no JAX, SciPy, trimesh or USD
@@ -27,6 +28,7 @@ _SUBMODULE_ATTRS = {
     "_anim._affine": ["apply_affine", "fit_affine", "normalise_frames"],
     "_anim._metrics": ["animation_errors", "bbox_diagonal", "bpvf", "kg_error", "vertex_errors"],
     "_anim._pca": ["axis_pca", "pca_frames"],
+    "_anim._skinning": ["Skinning", "rotation_quaternions", "skin_decompose", "skin_frames"],
     "_anim._synthetic": ["procedural_animation"],
     "_losses._animation_errors": ["kg_loss", "vertex_max_loss", "vertex_rms_loss"],
     "_losses._chamfer": ["chamfer_distance"],

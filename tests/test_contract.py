@@ -46,6 +46,22 @@ def _pca_params():
     }
 
 
+def _skinning():
+    c = internal.skinned_character(n_frames=3, n_joints=3, n_vertices=15, influences=2)
+    return jaxsimp.Skinning(
+        rest=np.asarray(c.rest, np.float64),
+        indices=c.indices,
+        weights=np.asarray(c.weights, np.float64),
+        rotations=np.asarray(c.rotations, np.float64),
+        translations=np.asarray(c.translations, np.float64),
+    )
+
+
+def _rotations():
+    q = RNG.normal(size=(3, 2, 4))
+    return np.asarray(apca.quaternion_matrices(q), np.float64)
+
+
 def _c(constant, x):
     """A float constant in x's dtype: NumPy float64 closed over would be cast by jit according
     to the x64 state, which the jit cache does not tell apart."""
@@ -78,6 +94,8 @@ CASES = {
     "shape_operator": (lambda p: jaxsimp.shape_operator(p, _c(NORMALS, p), NB)[2:], POINTS),
     "dso_from_points": (lambda p: jaxsimp.dso_from_points(p, NB, _c(NORMALS, p))[2:], POINTS),
     "apca.jax_frames": (apca.jax_frames, _record()),
+    "skin_frames": (jaxsimp.skin_frames, _skinning()),
+    "rotation_quaternions": (jaxsimp.rotation_quaternions, _rotations()),
     # Losses (branch `losses`) join this table when merged.
 }
 

@@ -1,0 +1,264 @@
+"""The vertex side of the skinning decomposition: initial bones and sparse convex weights.
+
+Le & Deng 2012, "Smooth Skinning Decomposition with Rigid Bones" (SSDR), ACM TOG 31(6):199,
+§4: with the bone transforms fixed, each vertex's weights are a small least-squares problem
+under w ≥ 0, Σ w = 1 and at most K non-zeros; Dem Bones (Le & Hodgins, Electronic Arts 2019,
+github.com/electronicarts/dem-bones) adds the Laplacian smoothness term used here.
+
+Per vertex, the residual of bone b alone over the frames, e_tb = M_tb p̃ − x_t (p̃ = (p, 1),
+M_tb the 3×4 transform of bone b at frame t), ranks the bones; the best C (and those the vertex
+already uses) are its candidates. Because the weights sum to one, the fit ‖Σ_b w_b M_tb p̃ − x_t‖²
+is wᵀ G' w with G'_cd = Σ_t e_tc · e_td, formed from the residuals themselves (expanding it
+through Σ_t M_tcᵀ M_td is cheaper but loses the fit to float32 cancellation). The convex QP on
+the probability simplex is solved in two stages: projected gradient (`jaxopt`, FISTA with
+`projection_simplex`, warm-started from the previous weights) over the C candidates picks the
+support, then the exact optimum on the K largest comes from enumerating the faces of the
+K-simplex (each face's equality-constrained optimum in closed form; the best feasible one is
+the QP's minimum).
+
+Initial bones (SSDR §4.1): k-means on vertex trajectories, then rigid clustering — fit each
+cluster's rigid transform per frame, move each vertex to the bone that reproduces it best,
+re-seed empty bones at the worst-fitting vertices.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+
+def _jaxopt():
+    # jaxopt warns on import that it is no longer developed; it is pinned and works.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        import jaxopt
+    return jaxopt
+
+
+def homogeneous(points: Float[Array, "V 3"]) -> Float[Array, "V 4"]:
+    return jnp.concatenate([points, jnp.ones_like(points[:, :1])], axis=1)
+
+
+def _vertex_problem(
+    transforms: Float[Array, "F B 3 4"],
+    p: Float[Array, " 4"],
+    x: Float[Array, "F 3"],
+    previous: Float[Array, " B"],
+    c: int,
+) -> tuple[Float[Array, " B"], Int[Array, " C"], Float[Array, "C C"], Float[Array, ""]]:
+    """One vertex: each bone's error alone, its candidate bones, their Gram matrix G' and
+    tr(AᵀA)/C of the uncentred design matrix A (Dem Bones' smoothness scale)."""
+    e = jnp.einsum("fbij,j->fbi", transforms, p) - x[:, None, :]  # [F, B, 3]
+    errors = jnp.sum(e * e, axis=(0, 2))
+    # Candidates: the bones the vertex already uses, then the best single-bone fits.
+    score = jnp.where(previous > 0, -1.0, errors / jnp.maximum(errors.max(), 1e-30))
+    _, cand = jax.lax.top_k(-score, c)
+    ec = e[:, cand]  # [F, C, 3]
+    power = jnp.mean(jnp.sum((ec + x[:, None, :]) ** 2, axis=(0, 2)))
+    return errors, cand, jnp.einsum("fci,fdi->cd", ec, ec), power
+
+
+@functools.partial(jax.jit, static_argnames=("candidates",))
+def vertex_problems(
+    transforms: Float[Array, "F B 3 4"],
+    rest: Float[Array, "V 3"],
+    frames: Float[Array, "F V 3"],
+    previous: Float[Array, "V B"],
+    *,
+    candidates: int,
+) -> tuple[Float[Array, "V B"], Int[Array, "V C"], Float[Array, "V C C"], Float[Array, " V"]]:
+    """Per vertex: single-bone errors [V, B], candidate bones [V, C], their Gram matrices
+    G'_cd = Σ_t (M_tc p̃ − x_t)·(M_td p̃ − x_t) [V, C, C], formed from the residuals
+    themselves (the expansion through Σ_t M_tcᵀ M_td loses the fit to float32 cancellation),
+    and the smoothness scale tr(AᵀA)/C [V]; a few hundred vertices at a time."""
+    c = min(candidates, transforms.shape[1])
+    one = functools.partial(_vertex_problem, transforms, c=c)
+    return jax.lax.map(
+        lambda a: one(*a),
+        (homogeneous(rest), frames.transpose(1, 0, 2), previous),
+        batch_size=256,
+    )
+
+
+def mesh_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Unique undirected edges int32 [E, 2] of a triangle list (host)."""
+    faces = np.asarray(faces, np.int64)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.sort(e, axis=1)
+    e = e[e[:, 0] != e[:, 1]]
+    key = np.unique(e[:, 0] * n_vertices + e[:, 1])
+    return np.stack([key // n_vertices, key % n_vertices], 1).astype(np.int32)
+
+
+@functools.partial(jax.jit, static_argnames=("steps",))
+def smooth_weights(
+    weights: Float[Array, "V B"], edges: Int[Array, "E 2"], step: Float[Array, ""], steps: int = 10
+) -> Float[Array, "V B"]:
+    """Dem Bones' smoothed target w̃ = (I + step·L)⁻¹ w, L = I − D⁻¹A (Jacobi iterations)."""
+    n = weights.shape[0]
+    i, j = edges[:, 0], edges[:, 1]
+    degree = jax.ops.segment_sum(jnp.ones_like(i, weights.dtype), i, n) + jax.ops.segment_sum(
+        jnp.ones_like(j, weights.dtype), j, n
+    )
+    # An isolated vertex (degree 0) has L = 0 there: its target is its own weights.
+    inv = jnp.where(degree > 0, 1.0 / jnp.maximum(degree, 1.0), 0.0)[:, None]
+    has = (degree > 0)[:, None]
+
+    def body(_, ws):
+        mean = inv * (jax.ops.segment_sum(ws[j], i, n) + jax.ops.segment_sum(ws[i], j, n))
+        return jnp.where(has, (weights + step * mean) / (1.0 + step), weights)
+
+    return jax.lax.fori_loop(0, steps, body, weights)
+
+
+def _faces_of_simplex(k: int) -> np.ndarray:
+    """All non-empty subsets of k slots as masks [2^k − 1, k]."""
+    masks = [m for r in range(1, k + 1) for m in itertools.combinations(range(k), r)]
+    out = np.zeros((len(masks), k), bool)
+    for row, m in enumerate(masks):
+        out[row, list(m)] = True
+    return out
+
+
+def _exact_simplex_qp(
+    g: Float[Array, "K K"], lin: Float[Array, " K"], masks: np.ndarray
+) -> Float[Array, " K"]:
+    """argmin ½wᵀgw − linᵀw over the probability simplex of K variables, exactly."""
+    k = g.shape[0]
+    scale = jnp.maximum(jnp.trace(g), jnp.finfo(g.dtype).tiny)
+    ridge = 1e-6 * scale / k
+    eye = jnp.eye(k, dtype=g.dtype)
+
+    def face(best, mask):
+        m = mask.astype(g.dtype)
+        gm = g * m[:, None] * m[None, :] + eye * (1.0 - m) + ridge * eye * m
+        ones = m
+        a = jnp.linalg.solve(gm, jnp.stack([lin * m, ones], 1))
+        ga, g1 = a[:, 0], a[:, 1]
+        mu = (jnp.sum(ga * m) - 1.0) / jnp.where(jnp.sum(g1 * m) > 0, jnp.sum(g1 * m), 1.0)
+        w = (ga - mu * g1) * m
+        feasible = jnp.all(w >= -1e-6) & jnp.all(jnp.isfinite(w))
+        value = 0.5 * w @ g @ w - lin @ w
+        better = feasible & (value < best[1])
+        return (jnp.where(better, w, best[0]), jnp.where(better, value, best[1])), None
+
+    init = (jnp.zeros(k, g.dtype).at[0].set(1.0), jnp.asarray(jnp.inf, g.dtype))
+    (w, _), _ = jax.lax.scan(face, init, jnp.asarray(masks))
+    w = jnp.maximum(w, 0.0)
+    return w / jnp.sum(w)
+
+
+@functools.partial(jax.jit, static_argnames=("influences", "maxiter"))
+def solve_weights(
+    cand: Int[Array, "V C"],
+    gram: Float[Array, "V C C"],
+    power: Float[Array, " V"],
+    previous: Float[Array, "V B"],
+    target: Float[Array, "V B"],
+    smoothness: Float[Array, ""],
+    *,
+    influences: int,
+    maxiter: int = 30,
+) -> Float[Array, "V B"]:
+    """Sparse convex weights [V, B]: min wᵀG'w + λ‖w − w̃‖² s.t. w ≥ 0, Σw = 1, ≤ K non-zeros,
+    over each vertex's candidate bones (`vertex_problems`).
+
+    λ = smoothness · tr(AᵀA)/C per vertex (`power`, Dem Bones' scaling, in the normalised
+    frame); `target` is w̃ (the smoothed weights, or `previous` when there is no mesh).
+    """
+    n_vertices, n_bones = previous.shape
+    c = cand.shape[1]
+    k = min(influences, c)
+    g = gram
+    lam = smoothness * power
+    eye = jnp.eye(c, dtype=g.dtype)
+    g = 2.0 * (g + lam[:, None, None] * eye)
+    lin = 2.0 * lam[:, None] * jnp.take_along_axis(target, cand, 1)
+    w0 = jnp.take_along_axis(previous, cand, 1)
+    w0 = jnp.where(jnp.sum(w0, 1, keepdims=True) > 0, w0, 1.0 / c)
+    w0 = w0 / jnp.sum(w0, 1, keepdims=True)
+
+    # Step 1/L with L ≥ λ_max(g) (Gershgorin): the QP rescaled so a unit step is safe.
+    bound = jnp.maximum(jnp.max(jnp.sum(jnp.abs(g), 2), 1), jnp.finfo(g.dtype).tiny)
+
+    def objective(w, gs, ls):
+        return 0.5 * w @ gs @ w - ls @ w
+
+    jaxopt = _jaxopt()
+    solver = jaxopt.ProjectedGradient(
+        fun=objective,
+        projection=jaxopt.projection.projection_simplex,
+        stepsize=1.0,
+        maxiter=maxiter,
+        tol=1e-5,
+        acceleration=True,
+        implicit_diff=False,
+        jit=True,
+    )
+    dense = jax.vmap(lambda w, gs, ls: solver.run(w, gs=gs, ls=ls).params)(
+        w0, g / bound[:, None, None], lin / bound[:, None]
+    )
+    _, keep = jax.lax.top_k(dense, k)  # [V, K] slots into the candidates
+    gk = jnp.take_along_axis(jnp.take_along_axis(g, keep[:, :, None], 1), keep[:, None, :], 2)
+    lk = jnp.take_along_axis(lin, keep, 1)
+    wk = jax.vmap(functools.partial(_exact_simplex_qp, masks=_faces_of_simplex(k)))(gk, lk)
+    bones = jnp.take_along_axis(cand, keep, 1)
+    out = jnp.zeros((n_vertices, n_bones), previous.dtype)
+    return out.at[jnp.arange(n_vertices)[:, None], bones].add(wk)
+
+
+@functools.partial(jax.jit, static_argnames=("n_clusters", "iterations"))
+def kmeans(
+    features: Float[Array, "V D"], key: Array, *, n_clusters: int, iterations: int = 10
+) -> Int[Array, " V"]:
+    """Labels [V] of Lloyd's k-means with k-means++ seeding (Arthur & Vassilvitskii 2007)."""
+    n = features.shape[0]
+    first = jax.random.randint(key, (), 0, n)
+
+    def seed(i, state):
+        centres, d2, k = state
+        k, sub = jax.random.split(k)
+        total = jnp.sum(d2)
+        p = jnp.where(total > 0, d2 / jnp.where(total > 0, total, 1.0), 1.0 / n)
+        pick = jax.random.choice(sub, n, p=p)
+        centres = centres.at[i].set(features[pick])
+        d2 = jnp.minimum(d2, jnp.sum((features - features[pick]) ** 2, 1))
+        return centres, d2, k
+
+    centres = jnp.zeros((n_clusters, features.shape[1]), features.dtype).at[0].set(features[first])
+    d2 = jnp.sum((features - features[first]) ** 2, 1)
+    centres, _, _ = jax.lax.fori_loop(1, n_clusters, seed, (centres, d2, key))
+
+    def assign(c):
+        d = jnp.sum(features**2, 1)[:, None] - 2.0 * features @ c.T + jnp.sum(c**2, 1)[None, :]
+        return jnp.argmin(d, 1), jnp.min(d, 1)
+
+    def lloyd(_, c):
+        labels, d = assign(c)
+        one = jax.nn.one_hot(labels, n_clusters, dtype=features.dtype)
+        count = one.sum(0)
+        mean = (one.T @ features) / jnp.maximum(count, 1.0)[:, None]
+        # An empty cluster restarts at the points farthest from their centres.
+        far = jnp.argsort(-d)[:n_clusters]
+        order = jnp.cumsum(count == 0) - 1
+        return jnp.where((count > 0)[:, None], mean, features[far[order]])
+
+    centres = jax.lax.fori_loop(0, iterations, lloyd, centres)
+    return assign(centres)[0]
+
+
+def reseed_empty(labels: Int[Array, " V"], errors: Float[Array, " V"], n: int) -> Int[Array, " V"]:
+    """Give each bone without vertices one of the worst-fitting vertices (distinct ones)."""
+    count = jnp.zeros(n, jnp.int32).at[labels].add(1)
+    empty = count == 0
+    worst = jnp.argsort(-errors)[:n]
+    slot = jnp.cumsum(empty) - 1
+    target = jnp.where(empty, worst[jnp.clip(slot, 0, n - 1)], -1)
+    out = labels.at[jnp.where(empty, target, labels.shape[0])].set(jnp.arange(n), mode="drop")
+    return out
