@@ -45,26 +45,27 @@ def homogeneous(points: Float[Array, "V 3"]) -> Float[Array, "V 4"]:
     return jnp.concatenate([points, jnp.ones_like(points[:, :1])], axis=1)
 
 
-def _vertex_problem(
-    transforms: Float[Array, "F B 3 4"],
-    p: Float[Array, " 4"],
-    x: Float[Array, "F 3"],
-    previous: Float[Array, " B"],
+def _chunk_problems(
+    flat: Float[Array, "4 FB3"],
+    p: Float[Array, "N 4"],
+    x: Float[Array, "N F 3"],
+    previous: Float[Array, "N B"],
     c: int,
-) -> tuple[Float[Array, " B"], Int[Array, " C"], Float[Array, "C C"], Float[Array, ""]]:
-    """One vertex: each bone's error alone, its candidate bones, their Gram matrix G' and
-    tr(AᵀA)/C of the uncentred design matrix A (Dem Bones' smoothness scale)."""
-    e = jnp.einsum("fbij,j->fbi", transforms, p) - x[:, None, :]  # [F, B, 3]
-    errors = jnp.sum(e * e, axis=(0, 2))
+) -> tuple[Float[Array, "N B"], Int[Array, "N C"], Float[Array, "N C C"], Float[Array, " N"]]:
+    n, n_frames = x.shape[:2]
+    n_bones = previous.shape[1]
+    e = (p @ flat).reshape(n, n_frames, n_bones, 3) - x[:, :, None, :]  # [N, F, B, 3]
+    errors = jnp.sum(e * e, axis=(1, 3))
     # Candidates: the bones the vertex already uses, then the best single-bone fits.
-    score = jnp.where(previous > 0, -1.0, errors / jnp.maximum(errors.max(), 1e-30))
-    _, cand = jax.lax.top_k(-score, c)
-    ec = e[:, cand]  # [F, C, 3]
-    power = jnp.mean(jnp.sum((ec + x[:, None, :]) ** 2, axis=(0, 2)))
-    return errors, cand, jnp.einsum("fci,fdi->cd", ec, ec), power
+    top = jnp.maximum(errors.max(1, keepdims=True), 1e-30)
+    _, cand = jax.lax.top_k(-jnp.where(previous > 0, -1.0, errors / top), c)
+    ec = jnp.take_along_axis(e, cand[:, None, :, None], 2)  # [N, F, C, 3]
+    gram = jnp.einsum("nfci,nfdi->ncd", ec, ec)
+    power = jnp.mean(jnp.sum((ec + x[:, :, None, :]) ** 2, axis=(1, 3)), 1)
+    return errors, cand, gram, power
 
 
-@functools.partial(jax.jit, static_argnames=("candidates",))
+@functools.partial(jax.jit, static_argnames=("candidates", "chunk"))
 def vertex_problems(
     transforms: Float[Array, "F B 3 4"],
     rest: Float[Array, "V 3"],
@@ -72,18 +73,27 @@ def vertex_problems(
     previous: Float[Array, "V B"],
     *,
     candidates: int,
+    chunk: int = 512,
 ) -> tuple[Float[Array, "V B"], Int[Array, "V C"], Float[Array, "V C C"], Float[Array, " V"]]:
-    """Per vertex: single-bone errors [V, B], candidate bones [V, C], their Gram matrices
-    G'_cd = Σ_t (M_tc p̃ − x_t)·(M_td p̃ − x_t) [V, C, C], formed from the residuals
-    themselves (the expansion through Σ_t M_tcᵀ M_td loses the fit to float32 cancellation),
-    and the smoothness scale tr(AᵀA)/C [V]; a few hundred vertices at a time."""
-    c = min(candidates, transforms.shape[1])
-    one = functools.partial(_vertex_problem, transforms, c=c)
-    return jax.lax.map(
-        lambda a: one(*a),
-        (homogeneous(rest), frames.transpose(1, 0, 2), previous),
-        batch_size=256,
-    )
+    """Per vertex: single-bone errors [V, B], candidate bones [V, C] (those it uses, then the
+    best single-bone fits), their Gram matrices G'_cd = Σ_t (M_tc p̃ − x_t)·(M_td p̃ − x_t)
+    [V, C, C], formed from the residuals themselves (the expansion through Σ_t M_tcᵀ M_td
+    loses the fit to float32 cancellation), and Dem Bones' smoothness scale tr(AᵀA)/C [V] of
+    the uncentred design matrix A; `chunk` vertices at a time (one GEMM each)."""
+    n_frames, n_bones = transforms.shape[:2]
+    n_vertices = rest.shape[0]
+    c = min(candidates, n_bones)
+    flat = transforms.transpose(3, 0, 1, 2).reshape(4, -1)  # [4, F·B·3]
+    size = min(chunk, n_vertices)
+    pad = -n_vertices % size
+
+    def blocks(a):
+        a = jnp.concatenate([a, jnp.zeros((pad,) + a.shape[1:], a.dtype)])
+        return a.reshape((-1, size) + a.shape[1:])
+
+    args = (homogeneous(rest), frames.transpose(1, 0, 2), previous)
+    out = jax.lax.map(lambda a: _chunk_problems(flat, *a, c), tuple(map(blocks, args)))
+    return tuple(o.reshape((-1,) + o.shape[2:])[:n_vertices] for o in out)
 
 
 def mesh_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
