@@ -39,16 +39,17 @@ CHROMIUM = pathlib.Path("/usr/bin/chromium")
 
 
 def _clips(names: list[str]):
+    """(name, frames, faces, ground truth or None) in the order named (default: all)."""
     from jaxsimp.internal import skinned_character
 
-    if not names or "character" in names:
-        c = skinned_character(n_frames=60)
-        yield "character", c.frames, c.faces, c
-    for npz in sorted((DATA / "anim").glob("*.npz")):
-        if names and npz.stem not in names:
+    names = names or ["character"] + sorted(p.stem for p in (DATA / "anim").glob("*.npz"))
+    for name in names:
+        if name == "character":
+            c = skinned_character(n_frames=60)
+            yield name, c.frames, c.faces, c
             continue
-        with np.load(npz) as data:
-            yield npz.stem, data["vertices"], data["faces"], None
+        with np.load(DATA / "anim" / f"{name}.npz") as data:
+            yield name, data["vertices"], data["faces"], None
 
 
 def _record(rest, indices, weights, rotations, translations, faces, fps, extra=None):
