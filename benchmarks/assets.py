@@ -221,10 +221,10 @@ def main() -> None:
     import jaxsimp
 
     threadpoolctl.threadpool_limits(1)
-    bones = {"": 24}
+    bone_counts = {"": 24}
     for part in args.bones.split(","):
         clip, _, count = part.rpartition("=")
-        bones[clip] = int(count)
+        bone_counts[clip] = int(count)
     node = shutil.which("node")
     blender = (
         args.blender_python if args.blender_python and os.path.exists(args.blender_python) else ""
@@ -244,7 +244,7 @@ def main() -> None:
                     truth.translations, faces, args.fps,
                 )  # fmt: skip
             else:
-                n_bones = bones.get(name, bones[""])
+                n_bones = bone_counts.get(name, bone_counts[""])
                 source = f"ssdr{n_bones}"
                 sk = jaxsimp.skin_decompose(frames, faces=faces, n_bones=n_bones, influences=4)
                 skinned = _record(
