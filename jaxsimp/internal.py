@@ -21,6 +21,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     "jaxsimp",  # the steps live in sibling subpackages of this module
     submod_attrs={
         "_anim._metrics": ["ErrorSums"],
+        "_anim._synthetic": ["SkinnedCharacter", "skinned_character"],
         "_points._eigh3": ["eigh3_smallest", "eigh3_values"],
         "_points._coplanarity": ["cell_variation"],
         "_points._normals": ["covariance_eigh"],
