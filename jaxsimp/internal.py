@@ -4,7 +4,8 @@
 `simplify` → `reconstruct` → `one_ring_hierarchy` / `depth_first_hierarchy` → `level_meshes`.
 Call these to run one step alone (e.g. the octree at a fixed flatness, without the isolated
 point drop and Morton order of `simplify`), or to reuse a kernel (`eigh3_smallest`,
-`covariance_eigh`, `plane_quadrics`).
+`covariance_eigh`, `plane_quadrics`), or refine an affine + PCA model in world space by
+least squares (`refine_pca`, the codec's `refine` option).
 
 Tools build on three more groups, so that they use the library only through public names: the
 atomic file writers (`atomic_path`, `atomic_write`, `export_usd_layer`,
@@ -20,6 +21,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     "jaxsimp",  # the steps live in sibling subpackages of this module
     submod_attrs={
         "_anim._metrics": ["ErrorSums"],
+        "_anim._refine": ["Refined", "refine_pca"],
         "_points._eigh3": ["eigh3_smallest"],
         "_points._normals": ["covariance_eigh"],
         "_points._octree": ["OctreeResult", "octree_simplify"],

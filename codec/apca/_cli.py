@@ -73,6 +73,16 @@ def _parser() -> argparse.ArgumentParser:
         metavar="A:B",
         help="USD input: time codes [A, B), B may be empty (default: the stage's time range)",
     )
+    e.add_argument(
+        "--refine",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help=(
+            "refit track, mean, bases and coefficients by world-space least squares and search "
+            "again, keeping the smaller file (apca.encode(refine=True); a JAX compile per clip "
+            "shape; needs a --kg/--bpvf/--max-error target, not with --stream; default: off)"
+        ),
+    )
     _stream_options(e, automatic=f"{STREAM_BYTES >> 30} GiB")
     e.set_defaults(run=_encode)
 
@@ -358,6 +368,8 @@ def _encode(args) -> int:
         _is_usd(args.input) or args.prim or args.frames or args.bases
     )  # what --stream can read
     if args.stream or (plain and _frame_bytes(args.input) > STREAM_BYTES):
+        if args.refine:
+            raise ValueError("--refine needs the frames in memory: not with --stream")
         return _encode_stream(args)
     t0 = time.perf_counter()
     anim = _read_input(args.input, prim=args.prim, frames=args.frames)
@@ -376,6 +388,7 @@ def _encode(args) -> int:
             bits=args.bits,
             affine=not args.no_affine,
             reorder=args.reorder,
+            refine=args.refine,
             progress=step,
             note=lambda text: step(f"rate-distortion search, {text}", step=0),
         )

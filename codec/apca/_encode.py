@@ -76,6 +76,7 @@ def encode(
     affine: bool = True,
     metadata: dict[str, Any] | None = None,
     reorder: bool = False,
+    refine: bool = False,
     progress: Progress | None = None,
     note: Callable[[str], None] | None = None,
 ) -> bytes:
@@ -107,6 +108,12 @@ def encode(
             so the faces cost about a third of the bits; the decoder returns vertices and faces
             in that order and `apca.info` says `reordered`. Needs faces and a quality or size
             target (default False: the input's vertex order is kept).
+        refine: also refit the track (as a full affine map), mean, bases and coefficients
+            jointly by world-space least squares at the basis counts the search chose, search
+            again on the refined model and keep the smaller file (`apca._refine`; JAX and
+            optimistix, a one-off compile per clip shape). Needs a quality or size target.
+            Default False: on the shared clips it saves under 1 % of the bytes
+            (benchmarks/results/refine.txt).
         progress: optional callback that receives the name of each pipeline step.
         note: optional callback that receives a one-line status of each candidate step of the
             rate–distortion search (kg, bpvf, max_error; a dozen to a few dozen, each a sweep
@@ -116,6 +123,12 @@ def encode(
     tri = _check_faces(faces, x.shape[1])
     check_targets(fps=fps, bases=bases, kg=kg, bpvf=bpvf, max_error=max_error)
     _check_reorder(reorder, tri, bases)
+    if not isinstance(refine, (bool, np.bool_)):
+        raise TypeError(f"refine must be a bool, got {refine!r}")
+    if refine and bases is not None:
+        raise ValueError(
+            "refine=True needs a quality or size target (kg, bpvf, max_error), not bases"
+        )
     far = FarVertices()
     for first, block in array_blocks(x)():
         far.add(first, block)
@@ -141,6 +154,12 @@ def encode(
         def analyse_frames(track, rank):
             return analyse(x, tri, affine=track)
 
+        def refined(an, plan):
+            from ._refine import refined_analysis  # JAX and optimistix, on first use
+
+            say("refine")
+            return refined_analysis(an, x, [len(q) for q in plan.q_bases])
+
         return _searched_file(
             analyse_frames,
             n_frames,
@@ -155,6 +174,7 @@ def encode(
             note=note,
             n_vertices=n_vertices,
             reorder=reorder,
+            refine=refined if refine else None,
         )
     import jaxsimp  # the fixed-precision policy's affine fit and PCA, on first use
 
@@ -361,10 +381,11 @@ def _searched_file(
     n_vertices: int,
     reorder: bool = False,
     note=None,
+    refine=None,
 ) -> bytes:
     """The rate-distortion search over `analyse_track(track, rank)`, coded as a whole file;
     ApcaError where a far vertex (`far`) left the rest of the shape under one step. note:
-    called with a line of text per candidate step (progress)."""
+    called with a line of text per candidate step (progress); refine: `search_target`'s."""
     envelope = _rd_envelope(tri, n_vertices, reorder, fps, meta, kg, bpvf, max_error)
     coded = search_target(
         analyse_track,
@@ -375,6 +396,7 @@ def _searched_file(
         affine=affine,
         envelope=envelope,
         note=note,
+        refine=refine,
     )
     far.check_step(coded.plan.steps["mean"])
     return coded.file(envelope)

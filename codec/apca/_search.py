@@ -323,6 +323,7 @@ def search_target(
     affine: bool,
     envelope: Envelope,
     note: Note | None = None,
+    refine: Callable[[Analysis, Plan], Analysis | None] | None = None,
 ) -> Coded:
     """The smallest coding meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction
     of the bounding-box diagonal), or a whole file (with `envelope`) ≤ bpvf (then the least KG).
@@ -331,7 +332,9 @@ def search_target(
     triplets per axis (None: its default); a search whose plan uses every triplet of a truncated
     analysis is redone with twice the rank, and so is one that found no plan. `note(text)`
     hears a one-line status of every candidate step (each a sweep over the input, some a
-    whole file coding), e.g. for a progress display."""
+    whole file coding), e.g. for a progress display. `refine(an, plan)`, where given, returns
+    an analysis re-fitted at the plan's basis counts (`_refine`), or None; the search then runs
+    on it too, and the cheaper of the two plans is kept."""
     quality = (
         max_error_quality(max_error)
         if max_error is not None
@@ -353,6 +356,17 @@ def search_target(
             an = analyse(track, 2 * max(len(s) for s, _ in an.svd))
         if an is None:
             continue  # a flat or collapsing shape has no stable inverse affine
+        if refine is not None and found is not None:
+            better = refine(an, found[0])
+            if better is not None:
+                say = _prefixed(note, "refined track")
+                again = (
+                    _fit_budget(better, budget, envelope, note=say)
+                    if budget is not None
+                    else search(better, quality, note=say)
+                )
+                if again is not None and again[1] < found[1]:
+                    an, found = better, again
         if found is not None and (best is None or found[1] < best[0]):
             coded = found[2] if len(found) > 2 else None  # the budget search coded its plan
             best = (found[1], found[0], an.levels, _params(an), coded)
