@@ -2,6 +2,8 @@
 coefficients (`jaxsimp.internal.refine_pca`), its use by the rate–distortion search
 (`apca.encode(refine=True)`) and the CLI's --refine."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,7 @@ import jaxsimp
 from apca._analysis import analyse, kg_quality, normalise
 from apca._cli import main
 from apca._refine import REFINE_STEPS, refined_analysis
-from apca._search import search
+from apca._search import quantise_plan, search
 from jaxsimp.internal import refine_pca
 
 
@@ -94,6 +96,22 @@ def test_refined_analysis_lowers_the_float_model_error(clip):
         np.testing.assert_allclose(vt @ vt.T, np.eye(len(vt)), atol=1e-3)  # Gram-route SVD
     plan, _ = search(better, kg_quality(0.5))
     assert plan.q_affine is not None
+
+
+def test_pruned_rows_lie_above_the_floor(clip):
+    x = np.asarray(clip[0], np.float64)
+    an = analyse(x, clip[1], affine="similarity")
+    step = float(an.svd[0][0][2]) / 2.0  # rows from the third on are near or below the floor
+    plain, _ = quantise_plan(an, step=step)
+    pruned, err = quantise_plan(dataclasses.replace(an, prune=2.0), step=step)
+    floor = 2.0 * step * np.sqrt((an.n_vertices + an.n_frames) / 12.0)
+    counts = [
+        (len(a), len(b), int(np.sum(s >= floor)))
+        for a, b, (s, _) in zip(plain.q_bases, pruned.q_bases, an.svd)
+    ]
+    assert all(k <= min(k0, live) for k0, k, live in counts)
+    assert sum(k for _, k, _ in counts) < sum(k0 for k0, _, _ in counts)
+    assert np.isfinite(err.sse)
 
 
 def test_encode_with_refine_meets_the_target_and_is_deterministic(clip):

@@ -56,6 +56,8 @@ class Analysis:
     denom: float  # ‖X − E(X)‖_F
     track: str | None
     truncated: tuple = (False, False, False)  # per axis: svd holds only the leading triplets
+    # Rows of σ < prune · Δ · √((V + F)/12) are left out at coefficient step Δ (`_search`).
+    prune: float = 0.0
 
 
 def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None) -> Analysis | None:

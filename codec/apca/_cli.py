@@ -78,9 +78,10 @@ def _parser() -> argparse.ArgumentParser:
         action=argparse.BooleanOptionalAction,
         default=False,
         help=(
-            "refit track, mean, bases and coefficients by world-space least squares and search "
-            "again, keeping the smaller file (apca.encode(refine=True); a JAX compile per clip "
-            "shape; needs a --kg/--bpvf/--max-error target, not with --stream; default: off)"
+            "also search with fewer basis rows and with the model refitted by world-space least "
+            "squares, keeping the smallest file (apca.encode(refine=True); about 2-3x the encode "
+            "time plus a JAX compile; needs a --kg/--bpvf/--max-error target, not with "
+            "--stream; default: off)"
         ),
     )
     _stream_options(e, automatic=f"{STREAM_BYTES >> 30} GiB")

@@ -38,6 +38,7 @@ Note = Callable[[str], None]  # hears a one-line status of each candidate step
 AFFINE_ALPHA = 0.02
 RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
 DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
+PRUNE = 2.0  # the refine tool's row floor (`Analysis.prune`; benchmarks/results/refine.txt)
 CODECS = (2, 3)  # entropy codecs tried with mesh levels (the conformance vectors pin one)
 
 
@@ -76,8 +77,13 @@ def quantise_plan(
     q_mean = np.rint(an.mean / step_m).astype(np.int64)
     m_hat = q_mean * step_m
     q_bases, e_sigma, solvers = [], [], []
+    # A row of singular value σ removes σ² of truncation error at the price of about
+    # (V + F)·Δ²/12 of quantisation error (its V basis and F coefficient codes) and their bytes:
+    # with `an.prune` > 0 (the refine tool), rows below prune · Δ · √((V + F)/12) are left out.
+    floor = an.prune * step * np.sqrt((an.n_vertices + f) / 12.0)
     for s, vt in an.svd:
-        qb, e = _quantise_bases(s, vt, step, step_b, an.levels)
+        live = s >= floor
+        qb, e = _quantise_bases(s[live], vt[live], step, step_b, an.levels)
         b_hat = qb * (2.0 ** (-e / E_SCALE))[:, None]
         # Least squares against the dequantised bases (closed loop): c = yc (G⁺ B̂)ᵀ with the
         # pseudo-inverse of the k×k normal matrix G, because coarse rows can be linearly dependent
@@ -332,9 +338,10 @@ def search_target(
     triplets per axis (None: its default); a search whose plan uses every triplet of a truncated
     analysis is redone with twice the rank, and so is one that found no plan. `note(text)`
     hears a one-line status of every candidate step (each a sweep over the input, some a
-    whole file coding), e.g. for a progress display. `refine(an, plan)`, where given, returns
-    an analysis re-fitted at the plan's basis counts (`_refine`), or None; the search then runs
-    on it too, and the cheaper of the two plans is kept."""
+    whole file coding), e.g. for a progress display. With `refine(an, plan)` (the refine tool:
+    an analysis re-fitted at the plan's basis counts, `_refine`, or None), each track is also
+    searched with its low rows pruned (`Analysis.prune` = PRUNE) and then on the refined
+    analysis at the counts of the cheaper plan; the cheapest plan is kept."""
     quality = (
         max_error_quality(max_error)
         if max_error is not None
@@ -357,9 +364,14 @@ def search_target(
         if an is None:
             continue  # a flat or collapsing shape has no stable inverse affine
         if refine is not None and found is not None:
-            better = refine(an, found[0])
-            if better is not None:
-                say = _prefixed(note, "refined track")
+            # Fewer rows first (at the same step they cost more error than bytes they save),
+            # then the model refitted at the counts of the cheaper plan; each kept if cheaper.
+            pruned = dataclasses.replace(an, prune=PRUNE)
+            for what, make in (("pruned", lambda a, p: pruned), ("refined", refine)):
+                better = make(an, found[0])
+                if better is None:
+                    continue
+                say = _prefixed(note, f"{what} {track or 'no'} track")
                 again = (
                     _fit_budget(better, budget, envelope, note=say)
                     if budget is not None
