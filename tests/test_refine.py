@@ -120,8 +120,8 @@ def test_encode_with_refine_meets_the_target_and_is_deterministic(clip):
     assert apca.encode(frames, faces=faces, kg=0.5, refine=True) == first
     kg = jaxsimp.kg_error(frames, apca.decode_frames(apca.decode(first)))
     assert 0.9 * 0.5 <= kg <= 0.5
-    # The search keeps the refined plan only where it is cheaper.
-    assert len(first) <= len(apca.encode(frames, faces=faces, kg=0.5)) + 8
+    # Candidates are compared by whole-file size: never larger than without the tool.
+    assert len(first) <= len(apca.encode(frames, faces=faces, kg=0.5))
 
 
 def test_encode_refine_needs_a_target_and_a_bool(clip):

@@ -367,6 +367,16 @@ def search_target(
             # Fewer rows first (at the same step they cost more error than bytes they save),
             # then the model refitted at the counts of the cheaper plan; each kept if cheaper.
             pruned = dataclasses.replace(an, prune=PRUNE)
+
+            def exact(a, f):
+                """The plan with its whole file's bits, coded: the estimate can rank two
+                close plans the wrong way round (the budget search has coded its plan)."""
+                if budget is not None:
+                    return f
+                coded = _coded(f[0], a.levels, _params(a))
+                return f[0], 8.0 * len(coded.file(envelope)), coded
+
+            found = exact(an, found)
             for what, make in (("pruned", lambda a, p: pruned), ("refined", refine)):
                 better = make(an, found[0])
                 if better is None:
@@ -377,8 +387,10 @@ def search_target(
                     if budget is not None
                     else search(better, quality, note=say)
                 )
-                if again is not None and again[1] < found[1]:
-                    an, found = better, again
+                if again is not None:
+                    again = exact(better, again)
+                    if again[1] < found[1]:
+                        an, found = better, again
         if found is not None and (best is None or found[1] < best[0]):
             coded = found[2] if len(found) > 2 else None  # the budget search coded its plan
             best = (found[1], found[0], an.levels, _params(an), coded)
