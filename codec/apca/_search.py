@@ -348,6 +348,7 @@ def search_target(
         else kg_quality(kg if kg is not None else DEFAULT_KG)
     )
     best = None  # (cost, plan, levels, params, coding or None): what the file needs, no more
+    kept = None  # with `refine`: the best track's (analysis, search result, budget)
     for track in ("similarity", None) if affine and n_frames > 1 else (None,):
         an = analyse(track, None)
         while an is not None:
@@ -363,38 +364,17 @@ def search_target(
             an = analyse(track, 2 * max(len(s) for s, _ in an.svd))
         if an is None:
             continue  # a flat or collapsing shape has no stable inverse affine
-        if refine is not None and found is not None:
-            # Fewer rows first (at the same step they cost more error than bytes they save),
-            # then the model refitted at the counts of the cheaper plan; each kept if cheaper.
-            pruned = dataclasses.replace(an, prune=PRUNE)
-
-            def exact(a, f):
-                """The plan with its whole file's bits, coded: the estimate can rank two
-                close plans the wrong way round (the budget search has coded its plan)."""
-                if budget is not None:
-                    return f
-                coded = _coded(f[0], a.levels, _params(a))
-                return f[0], 8.0 * len(coded.file(envelope)), coded
-
-            found = exact(an, found)
-            for what, make in (("pruned", lambda a, p: pruned), ("refined", refine)):
-                better = make(an, found[0])
-                if better is None:
-                    continue
-                say = _prefixed(note, f"{what} {track or 'no'} track")
-                again = (
-                    _fit_budget(better, budget, envelope, note=say)
-                    if budget is not None
-                    else search(better, quality, note=say)
-                )
-                if again is not None:
-                    again = exact(better, again)
-                    if again[1] < found[1]:
-                        an, found = better, again
         if found is not None and (best is None or found[1] < best[0]):
             coded = found[2] if len(found) > 2 else None  # the budget search coded its plan
             best = (found[1], found[0], an.levels, _params(an), coded)
+            kept = (an, found, budget) if refine is not None else None
         del an, found
+    if kept is not None:
+        an, found = _refine_track(*kept, refine, quality, envelope, note)
+        if found is not kept[1]:
+            coded = found[2] if len(found) > 2 else None
+            best = (found[1], found[0], an.levels, _params(an), coded)
+        del an, found, kept
     if best is None:  # data-dependent (e.g. a budget below the fixed size of the file)
         target = (
             f"bpvf {bpvf:g}"
@@ -406,6 +386,42 @@ def search_target(
         raise ApcaError(f"no quantisation meets the target {target}; loosen it")
     _, plan, levels, params, coded = best
     return coded if coded is not None else _coded(plan, levels, params)
+
+
+def _refine_track(an, found, budget, refine, quality, envelope, note):
+    """The refine tool on the chosen track: the search again with its low rows pruned
+    (`Analysis.prune` = PRUNE: at the same step they cost more error than the bytes they
+    save), then on `refine(an, plan)` at the counts of the cheaper plan; each kept where
+    cheaper. Plans within 1 % of each other by the rate estimate are compared by their coded
+    whole files (the estimate can rank them the wrong way round). Returns (analysis, result)."""
+    exact = budget is not None  # the budget search compares coded files already
+
+    def coded(a, f):
+        if len(f) > 2:
+            return f
+        c = _coded(f[0], a.levels, _params(a))
+        return f[0], 8.0 * len(c.file(envelope)), c
+
+    pruned = dataclasses.replace(an, prune=PRUNE)
+    for what, make in (("pruned", lambda a, p: pruned), ("refined", refine)):
+        better = make(an, found[0])
+        if better is None:
+            continue
+        say = _prefixed(note, f"{what} {an.track or 'no'} track")
+        again = (
+            _fit_budget(better, budget, envelope, note=say)
+            if budget is not None
+            else search(better, quality, note=say)
+        )
+        if again is None:
+            continue
+        if not exact and abs(again[1] - found[1]) < 0.01 * found[1]:
+            exact = True
+        if exact and budget is None:
+            found, again = coded(an, found), coded(better, again)
+        if again[1] < found[1]:
+            an, found = better, again
+    return an, found
 
 
 def _coded(plan: Plan, levels: Levels | None, params: dict) -> Coded:
