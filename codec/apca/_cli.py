@@ -79,8 +79,8 @@ def _parser() -> argparse.ArgumentParser:
         default=False,
         help=(
             "also search with fewer basis rows and with the model refitted by world-space least "
-            "squares, keeping the smallest file (apca.encode(refine=True); about 2-3x the encode "
-            "time plus a JAX compile; needs a --kg/--bpvf/--max-error target, not with "
+            "squares, keeping the smallest file (apca.encode(refine=True); 1-4.6x the encode time "
+            "plus a JAX compile; needs a --kg/--bpvf/--max-error target, not with "
             "--stream; default: off)"
         ),
     )

@@ -108,13 +108,14 @@ def encode(
             so the faces cost about a third of the bits; the decoder returns vertices and faces
             in that order and `apca.info` says `reordered`. Needs faces and a quality or size
             target (default False: the input's vertex order is kept).
-        refine: the refine tool, chosen by rate–distortion: per track, the search also runs
-            with the basis rows it can afford to lose pruned (σ under 2·Δ·√((V + F)/12) at
-            coefficient step Δ), then on the model refitted at the cheaper plan's basis counts by
-            world-space least squares over track (as a full affine map), mean, bases and
-            coefficients (`apca._refine`: optimistix Gauss–Newton; a JAX compile per clip
-            shape), and the smallest file is kept. Needs a quality or size target. Default
-            False: about 2–3× the encode time (benchmarks/results/refine.txt).
+        refine: the refine tool, chosen by rate–distortion: on the chosen track, the search
+            also runs with the basis rows pruned that cost more than they save (σ under
+            2·Δ·√((V + F)/12) at coefficient step Δ), then, with a track, on the model refitted
+            at the cheaper plan's basis counts by world-space least squares over track (as a
+            full affine map), mean, bases and coefficients (`apca._refine`: optimistix
+            Gauss–Newton; a JAX compile per clip shape), and the smallest file is kept. Needs a
+            quality or size target. Default False: 0–7 % fewer bytes on the shared clips for
+            1–4.6× the encode time (benchmarks/results/refine.txt).
         progress: optional callback that receives the name of each pipeline step.
         note: optional callback that receives a one-line status of each candidate step of the
             rate–distortion search (kg, bpvf, max_error; a dozen to a few dozen, each a sweep
