@@ -5,7 +5,8 @@
 Call these to run one step alone (e.g. the octree at a fixed flatness, without the isolated
 point drop and Morton order of `simplify`), or to reuse a kernel (`eigh3_smallest`,
 `eigh3_values`, `covariance_eigh`, `cell_variation` (the octree's per-cell PCA),
-`plane_quadrics`).
+`plane_quadrics`), or refine an affine + PCA model in world space by least squares
+(`refine_pca`, the codec's `refine` option).
 
 Tools build on three more groups, so that they use the library only through public names: the
 atomic file writers (`atomic_path`, `atomic_write`, `export_usd_layer`,
@@ -21,6 +22,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     "jaxsimp",  # the steps live in sibling subpackages of this module
     submod_attrs={
         "_anim._metrics": ["ErrorSums"],
+        "_anim._refine": ["Refined", "refine_pca"],
         "_anim._synthetic": ["SkinnedCharacter", "skinned_character"],
         "_points._eigh3": ["eigh3_smallest", "eigh3_values"],
         "_points._coplanarity": ["cell_variation"],

@@ -38,6 +38,7 @@ Note = Callable[[str], None]  # hears a one-line status of each candidate step
 AFFINE_ALPHA = 0.02
 RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
 DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
+PRUNE = 2.0  # the refine tool's row floor (`Analysis.prune`; benchmarks/results/refine.txt)
 CODECS = (2, 3)  # entropy codecs tried with mesh levels (the conformance vectors pin one)
 
 
@@ -76,8 +77,13 @@ def quantise_plan(
     q_mean = np.rint(an.mean / step_m).astype(np.int64)
     m_hat = q_mean * step_m
     q_bases, e_sigma, solvers = [], [], []
+    # A row of singular value σ removes σ² of truncation error at the price of about
+    # (V + F)·Δ²/12 of quantisation error (its V basis and F coefficient codes) and their bytes:
+    # with `an.prune` > 0 (the refine tool), rows below prune · Δ · √((V + F)/12) are left out.
+    floor = an.prune * step * np.sqrt((an.n_vertices + f) / 12.0)
     for s, vt in an.svd:
-        qb, e = _quantise_bases(s, vt, step, step_b, an.levels)
+        live = s >= floor
+        qb, e = _quantise_bases(s[live], vt[live], step, step_b, an.levels)
         b_hat = qb * (2.0 ** (-e / E_SCALE))[:, None]
         # Least squares against the dequantised bases (closed loop): c = yc (G⁺ B̂)ᵀ with the
         # pseudo-inverse of the k×k normal matrix G, because coarse rows can be linearly dependent
@@ -323,6 +329,7 @@ def search_target(
     affine: bool,
     envelope: Envelope,
     note: Note | None = None,
+    refine: Callable[[Analysis, Plan], Analysis | None] | None = None,
 ) -> Coded:
     """The smallest coding meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction
     of the bounding-box diagonal), or a whole file (with `envelope`) ≤ bpvf (then the least KG).
@@ -331,13 +338,17 @@ def search_target(
     triplets per axis (None: its default); a search whose plan uses every triplet of a truncated
     analysis is redone with twice the rank, and so is one that found no plan. `note(text)`
     hears a one-line status of every candidate step (each a sweep over the input, some a
-    whole file coding), e.g. for a progress display."""
+    whole file coding), e.g. for a progress display. With `refine(an, plan)` (the refine tool:
+    an analysis re-fitted at the plan's basis counts, `_refine`, or None), each track is also
+    searched with its low rows pruned (`Analysis.prune` = PRUNE) and then on the refined
+    analysis at the counts of the cheaper plan; the cheapest plan is kept."""
     quality = (
         max_error_quality(max_error)
         if max_error is not None
         else kg_quality(kg if kg is not None else DEFAULT_KG)
     )
     best = None  # (cost, plan, levels, params, coding or None): what the file needs, no more
+    kept = None  # with `refine`: the best track's (analysis, search result, budget)
     for track in ("similarity", None) if affine and n_frames > 1 else (None,):
         an = analyse(track, None)
         while an is not None:
@@ -356,7 +367,14 @@ def search_target(
         if found is not None and (best is None or found[1] < best[0]):
             coded = found[2] if len(found) > 2 else None  # the budget search coded its plan
             best = (found[1], found[0], an.levels, _params(an), coded)
+            kept = (an, found, budget) if refine is not None else None
         del an, found
+    if kept is not None:
+        an, found = _refine_track(*kept, refine, quality, envelope, note)
+        if found is not kept[1]:
+            coded = found[2] if len(found) > 2 else None
+            best = (found[1], found[0], an.levels, _params(an), coded)
+        del an, found, kept
     if best is None:  # data-dependent (e.g. a budget below the fixed size of the file)
         target = (
             f"bpvf {bpvf:g}"
@@ -368,6 +386,42 @@ def search_target(
         raise ApcaError(f"no quantisation meets the target {target}; loosen it")
     _, plan, levels, params, coded = best
     return coded if coded is not None else _coded(plan, levels, params)
+
+
+def _refine_track(an, found, budget, refine, quality, envelope, note):
+    """The refine tool on the chosen track: the search again with its low rows pruned
+    (`Analysis.prune` = PRUNE: at the same step they cost more error than the bytes they
+    save), then on `refine(an, plan)` at the counts of the cheaper plan; each kept where
+    cheaper. Plans within 1 % of each other by the rate estimate are compared by their coded
+    whole files (the estimate can rank them the wrong way round). Returns (analysis, result)."""
+    exact = budget is not None  # the budget search compares coded files already
+
+    def coded(a, f):
+        if len(f) > 2:
+            return f
+        c = _coded(f[0], a.levels, _params(a))
+        return f[0], 8.0 * len(c.file(envelope)), c
+
+    pruned = dataclasses.replace(an, prune=PRUNE)
+    for what, make in (("pruned", lambda a, p: pruned), ("refined", refine)):
+        better = make(an, found[0])
+        if better is None:
+            continue
+        say = _prefixed(note, f"{what} {an.track or 'no'} track")
+        again = (
+            _fit_budget(better, budget, envelope, note=say)
+            if budget is not None
+            else search(better, quality, note=say)
+        )
+        if again is None:
+            continue
+        if not exact and abs(again[1] - found[1]) < 0.01 * found[1]:
+            exact = True
+        if exact and budget is None:
+            found, again = coded(an, found), coded(better, again)
+        if again[1] < found[1]:
+            an, found = better, again
+    return an, found
 
 
 def _coded(plan: Plan, levels: Levels | None, params: dict) -> Coded:
