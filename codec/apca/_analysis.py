@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from collections.abc import Callable, Iterable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -56,6 +57,47 @@ class Analysis:
     denom: float  # ‖X − E(X)‖_F
     track: str | None
     truncated: tuple = (False, False, False)  # per axis: svd holds only the leading triplets
+    skin: SkinTrack | None = None  # format 1.4: the PCA models the rest-space residual
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SkinTrack:
+    """A quantised skin and the rest-space residual of the frames under it (`_skin_codec`)."""
+
+    coded: Any  # _skin_codec.CodedSkin: the integer codes the file stores
+    skin: Any  # apca.Skin: its dequantised values, as the decoder computes them
+    residual: np.ndarray  # float64 [F, V, 3], r_t(v) = M_t(v)⁻¹ X_t(v)
+    bits: float  # the SKIN and JOINTS payloads (entropy codec 2) in bits
+
+
+def analyse_skinned(
+    frames: np.ndarray, faces: np.ndarray | None, skinning, *, noise: Callable
+) -> Analysis:
+    """PCA of the rest-space residual of the frames under `skinning` (rest [V, 3], indices and
+    weights [V, K], rotations [F, B, 3, 3] or quaternions [F, B, 4], translations [F, B, 3])
+    quantised first; `noise(denom, diag)` gives the RMS error per coordinate the skin's
+    quantisation may add."""
+    from ._skin_codec import quantise_skin, rest_residual
+
+    x = np.asarray(frames, dtype=np.float64)
+    f, v, _ = x.shape
+    blocks = array_blocks(x)
+    import jaxsimp
+
+    diag = jaxsimp.bbox_diagonal(x) or 1.0
+    denom = kg_denominator(sum(frame_spread(b) for _, b in blocks()), x.shape, diag)
+    rest = np.asarray(skinning.rest, np.float64)
+    coded = quantise_skin(skinning, n_frames=f, error=noise(denom, diag), rest=rest)
+    skin = coded.skin()
+    r = rest_residual(x, skin, rest, BLOCK)
+    mean = r.mean(0)
+    svd = tuple(leading_svd(r[:, :, i] - mean[:, i]) for i in range(3))
+    levels = mesh_levels(faces, v) if faces is not None and len(faces) else None
+    bits = 8.0 * sum(len(b) for b in coded.payloads(2).values())
+    track = SkinTrack(coded, skin, r, bits)
+    return Analysis(
+        blocks, f, v, diag, None, ref_radius(rest), mean, svd, levels, denom, "skin", skin=track
+    )
 
 
 def analyse(frames: np.ndarray, faces: np.ndarray | None, *, affine: str | None) -> Analysis | None:

@@ -22,7 +22,7 @@ from ._errors import ApcaFormatError, ApcaVersionError
 
 MAGIC = b"APCA"
 MAJOR = 1
-MINOR = 3
+MINOR = 4
 
 # Preamble: magic, major, minor, flags, total length, table length, table CRC-32 (little-endian).
 PREAMBLE = struct.Struct("<4sBBHIII")
@@ -40,6 +40,8 @@ COEFFS = 4
 AFFINE = 5
 FACES = 6
 META = 7
+SKIN = 8  # 1.4: bone indices and weights (spec §6.7)
+JOINTS = 9  # 1.4: per-frame joint rotations and translations (spec §6.7)
 CHUNK_NAMES = {
     HEAD: "HEAD",
     MEAN: "MEAN",
@@ -48,7 +50,10 @@ CHUNK_NAMES = {
     AFFINE: "AFFINE",
     FACES: "FACES",
     META: "META",
+    SKIN: "SKIN",
+    JOINTS: "JOINTS",
 }
+MINOR_OF_SKIN = 4  # HEAD.skin, SKIN and JOINTS
 
 # Lossless-stage codec ids (HEAD key "entropy").
 ENTROPY_ZSTD_PLANES = 1
@@ -250,11 +255,14 @@ def head_map(
     params: dict[str, Any],
     predict: int | None = None,
     predict_w: int | None = None,
+    skin: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The HEAD map of a file (key order fixed: it is part of the bytes)."""
     extra = {} if predict is None else {"predict": predict, "predict_w": predict_w}
     if envelope.faces_codec != FACES_CHAIN:
         extra["faces"] = envelope.faces_codec
+    if skin is not None:
+        extra["skin"] = skin
     return {
         "F": n_frames,
         "V": n_vertices,
@@ -271,12 +279,13 @@ def head_map(
 
 def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> bytes:
     """A whole file: HEAD (`head_map(envelope, **head)`), the model chunks `streams` (by name:
-    MEAN, BASES, COEFFS, AFFINE), then FACES and META from the envelope."""
+    MEAN, BASES, COEFFS, AFFINE, and with HEAD.skin SKIN and JOINTS), then FACES and META from
+    the envelope."""
     fields = head_map(envelope, **head)
     chunks = [Chunk(HEAD, msgpack.packb(fields, use_bin_type=True))]
     chunks += [
         Chunk(CHUNK_IDS[name], streams[name])
-        for name in ("MEAN", "BASES", "COEFFS", "AFFINE")
+        for name in ("MEAN", "BASES", "COEFFS", "AFFINE", "SKIN", "JOINTS")
         if name in streams
     ]
     if envelope.faces is not None:
@@ -285,6 +294,8 @@ def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> byte
         chunks.append(Chunk(META, envelope.meta, required=False))
     check_stream_sizes(fields, {c.type: (c.payload, 0) for c in chunks}, writing=True)
     minor = max(MINOR_OF_CODEC[fields["entropy"]], MINOR_OF_FACES[envelope.faces_codec])
+    if "skin" in fields:
+        minor = max(minor, MINOR_OF_SKIN)
     return pack(chunks, minor=minor)
 
 
@@ -371,6 +382,8 @@ def parse_head(payload: bytes, at: int) -> dict[str, Any]:
             raise ApcaFormatError(
                 f"HEAD entropy 3 needs predict 1 (mesh), got predict {head['predict']}", offset=at
             )
+    if "skin" in head:
+        _check_skin(head, at)
     steps = field("steps", dict, lambda v: True, "a map")
 
     def step(v):
@@ -401,6 +414,36 @@ def parse_head(payload: bytes, at: int) -> dict[str, Any]:
     return head
 
 
+def _check_skin(head: dict[str, Any], at: int) -> None:
+    """HEAD.skin (spec §4, since 1.4): B, K, q, rot, trans, order."""
+    skin = head["skin"]
+    if not isinstance(skin, dict):
+        raise ApcaFormatError(f"HEAD field 'skin': expected a map, got {skin!r:.80}", offset=at)
+    if head["entropy"] not in ANS_CODECS:
+        raise ApcaFormatError(
+            f"HEAD skin needs entropy codec 2 or 3, got entropy {head['entropy']}", offset=at
+        )
+    from ._skin_codec import MAX_BONES, MAX_INFLUENCES, MAX_WEIGHT_BITS, ORDERS
+
+    for name, lo, hi in (
+        ("B", 1, MAX_BONES),
+        ("K", 1, MAX_INFLUENCES),
+        ("q", 1, MAX_WEIGHT_BITS),
+        ("order", min(ORDERS), max(ORDERS)),
+    ):
+        v = skin.get(name)
+        if type(v) is not int or not lo <= v <= hi:
+            raise ApcaFormatError(
+                f"HEAD skin.{name}: expected an integer in [{lo}, {hi}], got {v!r}", offset=at
+            )
+    for name in ("rot", "trans"):
+        v = skin.get(name)
+        if not (isinstance(v, float) and np.isfinite(v) and v > 0):
+            raise ApcaFormatError(
+                f"HEAD skin.{name}: expected a positive float, got {v!r}", offset=at
+            )
+
+
 def stream_codes(head: dict[str, Any]) -> dict[int, int]:
     """The number of codes HEAD makes each integer stream hold (spec §9), by chunk type; AFFINE
     only when HEAD.affine, FACES only when HEAD.T > 0."""
@@ -411,6 +454,10 @@ def stream_codes(head: dict[str, Any]) -> dict[int, int]:
         codes[AFFINE] = 12 * F
     if T:
         codes[FACES] = 3 * T
+    if "skin" in head:
+        skin = head["skin"]
+        codes[SKIN] = (2 * skin["K"] - 1) * V
+        codes[JOINTS] = 7 * F * skin["B"]
     return codes
 
 

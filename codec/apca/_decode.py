@@ -18,7 +18,7 @@ import numpy as np
 
 from . import _container
 from ._container import Chunk, parse_head, parse_meta, unpack
-from ._errors import ApcaError, ApcaFormatError
+from ._errors import ApcaError, ApcaFormatError, ApcaVersionError
 from ._files import atomic_write
 from ._payloads import face_unchain, unpack_streams
 from ._prediction import mesh_levels
@@ -33,12 +33,13 @@ def decode(data: bytes) -> Record:
     """Parse and dequantise a .apca file held in memory; raises `ApcaFormatError` on bad bytes."""
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
-    by_type = _index_chunks(chunks, offsets)
+    by_type = _index_chunks(chunks, offsets, minor)
     head = parse_head(*by_type[_container.HEAD])
     _container.check_stream_sizes(head, by_type)
     F, V, T, ks = head["F"], head["V"], head["T"], head["k"]
     if head["entropy"] in _container.ANS_CODECS:
         return _decode_ans(data, head, by_type, offsets, minor)
+    _decode_skin(data, head, by_type, minor)  # none in codec 1: refuses stray skin chunks
     codes = {}
     spans = {
         _container.MEAN: (V, 3),
@@ -106,7 +107,7 @@ def ans_codes(data: bytes) -> tuple[dict[str, Any], dict, Any, tuple]:
     that look at the codes: spec vectors, re-packing)."""
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
-    by_type = _index_chunks(chunks, offsets)
+    by_type = _index_chunks(chunks, offsets, minor)
     head = parse_head(*by_type[_container.HEAD])
     payloads, _, levels, parts = _ans_parts(data, head, by_type, offsets, minor)
     return head, payloads, levels, parts
@@ -126,6 +127,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
     mean, bases, coeffs, affine = dequantise_model(*parts, head["steps"])
     if affine is None:
         affine = _identity_track(F)
+    skin = _decode_skin(data, head, by_type, minor)
     meta = parse_meta(*by_type[_container.META]) if _container.META in by_type else {}
     params = dict(head.get("encoder") or {}, version=f"{_container.MAJOR}.{minor}")
     return Record(
@@ -137,6 +139,30 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
         fps=float(head["fps"]),
         metadata=meta,
         params=params,
+        skin=skin,
+    )
+
+
+def _decode_skin(data: bytes, head: dict[str, Any], by_type, minor: int) -> Skin | None:
+    """SKIN and JOINTS (spec §6.7): required with HEAD.skin (format 1.4), refused without."""
+    chunks = {name: by_type.get(getattr(_container, name)) for name in ("SKIN", "JOINTS")}
+    if "skin" not in head:
+        for name, found in chunks.items():
+            if found is not None:
+                raise ApcaFormatError(f"{name} chunk present but HEAD has no skin", offset=found[1])
+        return None
+    if minor < _container.MINOR_OF_SKIN:
+        raise ApcaFormatError(
+            f"HEAD skin needs format 1.{_container.MINOR_OF_SKIN}, the file says 1.{minor}",
+            offset=by_type[_container.HEAD][1],
+        )
+    for name, found in chunks.items():
+        if found is None:
+            raise ApcaFormatError(f"required chunk {name} is missing", offset=len(data))
+    from ._skin_codec import unpack_skin
+
+    return unpack_skin(
+        chunks, head, n_frames=head["F"], skew=head["entropy"] == _container.ENTROPY_ANS_CONTEXT
     )
 
 
@@ -359,7 +385,7 @@ def info(data: bytes) -> dict[str, Any]:
     """Header fields, chunk sizes and rate of a .apca file, as a JSON-ready dict."""
     minor, chunks = unpack(data)
     offsets = [c.offset for c in chunks]
-    by_type = _index_chunks(chunks, offsets)
+    by_type = _index_chunks(chunks, offsets, minor)
     head = parse_head(*by_type[_container.HEAD])
     ans = head["entropy"] in _container.ANS_CODECS
     return {
@@ -384,6 +410,8 @@ def info(data: bytes) -> dict[str, Any]:
             else len(data)
         )
         / (head["F"] * head["V"]),
+        # HEAD.skin (since 1.4): bones B, influences K, weight bits q, steps, time predictor
+        "skin": head.get("skin"),
         "chunks": [
             {
                 "type": _container.CHUNK_NAMES.get(c.type, f"unknown({c.type})"),
@@ -397,7 +425,9 @@ def info(data: bytes) -> dict[str, Any]:
     }
 
 
-def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[bytes, int]]:
+def _index_chunks(
+    chunks: list[Chunk], offsets: list[int], minor: int
+) -> dict[int, tuple[bytes, int]]:
     if not chunks or chunks[0].type != _container.HEAD:
         raise ApcaFormatError(
             "the first chunk must be HEAD",
@@ -411,6 +441,13 @@ def _index_chunks(chunks: list[Chunk], offsets: list[int]) -> dict[int, tuple[by
                     f"chunk {_container.CHUNK_NAMES[c.type]} appears twice", offset=at
                 )
             found[c.type] = (c.payload, at)
+        elif c.required and minor > _container.MINOR:
+            # A newer minor version's feature (spec §8): the version, not the bytes, is at fault.
+            raise ApcaVersionError(
+                f"at byte {at}: chunk type {c.type} is marked required and this decoder does not "
+                f"know it: the file is format {_container.MAJOR}.{minor}, this decoder reads up "
+                f"to {_container.MAJOR}.{_container.MINOR}"
+            )
         elif c.required:
             raise ApcaFormatError(f"unknown chunk type {c.type} is marked required", offset=at)
     return found

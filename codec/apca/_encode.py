@@ -24,7 +24,7 @@ import msgpack
 import numpy as np
 
 from . import _streaming
-from ._analysis import FarVertices, analyse, array_blocks, check_range
+from ._analysis import FarVertices, analyse, analyse_skinned, array_blocks, check_range
 from ._container import (
     ENTROPY_ZSTD_PLANES,
     FACES_CHAIN,
@@ -76,6 +76,7 @@ def encode(
     affine: bool = True,
     metadata: dict[str, Any] | None = None,
     reorder: bool = False,
+    skin: Any = None,
     progress: Progress | None = None,
     note: Callable[[str], None] | None = None,
 ) -> bytes:
@@ -107,6 +108,15 @@ def encode(
             so the faces cost about a third of the bits; the decoder returns vertices and faces
             in that order and `apca.info` says `reordered`. Needs faces and a quality or size
             target (default False: the input's vertex order is kept).
+        skin: the skinned mode (format 1.4: bones, weights and joint tracks, the PCA coding the
+            corrective shapes in rest space); needs a quality or size target. None: the default
+            policy (`DEFAULT_SKIN`); False or 0: blend shapes only; an int N >= 1: skinned with
+            N bones (`jaxsimp.skin_decompose`, K = 4), forced; "auto": the rate–distortion
+            choice between blend shapes and skinning with each of `SKIN_BONES` bones; a skinning
+            (an object with rest [V, 3], indices and weights [V, K], rotations [F, B, 3, 3]
+            matrices or [F, B, 4] quaternions (w, x, y, z) and translations [F, B, 3], e.g.
+            `jaxsimp.Skinning`, whose frame is Σ_k w (R rest + τ)): that skin as one candidate
+            beside blend shapes, the smaller file kept.
         progress: optional callback that receives the name of each pipeline step.
         note: optional callback that receives a one-line status of each candidate step of the
             rate–distortion search (kg, bpvf, max_error; a dozen to a few dozen, each a sweep
@@ -116,6 +126,7 @@ def encode(
     tri = _check_faces(faces, x.shape[1])
     check_targets(fps=fps, bases=bases, kg=kg, bpvf=bpvf, max_error=max_error)
     _check_reorder(reorder, tri, bases)
+    skin_tracks = _skin_tracks(skin, bases, x.shape)
     far = FarVertices()
     for first, block in array_blocks(x)():
         far.add(first, block)
@@ -123,6 +134,7 @@ def encode(
     if reorder:
         perm, tri = _reordered(tri, x.shape[1])
         x = x[:, perm]
+        skin_tracks = {k: _permuted_skinning(v, perm) for k, v in skin_tracks.items()}
     if not 4 <= bits <= _MAX_BITS:
         raise ValueError(f"bits must be in [4, {_MAX_BITS}], got {bits}")
     meta = _pack_metadata(metadata)
@@ -137,8 +149,22 @@ def encode(
             )
     if bases is None:
         say("rate-distortion search")
+        labels = {
+            f"{name}, noise {fraction:g}": (name, fraction)
+            for name in skin_tracks
+            for fraction in SKIN_NOISE
+        }
 
         def analyse_frames(track, rank):
+            if track in labels:
+                name, fraction = labels[track]
+                source = skin_tracks[name]
+                if isinstance(source, int):
+                    say(f"skinning decomposition ({source} bones)")
+                    source = skin_tracks[name] = _decompose(x, tri, source)
+                say(f"skinned analysis ({track})")
+                noise = _skin_noise(kg, max_error, x.shape, fraction)
+                return analyse_skinned(x, tri, source, noise=noise)
             return analyse(x, tri, affine=track)
 
         return _searched_file(
@@ -155,6 +181,10 @@ def encode(
             note=note,
             n_vertices=n_vertices,
             reorder=reorder,
+            skins=tuple(labels),
+            forced=isinstance(skin, (int, np.integer))
+            and not isinstance(skin, (bool, np.bool_))
+            and skin > 0,
         )
     import jaxsimp  # the fixed-precision policy's affine fit and PCA, on first use
 
@@ -361,6 +391,8 @@ def _searched_file(
     n_vertices: int,
     reorder: bool = False,
     note=None,
+    skins: tuple = (),
+    forced: bool = False,
 ) -> bytes:
     """The rate-distortion search over `analyse_track(track, rank)`, coded as a whole file;
     ApcaError where a far vertex (`far`) left the rest of the shape under one step. note:
@@ -375,6 +407,8 @@ def _searched_file(
         affine=affine,
         envelope=envelope,
         note=note,
+        skins=skins,
+        forced=forced,
     )
     far.check_step(coded.plan.steps["mean"])
     return coded.file(envelope)
@@ -416,6 +450,108 @@ def _faces_payload(faces, n_vertices: int, reorder: bool) -> tuple[int, bytes | 
         return FACES_REORDERED, encode_faces(faces, n_vertices, implicit=True)
     traversal = encode_faces(faces, n_vertices)
     return (FACES_TRAVERSAL, traversal) if len(traversal) < len(chain) else (FACES_CHAIN, chain)
+
+
+DEFAULT_SKIN = False  # the policy of skin=None (see benchmarks/results/rd_skin.txt)
+SKIN_BONES = (8, 16, 24, 32)  # bone counts that skin="auto" tries
+SKIN_INFLUENCES = 4
+# The skin's quantisation noise as fractions of the target's RMS error, each a candidate (the
+# residual absorbs it: on the procedural character 1.0 gave the smallest files, 0.3 +28 %).
+SKIN_NOISE = (1.0, 0.5)
+
+
+def _skin_tracks(skin, bases, shape) -> dict[str, Any]:
+    """The skinned candidates of the search: {track label: bone count or skinning}."""
+    if skin is None:
+        skin = DEFAULT_SKIN
+    if skin is False or (isinstance(skin, (int, np.integer)) and not isinstance(skin, bool)):
+        n = int(skin)
+        if n < 0:
+            raise ValueError(f"skin must be >= 0 bones, got {skin}")
+        tracks = {} if n == 0 else {f"skin {n} bones": n}
+    elif isinstance(skin, str):
+        if skin != "auto":
+            raise ValueError(
+                f"skin must be None, False, an int, 'auto' or a skinning, got {skin!r}"
+            )
+        tracks = {f"skin {n} bones": n for n in SKIN_BONES if n < shape[1]}
+    else:
+        tracks = {"skin given": _check_skinning(skin, shape)}
+    if tracks and bases is not None:
+        raise ValueError(
+            "skin needs a quality or size target (kg, bpvf, max_error), not bases: the skinned "
+            "mode is format 1.4 (entropy codec 2 or 3); pass skin=False"
+        )
+    return tracks
+
+
+def _check_skinning(skin, shape):
+    f, v, _ = shape
+    missing = [
+        n
+        for n in ("rest", "indices", "weights", "rotations", "translations")
+        if not hasattr(skin, n)
+    ]
+    if missing:
+        raise TypeError(f"skin: a skinning needs {', '.join(missing)}; got {type(skin).__name__}")
+    rest, idx, w = np.asarray(skin.rest), np.asarray(skin.indices), np.asarray(skin.weights)
+    rot, tr = np.asarray(skin.rotations), np.asarray(skin.translations)
+    if rest.shape != (v, 3) or idx.ndim != 2 or idx.shape != w.shape or len(idx) != v:
+        raise ValueError(
+            f"skin: rest {rest.shape}, indices {idx.shape}, weights {w.shape} must be [V, 3], "
+            f"[V, K], [V, K] with V = {v}"
+        )
+    b = tr.shape[1] if tr.ndim == 3 else 0
+    if tr.shape != (f, b, 3) or rot.shape not in ((f, b, 3, 3), (f, b, 4)) or b < 1:
+        raise ValueError(
+            f"skin: rotations {rot.shape} and translations {tr.shape} must be [F, B, 3, 3] (or "
+            f"[F, B, 4]) and [F, B, 3] with F = {f}"
+        )
+    if idx.size and (idx.min() < 0 or idx.max() >= b):
+        raise ValueError(f"skin: indices must lie in [0, {b - 1}]")
+    if not all(np.isfinite(a).all() for a in (rest, w, rot, tr)):
+        raise ValueError("skin: rest, weights, rotations and translations must be finite")
+    return skin
+
+
+@dataclasses.dataclass(frozen=True)
+class _Skinning:
+    rest: np.ndarray
+    indices: np.ndarray
+    weights: np.ndarray
+    rotations: np.ndarray
+    translations: np.ndarray
+
+
+def _permuted_skinning(source, perm):
+    """The skinning's vertex rows in the new vertex order (a bone count stays as it is)."""
+    if isinstance(source, int):
+        return source
+    return _Skinning(
+        np.asarray(source.rest)[perm],
+        np.asarray(source.indices)[perm],
+        np.asarray(source.weights)[perm],
+        np.asarray(source.rotations),
+        np.asarray(source.translations),
+    )
+
+
+def _decompose(x, tri, n_bones: int):
+    import jaxsimp  # the skinning decomposition, on first use
+
+    return jaxsimp.skin_decompose(
+        x.astype(np.float32), faces=tri, n_bones=n_bones, influences=SKIN_INFLUENCES
+    )
+
+
+def _skin_noise(kg, max_error, shape, fraction: float):
+    """noise(denom, diag): the RMS error per coordinate the skin's quantisation may add, a
+    fraction of the target's (bpvf: that of KG 0.5 %)."""
+    f, v, _ = shape
+    if max_error is not None:
+        return lambda denom, diag: fraction * max_error * diag / 3.0
+    target = (kg if kg is not None else 0.5) / 100.0
+    return lambda denom, diag: fraction * target * denom / np.sqrt(3.0 * f * v)
 
 
 def _check_reorder(reorder, tri, bases) -> None:

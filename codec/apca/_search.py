@@ -32,6 +32,7 @@ from ._errors import ApcaError
 from ._payloads import basis_residuals, mean_blocks, pack_streams
 from ._prediction import Levels, delta_residual, spatial_residuals
 from ._quantisation import E_SCALE, dequantise_affine, dequantise_model
+from ._skin_codec import CodedSkin, skin_apply
 
 Note = Callable[[str], None]  # hears a one-line status of each candidate step
 
@@ -92,13 +93,21 @@ def quantise_plan(
     sse, max_sq = 0.0, 0.0
     for first, block in an.blocks():
         rows = slice(first, first + len(block))
+        # Skinned (format 1.4): the PCA fits the rest-space residual, the error is the skinned
+        # frames' (the blend of rotations shrinks or grows the residual's error per vertex).
+        source = block if an.skin is None else an.skin.residual[rows]
         for i, solver in enumerate(solvers):
             yc = axis_plane(
-                block, None if a_hat is None else a_hat[rows], None if inv is None else inv[rows], i
+                source,
+                None if a_hat is None else a_hat[rows],
+                None if inv is None else inv[rows],
+                i,
             )
             yc -= m_hat[:, i]
             q_coeffs[i][rows] = np.rint(yc @ solver / step_c)
         d = block_frames(model, [q[rows] for q in q_coeffs], steps, rows)
+        if an.skin is not None:
+            d = skin_apply(an.skin.skin, rows, d)
         d -= block
         sse += float(np.vdot(d, d))
         max_sq = max(max_sq, float(np.einsum("fvi,fvi->fv", d, d).max()))
@@ -216,10 +225,12 @@ def rate_bits(plan: Plan, levels: Levels | None) -> float:
     return sum(_entropy_bits(b) for b in blocks)
 
 
-def code_plan(plan: Plan, levels: Levels | None) -> tuple[dict[str, bytes], int, int]:
+def code_plan(
+    plan: Plan, levels: Levels | None, skin: CodedSkin | None = None
+) -> tuple[dict[str, bytes], int, int]:
     """The chunk payloads, the mean's predictor weight (HEAD.predict_w) and the entropy codec:
     with mesh levels, codec 3 or 2, whichever is smaller (codec 3's contexts lose on a few
-    small or noisy clips, by header bytes)."""
+    small or noisy clips, by header bytes); with a skin, SKIN and JOINTS are among them."""
     wm, rows = predictor_weights(plan, levels)
     best = None
     for entropy in CODECS if levels is not None else (2,):
@@ -234,6 +245,8 @@ def code_plan(plan: Plan, levels: Levels | None) -> tuple[dict[str, bytes], int,
             rows,
             entropy=entropy,
         )
+        if skin is not None:
+            streams.update(skin.payloads(entropy))
         if best is None or sum(map(len, streams.values())) < sum(map(len, best[0].values())):
             best = (streams, wm, entropy)
     return best
@@ -279,7 +292,7 @@ def search(
                 step = float(np.sqrt(lo * hi))
         if passing is None:
             continue
-        bits = rate_bits(passing[1], an.levels)
+        bits = rate_bits(passing[1], an.levels) + (0.0 if an.skin is None else an.skin.bits)
         if best is None or bits < best[1]:
             best = (passing[1], bits)
     return best
@@ -295,6 +308,7 @@ class Coded:
     predict_w: int  # HEAD.predict_w: the mean's extrapolation weight in quarters
     mesh: bool  # HEAD.predict 1 (mesh levels) rather than 0 (index order)
     params: dict  # HEAD.encoder entries of the policy (the track)
+    skin: CodedSkin | None = None  # HEAD.skin, SKIN and JOINTS (format 1.4); in `streams`
 
     def file(self, envelope: Envelope) -> bytes:
         """The bytes of a format-1.1 (codec 2, spec/apca.md §6.3) or 1.2 (codec 3, §6.5) file."""
@@ -310,6 +324,7 @@ class Coded:
             streams=self.streams,
             predict=PREDICT_MESH if self.mesh else PREDICT_INDEX,
             predict_w=int(self.predict_w),
+            skin=None if self.skin is None else self.skin.head(),
         )
 
 
@@ -323,6 +338,8 @@ def search_target(
     affine: bool,
     envelope: Envelope,
     note: Note | None = None,
+    skins: tuple = (),
+    forced: bool = False,
 ) -> Coded:
     """The smallest coding meeting one target: KG ≤ kg (%), max vertex error ≤ max_error (fraction
     of the bounding-box diagonal), or a whole file (with `envelope`) ≤ bpvf (then the least KG).
@@ -331,14 +348,19 @@ def search_target(
     triplets per axis (None: its default); a search whose plan uses every triplet of a truncated
     analysis is redone with twice the rank, and so is one that found no plan. `note(text)`
     hears a one-line status of every candidate step (each a sweep over the input, some a
-    whole file coding), e.g. for a progress display."""
+    whole file coding), e.g. for a progress display. `skins`: further tracks for `analyse`,
+    skinned ones (format 1.4), compared with the others (only those when `forced`); the best
+    skinned and the best blend-shape coding are both coded and the smaller file is kept, so
+    allowing a skin never makes a file larger."""
     quality = (
         max_error_quality(max_error)
         if max_error is not None
         else kg_quality(kg if kg is not None else DEFAULT_KG)
     )
-    best = None  # (cost, plan, levels, params, coding or None): what the file needs, no more
-    for track in ("similarity", None) if affine and n_frames > 1 else (None,):
+    # Per family (blend shapes, skinned): (cost, plan, levels, params, coding or None, skin).
+    bests: dict[bool, tuple] = {}
+    tracks = ("similarity", None) if affine and n_frames > 1 else (None,)
+    for track in (() if forced else tracks) + tuple(skins):
         an = analyse(track, None)
         while an is not None:
             say = _prefixed(note, f"{track or 'no'} track")
@@ -353,11 +375,16 @@ def search_target(
             an = analyse(track, 2 * max(len(s) for s, _ in an.svd))
         if an is None:
             continue  # a flat or collapsing shape has no stable inverse affine
+        family, best = an.skin is not None, bests.get(an.skin is not None)
         if found is not None and (best is None or found[1] < best[0]):
             coded = found[2] if len(found) > 2 else None  # the budget search coded its plan
-            best = (found[1], found[0], an.levels, _params(an), coded)
+            bests[family] = (found[1], found[0], an.levels, _params(an), coded, _skin_of(an))
         del an, found
-    if best is None:  # data-dependent (e.g. a budget below the fixed size of the file)
+    codings = [
+        coded if coded is not None else _coded(plan, levels, params, skin)
+        for _, plan, levels, params, coded, skin in bests.values()
+    ]
+    if not codings:  # data-dependent (e.g. a budget below the fixed size of the file)
         target = (
             f"bpvf {bpvf:g}"
             if bpvf is not None
@@ -366,13 +393,14 @@ def search_target(
             else f"kg {kg if kg is not None else DEFAULT_KG:g}"
         )
         raise ApcaError(f"no quantisation meets the target {target}; loosen it")
-    _, plan, levels, params, coded = best
-    return coded if coded is not None else _coded(plan, levels, params)
+    if bpvf is not None:  # each fits the budget: the least error wins
+        return min(zip(bests.values(), codings), key=lambda bc: bc[0][0])[1]
+    return min(codings, key=lambda c: len(c.file(envelope)))
 
 
-def _coded(plan: Plan, levels: Levels | None, params: dict) -> Coded:
-    streams, weight, entropy = code_plan(plan, levels)
-    return Coded(plan, streams, entropy, weight, levels is not None, params)
+def _coded(plan: Plan, levels: Levels | None, params: dict, skin: CodedSkin | None) -> Coded:
+    streams, weight, entropy = code_plan(plan, levels, skin)
+    return Coded(plan, streams, entropy, weight, levels is not None, params, skin)
 
 
 def _rank_binds(an: Analysis, plan: Plan) -> bool:
@@ -390,7 +418,13 @@ def _prefixed(note: Note | None, prefix: str) -> Note:
 
 
 def _params(an: Analysis) -> dict:
+    if an.skin is not None:
+        return {"affine": "none", "skin": an.skin.coded.n_bones}
     return {"affine": an.track or "none"}
+
+
+def _skin_of(an: Analysis) -> CodedSkin | None:
+    return None if an.skin is None else an.skin.coded
 
 
 def _fit_budget(
@@ -405,7 +439,7 @@ def _fit_budget(
     say = note or _silent
 
     def size(plan):
-        coded = _coded(plan, an.levels, _params(an))
+        coded = _coded(plan, an.levels, _params(an), _skin_of(an))
         return len(coded.file(envelope)), sum(map(len, coded.streams.values())), coded
 
     lo, hi = np.log(an.denom * 1e-9 + 1e-30), np.log(an.denom + 1e-30)

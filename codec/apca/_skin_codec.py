@@ -1,0 +1,371 @@
+"""The skinned mode of format 1.4 (spec/apca.md §6.7): skeleton, weights and joint tracks.
+
+A skinned file stores linear blend skinning (Magnenat-Thalmann et al. 1988; the record's
+equation, `apca.Skin`) besides the per-axis PCA model, which then holds the rest pose and the
+corrective shapes in rest space. Two chunks, both ANS block payloads of the file's entropy
+codec (§6.3, §6.5):
+- SKIN: per influence slot the bone indices, then per slot but the last the weights as integers
+  of q bits, each as differences along the vertex index; the last slot's weight is 2^q minus
+  the others, so every vertex's weights sum to exactly one after the decoder's division;
+- JOINTS: per frame and bone a quaternion (w, x, y, z) and a translation on uniform grids, frame
+  0 as is, later frames as residuals of a first- or second-order predictor along time, one
+  block per bone and kind (bones move by different amounts).
+
+The encoder quantises the skin first (`quantise_skin`: weights by largest remainders, the
+quaternions' signs made continuous in time) and computes the residual in rest space with the
+quantised skin (`rest_residual`), so the PCA codes what the skin misses, its own quantisation
+error included.
+
+based on: Le & Deng, "Smooth Skinning Decomposition with Rigid Bones", ACM TOG 31(6), 2012 (a
+vertex cache as bones, weights and per-frame transforms); Magnenat-Thalmann, Laperrière &
+Thalmann, "Joint-dependent local deformations for hand animation and object grasping",
+Graphics Interface 1988 (linear blend skinning).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from ._errors import ApcaFormatError
+from ._rans import decode_blocks, encode_blocks
+from ._record import Skin, quaternion_matrices
+
+MAX_BONES = 1 << 16
+MAX_INFLUENCES = 16
+MAX_WEIGHT_BITS = 24
+ORDERS = (1, 2)  # JOINTS time predictors: previous frame, linear extrapolation
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CodedSkin:
+    """The integer codes and steps of a skin (what SKIN, JOINTS and HEAD.skin store)."""
+
+    indices: np.ndarray  # int64 [V, K], bones in [0, B)
+    weights: np.ndarray  # int64 [V, K], >= 0, rows summing to 2^bits
+    rotations: np.ndarray  # int64 [F, B, 4] quaternion codes
+    translations: np.ndarray  # int64 [F, B, 3] codes of each pivot's displacement τ'
+    pivots: np.ndarray  # int64 [B, 3] codes of the bones' pivots c
+    bits: int  # HEAD.skin.q
+    rot_step: float  # HEAD.skin.rot
+    trans_step: float  # HEAD.skin.trans
+    order: int = 1  # HEAD.skin.order
+
+    @property
+    def n_bones(self) -> int:
+        return int(self.rotations.shape[1])
+
+    def head(self) -> dict[str, Any]:
+        """HEAD.skin (key order fixed: part of the bytes)."""
+        return {
+            "B": self.n_bones,
+            "K": int(self.indices.shape[1]),
+            "q": int(self.bits),
+            "rot": float(self.rot_step),
+            "trans": float(self.trans_step),
+            "order": int(self.order),
+        }
+
+    def skin(self) -> Skin:
+        """The dequantised skin, exactly as a decoder computes it (spec §5.2)."""
+        return skin_from_codes(
+            self.indices, self.weights, self.rotations, self.translations, self.pivots, self.head()
+        )
+
+    def payloads(self, entropy: int) -> dict[str, bytes]:
+        skew = entropy == 3
+        return {
+            "SKIN": encode_blocks(skin_blocks(self.indices, self.weights), skew=skew),
+            "JOINTS": encode_blocks(
+                joint_blocks(self.pivots, self.rotations, self.translations, self.order),
+                skew=skew,
+            ),
+        }
+
+    def with_order(self, order: int) -> CodedSkin:
+        return dataclasses.replace(self, order=order)
+
+
+def skin_from_codes(indices, weights, rotations, displacements, pivots, head) -> Skin:
+    """spec §5.2, in binary64 and this order: w = code · 2^−q, Q = code · rot, c = code · trans,
+    τ' = code · trans, R = R(Q) (`quaternion_matrices`), then
+    τ_i = (τ'_i + c_i) − ((R_i0 c_0 + R_i1 c_1) + R_i2 c_2): bone b moves its pivot c by τ' and
+    turns about it."""
+    step = float(head["trans"])
+    q = np.asarray(rotations, np.float64) * float(head["rot"])
+    c = np.asarray(pivots, np.float64) * step
+    r = quaternion_matrices(q)
+    # Elementwise, left to right (a matrix product may fuse or reorder the sums).
+    rc = r[..., 0] * c[None, :, None, 0] + r[..., 1] * c[None, :, None, 1]
+    rc += r[..., 2] * c[None, :, None, 2]
+    tau = (np.asarray(displacements, np.float64) * step + c[None]) - rc
+    return Skin(
+        indices=np.asarray(indices, np.int32),
+        weights=np.asarray(weights, np.float64) * 2.0 ** -int(head["q"]),
+        rotations=q,
+        translations=tau,
+    )
+
+
+def _vertex_delta(a: np.ndarray) -> np.ndarray:
+    return np.diff(a, axis=0, prepend=np.zeros_like(a[:1])) if len(a) else a
+
+
+def skin_blocks(indices: np.ndarray, weights: np.ndarray) -> list[np.ndarray]:
+    """SKIN's blocks (spec §6.7): K index blocks, then K − 1 weight blocks, each V differences
+    along the vertex index (vertex −1 counts as 0)."""
+    k = indices.shape[1]
+    di, dw = _vertex_delta(indices), _vertex_delta(weights)
+    return [di[:, s] for s in range(k)] + [dw[:, s] for s in range(k - 1)]
+
+
+def _time_residual(q: np.ndarray, order: int) -> np.ndarray:
+    """Residuals along axis 0 from t = 1: q_t − q_{t−1}, or with order 2 (t ≥ 2)
+    q_t − 2 q_{t−1} + q_{t−2}."""
+    r = q[1:] - q[:-1]
+    if order == 2 and len(q) > 2:
+        r[1:] -= q[1:-1] - q[:-2]
+    return r
+
+
+def _time_reconstruct(first: np.ndarray, r: np.ndarray, order: int) -> np.ndarray:
+    d = np.cumsum(r, axis=0) if order == 2 else r  # d_t = q_t − q_{t−1}
+    return np.concatenate([first[None], first[None] + np.cumsum(d, axis=0)])
+
+
+def joint_blocks(
+    pivots: np.ndarray, qrot: np.ndarray, qtrans: np.ndarray, order: int
+) -> list[np.ndarray]:
+    """JOINTS' blocks (spec §6.7): the pivots (3B), frame 0's rotations (4B) and displacements
+    (3B), then per bone its rotation residuals (4(F − 1), frame by frame), then per bone its
+    displacement residuals (3(F − 1))."""
+    rr, rt = _time_residual(qrot, order), _time_residual(qtrans, order)
+    b = qrot.shape[1]
+    return (
+        [pivots, qrot[0], qtrans[0]] + [rr[:, j] for j in range(b)] + [rt[:, j] for j in range(b)]
+    )
+
+
+def unpack_skin(
+    payloads: dict[str, tuple[bytes, int]], head: dict[str, Any], *, n_frames: int, skew: bool
+) -> Skin:
+    """The Skin of SKIN and JOINTS (spec §6.7), every code checked (§9.3)."""
+    skin, n_vertices = head["skin"], head["V"]
+    b, k, q, order = skin["B"], skin["K"], skin["q"], skin["order"]
+    payload, at = payloads["SKIN"]
+    blocks = decode_blocks(payload, [n_vertices] * (2 * k - 1), what="SKIN", offset=at, skew=skew)
+    indices = np.cumsum(np.stack(blocks[:k], 1), axis=0)
+    if indices.min() < 0 or indices.max() >= b:
+        raise ApcaFormatError(
+            f"SKIN: bone indices must lie in [0, {b - 1}], got [{indices.min()}, {indices.max()}]",
+            offset=at,
+        )
+    weights = np.empty((n_vertices, k), np.int64)
+    if k > 1:
+        weights[:, :-1] = np.cumsum(np.stack(blocks[k:], 1), axis=0)
+    weights[:, -1] = (1 << q) - weights[:, :-1].sum(1)
+    if weights.min() < 0:
+        v = int(np.argwhere(weights < 0)[0, 0])
+        raise ApcaFormatError(
+            f"SKIN: vertex {v}'s weight codes {weights[v].tolist()} must be >= 0 (the last is "
+            f"2^{q} minus the others)",
+            offset=at,
+        )
+    payload, at = payloads["JOINTS"]
+    f1 = n_frames - 1
+    jb = decode_blocks(
+        payload,
+        [3 * b, 4 * b, 3 * b] + [4 * f1] * b + [3 * f1] * b,
+        what="JOINTS",
+        offset=at,
+        skew=skew,
+    )
+    rr = np.stack([x.reshape(f1, 4) for x in jb[3 : 3 + b]], 1)
+    rt = np.stack([x.reshape(f1, 3) for x in jb[3 + b :]], 1)
+    qrot = _time_reconstruct(jb[1].reshape(b, 4), rr, order)
+    qtrans = _time_reconstruct(jb[2].reshape(b, 3), rt, order)
+    return skin_from_codes(indices, weights, qrot, qtrans, jb[0].reshape(b, 3), skin)
+
+
+# -- the encoder's side ----------------------------------------------------------------------
+
+
+def quantise_weights(indices, weights, bits: int) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, weight codes) int64 [V, K]: the codes of each row are ⌊w · 2^q⌋ plus one for the
+    2^q − Σ⌊·⌋ slots of largest remainder (ties: the lower slot), so they sum to exactly 2^q
+    (w normalised to sum 1 first; negative weights count as 0). Used slots are ordered by bone
+    index, unused ones (code 0) take the previous vertex's bone in that slot: neighbouring
+    vertices share bones, and equal indices cost no bits as differences."""
+    idx = np.asarray(indices, np.int64)
+    w = np.clip(np.asarray(weights, np.float64), 0.0, None)
+    total = w.sum(1, keepdims=True)
+    w = np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / w.shape[1])
+    scaled = w * float(1 << bits)
+    codes = np.floor(scaled).astype(np.int64)
+    short = (1 << bits) - codes.sum(1)
+    rank = np.argsort(-(scaled - codes), axis=1, kind="stable")
+    pos = np.argsort(rank, axis=1, kind="stable")
+    codes += pos < short[:, None]
+    # Order: used slots by bone index, unused ones last.
+    key = np.where(codes > 0, idx, np.iinfo(np.int64).max)
+    order = np.argsort(key, axis=1, kind="stable")
+    idx, codes = np.take_along_axis(idx, order, 1), np.take_along_axis(codes, order, 1)
+    for v in range(1, len(idx)):
+        unused = codes[v] == 0
+        if unused.any():
+            idx[v, unused] = idx[v - 1, unused]
+    return idx, codes
+
+
+def rotation_quaternions(rotations) -> np.ndarray:
+    """Quaternions [..., 4] (w, x, y, z) of rotation matrices [..., 3, 3] (Shepperd's method:
+    the largest of the four squared components, then the others from it); quaternions [..., 4]
+    pass through."""
+    r = np.asarray(rotations, np.float64)
+    if r.shape[-1] == 4:
+        return r.copy()
+    tr = np.trace(r, axis1=-2, axis2=-1)
+    d = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], -1)
+    pick = np.argmax(d, -1)
+    out = np.empty(r.shape[:-2] + (4,))
+    m = r
+    cases = [
+        (
+            1 + tr,
+            m[..., 2, 1] - m[..., 1, 2],
+            m[..., 0, 2] - m[..., 2, 0],
+            m[..., 1, 0] - m[..., 0, 1],
+        ),
+        (
+            m[..., 2, 1] - m[..., 1, 2],
+            1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+            m[..., 0, 1] + m[..., 1, 0],
+            m[..., 0, 2] + m[..., 2, 0],
+        ),
+        (
+            m[..., 0, 2] - m[..., 2, 0],
+            m[..., 0, 1] + m[..., 1, 0],
+            1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
+            m[..., 1, 2] + m[..., 2, 1],
+        ),
+        (
+            m[..., 1, 0] - m[..., 0, 1],
+            m[..., 0, 2] + m[..., 2, 0],
+            m[..., 1, 2] + m[..., 2, 1],
+            1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2],
+        ),
+    ]
+    for c, comps in enumerate(cases):
+        sel = pick == c
+        q = np.stack(comps, -1)[sel]
+        out[sel] = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return out
+
+
+def continuous_signs(quats: np.ndarray) -> np.ndarray:
+    """q and −q are one rotation: flip along time (axis 0) so that q_t · q_{t−1} ≥ 0, and frame
+    0 so that w ≥ 0 (the time residuals then stay small)."""
+    q = np.array(quats, np.float64)
+    if not len(q):
+        return q
+    q[0] *= np.where(q[0, ..., :1] < 0, -1.0, 1.0)
+    for t in range(1, len(q)):
+        q[t] *= np.where((q[t] * q[t - 1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    return q
+
+
+def _pow2(x: float) -> float:
+    """The power of two at or below x (> 0)."""
+    return float(2.0 ** np.floor(np.log2(x)))
+
+
+def quantise_skin(
+    skinning, *, n_frames: int, error: float, rest: np.ndarray | None = None
+) -> CodedSkin:
+    """The skin's codes for an allowed quantisation noise `error` (RMS per coordinate, in the
+    frames' units). Each bone turns about a pivot c, the weighted centroid of its vertices at
+    rest, so a rotation error moves its vertices by their distance to c, not to the origin:
+    displacement step ≈ error · √12 (a uniform step's RMS error is Δ/√12), quaternion step that
+    over 2·d (d the largest RMS distance of a bone's vertices to its pivot), weight bits so that
+    2^−q times the spread of a vertex's bones' positions ≈ the displacement step; steps are
+    powers of two. The time predictor is the one of fewer estimated bits."""
+    from ._search import _entropy_bits
+
+    rest = np.asarray(skinning.rest if rest is None else rest, np.float64)
+    quats = continuous_signs(rotation_quaternions(skinning.rotations))
+    rot = quaternion_matrices(quats)
+    tr = np.asarray(skinning.translations, np.float64)
+    if len(quats) != n_frames:
+        raise ValueError(f"skin has {len(quats)} frames of rotations, the frames {n_frames}")
+    b = tr.shape[1]
+    idx = np.asarray(skinning.indices, np.int64)
+    w = np.clip(np.asarray(skinning.weights, np.float64), 0.0, None)
+    mass = np.zeros(b)
+    np.add.at(mass, idx, w)
+    centre = np.zeros((b, 3))
+    np.add.at(centre, idx, w[..., None] * rest[:, None])
+    centre /= np.where(mass > 0, mass, 1.0)[:, None]
+    spread_sq = np.zeros(b)
+    np.add.at(spread_sq, idx, w * ((rest[:, None] - centre[idx]) ** 2).sum(-1))
+    reach = float(np.sqrt(spread_sq / np.where(mass > 0, mass, 1.0)).max()) or 1.0
+    # The spread of each vertex's bones' positions over the frames: what a weight error moves.
+    moved = np.einsum("fvkij,vj->fvki", rot[:, idx], rest) + tr[:, idx]
+    blend = np.einsum("vk,fvki->fvi", w, moved)
+    extent = float(np.sqrt(np.einsum("vk,fvki->", w, (moved - blend[:, :, None]) ** 2) / w.size))
+
+    trans_step = _pow2(max(error * np.sqrt(12.0), 1e-30))
+    rot_step = _pow2(trans_step / (2.0 * reach))
+    bits = int(np.clip(np.ceil(np.log2(max(extent, 1e-30) / trans_step)), 4, 16))
+    idx, wcodes = quantise_weights(idx, w, bits)
+    qrot = np.rint(quats / rot_step).astype(np.int64)
+    qpivot = np.rint(centre / trans_step).astype(np.int64)
+    c = qpivot * trans_step
+    # The pivot's displacement: bone b maps c to R c + τ.
+    disp = np.einsum("fbij,bj->fbi", rot, c) + tr - c
+    qtrans = np.rint(disp / trans_step).astype(np.int64)
+    coded = CodedSkin(idx, wcodes, qrot, qtrans, qpivot, bits, rot_step, trans_step)
+    best = min(
+        ORDERS,
+        key=lambda o: sum(_entropy_bits(x) for x in joint_blocks(qpivot, qrot, qtrans, o)),
+    )
+    return coded.with_order(best)
+
+
+def blended(skin: Skin, rows: slice) -> np.ndarray:
+    """M_t(v) = Σ_k w_{v,k} [R_{t,b} | τ_{t,b}], float64 [b, V, 3, 4], frames `rows`."""
+    m = np.concatenate(
+        [
+            quaternion_matrices(skin.rotations[rows]),
+            np.asarray(skin.translations[rows], np.float64)[..., None],
+        ],
+        -1,
+    )
+    return np.einsum("vk,fvkij->fvij", skin.weights, m[:, skin.indices])
+
+
+def skin_apply(skin: Skin, rows: slice, y: np.ndarray) -> np.ndarray:
+    """S_t(v) = M_t(v) [Y_t(v); 1] for the frames `rows` of rest-space shapes y [b, V, 3]."""
+    m = blended(skin, rows)
+    return np.einsum("fvij,fvj->fvi", m[..., :3], y) + m[..., 3]
+
+
+REGULARISER = 1e-6  # Tikhonov weight towards the rest pose, relative to ‖M‖²
+
+
+def rest_residual(frames: np.ndarray, skin: Skin, rest: np.ndarray, block: int) -> np.ndarray:
+    """r_t(v) = M_t(v)⁻¹ X_t(v), float64 [F, V, 3]: the rest-space shapes whose skinning gives
+    the frames. Blends of opposed rotations can be near singular, so each 3×3 solve is
+    regularised towards the rest pose: (AᵀA + λI) r = Aᵀ(x − b) + λ·rest, λ = 1e-6 ‖A‖²_F."""
+    x = np.asarray(frames, np.float64)
+    out = np.empty(x.shape)
+    for s in range(0, len(x), block):
+        rows = slice(s, s + block)
+        m = blended(skin, rows)
+        a, b = m[..., :3], m[..., 3]
+        lam = REGULARISER * np.einsum("fvij,fvij->fv", a, a)[..., None, None]
+        n = np.einsum("fvki,fvkj->fvij", a, a) + lam * np.eye(3)
+        rhs = np.einsum("fvki,fvk->fvi", a, x[rows] - b) + lam[..., 0] * rest
+        out[rows] = np.linalg.solve(n, rhs[..., None])[..., 0]
+    return out
