@@ -54,6 +54,8 @@ def test_spec_tables_match_layout_constants():
         "AFFINE": "set",
         "FACES": _FACES_FLAG,
         "META": "clear",
+        "SKIN": "set",
+        "JOINTS": "set",
     }
     assert f"### 6.1 Entropy codec {_container.ENTROPY_ZSTD_PLANES}:" in SPEC
 

@@ -40,6 +40,11 @@ def test_vector_decodes_to_expected_frames(name):
         np.testing.assert_array_equal(rec.coeffs[i], expected[f"coeffs_{a}"])
     if "faces" in expected:  # since 1.3 the decoded triangle list is pinned too
         np.testing.assert_array_equal(rec.faces, expected["faces"])
+    assert (rec.skin is None) == ("skin_weights" not in expected)
+    if rec.skin is not None:  # since 1.4 the dequantised skin is pinned too
+        for field in ("indices", "weights", "rotations", "translations"):
+            np.testing.assert_array_equal(getattr(rec.skin, field), expected[f"skin_{field}"])
+        np.testing.assert_array_equal(rec.skin.weights.sum(1), 1.0)
 
 
 @pytest.mark.parametrize("name", sorted(INDEX))
@@ -84,6 +89,12 @@ def test_vectors_cover_the_format_features():
     ]
     assert recs["all_chunks"].metadata == {"name": "all chunks", "take": 2, "tags": ["a", "b"]}
     assert info["all_chunks"]["entropy"] == 2 and len(recs["all_chunks"].faces) == 30
+    rigid, corrective = recs["skin_rigid"], recs["skin_corrective"]
+    assert info["skin_rigid"]["version"] == "1.4" and rigid.n_bases == (0, 0, 0)
+    assert not info["skin_rigid"]["affine"] and info["skin_rigid"]["skin"]["order"] == 1
+    assert info["skin_corrective"]["skin"]["order"] == 2 and info["skin_corrective"]["affine"]
+    assert info["skin_corrective"]["entropy"] == 3 and min(corrective.n_bases) > 0
+    assert (corrective.skin.weights == 0).any()  # unused influence slots
 
 
 def _codes(name: str):

@@ -30,6 +30,7 @@ from apca import _container, _search  # noqa: E402
 from apca._container import Chunk, Envelope, file_bytes, pack, unpack  # noqa: E402
 from apca._payloads import face_chain, pack_streams  # noqa: E402
 from apca._prediction import mesh_levels  # noqa: E402
+from apca._skin_codec import CodedSkin  # noqa: E402
 from apca._zstd_planes import encode_ints  # noqa: E402
 
 
@@ -403,8 +404,103 @@ def _all_chunks() -> bytes:
     return pack(chunks, minor=minor)
 
 
+def _skinned(
+    *,
+    n_frames: int,
+    uv: np.ndarray,
+    ks,
+    n_bones: int,
+    influences: int,
+    bits: int,
+    order: int,
+    entropy: int,
+    predict: int,
+    affine: bool,
+    seed: int,
+    note: str,
+) -> bytes:
+    """A format-1.4 file (spec §6.7): a skin of hashed integer codes over a grid's model."""
+    n_vertices = len(uv)
+    q_mean, q_bases, e, q_coeffs = _model(seed, n_frames, uv, ks)
+    f1, b, k = n_frames, n_bones, influences
+    # Consecutive bones from a hashed first one; the last slot of some vertices weighs 0.
+    indices = _ints(seed + 206, n_vertices, 0, b - k)[:, None] + np.arange(k)[None]
+    raw = _ints(seed + 200, n_vertices * k, 0, 1 << bits).reshape(n_vertices, k)
+    weights = np.zeros((n_vertices, k), np.int64)
+    left = np.full(n_vertices, 1 << bits)
+    for s in range(k - 1):
+        weights[:, s] = np.minimum(raw[:, s] // (k - s), left)
+        left -= weights[:, s]
+    unused = _ints(seed + 201, n_vertices, 0, 2) == 0
+    weights[unused, k - 2] += left[unused]
+    weights[:, -1] = np.where(unused, 0, left)
+    t = np.arange(f1)[:, None, None]
+    turn = _ints(seed + 202, b * 3, -40, 40).reshape(1, b, 3)
+    rotations = np.concatenate([np.full((f1, b, 1), 4000), turn * t], 2)
+    rotations += _ints(seed + 203, f1 * b * 4, -3, 3).reshape(f1, b, 4)
+    translations = _ints(seed + 204, b * 3, -50, 50).reshape(1, b, 3) * t
+    translations += _ints(seed + 205, f1 * b * 3, -4, 4).reshape(f1, b, 3)
+    pivots = np.stack([uv[:, 0].mean() * 997 + 0 * np.arange(b), 997 * np.arange(b), np.zeros(b)])
+    pivots = np.rint(pivots.T).astype(np.int64)
+    coded = CodedSkin(
+        indices.astype(np.int64),
+        weights,
+        rotations.astype(np.int64),
+        translations.astype(np.int64),
+        pivots,
+        bits,
+        2.0**-12,
+        1 / 1000,
+        order,
+    )
+    levels = mesh_levels(_grid(*_shape_of(uv)), n_vertices) if predict else None
+    w_rows = [
+        np.full(kk, (a + 1) % 5, np.int64) if predict else np.zeros(kk, np.int64)
+        for a, kk in enumerate(ks)
+    ]
+    streams = pack_streams(
+        q_mean,
+        q_bases,
+        e,
+        q_coeffs,
+        _track(seed + 300, f1) if affine else None,
+        levels,
+        2 if predict else 0,
+        w_rows,
+        entropy=entropy,
+    )
+    streams.update(coded.payloads(entropy))
+    faces = _grid(*_shape_of(uv))
+    envelope = Envelope(
+        fps=25.0,
+        n_faces=len(faces),
+        faces=encode_ints(face_chain(faces)),
+        faces_required=predict == _container.PREDICT_MESH,
+    )
+    steps = dict(_STEPS) if affine else dict(_STEPS, lin=0.0, trans=0.0)
+    return file_bytes(
+        envelope,
+        streams=streams,
+        n_frames=n_frames,
+        n_vertices=n_vertices,
+        ks=list(ks),
+        affine=affine,
+        entropy=entropy,
+        steps=steps,
+        params={"vector": note},
+        predict=predict,
+        predict_w=2 if predict else 0,
+        skin=coded.head(),
+    )
+
+
+def _shape_of(uv: np.ndarray) -> tuple[int, int]:
+    return int(uv[:, 0].max()) + 1, int(uv[:, 1].max()) + 1
+
+
 def built() -> dict[str, bytes]:
-    """The vectors coded from fixed integer models (format 1.2 revision, spec §12)."""
+    """The vectors coded from fixed integer models (format 1.2 revision, spec §12; 1.4)."""
+    grid = np.stack(np.divmod(np.arange(30), 6), 1)
     return {
         "affine_2": _mesh_clip(2),
         "affine_3": _mesh_clip(3),
@@ -414,6 +510,36 @@ def built() -> dict[str, bytes]:
         "escape_2": _escape(2),
         "escape_3": _escape(3),
         "all_chunks": _all_chunks(),
+        # 1.4: skinned, rest pose only (k = 0, no AFFINE), codec 2, index order, order 1 tracks
+        "skin_rigid": _skinned(
+            n_frames=5,
+            uv=grid,
+            ks=(0, 0, 0),
+            n_bones=3,
+            influences=2,
+            bits=8,
+            order=1,
+            entropy=2,
+            predict=_container.PREDICT_INDEX,
+            affine=False,
+            seed=400,
+            note="skinned, rest pose only",
+        ),
+        # 1.4: skinned with corrective bases and an AFFINE after the skin, codec 3, order 2
+        "skin_corrective": _skinned(
+            n_frames=7,
+            uv=grid,
+            ks=(2, 1, 1),
+            n_bones=4,
+            influences=3,
+            bits=12,
+            order=2,
+            entropy=3,
+            predict=_container.PREDICT_MESH,
+            affine=True,
+            seed=500,
+            note="skinned with corrective shapes and an affine track",
+        ),
     }
 
 
@@ -441,16 +567,41 @@ def exact_frames(rec) -> np.ndarray:
     out = np.empty((f, v, 3), np.float32)
     for t in range(f):
         a_t = [[Fraction(float(x)) for x in row] for row in rec.affine[t, :3]]
+        bones = _exact_bones(rec.skin, t) if rec.skin is not None else None
         for j in range(v):
             y = [
                 mean[a][j] + sum((c * b[j] for c, b in zip(coeffs[a][t], bases[a])), Fraction(0))
                 for a in range(3)
             ]
+            if bones is not None:  # spec §5.2: S_t(v) = Σ_k w (R y + τ), before A_t
+                s = [Fraction(0)] * 3
+                for bone, weight in zip(rec.skin.indices[j], rec.skin.weights[j]):
+                    r, tau = bones[int(bone)]
+                    w = Fraction(float(weight))
+                    for a in range(3):
+                        s[a] += w * (r[a][0] * y[0] + r[a][1] * y[1] + r[a][2] * y[2] + tau[a])
+                y = s
             for a in range(3):
                 row = a_t[a]
                 out[t, j, a] = _round_to_float32(
                     row[0] * y[0] + row[1] * y[1] + row[2] * y[2] + row[3]
                 )
+    return out
+
+
+def _exact_bones(skin, t: int):
+    """Per bone (R, τ) of frame t in rational arithmetic: R(Q) with s = 2 / |Q|² exactly."""
+    out = []
+    for q, tau in zip(skin.rotations[t], skin.translations[t]):
+        w, x, y, z = (Fraction(float(c)) for c in q)
+        n = w * w + x * x + y * y + z * z
+        s = 2 / n if n else Fraction(0)
+        r = [
+            [1 - s * (y * y + z * z), s * (x * y - w * z), s * (x * z + w * y)],
+            [s * (x * y + w * z), 1 - s * (x * x + z * z), s * (y * z - w * x)],
+            [s * (x * z - w * y), s * (y * z + w * x), 1 - s * (x * x + y * y)],
+        ]
+        out.append((r, [Fraction(float(c)) for c in tau]))
     return out
 
 
@@ -465,6 +616,17 @@ def expected(data: bytes) -> dict[str, np.ndarray]:
         **{f"coeffs_{a}": rec.coeffs[i] for i, a in enumerate("xyz")},
         # since 1.3: the decoded triangle list, exactly (FACES codecs 2 and 3 fix its order)
         **({"faces": rec.faces} if apca.info(data)["faces_codec"] in (2, 3) else {}),
+        # since 1.4: the dequantised skin (binary64, exact; indices int32)
+        **(
+            {}
+            if rec.skin is None
+            else {
+                "skin_indices": rec.skin.indices,
+                "skin_weights": rec.skin.weights,
+                "skin_rotations": rec.skin.rotations,
+                "skin_translations": rec.skin.translations,
+            }
+        ),
     }
 
 
