@@ -96,6 +96,20 @@ def test_js_decodes_what_python_encodes(node, clip, options, tmp_path):
     assert info["bpvf"] == pytest.approx(8 * len(data) / (16 * 30))
 
 
+def test_js_decodes_a_skinned_file_python_encodes(node, tmp_path):
+    """Format 1.4 (skin, corrective shapes in rest space) from the encoder, not a vector."""
+    from jaxsimp.internal import skinned_character
+
+    c = skinned_character()
+    data = apca.encode(c.frames, faces=c.faces, kg=0.1, skin=c)  # the skinned file is smaller
+    assert apca.info(data)["skin"]["B"] == 20
+    path = tmp_path / "skinned.apca"
+    path.write_bytes(data)
+    want = apca.decode_frames(apca.decode(data))
+    got = _js_frames(node, path, want.shape)
+    assert np.abs(got - want).max() <= 1e-6 * jaxsimp.bbox_diagonal(want)
+
+
 def test_js_refuses_a_damaged_file(node, tmp_path):
     data = bytearray((ROOT / "spec/vectors/rd_context.apca").read_bytes())
     data[-3] ^= 0x10

@@ -610,7 +610,7 @@ def expected(data: bytes) -> dict[str, np.ndarray]:
     rec = apca.decode(data)
     return {
         "frames": exact_frames(rec),
-        "mean": rec.mean,
+        "mean": np.ascontiguousarray(rec.mean),  # .npy readers need not know Fortran order
         "affine": rec.affine,
         **{f"bases_{a}": rec.bases[i] for i, a in enumerate("xyz")},
         **{f"coeffs_{a}": rec.coeffs[i] for i, a in enumerate("xyz")},
@@ -621,10 +621,8 @@ def expected(data: bytes) -> dict[str, np.ndarray]:
             {}
             if rec.skin is None
             else {
-                "skin_indices": rec.skin.indices,
-                "skin_weights": rec.skin.weights,
-                "skin_rotations": rec.skin.rotations,
-                "skin_translations": rec.skin.translations,
+                f"skin_{name}": np.ascontiguousarray(getattr(rec.skin, name))
+                for name in ("indices", "weights", "rotations", "translations")
             }
         ),
     }

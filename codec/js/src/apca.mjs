@@ -1,6 +1,7 @@
 // An independent decoder of the .apca mesh-animation format, written from spec/apca.md alone.
 // The model is P_t = A_t (M + Σ_i c_{t,i} B_i) per axis (Lee et al., "3D Animation Compression
-// Using Affine Transformation Matrix and Principal Component Analysis", IEICE E90-D(7), 2007).
+// Using Affine Transformation Matrix and Principal Component Analysis", IEICE E90-D(7), 2007),
+// or with a skin (1.4, §5.2) P_t(v) = A_t Σ_k w_{v,k} (R_{t,b} Y_t(v) + τ_{t,b}).
 //
 //   import { decode } from './src/apca.mjs';
 //   const { frames, F, V, faces, fps } = decode(bytes);  // frames: Float32Array F·V·3
@@ -23,7 +24,8 @@ import { checkFaces, meshLevels, mortonOrder, unpredictLevels } from './predict.
 export { ApcaError, ApcaFormatError, ApcaVersionError };
 
 const MAGIC = [0x41, 0x50, 0x43, 0x41];
-const CHUNK = { HEAD: 1, MEAN: 2, BASES: 3, COEFFS: 4, AFFINE: 5, FACES: 6, META: 7 };
+const CHUNK = { HEAD: 1, MEAN: 2, BASES: 3, COEFFS: 4, AFFINE: 5, FACES: 6, META: 7, SKIN: 8, JOINTS: 9 };
+const MINOR = 4; // the newest minor version this decoder implements
 const CHUNK_NAME = Object.fromEntries(Object.entries(CHUNK).map(([k, v]) => [v, k]));
 const AXES = 'xyz';
 
@@ -94,6 +96,9 @@ export function readContainer(bytes) {
     if (type in CHUNK_NAME) {
       if (seen.has(type)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]} appears twice`, pos);
       seen.add(type);
+    } else if (cflags & 1 && minor > MINOR) {
+      // A newer minor version's feature (§8): the file is newer, not damaged.
+      throw new ApcaVersionError(`chunk ${i}: unknown required chunk type ${type} of version ${major}.${minor}; this decoder reads 1.${MINOR}`);
     } else if (cflags & 1) {
       throw new ApcaFormatError(`chunk ${i}: unknown chunk type ${type} with the required flag set`, pos);
     }
@@ -181,7 +186,21 @@ export function readHead(map) {
   }
   const encoder = map.get('encoder');
   if (encoder !== undefined && !(encoder instanceof Map)) throw headError('encoder: expected a map');
-  return { F, V, T, k, fps, affine, entropy, predict, predictW, faces, steps: st, encoder: unbox(encoder ?? new Map()) };
+  let skin = null;
+  if (map.has('skin')) {
+    const m = map.get('skin');
+    if (!(m instanceof Map)) throw headError('skin: expected a map');
+    if (entropy < 2) throw headError('skin requires entropy 2 or 3');
+    skin = {
+      B: intField(m, 'B', 1, 65536),
+      K: intField(m, 'K', 1, 16),
+      q: intField(m, 'q', 1, 24),
+      order: intField(m, 'order', 1, 2),
+      rot: positive(m.get('rot'), 'skin.rot', false, true),
+      trans: positive(m.get('trans'), 'skin.trans', false, true),
+    };
+  }
+  return { F, V, T, k, fps, affine, entropy, predict, predictW, faces, skin, steps: st, encoder: unbox(encoder ?? new Map()) };
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -469,6 +488,141 @@ function decodeAffineAns(stream, F) {
 }
 
 // ---------------------------------------------------------------------------------------------
+// SKIN and JOINTS (§6.7) and the skin's model (§5.2)
+
+/** Undoes a time predictor of `order` 1 or 2 on one track component, in place (x[0] given). */
+function untime(x, order) {
+  let d = 0;
+  for (let t = 1; t < x.length; t++) {
+    if (order === 2) {
+      d += x[t];
+      x[t] = x[t - 1] + d;
+    } else {
+      x[t] += x[t - 1];
+    }
+  }
+}
+
+/** R(Q) of §5.2 row-major into out[o..o+9), binary64 in the spec's operation order. */
+function rotation(w, x, y, z, out, o) {
+  const n = w * w + x * x + y * y + z * z;
+  const s = n > 0 ? 2 / n : 0;
+  out[o] = 1 - s * (y * y + z * z);
+  out[o + 1] = s * (x * y - w * z);
+  out[o + 2] = s * (x * z + w * y);
+  out[o + 3] = s * (x * y + w * z);
+  out[o + 4] = 1 - s * (x * x + z * z);
+  out[o + 5] = s * (y * z - w * x);
+  out[o + 6] = s * (x * z - w * y);
+  out[o + 7] = s * (y * z + w * x);
+  out[o + 8] = 1 - s * (x * x + y * y);
+}
+
+function decodeSkin(bytes, span, head) {
+  const { F, V } = head;
+  const { B, K, q, order, rot, trans } = head.skin;
+  const signed = head.entropy === 3;
+  const ss = new BlockStream(bytes, ...span(CHUNK.SKIN), 'SKIN', signed);
+  const indices = new Int32Array(V * K);
+  const codes = new Float64Array(V * K);
+  const full = 2 ** q;
+  for (let slot = 0; slot < 2 * K - 1; slot++) {
+    const d = ss.block(V, new Float64Array(V));
+    const k = slot < K ? slot : slot - K;
+    let acc = 0;
+    for (let v = 0; v < V; v++) {
+      acc += d[v];
+      if (slot < K) {
+        if (acc < 0 || acc >= B) throw new ApcaFormatError(`SKIN: vertex ${v} slot ${k}: bone ${acc}, expected in [0, ${B})`, span(CHUNK.SKIN)[0]);
+        indices[v * K + k] = acc;
+      } else {
+        codes[v * K + k] = acc;
+      }
+    }
+  }
+  ss.finish();
+  const weights = new Float64Array(V * K);
+  for (let v = 0; v < V; v++) {
+    let last = full;
+    for (let k = 0; k < K - 1; k++) last -= codes[v * K + k];
+    codes[v * K + K - 1] = last;
+    for (let k = 0; k < K; k++) {
+      if (codes[v * K + k] < 0) throw new ApcaFormatError(`SKIN: vertex ${v}'s weight code ${codes[v * K + k]} in slot ${k} is negative`, span(CHUNK.SKIN)[0]);
+      weights[v * K + k] = codes[v * K + k] * 2 ** -q;
+    }
+  }
+  const js = new BlockStream(bytes, ...span(CHUNK.JOINTS), 'JOINTS', signed);
+  const pivots = js.block(3 * B, new Float64Array(3 * B));
+  const g = new Float64Array(F * B * 4);
+  const d = new Float64Array(F * B * 3);
+  g.set(js.block(4 * B, new Float64Array(4 * B)), 0);
+  d.set(js.block(3 * B, new Float64Array(3 * B)), 0);
+  for (const [track, n] of [[g, 4], [d, 3]]) {
+    for (let b = 0; b < B; b++) {
+      const r = js.block(n * (F - 1), new Float64Array(n * (F - 1)));
+      for (let c = 0; c < n; c++) {
+        const x = new Float64Array(F);
+        x[0] = track[n * b + c];
+        for (let t = 1; t < F; t++) x[t] = r[n * (t - 1) + c];
+        untime(x, order);
+        for (let t = 0; t < F; t++) track[(t * B + b) * n + c] = x[t];
+      }
+    }
+  }
+  js.finish();
+  const rotations = new Float64Array(F * B * 4);
+  const R = new Float64Array(F * B * 9);
+  const translations = new Float64Array(F * B * 3);
+  for (let t = 0; t < F; t++) {
+    for (let b = 0; b < B; b++) {
+      const i = t * B + b;
+      for (let c = 0; c < 4; c++) rotations[4 * i + c] = g[4 * i + c] * rot;
+      rotation(rotations[4 * i], rotations[4 * i + 1], rotations[4 * i + 2], rotations[4 * i + 3], R, 9 * i);
+      const c0 = pivots[3 * b] * trans;
+      const c1 = pivots[3 * b + 1] * trans;
+      const c2 = pivots[3 * b + 2] * trans;
+      for (let a = 0; a < 3; a++) {
+        const turned = R[9 * i + 3 * a] * c0 + R[9 * i + 3 * a + 1] * c1 + R[9 * i + 3 * a + 2] * c2;
+        translations[3 * i + a] = (d[3 * i + a] * trans + [c0, c1, c2][a]) - turned;
+      }
+    }
+  }
+  return { B, K, q, order, indices, weights, rotations, translations, R };
+}
+
+/** Skinned frames [start, end) (§5.2): Y_t, the skin and A_t in binary64, rounded once. */
+function framesSkinned(model, start, end) {
+  const { V, k, mean, bases, coeffs, affineTrack: A, skin } = model;
+  const { B, K, indices, weights, translations, R } = skin;
+  const out = new Float32Array((end - start) * V * 3);
+  const y = new Float64Array(3);
+  const s = new Float64Array(3);
+  for (let t = start; t < end; t++) {
+    for (let v = 0; v < V; v++) {
+      for (let a = 0; a < 3; a++) {
+        let acc = mean[3 * v + a];
+        for (let i = 0; i < k[a]; i++) acc += coeffs[a][t * k[a] + i] * bases[a][i * V + v];
+        y[a] = acc;
+      }
+      s.fill(0);
+      for (let j = 0; j < K; j++) {
+        const w = weights[v * K + j];
+        const i = t * B + indices[v * K + j];
+        for (let a = 0; a < 3; a++) {
+          const r = 9 * i + 3 * a;
+          s[a] += w * (R[r] * y[0] + R[r + 1] * y[1] + R[r + 2] * y[2] + translations[3 * i + a]);
+        }
+      }
+      const o = ((t - start) * V + v) * 3;
+      for (let a = 0; a < 3; a++) {
+        out[o + a] = A ? A[12 * t + 3 * a] * s[0] + A[12 * t + 3 * a + 1] * s[1] + A[12 * t + 3 * a + 2] * s[2] + A[12 * t + 9 + a] : s[a];
+      }
+    }
+  }
+  return out;
+}
+
+// ---------------------------------------------------------------------------------------------
 // The decoder
 
 /** The decoded-size bound of §9.1 per present stream, checked before any stream is decoded. */
@@ -481,6 +635,10 @@ function checkDecodedSizes(head, byType) {
   };
   if (head.affine) codes[CHUNK.AFFINE] = 12 * head.F;
   if (byType.has(CHUNK.FACES)) codes[CHUNK.FACES] = 3 * head.T;
+  if (head.skin) {
+    codes[CHUNK.SKIN] = (2 * head.skin.K - 1) * head.V;
+    codes[CHUNK.JOINTS] = 3 * head.skin.B + 7 * head.F * head.skin.B;
+  }
   for (const [type, n] of Object.entries(codes)) {
     const ch = byType.get(Number(type));
     const bound = 65536 * ch.length + 1048576;
@@ -515,7 +673,13 @@ export function decodeModel(bytes) {
   if (T > 0 && !byType.has(CHUNK.FACES)) {
     throw new ApcaFormatError(`chunk FACES is missing with HEAD.T = ${T}`);
   }
-  for (const type of [CHUNK.HEAD, CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS, CHUNK.AFFINE]) {
+  for (const type of [CHUNK.SKIN, CHUNK.JOINTS]) {
+    if (!!head.skin !== byType.has(type)) {
+      throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]} ${head.skin ? 'is missing' : 'present'} with${head.skin ? '' : 'out'} HEAD.skin`);
+    }
+  }
+  if (head.skin && minor < 4) throw new ApcaFormatError(`HEAD: skin requires minor ≥ 4, the file is ${major}.${minor}`);
+  for (const type of [CHUNK.HEAD, CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS, CHUNK.AFFINE, CHUNK.SKIN, CHUNK.JOINTS]) {
     const ch = byType.get(type);
     if (ch && !(ch.flags & 1)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]}: required flag clear`, ch.start);
   }
@@ -601,6 +765,7 @@ export function decodeModel(bytes) {
       as.finish();
     }
   }
+  const skin = head.skin ? decodeSkin(bytes, span, head) : null;
 
   // Dequantisation (§5, §5.1), binary64.
   const mean = scaled(meanCodes, st.mean, 3 * V);
@@ -648,6 +813,7 @@ export function decodeModel(bytes) {
     bases,
     coeffs,
     affineTrack: affine,
+    skin,
     bytes: bytes.length,
     bpvf: (8 * bytes.length) / (F * V),
   };
@@ -701,7 +867,9 @@ export function decodeFrames(model, start = 0, end = model.F, { kernel = 'auto' 
   }
   if (!['auto', 'wasm', 'js'].includes(kernel)) throw new TypeError(`decodeFrames: kernel = ${kernel}, expected 'auto', 'wasm' or 'js'`);
   let out;
-  if (kernel !== 'js') {
+  if (model.skin) {
+    out = framesSkinned(model, start, end); // one kernel: the blocked ones know no skin
+  } else if (kernel !== 'js') {
     if (model._wasm === undefined) model._wasm = wasmReconstructor(V, k, mean, bases);
     if (model._wasm) out = framesWasm(model, start, end);
     else if (kernel === 'wasm') throw new Error('decodeFrames: this engine has no WebAssembly SIMD');

@@ -11,17 +11,35 @@ import { errorOverDiagonal, vectorBytes, vectorIndex, vectorNpz } from './util.m
 
 const INDEX = vectorIndex();
 
-/** §5's formula, one frame, vertex and axis at a time, in binary64 (the kernel's reference). */
+/** §5's formula, one frame, vertex and axis at a time, in binary64 (the kernel's reference);
+ * with a skin, §5.2's S_t(v) = Σ_k w (R y + τ) from the quaternions, before A_t. */
 function naiveFrames(m) {
-  const { F, V, k, mean, bases, coeffs, affineTrack: A } = m;
+  const { F, V, k, mean, bases, coeffs, affineTrack: A, skin } = m;
   const out = new Float32Array(F * V * 3);
   for (let t = 0; t < F; t++) {
     for (let v = 0; v < V; v++) {
-      const y = [0, 1, 2].map((a) => {
+      let y = [0, 1, 2].map((a) => {
         let s = mean[3 * v + a];
         for (let i = 0; i < k[a]; i++) s += coeffs[a][t * k[a] + i] * bases[a][i * V + v];
         return s;
       });
+      if (skin) {
+        const s = [0, 0, 0];
+        for (let j = 0; j < skin.K; j++) {
+          const i = t * skin.B + skin.indices[v * skin.K + j];
+          const [qw, qx, qy, qz] = skin.rotations.subarray(4 * i, 4 * i + 4);
+          const n = qw * qw + qx * qx + qy * qy + qz * qz;
+          const f = n > 0 ? 2 / n : 0;
+          const r = [
+            [1 - f * (qy * qy + qz * qz), f * (qx * qy - qw * qz), f * (qx * qz + qw * qy)],
+            [f * (qx * qy + qw * qz), 1 - f * (qx * qx + qz * qz), f * (qy * qz - qw * qx)],
+            [f * (qx * qz - qw * qy), f * (qy * qz + qw * qx), 1 - f * (qx * qx + qy * qy)],
+          ];
+          const w = skin.weights[v * skin.K + j];
+          for (let a = 0; a < 3; a++) s[a] += w * (r[a][0] * y[0] + r[a][1] * y[1] + r[a][2] * y[2] + skin.translations[3 * i + a]);
+        }
+        y = s;
+      }
       for (let r = 0; r < 3; r++) {
         out[(t * V + v) * 3 + r] = A
           ? A[12 * t + 3 * r] * y[0] + A[12 * t + 3 * r + 1] * y[1] + A[12 * t + 3 * r + 2] * y[2] + A[12 * t + 9 + r]
@@ -40,7 +58,8 @@ function dropLastVertex(m) {
     for (let i = 0; i < m.k[a]; i++) out.set(B.subarray(i * m.V, i * m.V + V), i * V);
     return out;
   });
-  return { ...m, V, mean: m.mean.slice(0, 3 * V), bases, _basesT: undefined, _wasm: undefined };
+  const skin = m.skin && { ...m.skin, indices: m.skin.indices.slice(0, m.skin.K * V), weights: m.skin.weights.slice(0, m.skin.K * V) };
+  return { ...m, V, mean: m.mean.slice(0, 3 * V), bases, skin, _basesT: undefined, _wasm: undefined };
 }
 
 test('the index lists the vectors of every codec', () => {
@@ -77,6 +96,20 @@ for (const [name, entry] of Object.entries(INDEX)) {
       assert.deepEqual(npz[`bases_${axis}`].shape, [m.k[a], V]);
       assert.deepEqual(Array.from(m.bases[a]), Array.from(npz[`bases_${axis}`].data), `bases_${axis}`);
       assert.deepEqual(Array.from(m.coeffs[a]), Array.from(npz[`coeffs_${axis}`].data), `coeffs_${axis}`);
+    }
+    if (npz.skin_weights) {
+      // The dequantised skin (§5.2), binary64, bit for bit; every vertex's weights sum to 1.
+      assert.deepEqual(Array.from(m.skin.indices), Array.from(npz.skin_indices.data), 'skin indices');
+      for (const f of ['weights', 'rotations', 'translations']) {
+        assert.deepEqual(Array.from(m.skin[f]), Array.from(npz[`skin_${f}`].data), `skin ${f}`);
+      }
+      for (let v = 0; v < V; v++) {
+        let sum = 0;
+        for (let j = 0; j < m.skin.K; j++) sum += m.skin.weights[v * m.skin.K + j];
+        assert.equal(sum, 1, `vertex ${v}'s weights`);
+      }
+    } else {
+      assert.equal(m.skin, null);
     }
     const A = npz.affine.data; // [F, 4, 4]
     for (let t = 0; t < F; t++) {
