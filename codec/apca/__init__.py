@@ -26,7 +26,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "_dataset": ["Dataset", "pad_records"],
         "_decode": ["decode", "decode_frames", "info", "read", "write"],
         "_decode_jax": ["jax_frames"],
-        "_encode": ["DEFAULT_BITS", "encode", "encode_chunks"],
+        "_encode": ["DEFAULT_BITS", "DEFAULT_SKIN", "encode", "encode_chunks"],
         "_errors": ["ApcaError", "ApcaFormatError", "ApcaVersionError"],
         "_io": [
             "Animation",
@@ -38,6 +38,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         ],
         "_record": ["Record", "Skin", "quaternion_matrices"],
         "_search": ["DEFAULT_KG"],
+        "_skin_codec": ["SKIN_BONES"],
         "_usd_export": ["reference_usd", "to_usd"],
         "_usd_import": ["read_usd_animation"],
     },

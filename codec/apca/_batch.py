@@ -86,6 +86,7 @@ def encode_many(
     faces: bool = True,
     fps: float | None = None,
     reorder: bool = False,
+    skin: int | str | None = None,
     stream: bool = False,
     stream_bytes: int = BATCH_STREAM_BYTES,
     chunk: int = 64,
@@ -140,6 +141,15 @@ def encode_many(
             "reorder needs faces and a quality or size target (kg, bpvf, max_error), got "
             f"bases={bases!r}, faces={faces!r}"
         )
+    if skin not in (None, "auto") and (
+        isinstance(skin, bool) or not isinstance(skin, int) or skin < 0
+    ):
+        raise ValueError(f"skin must be None, 'auto' or a bone count >= 0, got {skin!r}")
+    if skin not in (None, 0) and (stream or bases is not None):
+        raise ValueError(
+            f"skin={skin!r} needs the in-memory encoder and a quality or size target: the "
+            "streaming encoder (stream) and bases have no skinned mode; pass skin=0"
+        )
     _check_count(chunk, "chunk")
     if isinstance(stream_bytes, bool) or not isinstance(stream_bytes, int) or stream_bytes < 0:
         raise ValueError(f"stream_bytes must be an integer >= 0, got {stream_bytes!r}")
@@ -159,6 +169,8 @@ def encode_many(
         "reorder": bool(reorder),
         "stream": bool(stream),
         "stream_bytes": stream_bytes,
+        # Only when given: the manifests of libraries encoded before the skinned mode still match.
+        **({} if skin is None else {"skin": skin}),
     }
     options = json.loads(json.dumps(options))
     return _batch(
@@ -535,9 +547,14 @@ def _encode_file(job: dict[str, Any], digest: str) -> dict[str, Any]:
     src, opts = job["input"], job["options"]
     usd = pathlib.Path(src).suffix.lower() in _USD_SUFFIXES
     head = None if usd else apca.read_animation_header(src)
+    skin = opts.get("skin")
     streamed = head is not None and (
         opts["stream"]
-        or (opts["bases"] is None and 12 * head.n_frames * head.n_vertices > opts["stream_bytes"])
+        or (
+            opts["bases"] is None
+            and skin in (None, 0)
+            and 12 * head.n_frames * head.n_vertices > opts["stream_bytes"]
+        )
     )
     targets = {k: opts[k] for k in ("kg", "bpvf", "max_error")}
     if streamed:
@@ -565,6 +582,7 @@ def _encode_file(job: dict[str, Any], digest: str) -> dict[str, Any]:
             **({} if opts["bits"] is None else {"bits": opts["bits"]}),
             affine=opts["affine"],
             reorder=opts["reorder"],
+            **({} if skin is None else {"skin": skin}),
             **targets,
         )
         original = anim.frames

@@ -274,11 +274,37 @@ def _quality_options(e: argparse.ArgumentParser) -> None:
         ),
     )
     e.add_argument(
+        "--skin",
+        type=_skin_option,
+        metavar="N|auto",
+        help=(
+            "skinned mode (format 1.4: bones, weights and joint tracks, the corrective shapes "
+            "coded in rest space): N >= 1 forces N bones (jaxsimp.skin_decompose, 4 influences), "
+            f"0 forbids it, 'auto' lets the rate-distortion search choose among "
+            f"{'/'.join(map(str, apca.SKIN_BONES))} bones and blend shapes (the smaller file "
+            "wins); needs a --kg/--bpvf/--max-error target and the in-memory encoder (no "
+            "--stream); default: blend shapes (the decomposition costs time)"
+        ),
+    )
+    e.add_argument("--no-skin", dest="skin", action="store_const", const=0, help="same as --skin 0")
+    e.add_argument(
         "--fps",
         type=_positive,
         metavar="N",
         help="frame rate, > 0 (default: from the input, else 24)",
     )
+
+
+def _skin_option(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a bone count >= 0 or 'auto', got {text!r}")
+    return n
 
 
 def _stream_options(e: argparse.ArgumentParser, *, automatic: str) -> None:
@@ -357,7 +383,13 @@ def _encode(args) -> int:
     plain = not (
         _is_usd(args.input) or args.prim or args.frames or args.bases
     )  # what --stream can read
-    if args.stream or (plain and _frame_bytes(args.input) > STREAM_BYTES):
+    skinned = args.skin not in (None, 0)
+    if args.stream and skinned:
+        raise ValueError(
+            "--skin needs the in-memory encoder: the streaming encoder (--stream) has no skinned "
+            "mode; drop --stream or pass --no-skin"
+        )
+    if args.stream or (plain and not skinned and _frame_bytes(args.input) > STREAM_BYTES):
         return _encode_stream(args)
     t0 = time.perf_counter()
     anim = _read_input(args.input, prim=args.prim, frames=args.frames)
@@ -376,6 +408,7 @@ def _encode(args) -> int:
             bits=args.bits,
             affine=not args.no_affine,
             reorder=args.reorder,
+            skin=args.skin,
             progress=step,
             note=lambda text: step(f"rate-distortion search, {text}", step=0),
         )
@@ -395,10 +428,12 @@ def _encode(args) -> int:
     }
     write_report(args.report, report)
     b = summary["bases"]
+    bones = summary["skin"]
     print(
         f"{args.output}: {summary['bytes']} bytes, {summary['bpvf']:.3f} bpvf, bases "
         f"{b['x']},{b['y']},{b['z']}, "
-        f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % "
+        + (f"skin {bones['B']} bones × {bones['K']} influences, " if bones else "")
+        + f"KG {errors['kg']:.4f} %, RMS {errors['rms']:.4f} %, max {errors['max']:.4f} % "
         f"({t_encode:.2f} s)"
     )
     return 0
@@ -506,6 +541,13 @@ def _decode(args) -> int:
             record,
             coeffs=tuple(c[start:stop] for c in record.coeffs),
             affine=record.affine[start:stop],
+            skin=None
+            if record.skin is None
+            else dataclasses.replace(
+                record.skin,
+                rotations=record.skin.rotations[start:stop],
+                translations=record.skin.translations[start:stop],
+            ),
         )
         apca.to_usd(
             clip,
@@ -565,6 +607,11 @@ def _info(args) -> int:
         f"affine {summary['affine']}, entropy codec {summary['entropy']}"
         + (f", faces codec {summary['faces_codec']}" if summary["faces_codec"] else "")
         + (" (vertices in traversal order, --reorder)" if summary["reordered"] else "")
+        + (
+            f", skin {summary['skin']['B']} bones × {summary['skin']['K']} influences"
+            if summary["skin"]
+            else ""
+        )
     )
     from rich.table import Table
 
@@ -714,6 +761,7 @@ def _encode_many(args) -> int:
         faces=not args.no_faces,
         fps=args.fps,
         reorder=args.reorder,
+        skin=args.skin,
         stream=args.stream,
         chunk=args.chunk,
         workers=args.workers,

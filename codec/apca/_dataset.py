@@ -241,6 +241,12 @@ def pad_records(
 
     if not records:
         raise ValueError("records must hold at least one Record, got none")
+    skinned = [i for i, r in enumerate(records) if r.skin is not None]
+    if skinned:
+        raise ValueError(
+            f"records {skinned} are skinned (format 1.4): pad_records stacks the PCA model only, "
+            "which is not their frames; decode them with apca.decode_frames or apca.jax_frames"
+        )
     f = max(r.n_frames for r in records) if n_frames is None else n_frames
     v = max(r.n_vertices for r in records) if n_vertices is None else n_vertices
     mean, _ = pad_stack([r.mean for r in records], shape=(v, 3))

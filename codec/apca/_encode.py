@@ -40,6 +40,7 @@ from ._payloads import face_chain
 from ._prediction import mesh_levels
 from ._quantisation import delta, dequantise, quantise
 from ._search import search_target
+from ._skin_codec import SKIN_BONES
 from ._zstd_planes import encode_ints
 
 DEFAULT_BITS = 12
@@ -453,7 +454,6 @@ def _faces_payload(faces, n_vertices: int, reorder: bool) -> tuple[int, bytes | 
 
 
 DEFAULT_SKIN = False  # the policy of skin=None (see benchmarks/results/rd_skin.txt)
-SKIN_BONES = (8, 16, 24, 32)  # bone counts that skin="auto" tries
 SKIN_INFLUENCES = 4
 # The skin's quantisation noise as fractions of the target's RMS error, each a candidate (the
 # residual absorbs it: on the procedural character 1.0 gave the smallest files, 0.3 +28 %).

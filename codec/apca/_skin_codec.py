@@ -37,6 +37,7 @@ MAX_BONES = 1 << 16
 MAX_INFLUENCES = 16
 MAX_WEIGHT_BITS = 24
 ORDERS = (1, 2)  # JOINTS time predictors: previous frame, linear extrapolation
+SKIN_BONES = (8, 16, 24, 32)  # the bone counts the encoder's skin="auto" tries
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
