@@ -88,10 +88,13 @@ def _skinned_file(coded: _skin_codec.CodedSkin, *, v: int, f: int, entropy: int 
     )
 
 
-def test_skin_codes_round_trip_within_half_a_step():
-    """(Codec 3's model words: the skin_corrective vector and the character's encodes.)"""
+@pytest.mark.parametrize("deadzone", [0.0, _skin_codec.TRACK_DEADZONE])
+def test_skin_codes_round_trip_within_half_a_step(deadzone):
+    """Tracks within half a step (plus the encoder's dead zone on their time residuals). Codec
+    3's model words: the skin_corrective vector and the character's encodes."""
     s = _hand_skin()
-    coded = _skin_codec.quantise_skin(s, n_frames=9, error=1e-3)
+    coded = _skin_codec.quantise_skin(s, n_frames=9, error=1e-3, deadzone=deadzone)
+    bound = 0.5 + deadzone
     assert (coded.weights.sum(1) == 1 << coded.bits).all()
     rec = apca.decode(_skinned_file(coded, v=40, f=9))
     assert apca.info(_skinned_file(coded, v=40, f=9))["version"] == "1.4"
@@ -108,7 +111,7 @@ def test_skin_codes_round_trip_within_half_a_step():
     assert np.abs(dense - truth).max() <= 0.5 * 2.0**-coded.bits * 3
     # Quaternions within half a step of the input's, once its signs are made continuous.
     q = _skin_codec.continuous_signs(s.rotations)
-    assert np.abs(skin.rotations - q).max() <= 0.5 * coded.rot_step + 1e-15
+    assert np.abs(skin.rotations - q).max() <= bound * coded.rot_step + 1e-15
     assert (np.einsum("fbi,fbi->fb", skin.rotations[1:], skin.rotations[:-1]) > 0).all()
     # Each bone maps its pivot c to R c + τ: within half a step of where the input maps it.
     c = coded.pivots * coded.trans_step
@@ -116,7 +119,7 @@ def test_skin_codes_round_trip_within_half_a_step():
     got += skin.translations
     r = apca.quaternion_matrices(q)
     exact = np.einsum("fbij,bj->fbi", r, c) + s.translations
-    assert np.abs(got - exact).max() <= 0.5 * coded.trans_step + 1e-12
+    assert np.abs(got - exact).max() <= bound * coded.trans_step + 1e-12
 
 
 def test_largest_remainder_weights_sum_exactly():

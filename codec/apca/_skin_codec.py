@@ -282,8 +282,19 @@ def _pow2(x: float) -> float:
     return float(2.0 ** np.floor(np.log2(x)))
 
 
+# Of a step, on the joint tracks' time residuals (`closed_loop_codes`): on the procedural
+# character at KG 0.5 % the file is 7 % smaller with 0.25 than with 0 (plain rounding), and
+# larger again with 0.5 (the residual must then correct the tracks' error).
+TRACK_DEADZONE = 0.25
+
+
 def quantise_skin(
-    skinning, *, n_frames: int, error: float, rest: np.ndarray | None = None
+    skinning,
+    *,
+    n_frames: int,
+    error: float,
+    rest: np.ndarray | None = None,
+    deadzone: float = TRACK_DEADZONE,
 ) -> CodedSkin:
     """The skin's codes for an allowed quantisation noise `error` (RMS per coordinate, in the
     frames' units). Each bone turns about a pivot c, the weighted centroid of its vertices at
@@ -320,18 +331,37 @@ def quantise_skin(
     rot_step = _pow2(trans_step / (2.0 * reach))
     bits = int(np.clip(np.ceil(np.log2(max(extent, 1e-30) / trans_step)), 4, 16))
     idx, wcodes = quantise_weights(idx, w, bits)
-    qrot = np.rint(quats / rot_step).astype(np.int64)
     qpivot = np.rint(centre / trans_step).astype(np.int64)
     c = qpivot * trans_step
     # The pivot's displacement: bone b maps c to R c + τ.
     disp = np.einsum("fbij,bj->fbi", rot, c) + tr - c
-    qtrans = np.rint(disp / trans_step).astype(np.int64)
-    coded = CodedSkin(idx, wcodes, qrot, qtrans, qpivot, bits, rot_step, trans_step)
-    best = min(
-        ORDERS,
-        key=lambda o: sum(_entropy_bits(x) for x in joint_blocks(qpivot, qrot, qtrans, o)),
-    )
-    return coded.with_order(best)
+    best = None
+    for order in ORDERS:
+        qrot = closed_loop_codes(quats / rot_step, order, deadzone)
+        qtrans = closed_loop_codes(disp / trans_step, order, deadzone)
+        bits_est = sum(_entropy_bits(x) for x in joint_blocks(qpivot, qrot, qtrans, order))
+        if best is None or bits_est < best[0]:
+            best = (bits_est, order, qrot, qtrans)
+    _, order, qrot, qtrans = best
+    return CodedSkin(idx, wcodes, qrot, qtrans, qpivot, bits, rot_step, trans_step, order)
+
+
+def closed_loop_codes(x: np.ndarray, order: int, deadzone: float) -> np.ndarray:
+    """Integer codes [F, ...] of the real tracks x [F, ...] (in steps) chosen in the decoder's
+    prediction loop (§6.7): each code is its prediction from the codes before plus the residual
+    x − prediction rounded with a dead zone θ (|residual| < 0.5 + θ gives 0). A smooth track
+    sampled finely has second differences far below one step, where plain rounding leaves
+    residuals of pure rounding noise (about 1.5 bits each); in the loop they are mostly 0, at a
+    largest error of 0.5 + θ steps."""
+    q = np.empty(x.shape, np.int64)
+    if not len(x):
+        return q
+    q[0] = np.rint(x[0])
+    for t in range(1, len(x)):
+        pred = 2 * q[t - 1] - q[t - 2] if order == 2 and t >= 2 else q[t - 1]
+        d = x[t] - pred
+        q[t] = pred + np.copysign(np.maximum(np.floor(np.abs(d) + (0.5 - deadzone)), 0.0), d)
+    return q
 
 
 def blended(skin: Skin, rows: slice) -> np.ndarray:
