@@ -117,7 +117,7 @@ def encode(
             (an object with rest [V, 3], indices and weights [V, K], rotations [F, B, 3, 3]
             matrices or [F, B, 4] quaternions (w, x, y, z) and translations [F, B, 3], e.g.
             `jaxsimp.Skinning`, whose frame is Σ_k w (R rest + τ)): that skin as one candidate
-            beside blend shapes, the smaller file kept.
+            beside blend shapes, the smaller file kept; a list of skinnings: each a candidate.
         progress: optional callback that receives the name of each pipeline step.
         note: optional callback that receives a one-line status of each candidate step of the
             rate–distortion search (kg, bpvf, max_error; a dozen to a few dozen, each a sweep
@@ -475,6 +475,8 @@ def _skin_tracks(skin, bases, shape) -> dict[str, Any]:
                 f"skin must be None, False, an int, 'auto' or a skinning, got {skin!r}"
             )
         tracks = {f"skin {n} bones": n for n in SKIN_BONES if n < shape[1]}
+    elif isinstance(skin, (list, tuple)):
+        tracks = {f"skin {i}": _check_skinning(one, shape) for i, one in enumerate(skin)}
     else:
         tracks = {"skin given": _check_skinning(skin, shape)}
     if tracks and bases is not None:
