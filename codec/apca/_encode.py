@@ -475,7 +475,7 @@ def _skin_tracks(skin, bases, shape) -> dict[str, Any]:
                 f"skin must be None, False, an int, 'auto' or a skinning, got {skin!r}"
             )
         tracks = {f"skin {n} bones": n for n in SKIN_BONES if n < shape[1]}
-    elif isinstance(skin, (list, tuple)):
+    elif isinstance(skin, (list, tuple)) and not hasattr(skin, "rest"):  # not a NamedTuple
         tracks = {f"skin {i}": _check_skinning(one, shape) for i, one in enumerate(skin)}
     else:
         tracks = {"skin given": _check_skinning(skin, shape)}
