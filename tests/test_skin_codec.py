@@ -244,6 +244,10 @@ def test_damaged_skin_chunks_are_refused_with_their_offset():
         apca.decode(head(lambda h: h["skin"].update(K=0)))
     with pytest.raises(apca.ApcaFormatError, match=r"skin\.rot"):
         apca.decode(head(lambda h: h["skin"].update(rot=1)))
+    # HEAD promising more track codes than the JOINTS payload may hold (§9.1), refused before
+    # anything is allocated for them.
+    with pytest.raises(apca.ApcaFormatError, match="JOINTS: HEAD .* promises"):
+        apca.decode(head(lambda h: h.update(F=1 << 24)))
     with pytest.raises(apca.ApcaFormatError, match="needs format 1.4"):
         apca.decode(pack(unpack(data)[1], minor=3))
 

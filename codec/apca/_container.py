@@ -457,7 +457,7 @@ def stream_codes(head: dict[str, Any]) -> dict[int, int]:
     if "skin" in head:
         skin = head["skin"]
         codes[SKIN] = (2 * skin["K"] - 1) * V
-        codes[JOINTS] = 7 * F * skin["B"]
+        codes[JOINTS] = 3 * skin["B"] + 7 * F * skin["B"]
     return codes
 
 
