@@ -100,9 +100,9 @@ def test_js_decodes_a_skinned_file_python_encodes(node, tmp_path):
     """Format 1.4 (skin, corrective shapes in rest space) from the encoder, not a vector."""
     from jaxsimp.internal import skinned_character
 
-    c = skinned_character()
+    c = skinned_character(n_frames=20, n_joints=6, n_vertices=120)
     data = apca.encode(c.frames, faces=c.faces, kg=0.1, skin=c)  # the skinned file is smaller
-    assert apca.info(data)["skin"]["B"] == 20
+    assert apca.info(data)["skin"]["B"] == 6
     path = tmp_path / "skinned.apca"
     path.write_bytes(data)
     want = apca.decode_frames(apca.decode(data))

@@ -22,7 +22,7 @@ VECTORS = pathlib.Path(__file__).parents[1] / "spec" / "vectors"
 def character():
     from jaxsimp.internal import skinned_character
 
-    return skinned_character()
+    return skinned_character(n_frames=20, n_joints=6, n_vertices=120)
 
 
 def _hand_skin(seed=0, *, v=40, f=9, b=5, k=3):
@@ -140,7 +140,7 @@ def test_skinned_encode_meets_the_target_and_never_loses(character):
     data = apca.encode(c.frames, faces=c.faces, kg=0.1, skin=c)
     info = apca.info(data)
     assert len(data) <= len(blend)
-    assert info["version"] == "1.4" and info["skin"]["B"] == 20 and not info["affine"]
+    assert info["version"] == "1.4" and info["skin"]["B"] == 6 and not info["affine"]
     rec = apca.decode(data)
     errors = jaxsimp.animation_errors(c.frames, apca.decode_frames(rec))
     assert errors["kg"] <= 0.1

@@ -286,6 +286,7 @@ def _pow2(x: float) -> float:
 # character at KG 0.5 % the file is 7 % smaller with 0.25 than with 0 (plain rounding), and
 # larger again with 0.5 (the residual must then correct the tracks' error).
 TRACK_DEADZONE = 0.25
+_BLOCK = 16  # frames at a time of the encoder's [F, V, K, 3, 3] temporaries
 
 
 def quantise_skin(
@@ -323,9 +324,13 @@ def quantise_skin(
     np.add.at(spread_sq, idx, w * ((rest[:, None] - centre[idx]) ** 2).sum(-1))
     reach = float(np.sqrt(spread_sq / np.where(mass > 0, mass, 1.0)).max()) or 1.0
     # The spread of each vertex's bones' positions over the frames: what a weight error moves.
-    moved = np.einsum("fvkij,vj->fvki", rot[:, idx], rest) + tr[:, idx]
-    blend = np.einsum("vk,fvki->fvi", w, moved)
-    extent = float(np.sqrt(np.einsum("vk,fvki->", w, (moved - blend[:, :, None]) ** 2) / w.size))
+    spread = 0.0
+    for s0 in range(0, n_frames, _BLOCK):
+        rows = slice(s0, s0 + _BLOCK)
+        moved = np.einsum("fvkij,vj->fvki", rot[rows][:, idx], rest) + tr[rows][:, idx]
+        blend = np.einsum("vk,fvki->fvi", w, moved)
+        spread += float(np.einsum("vk,fvki->", w, (moved - blend[:, :, None]) ** 2))
+    extent = float(np.sqrt(spread / w.size))
 
     trans_step = _pow2(max(error * np.sqrt(12.0), 1e-30))
     rot_step = _pow2(trans_step / (2.0 * reach))
