@@ -11,7 +11,7 @@ decomposition, and the decompositions' seconds (`jaxsimp.skin_decompose` once pe
 JAX compile included; skin="auto" pays them on every encode).
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/rd_skin.py [--data DIR]
-        [--clips NAME ...] [--bones 8 16 ...] [--out benchmarks/results/rd_skin.txt]
+        [--clips biped NAME ...] [--bones 8 16 ...] [--out benchmarks/results/rd_skin.txt]
 """
 
 from __future__ import annotations
@@ -36,14 +36,16 @@ from apca import _encode  # noqa: E402
 from jaxsimp.internal import skinned_character  # noqa: E402
 
 DATA = pathlib.Path(__file__).parents[2] / "shared" / "data" / "anim"
-CLIPS = ("chickenCrossing", "horse-gallop", "pcow", "pdance")
+CLIPS = ("biped", "chickenCrossing", "horse-gallop", "pcow", "pdance")
 TARGETS = (0.5, 0.1)
 
 
 def _clips(data: pathlib.Path, names):
-    c = skinned_character()
-    yield "biped (LBS)", c.frames, c.faces, c
     for name in names:
+        if name == "biped":
+            c = skinned_character()
+            yield "biped (LBS)", c.frames, c.faces, c
+            continue
         path = data / f"{name}.npz"
         if path.exists():
             z = np.load(path)
@@ -66,7 +68,7 @@ def main(argv=None) -> None:
     ap.add_argument("--data", type=pathlib.Path, default=DATA)
     ap.add_argument("--clips", nargs="*", default=list(CLIPS))
     ap.add_argument("--bones", type=int, nargs="*", default=None, help="override SKIN_BONES")
-    ap.add_argument("--out", type=pathlib.Path, default=None)
+    ap.add_argument("--out", type=pathlib.Path, default=None, help="append the table here")
     args = ap.parse_args(argv)
     if args.bones:
         _encode.SKIN_BONES = tuple(args.bones)
@@ -105,7 +107,8 @@ def main(argv=None) -> None:
                 print(row, flush=True)
                 lines.append(row)
     if args.out:
-        args.out.write_text("\n".join(lines) + "\n")
+        with open(args.out, "a") as fh:
+            fh.write("\n".join(lines) + "\n\n")
 
 
 if __name__ == "__main__":
