@@ -1,6 +1,6 @@
 #!/usr/bin/env node
 // Command line of the JavaScript decoder:
-//   node codec/js/cli.mjs info FILE.apca            one JSON line: F, V, T, k, fps, codec, bpvf
+//   node codec/js/cli.mjs info FILE.apca            one JSON line: F, V, T, k, fps, codec, skin, bpvf
 //   node codec/js/cli.mjs decode FILE.apca OUT.f32  frames as raw little-endian float32 [F, V, 3]
 // Exit codes: 0 done, 1 a bad file, 2 a usage error.
 
@@ -17,7 +17,7 @@ try {
   const r = decode(new Uint8Array(readFileSync(input)));
   if (cmd === 'info') {
     const m = r.model;
-    const info = { version: r.version, F: r.F, V: r.V, T: r.T, k: m.k, fps: r.fps, affine: m.affine, entropy: m.entropy, predict: m.predict, bpvf: r.bpvf };
+    const info = { version: r.version, F: r.F, V: r.V, T: r.T, k: m.k, fps: r.fps, affine: m.affine, entropy: m.entropy, predict: m.predict, skin: m.skin ? { B: m.skin.B, K: m.skin.K } : null, bpvf: r.bpvf };
     process.stdout.write(`${JSON.stringify(info)}\n`);
   } else {
     const tmp = `${output}.tmp-${process.pid}`;
