@@ -81,7 +81,7 @@ def main(argv=None) -> None:
         f"{'bones':>5} {'KG got':>7} {'t blend':>8} {'t allowed':>9} {'t decomp':>8}",
     ]
     print("\n".join(lines), flush=True)
-    warm = skinned_character(n_frames=8, n_joints=3, n_vertices=40)  # compile the kernels first
+    warm = skinned_character(n_frames=8, n_joints=4, n_vertices=40)  # compile the kernels first
     apca.encode(warm.frames, faces=warm.faces, kg=0.5, skin=warm)
     for name, frames, faces, truth in _clips(args.data, args.clips):
         f, v, _ = frames.shape
