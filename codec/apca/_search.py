@@ -311,7 +311,8 @@ class Coded:
     skin: CodedSkin | None = None  # HEAD.skin, SKIN and JOINTS (format 1.4); in `streams`
 
     def file(self, envelope: Envelope) -> bytes:
-        """The bytes of a format-1.1 (codec 2, spec/apca.md §6.3) or 1.2 (codec 3, §6.5) file."""
+        """The bytes of a format-1.1 (codec 2, spec/apca.md §6.3) or 1.2 (codec 3, §6.5) file;
+        1.3 with FACES codec 2 or 3, 1.4 with a skin (§6.7)."""
         return file_bytes(
             envelope,
             n_frames=int(self.plan.q_coeffs[0].shape[0]),
