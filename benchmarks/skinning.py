@@ -2,7 +2,8 @@
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/skinning.py [--data ../shared/data/anim]
         [--clips chickenCrossing,horse-gallop,pcow,pdance,character] [--bones 24,30]
-        [--iterations 20] [--repeat 2] [--out benchmarks/results/skinning.txt]
+        [--plan clip:B,...] [--iterations 20] [--sweeps 1] [--repeat 2]
+        [--out benchmarks/results/skinning.txt]
 
 Per clip (every .npz of --data, plus `jaxsimp.internal.skinned_character()`: a 400-vertex,
 60-frame, 20-joint biped baked with linear blend skinning, also fitted at its true 20 bones)
@@ -90,12 +91,21 @@ def main() -> None:
     ap.add_argument("--data", type=pathlib.Path, default=ROOT.parent / "shared" / "data" / "anim")
     ap.add_argument("--clips", default="chickenCrossing,horse-gallop,pcow,pdance,character")
     ap.add_argument("--bones", default="24,30")
+    ap.add_argument(
+        "--plan",
+        default=None,
+        help="clip:B pairs instead of every clip × --bones, e.g. pdance:24,horse-gallop:30",
+    )
     ap.add_argument("--iterations", type=int, default=20)
     ap.add_argument("--sweeps", type=int, default=1)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, default=None)
     args = ap.parse_args()
 
+    plan = None
+    if args.plan:
+        plan = [(c, int(b)) for c, b in (item.split(":") for item in args.plan.split(","))]
+        args.clips = ",".join(dict.fromkeys(c for c, _ in plan))
     clips = {}
     for name in args.clips.split(","):
         if name == "character":
@@ -114,7 +124,8 @@ def main() -> None:
     lines += [head, "-" * len(head)]
     print(head, flush=True)
     for name, (frames, faces, extra) in clips.items():
-        for b in sorted(set(bones + extra)):
+        counts = sorted(set(bones + extra)) if plan is None else [b for c, b in plan if c == name]
+        for b in counts:
             first, (rec, skin) = timed(ours, frames, faces, b, args.iterations, args.sweeps)
             ours_t, db_t = [], []
             for _ in range(args.repeat):

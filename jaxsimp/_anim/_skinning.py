@@ -14,11 +14,14 @@ w_vb p̃_v (p̃ = (p, 1)) and 𝕄_t = [M_t1 … M_tB] the bones' 3×4 matrices,
 Σ_v ‖𝕄_t Z_v − x_tv‖² = tr(𝕄_t S 𝕄_tᵀ) − 2 tr(𝕄_t T_t) + const with S = Σ_v Z_v Z_vᵀ
 [4B, 4B] (shared by all frames) and T_t = Σ_v Z_v x_tvᵀ [4B, 3]. Affine bones are then one
 Cholesky solve for every bone and frame; rigid bones are SSDR's per-bone weighted Procrustes
-(closed form, a 3×3 SVD with the reflection fixed), run as Gauss–Seidel sweeps in which bones
-that share no vertex (a greedy colouring of the bone graph) update together, vmapped over
-bones × frames; the rigid transforms are then refined jointly per frame with
-Levenberg–Marquardt (`optimistix`) on the residual S^½ 𝕄_tᵀ − S^-½ T_t, whose norm is the
-frame's exact error (12B residuals for 6B unknowns, whatever V is).
+(closed form: a 3×3 SVD with the reflection fixed, its JVP guarded), vmapped over bones × frames
+for the hard clusters of the initialisation (where bones share no vertex) and run as
+Gauss–Seidel sweeps over the bones, vmapped over frames, once weights overlap (Jacobi updates
+of bones that share vertices need not descend). An optional joint refinement per frame runs
+Levenberg–Marquardt (`optimistix`, matrix-free normal CG) on all rigid transforms at once, on
+the residual Lᵀ(𝕄_t − 𝕄*_t)ᵀ (S = LLᵀ, 𝕄*_t = S⁻¹T_t the frame's affine optimum), whose
+squared norm is the frame's error above E(𝕄*_t): 12B residuals for 6B unknowns, whatever V is.
+Off by default: after the sweeps it lowered horse-gallop's KG by 1e-5 relative.
 """
 
 from __future__ import annotations
@@ -542,7 +545,7 @@ def _initial_bones(
         labels, m, _, i = state
         dense = jax.nn.one_hot(labels, n_bones, dtype=x.dtype)
         m = _fit_transforms(dense, p, x, m, affine=False, sweeps=1, refine_steps=0, hard=True)
-        errors = _w.vertex_problems(m, p, x, dense, candidates=1)[0]
+        errors = _w.bone_errors(m, p, x)
         new = _w.reseed_empty(jnp.argmin(errors, 1), jnp.min(errors, 1), n_bones)
         return new, m, jnp.any(new != labels), i + 1
 

@@ -96,6 +96,23 @@ def vertex_problems(
     return tuple(o.reshape((-1,) + o.shape[2:])[:n_vertices] for o in out)
 
 
+@jax.jit
+def bone_errors(
+    transforms: Float[Array, "F B 3 4"], rest: Float[Array, "V 3"], frames: Float[Array, "F V 3"]
+) -> Float[Array, "V B"]:
+    """Σ_t ‖M_tb p̃ − x_t‖² [V, B] through Σ_t M_tbᵀ M_tb and Σ_t M_tbᵀ x_t (two GEMMs, no
+    [F, V, B] residual): float32 cancellation blurs near-ties, enough to label clusters."""
+    p = homogeneous(rest)
+    q = jnp.einsum("fbij,fbik->bjk", transforms, transforms)  # [B, 4, 4]
+    n_frames, n_bones = transforms.shape[:2]
+    flat = transforms.transpose(0, 2, 1, 3).reshape(3 * n_frames, 4 * n_bones)
+    h = (frames.transpose(1, 0, 2).reshape(-1, 3 * n_frames) @ flat).reshape(-1, n_bones, 4)
+    quad = jnp.einsum("vj,bjk,vk->vb", p, q, p)
+    return jnp.maximum(
+        quad - 2.0 * jnp.einsum("vbj,vj->vb", h, p) + jnp.sum(frames**2, (0, 2))[:, None], 0.0
+    )
+
+
 def mesh_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """Unique undirected edges int32 [E, 2] of a triangle list (host)."""
     faces = np.asarray(faces, np.int64)
