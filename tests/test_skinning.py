@@ -41,9 +41,10 @@ def test_skin_frames_reproduces_the_baked_character():
 
 def test_decomposition_recovers_the_character_at_its_bone_count(fitted):
     errors = jaxsimp.animation_errors(CHAR.frames, np.asarray(jaxsimp.skin_frames(fitted)))
-    # A bone-count-8 rigid-clustering start (all vertices on one bone each) is at ~3 % KG.
+    # Measured KG 0.28 %, max 0.19 %; the rigid-clustering start alone (iterations=0, every
+    # vertex on one bone) is at KG 1.45 %, max 1.39 %.
     assert errors["kg"] < 0.5, errors
-    assert errors["max"] < 1.0, errors
+    assert errors["max"] < 0.4, errors
     assert fitted.rest.shape == CHAR.rest.shape and fitted.rotations.shape == (16, BONES, 3, 3)
 
 
