@@ -5,10 +5,11 @@ Le & Deng 2012, "Smooth Skinning Decomposition with Rigid Bones" (SSDR), ACM TOG
 under w ≥ 0, Σ w = 1 and at most K non-zeros; Dem Bones (Le & Hodgins, Electronic Arts 2019,
 github.com/electronicarts/dem-bones) adds the Laplacian smoothness term used here.
 
-Per vertex, the residual of bone b alone over the frames, e_tb = M_tb p̃ − x_t (p̃ = (p, 1),
-M_tb the 3×4 transform of bone b at frame t), ranks the bones; the best C (and those the vertex
-already uses) are its candidates. Because the weights sum to one, the fit ‖Σ_b w_b M_tb p̃ − x_t‖²
-is wᵀ G' w with G'_cd = Σ_t e_tc · e_td, formed from the residuals themselves (expanding it
+Per vertex, the error of bone b alone over the frames, Σ_t ‖M_tb p̃ − x_t‖² (p̃ = (p, 1), M_tb
+the 3×4 transform of bone b at frame t; two GEMMs through Σ_t M_tbᵀ M_tb, enough to rank),
+picks the best C bones (and keeps those the vertex already uses) as its candidates. Because
+the weights sum to one, the fit ‖Σ_b w_b M_tb p̃ − x_t‖² is wᵀ G' w with
+G'_cd = Σ_t e_tc · e_td, e_tc = M_tc p̃ − x_t, formed from the candidates' residuals (expanding it
 through Σ_t M_tcᵀ M_td is cheaper but loses the fit to float32 cancellation). The convex QP on
 the probability simplex is solved in two stages: projected gradient (`jaxopt`, FISTA with
 `projection_simplex`, warm-started from the previous weights) over the C candidates picks the
@@ -45,57 +46,6 @@ def homogeneous(points: Float[Array, "V 3"]) -> Float[Array, "V 4"]:
     return jnp.concatenate([points, jnp.ones_like(points[:, :1])], axis=1)
 
 
-def _chunk_problems(
-    flat: Float[Array, "4 FB3"],
-    p: Float[Array, "N 4"],
-    x: Float[Array, "N F 3"],
-    previous: Float[Array, "N B"],
-    c: int,
-) -> tuple[Float[Array, "N B"], Int[Array, "N C"], Float[Array, "N C C"], Float[Array, " N"]]:
-    n, n_frames = x.shape[:2]
-    n_bones = previous.shape[1]
-    e = (p @ flat).reshape(n, n_frames, n_bones, 3) - x[:, :, None, :]  # [N, F, B, 3]
-    errors = jnp.sum(e * e, axis=(1, 3))
-    # Candidates: the bones the vertex already uses, then the best single-bone fits.
-    top = jnp.maximum(errors.max(1, keepdims=True), 1e-30)
-    _, cand = jax.lax.top_k(-jnp.where(previous > 0, -1.0, errors / top), c)
-    ec = jnp.take_along_axis(e, cand[:, None, :, None], 2)  # [N, F, C, 3]
-    gram = jnp.einsum("nfci,nfdi->ncd", ec, ec)
-    power = jnp.mean(jnp.sum((ec + x[:, :, None, :]) ** 2, axis=(1, 3)), 1)
-    return errors, cand, gram, power
-
-
-@functools.partial(jax.jit, static_argnames=("candidates", "chunk"))
-def vertex_problems(
-    transforms: Float[Array, "F B 3 4"],
-    rest: Float[Array, "V 3"],
-    frames: Float[Array, "F V 3"],
-    previous: Float[Array, "V B"],
-    *,
-    candidates: int,
-    chunk: int = 512,
-) -> tuple[Float[Array, "V B"], Int[Array, "V C"], Float[Array, "V C C"], Float[Array, " V"]]:
-    """Per vertex: single-bone errors [V, B], candidate bones [V, C] (those it uses, then the
-    best single-bone fits), their Gram matrices G'_cd = Σ_t (M_tc p̃ − x_t)·(M_td p̃ − x_t)
-    [V, C, C], formed from the residuals themselves (the expansion through Σ_t M_tcᵀ M_td
-    loses the fit to float32 cancellation), and Dem Bones' smoothness scale tr(AᵀA)/C [V] of
-    the uncentred design matrix A; `chunk` vertices at a time (one GEMM each)."""
-    n_frames, n_bones = transforms.shape[:2]
-    n_vertices = rest.shape[0]
-    c = min(candidates, n_bones)
-    flat = transforms.transpose(3, 0, 1, 2).reshape(4, -1)  # [4, F·B·3]
-    size = min(chunk, n_vertices)
-    pad = -n_vertices % size
-
-    def blocks(a):
-        a = jnp.concatenate([a, jnp.zeros((pad,) + a.shape[1:], a.dtype)])
-        return a.reshape((-1, size) + a.shape[1:])
-
-    args = (homogeneous(rest), frames.transpose(1, 0, 2), previous)
-    out = jax.lax.map(lambda a: _chunk_problems(flat, *a, c), tuple(map(blocks, args)))
-    return tuple(o.reshape((-1,) + o.shape[2:])[:n_vertices] for o in out)
-
-
 @jax.jit
 def bone_errors(
     transforms: Float[Array, "F B 3 4"], rest: Float[Array, "V 3"], frames: Float[Array, "F V 3"]
@@ -111,6 +61,54 @@ def bone_errors(
     return jnp.maximum(
         quad - 2.0 * jnp.einsum("vbj,vj->vb", h, p) + jnp.sum(frames**2, (0, 2))[:, None], 0.0
     )
+
+
+def _chunk_problems(
+    transforms: Float[Array, "F B 3 4"],
+    p: Float[Array, "N 4"],
+    x: Float[Array, "N F 3"],
+    previous: Float[Array, "N B"],
+    errors: Float[Array, "N B"],
+    c: int,
+) -> tuple[Int[Array, "N C"], Float[Array, "N C C"], Float[Array, " N"]]:
+    # Candidates: the bones the vertex already uses, then the best single-bone fits.
+    top = jnp.maximum(errors.max(1, keepdims=True), 1e-30)
+    _, cand = jax.lax.top_k(-jnp.where(previous > 0, -1.0, errors / top), c)
+    pred = jnp.einsum("fncij,nj->nfci", jnp.take(transforms, cand, axis=1), p)  # [N, F, C, 3]
+    ec = pred - x[:, :, None, :]
+    gram = jnp.einsum("nfci,nfdi->ncd", ec, ec)
+    return cand, gram, jnp.mean(jnp.sum(pred**2, axis=(1, 3)), 1)
+
+
+@functools.partial(jax.jit, static_argnames=("candidates", "chunk"))
+def vertex_problems(
+    transforms: Float[Array, "F B 3 4"],
+    rest: Float[Array, "V 3"],
+    frames: Float[Array, "F V 3"],
+    previous: Float[Array, "V B"],
+    *,
+    candidates: int,
+    chunk: int = 512,
+) -> tuple[Float[Array, "V B"], Int[Array, "V C"], Float[Array, "V C C"], Float[Array, " V"]]:
+    """Per vertex: single-bone errors [V, B] (`bone_errors`), candidate bones [V, C] (those it
+    uses, then the best single-bone fits), their Gram matrices
+    G'_cd = Σ_t (M_tc p̃ − x_t)·(M_td p̃ − x_t) [V, C, C], formed from the candidates'
+    residuals themselves (the expansion through Σ_t M_tcᵀ M_td loses the fit to float32
+    cancellation), and Dem Bones' smoothness scale tr(AᵀA)/C [V] of the uncentred design
+    matrix A; `chunk` vertices at a time."""
+    n_vertices = rest.shape[0]
+    c = min(candidates, transforms.shape[1])
+    errors = bone_errors(transforms, rest, frames)
+    size = min(chunk, n_vertices)
+    pad = -n_vertices % size
+
+    def blocks(a):
+        a = jnp.concatenate([a, jnp.zeros((pad,) + a.shape[1:], a.dtype)])
+        return a.reshape((-1, size) + a.shape[1:])
+
+    args = (homogeneous(rest), frames.transpose(1, 0, 2), previous, errors)
+    out = jax.lax.map(lambda a: _chunk_problems(transforms, *a, c), tuple(map(blocks, args)))
+    return (errors,) + tuple(o.reshape((-1,) + o.shape[2:])[:n_vertices] for o in out)
 
 
 def mesh_edges(faces: np.ndarray, n_vertices: int) -> np.ndarray:
