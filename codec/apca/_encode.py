@@ -453,7 +453,10 @@ def _faces_payload(faces, n_vertices: int, reorder: bool) -> tuple[int, bytes | 
     return (FACES_TRAVERSAL, traversal) if len(traversal) < len(chain) else (FACES_CHAIN, chain)
 
 
-DEFAULT_SKIN = False  # the policy of skin=None (see benchmarks/results/rd_skin.txt)
+# The policy of skin=None: blend shapes. On the shared clips skin="auto" gave 1.27–2.24× smaller
+# files at KG 0.5 % (never larger), but its decompositions took 130–175 s and the search 30–80 s
+# against 2–6 s for blend shapes (benchmarks/results/rd_skin.txt): too slow for a default.
+DEFAULT_SKIN = False
 SKIN_INFLUENCES = 4
 # The skin's quantisation noise as fractions of the target's RMS error, each a candidate (the
 # residual absorbs it: on the procedural character 1.0 gave the smallest files, 0.3 +28 %).
