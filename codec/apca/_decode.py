@@ -340,14 +340,12 @@ _BLOCK = 64
 def _skin_block(skin: Skin, t0: int, block: np.ndarray) -> None:
     """block float32 [n, V, 3] of rest-space shapes Y_t, t = t0 … t0 + n − 1, skinned in place:
     S_t(v) = sum_k w_{v,k} (R_{t,b} Y_t(v) + tau_{t,b}) (spec/apca.md, skinned records)."""
-    w = skin.weights.astype(np.float32)[:, :, None, None]
+    from ._decode_kernel import skin as skin_kernel
+
     m = np.empty((len(block), skin.n_bones, 3, 4), np.float32)
     m[..., :3] = quaternion_matrices(skin.rotations[t0 : t0 + len(block)])
     m[..., 3] = skin.translations[t0 : t0 + len(block)]
-    for f, y in enumerate(block):
-        # The blended matrix per vertex (V × 12) rather than K skinned copies (V × K × 3).
-        blend = (w * m[f][skin.indices]).sum(axis=1)
-        block[f] = np.einsum("vij,vj->vi", blend[:, :, :3], y) + blend[:, :, 3]
+    skin_kernel(block, np.ascontiguousarray(skin.weights, dtype=np.float32), skin.indices, m)
 
 
 def _stack32(rows) -> np.ndarray:

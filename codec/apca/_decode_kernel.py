@@ -4,9 +4,11 @@ The decoder's GEMMs give three contiguous planes Y_a [F, V] (axis a of the norma
 the output is interleaved [F, V, 3] with X_t = A_t Y_t + b_t applied per vertex. In NumPy the
 strided interleave and the 3 × 3 mix take several passes over memory and cost more than the
 GEMMs; this loop reads each plane value once and writes each output once, in float32 (the
-output is float32; figures in benchmarks/results/decode.txt). `decode_frames` imports
-this module on first use, so `import apca` does not pay numba's import (compiled code is cached
-on disk after the first run).
+output is float32; figures in benchmarks/results/decode.txt). A skinned record's frames go
+through `skin`: per vertex the blended bone matrix Σ_k w_k [R|τ]_b, then one 3 × 4 product, in
+one pass (in NumPy the gather of K matrices per vertex and frame cost 27× the GEMMs).
+`decode_frames` imports this module on first use, so `import apca` does not pay numba's import
+(compiled code is cached on disk after the first run).
 """
 
 from __future__ import annotations
@@ -45,3 +47,38 @@ def interleave(planes: np.ndarray, f0: int, affine: np.ndarray | None, out: np.n
         _plain(planes, f0, out)
     else:
         _mixed(planes, f0, np.ascontiguousarray(affine[:, :3, :], dtype=np.float32), out)
+
+
+@numba.njit(cache=True, nogil=True)
+def _skin(block, weights, indices, m):
+    for f in range(block.shape[0]):
+        mf = m[f]
+        for j in range(block.shape[1]):
+            a00 = a01 = a02 = a03 = np.float32(0.0)
+            a10 = a11 = a12 = a13 = np.float32(0.0)
+            a20 = a21 = a22 = a23 = np.float32(0.0)
+            for q in range(weights.shape[1]):
+                w = weights[j, q]
+                b = mf[indices[j, q]]
+                a00 += w * b[0, 0]
+                a01 += w * b[0, 1]
+                a02 += w * b[0, 2]
+                a03 += w * b[0, 3]
+                a10 += w * b[1, 0]
+                a11 += w * b[1, 1]
+                a12 += w * b[1, 2]
+                a13 += w * b[1, 3]
+                a20 += w * b[2, 0]
+                a21 += w * b[2, 1]
+                a22 += w * b[2, 2]
+                a23 += w * b[2, 3]
+            y0, y1, y2 = block[f, j, 0], block[f, j, 1], block[f, j, 2]
+            block[f, j, 0] = a00 * y0 + a01 * y1 + a02 * y2 + a03
+            block[f, j, 1] = a10 * y0 + a11 * y1 + a12 * y2 + a13
+            block[f, j, 2] = a20 * y0 + a21 * y1 + a22 * y2 + a23
+
+
+def skin(block: np.ndarray, weights: np.ndarray, indices: np.ndarray, m: np.ndarray) -> None:
+    """block float32 [n, V, 3] skinned in place: weights float32 [V, K], indices [V, K], m float32
+    [n, B, 3, 4] the bones' [R|τ] per frame."""
+    _skin(block, weights, np.ascontiguousarray(indices, dtype=np.int64), m)
