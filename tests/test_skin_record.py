@@ -128,3 +128,20 @@ def test_skin_rejects_bad_shapes_naming_the_field():
             rotations=r.rotations,
             translations=r.translations,
         )
+
+
+def test_jax_decoder_vmaps_over_skinned_records_with_shared_indices():
+    import jax
+    import jax.numpy as jnp
+
+    a = _skinned_record(5, f=20)
+    leaves, treedef = jax.tree_util.tree_flatten(a)
+    rng = np.random.default_rng(6)
+    other = jax.tree_util.tree_unflatten(
+        treedef, [leaf + 0.01 * rng.normal(size=np.shape(leaf)) for leaf in leaves]
+    )
+    batch = jax.tree_util.tree_map(lambda x, y: jnp.stack([x, y]), a, other)
+    got = jax.jit(jax.vmap(apca.jax_frames))(batch)
+    for i, record in enumerate((a, other)):
+        want = apca.decode_frames(record)
+        np.testing.assert_allclose(got[i], want, atol=2e-5 * np.abs(want).max())

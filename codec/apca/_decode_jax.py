@@ -42,11 +42,22 @@ def jax_frames(record: Record, start: int = 0, stop: int | None = None, *, dtype
         ],
         axis=-1,
     )
-    # Per vertex the blended bone matrix sum_k w_k [R|tau]_b, then one 3 × 4 product.
-    blend = jnp.einsum("vk,fvkij->fvij", cast(skin.weights), m[:, jnp.asarray(skin.indices)])
-    skinned = jnp.einsum("fvij,fvj->fvi", blend[..., :3], shapes) + blend[..., 3]
+    weights, indices = cast(skin.weights), jnp.asarray(skin.indices)
+
+    def frame(args):
+        # Per vertex the blended bone matrix sum_k w_k [R|tau]_b, then one 3 × 4 product.
+        mf, y = args
+        blend = jnp.einsum("vk,vkij->vij", weights, mf[indices])
+        return jnp.einsum("vij,vj->vi", blend[..., :3], y) + blend[..., 3]
+
+    # A few frames at a time: the gathered [V, K, 3, 4] matrices of every frame at once would
+    # take F·V·K·12 values (545 MB in float64 for a 201-frame, 7k-vertex clip).
+    skinned = jax.lax.map(frame, (m, shapes), batch_size=_FRAMES)
     affine = cast(record.affine[start:stop])
     return jnp.einsum("fij,fvj->fvi", affine[:, :3, :3], skinned) + affine[:, None, :3, 3]
+
+
+_FRAMES = 8
 
 
 def _rotations(q: jax.Array) -> jax.Array:
