@@ -41,7 +41,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "_search": ["DEFAULT_KG"],
         "_skin_codec": ["SKIN_BONES"],
         "_usd_export": ["reference_usd", "to_usd"],
-        "_usd_import": ["read_usd_animation"],
+        "_usd_import": ["UsdSkinning", "read_usd_animation", "read_usd_skinning"],
     },
 )
 __all__ = sorted(__all__)

@@ -8,10 +8,16 @@ Two sources are evaluated (see `_usd_export`):
   interpolation of the baked points applies.
 Every frame is returned in world space: the prim's points times its local-to-world matrix at that
 time code, so a SkelRoot's animated transform (the affine track of an .apca asset) is included.
+
+`read_usd_skinning` reads the skinning itself instead of its bake, for `apca.encode(skin=...)`:
+UsdSkel's skinning transforms (`UsdSkel.SkeletonQuery.ComputeSkinningTransforms`, row vectors,
+p' = Σ_k w · (p · G) · M_j with G the geomBindTransform) times the skeleton's local-to-world
+matrix, turned into the codec's column-vector rotation and translation per frame and joint.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import pathlib
@@ -21,6 +27,8 @@ from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel
 
 from ._errors import ApcaError
 from ._files import Animation, check_faces, check_frames
+
+RIGID_TOLERANCE = 1e-4  # max |RᵀR − I| of a joint's 3×3 (float32 quaternions give ~1e-7)
 
 
 def read_usd_animation(
@@ -208,3 +216,157 @@ def _triangles(mesh: UsdGeom.Mesh) -> np.ndarray:
     if mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.leftHanded:
         triangles = triangles[:, ::-1]
     return triangles.astype(np.int32)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class UsdSkinning:
+    """The linear blend skinning of a UsdSkel-skinned mesh, in world space.
+
+    frame_t = Σ_k weights[:, k] · (rotations[t, j] @ rest + translations[t, j]), j = indices[:, k]
+    (column vectors), the form `apca.encode(skin=...)` takes. Blend shapes, where the mesh has
+    them, are not in it: the encoder codes what the skin leaves as corrective shapes.
+
+    Attributes:
+        rest: float64 [V, 3], the mesh's points times its geomBindTransform (the bind pose).
+        indices: int32 [V, K] joints (in `joints` order); weights: float64 [V, K], rows sum to 1.
+        rotations: float64 [F, B, 3, 3] rotation matrices; translations: float64 [F, B, 3].
+        joints: the skeleton's B joint paths; times: float64 [F] the time codes read.
+        blend_shapes: whether the mesh also has blend shapes (the skin alone then differs from
+            the baked frames by them).
+    """
+
+    rest: np.ndarray
+    indices: np.ndarray
+    weights: np.ndarray
+    rotations: np.ndarray
+    translations: np.ndarray
+    joints: tuple[str, ...]
+    times: np.ndarray
+    blend_shapes: bool
+
+    def frames(self) -> np.ndarray:
+        """float64 [F, V, 3]: the skinned points, no blend shapes."""
+        moved = np.einsum("fbij,vj->fvbi", self.rotations, self.rest)
+        moved = moved + self.translations[:, None]
+        v = np.arange(len(self.rest))[:, None]
+        return np.einsum("fvki,vk->fvi", moved[:, v, self.indices], self.weights)
+
+
+def read_usd_skinning(
+    path: str | os.PathLike,
+    *,
+    prim: str | None = None,
+    frames: tuple[int, int | None] | None = None,
+    tolerance: float = RIGID_TOLERANCE,
+) -> UsdSkinning:
+    """The skeleton, weights and joint tracks of a UsdSkel-skinned mesh, without baking.
+
+    Args:
+        path, prim, frames: as for `read_usd_animation`; the same time codes are read, so its
+            frames and this skinning line up.
+        tolerance: the largest |RᵀR − I| (entry-wise) a joint's world-space 3×3 may have, > 0.
+
+    Returns:
+        `apca.UsdSkinning`, ready for `apca.encode(frames, skin=...)`.
+
+    Raises:
+        ApcaError: the mesh is not bound to a UsdSkel skeleton with joint influences, its
+            skinning method is not classic linear, its points are time-sampled, a weight row
+            sums to 0, or a joint transform (times the skeleton's world matrix) scales or shears
+            (not rigid within `tolerance`: the codec's skin holds rotations and translations
+            only, so such a stage must be baked, `read_usd_animation`); the message says which.
+    """
+    if not (isinstance(tolerance, (int, float)) and tolerance > 0):
+        raise ValueError(f"tolerance must be a number > 0, got {tolerance!r}")
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no USD file at {str(path)!r}")
+    try:
+        stage = Usd.Stage.Open(str(path), load=Usd.Stage.LoadAll)
+    except Tf.ErrorException as error:
+        raise ApcaError(f"USD cannot open {str(path)!r}: {_usd_message(error)}") from None
+    try:
+        return _skinning(stage, prim, frames, path, float(tolerance))
+    except Tf.ErrorException as error:
+        raise ApcaError(f"USD cannot read {str(path)!r}: {_usd_message(error)}") from None
+
+
+def _skinning(
+    stage: Usd.Stage,
+    prim: str | None,
+    frames: tuple[int, int | None] | None,
+    path: pathlib.Path,
+    tolerance: float,
+) -> UsdSkinning:
+    geom = _find_geometry(stage, prim, path)
+    where = f"{path} {geom.GetPath()}"
+    skel_root = UsdSkel.Root.Find(geom.GetPrim())
+    binding = UsdSkel.BindingAPI(geom.GetPrim())
+    skeleton = binding.GetInheritedSkeleton() if skel_root else UsdSkel.Skeleton()
+    if not (skel_root and geom.GetPrim().HasAPI(UsdSkel.BindingAPI) and skeleton):
+        raise ApcaError(f"{where} is not bound to a UsdSkel skeleton under a SkelRoot")
+    times = _time_codes(stage, geom, frames, skinned=True, path=path)
+    cache = UsdSkel.Cache()
+    cache.Populate(skel_root, Usd.TraverseInstanceProxies())
+    query = cache.GetSkinningQuery(geom.GetPrim())
+    skel_query = cache.GetSkelQuery(skeleton)
+    if not (query and query.HasJointInfluences() and skel_query):
+        raise ApcaError(f"{where} has no joint influences (jointIndices/jointWeights)")
+    method = query.GetSkinningMethod()
+    if method != UsdSkel.Tokens.classicLinear:
+        raise ApcaError(f"{where} uses skel:skinningMethod {method!r}, not classicLinear")
+    if geom.GetPointsAttr().GetNumTimeSamples() > 1:
+        raise ApcaError(f"{where} has time-sampled points: its rest pose is not one shape")
+    points = np.asarray(geom.GetPointsAttr().Get(times[0]), dtype=np.float64).reshape(-1, 3)
+    bind = np.asarray(query.GetGeomBindTransform(times[0]), dtype=np.float64)
+    rest = _transform(points, bind)
+    influences = query.ComputeVaryingJointInfluences(len(points), times[0])
+    if not influences:
+        raise ApcaError(f"{where}: UsdSkel cannot read its joint influences")
+    k = query.GetNumInfluencesPerComponent()
+    indices = np.asarray(influences[0], dtype=np.int64).reshape(len(points), k)
+    weights = np.asarray(influences[1], dtype=np.float64).reshape(len(points), k)
+    joints = tuple(str(j) for j in skel_query.GetJointOrder())
+    order = query.GetJointOrder()
+    if order:  # the mesh's skel:joints: its indices name joints in that order
+        position = {name: j for j, name in enumerate(joints)}
+        missing = [str(n) for n in order if str(n) not in position]
+        if missing:
+            raise ApcaError(f"{where}: skel:joints names {missing[0]!r}, not a skeleton joint")
+        indices = np.asarray([position[str(n)] for n in order], dtype=np.int64)[indices]
+    if indices.size and (indices.min() < 0 or indices.max() >= len(joints)):
+        raise ApcaError(f"{where}: jointIndices outside 0..{len(joints) - 1}")
+    sums = weights.sum(axis=1, keepdims=True)
+    if not np.all(sums > 0):
+        vertex = int(np.flatnonzero(~(sums[:, 0] > 0))[0])
+        raise ApcaError(f"{where}: the joint weights of vertex {vertex} sum to {sums[vertex, 0]}")
+    rotations = np.empty((len(times), len(joints), 3, 3))
+    translations = np.empty((len(times), len(joints), 3))
+    skel_xform = UsdGeom.Xformable(skeleton.GetPrim())
+    for t, time in enumerate(times):
+        m = np.asarray(skel_query.ComputeSkinningTransforms(time), dtype=np.float64)
+        m = m.reshape(len(joints), 4, 4) @ np.asarray(skel_xform.ComputeLocalToWorldTransform(time))
+        r = m[:, :3, :3].transpose(0, 2, 1)  # row vectors (p · M) to columns (R p)
+        deviation = np.abs(r.transpose(0, 2, 1) @ r - np.eye(3)).max(axis=(1, 2))
+        bad = np.flatnonzero(
+            ~(deviation <= tolerance) | (np.linalg.det(r) <= 0) | np.any(m[:, :3, 3] != 0, axis=1)
+        )
+        if bad.size:
+            j = int(bad[0])
+            raise ApcaError(
+                f"{where}: joint {joints[j]!r} at time code {time:g} is not rigid (|RᵀR − I| = "
+                f"{deviation[j]:.3g} > {tolerance:g}, or a reflection or projective part): the "
+                "codec's skin holds rotations and translations only; bake the frames instead"
+            )
+        rotations[t] = r
+        translations[t] = m[:, 3, :3]
+    return UsdSkinning(
+        rest=rest,
+        indices=indices.astype(np.int32),
+        weights=weights / sums,
+        rotations=rotations,
+        translations=translations,
+        joints=joints,
+        times=times,
+        blend_shapes=bool(query.HasBlendShapes()),
+    )
