@@ -291,14 +291,20 @@ def _quality_options(e: argparse.ArgumentParser) -> None:
     e.add_argument(
         "--skin",
         type=_skin_option,
-        metavar="N|auto",
+        metavar="N|auto|keep",
         help=(
             "skinned mode (format 1.4: bones, weights and joint tracks, the corrective shapes "
             "coded in rest space): N >= 1 forces N bones (jaxsimp.skin_decompose, 4 influences), "
             f"0 forbids it, 'auto' lets the rate-distortion search choose among "
             f"{'/'.join(map(str, apca.SKIN_BONES))} bones and blend shapes (the smaller file "
-            "wins); needs a --kg/--bpvf/--max-error target and the in-memory encoder (no "
-            "--stream); default: blend shapes (the decomposition costs time)"
+            "wins); 'keep' (USD input with a UsdSkel skeleton) offers the stage's own skeleton, "
+            "weights and joint tracks (apca.read_usd_skinning) as the skinned candidate beside "
+            "blend shapes, no decomposition; a stage whose skeleton the codec cannot hold (no "
+            "skeleton, a scaled or sheared joint, dual-quaternion skinning) falls back to blend "
+            "shapes of its baked frames, with a note on stderr (keep never decomposes: that can "
+            "take minutes); 'auto' does not look at the stage's skeleton (its search stays the "
+            "same whatever the input); needs a --kg/--bpvf/--max-error target and the "
+            "in-memory encoder (no --stream); default: blend shapes (the decomposition costs time)"
         ),
     )
     e.add_argument("--no-skin", dest="skin", action="store_const", const=0, help="same as --skin 0")
@@ -311,14 +317,16 @@ def _quality_options(e: argparse.ArgumentParser) -> None:
 
 
 def _skin_option(text: str) -> int | str:
-    if text == "auto":
+    if text in ("auto", "keep"):
         return text
     try:
         n = int(text)
     except ValueError:
         n = -1
     if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a bone count >= 0 or 'auto', got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected a bone count >= 0, 'auto' or 'keep', got {text!r}"
+        )
     return n
 
 
@@ -410,6 +418,9 @@ def _encode(args) -> int:
         return _encode_stream(args)
     t0 = time.perf_counter()
     anim = _read_input(args.input, prim=args.prim, frames=args.frames)
+    skin = args.skin
+    if skin == "keep":
+        skin = _stage_skinning(args)
     t_read = time.perf_counter() - t0
     fps = args.fps or anim.fps or 24.0
     t0 = time.perf_counter()
@@ -426,7 +437,7 @@ def _encode(args) -> int:
             affine=not args.no_affine,
             reorder=args.reorder,
             refine=args.refine,
-            skin=args.skin,
+            skin=skin,
             progress=step,
             note=lambda text: step(f"rate-distortion search, {text}", step=0),
         )
@@ -455,6 +466,22 @@ def _encode(args) -> int:
         f"({t_encode:.2f} s)"
     )
     return 0
+
+
+def _stage_skinning(args) -> apca.UsdSkinning | None:
+    """`--skin keep`: the input stage's skinning, or None (blend shapes, with a note) where it
+    has none the codec can hold."""
+    if not _is_usd(args.input):
+        raise ValueError(f"--skin keep needs a USD input with a UsdSkel skeleton, got {args.input}")
+    try:
+        return apca.read_usd_skinning(args.input, prim=args.prim, frames=args.frames)
+    except apca.ApcaError as error:
+        print(
+            f"apca encode: note: {error}; encoding the baked frames with blend shapes (--skin "
+            "auto would decompose them)",
+            file=sys.stderr,
+        )
+        return None
 
 
 def _frame_bytes(path: str) -> int:
@@ -777,6 +804,8 @@ def _batch_output(args, inputs: list[str]) -> None:
 
 
 def _encode_many(args) -> int:
+    if args.skin == "keep":
+        raise ValueError("--skin keep applies to `apca encode` of one USD stage, not encode-many")
     inputs = _inputs(args.inputs)
     _batch_output(args, inputs)
     options = dict(
