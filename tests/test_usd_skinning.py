@@ -96,3 +96,6 @@ def test_cli_skin_keep(character, tmp_path, capsys):
     np.savez(npz, vertices=frames, faces=faces)
     assert main(["encode", str(npz), "-o", str(out), "--kg", "1", "--skin", "keep"]) == 2
     assert "--skin keep needs a USD input" in capsys.readouterr().err
+    argv = ["encode-many", str(path), "-o", str(tmp_path / "lib"), "--kg", "1", "--skin", "keep"]
+    assert main(argv) == 2 and not (tmp_path / "lib").exists()
+    assert "not encode-many" in capsys.readouterr().err
