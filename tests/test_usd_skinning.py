@@ -52,6 +52,28 @@ def test_skinning_reproduces_the_bake(character):
     np.testing.assert_array_equal(part.rotations, skin.rotations[2:5])
 
 
+def test_mesh_joint_order_and_transforms_follow_usdskel(tmp_path):
+    """A mesh with its own skel:joints order (reversed) and transform, under a turned Skeleton:
+    UsdSkel skins in skeleton space and places the result by the skeleton's world matrix."""
+    from pxr import Gf, Usd, UsdGeom, UsdSkel, Vt
+
+    path = tmp_path / "remapped.usda"
+    apca.to_usd(character_record(n_frames=4), path)
+    stage = Usd.Stage.Open(str(path))
+    mesh = stage.GetPrimAtPath("/Anim/Root/Mesh")
+    UsdGeom.Xformable(mesh).AddTranslateOp().Set(Gf.Vec3d(1.0, 2.0, 3.0))
+    binding = UsdSkel.BindingAPI(mesh)
+    binding.CreateJointsAttr(Vt.TokenArray([f"joint_{j:03d}" for j in range(20)][::-1]))
+    indices = np.asarray(binding.GetJointIndicesPrimvar().Get())
+    binding.GetJointIndicesPrimvar().Set(Vt.IntArray.FromNumpy((19 - indices).astype(np.int32)))
+    UsdGeom.Xformable(stage.GetPrimAtPath("/Anim/Root/Skeleton")).AddRotateYOp().Set(30.0)
+    stage.GetRootLayer().Save()
+    baked = apca.read_usd_animation(path).frames.astype(np.float64)
+    skin = apca.read_usd_skinning(path)
+    np.testing.assert_array_equal(skin.indices, indices.reshape(-1, 4))
+    assert np.abs(skin.frames() - baked).max() < TOL * jaxsimp.bbox_diagonal(baked)
+
+
 def test_encode_keeps_the_stage_skeleton(character):
     path, _ = character
     anim = apca.read_usd_animation(path)
