@@ -327,9 +327,9 @@ def quantise_skin(
     spread = 0.0
     for s0 in range(0, n_frames, _BLOCK):
         rows = slice(s0, s0 + _BLOCK)
-        moved = np.einsum("fvkij,vj->fvki", rot[rows][:, idx], rest) + tr[rows][:, idx]
-        blend = np.einsum("vk,fvki->fvi", w, moved)
-        spread += float(np.einsum("vk,fvki->", w, (moved - blend[:, :, None]) ** 2))
+        moved = (rot[rows][:, idx] @ rest[None, :, None, :, None])[..., 0] + tr[rows][:, idx]
+        blend = (w[None, :, :, None] * moved).sum(2)
+        spread += float((w[None, :, :, None] * (moved - blend[:, :, None]) ** 2).sum())
     extent = float(np.sqrt(spread / w.size))
 
     trans_step = _pow2(max(error * np.sqrt(12.0), 1e-30))
@@ -384,7 +384,9 @@ def blended(skin: Skin, rows: slice) -> np.ndarray:
 def skin_apply(skin: Skin, rows: slice, y: np.ndarray) -> np.ndarray:
     """S_t(v) = M_t(v) [Y_t(v); 1] for the frames `rows` of rest-space shapes y [b, V, 3]."""
     m = blended(skin, rows)
-    return np.einsum("fvij,fvj->fvi", m[..., :3], y) + m[..., 3]
+    # matmul, not einsum: einsum loops over this batched 3 × 3 product in C one term at a time
+    # (4× slower; the search measures every candidate's error through here).
+    return (m[..., :3] @ y[..., None])[..., 0] + m[..., 3]
 
 
 REGULARISER = 1e-6  # Tikhonov weight towards the rest pose, relative to ‖M‖²
@@ -400,8 +402,9 @@ def rest_residual(frames: np.ndarray, skin: Skin, rest: np.ndarray, block: int) 
         rows = slice(s, s + block)
         m = blended(skin, rows)
         a, b = m[..., :3], m[..., 3]
-        lam = REGULARISER * np.einsum("fvij,fvij->fv", a, a)[..., None, None]
-        n = np.einsum("fvki,fvkj->fvij", a, a) + lam * np.eye(3)
-        rhs = np.einsum("fvki,fvk->fvi", a, x[rows] - b) + lam[..., 0] * rest
+        lam = REGULARISER * (a * a).sum((-1, -2))[..., None, None]
+        at = a.swapaxes(-1, -2)
+        n = at @ a + lam * np.eye(3)
+        rhs = (at @ (x[rows] - b)[..., None])[..., 0] + lam[..., 0] * rest
         out[rows] = np.linalg.solve(n, rhs[..., None])[..., 0]
     return out
