@@ -64,9 +64,9 @@ def bone_errors(
 
 
 def _chunk_problems(
-    transforms: Float[Array, "F B 3 4"],
+    flat: Float[Array, "4 B G"],
     p: Float[Array, "N 4"],
-    x: Float[Array, "N F 3"],
+    x: Float[Array, "N G"],
     previous: Float[Array, "N B"],
     errors: Float[Array, "N B"],
     c: int,
@@ -74,10 +74,13 @@ def _chunk_problems(
     # Candidates: the bones the vertex already uses, then the best single-bone fits.
     top = jnp.maximum(errors.max(1, keepdims=True), 1e-30)
     _, cand = jax.lax.top_k(-jnp.where(previous > 0, -1.0, errors / top), c)
-    pred = jnp.einsum("fncij,nj->nfci", jnp.take(transforms, cand, axis=1), p)  # [N, F, C, 3]
-    ec = pred - x[:, :, None, :]
-    gram = jnp.einsum("nfci,nfdi->ncd", ec, ec)
-    return cand, gram, jnp.mean(jnp.sum(pred**2, axis=(1, 3)), 1)
+    # Every bone's prediction as one GEMM, then whole contiguous [3F] rows gathered: cheaper
+    # than gathering each vertex's candidate transforms [F, C, 3, 4] and contracting them.
+    every = jnp.einsum("nj,jbg->nbg", p, flat)  # [N, B, 3F]
+    pred = jnp.take_along_axis(every, cand[:, :, None], 1)  # [N, C, 3F]
+    ec = pred - x[:, None, :]
+    gram = jnp.einsum("ncg,ndg->ncd", ec, ec)
+    return cand, gram, jnp.mean(jnp.sum(pred**2, axis=2), 1)
 
 
 @functools.partial(jax.jit, static_argnames=("candidates", "chunk"))
@@ -88,17 +91,22 @@ def vertex_problems(
     previous: Float[Array, "V B"],
     *,
     candidates: int,
-    chunk: int = 512,
+    chunk: int | None = None,
 ) -> tuple[Float[Array, "V B"], Int[Array, "V C"], Float[Array, "V C C"], Float[Array, " V"]]:
     """Per vertex: single-bone errors [V, B] (`bone_errors`), candidate bones [V, C] (those it
     uses, then the best single-bone fits), their Gram matrices
     G'_cd = Σ_t (M_tc p̃ − x_t)·(M_td p̃ − x_t) [V, C, C], formed from the candidates'
     residuals themselves (the expansion through Σ_t M_tcᵀ M_td loses the fit to float32
     cancellation), and Dem Bones' smoothness scale tr(AᵀA)/C [V] of the uncentred design
-    matrix A; `chunk` vertices at a time."""
+    matrix A; `chunk` vertices at a time (default: a power of two that keeps a chunk's
+    [chunk, B, 3F] predictions near 2^20 floats, in cache)."""
     n_vertices = rest.shape[0]
-    c = min(candidates, transforms.shape[1])
+    n_frames, n_bones = transforms.shape[:2]
+    c = min(candidates, n_bones)
     errors = bone_errors(transforms, rest, frames)
+    if chunk is None:
+        fit = max(1, 2**20 // (n_bones * 3 * n_frames))
+        chunk = int(min(1024, max(16, 2 ** (fit.bit_length() - 1))))
     size = min(chunk, n_vertices)
     pad = -n_vertices % size
 
@@ -106,8 +114,10 @@ def vertex_problems(
         a = jnp.concatenate([a, jnp.zeros((pad,) + a.shape[1:], a.dtype)])
         return a.reshape((-1, size) + a.shape[1:])
 
-    args = (homogeneous(rest), frames.transpose(1, 0, 2), previous, errors)
-    out = jax.lax.map(lambda a: _chunk_problems(transforms, *a, c), tuple(map(blocks, args)))
+    flat = transforms.transpose(3, 1, 0, 2).reshape(4, n_bones, 3 * n_frames)
+    x = frames.transpose(1, 0, 2).reshape(n_vertices, 3 * n_frames)
+    args = (homogeneous(rest), x, previous, errors)
+    out = jax.lax.map(lambda a: _chunk_problems(flat, *a, c), tuple(map(blocks, args)))
     return (errors,) + tuple(o.reshape((-1,) + o.shape[2:])[:n_vertices] for o in out)
 
 
