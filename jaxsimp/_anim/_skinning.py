@@ -14,10 +14,11 @@ w_vb p̃_v (p̃ = (p, 1)) and 𝕄_t = [M_t1 … M_tB] the bones' 3×4 matrices,
 Σ_v ‖𝕄_t Z_v − x_tv‖² = tr(𝕄_t S 𝕄_tᵀ) − 2 tr(𝕄_t T_t) + const with S = Σ_v Z_v Z_vᵀ
 [4B, 4B] (shared by all frames) and T_t = Σ_v Z_v x_tvᵀ [4B, 3]. Affine bones are then one
 Cholesky solve for every bone and frame; rigid bones are SSDR's per-bone weighted Procrustes
-(closed form: a 3×3 SVD with the reflection fixed, its JVP guarded), vmapped over bones × frames
-for the hard clusters of the initialisation (where bones share no vertex) and run as
-Gauss–Seidel sweeps over the bones, vmapped over frames, once weights overlap (Jacobi updates
-of bones that share vertices need not descend). An optional joint refinement per frame runs
+(closed form: Horn's quaternion method, a 4×4 top eigenvector by power iteration), vmapped
+over bones × frames for the hard clusters of the initialisation (where bones share no
+vertex) and run as Gauss–Seidel sweeps over the bones, vmapped over frames, once weights
+overlap (Jacobi updates of bones that share vertices need not descend). An optional joint
+refinement per frame runs
 Levenberg–Marquardt (`optimistix`, matrix-free normal CG) on all rigid transforms at once, on
 the residual Lᵀ(𝕄_t − 𝕄*_t)ᵀ (S = LLᵀ, 𝕄*_t = S⁻¹T_t the frame's affine optimum), whose
 squared norm is the frame's error above E(𝕄*_t): 12B residuals for 6B unknowns, whatever V is.
@@ -36,7 +37,6 @@ from jaxtyping import Array, Float, Int
 
 from .._types import ArrayLike
 from . import _skinning_weights as _w
-from ._pca import _svd
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -192,8 +192,46 @@ def _with_ridge(s: Array, t: Array, previous: Array) -> tuple[Array, Array]:
     return s + eps * jnp.eye(n, dtype=s.dtype), t + eps * prev
 
 
-def _det3(a: Float[Array, "3 3"]) -> Float[Array, ""]:
-    return jnp.dot(a[0], jnp.cross(a[1], a[2]))
+def _quaternion_matrix(q: Float[Array, " 4"]) -> Float[Array, "3 3"]:
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return jnp.stack(
+        [
+            jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
+            jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
+            jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]),
+        ]
+    )
+
+
+def _best_rotation(
+    k: Float[Array, "3 3"], start: Float[Array, "3 3"], *, squarings: int = 10
+) -> Float[Array, "3 3"]:
+    """argmax over rotations R of tr(R k), by Horn's (1987) quaternion method: the top
+    eigenvector of a symmetric 4×4 N(k), by power iteration, i.e. 2^squarings powers of
+    N + σI (σ from Gershgorin, so it is positive semi-definite) applied to the warm start's
+    quaternion. Always a proper rotation (the reflection-fixed SVD's answer); elementwise
+    arithmetic that vmaps to a few fused loops, where a batch of 3×3 LAPACK SVDs costs ~8×
+    more on CPU. An ill-determined rotation (vertices on a line) stays near `start`."""
+    (sxx, sxy, sxz), (syx, syy, syz), (szx, szy, szz) = k[0], k[1], k[2]
+    n = jnp.stack(
+        [
+            jnp.stack([sxx + syy + szz, syz - szy, szx - sxz, sxy - syx]),
+            jnp.stack([syz - szy, sxx - syy - szz, sxy + syx, szx + sxz]),
+            jnp.stack([szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy]),
+            jnp.stack([sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz]),
+        ]
+    )
+    diag = jnp.diagonal(n)
+    shift = jnp.maximum(-jnp.min(diag + jnp.abs(diag) - jnp.sum(jnp.abs(n), 1)), 0.0)
+    a = n + shift * jnp.eye(4, dtype=k.dtype)
+    for _ in range(squarings):
+        a = a @ a
+        tr = jnp.trace(a)
+        a = a / jnp.where(tr > 0, tr, 1.0)
+    q = a @ rotation_quaternions(start[None, None])[0, 0]
+    # A start orthogonal to the top eigenvector: fall back to its largest column.
+    q = jnp.where(jnp.linalg.norm(q) > 1e-4, q, a[:, jnp.argmax(jnp.diagonal(a))])
+    return _quaternion_matrix(q / jnp.maximum(jnp.linalg.norm(q), jnp.finfo(k.dtype).tiny))
 
 
 def _procrustes(
@@ -204,11 +242,7 @@ def _procrustes(
     cp, ct = cross[:3], cross[3]
     safe = jnp.where(s > 0, s, 1.0)
     k = cp - a[:, None] * ct[None, :] / safe
-    u, _, vt = _svd(k)
-    d = jnp.sign(_det3(vt.T @ u.T))
-    d = jnp.where(d == 0, 1.0, d)
-    # Reflection-safe: flip the least significant axis when V Uᵀ would be a reflection.
-    r = (vt.T * jnp.concatenate([jnp.ones(2, k.dtype), d[None]])[None, :]) @ u.T
+    r = _best_rotation(k, previous[:, :3])
     tau = (ct - r @ a) / safe
     ok = (s > 0) & jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(tau))
     return jnp.where(ok, jnp.concatenate([r, tau[:, None]], 1), previous)

@@ -98,15 +98,15 @@ def vertex_problems(
     G'_cd = Σ_t (M_tc p̃ − x_t)·(M_td p̃ − x_t) [V, C, C], formed from the candidates'
     residuals themselves (the expansion through Σ_t M_tcᵀ M_td loses the fit to float32
     cancellation), and Dem Bones' smoothness scale tr(AᵀA)/C [V] of the uncentred design
-    matrix A; `chunk` vertices at a time (default: a power of two that keeps a chunk's
-    [chunk, B, 3F] predictions near 2^20 floats, in cache)."""
+    matrix A; `chunk` vertices at a time (default: equal chunks whose [chunk, B, 3F]
+    predictions stay near 2^20 floats, in cache)."""
     n_vertices = rest.shape[0]
     n_frames, n_bones = transforms.shape[:2]
     c = min(candidates, n_bones)
     errors = bone_errors(transforms, rest, frames)
     if chunk is None:
-        fit = max(1, 2**20 // (n_bones * 3 * n_frames))
-        chunk = int(min(1024, max(16, 2 ** (fit.bit_length() - 1))))
+        fit = min(1024, max(16, 2**20 // (n_bones * 3 * n_frames)))
+        chunk = -(-n_vertices // -(-n_vertices // fit))  # equal chunks, little padding
     size = min(chunk, n_vertices)
     pad = -n_vertices % size
 
@@ -170,21 +170,23 @@ def _exact_simplex_qp(
     ridge = 1e-6 * scale / k
     eye = jnp.eye(k, dtype=g.dtype)
 
-    def face(best, mask):
-        m = mask.astype(g.dtype)
-        gm = g * m[:, None] * m[None, :] + eye * (1.0 - m) + ridge * eye * m
-        ones = m
-        a = jnp.linalg.solve(gm, jnp.stack([lin * m, ones], 1))
-        ga, g1 = a[:, 0], a[:, 1]
-        mu = (jnp.sum(ga * m) - 1.0) / jnp.where(jnp.sum(g1 * m) > 0, jnp.sum(g1 * m), 1.0)
-        w = (ga - mu * g1) * m
-        feasible = jnp.all(w >= -1e-6) & jnp.all(jnp.isfinite(w))
-        value = 0.5 * w @ g @ w - lin @ w
-        better = feasible & (value < best[1])
-        return (jnp.where(better, w, best[0]), jnp.where(better, value, best[1])), None
-
-    init = (jnp.zeros(k, g.dtype).at[0].set(1.0), jnp.asarray(jnp.inf, g.dtype))
-    (w, _), _ = jax.lax.scan(face, init, jnp.asarray(masks))
+    # Every face at once (one batched solve, not a scan of 2^K − 1 small ones).
+    m = jnp.asarray(masks, g.dtype)  # [M, K]
+    gm = (
+        g[None] * m[:, :, None] * m[:, None, :]
+        + eye[None] * (1.0 - m)[:, None, :]
+        + ridge * eye[None] * m[:, None, :]
+    )
+    a = jnp.linalg.solve(gm, jnp.stack([lin[None] * m, m], 2))  # [M, K, 2]
+    ga, g1 = a[..., 0], a[..., 1]
+    den = jnp.sum(g1 * m, 1)
+    mu = (jnp.sum(ga * m, 1) - 1.0) / jnp.where(den > 0, den, 1.0)
+    w = (ga - mu[:, None] * g1) * m
+    feasible = jnp.all(w >= -1e-6, 1) & jnp.all(jnp.isfinite(w), 1)
+    value = 0.5 * jnp.einsum("mi,ij,mj->m", w, g, w) - w @ lin
+    value = jnp.where(feasible, value, jnp.inf)
+    best = jnp.argmin(value)  # the first of equal minima, as the scan kept
+    w = jnp.where(jnp.isfinite(value[best]), w[best], jnp.zeros(k, g.dtype).at[0].set(1.0))
     w = jnp.maximum(w, 0.0)
     return w / jnp.sum(w)
 
