@@ -161,6 +161,31 @@ def _faces_of_simplex(k: int) -> np.ndarray:
     return out
 
 
+def _spd_solve(a: Float[Array, "... K K"], b: Float[Array, "... K R"]) -> Float[Array, "... K R"]:
+    """a⁻¹b for small symmetric positive-definite a: Cholesky unrolled over the K static rows,
+    elementwise over the batch (a batch of tiny LAPACK solves costs a call per matrix)."""
+    k = a.shape[-1]
+    low = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i + 1):
+            acc = a[..., i, j] - sum(low[i][m] * low[j][m] for m in range(j))
+            if i == j:
+                low[i][i] = jnp.sqrt(jnp.maximum(acc, jnp.finfo(a.dtype).tiny))
+            else:
+                low[i][j] = acc / low[j][j]
+    y = [None] * k
+    for i in range(k):
+        y[i] = (b[..., i, :] - sum(low[i][m][..., None] * y[m] for m in range(i))) / low[i][i][
+            ..., None
+        ]
+    x = [None] * k
+    for i in reversed(range(k)):
+        x[i] = (y[i] - sum(low[m][i][..., None] * x[m] for m in range(i + 1, k))) / low[i][i][
+            ..., None
+        ]
+    return jnp.stack(x, -2)
+
+
 def _exact_simplex_qp(
     g: Float[Array, "K K"], lin: Float[Array, " K"], masks: np.ndarray
 ) -> Float[Array, " K"]:
@@ -177,7 +202,7 @@ def _exact_simplex_qp(
         + eye[None] * (1.0 - m)[:, None, :]
         + ridge * eye[None] * m[:, None, :]
     )
-    a = jnp.linalg.solve(gm, jnp.stack([lin[None] * m, m], 2))  # [M, K, 2]
+    a = _spd_solve(gm, jnp.stack([lin[None] * m, m], 2))  # [M, K, 2]
     ga, g1 = a[..., 0], a[..., 1]
     den = jnp.sum(g1 * m, 1)
     mu = (jnp.sum(ga * m, 1) - 1.0) / jnp.where(den > 0, den, 1.0)
