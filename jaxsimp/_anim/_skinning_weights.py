@@ -64,9 +64,9 @@ def bone_errors(
 
 
 def _chunk_problems(
-    transforms: Float[Array, "F B 3 4"],
+    flat: Float[Array, "4 B G"],
     p: Float[Array, "N 4"],
-    x: Float[Array, "N F 3"],
+    x: Float[Array, "N G"],
     previous: Float[Array, "N B"],
     errors: Float[Array, "N B"],
     c: int,
@@ -74,10 +74,13 @@ def _chunk_problems(
     # Candidates: the bones the vertex already uses, then the best single-bone fits.
     top = jnp.maximum(errors.max(1, keepdims=True), 1e-30)
     _, cand = jax.lax.top_k(-jnp.where(previous > 0, -1.0, errors / top), c)
-    pred = jnp.einsum("fncij,nj->nfci", jnp.take(transforms, cand, axis=1), p)  # [N, F, C, 3]
-    ec = pred - x[:, :, None, :]
-    gram = jnp.einsum("nfci,nfdi->ncd", ec, ec)
-    return cand, gram, jnp.mean(jnp.sum(pred**2, axis=(1, 3)), 1)
+    # Every bone's prediction as one GEMM, then whole contiguous [3F] rows gathered: cheaper
+    # than gathering each vertex's candidate transforms [F, C, 3, 4] and contracting them.
+    every = jnp.einsum("nj,jbg->nbg", p, flat)  # [N, B, 3F]
+    pred = jnp.take_along_axis(every, cand[:, :, None], 1)  # [N, C, 3F]
+    ec = pred - x[:, None, :]
+    gram = jnp.einsum("ncg,ndg->ncd", ec, ec)
+    return cand, gram, jnp.mean(jnp.sum(pred**2, axis=2), 1)
 
 
 @functools.partial(jax.jit, static_argnames=("candidates", "chunk"))
@@ -88,17 +91,22 @@ def vertex_problems(
     previous: Float[Array, "V B"],
     *,
     candidates: int,
-    chunk: int = 512,
+    chunk: int | None = None,
 ) -> tuple[Float[Array, "V B"], Int[Array, "V C"], Float[Array, "V C C"], Float[Array, " V"]]:
     """Per vertex: single-bone errors [V, B] (`bone_errors`), candidate bones [V, C] (those it
     uses, then the best single-bone fits), their Gram matrices
     G'_cd = Σ_t (M_tc p̃ − x_t)·(M_td p̃ − x_t) [V, C, C], formed from the candidates'
     residuals themselves (the expansion through Σ_t M_tcᵀ M_td loses the fit to float32
     cancellation), and Dem Bones' smoothness scale tr(AᵀA)/C [V] of the uncentred design
-    matrix A; `chunk` vertices at a time."""
+    matrix A; `chunk` vertices at a time (default: equal chunks whose [chunk, B, 3F]
+    predictions stay near 2^20 floats, in cache)."""
     n_vertices = rest.shape[0]
-    c = min(candidates, transforms.shape[1])
+    n_frames, n_bones = transforms.shape[:2]
+    c = min(candidates, n_bones)
     errors = bone_errors(transforms, rest, frames)
+    if chunk is None:
+        fit = min(1024, max(16, 2**20 // (n_bones * 3 * n_frames)))
+        chunk = -(-n_vertices // -(-n_vertices // fit))  # equal chunks, little padding
     size = min(chunk, n_vertices)
     pad = -n_vertices % size
 
@@ -106,8 +114,10 @@ def vertex_problems(
         a = jnp.concatenate([a, jnp.zeros((pad,) + a.shape[1:], a.dtype)])
         return a.reshape((-1, size) + a.shape[1:])
 
-    args = (homogeneous(rest), frames.transpose(1, 0, 2), previous, errors)
-    out = jax.lax.map(lambda a: _chunk_problems(transforms, *a, c), tuple(map(blocks, args)))
+    flat = transforms.transpose(3, 1, 0, 2).reshape(4, n_bones, 3 * n_frames)
+    x = frames.transpose(1, 0, 2).reshape(n_vertices, 3 * n_frames)
+    args = (homogeneous(rest), x, previous, errors)
+    out = jax.lax.map(lambda a: _chunk_problems(flat, *a, c), tuple(map(blocks, args)))
     return (errors,) + tuple(o.reshape((-1,) + o.shape[2:])[:n_vertices] for o in out)
 
 
@@ -151,6 +161,31 @@ def _faces_of_simplex(k: int) -> np.ndarray:
     return out
 
 
+def _spd_solve(a: Float[Array, "... K K"], b: Float[Array, "... K R"]) -> Float[Array, "... K R"]:
+    """a⁻¹b for small symmetric positive-definite a: Cholesky unrolled over the K static rows,
+    elementwise over the batch (a batch of tiny LAPACK solves costs a call per matrix)."""
+    k = a.shape[-1]
+    low = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i + 1):
+            acc = a[..., i, j] - sum(low[i][m] * low[j][m] for m in range(j))
+            if i == j:
+                low[i][i] = jnp.sqrt(jnp.maximum(acc, jnp.finfo(a.dtype).tiny))
+            else:
+                low[i][j] = acc / low[j][j]
+    y = [None] * k
+    for i in range(k):
+        y[i] = (b[..., i, :] - sum(low[i][m][..., None] * y[m] for m in range(i))) / low[i][i][
+            ..., None
+        ]
+    x = [None] * k
+    for i in reversed(range(k)):
+        x[i] = (y[i] - sum(low[m][i][..., None] * x[m] for m in range(i + 1, k))) / low[i][i][
+            ..., None
+        ]
+    return jnp.stack(x, -2)
+
+
 def _exact_simplex_qp(
     g: Float[Array, "K K"], lin: Float[Array, " K"], masks: np.ndarray
 ) -> Float[Array, " K"]:
@@ -160,21 +195,23 @@ def _exact_simplex_qp(
     ridge = 1e-6 * scale / k
     eye = jnp.eye(k, dtype=g.dtype)
 
-    def face(best, mask):
-        m = mask.astype(g.dtype)
-        gm = g * m[:, None] * m[None, :] + eye * (1.0 - m) + ridge * eye * m
-        ones = m
-        a = jnp.linalg.solve(gm, jnp.stack([lin * m, ones], 1))
-        ga, g1 = a[:, 0], a[:, 1]
-        mu = (jnp.sum(ga * m) - 1.0) / jnp.where(jnp.sum(g1 * m) > 0, jnp.sum(g1 * m), 1.0)
-        w = (ga - mu * g1) * m
-        feasible = jnp.all(w >= -1e-6) & jnp.all(jnp.isfinite(w))
-        value = 0.5 * w @ g @ w - lin @ w
-        better = feasible & (value < best[1])
-        return (jnp.where(better, w, best[0]), jnp.where(better, value, best[1])), None
-
-    init = (jnp.zeros(k, g.dtype).at[0].set(1.0), jnp.asarray(jnp.inf, g.dtype))
-    (w, _), _ = jax.lax.scan(face, init, jnp.asarray(masks))
+    # Every face at once (one batched solve, not a scan of 2^K − 1 small ones).
+    m = jnp.asarray(masks, g.dtype)  # [M, K]
+    gm = (
+        g[None] * m[:, :, None] * m[:, None, :]
+        + eye[None] * (1.0 - m)[:, None, :]
+        + ridge * eye[None] * m[:, None, :]
+    )
+    a = _spd_solve(gm, jnp.stack([lin[None] * m, m], 2))  # [M, K, 2]
+    ga, g1 = a[..., 0], a[..., 1]
+    den = jnp.sum(g1 * m, 1)
+    mu = (jnp.sum(ga * m, 1) - 1.0) / jnp.where(den > 0, den, 1.0)
+    w = (ga - mu[:, None] * g1) * m
+    feasible = jnp.all(w >= -1e-6, 1) & jnp.all(jnp.isfinite(w), 1)
+    value = 0.5 * jnp.einsum("mi,ij,mj->m", w, g, w) - w @ lin
+    value = jnp.where(feasible, value, jnp.inf)
+    best = jnp.argmin(value)  # the first of equal minima, as the scan kept
+    w = jnp.where(jnp.isfinite(value[best]), w[best], jnp.zeros(k, g.dtype).at[0].set(1.0))
     w = jnp.maximum(w, 0.0)
     return w / jnp.sum(w)
 
