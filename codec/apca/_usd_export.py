@@ -230,9 +230,16 @@ def _author_asset(
     )
 
     rest, shapes, weights = _fold_ranges(record)
+    mesh, binding = _author_mesh(stage, skel_root, skeleton, rest, record.faces, extent)
+    _author_blend_shapes(stage, mesh, binding, animation, shapes, weights, times, sparse=False)
+
+
+def _author_mesh(stage, skel_root, skeleton, rest: np.ndarray, faces, extent):
+    """The triangle Mesh under `skel_root` with points `rest`, bound to `skeleton`: (mesh, its
+    UsdSkel.BindingAPI)."""
     mesh = UsdGeom.Mesh.Define(stage, skel_root.GetPath().AppendChild("Mesh"))
     mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(rest.astype(np.float32)))
-    faces = np.asarray(record.faces, dtype=np.int32)
+    faces = np.asarray(faces, dtype=np.int32)
     mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(faces), 3, dtype=np.int32)))
     mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.reshape(-1)))
     # The decoded surface is the polygon mesh itself; the schema's default would subdivide it.
@@ -240,15 +247,30 @@ def _author_asset(
     mesh.CreateExtentAttr(extent)
     binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
     binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
-    names = list(shapes)
+    return mesh, binding
+
+
+def _author_blend_shapes(
+    stage, mesh, binding, animation, shapes, weights: np.ndarray, times, *, sparse: bool
+) -> None:
+    """One BlendShape per folded basis (`_fold_ranges`' shapes: name → (axis, offsets)), bound
+    to the mesh, and their weights per time code on the animation. sparse: write `pointIndices`
+    and only the non-zero offsets of a shape where that is smaller."""
     targets = []
-    offsets = np.zeros((record.n_vertices, 3), dtype=np.float32)
     for name, (axis, scaled) in shapes.items():
-        offsets[:, axis] = scaled
         shape = UsdSkel.BlendShape.Define(stage, mesh.GetPath().AppendChild(name))
+        nonzero = np.flatnonzero(scaled)
+        # Sparse offsets cost 16 bytes a point (index + vec3f) against 12 dense.
+        if sparse and 4 * len(nonzero) < 3 * len(scaled):
+            offsets = np.zeros((len(nonzero), 3), np.float32)
+            offsets[:, axis] = scaled[nonzero]
+            shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(nonzero.astype(np.int32)))
+        else:
+            offsets = np.zeros((len(scaled), 3), np.float32)
+            offsets[:, axis] = scaled
         shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(offsets))
-        offsets[:, axis] = 0.0
         targets.append(shape.GetPath())
+    names = list(shapes)
     binding.CreateBlendShapesAttr(Vt.TokenArray(names))
     binding.CreateBlendShapeTargetsRel().SetTargets(targets)
     animation.CreateBlendShapesAttr(Vt.TokenArray(names))
@@ -343,17 +365,10 @@ def _author_skinned(record: Record, stage: Usd.Stage, root: Sdf.Path, times: np.
     animation.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((n_bones, 3), np.float16)))
 
     rest, shapes, weights = _fold_ranges(record)
-    mesh = UsdGeom.Mesh.Define(stage, skel_root.GetPath().AppendChild("Mesh"))
-    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(rest.astype(np.float32)))
-    faces = np.asarray(record.faces, dtype=np.int32)
-    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(faces), 3, dtype=np.int32)))
-    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.reshape(-1)))
-    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-    mesh.CreateExtentAttr(
-        Vt.Vec3fArray.FromNumpy(np.stack([rest.min(axis=0), rest.max(axis=0)]).astype(np.float32))
+    extent = np.stack([rest.min(axis=0), rest.max(axis=0)]).astype(np.float32)
+    mesh, binding = _author_mesh(
+        stage, skel_root, skeleton, rest, record.faces, Vt.Vec3fArray.FromNumpy(extent)
     )
-    binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
-    binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
     binding.CreateJointIndicesPrimvar(False, influences).Set(
         Vt.IntArray.FromNumpy(np.ascontiguousarray(skin.indices, dtype=np.int32).reshape(-1))
     )
@@ -361,27 +376,5 @@ def _author_skinned(record: Record, stage: Usd.Stage, root: Sdf.Path, times: np.
         Vt.FloatArray.FromNumpy(np.asarray(skin.weights, np.float32).reshape(-1))
     )
     binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
-    if not shapes:
-        return
-    targets = []
-    for name, (axis, scaled) in shapes.items():
-        shape = UsdSkel.BlendShape.Define(stage, mesh.GetPath().AppendChild(name))
-        nonzero = np.flatnonzero(scaled)
-        # Sparse offsets cost 16 bytes a point (index + vec3f) against 12 dense.
-        if 4 * len(nonzero) < 3 * len(scaled):
-            offsets = np.zeros((len(nonzero), 3), np.float32)
-            offsets[:, axis] = scaled[nonzero]
-            shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(nonzero.astype(np.int32)))
-        else:
-            offsets = np.zeros((len(scaled), 3), np.float32)
-            offsets[:, axis] = scaled
-        shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(offsets))
-        targets.append(shape.GetPath())
-    names = list(shapes)
-    binding.CreateBlendShapesAttr(Vt.TokenArray(names))
-    binding.CreateBlendShapeTargetsRel().SetTargets(targets)
-    animation.CreateBlendShapesAttr(Vt.TokenArray(names))
-    weight_attr = animation.CreateBlendShapeWeightsAttr()
-    weights32 = weights.astype(np.float32)
-    for t, time in enumerate(times):
-        weight_attr.Set(Vt.FloatArray.FromNumpy(weights32[t]), time)
+    if shapes:
+        _author_blend_shapes(stage, mesh, binding, animation, shapes, weights, times, sparse=True)
