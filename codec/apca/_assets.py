@@ -16,7 +16,7 @@ import dataclasses
 import numpy as np
 
 from ._decode import decode_frames
-from ._record import AXES, Record, quaternion_matrices
+from ._record import AXES, Record, continuous_hemisphere, matrix_quaternions, quaternion_matrices
 
 # Frames decoded at once while scanning extents: bounds memory at _CHUNK * V * 3 float32.
 _CHUNK = 64
@@ -96,51 +96,6 @@ def skin_joints(record: Record) -> Joints:
     rot = quaternion_matrices(q)
     translations = np.einsum("fbij,bj->fbi", rot, centres) + np.asarray(skin.translations)
     return Joints(centres=centres, rotations=q, translations=translations)
-
-
-def continuous_hemisphere(q: np.ndarray) -> np.ndarray:
-    """Quaternions [F, ..., 4] with each frame's sign chosen to agree with the previous frame's
-    (q and −q are the same rotation; interpolation between keys should not take the long way)."""
-    q = np.array(q, dtype=np.float64)
-    for t in range(1, len(q)):
-        flip = np.sum(q[t] * q[t - 1], axis=-1) < 0
-        q[t][flip] *= -1.0
-    return q
-
-
-def matrix_quaternions(m: np.ndarray) -> np.ndarray:
-    """Unit quaternions [..., 4] (w, x, y, z) of rotation matrices [..., 3, 3] (Shepperd's
-    method, "Quaternion from rotation matrix", J. Guidance and Control 1(3), 1978: the largest of
-    the four diagonal combinations is the divisor, so no branch loses precision)."""
-    m = np.asarray(m, np.float64)
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    cands = np.stack(
-        [
-            np.stack(
-                [1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                 m[..., 1, 0] - m[..., 0, 1]], -1,
-            ),
-            np.stack(
-                [m[..., 2, 1] - m[..., 1, 2], 1 + 2 * m[..., 0, 0] - tr,
-                 m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1,
-            ),
-            np.stack(
-                [m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
-                 1 + 2 * m[..., 1, 1] - tr, m[..., 1, 2] + m[..., 2, 1]], -1,
-            ),
-            np.stack(
-                [m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0],
-                 m[..., 1, 2] + m[..., 2, 1], 1 + 2 * m[..., 2, 2] - tr], -1,
-            ),
-        ],
-        -2,
-    )  # fmt: skip
-    diag = np.stack([1 + tr, 1 + 2 * m[..., 0, 0] - tr, 1 + 2 * m[..., 1, 1] - tr,
-                     1 + 2 * m[..., 2, 2] - tr], -1)  # fmt: skip
-    best = np.argmax(diag, axis=-1)
-    q = np.take_along_axis(cands, best[..., None, None], axis=-2)[..., 0, :]
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    return q
 
 
 @dataclasses.dataclass(frozen=True)

@@ -138,6 +138,62 @@ class Record:
         return tuple(int(b.shape[0]) for b in self.bases)  # type: ignore[return-value]
 
 
+def matrix_quaternions(rotations) -> np.ndarray:
+    """Unit quaternions [..., 4] (w, x, y, z) of rotation matrices [..., 3, 3], the inverse of
+    `quaternion_matrices` (Shepperd, "Quaternion from rotation matrix", J. Guidance and Control
+    1(3), 1978: the largest of the four squared components is the divisor, so no branch loses
+    precision); quaternions [..., 4] pass through."""
+    r = np.asarray(rotations, np.float64)
+    if r.shape[-1] == 4:
+        return r.copy()
+    tr = np.trace(r, axis1=-2, axis2=-1)
+    d = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], -1)
+    pick = np.argmax(d, -1)
+    out = np.empty(r.shape[:-2] + (4,))
+    m = r
+    cases = [
+        (
+            1 + tr,
+            m[..., 2, 1] - m[..., 1, 2],
+            m[..., 0, 2] - m[..., 2, 0],
+            m[..., 1, 0] - m[..., 0, 1],
+        ),
+        (
+            m[..., 2, 1] - m[..., 1, 2],
+            1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
+            m[..., 0, 1] + m[..., 1, 0],
+            m[..., 0, 2] + m[..., 2, 0],
+        ),
+        (
+            m[..., 0, 2] - m[..., 2, 0],
+            m[..., 0, 1] + m[..., 1, 0],
+            1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
+            m[..., 1, 2] + m[..., 2, 1],
+        ),
+        (
+            m[..., 1, 0] - m[..., 0, 1],
+            m[..., 0, 2] + m[..., 2, 0],
+            m[..., 1, 2] + m[..., 2, 1],
+            1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2],
+        ),
+    ]
+    for c, comps in enumerate(cases):
+        sel = pick == c
+        q = np.stack(comps, -1)[sel]
+        out[sel] = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return out
+
+
+def continuous_hemisphere(q: np.ndarray) -> np.ndarray:
+    """Quaternions [F, ..., 4] with each frame's sign chosen to agree with the previous frame's
+    (q and −q are the same rotation; interpolation between keys should not take the long way)."""
+    q = np.array(q, dtype=np.float64)
+    for t in range(1, len(q)):
+        flip = np.sum(q[t] * q[t - 1], axis=-1) < 0
+        q[t][flip] *= -1.0
+    return q
+
+
 _LEAVES = ("mean", "bases", "coeffs", "affine")
 _SKIN_LEAVES = ("weights", "rotations", "translations")
 

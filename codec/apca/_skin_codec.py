@@ -31,7 +31,7 @@ import numpy as np
 
 from ._errors import ApcaFormatError
 from ._rans import decode_blocks, encode_blocks
-from ._record import Skin, quaternion_matrices
+from ._record import Skin, continuous_hemisphere, matrix_quaternions, quaternion_matrices
 
 MAX_BONES = 1 << 16
 MAX_INFLUENCES = 16
@@ -220,61 +220,13 @@ def quantise_weights(indices, weights, bits: int) -> tuple[np.ndarray, np.ndarra
     return idx, codes
 
 
-def rotation_quaternions(rotations) -> np.ndarray:
-    """Quaternions [..., 4] (w, x, y, z) of rotation matrices [..., 3, 3] (Shepperd's method:
-    the largest of the four squared components, then the others from it); quaternions [..., 4]
-    pass through."""
-    r = np.asarray(rotations, np.float64)
-    if r.shape[-1] == 4:
-        return r.copy()
-    tr = np.trace(r, axis1=-2, axis2=-1)
-    d = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], -1)
-    pick = np.argmax(d, -1)
-    out = np.empty(r.shape[:-2] + (4,))
-    m = r
-    cases = [
-        (
-            1 + tr,
-            m[..., 2, 1] - m[..., 1, 2],
-            m[..., 0, 2] - m[..., 2, 0],
-            m[..., 1, 0] - m[..., 0, 1],
-        ),
-        (
-            m[..., 2, 1] - m[..., 1, 2],
-            1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-            m[..., 0, 1] + m[..., 1, 0],
-            m[..., 0, 2] + m[..., 2, 0],
-        ),
-        (
-            m[..., 0, 2] - m[..., 2, 0],
-            m[..., 0, 1] + m[..., 1, 0],
-            1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
-            m[..., 1, 2] + m[..., 2, 1],
-        ),
-        (
-            m[..., 1, 0] - m[..., 0, 1],
-            m[..., 0, 2] + m[..., 2, 0],
-            m[..., 1, 2] + m[..., 2, 1],
-            1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2],
-        ),
-    ]
-    for c, comps in enumerate(cases):
-        sel = pick == c
-        q = np.stack(comps, -1)[sel]
-        out[sel] = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return out
-
-
 def continuous_signs(quats: np.ndarray) -> np.ndarray:
-    """q and −q are one rotation: flip along time (axis 0) so that q_t · q_{t−1} ≥ 0, and frame
-    0 so that w ≥ 0 (the time residuals then stay small)."""
+    """q and −q are one rotation: frame 0 (axis 0) with w ≥ 0, then each later frame on the
+    previous one's hemisphere (`continuous_hemisphere`), so the time residuals stay small."""
     q = np.array(quats, np.float64)
-    if not len(q):
-        return q
-    q[0] *= np.where(q[0, ..., :1] < 0, -1.0, 1.0)
-    for t in range(1, len(q)):
-        q[t] *= np.where((q[t] * q[t - 1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
-    return q
+    if len(q):
+        q[0] *= np.where(q[0, ..., :1] < 0, -1.0, 1.0)
+    return continuous_hemisphere(q)
 
 
 def _pow2(x: float) -> float:
@@ -307,7 +259,7 @@ def quantise_skin(
     from ._search import _entropy_bits
 
     rest = np.asarray(skinning.rest if rest is None else rest, np.float64)
-    quats = continuous_signs(rotation_quaternions(skinning.rotations))
+    quats = continuous_signs(matrix_quaternions(skinning.rotations))
     rot = quaternion_matrices(quats)
     tr = np.asarray(skinning.translations, np.float64)
     if len(quats) != n_frames:
