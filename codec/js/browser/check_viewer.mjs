@@ -9,49 +9,23 @@
 // (canvas pixels that differ from the background, in all and per half: decoded | reference), played (frames advanced while playing),
 // webgl (the renderer string), console (page errors)}. Exit 1 when the page reports an error.
 
-import { mkdtempSync, rmSync, writeFileSync } from 'node:fs';
-import { tmpdir } from 'node:os';
-import { join } from 'node:path';
+import { writeFileSync } from 'node:fs';
 
-import { chromium } from 'playwright-core';
+import { options, withPage } from './chromium.mjs';
 
-const opts = { chromium: '/usr/bin/chromium', frame: '0' };
-const argv = process.argv.slice(2);
-for (let i = 0; i < argv.length; i += 2) opts[argv[i].replace(/^--/, '')] = argv[i + 1];
-if (!opts.url || !opts.out || !opts.screenshot) {
-  process.stderr.write('usage: check_viewer.mjs --url URL --frame T --out R.json --screenshot S.png\n');
-  process.exit(2);
-}
+const opts = options(
+  { frame: '0' },
+  ['url', 'out', 'screenshot'],
+  'check_viewer.mjs --url URL --frame T --out R.json --screenshot S.png',
+);
 
-// The network is closed: without the background-networking switches Chromium waits on
-// connections; SwiftShader gives WebGL without a GPU.
-const ARGS = [
-  '--headless',
-  '--no-sandbox',
-  '--disable-gpu',
-  '--disable-quic',
-  '--no-first-run',
-  '--disable-background-networking',
-  '--disable-component-update',
-  '--disable-sync',
-  '--use-angle=swiftshader',
-  '--enable-unsafe-swiftshader',
-];
-
-const profile = mkdtempSync(join(tmpdir(), 'apca-viewer-'));
-const messages = [];
-let context;
-try {
-  context = await chromium.launchPersistentContext(profile, {
-    executablePath: opts.chromium,
-    headless: true,
-    args: ARGS,
-    viewport: { width: 900, height: 600 },
-    timeout: 60000,
-  });
-  const page = context.pages()[0] ?? (await context.newPage());
-  page.on('console', (m) => m.type() === 'error' && messages.push(m.text()));
-  page.on('pageerror', (e) => messages.push(String(e)));
+// SwiftShader gives WebGL without a GPU.
+const launch = {
+  chromium: opts.chromium,
+  args: ['--use-angle=swiftshader', '--enable-unsafe-swiftshader'],
+  viewport: { width: 900, height: 600 },
+};
+const code = await withPage('check_viewer', launch, async (page, messages) => {
   await page.goto(opts.url, { waitUntil: 'load', timeout: 60000 });
   await page.waitForFunction(() => window.apcaViewer !== undefined, null, { timeout: 30000 });
   await page.evaluate(() => window.apcaViewer.ready);
@@ -101,10 +75,5 @@ try {
     `frame ${t}: ${positions.length / 3} vertices; ${pixels.drawn} of ${pixels.total} pixels drawn; ` +
       `renderer ${webgl}; screenshot ${opts.screenshot}\n`,
   );
-} catch (e) {
-  process.stderr.write(`check_viewer: ${e.message}\n${messages.join('\n')}\n`);
-  process.exitCode = 1;
-} finally {
-  if (context) await context.close();
-  rmSync(profile, { recursive: true, force: true });
-}
+});
+process.exit(code);
