@@ -216,3 +216,92 @@ def canonical_faces(faces) -> np.ndarray:
     rows = np.arange(len(f))[:, None]
     g = f[rows, (r[:, None] + np.arange(3)) % 3]
     return g[np.lexsort(g.T[::-1])] if len(g) else g
+
+
+def _sweep_kernel():
+    from . import _sweep_kernel  # numba on first use
+
+    return _sweep_kernel
+
+
+_SWEEP_MESSAGES = {
+    1: "a symbol stream ran out or holds a value outside its range",
+    2: "a corner outside [0, v] or triangle counts that do not add up to T",
+    3: "a boundary position or open edge that does not exist",
+    4: "symbols left over after the last vertex",
+}
+
+
+def encode_faces_sweep(faces, n_vertices: int) -> bytes:
+    """FACES payload of codec 4 (spec §6.7) for `faces` int [T, 3] over `n_vertices`
+    vertices: the triangles by vertex sweep, in the caller's numbering."""
+    k = _sweep_kernel()
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    sid, val = k.encode_faces(f, int(n_vertices))
+    order = np.argsort(sid, kind="stable")  # each stream in coding order
+    counts = np.bincount(sid, minlength=k.N_STREAMS)
+    blocks = np.split(val[order], np.cumsum(counts)[:-1])
+    head = b"".join(_varint(int(n)) for n in counts[: k.N_STATED])
+    writer = BlockWriter(skew=True)
+    for block in blocks:
+        writer.block(block)
+    return head + writer.finish()
+
+
+def _read_sweep_blocks(reader, stated: list[int], k) -> list[np.ndarray]:
+    """Every stream's block in payload order; the counts not stated in the header (spec §6.7):
+    CSEL the 0s of MORE, A and B the 0s of BD, C the 1s of CSEL, MANT[e] the values ±e of A,
+    B and C."""
+    blocks = [reader.read(n) for n in stated]  # COUNT, BD, MORE
+    more = blocks[k.S_MORE : k.S_CSEL]
+    escapes = sum(int(np.count_nonzero(b == 0)) for b in blocks[k.S_BD : k.S_MORE])
+    blocks.append(reader.read(sum(int(np.count_nonzero(b == 0)) for b in more)))  # CSEL
+    blocks += [reader.read(escapes), reader.read(escapes)]  # A, B
+    blocks.append(reader.read(int(np.count_nonzero(blocks[k.S_CSEL] == 1))))  # C
+    ints = np.concatenate(blocks[k.S_A : k.S_MANT])
+    exps = np.bincount(np.clip(np.abs(ints), 0, k.MAX_EXP + 1), minlength=k.MAX_EXP + 2)
+    blocks += [reader.read(int(c)) for c in exps[2 : k.MAX_EXP + 1]]
+    return blocks
+
+
+def decode_faces_sweep(payload: bytes, *, n_faces: int, n_vertices: int, offset: int) -> np.ndarray:
+    """Inverse of `encode_faces_sweep`: int32 [T, 3]; ApcaFormatError on any inconsistency."""
+    k = _sweep_kernel()
+    data = bytes(payload)
+    pos, counts = 0, []
+    for _ in range(k.N_STATED):
+        value, shift = 0, 0
+        while True:
+            if pos >= len(data) or shift > 35:
+                raise ApcaFormatError("FACES codec 4: stream counts truncated", offset=offset + pos)
+            byte = data[pos]
+            pos += 1
+            value |= (byte & 0x7F) << shift
+            shift += 7
+            if not byte & 0x80:
+                break
+        counts.append(value)
+    n_count = sum(counts[: k.S_BD])
+    if n_count != n_vertices:
+        raise ApcaFormatError(
+            f"FACES codec 4: expected {n_vertices} vertex counts (COUNT), got {n_count}",
+            offset=offset,
+        )
+    if sum(counts[k.S_BD :]) > 2 * n_faces:
+        raise ApcaFormatError(
+            f"FACES codec 4: {sum(counts[k.S_BD :])} BD and MORE symbols for {n_faces} "
+            f"triangles (at most {2 * n_faces})",
+            offset=offset,
+        )
+    reader = BlockReader(data[pos:], what="FACES", offset=offset + pos, skew=True)
+    values = _read_sweep_blocks(reader, counts, k)
+    reader.finish()
+    starts = np.r_[0, np.cumsum([len(v) for v in values])].astype(np.int64)
+    out, code, stream = k.decode_faces(
+        np.concatenate(values).astype(np.int64), starts, int(n_faces), int(n_vertices)
+    )
+    if code:
+        raise ApcaFormatError(
+            f"FACES codec 4: {_SWEEP_MESSAGES[int(code)]} (stream {int(stream)})", offset=offset
+        )
+    return out

@@ -22,7 +22,7 @@ from ._errors import ApcaFormatError, ApcaVersionError
 
 MAGIC = b"APCA"
 MAJOR = 1
-MINOR = 4
+MINOR = 5
 
 # Preamble: magic, major, minor, flags, total length, table length, table CRC-32 (little-endian).
 PREAMBLE = struct.Struct("<4sBBHIII")
@@ -65,8 +65,15 @@ ANS_CODECS = (ENTROPY_ANS_BLOCKS, ENTROPY_ANS_CONTEXT)
 FACES_CHAIN = 1  # 1.1: chain differences, zstd byte planes (spec §6.4)
 FACES_TRAVERSAL = 2  # 1.3: gate traversal in the file's vertex numbering (spec §6.6)
 FACES_REORDERED = 3  # 1.3: the same, vertices numbered in traversal order (encode `reorder`)
-FACES_CODECS = (FACES_CHAIN, FACES_TRAVERSAL, FACES_REORDERED)
-MINOR_OF_FACES = {FACES_CHAIN: 0, FACES_TRAVERSAL: 3, FACES_REORDERED: 3}
+FACES_SWEEP = 4  # 1.5: vertex sweep in the file's vertex numbering (spec §6.6.1)
+FACES_CODECS = (FACES_CHAIN, FACES_TRAVERSAL, FACES_REORDERED, FACES_SWEEP)
+MINOR_OF_FACES_SWEEP = 5
+MINOR_OF_FACES = {
+    FACES_CHAIN: 0,
+    FACES_TRAVERSAL: 3,
+    FACES_REORDERED: 3,
+    FACES_SWEEP: MINOR_OF_FACES_SWEEP,
+}
 
 # Spatial predictors of entropy codec 2 (HEAD key "predict").
 PREDICT_INDEX = 0

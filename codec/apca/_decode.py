@@ -214,7 +214,7 @@ def _ans_parts(data: bytes, head: dict[str, Any], by_type, offsets, minor: int):
 
 
 def _decode_faces(payload: bytes, at: int, head: dict[str, Any], minor: int) -> np.ndarray:
-    """FACES of an entropy codec 2/3 file by its HEAD.faces codec (spec §6.4, §6.6)."""
+    """FACES of an entropy codec 2/3 file by its HEAD.faces codec (spec §6.4, §6.6, §6.6.1)."""
     T, V = head["T"], head["V"]
     codec = head.get("faces", _container.FACES_CHAIN)
     if codec == _container.FACES_CHAIN:
@@ -225,8 +225,10 @@ def _decode_faces(payload: bytes, at: int, head: dict[str, Any], minor: int) -> 
             f"says 1.{minor}",
             offset=at,
         )
-    from ._connectivity import decode_faces  # numba on first use
+    from ._connectivity import decode_faces, decode_faces_sweep  # numba on first use
 
+    if codec == _container.FACES_SWEEP:
+        return decode_faces_sweep(payload, n_faces=T, n_vertices=V, offset=at)
     return decode_faces(
         payload,
         n_faces=T,

@@ -29,6 +29,7 @@ from ._container import (
     ENTROPY_ZSTD_PLANES,
     FACES_CHAIN,
     FACES_REORDERED,
+    FACES_SWEEP,
     FACES_TRAVERSAL,
     MAX_FACES,
     MAX_FRAMES,
@@ -462,19 +463,24 @@ def _rd_envelope(faces, n_vertices, reorder, fps, meta, kg, bpvf, max_error) -> 
 
 
 def _faces_payload(faces, n_vertices: int, reorder: bool) -> tuple[int, bytes | None]:
-    """(HEAD.faces, FACES payload): the traversal (codec 2, or 3 with `reorder`), or the chain
-    differences of format 1.1 where they are smaller (a triangle soup)."""
+    """(HEAD.faces, FACES payload): with `reorder` the traversal (codec 3); else the smallest of
+    the traversal (codec 2), the vertex sweep (codec 4, format 1.5) and the chain differences of
+    format 1.1 (a triangle soup), the older codec on a tie."""
     if faces is None:
         return FACES_CHAIN, None
     chain = encode_ints(face_chain(faces))
     if not len(faces):
         return FACES_CHAIN, chain
-    from ._connectivity import encode_faces  # numba on first use
+    from ._connectivity import encode_faces, encode_faces_sweep  # numba on first use
 
     if reorder:
         return FACES_REORDERED, encode_faces(faces, n_vertices, implicit=True)
-    traversal = encode_faces(faces, n_vertices)
-    return (FACES_TRAVERSAL, traversal) if len(traversal) < len(chain) else (FACES_CHAIN, chain)
+    tries = [
+        (FACES_CHAIN, chain),
+        (FACES_TRAVERSAL, encode_faces(faces, n_vertices)),
+        (FACES_SWEEP, encode_faces_sweep(faces, n_vertices)),
+    ]
+    return min(tries, key=lambda t: (len(t[1]), t[0]))
 
 
 # The policy of skin=None: blend shapes. On the shared clips skin="auto" gave 1.27–2.24× smaller

@@ -17,7 +17,7 @@ import {
   readMsgpackWhole,
   unbox,
 } from './bytes.mjs';
-import { decodeTraversal } from './faces.mjs';
+import { decodeSweep, decodeTraversal } from './faces.mjs';
 import { wasmReconstructor } from './kernel_wasm.mjs';
 import { checkFaces, meshLevels, mortonOrder, unpredictLevels } from './predict.mjs';
 
@@ -25,7 +25,7 @@ export { ApcaError, ApcaFormatError, ApcaVersionError };
 
 const MAGIC = [0x41, 0x50, 0x43, 0x41];
 const CHUNK = { HEAD: 1, MEAN: 2, BASES: 3, COEFFS: 4, AFFINE: 5, FACES: 6, META: 7, SKIN: 8, JOINTS: 9 };
-const MINOR = 4; // the newest minor version this decoder implements
+const MINOR = 5; // the newest minor version this decoder implements
 const CHUNK_NAME = Object.fromEntries(Object.entries(CHUNK).map(([k, v]) => [v, k]));
 const AXES = 'xyz';
 
@@ -160,7 +160,7 @@ export function readHead(map) {
   let predictW = 0;
   let faces = 1;
   if (entropy >= 2) {
-    if (map.has('faces')) faces = intField(map, 'faces', 1, 3);
+    if (map.has('faces')) faces = intField(map, 'faces', 1, 4);
     predict = intField(map, 'predict', 0, 1);
     predictW = intField(map, 'predict_w', 0, 4);
     if (predict === 1 && T === 0) throw headError('predict = 1 requires T > 0');
@@ -664,6 +664,7 @@ export function decodeModel(bytes) {
   const head = readHead(readMsgpackWhole(bytes, headChunk.start, headChunk.start + headChunk.length, 'HEAD', true));
   const { F, V, T, k } = head;
   if (head.faces >= 2 && minor < 3) throw new ApcaFormatError(`HEAD: faces = ${head.faces} requires minor ≥ 3, the file is ${major}.${minor}`);
+  if (head.faces === 4 && minor < 5) throw new ApcaFormatError(`HEAD: faces = 4 requires minor ≥ 5, the file is ${major}.${minor}`);
   for (const type of [CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS]) {
     if (!byType.has(type)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]} is missing`);
   }
@@ -695,6 +696,8 @@ export function decodeModel(bytes) {
   let faces = null;
   if (T === 0 && byType.has(CHUNK.FACES)) {
     zstdPlanes(bytes, ...span(CHUNK.FACES), 0, 'FACES'); // MAY be present, then with 0 codes (§3)
+  } else if (T > 0 && head.faces === 4) {
+    faces = decodeSweep(bytes, ...span(CHUNK.FACES), T, V);
   } else if (T > 0 && head.faces >= 2) {
     faces = decodeTraversal(bytes, ...span(CHUNK.FACES), T, V, head.faces);
   } else if (T > 0) {

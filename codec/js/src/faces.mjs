@@ -336,3 +336,164 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
   }
   return faces;
 }
+
+/**
+ * The T triangles of a FACES payload of codec 4 (spec §6.6.1, since 1.5): the vertices in index
+ * order, each vertex's triangles (those whose largest index it is) as fans around it, started
+ * at an open edge named by its distance along the boundary from an anchor.
+ */
+export function decodeSweep(bytes, start, end, T, V) {
+  const NC = 16;
+  const NB = 7;
+  const NM = 3;
+  const WALK = 24;
+  const c0 = new Cursor(bytes, start, end, WHAT);
+  const stated = [];
+  for (let s = 0; s < NC + NB + NM; s++) stated.push(c0.varint());
+  const nCount = stated.slice(0, NC).reduce((a, b) => a + b, 0);
+  if (nCount !== V) throw fail(`${nCount} vertex counts (COUNT), expected V = ${V}`);
+  const nRest = stated.slice(NC).reduce((a, b) => a + b, 0);
+  if (nRest > 2 * T) throw fail(`${nRest} BD and MORE symbols, more than 2·T = ${2 * T}`);
+  const bs = new BlockStream(bytes, c0.pos, end, WHAT, true);
+  const read = (n) => bs.block(n, new Float64Array(n));
+  const countOf = (block, x) => block.reduce((a, y) => a + (y === x ? 1 : 0), 0);
+  const blocks = stated.map(read); // COUNT, BD, MORE
+  let escapes = 0;
+  for (let i = NC; i < NC + NB; i++) escapes += countOf(blocks[i], 0);
+  let turns = 0;
+  for (let i = NC + NB; i < NC + NB + NM; i++) turns += countOf(blocks[i], 0);
+  const csel = read(turns);
+  const ints = [read(escapes), read(escapes), read(countOf(csel, 1))]; // A, B, C
+  const mcount = new Array(29).fill(0);
+  for (const block of ints) {
+    for (const x of block) {
+      const e = Math.abs(x);
+      if (e > 28) throw fail(`an integer of bit length ${e} (at most 28)`);
+      if (e >= 2) mcount[e]++;
+    }
+  }
+  const mant = [];
+  for (let e = 2; e <= 28; e++) mant[e] = new Stream(read(mcount[e]), `MANT[${e}]`, 0, 2 ** (e - 1) - 1);
+  bs.finish();
+  const COUNT = blocks.slice(0, NC).map((b, i) => new Stream(b, `COUNT[${i}]`, -(2 ** 31), 2 ** 31));
+  const BD = blocks.slice(NC, NC + NB).map((b, i) => new Stream(b, `BD[${i}]`, -WALK, WALK));
+  const MORE = blocks.slice(NC + NB).map((b, i) => new Stream(b, `MORE[${i}]`, 0, 1));
+  const CSEL = new Stream(csel, 'CSEL', 0, 1);
+  const [A, B, C] = ints.map((b, i) => new Stream(b, 'ABC'[i], -28, 28));
+  const integer = (s) => {
+    const x = s.next();
+    const e = Math.abs(x);
+    if (e <= 1) return x;
+    return Math.sign(x) * (2 ** (e - 1) + mant[e].next());
+  };
+
+  // Open edges (gates of §6.6): src, dst, open; by (src, dst), by dst and by src, latest last.
+  const gsrc = [];
+  const gdst = [];
+  const gopen = [];
+  const byEdge = new Map();
+  const entering = Array.from({ length: V }, () => []);
+  const leaving = Array.from({ length: V }, () => []);
+  const latestOpen = (list) => {
+    while (list.length && !gopen[list[list.length - 1]]) list.pop();
+    return list.length ? list[list.length - 1] : -1;
+  };
+  const add = (p, q) => {
+    const back = byEdge.get(q * V + p);
+    const g = back ? latestOpen(back) : -1;
+    if (g >= 0) {
+      gopen[g] = 0;
+      return;
+    }
+    const id = gsrc.length;
+    gsrc.push(p);
+    gdst.push(q);
+    gopen.push(1);
+    const key = p * V + q;
+    if (!byEdge.has(key)) byEdge.set(key, []);
+    byEdge.get(key).push(id);
+    entering[q].push(id);
+    leaving[p].push(id);
+  };
+  const nextOut = (p) => {
+    const g = latestOpen(leaving[p]);
+    return g < 0 ? -1 : gdst[g];
+  };
+  const nextIn = (p) => {
+    const g = latestOpen(entering[p]);
+    return g < 0 ? -1 : gsrc[g];
+  };
+  const hasOpen = (x) => x >= 0 && (nextOut(x) >= 0 || nextIn(x) >= 0);
+  // The open edge [src, dst] at signed distance d along the boundary from x.
+  const walk = (x, d) => {
+    const forward = d >= 0;
+    const steps = forward ? d : -1 - d;
+    let p = x;
+    for (let i = 0; x >= 0 && i <= steps; i++) {
+      const q = forward ? nextOut(p) : nextIn(p);
+      if (q < 0) break;
+      if (i === steps) return forward ? [p, q] : [q, p];
+      p = q;
+      if (p === x) break;
+    }
+    throw fail(`no open edge at boundary distance ${d} from vertex ${x}`);
+  };
+  const corner = (c, v) => {
+    if (!(c >= 0 && c <= v)) throw fail(`corner ${c} of a triangle at vertex ${v}, expected in [0, ${v}]`);
+    return c;
+  };
+
+  const faces = new Uint32Array(3 * T);
+  let t = 0;
+  let p1 = 0;
+  let p2 = 0;
+  let pbd = 3;
+  let last = -1;
+  for (let v = 0; v < V; v++) {
+    const count = p1 + COUNT[4 * Math.min(p1, 3) + Math.min(p2, 3)].next();
+    if (!(count >= 0 && count <= T - t)) throw fail(`${count} triangles at vertex ${v}, ${T - t} left`);
+    p2 = p1;
+    p1 = count;
+    let left = count;
+    while (left > 0) {
+      const x = hasOpen(v - 1) ? v - 1 : last;
+      const bd = BD[Math.min(Math.max(pbd, -3), 3) + 3].next();
+      pbd = bd;
+      let a;
+      let b;
+      if (bd === 0) {
+        a = corner(v - integer(A), v);
+        b = corner(a + integer(B), v);
+      } else {
+        [b, a] = walk(x, bd > 0 ? bd - 1 : bd);
+      }
+      for (;;) {
+        faces[3 * t] = v;
+        faces[3 * t + 1] = a;
+        faces[3 * t + 2] = b;
+        t += 1;
+        left -= 1;
+        add(v, a);
+        add(a, b);
+        add(b, v);
+        if (left === 0) break;
+        if (MORE[Math.min(left, 3) - 1].next() === 1) break;
+        let c;
+        if (CSEL.next() === 0) {
+          c = nextIn(b);
+          if (c < 0) throw fail(`no open edge enters vertex ${b}`);
+        } else {
+          c = corner(b + integer(C), v);
+        }
+        a = b;
+        b = c;
+      }
+      last = b;
+    }
+  }
+  if (t !== T) throw fail(`${t} triangles decoded, HEAD.T = ${T}`);
+  for (const s of [...COUNT, ...BD, ...MORE, CSEL, A, B, C, ...mant.slice(2)]) {
+    if (s.pos !== s.values.length) throw fail(`stream ${s.name} has ${s.values.length - s.pos} symbol(s) left after the last vertex`);
+  }
+  return faces;
+}
