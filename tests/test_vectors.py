@@ -73,6 +73,8 @@ def test_vectors_cover_the_format_features():
     assert any(c["type"].startswith("unknown") for c in info["unknown_chunk"]["chunks"])
     assert info["faces_mixed"]["faces_codec"] == 2 and not info["faces_mixed"]["reordered"]
     assert info["faces_reorder"]["faces_codec"] == 3 and info["faces_reorder"]["reordered"]
+    sweep = info["faces_vertex_order"]
+    assert sweep["faces_codec"] == 4 and not sweep["reordered"] and sweep["version"] == "1.5"
     for name, entropy in (("affine_2", 2), ("affine_3", 3)):
         assert info[name]["entropy"] == entropy and info[name]["affine"]
         assert not np.array_equal(recs[name].affine[1:, :3], recs[name].affine[:-1, :3])

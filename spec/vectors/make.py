@@ -71,6 +71,44 @@ def _mixed_mesh() -> tuple[np.ndarray, np.ndarray]:
     return frames[:, perm].astype(np.float32), new[np.array(tris)].astype(np.int32)
 
 
+def _sweep_mesh() -> tuple[np.ndarray, np.ndarray]:
+    """8 frames of a mesh for FACES codec 4 (spec §6.6.1), numbered the way a scan would: a
+    10 × 10-vertex grid with a hole (boundaries) numbered row by row, every other row backwards
+    (where codec 4 is smaller than codec 2), 2 unreferenced vertices after its fifth row and 1 at
+    the end, a closed tetrahedron (a second component), a fin of three triangles on one edge
+    (non-manifold) and the grid's first triangle once more, oriented the other way; the triangles
+    listed in random order (fixed seed), so that the chain differences of codec 1 cost more."""
+    n = 10
+    gx, gy = np.meshgrid(np.arange(float(n)), np.arange(float(n)), indexing="ij")
+    grid = np.stack([gx.ravel(), gy.ravel(), np.zeros(n * n)], 1)
+    quads = [
+        (n * i + j, n * (i + 1) + j, n * (i + 1) + j + 1, n * i + j + 1)
+        for i in range(n - 1)
+        for j in range(n - 1)
+        if (i, j) not in ((3, 4), (3, 5))
+    ]
+    tris = [t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))]
+    g = n * n
+    tet = np.array([[0, 0, 2], [1, 0, 2], [0, 1, 2], [0, 0, 3]], float) + [11, 0, 0]
+    tris += [(g, g + 1, g + 2), (g, g + 3, g + 1), (g, g + 2, g + 3), (g + 1, g + 3, g + 2)]
+    fin = np.array([[0, 0, 4], [1, 0, 4], [0.5, 1, 4], [0.5, -1, 4], [0.5, 0, 5]], float)
+    tris += [(g + 4, g + 5, g + 6), (g + 5, g + 4, g + 7), (g + 5, g + 4, g + 8)]
+    tris += [(0, n + 1, 1)]
+    spare = np.array([[9, 9, 9], [-1, 2, 0], [3, -2, 1]], float)
+    rest = np.concatenate([grid, tet, fin, spare])
+    t = np.arange(8)[:, None, None]
+    frames = rest[None] + 0.1 * np.sin(0.7 * t + rest[None, :, :1]) + 0.05 * t
+    new = np.arange(len(rest))
+    for i in range(1, n, 2):
+        new[i * n : (i + 1) * n] = new[i * n : (i + 1) * n][::-1]
+    new = np.where(new >= 5 * n, new + 2, new)  # grid rows 5.. and the rest move up 2
+    new[-3:] = [5 * n, 5 * n + 1, len(rest) - 1]
+    new[g : g + 9] = np.arange(g + 2, g + 11)
+    perm = np.argsort(new)  # new index i holds old vertex perm[i]
+    shuffle = np.random.default_rng(18).permutation(len(tris))
+    return frames[:, perm].astype(np.float32), new[np.array(tris)[shuffle]].astype(np.int32)
+
+
 def _with_unknown_chunk(data: bytes) -> bytes:
     """A file with an extra optional chunk of unknown type 200 that decoders must skip."""
     _, chunks = unpack(data)
@@ -86,6 +124,7 @@ ENCODED = {
     "rd_context",
     "faces_mixed",
     "faces_reorder",
+    "faces_vertex_order",
 }
 
 
@@ -95,6 +134,7 @@ def encoded() -> dict[str, bytes]:
     tiny, tiny_faces = _tiny()
     proc, proc_faces = jaxsimp.procedural_animation(n_frames=16, rings=6, segments=5, shear=0.1)
     mixed, mixed_faces = _mixed_mesh()
+    sweep, sweep_faces = _sweep_mesh()
     return {
         "tiny": apca.encode(tiny, faces=tiny_faces, fps=30.0, bases=(1, 1, 1)),
         "no_affine": apca.encode(proc, affine=False, bases=(2, 0, 3), fps=24.0),
@@ -107,6 +147,8 @@ def encoded() -> dict[str, bytes]:
         # 1.3: FACES codec 2 (gate traversal, vertex order kept) and 3 (vertices renumbered).
         "faces_mixed": apca.encode(mixed, faces=mixed_faces, kg=1.0),
         "faces_reorder": apca.encode(mixed, faces=mixed_faces, kg=1.0, reorder=True),
+        # 1.5: FACES codec 4 (vertex sweep, vertex order kept).
+        "faces_vertex_order": apca.encode(sweep, faces=sweep_faces, kg=1.0),
     }
 
 
