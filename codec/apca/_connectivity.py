@@ -1,5 +1,6 @@
-"""FACES codec 2 (format 1.3): the triangle list by a gate traversal, in the caller's vertex
-numbering or in the traversal's own (`reorder`).
+"""FACES codecs 2 and 3 (format 1.3): the triangle list by a gate traversal, in the caller's
+vertex numbering or in the traversal's own (`reorder`); codec 4 (format 1.5): by a vertex sweep
+in the caller's numbering (`encode_faces_sweep`, kernel in `_sweep_kernel`).
 
 The decoder grows the mesh one triangle at a time across the open edges ("gates") of the
 triangles it already has, as Edgebreaker does (Rossignac 1999): each gate says whether a
@@ -19,6 +20,11 @@ triangle with the same orientation, duplicates included), so every mesh is accep
 closed, several components, isolated (unreferenced) vertices, non-manifold and inconsistently
 oriented edges, degenerate triangles; what the traversal cannot cross it restarts from a seed
 triangle. Not kept: the triangle order and the first corner of each triangle (spec §6.6).
+
+Codec 4 visits the vertices in index order and codes each triangle at its largest index v, in
+fans around v that start at an open edge named by its rank along the boundary near v − 1 (spec
+§6.6.1): files numbered by a scan or sweep (each vertex next to the one before) cost fewer bits
+than with the traversal, whose new indices are guesses; the encoder writes the smaller.
 
 based on: Rossignac, "Edgebreaker: connectivity compression for triangle meshes", IEEE TVCG
 5(1), 1999; Touma & Gotsman, "Triangle mesh compression", Graphics Interface 1998; Fenwick, "A
@@ -241,7 +247,8 @@ def encode_faces_sweep(faces, n_vertices: int) -> bytes:
     order = np.argsort(sid, kind="stable")  # each stream in coding order
     counts = np.bincount(sid, minlength=k.N_STREAMS)
     blocks = np.split(val[order], np.cumsum(counts)[:-1])
-    head = b"".join(_varint(int(n)) for n in counts[: k.N_STATED])
+    stated = np.r_[counts[: k.N_COUNT + k.N_BDC], counts[k.S_MORE : k.S_CSEL]]
+    head = b"".join(_varint(int(n)) for n in stated)
     writer = BlockWriter(skew=True)
     for block in blocks:
         writer.block(block)
@@ -249,12 +256,18 @@ def encode_faces_sweep(faces, n_vertices: int) -> bytes:
 
 
 def _read_sweep_blocks(reader, stated: list[int], k) -> list[np.ndarray]:
-    """Every stream's block in payload order; the counts not stated in the header (spec §6.7):
-    CSEL the 0s of MORE, A and B the 0s of BD, C the 1s of CSEL, MANT[e] the values ±e of A,
-    B and C."""
-    blocks = [reader.read(n) for n in stated]  # COUNT, BD, MORE
+    """Every stream's block in payload order; the counts not stated in the header (spec §6.6.1):
+    BD[3 i + κ] (i ≥ 1) the 1s of BD[3 (i − 1) + κ], FAR the 1s of BD[9..11], CSEL the 0s of
+    MORE, A and B the 0s of FAR, C the 1s of CSEL, MANT[e] the values ±e of A, B and C."""
+    it = iter(stated)
+    blocks = [reader.read(next(it)) for _ in range(k.N_COUNT + k.N_BDC)]  # COUNT, BD[κ], i = 0
+    for _ in range(k.N_BDC * (k.N_UNARY - 1)):  # BD[3 i + κ]: the 1s of BD[3 (i − 1) + κ]
+        blocks.append(reader.read(int(np.count_nonzero(blocks[-k.N_BDC] == 1))))
+    last = blocks[k.S_FAR - k.N_BDC : k.S_FAR]
+    blocks.append(reader.read(sum(int(np.count_nonzero(b == 1)) for b in last)))  # FAR
+    escapes = int(np.count_nonzero(blocks[k.S_FAR] == 0))
+    blocks += [reader.read(next(it)) for _ in range(k.N_MORE)]  # MORE
     more = blocks[k.S_MORE : k.S_CSEL]
-    escapes = sum(int(np.count_nonzero(b == 0)) for b in blocks[k.S_BD : k.S_MORE])
     blocks.append(reader.read(sum(int(np.count_nonzero(b == 0)) for b in more)))  # CSEL
     blocks += [reader.read(escapes), reader.read(escapes)]  # A, B
     blocks.append(reader.read(int(np.count_nonzero(blocks[k.S_CSEL] == 1))))  # C
@@ -281,15 +294,15 @@ def decode_faces_sweep(payload: bytes, *, n_faces: int, n_vertices: int, offset:
             if not byte & 0x80:
                 break
         counts.append(value)
-    n_count = sum(counts[: k.S_BD])
+    n_count = sum(counts[: k.N_COUNT])
     if n_count != n_vertices:
         raise ApcaFormatError(
             f"FACES codec 4: expected {n_vertices} vertex counts (COUNT), got {n_count}",
             offset=offset,
         )
-    if sum(counts[k.S_BD :]) > 2 * n_faces:
+    if sum(counts[k.N_COUNT :]) > 2 * n_faces:
         raise ApcaFormatError(
-            f"FACES codec 4: {sum(counts[k.S_BD :])} BD and MORE symbols for {n_faces} "
+            f"FACES codec 4: {sum(counts[k.N_COUNT :])} BD and MORE symbols for {n_faces} "
             f"triangles (at most {2 * n_faces})",
             offset=offset,
         )

@@ -1,9 +1,9 @@
 """The vertex sweep of FACES codec 4 (format 1.5), compiled (numba): both directions.
 
 The vertices are visited in index order; each triangle is coded once, when its largest index v
-arrives, as part of a fan around v (spec/apca.md §6.7). A fan starts at an open edge of the
-triangles coded so far, named by its signed distance along the boundary from an anchor (v − 1,
-or the end of the last fan), and turns around v across the next open edge; what the boundary
+arrives, as part of a fan around v (spec/apca.md §6.6.1). A fan starts at an open edge of the
+triangles coded so far, named by its rank among the boundary edges near an anchor (v − 1, or
+the end of the last fan), and turns around v across the next open edge; what the boundary
 cannot name is coded as index differences. The gate lists of `_connectivity_kernel` hold the
 open edges. `_connectivity` imports this module on first use, so `import apca` does not pay
 numba's import.
@@ -17,11 +17,16 @@ import numpy as np
 from ._connectivity_kernel import _add_edge, _latest_in, _latest_out, _new_state
 
 N_COUNT = 16  # COUNT[4 · min(n[v − 1], 3) + min(n[v − 2], 3)]: n[v] − n[v − 1]
-N_BD = 7  # BD[clip(previous BD value, −3, 3) + 3]: 0 escape, d + 1 (d ≥ 0) or d (d < 0)
+# A fan's start: its rank j among the boundary positions from the anchor, in unary over
+# BD[3 · i + κ] (i < N_UNARY; 0 stop at j = i, 1 go on), κ = min(previous fan's j, 2) (2 after
+# an escape), then FAR: 0 escape, else j − N_UNARY + 1.
+N_BDC = 3
+N_UNARY = 4
 N_MORE = 3  # MORE[min(left, 3) − 1]: 0 the fan turns on, 1 a new fan starts
 S_COUNT = 0
 S_BD = S_COUNT + N_COUNT
-S_MORE = S_BD + N_BD
+S_FAR = S_BD + N_BDC * N_UNARY
+S_MORE = S_FAR + 1
 S_CSEL = S_MORE + N_MORE  # the fan's next corner: 0 the latest open source into b, 1 coded
 S_A = S_CSEL + 1  # escape: v − a
 S_B = S_A + 1  # escape: b − a
@@ -29,7 +34,7 @@ S_C = S_B + 1  # coded next corner: c − b
 S_MANT = S_C + 1  # A, B, C hold ±e (e the bit length); e ≥ 2: low e − 1 bits in S_MANT + e − 2
 MAX_EXP = 28
 N_STREAMS = S_MANT + MAX_EXP - 1
-N_STATED = S_CSEL  # COUNT, BD and MORE have their counts in the header
+N_STATED = N_COUNT + N_BDC + N_MORE  # COUNT, BD[κ] (i = 0) and MORE state their counts
 WALK = 24  # boundary steps each way from the anchor
 
 ERR_STREAM = 1  # a stream ran out or holds a value outside its range
@@ -111,41 +116,25 @@ def _step(st, p, forward):
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk(st, x, d):
-    """The open edge (src, dst) at signed boundary distance d from anchor x, or (−1, −1)."""
+def _scan(st, x, want, src, dst):
+    """The boundary positions from anchor x: forward edges p → OUT(p) and backward edges IN(q)
+    → q, WALK steps each way in lockstep (forward first), each walk ending at a dead end or back
+    at x; ranked 0, 1, … as met. With want ≥ 0: (want, edge of that rank) or (−1, −1, −1) if
+    it does not exist; else (the rank of edge src → dst, src, dst) or (−1, −1, −1)."""
     if x < 0:
-        return -1, -1
-    forward = d >= 0
-    steps = d if forward else -1 - d
-    p = x
-    for i in range(steps + 1):
-        q = _step(st, p, forward)
-        if q < 0:
-            return -1, -1
-        if i == steps:
-            return (p, q) if forward else (q, p)
-        p = q
-        if p == x:
-            return -1, -1
-    return -1, -1
-
-
-@numba.njit(cache=True, nogil=True)
-def _distance(st, x, src, dst):
-    """The BD value of open edge src → dst from anchor x: d + 1 or d (the first of d = 0, −1,
-    1, −2, … within WALK), or 0 when the walk does not meet it."""
-    if x < 0:
-        return 0
+        return -1, -1, -1
+    rank = 0
     p, live = x, True
     r, rlive = x, True
-    for i in range(WALK):
+    for _ in range(WALK):
         if live:
             q = _step(st, p, True)
             if q < 0:
                 live = False
             else:
-                if p == src and q == dst:
-                    return i + 1
+                if rank == want or (want < 0 and p == src and q == dst):
+                    return rank, p, q
+                rank += 1
                 p = q
                 live = p != x
         if rlive:
@@ -153,13 +142,14 @@ def _distance(st, x, src, dst):
             if q < 0:
                 rlive = False
             else:
-                if q == src and r == dst:
-                    return -1 - i
+                if rank == want or (want < 0 and q == src and r == dst):
+                    return rank, q, r
+                rank += 1
                 r = q
                 rlive = r != x
         if not live and not rlive:
             break
-    return 0
+    return -1, -1, -1
 
 
 @numba.njit(cache=True, nogil=True)
@@ -202,7 +192,7 @@ def encode_faces(faces, n_vertices):
     sid = np.empty(10 * T + V + 16, np.int64)
     val = np.empty(10 * T + V + 16, np.int64)
     n = 0
-    p1, p2, pbd, last = 0, 0, 3, -1
+    p1, p2, pbd, last = 0, 0, 0, -1
     for v in range(V):
         lo, hi = ptr[v], ptr[v + 1]
         count = hi - lo
@@ -228,11 +218,17 @@ def encode_faces(faces, n_vertices):
                     break
             a, b = ta[t], tb[t]
             x = v - 1 if _has_open(st, v - 1) else last
-            bd = _distance(st, x, b, a)
-            sid[n], val[n] = S_BD + min(max(pbd, -3), 3) + 3, bd
-            n += 1
-            pbd = bd
-            if bd == 0:
+            j, _, _ = _scan(st, x, -1, b, a)
+            for i in range(N_UNARY):
+                sid[n], val[n] = S_BD + N_BDC * i + pbd, 0 if j == i else 1
+                n += 1
+                if j == i:
+                    break
+            if j < 0 or j >= N_UNARY:
+                sid[n], val[n] = S_FAR, 0 if j < 0 else j - N_UNARY + 1
+                n += 1
+            pbd = 2 if j < 0 else min(j, 2)
+            if j < 0:
                 n = _emit(sid, val, n, S_A, v - a)
                 n = _emit(sid, val, n, S_B, b - a)
             while True:
@@ -274,7 +270,7 @@ def decode_faces(values, starts, n_faces, n_vertices):
     st = _new_state(T, V, 0)
     gsrc, galive, in_head, in_next = st[0], st[3], st[6], st[7]
     done = 0
-    p1, p2, pbd, last = 0, 0, 3, -1
+    p1, p2, pbd, last = 0, 0, 0, -1
     for v in range(V):
         s = S_COUNT + 4 * min(p1, 3) + min(p2, 3)
         if cur[s] >= starts[s + 1]:
@@ -287,15 +283,29 @@ def decode_faces(values, starts, n_faces, n_vertices):
         left = count
         while left > 0:
             x = v - 1 if _has_open(st, v - 1) else last
-            s = S_BD + min(max(pbd, -3), 3) + 3
-            if cur[s] >= starts[s + 1]:
-                return out, ERR_STREAM, s
-            bd = values[cur[s]]
-            cur[s] += 1
-            if bd < -WALK or bd > WALK:
-                return out, ERR_STREAM, s
-            pbd = bd
-            if bd == 0:
+            j = -1
+            for i in range(N_UNARY):
+                s = S_BD + N_BDC * i + pbd
+                if cur[s] >= starts[s + 1]:
+                    return out, ERR_STREAM, s
+                go = values[cur[s]]
+                cur[s] += 1
+                if go == 0:
+                    j = i
+                    break
+                if go != 1:
+                    return out, ERR_STREAM, s
+            if j < 0:
+                s = S_FAR
+                if cur[s] >= starts[s + 1]:
+                    return out, ERR_STREAM, s
+                far = values[cur[s]]
+                cur[s] += 1
+                if far < 0 or far > 2 * WALK:
+                    return out, ERR_STREAM, s
+                j = far + N_UNARY - 1 if far > 0 else -1
+            pbd = 2 if j < 0 else min(j, 2)
+            if j < 0:
                 r, ok = _take(values, cur, starts, S_A)
                 if not ok:
                     return out, ERR_STREAM, S_A
@@ -307,8 +317,8 @@ def decode_faces(values, starts, n_faces, n_vertices):
                 if a < 0 or a > v or b < 0 or b > v:
                     return out, ERR_VERTEX, S_B
             else:
-                b, a = _walk(st, x, bd - 1 if bd > 0 else bd)
-                if b < 0:
+                j, b, a = _scan(st, x, j, -1, -1)
+                if j < 0:
                     return out, ERR_BOUNDARY, s
             while True:
                 out[done, 0], out[done, 1], out[done, 2] = v, a, b

@@ -344,7 +344,8 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
  */
 export function decodeSweep(bytes, start, end, T, V) {
   const NC = 16;
-  const NB = 7;
+  const NB = 3; // BD contexts κ
+  const NU = 4; // unary BD decisions before FAR
   const NM = 3;
   const WALK = 24;
   const c0 = new Cursor(bytes, start, end, WHAT);
@@ -357,11 +358,16 @@ export function decodeSweep(bytes, start, end, T, V) {
   const bs = new BlockStream(bytes, c0.pos, end, WHAT, true);
   const read = (n) => bs.block(n, new Float64Array(n));
   const countOf = (block, x) => block.reduce((a, y) => a + (y === x ? 1 : 0), 0);
-  const blocks = stated.map(read); // COUNT, BD, MORE
-  let escapes = 0;
-  for (let i = NC; i < NC + NB; i++) escapes += countOf(blocks[i], 0);
+  const blocks = stated.slice(0, NC + NB).map(read); // COUNT, BD[κ] (i = 0)
+  // BD[3 i + κ] (i ≥ 1): the 1s of BD[3 (i − 1) + κ]; FAR: the 1s of the last BD row
+  for (let i = NB; i < NB * NU; i++) blocks.push(read(countOf(blocks[NC + i - NB], 1)));
+  let far = 0;
+  for (let i = NC + NB * (NU - 1); i < NC + NB * NU; i++) far += countOf(blocks[i], 1);
+  blocks.push(read(far));
+  const escapes = countOf(blocks[NC + NB * NU], 0);
+  for (let i = 0; i < NM; i++) blocks.push(read(stated[NC + NB + i])); // MORE
   let turns = 0;
-  for (let i = NC + NB; i < NC + NB + NM; i++) turns += countOf(blocks[i], 0);
+  for (let i = NC + NB * NU + 1; i < NC + NB * NU + 1 + NM; i++) turns += countOf(blocks[i], 0);
   const csel = read(turns);
   const ints = [read(escapes), read(escapes), read(countOf(csel, 1))]; // A, B, C
   const mcount = new Array(29).fill(0);
@@ -376,8 +382,9 @@ export function decodeSweep(bytes, start, end, T, V) {
   for (let e = 2; e <= 28; e++) mant[e] = new Stream(read(mcount[e]), `MANT[${e}]`, 0, 2 ** (e - 1) - 1);
   bs.finish();
   const COUNT = blocks.slice(0, NC).map((b, i) => new Stream(b, `COUNT[${i}]`, -(2 ** 31), 2 ** 31));
-  const BD = blocks.slice(NC, NC + NB).map((b, i) => new Stream(b, `BD[${i}]`, -WALK, WALK));
-  const MORE = blocks.slice(NC + NB).map((b, i) => new Stream(b, `MORE[${i}]`, 0, 1));
+  const BD = blocks.slice(NC, NC + NB * NU).map((b, i) => new Stream(b, `BD[${i}]`, 0, 1));
+  const FAR = new Stream(blocks[NC + NB * NU], 'FAR', 0, 2 * WALK);
+  const MORE = blocks.slice(NC + NB * NU + 1).map((b, i) => new Stream(b, `MORE[${i}]`, 0, 1));
   const CSEL = new Stream(csel, 'CSEL', 0, 1);
   const [A, B, C] = ints.map((b, i) => new Stream(b, 'ABC'[i], -28, 28));
   const integer = (s) => {
@@ -424,19 +431,36 @@ export function decodeSweep(bytes, start, end, T, V) {
     return g < 0 ? -1 : gsrc[g];
   };
   const hasOpen = (x) => x >= 0 && (nextOut(x) >= 0 || nextIn(x) >= 0);
-  // The open edge [src, dst] at signed distance d along the boundary from x.
-  const walk = (x, d) => {
-    const forward = d >= 0;
-    const steps = forward ? d : -1 - d;
+  // The open edge [src, dst] of rank j among the boundary positions from anchor x.
+  const scan = (x, j) => {
+    let rank = 0;
     let p = x;
-    for (let i = 0; x >= 0 && i <= steps; i++) {
-      const q = forward ? nextOut(p) : nextIn(p);
-      if (q < 0) break;
-      if (i === steps) return forward ? [p, q] : [q, p];
-      p = q;
-      if (p === x) break;
+    let r = x;
+    let live = x >= 0;
+    let rlive = x >= 0;
+    for (let i = 0; i < WALK && (live || rlive); i++) {
+      if (live) {
+        const q = nextOut(p);
+        if (q < 0) live = false;
+        else {
+          if (rank === j) return [p, q];
+          rank += 1;
+          p = q;
+          live = p !== x;
+        }
+      }
+      if (rlive) {
+        const q = nextIn(r);
+        if (q < 0) rlive = false;
+        else {
+          if (rank === j) return [q, r];
+          rank += 1;
+          r = q;
+          rlive = r !== x;
+        }
+      }
     }
-    throw fail(`no open edge at boundary distance ${d} from vertex ${x}`);
+    throw fail(`no open edge of boundary rank ${j} from vertex ${x}`);
   };
   const corner = (c, v) => {
     if (!(c >= 0 && c <= v)) throw fail(`corner ${c} of a triangle at vertex ${v}, expected in [0, ${v}]`);
@@ -447,7 +471,7 @@ export function decodeSweep(bytes, start, end, T, V) {
   let t = 0;
   let p1 = 0;
   let p2 = 0;
-  let pbd = 3;
+  let pbd = 0;
   let last = -1;
   for (let v = 0; v < V; v++) {
     const count = p1 + COUNT[4 * Math.min(p1, 3) + Math.min(p2, 3)].next();
@@ -457,15 +481,25 @@ export function decodeSweep(bytes, start, end, T, V) {
     let left = count;
     while (left > 0) {
       const x = hasOpen(v - 1) ? v - 1 : last;
-      const bd = BD[Math.min(Math.max(pbd, -3), 3) + 3].next();
-      pbd = bd;
+      let j = -1;
+      for (let i = 0; i < NU; i++) {
+        if (BD[NB * i + pbd].next() === 0) {
+          j = i;
+          break;
+        }
+      }
+      if (j < 0) {
+        const f = FAR.next();
+        if (f > 0) j = f + NU - 1;
+      }
+      pbd = j < 0 ? 2 : Math.min(j, 2);
       let a;
       let b;
-      if (bd === 0) {
+      if (j < 0) {
         a = corner(v - integer(A), v);
         b = corner(a + integer(B), v);
       } else {
-        [b, a] = walk(x, bd > 0 ? bd - 1 : bd);
+        [b, a] = scan(x, j);
       }
       for (;;) {
         faces[3 * t] = v;
@@ -492,7 +526,7 @@ export function decodeSweep(bytes, start, end, T, V) {
     }
   }
   if (t !== T) throw fail(`${t} triangles decoded, HEAD.T = ${T}`);
-  for (const s of [...COUNT, ...BD, ...MORE, CSEL, A, B, C, ...mant.slice(2)]) {
+  for (const s of [...COUNT, ...BD, FAR, ...MORE, CSEL, A, B, C, ...mant.slice(2)]) {
     if (s.pos !== s.values.length) throw fail(`stream ${s.name} has ${s.values.length - s.pos} symbol(s) left after the last vertex`);
   }
   return faces;
