@@ -56,6 +56,25 @@ def test_round_trip_keeps_the_oriented_triangles_in_sweep_order(name):
     assert (back[:, 0] == back.max(axis=1)).all() and (np.diff(back[:, 0]) >= 0).all()
 
 
+def test_canonical_faces_is_one_form_per_oriented_triangle():
+    # a repeated index: (5, 5, 6) and (5, 6, 5) are rotations of one triangle; (5, 6, 6) is not
+    np.testing.assert_array_equal(canonical_faces([[5, 6, 5], [6, 5, 5]]), [[5, 5, 6]] * 2)
+    assert not np.array_equal(canonical_faces([[5, 6, 6]]), canonical_faces([[5, 5, 6]]))
+    np.testing.assert_array_equal(canonical_faces([[2, 0, 1], [3, 2, 1]]), [[0, 1, 2], [1, 3, 2]])
+
+
+def test_random_soups_round_trip():
+    # triangle soups over few vertices: repeated corners, duplicates, unreferenced vertices
+    rng = np.random.default_rng(1)
+    for size in range(1, 60, 3):
+        n = int(rng.integers(1, 12))
+        faces = rng.integers(0, n, size=(size, 3))
+        faces = np.concatenate([faces, faces[: size // 3]])
+        data = encode_faces_sweep(faces, n)
+        back = decode_faces_sweep(data, n_faces=len(faces), n_vertices=n, offset=0)
+        np.testing.assert_array_equal(canonical_faces(back), canonical_faces(faces))
+
+
 def test_symbol_counts_on_hand_built_meshes():
     # tetrahedron: vertex 2 opens with an escape (nothing decoded yet: four BD 1s, FAR 0,
     # a = 2 − 2, b = a + 1), vertex 3 closes it with one fan of three triangles at rank 2,

@@ -215,12 +215,18 @@ def traversal_order(faces, n_vertices: int) -> np.ndarray:
 
 
 def canonical_faces(faces) -> np.ndarray:
-    """The triangles rotated to start at their smallest index, sorted: equal for two face lists
-    exactly when they hold the same oriented triangles (what codec 2 keeps)."""
+    """The triangles rotated to their lexicographically least rotation (the one starting at the
+    smallest index; of (5, 5, 6) and (5, 6, 5), the first), sorted: equal for two face lists
+    exactly when they hold the same oriented triangles (what codecs 2 and 4 keep)."""
     f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    r = np.argmin(f, axis=1)
     rows = np.arange(len(f))[:, None]
-    g = f[rows, (r[:, None] + np.arange(3)) % 3]
+    rots = [f[rows, (r + np.arange(3)) % 3] for r in range(3)]
+    g = rots[0]
+    for h in rots[1:]:
+        less = (h[:, 0] < g[:, 0]) | (h[:, 0] == g[:, 0]) & (
+            (h[:, 1] < g[:, 1]) | (h[:, 1] == g[:, 1]) & (h[:, 2] < g[:, 2])
+        )
+        g = np.where(less[:, None], h, g)
     return g[np.lexsort(g.T[::-1])] if len(g) else g
 
 
