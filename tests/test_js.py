@@ -246,6 +246,13 @@ def _hostile_variants(clip) -> dict[str, bytes]:
     assert head["faces_codec"] == 2
     over = face[:2] + leb(14 * head["faces"] + 17, 5) + face[end:]
     traversal[at] = Chunk(_container.FACES, over, traversal[at].required)
+    # FACES codec 4: one vertex count too many (the first stated count + 1), and a truncation
+    minor_s, sweep = unpack((ROOT / "spec/vectors/faces_vertex_order.apca").read_bytes())
+    at = next(i for i, c in enumerate(sweep) if c.type == _container.FACES)
+    face, flag = sweep[at].payload, sweep[at].required
+    assert face[0] < 0x7F  # one varint byte: COUNT[0]'s count
+    more = [*sweep[:at], Chunk(_container.FACES, bytes([face[0] + 1]) + face[1:], flag)]
+    cut = [*sweep[:at], Chunk(_container.FACES, face[:-5], flag)]
     size = 0
     while mean[size] & 0x80:
         size += 1
@@ -261,6 +268,9 @@ def _hostile_variants(clip) -> dict[str, bytes]:
         "faces_flag_clear": (rebuilt(flags={_container.FACES: False}), False),
         "lc_above_l": (lc_above_l, False),
         "faces_counts_over_bound": (pack(traversal, minor=minor_t), False),
+        "sweep_vertex_counts": (pack(more + sweep[at + 1 :], minor=minor_s), False),
+        "sweep_truncated": (pack(cut + sweep[at + 1 :], minor=minor_s), False),
+        "sweep_valid": (pack(sweep, minor=minor_s), True),
     }
 
 
@@ -268,6 +278,7 @@ def _hostile_variants(clip) -> dict[str, bytes]:
 _WHY = {
     "lc_above_l": ("L_c above its row's bound L", "above the row's L"),
     "faces_counts_over_bound": ("at most", "14·T + 16"),
+    "sweep_vertex_counts": ("vertex counts", "vertex counts (COUNT)"),
     "varint_2_32": ("exceeds 32 bits", "above 2^32 - 1"),
     "mean_flag_clear": ("MEAN has its required flag clear", "MEAN: required flag clear"),
 }
