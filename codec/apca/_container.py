@@ -22,7 +22,7 @@ from ._errors import ApcaFormatError, ApcaVersionError
 
 MAGIC = b"APCA"
 MAJOR = 1
-MINOR = 4
+MINOR = 5
 
 # Preamble: magic, major, minor, flags, total length, table length, table CRC-32 (little-endian).
 PREAMBLE = struct.Struct("<4sBBHIII")
@@ -54,6 +54,7 @@ CHUNK_NAMES = {
     JOINTS: "JOINTS",
 }
 MINOR_OF_SKIN = 4  # HEAD.skin, SKIN and JOINTS
+MINOR_OF_SKIN_TREE = 5  # HEAD.skin.tree: a joint hierarchy and local tracks in JOINTS
 
 # Lossless-stage codec ids (HEAD key "entropy").
 ENTROPY_ZSTD_PLANES = 1
@@ -295,7 +296,7 @@ def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> byte
     check_stream_sizes(fields, {c.type: (c.payload, 0) for c in chunks}, writing=True)
     minor = max(MINOR_OF_CODEC[fields["entropy"]], MINOR_OF_FACES[envelope.faces_codec])
     if "skin" in fields:
-        minor = max(minor, MINOR_OF_SKIN)
+        minor = max(minor, MINOR_OF_SKIN_TREE if "tree" in fields["skin"] else MINOR_OF_SKIN)
     return pack(chunks, minor=minor)
 
 
@@ -415,7 +416,7 @@ def parse_head(payload: bytes, at: int) -> dict[str, Any]:
 
 
 def _check_skin(head: dict[str, Any], at: int) -> None:
-    """HEAD.skin (spec §4, since 1.4): B, K, q, rot, trans, order."""
+    """HEAD.skin (spec §4, since 1.4): B, K, q, rot, trans, order, and since 1.5 tree."""
     skin = head["skin"]
     if not isinstance(skin, dict):
         raise ApcaFormatError(f"HEAD field 'skin': expected a map, got {skin!r:.80}", offset=at)
@@ -442,6 +443,8 @@ def _check_skin(head: dict[str, Any], at: int) -> None:
             raise ApcaFormatError(
                 f"HEAD skin.{name}: expected a positive float, got {v!r}", offset=at
             )
+    if "tree" in skin and (type(skin["tree"]) is not int or skin["tree"] != 1):
+        raise ApcaFormatError(f"HEAD skin.tree: expected 1, got {skin['tree']!r}", offset=at)
 
 
 def stream_codes(head: dict[str, Any]) -> dict[int, int]:
@@ -457,7 +460,9 @@ def stream_codes(head: dict[str, Any]) -> dict[int, int]:
     if "skin" in head:
         skin = head["skin"]
         codes[SKIN] = (2 * skin["K"] - 1) * V
-        codes[JOINTS] = 3 * skin["B"] + 7 * F * skin["B"]
+        b = skin["B"]
+        # With a hierarchy (1.5): B parents, and 3 rotation codes per bone and frame, not 4.
+        codes[JOINTS] = 4 * b + 6 * F * b if "tree" in skin else 3 * b + 7 * F * b
     return codes
 
 

@@ -154,6 +154,12 @@ def _decode_skin(data: bytes, head: dict[str, Any], by_type, minor: int) -> Skin
             f"HEAD skin needs format 1.{_container.MINOR_OF_SKIN}, the file says 1.{minor}",
             offset=by_type[_container.HEAD][1],
         )
+    if "tree" in head["skin"] and minor < _container.MINOR_OF_SKIN_TREE:
+        raise ApcaFormatError(
+            f"HEAD skin.tree needs format 1.{_container.MINOR_OF_SKIN_TREE}, the file says "
+            f"1.{minor}",
+            offset=by_type[_container.HEAD][1],
+        )
     for name, found in chunks.items():
         if found is None:
             raise ApcaFormatError(f"required chunk {name} is missing", offset=len(data))

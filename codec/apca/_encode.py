@@ -540,6 +540,17 @@ def _check_skinning(skin, shape):
         raise ValueError(f"skin: indices must lie in [0, {b - 1}]")
     if not all(np.isfinite(a).all() for a in (rest, w, rot, tr)):
         raise ValueError("skin: rest, weights, rotations and translations must be finite")
+    parents = getattr(skin, "parents", None)
+    if parents is not None:
+        par = np.asarray(parents)
+        if par.shape != (b,) or not np.issubdtype(par.dtype, np.integer):
+            raise ValueError(f"skin.parents must be {b} integers (one per bone), got {par.shape}")
+        bad = np.flatnonzero((par < -1) | (par >= np.arange(b)))
+        if len(bad):
+            raise ValueError(
+                f"skin.parents: bone {bad[0]}'s parent {par[bad[0]]} must lie in "
+                f"[-1, {bad[0] - 1}] (-1 a root, parents before children)"
+            )
     return skin
 
 
@@ -550,6 +561,7 @@ class _Skinning:
     weights: np.ndarray
     rotations: np.ndarray
     translations: np.ndarray
+    parents: np.ndarray | None = None  # a joint hierarchy (1.5), bones are not permuted
 
 
 def _permuted_skinning(source, perm):
@@ -562,6 +574,7 @@ def _permuted_skinning(source, perm):
         np.asarray(source.weights)[perm],
         np.asarray(source.rotations),
         np.asarray(source.translations),
+        getattr(source, "parents", None),
     )
 
 

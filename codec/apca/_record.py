@@ -12,9 +12,9 @@ applied before skinning as UsdSkel blend shapes and glTF morph targets are.
 A `Record` is a JAX pytree once JAX is loaded (registered by `register_pytree`, which
 `apca.jax_frames`' module calls, and at import of this module when JAX is already imported):
 `mean`, `bases`, `coeffs` and `affine` are its leaves; `faces`, `fps`, `metadata` and `params`
-are static (a skin adds its weights, rotations and translations as leaves; its indices are
-static). So `jax.jit(apca.jax_frames)(record)` works, and `jax.vmap` over records whose
-leaves are stacked along a new first axis (equal shapes and equal static fields) decodes a
+are static (a skin adds its weights, rotations and translations as leaves; its indices, parents
+and pivots are static). So `jax.jit(apca.jax_frames)(record)` works, and `jax.vmap` over records
+whose leaves are stacked along a new first axis (equal shapes and equal static fields) decodes a
 batch. Importing this module never imports JAX.
 """
 
@@ -39,6 +39,12 @@ class Skin:
         rotations: float64 [F, B, 4], per frame and bone a quaternion (w, x, y, z); its rotation
             is `quaternion_matrices`' (a non-unit quaternion is normalised, zero gives I).
         translations: float64 [F, B, 3], per frame and bone the translation tau.
+        parents: int32 [B], a joint hierarchy (format 1.5): each bone's parent (-1 a root,
+            parents before children), or None (independent bones). Informative for the record's
+            frames (rotations and translations are the composed world values); writers author
+            the skeleton as that tree.
+        pivots: float64 [B, 3], each bone's pivot (its joint's position in the rest pose: bone
+            b maps it to R c + tau), or None.
 
     Vertex v of frame t is S_t(v) = sum_k weights[v, k] (R_{t,b} Y_t(v) + tau_{t,b}),
     b = indices[v, k], where Y_t is the record's per-axis PCA shape of frame t.
@@ -48,6 +54,8 @@ class Skin:
     weights: np.ndarray
     rotations: np.ndarray
     translations: np.ndarray
+    parents: np.ndarray | None = None
+    pivots: np.ndarray | None = None
 
     def __post_init__(self):
         idx, w = np.shape(self.indices), np.shape(self.weights)
@@ -66,6 +74,20 @@ class Skin:
             and not 0 <= int(np.min(self.indices)) <= int(np.max(self.indices)) < max(rot[1], 1)
         ):
             raise ValueError(f"Skin indices must lie in [0, {rot[1]}) (B bones)")
+        if self.parents is not None:
+            par = np.asarray(self.parents)
+            if par.shape != (rot[1],) or not np.issubdtype(par.dtype, np.integer):
+                raise ValueError(f"Skin parents must be B = {rot[1]} integers, got {par.shape}")
+            bad = np.flatnonzero((par < -1) | (par >= np.arange(rot[1])))
+            if len(bad):
+                raise ValueError(
+                    f"Skin parents: bone {bad[0]}'s parent {par[bad[0]]} must lie in "
+                    f"[-1, {bad[0] - 1}] (parents before children)"
+                )
+        if self.pivots is not None and np.shape(self.pivots) != (rot[1], 3):
+            raise ValueError(
+                f"Skin pivots must be [B, 3] = {(rot[1], 3)}, got {np.shape(self.pivots)}"
+            )
 
     @property
     def n_bones(self) -> int:
@@ -203,12 +225,15 @@ class _Static:
     skin's indices are equal (JAX compares treedefs to reuse a compiled function), hashed
     cheaply."""
 
-    __slots__ = ("faces", "fps", "metadata", "params", "indices")
+    __slots__ = ("faces", "fps", "metadata", "params", "indices", "parents", "pivots")
 
     def __init__(self, record: Record):
         self.faces, self.fps = record.faces, record.fps
         self.metadata, self.params = record.metadata, record.params
-        self.indices = None if record.skin is None else record.skin.indices
+        skin = record.skin
+        self.indices = None if skin is None else skin.indices
+        self.parents = None if skin is None else skin.parents
+        self.pivots = None if skin is None else skin.pivots
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, _Static):
@@ -216,6 +241,8 @@ class _Static:
         return (
             _same_array(self.faces, other.faces)
             and _same_array(self.indices, other.indices)
+            and _same_array(self.parents, other.parents)
+            and _same_array(self.pivots, other.pivots)
             and self.fps == other.fps
             and self.metadata == other.metadata
             and self.params == other.params
@@ -249,6 +276,8 @@ def _unflatten(static: _Static, leaves) -> Record:
     if static.indices is not None:
         skin = object.__new__(Skin)
         object.__setattr__(skin, "indices", static.indices)
+        object.__setattr__(skin, "parents", static.parents)
+        object.__setattr__(skin, "pivots", static.pivots)
         for name, value in zip(_SKIN_LEAVES, leaves[4]):
             object.__setattr__(skin, name, value)
     values = dict(mean=mean, bases=tuple(bases), coeffs=tuple(coeffs), affine=affine)

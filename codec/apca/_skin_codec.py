@@ -11,6 +11,15 @@ codec (§6.3, §6.5):
   0 as is, later frames as residuals of a first- or second-order predictor along time, one
   block per bone and kind (bones move by different amounts).
 
+Format 1.5 adds a joint hierarchy (HEAD.skin.tree): JOINTS then opens with a parent per bone
+and holds each bone's motion relative to its parent, its rotation as modified Rodrigues
+parameters (3 values, a rational map to the unit quaternion: no transcendental function, so
+every decoder composes the same binary64 tree) and its pivot's displacement from where the
+parent carries it. A skeleton animated by joint rotations then has near-constant local tracks
+(bone offsets cost nothing after frame 0). The encoder quantises root to leaf in closed loop:
+each bone's local target is taken against its parent's *decoded* world transform, so the error
+does not accumulate down chains.
+
 The encoder quantises the skin first (`quantise_skin`: weights by largest remainders, the
 quaternions' signs made continuous in time) and computes the residual in rest space with the
 quantised skin (`rest_residual`), so the PCA codes what the skin misses, its own quantisation
@@ -19,7 +28,9 @@ error included.
 based on: Le & Deng, "Smooth Skinning Decomposition with Rigid Bones", ACM TOG 31(6), 2012 (a
 vertex cache as bones, weights and per-frame transforms); Magnenat-Thalmann, Laperrière &
 Thalmann, "Joint-dependent local deformations for hand animation and object grasping",
-Graphics Interface 1988 (linear blend skinning).
+Graphics Interface 1988 (linear blend skinning); Schaub & Junkins, "Stereographic orientation
+parameters for attitude dynamics", J. Astronautical Sciences 44(1), 1996 (modified Rodrigues
+parameters).
 """
 
 from __future__ import annotations
@@ -53,6 +64,9 @@ class CodedSkin:
     rot_step: float  # HEAD.skin.rot
     trans_step: float  # HEAD.skin.trans
     order: int = 1  # HEAD.skin.order
+    # HEAD.skin.tree (1.5): parent per bone (−1 root, parents first); rotations then hold the
+    # local modified Rodrigues codes [F, B, 3], translations the local displacements.
+    parents: np.ndarray | None = None
 
     @property
     def n_bones(self) -> int:
@@ -67,10 +81,21 @@ class CodedSkin:
             "rot": float(self.rot_step),
             "trans": float(self.trans_step),
             "order": int(self.order),
+            **({} if self.parents is None else {"tree": 1}),
         }
 
     def skin(self) -> Skin:
-        """The dequantised skin, exactly as a decoder computes it (spec §5.2)."""
+        """The dequantised skin, exactly as a decoder computes it (spec §5.2, §5.3)."""
+        if self.parents is not None:
+            return tree_from_codes(
+                self.indices,
+                self.weights,
+                self.rotations,
+                self.translations,
+                self.pivots,
+                self.parents,
+                self.head(),
+            )
         return skin_from_codes(
             self.indices, self.weights, self.rotations, self.translations, self.pivots, self.head()
         )
@@ -80,7 +105,9 @@ class CodedSkin:
         return {
             "SKIN": encode_blocks(skin_blocks(self.indices, self.weights), skew=skew),
             "JOINTS": encode_blocks(
-                joint_blocks(self.pivots, self.rotations, self.translations, self.order),
+                joint_blocks(
+                    self.pivots, self.rotations, self.translations, self.order, self.parents
+                ),
                 skew=skew,
             ),
         }
@@ -107,6 +134,76 @@ def skin_from_codes(indices, weights, rotations, displacements, pivots, head) ->
         weights=np.asarray(weights, np.float64) * 2.0 ** -int(head["q"]),
         rotations=q,
         translations=tau,
+    )
+
+
+def quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a ⊗ b [..., 4] (Hamilton, (w, x, y, z)), in spec §5.3's operation order."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a, np.float64), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b, np.float64), -1, 0)
+    return np.stack(
+        [
+            ((aw * bw - ax * bx) - ay * by) - az * bz,
+            ((aw * bx + ax * bw) + ay * bz) - az * by,
+            ((aw * by - ax * bz) + ay * bw) + az * bx,
+            ((aw * bz + ax * by) - ay * bx) + az * bw,
+        ],
+        -1,
+    )
+
+
+def mrp_quaternions(p: np.ndarray) -> np.ndarray:
+    """Unit quaternions [..., 4] of modified Rodrigues parameters p [..., 3] (spec §5.3):
+    n = (p_x² + p_y²) + p_z², e = 1 + n, q = ((1 − n)/e, 2p_x/e, 2p_y/e, 2p_z/e)."""
+    p = np.asarray(p, np.float64)
+    n = (p[..., 0] * p[..., 0] + p[..., 1] * p[..., 1]) + p[..., 2] * p[..., 2]
+    e = 1.0 + n
+    return np.concatenate([((1.0 - n) / e)[..., None], (2.0 * p) / e[..., None]], -1)
+
+
+def _turn(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """r v for matrices [..., 3, 3] and vectors [..., 3], each row left to right."""
+    return (r[..., 0] * v[..., None, 0] + r[..., 1] * v[..., None, 1]) + r[..., 2] * v[..., None, 2]
+
+
+def tree_world(parents, local, displacement, pivots):
+    """World quaternions [F, B, 4] and pivot positions [F, B, 3] of a hierarchy's local tracks
+    (binary64, spec §5.3): root to leaf, Q_b = Q_parent ⊗ q(local_b) (a root: q(local_b)) and
+    p_b = p_parent + R(Q_parent) ((c_b − c_parent) + displacement_b) (a root: c_b + its
+    displacement), bone by bone in index order (parents come first)."""
+    lq = mrp_quaternions(local)
+    c = np.asarray(pivots, np.float64)
+    d = np.asarray(displacement, np.float64)
+    world, where = np.empty(lq.shape), np.empty(d.shape)
+    for b, parent in enumerate(np.asarray(parents, np.int64)):
+        if parent < 0:
+            world[:, b], where[:, b] = lq[:, b], c[b] + d[:, b]
+            continue
+        world[:, b] = quaternion_product(world[:, parent], lq[:, b])
+        offset = (c[b] - c[parent]) + d[:, b]
+        where[:, b] = where[:, parent] + _turn(quaternion_matrices(world[:, parent]), offset)
+    return world, where
+
+
+def tree_from_codes(indices, weights, local, displacements, pivots, parents, head) -> Skin:
+    """spec §5.3: the Skin of a hierarchy's codes. P = code · rot, c = code · trans,
+    D = code · trans, then `tree_world`, and τ_b = p_b − R(Q_b) c_b (each row left to right)."""
+    step = float(head["trans"])
+    c = np.asarray(pivots, np.float64) * step
+    world, where = tree_world(
+        parents,
+        np.asarray(local, np.float64) * float(head["rot"]),
+        np.asarray(displacements, np.float64) * step,
+        c,
+    )
+    tau = where - _turn(quaternion_matrices(world), np.broadcast_to(c, where.shape))
+    return Skin(
+        indices=np.asarray(indices, np.int32),
+        weights=np.asarray(weights, np.float64) * 2.0 ** -int(head["q"]),
+        rotations=world,
+        translations=tau,
+        parents=np.asarray(parents, np.int32),
+        pivots=c,
     )
 
 
@@ -137,12 +234,21 @@ def _time_reconstruct(first: np.ndarray, r: np.ndarray, order: int) -> np.ndarra
 
 
 def joint_blocks(
-    pivots: np.ndarray, qrot: np.ndarray, qtrans: np.ndarray, order: int
+    pivots: np.ndarray,
+    qrot: np.ndarray,
+    qtrans: np.ndarray,
+    order: int,
+    parents: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """JOINTS' blocks (spec §6.7): the pivots (3B), frame 0's rotations (4B) and displacements
     (3B), then per bone its rotation residuals (4(F − 1), frame by frame), then per bone its
-    displacement residuals (3(F − 1))."""
+    displacement residuals (3(F − 1)). With a hierarchy (1.5): parent + 1 per bone (B), the
+    pivots (3B), frame 0's local rotations (3B) and displacements (3B), then all rotation
+    residuals (3B(F − 1)) and all displacement residuals (3B(F − 1)), frame-major: local tracks
+    move alike across bones (one code table each measures smaller than one per bone)."""
     rr, rt = _time_residual(qrot, order), _time_residual(qtrans, order)
+    if parents is not None:
+        return [np.asarray(parents, np.int64) + 1, pivots, qrot[0], qtrans[0], rr, rt]
     b = qrot.shape[1]
     return (
         [pivots, qrot[0], qtrans[0]] + [rr[:, j] for j in range(b)] + [rt[:, j] for j in range(b)]
@@ -176,6 +282,27 @@ def unpack_skin(
         )
     payload, at = payloads["JOINTS"]
     f1 = n_frames - 1
+    tree = "tree" in skin
+    if tree:
+        jb = decode_blocks(
+            payload,
+            [b, 3 * b, 3 * b, 3 * b, 3 * b * f1, 3 * b * f1],
+            what="JOINTS",
+            offset=at,
+            skew=skew,
+        )
+        parents = jb[0] - 1
+        bad = np.flatnonzero((parents < -1) | (parents >= np.arange(b)))
+        if len(bad):
+            raise ApcaFormatError(
+                f"JOINTS: bone {bad[0]}'s parent {parents[bad[0]]} must lie in [-1, {bad[0] - 1}] "
+                "(-1 a root, parents before children)",
+                offset=at,
+            )
+        qrot = _time_reconstruct(jb[2].reshape(b, 3), jb[4].reshape(f1, b, 3), order)
+        qtrans = _time_reconstruct(jb[3].reshape(b, 3), jb[5].reshape(f1, b, 3), order)
+        pivots = jb[1].reshape(b, 3)
+        return tree_from_codes(indices, weights, qrot, qtrans, pivots, parents, skin)
     jb = decode_blocks(
         payload,
         [3 * b, 4 * b, 3 * b] + [4 * f1] * b + [3 * f1] * b,
@@ -300,7 +427,101 @@ def quantise_skin(
         if best is None or bits_est < best[0]:
             best = (bits_est, order, qrot, qtrans)
     _, order, qrot, qtrans = best
-    return CodedSkin(idx, wcodes, qrot, qtrans, qpivot, bits, rot_step, trans_step, order)
+    coded = CodedSkin(idx, wcodes, qrot, qtrans, qpivot, bits, rot_step, trans_step, order)
+    parents = getattr(skinning, "parents", None)
+    if parents is None or b < 2:
+        return coded
+    # With a hierarchy, the smaller of world and local tracks (their errors are alike: each
+    # bone within its own steps).
+    tree_bits, tree = _tree_coded(
+        coded, quats, rot, tr, np.asarray(parents, np.int64), centre, rest, w, deadzone
+    )
+    return tree if tree_bits < best[0] else coded
+
+
+def joint_centres(rot, tr, parents, centre, *, regulariser: float = 1e-6) -> np.ndarray:
+    """Pivots [B, 3] for a hierarchy: per bone the point its own and its parent's transforms
+    move alike over the frames, min Σ_t |(R_b − R_p) c − (τ_p − τ_b)|² + λ F |c − centre_b|²
+    (its joint; λ ties it to the centroid `centre` along a hinge's axis, where any point will
+    do). A root keeps its centroid. Then a bone's offset from its parent is the same in every
+    frame, and its local translation track is constant."""
+    out = np.array(centre, np.float64)
+    f = len(rot)
+    lam = regulariser * f
+    for b, parent in enumerate(parents):
+        if parent < 0:
+            continue
+        a = (rot[:, b] - rot[:, parent]).reshape(-1, 3)
+        rhs = (tr[:, parent] - tr[:, b]).reshape(-1)
+        out[b] = np.linalg.solve(a.T @ a + lam * np.eye(3), a.T @ rhs + lam * centre[b])
+    return out
+
+
+def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone):
+    """(estimated bits, CodedSkin) of the hierarchy's local tracks (1.5, spec §5.3), root to
+    leaf in closed loop: each bone's local rotation (modified Rodrigues parameters, step
+    `trans / (4 d)`: an angle θ is 4 tan(θ/4) ≈ θ of them) and displacement are the targets
+    against its parent's decoded world transform, so each bone's error stays within its own
+    steps however deep the chain."""
+    from ._search import _entropy_bits
+
+    step = world.trans_step
+    pivots = joint_centres(rot, tr, parents, centre)
+    qpivot = np.rint(pivots / step).astype(np.int64)
+    c = qpivot * step
+    idx = world.indices
+    b = len(parents)
+    mass, spread_sq = np.zeros(b), np.zeros(b)
+    np.add.at(mass, idx, w)
+    np.add.at(spread_sq, idx, w * ((rest[:, None] - c[idx]) ** 2).sum(-1))
+    reach = float(np.sqrt(spread_sq / np.where(mass > 0, mass, 1.0)).max()) or 1.0
+    rot_step = _pow2(step / (4.0 * reach))
+    where = np.einsum("fbij,bj->fbi", rot, c) + tr  # each pivot's target position
+    conj = np.array([1.0, -1.0, -1.0, -1.0])
+    best = None
+    for order in ORDERS:
+        qrot = np.empty(quats.shape[:2] + (3,), np.int64)
+        qdisp = np.empty(tr.shape, np.int64)
+        got_q, got_p = np.empty(quats.shape), np.empty(tr.shape)
+        for j, parent in enumerate(parents):
+            if parent < 0:
+                local, disp = quats[:, j], where[:, j] - c[j]
+            else:
+                local = quaternion_product(got_q[:, parent] * conj, quats[:, j])
+                turn = quaternion_matrices(got_q[:, parent])
+                gap = where[:, j] - got_p[:, parent]
+                disp = np.einsum("fji,fj->fi", turn, gap) - (c[j] - c[parent])
+            local = local / np.linalg.norm(local, axis=-1, keepdims=True)
+            local = local * np.where(local[:, :1] < 0, -1.0, 1.0)
+            qrot[:, j] = closed_loop_codes(
+                local[:, 1:] / (1.0 + local[:, :1]) / rot_step, order, deadzone
+            )
+            qdisp[:, j] = closed_loop_codes(disp / step, order, deadzone)
+            lq = mrp_quaternions(qrot[:, j] * rot_step)
+            d = qdisp[:, j] * step
+            if parent < 0:
+                got_q[:, j], got_p[:, j] = lq, c[j] + d
+            else:
+                got_q[:, j] = quaternion_product(got_q[:, parent], lq)
+                offset = (c[j] - c[parent]) + d
+                got_p[:, j] = got_p[:, parent] + _turn(
+                    quaternion_matrices(got_q[:, parent]), offset
+                )
+        blocks = joint_blocks(qpivot, qrot, qdisp, order, parents)
+        bits_est = sum(_entropy_bits(x) for x in blocks)
+        if best is None or bits_est < best[0]:
+            best = (bits_est, order, qrot, qdisp)
+    bits_est, order, qrot, qdisp = best
+    coded = dataclasses.replace(
+        world,
+        rotations=qrot,
+        translations=qdisp,
+        pivots=qpivot,
+        rot_step=rot_step,
+        order=order,
+        parents=np.asarray(parents, np.int64),
+    )
+    return bits_est, coded
 
 
 def closed_loop_codes(x: np.ndarray, order: int, deadzone: float) -> np.ndarray:

@@ -418,8 +418,11 @@ def _skinned(
     affine: bool,
     seed: int,
     note: str,
+    parents: tuple[int, ...] | None = None,
 ) -> bytes:
-    """A format-1.4 file (spec §6.7): a skin of hashed integer codes over a grid's model."""
+    """A format-1.4 file (spec §6.7): a skin of hashed integer codes over a grid's model; with
+    `parents` a 1.5 file whose JOINTS hold a hierarchy's local tracks (modified Rodrigues
+    codes, 3 per bone and frame)."""
     n_vertices = len(uv)
     q_mean, q_bases, e, q_coeffs = _model(seed, n_frames, uv, ks)
     f1, b, k = n_frames, n_bones, influences
@@ -438,6 +441,8 @@ def _skinned(
     turn = _ints(seed + 202, b * 3, -40, 40).reshape(1, b, 3)
     rotations = np.concatenate([np.full((f1, b, 1), 4000), turn * t], 2)
     rotations += _ints(seed + 203, f1 * b * 4, -3, 3).reshape(f1, b, 4)
+    if parents is not None:  # local turns growing to ~0.2 rad (θ ≈ 4|p|, step 2^-12)
+        rotations = turn * t + _ints(seed + 207, f1 * b * 3, -3, 3).reshape(f1, b, 3)
     translations = _ints(seed + 204, b * 3, -50, 50).reshape(1, b, 3) * t
     translations += _ints(seed + 205, f1 * b * 3, -4, 4).reshape(f1, b, 3)
     pivots = np.stack([uv[:, 0].mean() * 997 + 0 * np.arange(b), 997 * np.arange(b), np.zeros(b)])
@@ -452,6 +457,7 @@ def _skinned(
         2.0**-12,
         1 / 1000,
         order,
+        None if parents is None else np.asarray(parents, np.int64),
     )
     levels = mesh_levels(_grid(*_shape_of(uv)), n_vertices) if predict else None
     w_rows = [
@@ -540,6 +546,22 @@ def built() -> dict[str, bytes]:
             seed=500,
             note="skinned with corrective shapes and an affine track",
         ),
+        # 1.5: a joint hierarchy (two chains from one root), local tracks, codec 3, order 2
+        "skin_hierarchy": _skinned(
+            n_frames=6,
+            uv=grid,
+            ks=(1, 0, 1),
+            n_bones=5,
+            influences=3,
+            bits=10,
+            order=2,
+            entropy=3,
+            predict=_container.PREDICT_MESH,
+            affine=True,
+            seed=600,
+            note="skinned by a joint hierarchy",
+            parents=(-1, 0, 1, 0, 3),
+        ),
     }
 
 
@@ -624,6 +646,12 @@ def expected(data: bytes) -> dict[str, np.ndarray]:
                 f"skin_{name}": np.ascontiguousarray(getattr(rec.skin, name))
                 for name in ("indices", "weights", "rotations", "translations")
             }
+        ),
+        # since 1.5: a hierarchy's parents and pivots
+        **(
+            {}
+            if rec.skin is None or rec.skin.parents is None
+            else {"skin_parents": rec.skin.parents, "skin_pivots": rec.skin.pivots}
         ),
     }
 

@@ -25,7 +25,7 @@ export { ApcaError, ApcaFormatError, ApcaVersionError };
 
 const MAGIC = [0x41, 0x50, 0x43, 0x41];
 const CHUNK = { HEAD: 1, MEAN: 2, BASES: 3, COEFFS: 4, AFFINE: 5, FACES: 6, META: 7, SKIN: 8, JOINTS: 9 };
-const MINOR = 4; // the newest minor version this decoder implements
+const MINOR = 5; // the newest minor version this decoder implements
 const CHUNK_NAME = Object.fromEntries(Object.entries(CHUNK).map(([k, v]) => [v, k]));
 const AXES = 'xyz';
 
@@ -198,6 +198,7 @@ export function readHead(map) {
       order: intField(m, 'order', 1, 2),
       rot: positive(m.get('rot'), 'skin.rot', false, true),
       trans: positive(m.get('trans'), 'skin.trans', false, true),
+      tree: m.has('tree') ? intField(m, 'tree', 1, 1) : 0,
     };
   }
   return { F, V, T, k, fps, affine, entropy, predict, predictW, faces, skin, steps: st, encoder: unbox(encoder ?? new Map()) };
@@ -552,6 +553,7 @@ function decodeSkin(bytes, span, head) {
     }
   }
   const js = new BlockStream(bytes, ...span(CHUNK.JOINTS), 'JOINTS', signed);
+  if (head.skin.tree) return decodeTree(js, head, indices, weights, span(CHUNK.JOINTS)[0]);
   const pivots = js.block(3 * B, new Float64Array(3 * B));
   const g = new Float64Array(F * B * 4);
   const d = new Float64Array(F * B * 3);
@@ -588,6 +590,83 @@ function decodeSkin(bytes, span, head) {
     }
   }
   return { B, K, q, order, indices, weights, rotations, translations, R };
+}
+
+/** a ⊗ b (Hamilton, w x y z) of a[i..i+4) and b[j..j+4) into out[o..o+4), §5.3's order. */
+function quaternionProduct(a, i, b, j, out, o) {
+  const [aw, ax, ay, az] = [a[i], a[i + 1], a[i + 2], a[i + 3]];
+  const [bw, bx, by, bz] = [b[j], b[j + 1], b[j + 2], b[j + 3]];
+  out[o] = aw * bw - ax * bx - ay * by - az * bz;
+  out[o + 1] = aw * bx + ax * bw + ay * bz - az * by;
+  out[o + 2] = aw * by - ax * bz + ay * bw + az * bx;
+  out[o + 3] = aw * bz + ax * by - ay * bx + az * bw;
+}
+
+/** JOINTS of a hierarchy (1.5, §5.3, §6.7): parents, pivots, local tracks, composed root to leaf. */
+function decodeTree(js, head, indices, weights, at) {
+  const { F } = head;
+  const { B, K, q, order, rot, trans } = head.skin;
+  const parents = js.block(B, new Float64Array(B));
+  for (let b = 0; b < B; b++) {
+    parents[b] -= 1;
+    if (parents[b] < -1 || parents[b] >= b) throw new ApcaFormatError(`JOINTS: bone ${b}'s parent ${parents[b]}, expected in [-1, ${b - 1}]`, at);
+  }
+  const pivots = js.block(3 * B, new Float64Array(3 * B));
+  const g = new Float64Array(F * B * 3);
+  const d = new Float64Array(F * B * 3);
+  g.set(js.block(3 * B, new Float64Array(3 * B)), 0);
+  d.set(js.block(3 * B, new Float64Array(3 * B)), 0);
+  for (const track of [g, d]) {
+    const r = js.block(3 * B * (F - 1), new Float64Array(3 * B * (F - 1)));
+    for (let i = 0; i < 3 * B; i++) {
+      const x = new Float64Array(F);
+      x[0] = track[i];
+      for (let t = 1; t < F; t++) x[t] = r[3 * B * (t - 1) + i];
+      untime(x, order);
+      for (let t = 0; t < F; t++) track[3 * B * t + i] = x[t];
+    }
+  }
+  js.finish();
+  const c = new Float64Array(3 * B);
+  for (let i = 0; i < 3 * B; i++) c[i] = pivots[i] * trans;
+  const rotations = new Float64Array(F * B * 4);
+  const R = new Float64Array(F * B * 9);
+  const where = new Float64Array(F * B * 3);
+  const translations = new Float64Array(F * B * 3);
+  const l = new Float64Array(4);
+  for (let t = 0; t < F; t++) {
+    for (let b = 0; b < B; b++) {
+      const i = t * B + b;
+      const px = g[3 * i] * rot;
+      const py = g[3 * i + 1] * rot;
+      const pz = g[3 * i + 2] * rot;
+      const n = px * px + py * py + pz * pz;
+      const e = 1 + n;
+      l[0] = (1 - n) / e;
+      l[1] = (2 * px) / e;
+      l[2] = (2 * py) / e;
+      l[3] = (2 * pz) / e;
+      const p = parents[b];
+      if (p < 0) {
+        rotations.set(l, 4 * i);
+        for (let a = 0; a < 3; a++) where[3 * i + a] = c[3 * b + a] + d[3 * i + a] * trans;
+      } else {
+        const ip = t * B + p;
+        quaternionProduct(rotations, 4 * ip, l, 0, rotations, 4 * i);
+        const v = [0, 1, 2].map((a) => (c[3 * b + a] - c[3 * p + a]) + d[3 * i + a] * trans);
+        for (let a = 0; a < 3; a++) {
+          const turned = R[9 * ip + 3 * a] * v[0] + R[9 * ip + 3 * a + 1] * v[1] + R[9 * ip + 3 * a + 2] * v[2];
+          where[3 * i + a] = where[3 * ip + a] + turned;
+        }
+      }
+      rotation(rotations[4 * i], rotations[4 * i + 1], rotations[4 * i + 2], rotations[4 * i + 3], R, 9 * i);
+      for (let a = 0; a < 3; a++) {
+        const turned = R[9 * i + 3 * a] * c[3 * b] + R[9 * i + 3 * a + 1] * c[3 * b + 1] + R[9 * i + 3 * a + 2] * c[3 * b + 2];
+        translations[3 * i + a] = where[3 * i + a] - turned;
+      }
+    }
+  }
+  return { B, K, q, order, indices, weights, rotations, translations, R, parents: Int32Array.from(parents), pivots: c };
 }
 
 /** Skinned frames [start, end) (§5.2): Y_t, the skin and A_t in binary64, rounded once. */
@@ -637,7 +716,8 @@ function checkDecodedSizes(head, byType) {
   if (byType.has(CHUNK.FACES)) codes[CHUNK.FACES] = 3 * head.T;
   if (head.skin) {
     codes[CHUNK.SKIN] = (2 * head.skin.K - 1) * head.V;
-    codes[CHUNK.JOINTS] = 3 * head.skin.B + 7 * head.F * head.skin.B;
+    const { B } = head.skin;
+    codes[CHUNK.JOINTS] = head.skin.tree ? 4 * B + 6 * head.F * B : 3 * B + 7 * head.F * B;
   }
   for (const [type, n] of Object.entries(codes)) {
     const ch = byType.get(Number(type));
@@ -679,6 +759,7 @@ export function decodeModel(bytes) {
     }
   }
   if (head.skin && minor < 4) throw new ApcaFormatError(`HEAD: skin requires minor ≥ 4, the file is ${major}.${minor}`);
+  if (head.skin && head.skin.tree && minor < 5) throw new ApcaFormatError(`HEAD: skin.tree requires minor ≥ 5, the file is ${major}.${minor}`);
   for (const type of [CHUNK.HEAD, CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS, CHUNK.AFFINE, CHUNK.SKIN, CHUNK.JOINTS]) {
     const ch = byType.get(type);
     if (ch && !(ch.flags & 1)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]}: required flag clear`, ch.start);

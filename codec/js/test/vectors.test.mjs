@@ -103,6 +103,11 @@ for (const [name, entry] of Object.entries(INDEX)) {
       for (const f of ['weights', 'rotations', 'translations']) {
         assert.deepEqual(Array.from(m.skin[f]), Array.from(npz[`skin_${f}`].data), `skin ${f}`);
       }
+      if (npz.skin_parents) {
+        // 1.5: the hierarchy, and its world tracks composed bit for bit (§5.3).
+        assert.deepEqual(Array.from(m.skin.parents), Array.from(npz.skin_parents.data), 'skin parents');
+        assert.deepEqual(Array.from(m.skin.pivots), Array.from(npz.skin_pivots.data), 'skin pivots');
+      }
       for (let v = 0; v < V; v++) {
         let sum = 0;
         for (let j = 0; j < m.skin.K; j++) sum += m.skin.weights[v * m.skin.K + j];

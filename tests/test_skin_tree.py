@@ -1,0 +1,128 @@
+"""Format 1.5's joint hierarchy (spec/apca.md §5.3, §6.7): local tracks composed root to leaf
+match a NumPy reference, the closed-loop quantiser keeps every bone within its own steps however
+deep the chain, damaged parents are refused, and a skin without parents keeps the 1.4 bytes."""
+
+import numpy as np
+import pytest
+
+import apca
+from apca import _skin_codec
+from apca._errors import ApcaFormatError
+
+
+@pytest.fixture(scope="module")
+def chain():
+    """A biped with an 8-joint tail chain behind the pelvis (28 joints, depth 8)."""
+    from jaxsimp.internal import skinned_character
+
+    return skinned_character(n_frames=16, n_joints=28, n_vertices=280)
+
+
+def _axis_angle(axis, angle):
+    axis = np.asarray(axis, np.float64) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+def test_tree_composition_matches_a_matrix_reference():
+    """World transforms of hand-made local tracks: R_b = R_parent L_b and p_b = p_parent +
+    R_parent ((c_b − c_parent) + d_b), as 4 × 4 matrices, against the decoder's quaternions."""
+    rng = np.random.default_rng(3)
+    parents = np.array([-1, 0, 1, 0, 3, 4, -1])
+    f, b = 4, len(parents)
+    local = rng.uniform(-0.4, 0.4, (f, b, 3))  # modified Rodrigues parameters
+    disp = rng.normal(scale=0.1, size=(f, b, 3))
+    pivots = rng.normal(size=(b, 3))
+    world, where = _skin_codec.tree_world(parents, local, disp, pivots)
+    for t in range(f):
+        mats = []
+        for j, p in enumerate(parents):
+            n = float(local[t, j] @ local[t, j])
+            theta = 4.0 * np.arctan(np.sqrt(n))  # |p| = tan(θ/4)
+            lr = _axis_angle(local[t, j], theta) if n else np.eye(3)
+            m = np.eye(4)
+            m[:3, :3] = lr
+            m[:3, 3] = pivots[j] + disp[t, j] if p < 0 else pivots[j] - pivots[p] + disp[t, j]
+            mats.append(m if p < 0 else mats[p] @ m)
+            np.testing.assert_allclose(
+                apca.quaternion_matrices(world[t, j]), mats[j][:3, :3], atol=1e-12
+            )
+            np.testing.assert_allclose(where[t, j], mats[j][:3, 3], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(world, axis=-1), 1.0, atol=1e-14)
+
+
+def test_closed_loop_error_stays_within_each_bones_steps(chain):
+    c = chain
+    coded = _skin_codec.quantise_skin(c, n_frames=len(c.frames), error=1e-3)
+    assert coded.parents is not None and coded.head()["tree"] == 1
+    skin = coded.skin()
+    want = apca.quaternion_matrices(_skin_codec.matrix_quaternions(c.rotations))
+    got = apca.quaternion_matrices(skin.rotations)
+    # The angle of R̂ᵀR per bone and frame: each bone's local code is within 0.75 steps of its
+    # target against the decoded parent, and a code step turns by about 4 steps (θ ≈ 4|p|).
+    cos = np.clip((np.trace(np.swapaxes(got, -1, -2) @ want, axis1=-2, axis2=-1) - 1) / 2, -1, 1)
+    angle = np.arccos(cos)
+    bound = 4 * 0.75 * np.sqrt(3) * coded.rot_step + 1e-9
+    # One bound for every bone, however deep: error does not add up down the chain.
+    depth = np.zeros(len(c.parents), int)
+    for j, p in enumerate(c.parents):
+        depth[j] = 0 if p < 0 else depth[p] + 1
+    assert depth.max() >= 8
+    assert angle.max() <= bound
+    # Pivot positions: within 0.75 displacement steps per axis of the parent's frame.
+    piv = skin.pivots
+    target = np.einsum("fbij,bj->fbi", np.asarray(c.rotations, np.float64), piv) + c.translations
+    moved = np.einsum("fbij,bj->fbi", got, piv) + skin.translations
+    gap = np.linalg.norm(moved - target, axis=-1)
+    assert gap.max() <= 0.75 * np.sqrt(3) * coded.trans_step + 1e-6  # float32 inputs
+
+
+def test_hierarchy_file_round_trips_and_is_smaller(chain):
+    import jaxsimp
+
+    c = chain
+    data = apca.encode(c.frames, faces=c.faces, kg=0.5, skin=c)
+    info = apca.info(data)
+    assert info["version"] == "1.5" and info["skin"]["tree"] == 1
+    rec = apca.decode(data)
+    np.testing.assert_array_equal(rec.skin.parents, c.parents)
+    assert jaxsimp.animation_errors(c.frames, apca.decode_frames(rec))["kg"] <= 0.5
+    # The same skin without its hierarchy: world tracks (1.4), a larger file.
+    flat = type("Flat", (), {n: getattr(c, n) for n in ("rest", "indices", "weights")})()
+    flat.rotations, flat.translations = c.rotations, c.translations
+    world = apca.encode(c.frames, faces=c.faces, kg=0.5, skin=flat)
+    assert apca.info(world)["version"] == "1.4" and "tree" not in apca.info(world)["skin"]
+    assert len(data) < len(world)
+
+
+def test_decoder_refuses_a_parent_after_its_child(chain):
+    c = chain
+    coded = _skin_codec.quantise_skin(c, n_frames=len(c.frames), error=1e-3)
+    payloads = coded.payloads(2)
+    bad = coded.parents.copy()
+    bad[3] = 5
+    broken = _skin_codec.CodedSkin(**{**coded.__dict__, "parents": bad}).payloads(2)
+    head = {"V": len(c.rest), "skin": coded.head()}
+    both = {k: (v, 100) for k, v in payloads.items()}
+    skin = _skin_codec.unpack_skin(both, head, n_frames=len(c.frames), skew=False)
+    np.testing.assert_array_equal(skin.rotations, coded.skin().rotations)
+    np.testing.assert_array_equal(skin.translations, coded.skin().translations)
+    with pytest.raises(ApcaFormatError, match="bone 3's parent 5"):
+        _skin_codec.unpack_skin(
+            {**both, "JOINTS": (broken["JOINTS"], 100)},
+            head,
+            n_frames=len(c.frames),
+            skew=False,
+        )
+
+
+def test_skin_rejects_bad_parents():
+    kw = dict(
+        indices=np.zeros((2, 1), np.int32),
+        weights=np.ones((2, 1)),
+        rotations=np.ones((1, 3, 4)),
+        translations=np.zeros((1, 3, 3)),
+    )
+    assert apca.Skin(**kw, parents=np.array([-1, 0, 1])).parents is not None
+    with pytest.raises(ValueError, match="parent"):
+        apca.Skin(**kw, parents=np.array([-1, 2, 0]))
