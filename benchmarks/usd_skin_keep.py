@@ -8,6 +8,10 @@ with blend shapes (--no-skin), at each --kg. Prints a table and writes it to --o
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/usd_skin_keep.py --clip pdance \\
         --bones 24 --kg 0.5 0.1 --out benchmarks/results/usd_skin_keep.txt
+
+--clip biped takes the procedural biped (`jaxsimp.internal.skinned_character`) with its
+ground-truth skin and joint hierarchy instead of a decomposition: the stage then has a joint tree
+(format 1.5's hierarchy, kept by --skin keep); --skin B is skipped there.
 """
 
 import argparse
@@ -36,11 +40,20 @@ def main() -> None:
     args = p.parse_args()
     from apca._assets import matrix_quaternions
 
-    clip = np.load(DATA / f"{args.clip}.npz")
-    frames, faces = clip["vertices"].astype(np.float32), clip["faces"].astype(np.int32)
-    t0 = time.perf_counter()
-    s = jaxsimp.skin_decompose(frames, faces=faces, n_bones=args.bones, influences=4)
-    t_fit = time.perf_counter() - t0
+    parents = pivots = None
+    if args.clip == "biped":
+        from jaxsimp.internal import skinned_character
+
+        s = skinned_character()
+        frames, faces, t_fit = s.frames, s.faces, 0.0
+        parents, pivots = s.parents, np.asarray(s.joints, np.float64)
+        args.bones = s.rotations.shape[1]
+    else:
+        clip = np.load(DATA / f"{args.clip}.npz")
+        frames, faces = clip["vertices"].astype(np.float32), clip["faces"].astype(np.int32)
+        t0 = time.perf_counter()
+        s = jaxsimp.skin_decompose(frames, faces=faces, n_bones=args.bones, influences=4)
+        t_fit = time.perf_counter() - t0
     f, v = frames.shape[:2]
     record = apca.Record(
         mean=np.asarray(s.rest, np.float64),
@@ -54,6 +67,8 @@ def main() -> None:
             weights=np.asarray(s.weights, np.float64),
             rotations=matrix_quaternions(np.asarray(s.rotations, np.float64)),
             translations=np.asarray(s.translations, np.float64),
+            parents=parents,
+            pivots=pivots,
         ),
     )
     rows = []
@@ -64,7 +79,8 @@ def main() -> None:
         lbs_kg = jaxsimp.animation_errors(frames, baked)["kg"]
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
         for kg in args.kg:
-            for mode in (["--skin", "keep"], ["--skin", str(args.bones)], ["--no-skin"]):
+            modes = [["--skin", "keep"], ["--skin", str(args.bones)], ["--no-skin"]]
+            for mode in modes if args.clip != "biped" else modes[::2]:
                 out, report = pathlib.Path(tmp) / "x.apca", pathlib.Path(tmp) / "r.json"
                 argv = [sys.executable, "-m", "apca", "encode", str(stage), "-o", str(out)]
                 argv += ["--kg", str(kg), *mode, "--report", str(report)]
@@ -79,7 +95,9 @@ def main() -> None:
                 )
                 print(rows[-1], flush=True)
     head = [
-        f"usd_skin_keep: {args.clip} ({f}×{v}) decomposed with {args.bones} bones, K = 4 "
+        f"usd_skin_keep: {args.clip} ({f}×{v}) "
+        + ("with its ground-truth skin and joint tree, " if parents is not None else "decomposed ")
+        + f"with {args.bones} bones, K = 4 "
         f"({t_fit:.1f} s, compile included; the LBS stage is KG {lbs_kg:.3f} % from the clip), "
         "written as a UsdSkel .usdc (no corrective shapes) and encoded by `apca encode` from that "
         "stage; KG against the stage's baked frames; encode = the CLI's encode seconds (search, "

@@ -126,3 +126,23 @@ def test_skin_rejects_bad_parents():
     assert apca.Skin(**kw, parents=np.array([-1, 0, 1])).parents is not None
     with pytest.raises(ValueError, match="parent"):
         apca.Skin(**kw, parents=np.array([-1, 2, 0]))
+
+
+def test_usd_authors_the_tree_and_keeps_it(tmp_path):
+    """to_usd writes the hierarchy as UsdSkel joint paths with local tracks: UsdSkel's bake
+    reproduces the decoder, and read_usd_skinning gives the parents back (--skin keep)."""
+    pytest.importorskip("pxr")
+    import jaxsimp
+    from jaxsimp.internal import skinned_character
+
+    c = skinned_character(n_frames=12, n_joints=8, n_vertices=160)
+    rec = apca.decode(apca.encode(c.frames, faces=c.faces, kg=0.5, skin=c))
+    assert rec.skin.parents is not None
+    path = tmp_path / "tree.usdc"
+    apca.to_usd(rec, path)
+    want = apca.decode_frames(rec)
+    baked = apca.read_usd_animation(path).frames
+    assert np.abs(baked - want).max() <= 1e-5 * jaxsimp.bbox_diagonal(want)
+    skin = apca.read_usd_skinning(path)
+    np.testing.assert_array_equal(skin.parents, c.parents)
+    assert skin.joints[2] == "joint_000/joint_001/joint_002"

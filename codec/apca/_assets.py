@@ -62,11 +62,39 @@ class Joints:
         rotations: float64 [F, B, 4], unit quaternions (w, x, y, z), consecutive frames on the
             same hemisphere (so that slerp between frames takes the short way).
         translations: float64 [F, B, 3], joint j's position at frame t: R_t c_j + τ_t.
+        parents: int32 [B], the skin's hierarchy (-1 a root; format 1.5), or None (flat).
     """
 
     centres: np.ndarray
     rotations: np.ndarray
     translations: np.ndarray
+    parents: np.ndarray | None = None
+
+    def local(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rotations [F, B, 4], translations [F, B, 3]) relative to each joint's parent (a
+        root's as they are): q_p⁻¹ ⊗ q_j and R_pᵀ (o_j − o_p), the TRS a joint tree animates."""
+        if self.parents is None:
+            return self.rotations, self.translations
+        from ._skin_codec import quaternion_product
+
+        q, o = self.rotations.copy(), self.translations.copy()
+        for j, p in enumerate(self.parents):
+            if p >= 0:
+                inverse = self.rotations[:, p] * np.array([1.0, -1.0, -1.0, -1.0])
+                q[:, j] = quaternion_product(inverse, self.rotations[:, j])
+                turn = quaternion_matrices(self.rotations[:, p])
+                gap = self.translations[:, j] - self.translations[:, p]
+                o[:, j] = np.einsum("fji,fj->fi", turn, gap)
+        return continuous_hemisphere(q), o
+
+    def names(self) -> list[str]:
+        """Joint paths: "joint_000", and under a hierarchy each below its parent's
+        ("joint_000/joint_006/joint_008", UsdSkel's topology)."""
+        out: list[str] = []
+        for j in range(len(self.centres)):
+            p = -1 if self.parents is None else int(self.parents[j])
+            out.append(f"joint_{j:03d}" if p < 0 else f"{out[p]}/joint_{j:03d}")
+        return out
 
 
 def skin_joints(record: Record) -> Joints:
@@ -88,6 +116,8 @@ def skin_joints(record: Record) -> Joints:
         moment / np.where(mass > 0, mass, 1.0)[:, None],
         mean.mean(axis=0) if len(mean) else np.zeros(3),
     )
+    if skin.pivots is not None:  # a hierarchy's joints sit at its pivots (format 1.5)
+        centres = np.asarray(skin.pivots, np.float64)
     q = np.asarray(skin.rotations, np.float64)
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     # quaternion_matrices maps q = 0 to the identity; so does (1, 0, 0, 0).
@@ -95,7 +125,8 @@ def skin_joints(record: Record) -> Joints:
     q = continuous_hemisphere(q)
     rot = quaternion_matrices(q)
     translations = np.einsum("fbij,bj->fbi", rot, centres) + np.asarray(skin.translations)
-    return Joints(centres=centres, rotations=q, translations=translations)
+    parents = None if skin.parents is None else np.asarray(skin.parents, np.int32)
+    return Joints(centres=centres, rotations=q, translations=translations, parents=parents)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -320,8 +320,11 @@ def _author_skinned(record: Record, stage: Usd.Stage, root: Sdf.Path, times: np.
 
     Layout under `root`:
         SkelRoot  Root        xformOp:transform = A_tᵀ (one value when the track is constant)
-          Skeleton  Skeleton  joints joint_000 … (flat), bind = rest = translation by c_j
-            SkelAnimation  Animation   translations R c_j + τ, rotations q per time code;
+          Skeleton  Skeleton  joints joint_000 … (flat; with a hierarchy, format 1.5, paths
+                              below the parent's: joint_000/joint_006 …), bind = translation
+                              by c_j (world), rest = bind relative to the parent
+            SkelAnimation  Animation   translations R c_j + τ, rotations q per time code
+                                       (with a hierarchy relative to the parent's);
                                        scales 1 (one value); blendShapeWeights per time code
           Mesh  Mesh          points = M' (rest pose with folded ranges), jointIndices and
                               jointWeights (vertex, elementSize K), geomBindTransform = I, one
@@ -341,14 +344,17 @@ def _author_skinned(record: Record, stage: Usd.Stage, root: Sdf.Path, times: np.
     lo, hi = skinned_extent(record)
     skel_root.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([lo, hi]).astype(np.float32)))
 
-    names = [f"joint_{j:03d}" for j in range(n_bones)]
+    names = joints.names()
     skeleton = UsdSkel.Skeleton.Define(stage, skel_root.GetPath().AppendChild("Skeleton"))
     skeleton.CreateJointsAttr(Vt.TokenArray(names))
     bind = np.broadcast_to(np.eye(4), (n_bones, 4, 4)).copy()
     bind[:, 3, :3] = joints.centres  # row vectors: the translation is the last row
     bind_array = Vt.Matrix4dArray.FromNumpy(bind)
-    skeleton.CreateBindTransformsAttr(bind_array)
-    skeleton.CreateRestTransformsAttr(bind_array)
+    skeleton.CreateBindTransformsAttr(bind_array)  # world space
+    if joints.parents is not None:  # rest transforms are local: offsets from the parent
+        below = joints.parents >= 0
+        bind[below, 3, :3] -= joints.centres[joints.parents[below]]
+    skeleton.CreateRestTransformsAttr(Vt.Matrix4dArray.FromNumpy(bind))
     animation = UsdSkel.Animation.Define(stage, skeleton.GetPath().AppendChild("Animation"))
     UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets(
         [animation.GetPath()]
@@ -356,9 +362,10 @@ def _author_skinned(record: Record, stage: Usd.Stage, root: Sdf.Path, times: np.
     animation.CreateJointsAttr(Vt.TokenArray(names))
     translations = animation.CreateTranslationsAttr()
     rotations = animation.CreateRotationsAttr()
-    tracks = joints.translations.astype(np.float32)
+    local_rotations, local_translations = joints.local()  # UsdSkel animates local transforms
+    tracks = local_translations.astype(np.float32)
     # GfQuatf's memory order is (x, y, z, w): imaginary part first.
-    quats = np.ascontiguousarray(joints.rotations[..., [1, 2, 3, 0]], dtype=np.float32)
+    quats = np.ascontiguousarray(local_rotations[..., [1, 2, 3, 0]], dtype=np.float32)
     for t, time in enumerate(times):
         translations.Set(Vt.Vec3fArray.FromNumpy(tracks[t]), time)
         rotations.Set(Vt.QuatfArray.FromNumpy(quats[t]), time)

@@ -244,6 +244,18 @@ class UsdSkinning:
     times: np.ndarray
     blend_shapes: bool
 
+    @property
+    def parents(self) -> np.ndarray | None:
+        """int32 [B]: each joint's parent by UsdSkel's topology (the joint path above it, −1 a
+        root), or None where a parent follows its child (the codec's hierarchy needs parents
+        first: the tracks then stay in world space)."""
+        where = {path: i for i, path in enumerate(self.joints)}
+        out = np.array(
+            [where.get(p.rpartition("/")[0], -1) if "/" in p else -1 for p in self.joints],
+            np.int32,
+        )
+        return out if (out < np.arange(len(out))).all() else None
+
     def frames(self) -> np.ndarray:
         """float64 [F, V, 3]: the skinned points, no blend shapes."""
         moved = np.einsum("fbij,vj->fvbi", self.rotations, self.rest)
