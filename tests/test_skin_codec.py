@@ -141,7 +141,7 @@ def test_skinned_encode_meets_the_target_and_never_loses(character):
     info = apca.info(data)
     assert len(data) <= len(blend)
     assert info["version"] == "1.5" and info["skin"]["B"] == 6 and not info["affine"]
-    assert info["skin"]["tree"] == 1  # the character's hierarchy: local tracks (1.5)
+    assert info["skin"]["tree"] == 2  # the character's hinges: local tracks in hinge frames (1.5)
     rec = apca.decode(data)
     errors = jaxsimp.animation_errors(c.frames, apca.decode_frames(rec))
     assert errors["kg"] <= 0.1

@@ -54,7 +54,8 @@ def test_tree_composition_matches_a_matrix_reference():
 def test_closed_loop_error_stays_within_each_bones_steps(chain):
     c = chain
     coded = _skin_codec.quantise_skin(c, n_frames=len(c.frames), error=1e-3)
-    assert coded.parents is not None and coded.head()["tree"] == 1
+    # Every joint of the character is a hinge: the encoder codes its turns in hinge frames.
+    assert coded.parents is not None and coded.head()["tree"] == 2
     skin = coded.skin()
     want = apca.quaternion_matrices(_skin_codec.matrix_quaternions(c.rotations))
     got = apca.quaternion_matrices(skin.rotations)
@@ -69,12 +70,45 @@ def test_closed_loop_error_stays_within_each_bones_steps(chain):
         depth[j] = 0 if p < 0 else depth[p] + 1
     assert depth.max() >= 8
     assert angle.max() <= bound
-    # Pivot positions: within 0.75 displacement steps per axis of the parent's frame.
+    # Pivot positions: a root's within 0.75 displacement steps per axis, a child's within its
+    # dead zone's 0.5 + CHILD_DEADZONE steps of where its decoded parent carries it.
     piv = skin.pivots
     target = np.einsum("fbij,bj->fbi", np.asarray(c.rotations, np.float64), piv) + c.translations
     moved = np.einsum("fbij,bj->fbi", got, piv) + skin.translations
     gap = np.linalg.norm(moved - target, axis=-1)
-    assert gap.max() <= 0.75 * np.sqrt(3) * coded.trans_step + 1e-6  # float32 inputs
+    root = c.parents < 0
+    assert gap[:, root].max() <= 0.75 * np.sqrt(3) * coded.trans_step + 1e-6  # float32 inputs
+    child = (0.5 + _skin_codec.CHILD_DEADZONE) * np.sqrt(3) * coded.trans_step
+    assert gap[:, ~root].max() <= child + 1e-6
+
+
+def test_hinge_frames_leave_one_varying_code_per_hinge(chain):
+    c = chain
+    coded = _skin_codec.quantise_skin(c, n_frames=len(c.frames), error=1e-3)
+    assert coded.hinges is not None and np.count_nonzero(coded.hinges) > len(c.parents)
+    # A turn about a fixed axis in its hinge frame: the x code carries the angle, y and z codes
+    # change only where the decoded parent's error reaches them (closed loop).
+    moves = np.abs(np.diff(coded.rotations, axis=0)).sum((0, 1))
+    assert moves[0] > 5 * max(moves[1], moves[2])
+    # The decoder's composition of hinge frames: P' = A_b P with A_b = R(l(h · rot)).
+    head = coded.head()
+    got = coded.skin()
+    turned = np.einsum(
+        "bij,fbj->fbi",
+        _skin_codec.hinge_turns(coded.hinges, head["rot"]),
+        coded.rotations * head["rot"],
+    )
+    plain = _skin_codec.tree_from_codes(
+        coded.indices,
+        coded.weights,
+        turned / head["rot"],
+        coded.translations,
+        coded.pivots,
+        coded.parents,
+        head,
+    )
+    np.testing.assert_allclose(got.rotations, plain.rotations, atol=1e-13)
+    np.testing.assert_allclose(got.translations, plain.translations, atol=1e-13)
 
 
 def test_hierarchy_file_round_trips_and_is_smaller(chain):
@@ -83,7 +117,7 @@ def test_hierarchy_file_round_trips_and_is_smaller(chain):
     c = chain
     data = apca.encode(c.frames, faces=c.faces, kg=0.5, skin=c)
     info = apca.info(data)
-    assert info["version"] == "1.5" and info["skin"]["tree"] == 1
+    assert info["version"] == "1.5" and info["skin"]["tree"] == 2
     rec = apca.decode(data)
     np.testing.assert_array_equal(rec.skin.parents, c.parents)
     assert jaxsimp.animation_errors(c.frames, apca.decode_frames(rec))["kg"] <= 0.5

@@ -95,6 +95,8 @@ def test_vectors_cover_the_format_features():
     assert info["skin_corrective"]["skin"]["order"] == 2 and info["skin_corrective"]["affine"]
     assert info["skin_corrective"]["entropy"] == 3 and min(corrective.n_bases) > 0
     assert (corrective.skin.weights == 0).any()  # unused influence slots
+    assert info["skin_hierarchy"]["skin"]["tree"] == 1 and info["skin_hinges"]["skin"]["tree"] == 2
+    assert info["skin_hinges"]["version"] == "1.5" and recs["skin_hinges"].skin.parents is not None
 
 
 def _codes(name: str):

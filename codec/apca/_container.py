@@ -54,7 +54,7 @@ CHUNK_NAMES = {
     JOINTS: "JOINTS",
 }
 MINOR_OF_SKIN = 4  # HEAD.skin, SKIN and JOINTS
-MINOR_OF_SKIN_TREE = 5  # HEAD.skin.tree: a joint hierarchy and local tracks in JOINTS
+MINOR_OF_SKIN_TREE = 5  # HEAD.skin.tree: a joint hierarchy and local tracks in JOINTS (1 or 2)
 
 # Lossless-stage codec ids (HEAD key "entropy").
 ENTROPY_ZSTD_PLANES = 1
@@ -443,8 +443,8 @@ def _check_skin(head: dict[str, Any], at: int) -> None:
             raise ApcaFormatError(
                 f"HEAD skin.{name}: expected a positive float, got {v!r}", offset=at
             )
-    if "tree" in skin and (type(skin["tree"]) is not int or skin["tree"] != 1):
-        raise ApcaFormatError(f"HEAD skin.tree: expected 1, got {skin['tree']!r}", offset=at)
+    if "tree" in skin and (type(skin["tree"]) is not int or skin["tree"] not in (1, 2)):
+        raise ApcaFormatError(f"HEAD skin.tree: expected 1 or 2, got {skin['tree']!r}", offset=at)
 
 
 def stream_codes(head: dict[str, Any]) -> dict[int, int]:
@@ -462,7 +462,8 @@ def stream_codes(head: dict[str, Any]) -> dict[int, int]:
         codes[SKIN] = (2 * skin["K"] - 1) * V
         b = skin["B"]
         # With a hierarchy (1.5): B parents, and 3 rotation codes per bone and frame, not 4.
-        codes[JOINTS] = 4 * b + 6 * F * b if "tree" in skin else 3 * b + 7 * F * b
+        tree = skin.get("tree", 0)
+        codes[JOINTS] = (4 + 3 * (tree == 2)) * b + 6 * F * b if tree else 3 * b + 7 * F * b
     return codes
 
 

@@ -67,6 +67,9 @@ class CodedSkin:
     # HEAD.skin.tree (1.5): parent per bone (−1 root, parents first); rotations then hold the
     # local modified Rodrigues codes [F, B, 3], translations the local displacements.
     parents: np.ndarray | None = None
+    # HEAD.skin.tree = 2 (1.5): per bone the modified Rodrigues codes [B, 3] of its hinge frame
+    # H_b; its rotation codes are then local turns in that frame (a hinge varies in one).
+    hinges: np.ndarray | None = None
 
     @property
     def n_bones(self) -> int:
@@ -81,7 +84,7 @@ class CodedSkin:
             "rot": float(self.rot_step),
             "trans": float(self.trans_step),
             "order": int(self.order),
-            **({} if self.parents is None else {"tree": 1}),
+            **({} if self.parents is None else {"tree": 1 if self.hinges is None else 2}),
         }
 
     def skin(self) -> Skin:
@@ -95,6 +98,7 @@ class CodedSkin:
                 self.pivots,
                 self.parents,
                 self.head(),
+                self.hinges,
             )
         return skin_from_codes(
             self.indices, self.weights, self.rotations, self.translations, self.pivots, self.head()
@@ -106,7 +110,12 @@ class CodedSkin:
             "SKIN": encode_blocks(skin_blocks(self.indices, self.weights), skew=skew),
             "JOINTS": encode_blocks(
                 joint_blocks(
-                    self.pivots, self.rotations, self.translations, self.order, self.parents
+                    self.pivots,
+                    self.rotations,
+                    self.translations,
+                    self.order,
+                    self.parents,
+                    self.hinges,
                 ),
                 skew=skew,
             ),
@@ -185,17 +194,23 @@ def tree_world(parents, local, displacement, pivots):
     return world, where
 
 
-def tree_from_codes(indices, weights, local, displacements, pivots, parents, head) -> Skin:
+def hinge_turns(hinges: np.ndarray, rot: float) -> np.ndarray:
+    """The hinge frames' matrices [B, 3, 3] (spec §5.3): R(l(h · rot)) of §5.2."""
+    return quaternion_matrices(mrp_quaternions(np.asarray(hinges, np.float64) * rot))
+
+
+def tree_from_codes(
+    indices, weights, local, displacements, pivots, parents, head, hinges=None
+) -> Skin:
     """spec §5.3: the Skin of a hierarchy's codes. P = code · rot, c = code · trans,
-    D = code · trans, then `tree_world`, and τ_b = p_b − R(Q_b) c_b (each row left to right)."""
+    D = code · trans, with hinge frames (tree 2) P ← A_b P (A_b = `hinge_turns`, each row left
+    to right), then `tree_world`, and τ_b = p_b − R(Q_b) c_b (each row left to right)."""
     step = float(head["trans"])
     c = np.asarray(pivots, np.float64) * step
-    world, where = tree_world(
-        parents,
-        np.asarray(local, np.float64) * float(head["rot"]),
-        np.asarray(displacements, np.float64) * step,
-        c,
-    )
+    turns = np.asarray(local, np.float64) * float(head["rot"])
+    if hinges is not None:
+        turns = _turn(hinge_turns(hinges, float(head["rot"]))[None], turns)
+    world, where = tree_world(parents, turns, np.asarray(displacements, np.float64) * step, c)
     tau = where - _turn(quaternion_matrices(world), np.broadcast_to(c, where.shape))
     return Skin(
         indices=np.asarray(indices, np.int32),
@@ -239,16 +254,19 @@ def joint_blocks(
     qtrans: np.ndarray,
     order: int,
     parents: np.ndarray | None = None,
+    hinges: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """JOINTS' blocks (spec §6.7): the pivots (3B), frame 0's rotations (4B) and displacements
     (3B), then per bone its rotation residuals (4(F − 1), frame by frame), then per bone its
     displacement residuals (3(F − 1)). With a hierarchy (1.5): parent + 1 per bone (B), the
     pivots (3B), frame 0's local rotations (3B) and displacements (3B), then all rotation
     residuals (3B(F − 1)) and all displacement residuals (3B(F − 1)), frame-major: local tracks
-    move alike across bones (one code table each measures smaller than one per bone)."""
+    move alike across bones (one code table each measures smaller than one per bone). With
+    hinge frames (tree 2) their codes (3B) follow the pivots."""
     rr, rt = _time_residual(qrot, order), _time_residual(qtrans, order)
     if parents is not None:
-        return [np.asarray(parents, np.int64) + 1, pivots, qrot[0], qtrans[0], rr, rt]
+        frames = [] if hinges is None else [np.asarray(hinges, np.int64)]
+        return [np.asarray(parents, np.int64) + 1, pivots, *frames, qrot[0], qtrans[0], rr, rt]
     b = qrot.shape[1]
     return (
         [pivots, qrot[0], qtrans[0]] + [rr[:, j] for j in range(b)] + [rt[:, j] for j in range(b)]
@@ -282,15 +300,16 @@ def unpack_skin(
         )
     payload, at = payloads["JOINTS"]
     f1 = n_frames - 1
-    tree = "tree" in skin
+    tree = skin.get("tree", 0)
     if tree:
         jb = decode_blocks(
             payload,
-            [b, 3 * b, 3 * b, 3 * b, 3 * b * f1, 3 * b * f1],
+            [b, 3 * b] + [3 * b] * (tree == 2) + [3 * b, 3 * b, 3 * b * f1, 3 * b * f1],
             what="JOINTS",
             offset=at,
             skew=skew,
         )
+        hinges = jb.pop(2).reshape(b, 3) if tree == 2 else None
         parents = jb[0] - 1
         bad = np.flatnonzero((parents < -1) | (parents >= np.arange(b)))
         if len(bad):
@@ -302,7 +321,7 @@ def unpack_skin(
         qrot = _time_reconstruct(jb[2].reshape(b, 3), jb[4].reshape(f1, b, 3), order)
         qtrans = _time_reconstruct(jb[3].reshape(b, 3), jb[5].reshape(f1, b, 3), order)
         pivots = jb[1].reshape(b, 3)
-        return tree_from_codes(indices, weights, qrot, qtrans, pivots, parents, skin)
+        return tree_from_codes(indices, weights, qrot, qtrans, pivots, parents, skin, hinges)
     jb = decode_blocks(
         payload,
         [3 * b, 4 * b, 3 * b] + [4 * f1] * b + [3 * f1] * b,
@@ -433,10 +452,40 @@ def quantise_skin(
         return coded
     # With a hierarchy, the smaller of world and local tracks (their errors are alike: each
     # bone within its own steps).
-    tree_bits, tree = _tree_coded(
-        coded, quats, rot, tr, np.asarray(parents, np.int64), centre, rest, w, deadzone
-    )
-    return tree if tree_bits < best[0] else coded
+    options = [(best[0], coded)]
+    for hinged in (False, True):
+        options.append(
+            _tree_coded(
+                coded,
+                quats,
+                rot,
+                tr,
+                np.asarray(parents, np.int64),
+                centre,
+                rest,
+                w,
+                deadzone,
+                hinged=hinged,
+            )
+        )
+    return min(options, key=lambda o: o[0])[1]
+
+
+def hinge_frame(m: np.ndarray, step: float) -> np.ndarray:
+    """Modified Rodrigues parameters [3] of the frame whose x axis is the principal direction
+    of a local rotation track m [F, 3] (its own modified Rodrigues parameters): the shortest
+    turn from x to that axis ±a (a_x ≥ 0), so a hinge's track varies in its x code alone.
+    Zero for a track that moves less than a step."""
+    d = m - m.mean(0)
+    if not len(m) or float(np.abs(d).max()) < step:
+        return np.zeros(3)
+    a = np.linalg.svd(d, full_matrices=False)[2][0]
+    a = a if a[0] >= 0 else -a
+    u = np.array([0.0, -a[2], a[1]])  # x × a
+    s = float(np.linalg.norm(u))
+    if s < 1e-12:
+        return np.zeros(3)
+    return u / s * np.tan(np.arctan2(s, a[0]) / 4.0)
 
 
 def joint_centres(rot, tr, parents, centre, *, regulariser: float = 1e-6) -> np.ndarray:
@@ -457,12 +506,21 @@ def joint_centres(rot, tr, parents, centre, *, regulariser: float = 1e-6) -> np.
     return out
 
 
-def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone):
+# Of a step, on a child's displacement track: a parent's rotation error moves the child's pivot
+# by up to about a step, and following it costs more bits than the residual's PCA pays (the
+# biped at KG 0.5 %: 3300 → 3151 B with 2.5 against 0.25; ≥ 2.5 alike).
+CHILD_DEADZONE = 2.5
+
+
+def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hinged=False):
     """(estimated bits, CodedSkin) of the hierarchy's local tracks (1.5, spec §5.3), root to
     leaf in closed loop: each bone's local rotation (modified Rodrigues parameters, step
-    `trans / (4 d)`: an angle θ is 4 tan(θ/4) ≈ θ of them) and displacement are the targets
-    against its parent's decoded world transform, so each bone's error stays within its own
-    steps however deep the chain."""
+    `trans / (2 d)`: an angle θ is 4 tan(θ/4) ≈ θ of them, so the turn's step is twice the
+    world quaternions' (the biped: 4051 → 3874 B at KG 0.1 %, 2960 → 2951 at 0.5 %);
+    `hinged`: in the bone's hinge frame, `hinge_frame`) and displacement are the targets
+    against its parent's decoded world transform, so each bone's rotation error stays within
+    its own steps however deep the chain; a child's displacement follows with a wide dead
+    zone (`CHILD_DEADZONE`)."""
     from ._search import _entropy_bits
 
     step = world.trans_step
@@ -475,10 +533,11 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone):
     np.add.at(mass, idx, w)
     np.add.at(spread_sq, idx, w * ((rest[:, None] - c[idx]) ** 2).sum(-1))
     reach = float(np.sqrt(spread_sq / np.where(mass > 0, mass, 1.0)).max()) or 1.0
-    rot_step = _pow2(step / (4.0 * reach))
+    rot_step = _pow2(step / (2.0 * reach))
     where = np.einsum("fbij,bj->fbi", rot, c) + tr  # each pivot's target position
     conj = np.array([1.0, -1.0, -1.0, -1.0])
     best = None
+    hinges = np.zeros((b, 3), np.int64) if hinged else None
     for order in ORDERS:
         qrot = np.empty(quats.shape[:2] + (3,), np.int64)
         qdisp = np.empty(tr.shape, np.int64)
@@ -493,11 +552,17 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone):
                 disp = np.einsum("fji,fj->fi", turn, gap) - (c[j] - c[parent])
             local = local / np.linalg.norm(local, axis=-1, keepdims=True)
             local = local * np.where(local[:, :1] < 0, -1.0, 1.0)
-            qrot[:, j] = closed_loop_codes(
-                local[:, 1:] / (1.0 + local[:, :1]) / rot_step, order, deadzone
+            m = local[:, 1:] / (1.0 + local[:, :1])
+            if hinged:
+                hinges[j] = np.rint(hinge_frame(m, rot_step) / rot_step)
+                frame = hinge_turns(hinges[j], rot_step)
+                m = m @ frame  # Aᵀ m per frame
+            qrot[:, j] = closed_loop_codes(m / rot_step, order, deadzone)
+            qdisp[:, j] = closed_loop_codes(
+                disp / step, order, deadzone if parent < 0 else CHILD_DEADZONE
             )
-            qdisp[:, j] = closed_loop_codes(disp / step, order, deadzone)
-            lq = mrp_quaternions(qrot[:, j] * rot_step)
+            p = qrot[:, j] * rot_step
+            lq = mrp_quaternions(_turn(frame[None], p) if hinged else p)
             d = qdisp[:, j] * step
             if parent < 0:
                 got_q[:, j], got_p[:, j] = lq, c[j] + d
@@ -507,7 +572,7 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone):
                 got_p[:, j] = got_p[:, parent] + _turn(
                     quaternion_matrices(got_q[:, parent]), offset
                 )
-        blocks = joint_blocks(qpivot, qrot, qdisp, order, parents)
+        blocks = joint_blocks(qpivot, qrot, qdisp, order, parents, hinges)
         bits_est = sum(_entropy_bits(x) for x in blocks)
         if best is None or bits_est < best[0]:
             best = (bits_est, order, qrot, qdisp)
@@ -520,6 +585,7 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone):
         rot_step=rot_step,
         order=order,
         parents=np.asarray(parents, np.int64),
+        hinges=hinges,
     )
     return bits_est, coded
 

@@ -419,10 +419,12 @@ def _skinned(
     seed: int,
     note: str,
     parents: tuple[int, ...] | None = None,
+    hinges: bool = False,
 ) -> bytes:
     """A format-1.4 file (spec §6.7): a skin of hashed integer codes over a grid's model; with
     `parents` a 1.5 file whose JOINTS hold a hierarchy's local tracks (modified Rodrigues
-    codes, 3 per bone and frame)."""
+    codes, 3 per bone and frame); with `hinges` too (HEAD.skin.tree 2) a hinge frame per bone,
+    the turns mostly about its x axis."""
     n_vertices = len(uv)
     q_mean, q_bases, e, q_coeffs = _model(seed, n_frames, uv, ks)
     f1, b, k = n_frames, n_bones, influences
@@ -443,6 +445,11 @@ def _skinned(
     rotations += _ints(seed + 203, f1 * b * 4, -3, 3).reshape(f1, b, 4)
     if parents is not None:  # local turns growing to ~0.2 rad (θ ≈ 4|p|, step 2^-12)
         rotations = turn * t + _ints(seed + 207, f1 * b * 3, -3, 3).reshape(f1, b, 3)
+    frames = None
+    if hinges:  # frames up to ~0.8 rad (θ ≈ 4|h| · 2^-12); one bone's is the identity
+        frames = _ints(seed + 208, b * 3, -50, 50).reshape(b, 3)
+        frames[1] = 0
+        rotations[..., 1:] //= 8
     translations = _ints(seed + 204, b * 3, -50, 50).reshape(1, b, 3) * t
     translations += _ints(seed + 205, f1 * b * 3, -4, 4).reshape(f1, b, 3)
     pivots = np.stack([uv[:, 0].mean() * 997 + 0 * np.arange(b), 997 * np.arange(b), np.zeros(b)])
@@ -458,6 +465,7 @@ def _skinned(
         1 / 1000,
         order,
         None if parents is None else np.asarray(parents, np.int64),
+        frames,
     )
     levels = mesh_levels(_grid(*_shape_of(uv)), n_vertices) if predict else None
     w_rows = [
@@ -561,6 +569,22 @@ def built() -> dict[str, bytes]:
             seed=600,
             note="skinned by a joint hierarchy",
             parents=(-1, 0, 1, 0, 3),
+        ),
+        "skin_hinges": _skinned(
+            n_frames=7,
+            uv=grid,
+            ks=(0, 1, 0),
+            n_bones=4,
+            influences=2,
+            bits=9,
+            order=1,
+            entropy=2,
+            predict=_container.PREDICT_MESH,
+            affine=False,
+            seed=700,
+            note="skinned by a hierarchy of hinges",
+            parents=(-1, 0, 1, 1),
+            hinges=True,
         ),
     }
 

@@ -198,7 +198,7 @@ export function readHead(map) {
       order: intField(m, 'order', 1, 2),
       rot: positive(m.get('rot'), 'skin.rot', false, true),
       trans: positive(m.get('trans'), 'skin.trans', false, true),
-      tree: m.has('tree') ? intField(m, 'tree', 1, 1) : 0,
+      tree: m.has('tree') ? intField(m, 'tree', 1, 2) : 0,
     };
   }
   return { F, V, T, k, fps, affine, entropy, predict, predictW, faces, skin, steps: st, encoder: unbox(encoder ?? new Map()) };
@@ -605,13 +605,26 @@ function quaternionProduct(a, i, b, j, out, o) {
 /** JOINTS of a hierarchy (1.5, §5.3, §6.7): parents, pivots, local tracks, composed root to leaf. */
 function decodeTree(js, head, indices, weights, at) {
   const { F } = head;
-  const { B, K, q, order, rot, trans } = head.skin;
+  const { B, K, q, order, rot, trans, tree } = head.skin;
   const parents = js.block(B, new Float64Array(B));
   for (let b = 0; b < B; b++) {
     parents[b] -= 1;
     if (parents[b] < -1 || parents[b] >= b) throw new ApcaFormatError(`JOINTS: bone ${b}'s parent ${parents[b]}, expected in [-1, ${b - 1}]`, at);
   }
   const pivots = js.block(3 * B, new Float64Array(3 * B));
+  // tree 2: hinge frames A_b = R(l(h · rot)) (§5.3); the rotation codes are turns in them.
+  const A = tree === 2 ? new Float64Array(9 * B) : null;
+  if (A) {
+    const h = js.block(3 * B, new Float64Array(3 * B));
+    for (let b = 0; b < B; b++) {
+      const hx = h[3 * b] * rot;
+      const hy = h[3 * b + 1] * rot;
+      const hz = h[3 * b + 2] * rot;
+      const n = hx * hx + hy * hy + hz * hz;
+      const e = 1 + n;
+      rotation((1 - n) / e, (2 * hx) / e, (2 * hy) / e, (2 * hz) / e, A, 9 * b);
+    }
+  }
   const g = new Float64Array(F * B * 3);
   const d = new Float64Array(F * B * 3);
   g.set(js.block(3 * B, new Float64Array(3 * B)), 0);
@@ -637,9 +650,13 @@ function decodeTree(js, head, indices, weights, at) {
   for (let t = 0; t < F; t++) {
     for (let b = 0; b < B; b++) {
       const i = t * B + b;
-      const px = g[3 * i] * rot;
-      const py = g[3 * i + 1] * rot;
-      const pz = g[3 * i + 2] * rot;
+      let px = g[3 * i] * rot;
+      let py = g[3 * i + 1] * rot;
+      let pz = g[3 * i + 2] * rot;
+      if (A) {
+        const o = 9 * b;
+        [px, py, pz] = [0, 3, 6].map((r) => A[o + r] * px + A[o + r + 1] * py + A[o + r + 2] * pz);
+      }
       const n = px * px + py * py + pz * pz;
       const e = 1 + n;
       l[0] = (1 - n) / e;
@@ -717,7 +734,7 @@ function checkDecodedSizes(head, byType) {
   if (head.skin) {
     codes[CHUNK.SKIN] = (2 * head.skin.K - 1) * head.V;
     const { B } = head.skin;
-    codes[CHUNK.JOINTS] = head.skin.tree ? 4 * B + 6 * head.F * B : 3 * B + 7 * head.F * B;
+    codes[CHUNK.JOINTS] = head.skin.tree ? (head.skin.tree === 2 ? 7 : 4) * B + 6 * head.F * B : 3 * B + 7 * head.F * B;
   }
   for (const [type, n] of Object.entries(codes)) {
     const ch = byType.get(Number(type));
