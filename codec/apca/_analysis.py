@@ -73,12 +73,17 @@ class SkinTrack:
 
 
 def analyse_skinned(
-    frames: np.ndarray, faces: np.ndarray | None, skinning, *, noise: Callable
+    frames: np.ndarray,
+    faces: np.ndarray | None,
+    skinning,
+    *,
+    noise: Callable,
+    weight_shift: int = 0,
 ) -> Analysis:
     """PCA of the rest-space residual of the frames under `skinning` (rest [V, 3], indices and
     weights [V, K], rotations [F, B, 3, 3] or quaternions [F, B, 4], translations [F, B, 3])
     quantised first; `noise(denom, diag)` gives the RMS error per coordinate the skin's
-    quantisation may add."""
+    quantisation may add; `weight_shift` moves the weight bits from `quantise_skin`'s rule."""
     from ._skin_codec import quantise_skin, rest_residual
 
     x = np.asarray(frames, dtype=np.float64)
@@ -89,7 +94,9 @@ def analyse_skinned(
     diag = jaxsimp.bbox_diagonal(x) or 1.0
     denom = kg_denominator(sum(frame_spread(b) for _, b in blocks()), x.shape, diag)
     rest = np.asarray(skinning.rest, np.float64)
-    coded = quantise_skin(skinning, n_frames=f, error=noise(denom, diag), rest=rest)
+    coded = quantise_skin(
+        skinning, n_frames=f, error=noise(denom, diag), rest=rest, weight_shift=weight_shift
+    )
     skin = coded.skin()
     r = rest_residual(x, skin, rest, BLOCK)
     mean = r.mean(0)

@@ -166,21 +166,32 @@ def encode(
     if bases is None:
         say("rate-distortion search")
         labels = {
-            f"{name}, noise {fraction:g}": (name, fraction)
+            f"{name}, noise {fraction:g}" + (f", weights {shift:+d} bits" if shift else ""): (
+                name,
+                fraction,
+                shift,
+            )
             for name in skin_tracks
             for fraction in SKIN_NOISE
+            # A hierarchy (1.5) also tries coarser weights: the PCA's mean absorbs part of
+            # their error (the biped at KG 0.5 %: 2951 → 2718 B with 2 bits fewer).
+            for shift in (
+                SKIN_WEIGHT_SHIFTS
+                if getattr(skin_tracks[name], "parents", None) is not None
+                else (0,)
+            )
         }
 
         def analyse_frames(track, rank):
             if track in labels:
-                name, fraction = labels[track]
+                name, fraction, shift = labels[track]
                 source = skin_tracks[name]
                 if isinstance(source, int):
                     say(f"skinning decomposition ({source} bones)")
                     source = skin_tracks[name] = _decompose(x, tri, source)
                 say(f"skinned analysis ({track})")
                 noise = _skin_noise(kg, max_error, x.shape, fraction)
-                return analyse_skinned(x, tri, source, noise=noise)
+                return analyse_skinned(x, tri, source, noise=noise, weight_shift=shift)
             return analyse(x, tri, affine=track)
 
         def refined(an, plan):
@@ -485,6 +496,7 @@ SKIN_INFLUENCES = 4
 # The skin's quantisation noise as fractions of the target's RMS error, each a candidate (the
 # residual absorbs it: on the procedural character 1.0 gave the smallest files, 0.3 +28 %).
 SKIN_NOISE = (1.0, 0.5)
+SKIN_WEIGHT_SHIFTS = (0, -1, -2)  # weight bits against quantise_skin's rule, with a hierarchy
 
 
 def _skin_tracks(skin, bases, shape) -> dict[str, Any]:

@@ -394,14 +394,16 @@ def quantise_skin(
     error: float,
     rest: np.ndarray | None = None,
     deadzone: float = TRACK_DEADZONE,
+    weight_shift: int = 0,
 ) -> CodedSkin:
     """The skin's codes for an allowed quantisation noise `error` (RMS per coordinate, in the
     frames' units). Each bone turns about a pivot c, the weighted centroid of its vertices at
     rest, so a rotation error moves its vertices by their distance to c, not to the origin:
     displacement step ≈ error · √12 (a uniform step's RMS error is Δ/√12), quaternion step that
     over 2·d (d the largest RMS distance of a bone's vertices to its pivot), weight bits so that
-    2^−q times the spread of a vertex's bones' positions ≈ the displacement step; steps are
-    powers of two. The time predictor is the one of fewer estimated bits."""
+    2^−q times the spread of a vertex's bones' positions ≈ the displacement step (plus
+    `weight_shift`, at least 2 bits); steps are powers of two. The time predictor is the one
+    of fewer estimated bits."""
     from ._search import _entropy_bits
 
     rest = np.asarray(skinning.rest if rest is None else rest, np.float64)
@@ -433,6 +435,7 @@ def quantise_skin(
     trans_step = _pow2(max(error * np.sqrt(12.0), 1e-30))
     rot_step = _pow2(trans_step / (2.0 * reach))
     bits = int(np.clip(np.ceil(np.log2(max(extent, 1e-30) / trans_step)), 4, 16))
+    bits = max(bits + int(weight_shift), 2) if weight_shift else bits
     idx, wcodes = quantise_weights(idx, w, bits)
     qpivot = np.rint(centre / trans_step).astype(np.int64)
     c = qpivot * trans_step
