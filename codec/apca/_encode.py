@@ -167,21 +167,32 @@ def encode(
     if bases is None:
         say("rate-distortion search")
         labels = {
-            f"{name}, noise {fraction:g}": (name, fraction)
+            f"{name}, noise {fraction:g}" + (f", weights {shift:+d} bits" if shift else ""): (
+                name,
+                fraction,
+                shift,
+            )
             for name in skin_tracks
             for fraction in SKIN_NOISE
+            # A hierarchy (1.5) also tries coarser weights: the PCA's mean absorbs part of
+            # their error (the biped at KG 0.5 %: 2951 → 2718 B with 2 bits fewer).
+            for shift in (
+                SKIN_WEIGHT_SHIFTS
+                if getattr(skin_tracks[name], "parents", None) is not None
+                else (0,)
+            )
         }
 
         def analyse_frames(track, rank):
             if track in labels:
-                name, fraction = labels[track]
+                name, fraction, shift = labels[track]
                 source = skin_tracks[name]
                 if isinstance(source, int):
                     say(f"skinning decomposition ({source} bones)")
                     source = skin_tracks[name] = _decompose(x, tri, source)
                 say(f"skinned analysis ({track})")
                 noise = _skin_noise(kg, max_error, x.shape, fraction)
-                return analyse_skinned(x, tri, source, noise=noise)
+                return analyse_skinned(x, tri, source, noise=noise, weight_shift=shift)
             return analyse(x, tri, affine=track)
 
         def refined(an, plan):
@@ -491,6 +502,7 @@ SKIN_INFLUENCES = 4
 # The skin's quantisation noise as fractions of the target's RMS error, each a candidate (the
 # residual absorbs it: on the procedural character 1.0 gave the smallest files, 0.3 +28 %).
 SKIN_NOISE = (1.0, 0.5)
+SKIN_WEIGHT_SHIFTS = (0, -1, -2)  # weight bits against quantise_skin's rule, with a hierarchy
 
 
 def _skin_tracks(skin, bases, shape) -> dict[str, Any]:
@@ -546,6 +558,17 @@ def _check_skinning(skin, shape):
         raise ValueError(f"skin: indices must lie in [0, {b - 1}]")
     if not all(np.isfinite(a).all() for a in (rest, w, rot, tr)):
         raise ValueError("skin: rest, weights, rotations and translations must be finite")
+    parents = getattr(skin, "parents", None)
+    if parents is not None:
+        par = np.asarray(parents)
+        if par.shape != (b,) or not np.issubdtype(par.dtype, np.integer):
+            raise ValueError(f"skin.parents must be {b} integers (one per bone), got {par.shape}")
+        bad = np.flatnonzero((par < -1) | (par >= np.arange(b)))
+        if len(bad):
+            raise ValueError(
+                f"skin.parents: bone {bad[0]}'s parent {par[bad[0]]} must lie in "
+                f"[-1, {bad[0] - 1}] (-1 a root, parents before children)"
+            )
     return skin
 
 
@@ -556,6 +579,7 @@ class _Skinning:
     weights: np.ndarray
     rotations: np.ndarray
     translations: np.ndarray
+    parents: np.ndarray | None = None  # a joint hierarchy (1.5), bones are not permuted
 
 
 def _permuted_skinning(source, perm):
@@ -568,6 +592,7 @@ def _permuted_skinning(source, perm):
         np.asarray(source.weights)[perm],
         np.asarray(source.rotations),
         np.asarray(source.translations),
+        getattr(source, "parents", None),
     )
 
 
