@@ -1,5 +1,6 @@
 """Framing, hostile input and spec-vs-code consistency of the .apca container."""
 
+import dataclasses
 import pathlib
 import re
 import struct
@@ -261,6 +262,39 @@ def test_steps_whose_products_overflow_float32_are_a_format_error():
     record = apca.decode(_container.pack(chunks, minor=minor))
     with pytest.raises(apca.ApcaFormatError, match="beyond float32"):
         apca.decode_frames(record)
+
+
+@pytest.mark.parametrize("name", ["tiny", "affine_3"])
+def test_overflow_is_caught_in_the_affine_and_the_plain_interleave(name):
+    """decode_frames checks finiteness inside its interleave pass (both kernels: with and
+    without a per-frame affine), including when only one frame of a range overflows."""
+    data = (pathlib.Path(__file__).parents[1] / "spec" / "vectors" / f"{name}.apca").read_bytes()
+    record = apca.decode(data)
+    assert np.isfinite(apca.decode_frames(record)).all()
+    coeffs = [c.copy() for c in record.coeffs]
+    coeffs[0][-1, 0] = 1e300  # finite binary64, beyond float32 in the last frame only
+    bad = dataclasses.replace(record, coeffs=tuple(coeffs))
+    n = record.n_frames
+    np.testing.assert_array_equal(
+        apca.decode_frames(bad, 0, n - 1), apca.decode_frames(record, 0, n - 1)
+    )
+    with pytest.raises(apca.ApcaFormatError, match="beyond float32"):
+        apca.decode_frames(bad, n - 1, n)
+
+
+def test_interleave_flags_inf_and_nan_but_not_large_finite_values():
+    from apca._decode_kernel import interleave
+
+    big = np.finfo(np.float32).max
+    planes = np.full((3, 2, 4), big, np.float32)  # finite, though x0 + x1 overflows
+    out = np.empty((2, 4, 3), np.float32)
+    assert interleave(planes, 0, None, out)
+    assert interleave(planes, 0, np.broadcast_to(np.eye(4), (2, 4, 4)), out)
+    for bad in (np.inf, -np.inf, np.nan):
+        planes[2, 1, 3] = bad
+        assert not interleave(planes, 0, None, out)
+        assert not interleave(planes, 0, np.broadcast_to(np.eye(4), (2, 4, 4)), out)
+        assert interleave(planes[:, :1], 0, None, out[:1])  # the bad value's frame not asked
 
 
 # ---- the error rules of spec §9.3, one file per rule ------------------------------------------

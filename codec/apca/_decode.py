@@ -299,7 +299,9 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     # Blocks aligned to frame multiples of _BLOCK, each computed whole: BLAS rounding depends on
     # the GEMM's shape, so the same block shape for a frame gives the same bits in any range;
     # a block's planes also stay in cache for the interleave.
-    # Overflow is checked once, below: a damaged file may overflow float32 on the way.
+    # Overflow (a damaged file may overflow float32 on the way) is checked by the interleave
+    # pass as it writes the output, not by another pass over it; raised once, below.
+    finite = True
     with np.errstate(over="ignore", invalid="ignore"):
         for b0 in range(start - start % _BLOCK, stop, _BLOCK):
             b1 = min(b0 + _BLOCK, n)
@@ -313,7 +315,7 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
             lo, hi = max(start, b0), min(stop, b1)
             block = out[lo - start : hi - start]
             if record.skin is None:
-                interleave(
+                finite &= interleave(
                     planes,
                     lo - b0,
                     None if affine is None else affine[lo - start : hi - start],
@@ -325,8 +327,9 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
                 if affine is not None:
                     a = affine[lo - start : hi - start].astype(np.float32)
                     block[:] = np.einsum("nvj,nij->nvi", block, a[:, :3, :3]) + a[:, None, :3, 3]
+                finite &= bool(np.isfinite(block).all())
     # Steps and codes are each in range, but their products can still overflow float32.
-    if not np.isfinite(out).all():
+    if not finite:
         raise ApcaFormatError(
             f"frames [{start}, {stop}) decode to values beyond float32 (the steps and codes of "
             "the file overflow)"
