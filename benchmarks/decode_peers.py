@@ -1,18 +1,19 @@
-"""Decode throughput from the compressed bytes: .apca before/after the compiled entropy stage,
-against meshoptimizer's vertex codec + zstd and float32 + zstd (issue 15).
+"""Decode throughput from the compressed bytes: .apca before/after, against meshoptimizer's
+vertex codec + zstd and float32 + zstd (issue 15).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/decode_peers.py [--data ../shared/data/anim]
-        [--kg 0.5] [--baseline 662383c] [--repeat 5] [--encode-repeat 2]
+        [--kg 0.5] [--baseline 53e3b9f] [--repeat 5] [--encode-repeat 2]
         [--out benchmarks/results/decode_peers.txt]
 
-"Before" is the codec package at git revision --baseline (the constriction coder, one library
-call per block), extracted to a temporary folder and imported as `apca_before` into this same
-process; "after" is this checkout. Per clip (every .npz of --data at KG ≤ --kg, plus a 290-vertex
-18-frame procedural clip), best of --repeat wall times, Mvf/s = F·V / seconds from the bytes in
-memory to float32 [F, V, 3]:
+"Before" is the codec package at git revision --baseline, extracted to a temporary folder and
+imported as `apca_before` into this same process; "after" is this checkout. Per clip (every
+.npz of --data at KG ≤ --kg, plus a 290-vertex 18-frame procedural clip), best of --repeat
+wall times, Mvf/s = F·V / seconds from the bytes in memory to float32 [F, V, 3]:
 
 - full: `decode_frames(decode(bytes))`; parse: `decode(bytes)` (entropy stage, prediction and
   dequantisation: everything before the frames); recon: `decode_frames(record)` alone;
+- FACES: the FACES chunk's decode alone (after; the connectivity coder, issue 18), and full
+  without it: F·V / (full − FACES), the rest of the decoder;
 - meshopt: the `meshopt` peer of benchmarks/peers.py (the same grid, temporal deltas through
   `encode_vertex_buffer`, zstd-19) at the coarsest 1/16-bit grid with KG ≤ --kg, decoded
   as zstd → `decode_vertex_buffer` per frame → cumulative sum → float32;
@@ -78,6 +79,18 @@ def best(fns: dict, repeat: int) -> dict:
             fn()
             out[key] = min(out[key], time.perf_counter() - t0)
     return out
+
+
+def faces_decoder(data: bytes):
+    """The FACES chunk's decode alone, by the decoder's own steps (0 s when there is none)."""
+    from apca import _decode
+
+    minor, chunks = _decode.unpack(data)
+    by_type, head = _decode._index_chunks(chunks, [c.offset for c in chunks], minor)
+    if not head["T"] or head["entropy"] not in _decode._container.ANS_CODECS:
+        return lambda: None
+    payload, at = by_type[_decode._container.FACES]
+    return lambda: _decode._decode_faces(payload, at, head, minor)
 
 
 def meshopt_file(frames: np.ndarray, kg: float):
@@ -177,7 +190,7 @@ def main() -> None:
     )
     parser.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "anim"))
     parser.add_argument("--kg", type=float, default=0.5, help="KG target in percent")
-    parser.add_argument("--baseline", default="662383c", help="git revision of 'before'")
+    parser.add_argument("--baseline", default="53e3b9f", help="git revision of 'before'")
     parser.add_argument("--repeat", type=int, default=5, help="best of this many (≥ 5)")
     parser.add_argument("--encode-repeat", type=int, default=2, help="best of this many encodes")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "decode_peers.txt"))
@@ -188,14 +201,15 @@ def main() -> None:
     before = load_baseline(args.baseline, tmp / "baseline")
     lines = [
         f"decode_peers: KG ≤ {args.kg} %, best of {args.repeat}, 1 BLAS thread, Mvf/s from the "
-        f"bytes in memory to float32 [F, V, 3]; before = {args.baseline} (constriction), after "
-        "= this checkout; machine shared with other jobs (2 cores)",
+        f"bytes in memory to float32 [F, V, 3]; before = {args.baseline}, after = this checkout; "
+        "machine shared with other jobs (2 cores)",
         "",
     ]
     head = (
         f"{'clip':<17} {'F×V':>9} {'bytes':>7} {'full bef':>8} {'full aft':>8} {'x':>5} "
         f"{'parse bef':>9} {'parse aft':>9} {'recon':>7} {'meshopt':>7} {'f32+zstd':>8} "
-        f"{'aft/mo':>6} {'RA bef s':>8} {'RA aft s':>8} {'RA x':>5} {'enc bef s':>9} "
+        f"{'aft/mo':>6} {'FACES ms':>8} {'noF aft':>7} {'noF/mo':>6} {'RA bef s':>8} "
+        f"{'RA aft s':>8} {'RA x':>5} {'enc bef s':>9} "
         f"{'enc aft s':>9} {'same':>4}"
     )
     lines += [head, "-" * len(head)]
@@ -234,6 +248,7 @@ def main() -> None:
                 "fz": fz,
                 "ra_b": lambda: before.decode_frames(before.decode(data), a, b),
                 "ra_a": lambda: apca.decode_frames(apca.decode(data), a, b),
+                "faces": faces_decoder(data),
             },
             args.repeat,
         )
@@ -244,11 +259,13 @@ def main() -> None:
             t["parse_a"],
         )
         t_recon, t_mo, t_fz, t_ra_b, t_ra_a = t["recon"], t["mo"], t["fz"], t["ra_b"], t["ra_a"]
+        t_nof = t_full_a - t["faces"]
         row = (
             f"{name:<17} {vf:>9} {len(data):>7} {vf / t_full_b / 1e6:>8.2f} "
             f"{vf / t_full_a / 1e6:>8.2f} {t_full_b / t_full_a:>5.1f} {vf / t_parse_b / 1e6:>9.2f} "
             f"{vf / t_parse_a / 1e6:>9.2f} {vf / t_recon / 1e6:>7.1f} {vf / t_mo / 1e6:>7.1f} "
-            f"{vf / t_fz / 1e6:>8.1f} {t_mo / t_full_a:>6.2f} {t_ra_b:>8.4f} {t_ra_a:>8.4f} "
+            f"{vf / t_fz / 1e6:>8.1f} {t_mo / t_full_a:>6.2f} {t['faces'] * 1e3:>8.2f} "
+            f"{vf / t_nof / 1e6:>7.2f} {t_mo / t_nof:>6.2f} {t_ra_b:>8.4f} {t_ra_a:>8.4f} "
             f"{t_ra_b / t_ra_a:>5.1f} {enc_b:>9.2f} {enc_a:>9.2f} {'yes' if same else 'NO':>4}"
         )
         lines.append(row)
@@ -265,8 +282,9 @@ def main() -> None:
         f"{cold[0]:.2f} s (second call {cold[1] * 1e3:.1f} ms), warm cache {warm[0]:.2f} s "
         f"(second call {warm[1] * 1e3:.1f} ms)",
         "columns: full/parse/recon/meshopt/f32+zstd in Mvf/s; x = after/before; aft/mo = full "
-        "after ÷ meshopt; RA = decode + frames [F/2, F/2 + 10) in s; enc in s; same = files "
-        "byte-identical",
+        "after ÷ meshopt; FACES = the FACES chunk's decode (after) in ms; noF = full after "
+        "without it (F·V / (full − FACES)), noF/mo its ratio to meshopt; RA = decode + frames "
+        "[F/2, F/2 + 10) in s; enc in s; same = files byte-identical",
     ]
     print("\n".join(lines[-3:]))
     pathlib.Path(args.out).write_text("\n".join(lines) + "\n")
