@@ -7,14 +7,21 @@ from test_connectivity import MESHES, TETRA, _grid, _strip
 import apca
 from apca import _sweep_kernel as k
 from apca._connectivity import (
+    _floor_bytes,
+    _kernel,
     _read_sweep_blocks,
+    _traversal_symbols,
     canonical_faces,
     decode_faces_sweep,
     encode_faces,
     encode_faces_sweep,
+    narrow_streams,
 )
 from apca._container import pack, unpack
+from apca._encode import _faces_payload
+from apca._payloads import face_chain
 from apca._rans import BlockReader
+from apca._zstd_planes import encode_ints
 
 
 def _symbols(faces, n: int) -> dict[str, list]:
@@ -163,3 +170,29 @@ def test_scan_numbered_clip_costs_under_five_bits_per_vertex(data_dir):
     assert 8 * len(data) / n < 5.0 and len(data) < 0.75 * len(encode_faces(faces, n))
     back = decode_faces_sweep(data, n_faces=len(faces), n_vertices=n, offset=0)
     np.testing.assert_array_equal(canonical_faces(back), canonical_faces(faces))
+
+
+def test_default_choice_is_the_smallest_of_the_three_codecs_coded_in_full():
+    rng = np.random.default_rng(3)
+    grid = _grid(30)  # 1682 triangles: past CHAIN_TRY, so the level-1 bound is what decides
+    meshes = dict(MESHES)
+    meshes |= {"grid30": (grid, 900), "shuffled30": (rng.permutation(900)[grid], 900)}
+    meshes |= {
+        "scan30": (_scan_numbered_grid(30), 900),
+        "soup": (rng.integers(0, 40, (1500, 3)), 40),
+    }
+    chosen = set()
+    for faces, n in meshes.values():
+        full = [
+            (1, encode_ints(face_chain(faces))),
+            (2, encode_faces(faces, n)),
+            (4, encode_faces_sweep(faces, n)),
+        ]
+        assert _faces_payload(faces, n, False) == min(full, key=lambda t: (len(t[1]), t[0]))
+        chosen.add(_faces_payload(faces, n, False)[0])
+        trav = _traversal_symbols(faces, n, False)
+        narrow = narrow_streams(trav[3], _kernel())[trav[0]]
+        assert _floor_bytes(narrow, trav[1]) <= len(full[1][1])
+        sid, val = k.encode_faces(np.asarray(faces, np.int64), n)
+        assert _floor_bytes(sid, val) <= len(full[2][1])
+    assert chosen == {1, 2, 4}

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._container import FACES_SWEEP, FACES_TRAVERSAL
 from ._errors import ApcaFormatError
 from ._rans import BlockReader, BlockWriter, _varint
 
@@ -57,6 +58,11 @@ def encode_faces(faces, n_vertices: int, *, implicit: bool = False) -> bytes:
     """FACES payload of codec 2 for `faces` int [T, 3] (T ≥ 1) over `n_vertices` vertices;
     `implicit`: the faces are numbered in traversal order (`traversal_order`), so new vertices
     are not coded (HEAD faces 3)."""
+    return _payload(*_traversal_symbols(faces, n_vertices, implicit), _kernel())
+
+
+def _traversal_symbols(faces, n_vertices: int, implicit: bool):
+    """(wide-layout stream, value, visiting order, context cap) that codec 2 or 3 codes."""
     k = _kernel()
     f = np.ascontiguousarray(faces, dtype=np.int64)
     tries = []
@@ -71,7 +77,43 @@ def encode_faces(faces, n_vertices: int, *, implicit: bool = False) -> bytes:
         sid, val, _ = k.encode_faces(f, int(n_vertices), bool(implicit), visit)
         tries += [(_estimate(sid, val, cap, k), visit, cap, sid, val) for cap in _CAPS]
     _, visit, cap, sid, val = min(tries, key=lambda t: t[:3])
-    return _payload(sid, val, visit, cap, k)
+    return sid, val, visit, cap
+
+
+def encode_faces_kept(faces, n_vertices: int) -> tuple[int, bytes]:
+    """(HEAD faces, payload): the smaller of codec 2 and codec 4 for `faces` int [T, 3]
+    (T ≥ 1), codec 2 on a tie. Both symbol sequences are made; only the payload whose floor
+    (`_floor_bytes`) could still beat the other's coded size is coded too."""
+    k, sk = _kernel(), _sweep_kernel()
+    sid, val, visit, cap = _traversal_symbols(faces, n_vertices, False)
+    s_sid, s_val = sk.encode_faces(np.ascontiguousarray(faces, dtype=np.int64), int(n_vertices))
+    trav = (
+        FACES_TRAVERSAL,
+        _floor_bytes(narrow_streams(cap, k)[sid], val),
+        lambda: _payload(sid, val, visit, cap, k),
+    )
+    sweep = (FACES_SWEEP, _floor_bytes(s_sid, s_val), lambda: _sweep_payload(s_sid, s_val, sk))
+    first, other = sorted([trav, sweep], key=lambda t: t[1])
+    coded = [(first[0], first[2]())]
+    if other[1] <= len(coded[0][1]):
+        coded.append((other[0], other[2]()))
+    return min(coded, key=lambda t: (len(t[1]), t[0]))
+
+
+def _floor_bytes(stream: np.ndarray, val: np.ndarray) -> int:
+    """Fewer bytes than any payload of these symbols can take: each stream's empirical entropy
+    (values beyond ±31 merged, which only lowers it) bounds every code that uses one
+    distribution per stream (Gibbs' inequality), which a block's ANS model or raw varints are;
+    ANS's final state may hold up to FLOOR_SLACK bytes of them."""
+    pairs = stream.astype(np.int64) * 64 + np.clip(val + 32, 0, 63)
+    joint = np.bincount(pairs)
+    per_stream = np.bincount(np.arange(joint.size) // 64, weights=joint)
+    p = joint[joint > 0]
+    n = per_stream[np.arange(joint.size)[joint > 0] // 64]
+    return int(-(p * np.log2(p / n)).sum() / 8) - FLOOR_SLACK
+
+
+FLOOR_SLACK = 16
 
 
 def _estimate(wide: np.ndarray, val: np.ndarray, cap: int, k) -> float:
@@ -114,7 +156,7 @@ def _payload(wide: np.ndarray, val: np.ndarray, visit: int, cap: int, k) -> byte
     """The payload of the symbols (wide-layout stream, value) in coding order."""
     remap = narrow_streams(cap, k)
     narrow = remap[wide]
-    order = np.argsort(narrow, kind="stable")  # each stream in coding order
+    order = _stream_order(narrow)
     n_streams = int(remap[-1]) + 1
     counts = np.bincount(narrow, minlength=n_streams)
     blocks = np.split(val[order], np.cumsum(counts)[:-1])
@@ -248,9 +290,12 @@ def encode_faces_sweep(faces, n_vertices: int) -> bytes:
     """FACES payload of codec 4 (spec §6.7) for `faces` int [T, 3] over `n_vertices`
     vertices: the triangles by vertex sweep, in the caller's numbering."""
     k = _sweep_kernel()
-    f = np.ascontiguousarray(faces, dtype=np.int64)
-    sid, val = k.encode_faces(f, int(n_vertices))
-    order = np.argsort(sid, kind="stable")  # each stream in coding order
+    sid, val = k.encode_faces(np.ascontiguousarray(faces, dtype=np.int64), int(n_vertices))
+    return _sweep_payload(sid, val, k)
+
+
+def _sweep_payload(sid: np.ndarray, val: np.ndarray, k) -> bytes:
+    order = _stream_order(sid)
     counts = np.bincount(sid, minlength=k.N_STREAMS)
     blocks = np.split(val[order], np.cumsum(counts)[:-1])
     stated = np.r_[counts[: k.N_COUNT + k.N_BDC], counts[k.S_MORE : k.S_CSEL]]
@@ -259,6 +304,12 @@ def encode_faces_sweep(faces, n_vertices: int) -> bytes:
     for block in blocks:
         writer.block(block)
     return head + writer.finish()
+
+
+def _stream_order(stream: np.ndarray) -> np.ndarray:
+    """The symbols' positions stream by stream, each stream in coding order (fewer than 256
+    streams: numpy's radix sort)."""
+    return np.argsort(stream.astype(np.uint8), kind="stable")
 
 
 def _read_sweep_blocks(reader, stated: list[int], k) -> list[np.ndarray]:

@@ -29,8 +29,6 @@ from ._container import (
     ENTROPY_ZSTD_PLANES,
     FACES_CHAIN,
     FACES_REORDERED,
-    FACES_SWEEP,
-    FACES_TRAVERSAL,
     MAX_FACES,
     MAX_FRAMES,
     MAX_VERTICES,
@@ -468,19 +466,23 @@ def _faces_payload(faces, n_vertices: int, reorder: bool) -> tuple[int, bytes | 
     format 1.1 (a triangle soup), the older codec on a tie."""
     if faces is None:
         return FACES_CHAIN, None
-    chain = encode_ints(face_chain(faces))
     if not len(faces):
-        return FACES_CHAIN, chain
-    from ._connectivity import encode_faces, encode_faces_sweep  # numba on first use
+        return FACES_CHAIN, encode_ints(face_chain(faces))
+    from ._connectivity import encode_faces, encode_faces_kept  # numba on first use
 
     if reorder:
         return FACES_REORDERED, encode_faces(faces, n_vertices, implicit=True)
-    tries = [
-        (FACES_CHAIN, chain),
-        (FACES_TRAVERSAL, encode_faces(faces, n_vertices)),
-        (FACES_SWEEP, encode_faces_sweep(faces, n_vertices)),
-    ]
-    return min(tries, key=lambda t: (len(t[1]), t[0]))
+    codec, kept = encode_faces_kept(faces, n_vertices)
+    chain = face_chain(faces)
+    # zstd at level 19 took 90 ms of horse-gallop's 170 (17k triangles) and lost by 3.5x; its
+    # output was never below 0.73x level 1's (the shared clips, grids, tubes, soups), so it is
+    # run only where half of level 1's could still win, and on small meshes.
+    if len(faces) > CHAIN_TRY and len(encode_ints(chain, level=1)) // 2 > len(kept):
+        return codec, kept
+    return min([(FACES_CHAIN, encode_ints(chain)), (codec, kept)], key=lambda t: (len(t[1]), t[0]))
+
+
+CHAIN_TRY = 1024  # most triangles for which the chain differences are always coded in full
 
 
 # The policy of skin=None: blend shapes. On the shared clips skin="auto" gave 1.27–2.24× smaller

@@ -20,15 +20,16 @@ from ._errors import ApcaFormatError
 _LEVEL = 19  # deterministic for a given zstandard version; encode time is dominated by PCA
 
 
-def encode_ints(values: np.ndarray) -> bytes:
-    """Compress an integer array (any shape, C order) whose values fit in int32."""
+def encode_ints(values: np.ndarray, *, level: int = _LEVEL) -> bytes:
+    """Compress an integer array (any shape, C order) whose values fit in int32; `level` other
+    than the default only for trials (what the encoder writes is coded at `_LEVEL`)."""
     v = np.ascontiguousarray(values, dtype=np.int64).ravel()
     if v.size and (v.min() < -(2**31) or v.max() > 2**31 - 1):
         raise ValueError(f"values must fit in int32, got range [{v.min()}, {v.max()}]")
     u = ((v << 1) ^ (v >> 63)).astype("<u4")
     planes = u.view(np.uint8).reshape(-1, 4).T.tobytes()
     return zstandard.ZstdCompressor(
-        level=_LEVEL, write_content_size=True, write_checksum=False
+        level=level, write_content_size=True, write_checksum=False
     ).compress(planes)
 
 
