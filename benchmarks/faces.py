@@ -8,7 +8,8 @@ vertices renumbered), and Draco's whole file at its lowest position quantisation
 compression levels 7 and 10: its connectivity plus a few bits of positions), with our codec 3
 bytes over Draco's best. Times: encode and decode of the faces in ms, best of --repeat runs
 after a warm-up (numba's compile time reported apart, from a cold cache of this process); the
-default's encode tries the three codecs, its decode is the chosen codec's; every decode is
+default's encode is `_faces_payload` (both traversals' symbols, the payloads that could win,
+zstd level 19 only where it could win), its decode is the chosen codec's; every decode is
 verified (the same oriented triangles; codec 3 on the renumbered faces).
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/faces.py [--data DIR]
