@@ -180,3 +180,23 @@ def test_usd_authors_the_tree_and_keeps_it(tmp_path):
     skin = apca.read_usd_skinning(path)
     np.testing.assert_array_equal(skin.parents, c.parents)
     assert skin.joints[2] == "joint_000/joint_001/joint_002"
+
+
+def test_hierarchy_head_is_compact(chain):
+    import msgpack
+
+    from apca import _container
+
+    c = chain
+    data = apca.encode(c.frames, faces=c.faces, kg=0.5, skin=c)
+    chunks = {ch.type: ch for ch in _container.unpack(data)[1]}
+    head = chunks[_container.HEAD].payload
+    fields = msgpack.unpackb(head)
+    # No track: steps.lin and .trans are implied (1.5); every float float 32 where exact.
+    assert "lin" not in fields["steps"] and "trans" not in fields["steps"]
+    assert head.count(b"\xcb") == 0 and head.count(b"\xca") >= 8
+    assert apca.info(data)["version"] == "1.5"
+    value = {"a": [0.5, 0.1, 2.0**-30], "b": {"c": 1e300, "d": 3}, "e": "x", "f": True}
+    packed = _container.pack_shortest(value)
+    assert msgpack.unpackb(packed) == value
+    assert packed.count(b"\xca") == 2 and packed.count(b"\xcb") == 2

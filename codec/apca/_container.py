@@ -283,7 +283,14 @@ def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> byte
     MEAN, BASES, COEFFS, AFFINE, and with HEAD.skin SKIN and JOINTS), then FACES and META from
     the envelope."""
     fields = head_map(envelope, **head)
-    chunks = [Chunk(HEAD, msgpack.packb(fields, use_bin_type=True))]
+    tree = "tree" in fields.get("skin", {})
+    if tree and not fields["affine"]:  # 1.5: the zero steps of no track are implied
+        fields["steps"] = {k: v for k, v in fields["steps"].items() if k not in ("lin", "trans")}
+    # 1.5 (a hierarchy's files only, so older files keep their bytes): each float in its
+    # shortest exact msgpack form.
+    chunks = [
+        Chunk(HEAD, pack_shortest(fields) if tree else msgpack.packb(fields, use_bin_type=True))
+    ]
     chunks += [
         Chunk(CHUNK_IDS[name], streams[name])
         for name in ("MEAN", "BASES", "COEFFS", "AFFINE", "SKIN", "JOINTS")
@@ -298,6 +305,25 @@ def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> byte
     if "skin" in fields:
         minor = max(minor, MINOR_OF_SKIN_TREE if "tree" in fields["skin"] else MINOR_OF_SKIN)
     return pack(chunks, minor=minor)
+
+
+def pack_shortest(value: Any) -> bytes:
+    """msgpack bytes of `value` (maps, arrays, and what msgpack.packb writes) with every float
+    as a float 32 where that is exact, else a float 64 (§4 allows both)."""
+    if isinstance(value, dict):
+        n = len(value)
+        head = bytes([0x80 | n]) if n < 16 else b"\xde" + struct.pack(">H", n)
+        return head + b"".join(pack_shortest(k) + pack_shortest(v) for k, v in value.items())
+    if isinstance(value, (list, tuple)):
+        n = len(value)
+        head = bytes([0x90 | n]) if n < 16 else b"\xdc" + struct.pack(">H", n)
+        return head + b"".join(pack_shortest(v) for v in value)
+    if isinstance(value, float):
+        single = struct.pack(">f", value) if np.isfinite(value) and abs(value) < 3e38 else None
+        if single is not None and struct.unpack(">f", single)[0] == value:
+            return b"\xca" + single
+        return b"\xcb" + struct.pack(">d", value)
+    return msgpack.packb(value, use_bin_type=True)
 
 
 def parse_head(payload: bytes, at: int) -> dict[str, Any]:
@@ -391,6 +417,8 @@ def parse_head(payload: bytes, at: int) -> dict[str, Any]:
         return isinstance(v, float) and np.isfinite(v) and v > 0
 
     for name, n in (("mean", 0), ("bases", 3), ("coeffs", 3), ("lin", 0), ("trans", 0)):
+        if name in ("lin", "trans") and name not in steps and not head["affine"]:
+            steps[name] = 0.0  # since 1.5 absent without a track: implied zero
         v = steps.get(name)
         good = (
             (isinstance(v, list) and len(v) == 3 and all(step(s) for s in v))

@@ -65,6 +65,9 @@ def quantise_plan(
     """
     f = an.n_frames
     step_c, step_b, step_m = step, step * ratio, step * mean_ratio / np.sqrt(f)
+    if an.skin is not None and an.skin.coded.parents is not None:
+        # 1.5 hierarchy files write each HEAD float in its shortest exact form: float32 steps.
+        step_c, step_m = float(np.float32(step_c)), float(np.float32(step_m))
     if an.affine is not None:
         sl, st = step * AFFINE_ALPHA / an.radius, step * AFFINE_ALPHA
         lin = an.affine[:, :, :3] - np.eye(3)

@@ -178,8 +178,9 @@ export function readHead(map) {
     mean: positive(steps.get('mean'), 'steps.mean', false, true),
     bases: triple('bases'),
     coeffs: triple('coeffs'),
-    lin: positive(steps.get('lin'), 'steps.lin', !affine, true),
-    trans: positive(steps.get('trans'), 'steps.trans', !affine, true),
+    // Since 1.5 lin and trans may be absent without a track (implied 0).
+    lin: !affine && !steps.has('lin') ? 0 : positive(steps.get('lin'), 'steps.lin', !affine, true),
+    trans: !affine && !steps.has('trans') ? 0 : positive(steps.get('trans'), 'steps.trans', !affine, true),
   };
   if (!affine && (st.lin !== 0 || st.trans !== 0)) {
     throw headError(`steps.lin/trans = ${st.lin}/${st.trans}, expected 0 when affine is false`);
