@@ -46,11 +46,26 @@ def _json_chunk(path: pathlib.Path) -> dict:
     return json.loads(data[20 : 20 + length])
 
 
+def character_tree_record() -> apca.Record:
+    """`character_record` with the biped's hierarchy (format 1.5: parents, pivots at joints)."""
+    import dataclasses
+
+    from jaxsimp.internal import skinned_character
+
+    c = skinned_character(n_frames=8)
+    record = character_record()
+    skin = dataclasses.replace(
+        record.skin, parents=c.parents, pivots=np.asarray(c.joints, np.float64)
+    )
+    return dataclasses.replace(record, skin=skin)
+
+
 RECORDS = {
     "skin4": lambda: skinned_record(),
     "skin8": lambda: skinned_record(influences=8, n_bones=10, ks=(1, 1, 1)),
     "skin2-points": lambda: skinned_record(faces=False, shear=False, ks=(0, 0, 0), influences=2),
     "character": character_record,
+    "character-tree": character_tree_record,
     "blend-shapes": lambda: hand_record(),
 }
 
@@ -89,6 +104,32 @@ def test_skin_layout_joints_and_weights(tmp_path):
     assert doc["nodes"][2]["children"] == skin["joints"]
 
 
+def test_hierarchy_is_a_node_tree_with_local_tracks(tmp_path):
+    record = character_tree_record()
+    path = tmp_path / "tree.glb"
+    apca.to_gltf(record, path)
+    doc = _json_chunk(path)
+    (skin,) = doc["skins"]
+    joints, parents = skin["joints"], record.skin.parents
+    for j, node in enumerate(joints):
+        kids = doc["nodes"][node].get("children", [])
+        assert kids == [joints[c] for c in np.flatnonzero(parents == j)]
+    assert doc["nodes"][2]["children"] == [joints[j] for j in np.flatnonzero(parents < 0)]
+    # A child's translation is its offset from its parent's joint: constant for rigid bones.
+    channels = doc["animations"][0]["channels"]
+    sampler = {(c["target"]["node"], c["target"]["path"]): c["sampler"] for c in channels}
+    data = path.read_bytes()
+    start = 20 + struct.unpack_from("<I", data, 12)[0] + 8
+    acc = doc["accessors"][
+        doc["animations"][0]["samplers"][sampler[(joints[8], "translation")]]["output"]
+    ]
+    view = doc["bufferViews"][acc["bufferView"]]
+    at = start + view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    shin = np.frombuffer(data, np.float32, acc["count"] * 3, at).reshape(-1, 3)
+    pivots = record.skin.pivots
+    np.testing.assert_allclose(shin, np.broadcast_to(pivots[8] - pivots[6], shin.shape), atol=1e-5)
+
+
 def test_constant_affine_is_unanimated(tmp_path):
     record = skinned_record(shear=False)
     path = tmp_path / "skin.glb"
@@ -116,7 +157,7 @@ def test_rejects_other_suffixes(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("name", ["character", "blend-shapes"])
+@pytest.mark.parametrize("name", ["character", "character-tree", "blend-shapes"])
 def test_three_js_plays_the_decoder_frames(node, tmp_path, name):
     """GLTFLoader + AnimationMixer.setTime(key t) + getVertexPosition per vertex, in world space,
     within 1e-5 of the diagonal of the decoder's frames (three.js skins with 4 influences)."""

@@ -8,7 +8,8 @@ glTF's vertex pipeline (§3.7.2.2 morph targets, then §3.7.3 skinning):
   `weights` channel. The coefficient ranges are folded as for USD (`_assets.fold_ranges`), so
   every weight lies in [0, 1] where DCC sliders expect it.
 - a skin's B bones are joint nodes bound at their vertices' centroids c_j (inverseBindMatrices =
-  translation by −c_j) with translation R c_j + τ and rotation q per frame; JOINTS_n / WEIGHTS_n
+  translation by −c_j) with translation R c_j + τ and rotation q per frame (under a hierarchy,
+  format 1.5, each joint its parent's child with the local TRS); JOINTS_n / WEIGHTS_n
   hold the K influences, four a set (K = 8 gives two sets; three.js reads only the first).
 - the affine track A_t may shear, which one TRS node cannot hold: A_t = T U S Vᵀ (SVD with U, V
   proper rotations, `_assets.affine_trs`) becomes three nested nodes, "Affine" (T, U),
@@ -193,8 +194,9 @@ def _build(record: Record, lib):
         inner.children = [mesh_node]
     else:
         gltf.scenes[0].nodes.append(mesh_node)
-        _skin(record, gltf, lib, blob, attributes, animate, first_joint=len(gltf.nodes))
-        inner.children = list(gltf.skins[0].joints)
+        inner.children = _skin(
+            record, gltf, lib, blob, attributes, animate, first_joint=len(gltf.nodes)
+        )
         gltf.nodes[mesh_node].skin = 0
         lo, hi = skinned_extent(record)
         gltf.nodes[mesh_node].extras = {"skinnedExtent": [lo.tolist(), hi.tolist()]}
@@ -208,15 +210,28 @@ def _build(record: Record, lib):
     return gltf
 
 
-def _skin(record: Record, gltf, lib, blob: _Blob, attributes, animate, *, first_joint: int):
+def _skin(
+    record: Record, gltf, lib, blob: _Blob, attributes, animate, *, first_joint: int
+) -> list[int]:
+    """Author the skin's joints, skin and vertex attributes; returns the root joints' nodes.
+    With a hierarchy (1.5) each joint is its parent's child node and animates its local TRS
+    (`Joints.local`), so glTF's node tree composes the world transforms."""
     skin = record.skin
     joints = skin_joints(record)
     n_bones = skin.n_bones
+    rotations, translations = joints.local()
+    parents = joints.parents
+    roots = []
     for j in range(n_bones):
         gltf.nodes.append(lib.Node(name=f"joint_{j:03d}"))
         node = first_joint + j
-        animate(node, "translation", joints.translations[:, j])
-        animate(node, "rotation", _xyzw(joints.rotations[:, j]))
+        animate(node, "translation", translations[:, j])
+        animate(node, "rotation", _xyzw(rotations[:, j]))
+        if parents is None or parents[j] < 0:
+            roots.append(node)
+        else:
+            parent = gltf.nodes[first_joint + int(parents[j])]
+            parent.children = [*(parent.children or []), node]
     # Column-major 4x4 (§3.6.2.2): the translation is elements 12..14.
     inverse_bind = np.broadcast_to(np.eye(4, dtype=np.float32), (n_bones, 4, 4)).copy()
     inverse_bind[:, 3, :3] = -joints.centres
@@ -241,6 +256,7 @@ def _skin(record: Record, gltf, lib, blob: _Blob, attributes, animate, *, first_
             f"WEIGHTS_{s}",
             blob.accessor(weights[:, 4 * s : 4 * s + 4], target=_ARRAY_BUFFER),
         )
+    return roots
 
 
 def _influence_sets(indices: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
