@@ -59,11 +59,13 @@ def test_closed_loop_error_stays_within_each_bones_steps(chain):
     skin = coded.skin()
     want = apca.quaternion_matrices(_skin_codec.matrix_quaternions(c.rotations))
     got = apca.quaternion_matrices(skin.rotations)
-    # The angle of R̂ᵀR per bone and frame: each bone's local code is within 0.75 steps of its
-    # target against the decoded parent, and a code step turns by about 4 steps (θ ≈ 4|p|).
+    # The angle of R̂ᵀR per bone and frame: each bone's local x code is within 0.75 steps of
+    # its target against the decoded parent, y and z within 0.5 + OFF_AXIS_DEADZONE, and a
+    # code step turns by about 4 steps (θ ≈ 4|p|).
     cos = np.clip((np.trace(np.swapaxes(got, -1, -2) @ want, axis1=-2, axis2=-1) - 1) / 2, -1, 1)
     angle = np.arccos(cos)
-    bound = 4 * 0.75 * np.sqrt(3) * coded.rot_step + 1e-9
+    off = 0.5 + _skin_codec.OFF_AXIS_DEADZONE
+    bound = 4 * np.sqrt(0.75**2 + 2 * off**2) * coded.rot_step + 1e-9
     # One bound for every bone, however deep: error does not add up down the chain.
     depth = np.zeros(len(c.parents), int)
     for j, p in enumerate(c.parents):

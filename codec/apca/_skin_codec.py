@@ -513,6 +513,10 @@ def joint_centres(rot, tr, parents, centre, *, regulariser: float = 1e-6) -> np.
 # by up to about a step, and following it costs more bits than the residual's PCA pays (the
 # biped at KG 0.5 %: 3300 → 3151 B with 2.5 against 0.25; ≥ 2.5 alike).
 CHILD_DEADZONE = 2.5
+# Of a step, on the y and z codes of a turn in its hinge frame: they move by the decoded
+# parent's error alone on a hinge (the biped at KG 0.5 %: 2674 → 2572 B, at 0.1 % 3817 → 3769;
+# 240 frames: 4241 → 3909, 4750 → 4576; ≥ 1.5 alike), and stay within 2 steps elsewhere.
+OFF_AXIS_DEADZONE = 1.5
 
 
 def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hinged=False):
@@ -522,7 +526,8 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hi
     world quaternions' (the biped: 4051 → 3874 B at KG 0.1 %, 2960 → 2951 at 0.5 %);
     `hinged`: in the bone's hinge frame, `hinge_frame`) and displacement are the targets
     against its parent's decoded world transform, so each bone's rotation error stays within
-    its own steps however deep the chain; a child's displacement follows with a wide dead
+    its own steps however deep the chain (a hinge frame's y and z codes within
+    `OFF_AXIS_DEADZONE`); a child's displacement follows with a wide dead
     zone (`CHILD_DEADZONE`)."""
     from ._search import _entropy_bits
 
@@ -560,7 +565,10 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hi
                 hinges[j] = np.rint(hinge_frame(m, rot_step) / rot_step)
                 frame = hinge_turns(hinges[j], rot_step)
                 m = m @ frame  # Aᵀ m per frame
-            qrot[:, j] = closed_loop_codes(m / rot_step, order, deadzone)
+            qrot[:, j, :1] = closed_loop_codes(m[:, :1] / rot_step, order, deadzone)
+            qrot[:, j, 1:] = closed_loop_codes(
+                m[:, 1:] / rot_step, order, OFF_AXIS_DEADZONE if hinged else deadzone
+            )
             qdisp[:, j] = closed_loop_codes(
                 disp / step, order, deadzone if parent < 0 else CHILD_DEADZONE
             )
