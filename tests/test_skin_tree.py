@@ -202,3 +202,19 @@ def test_hierarchy_head_is_compact(chain):
     packed = _container.pack_shortest(value)
     assert msgpack.unpackb(packed) == value
     assert packed.count(b"\xca") == 2 and packed.count(b"\xcb") == 2
+
+
+def test_head_refuses_an_unknown_tree(chain):
+    import msgpack
+
+    from apca import _container
+
+    c = chain
+    data = apca.encode(c.frames[:8], faces=c.faces, bases=(1, 1, 1), skin=False)
+    head = msgpack.unpackb(_container.unpack(data)[1][0].payload)
+    head["entropy"], head["predict"], head["predict_w"] = 2, 0, 0
+    head["skin"] = {"B": 3, "K": 2, "q": 8, "rot": 0.5, "trans": 0.5, "order": 1}
+    for tree in (1, 2):
+        _container.parse_head(msgpack.packb({**head, "skin": {**head["skin"], "tree": tree}}), 0)
+    with pytest.raises(ApcaFormatError, match="skin.tree: expected 1 or 2, got 3"):
+        _container.parse_head(msgpack.packb({**head, "skin": {**head["skin"], "tree": 3}}), 0)
