@@ -545,8 +545,9 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hi
     where = np.einsum("fbij,bj->fbi", rot, c) + tr  # each pivot's target position
     conj = np.array([1.0, -1.0, -1.0, -1.0])
     best = None
-    hinges = np.zeros((b, 3), np.int64) if hinged else None
     for order in ORDERS:
+        # Per order: the frames follow the decoded parents, which differ between predictors.
+        hinges = np.zeros((b, 3), np.int64) if hinged else None
         qrot = np.empty(quats.shape[:2] + (3,), np.int64)
         qdisp = np.empty(tr.shape, np.int64)
         got_q, got_p = np.empty(quats.shape), np.empty(tr.shape)
@@ -586,8 +587,8 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hi
         blocks = joint_blocks(qpivot, qrot, qdisp, order, parents, hinges)
         bits_est = sum(_entropy_bits(x) for x in blocks)
         if best is None or bits_est < best[0]:
-            best = (bits_est, order, qrot, qdisp)
-    bits_est, order, qrot, qdisp = best
+            best = (bits_est, order, qrot, qdisp, hinges)
+    bits_est, order, qrot, qdisp, hinges = best
     coded = dataclasses.replace(
         world,
         rotations=qrot,
