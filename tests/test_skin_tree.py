@@ -59,11 +59,13 @@ def test_closed_loop_error_stays_within_each_bones_steps(chain):
     skin = coded.skin()
     want = apca.quaternion_matrices(_skin_codec.matrix_quaternions(c.rotations))
     got = apca.quaternion_matrices(skin.rotations)
-    # The angle of R̂ᵀR per bone and frame: each bone's local code is within 0.75 steps of its
-    # target against the decoded parent, and a code step turns by about 4 steps (θ ≈ 4|p|).
+    # The angle of R̂ᵀR per bone and frame: each bone's local x code is within 0.75 steps of
+    # its target against the decoded parent, y and z within 0.5 + OFF_AXIS_DEADZONE, and a
+    # code step turns by about 4 steps (θ ≈ 4|p|).
     cos = np.clip((np.trace(np.swapaxes(got, -1, -2) @ want, axis1=-2, axis2=-1) - 1) / 2, -1, 1)
     angle = np.arccos(cos)
-    bound = 4 * 0.75 * np.sqrt(3) * coded.rot_step + 1e-9
+    off = 0.5 + _skin_codec.OFF_AXIS_DEADZONE
+    bound = 4 * np.sqrt(0.75**2 + 2 * off**2) * coded.rot_step + 1e-9
     # One bound for every bone, however deep: error does not add up down the chain.
     depth = np.zeros(len(c.parents), int)
     for j, p in enumerate(c.parents):
@@ -180,3 +182,39 @@ def test_usd_authors_the_tree_and_keeps_it(tmp_path):
     skin = apca.read_usd_skinning(path)
     np.testing.assert_array_equal(skin.parents, c.parents)
     assert skin.joints[2] == "joint_000/joint_001/joint_002"
+
+
+def test_hierarchy_head_is_compact(chain):
+    import msgpack
+
+    from apca import _container
+
+    c = chain
+    data = apca.encode(c.frames, faces=c.faces, kg=0.5, skin=c)
+    chunks = {ch.type: ch for ch in _container.unpack(data)[1]}
+    head = chunks[_container.HEAD].payload
+    fields = msgpack.unpackb(head)
+    # No track: steps.lin and .trans are implied (1.5); every float float 32 where exact.
+    assert "lin" not in fields["steps"] and "trans" not in fields["steps"]
+    assert head.count(b"\xcb") == 0 and head.count(b"\xca") >= 8
+    assert apca.info(data)["version"] == "1.5"
+    value = {"a": [0.5, 0.1, 2.0**-30], "b": {"c": 1e300, "d": 3}, "e": "x", "f": True}
+    packed = _container.pack_shortest(value)
+    assert msgpack.unpackb(packed) == value
+    assert packed.count(b"\xca") == 2 and packed.count(b"\xcb") == 2
+
+
+def test_head_refuses_an_unknown_tree(chain):
+    import msgpack
+
+    from apca import _container
+
+    c = chain
+    data = apca.encode(c.frames[:8], faces=c.faces, bases=(1, 1, 1), skin=False)
+    head = msgpack.unpackb(_container.unpack(data)[1][0].payload)
+    head["entropy"], head["predict"], head["predict_w"] = 2, 0, 0
+    head["skin"] = {"B": 3, "K": 2, "q": 8, "rot": 0.5, "trans": 0.5, "order": 1}
+    for tree in (1, 2):
+        _container.parse_head(msgpack.packb({**head, "skin": {**head["skin"], "tree": tree}}), 0)
+    with pytest.raises(ApcaFormatError, match="skin.tree: expected 1 or 2, got 3"):
+        _container.parse_head(msgpack.packb({**head, "skin": {**head["skin"], "tree": 3}}), 0)
