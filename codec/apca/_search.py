@@ -5,15 +5,18 @@ With the SVD Y_a − M_a = U Σ Vᵀ of the analysis (`_analysis`), both factors
 - bases: codes rint(σ_i V_i / Δ_b), dequantised with the row step 2^(−e_i/8),
   e_i = rint(8 log2(σ_i/Δ_b)), so a row holds σ_i/Δ_b levels; rows that quantise to all zeros
   are dropped, so k follows from the step (k = 0 is allowed); with faces, the codes are chosen
-  in the decoder's prediction loop with a dead zone on the residual (what is entropy-coded);
+  in the decoder's prediction loop with a dead zone on the residual (what is entropy-coded),
+  then again by rate–distortion (RDOQ, `_rdoq_rows`): each residual takes the nearer of the two
+  integers nearest it in (error)² + λ·(bits under codec 3's context of that residual);
+  rows of σ < PRUNE_DEFAULT · Δ · √((V + F)/12) are left out (`Analysis.prune`);
 - coefficients: refit by least squares to the dequantised bases (closed loop), one step Δ_c;
 - mean shape: step Δ_c/√F, because its error is paid in every frame;
 - track: L_t − I and u_t with steps α·Δ_c/r and α·Δ_c (r the reference's RMS radius).
 These settings won the ablations of benchmarks/rd_ablation.py (benchmarks/results/rd_notes.txt).
-The search finds the largest Δ_c that meets the target: the rate is the empirical entropy of
-the predicted integers, the distortion the exact error of the decoder's reconstruction, computed
-block by block in one sweep over the input per candidate step; the chosen plan is then coded
-for real (`_payloads`), with the smaller of entropy codecs 2 and 3.
+The search finds the largest Δ_c that meets the target (to within CLOSE): the rate is the
+empirical entropy of the predicted integers, the distortion the exact error of the decoder's
+reconstruction, computed block by block in one sweep over the input per candidate step; the
+chosen plan is then coded for real (`_payloads`), with the smaller of entropy codecs 2 and 3.
 
 based on: Lee, Kao, Tseng, Jong & Lin, "3D Animation Compression Using Affine Transformation
 Matrix and Principal Component Analysis", IEICE Trans. Inf. & Syst. E90-D(7), 2007.
@@ -22,6 +25,7 @@ Matrix and Principal Component Analysis", IEICE Trans. Inf. & Syst. E90-D(7), 20
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from collections.abc import Callable
 
 import numpy as np
@@ -38,8 +42,20 @@ Note = Callable[[str], None]  # hears a one-line status of each candidate step
 
 AFFINE_ALPHA = 0.02
 RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
+# RDOQ's λ in (code steps)² per bit: the high-rate slope of a uniform quantiser is Δ²·ln 2/6
+# ≈ 0.12 Δ² per bit; 0.1 and 0.15 tied on the shared clips, 0.2 lost on horse-gallop
+# (benchmarks/results/rdoq.txt). 0 turns RDOQ off (the dead zone alone, as before 1.5).
+RDOQ_LAMBDA = 0.1
 DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
-PRUNE = 2.0  # the refine tool's row floor (`Analysis.prune`; benchmarks/results/refine.txt)
+# Row floors (`Analysis.prune`): every search leaves out rows of σ < PRUNE_DEFAULT·Δ·√((V+F)/12);
+# the chosen track is searched again at PRUNE and the smaller coding kept (1 won on
+# chickenCrossing, pdance and horse-gallop, 2 on pcow: benchmarks/results/rdoq.txt).
+PRUNE_DEFAULT = 1.0
+PRUNE = 2.0
+# A passing step ends the search when its error is ≥ CLOSE of the target, or ≥ 97 % of it from
+# the CLOSE_AFTER-th step on (the error jumps with the rounding: 99.5 % can take all 12 steps).
+CLOSE = 0.985
+CLOSE_AFTER = 3
 CODECS = (2, 3)  # entropy codecs tried with mesh levels (the conformance vectors pin one)
 
 
@@ -131,7 +147,11 @@ def _quantise_bases(s, vt, step, step_b, levels):
     rows = np.flatnonzero(np.any(np.abs(scaled) > 0.5, axis=1))
     scaled, sk = scaled[rows], s[rows]
     if levels is not None:
-        scaled = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE)
+        if RDOQ_LAMBDA > 0:
+            _, mag = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE, magnitudes=True)
+            scaled = _rdoq_rows(scaled, mag, levels, lam=RDOQ_LAMBDA)
+        else:
+            scaled = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE)
     else:
         np.rint(scaled, out=scaled)
     live = np.any(scaled != 0, axis=1)
@@ -140,11 +160,12 @@ def _quantise_bases(s, vt, step, step_b, levels):
     return qb, e
 
 
-def _deadzone_levels(t, levels, theta):
+def _deadzone_levels(t, levels, theta, *, magnitudes: bool = False):
     """Integer codes for the real rows t [k, V]: in the decoder's level order, each vertex is its
     prediction (the rounded mean of its parents' codes) plus the residual rounded with a dead
-    zone θ."""
+    zone θ. With `magnitudes`, also the |residuals| [V, k] by vertex (the seeds' |codes|)."""
     q = np.zeros(t.shape[::-1])
+    mag = np.zeros(t.shape[::-1]) if magnitudes else None
     tt = t.T
     b = levels.bounds
     seeds = levels.order[: b[1]]
@@ -153,8 +174,102 @@ def _deadzone_levels(t, levels, theta):
         rows = levels.order[b[ell] : b[ell + 1]]
         pred = (2 * (m @ q) + n[:, None]) // (2 * n[:, None])
         d = tt[rows] - pred
-        q[rows] = pred + np.copysign(np.maximum(np.floor(np.abs(d) + (0.5 - theta)), 0.0), d)
+        k = np.maximum(np.floor(np.abs(d) + (0.5 - theta)), 0.0)
+        q[rows] = pred + np.copysign(k, d)
+        if magnitudes:
+            mag[rows] = k
+    if magnitudes:
+        mag[seeds] = np.abs(q[seeds])
+        return q.T, mag
     return q.T
+
+
+def _rdoq_rows(t, mag, levels: Levels, *, lam: float) -> np.ndarray:
+    """Integer codes [k, V] for the real rows t [k, V] by rate–distortion optimised quantisation,
+    in the decoder's level order (closed loop, as `_deadzone_levels`): each mesh-predicted
+    residual d becomes the magnitude m ∈ {⌊|d| + ½⌋, ⌊|d| + ½⌋ − 1} (sign of d) of the least
+    (|d| − m)² + lam · bits(m). bits(m) is a zero-inflated geometric model per row and codec-3
+    context class (`_contexts`: activity of the earlier rows + 2 · max |parent residual|), fitted
+    to the |residuals| mag [V, k] (by vertex) of the dead-zone pass; the class of each residual
+    is taken from its parents as this pass codes them, the activity from the dead-zone pass.
+
+    based on: Karczewicz, Ye & Chong, "Rate distortion optimized quantization", ITU-T VCEG-AH21,
+    2008 (the two-candidate decision, here with a static rate estimate)."""
+    from ._contexts import EDGES
+
+    plan, (start, index) = _level_plan(levels)
+    tt = t.T
+    act = _activity(mag)
+    padded = np.vstack([mag, np.zeros((1, tt.shape[1]))])
+    top = np.maximum.reduceat(padded[index], start[:-1], axis=0)
+    down1, down = _context_bits(mag, np.searchsorted(EDGES, act + 2 * top, side="right"))
+    down1 *= lam
+    down *= lam
+    cols = np.arange(tt.shape[1])
+    out = np.zeros(tt.shape)
+    coded = np.zeros((tt.shape[0] + 1, tt.shape[1]))  # |residual| of this pass, zero pad row
+    seeds = levels.order[: levels.bounds[1]]
+    out[seeds] = np.rint(tt[seeds])
+    coded[seeds] = mag[seeds]
+    for (m, n), (verts, ptr, index) in zip(zip(levels.parents, levels.counts), plan[1:]):
+        pred = (2 * (m @ out) + n[:, None]) // (2 * n[:, None])
+        top = np.maximum.reduceat(coded[index], ptr[:-1], axis=0)
+        c = np.searchsorted(EDGES, act[verts] + 2 * top, side="right")
+        d = tt[verts] - pred
+        a = np.abs(d)
+        k = np.floor(a + 0.5)
+        # (a − k + 1)² − (a − k)² = 2(a − k) + 1: the error m − 1 adds, against the bits it saves
+        k -= (k >= 1) & (2 * (a - k) + 1 < np.where(k == 1, down1[c, cols], down[c, cols]))
+        out[verts] = pred + np.copysign(k, d)
+        coded[verts] = k
+    return out.T
+
+
+def _activity(mag: np.ndarray) -> np.ndarray:
+    """Codec 3's activity before each row [V, k] from |residuals| mag [V, k]: a ← ⌊a/2⌋ + |r|."""
+    a = np.zeros(mag.shape, np.int64)
+    m = mag.astype(np.int64)
+    for i in range(1, mag.shape[1]):
+        a[:, i] = (a[:, i - 1] >> 1) + m[:, i - 1]
+    return a
+
+
+def _context_bits(mag: np.ndarray, cls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bits saved per class and row [N_CLASSES, k] by |r| 1 → 0 and by each step m → m − 1 ≥ 1,
+    under a zero-inflated geometric fit to the |residuals| mag [V, k] of each (class, row),
+    shrunk towards the row's own fit by 2 pseudo-samples (sparse classes)."""
+    from ._contexts import N_CLASSES
+
+    k = mag.shape[1]
+    at = (cls * k + np.arange(k)).ravel()
+    size = N_CLASSES * k
+
+    def counts(weights=None):
+        return np.bincount(at, weights, minlength=size).reshape(N_CLASSES, k)
+
+    nz = (mag > 0).ravel().astype(np.float64)
+    n, z, total = counts(), counts(nz), counts(mag.ravel())
+    rn, rz, rt = n.sum(0), z.sum(0), total.sum(0)
+    p0_row = (rn - rz + 0.5) / (rn + 1.0)
+    ex_row = (rt - rz + 0.5) / (rz + 1.0)
+    p0 = (n - z + 2.0 * p0_row + 0.5) / (n + 3.0)
+    ex = (total - z + 2.0 * ex_row + 0.5) / (z + 3.0)
+    rho = np.clip(ex / (1.0 + ex), 1e-3, 0.999)
+    # bits(0) = −log2 p0; bits(m ≥ 1) = −log2(1 − p0) + 1 (sign) − log2((1 − ρ) ρ^(m−1))
+    return np.log2(p0 / (1.0 - p0)) + 1.0 - np.log2(1.0 - rho), -np.log2(rho)
+
+
+_LEVEL_PLANS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _level_plan(levels: Levels) -> tuple:
+    """(`_contexts.level_plan`, `_contexts.parent_table`) of these levels, once per Levels."""
+    if levels not in _LEVEL_PLANS:
+        from ._contexts import level_plan, parent_table
+
+        table = parent_table(levels)
+        _LEVEL_PLANS[levels] = (level_plan(levels, table), table)
+    return _LEVEL_PLANS[levels]
 
 
 def plan_frames(plan: Plan) -> np.ndarray:
@@ -265,18 +380,20 @@ def search(
     ratios=(1.0,),
     iters: int = 12,
     note: Note | None = None,
+    start: float | None = None,
 ) -> tuple[Plan, float] | None:
     """The plan of fewest estimated bits whose `quality(an, error) ≤ 1` (a normalised error).
 
     For each basis/coefficient step ratio, a secant search in log–log space finds the largest
-    coefficient step that meets the target (error ∝ step near the optimum); returns the best
-    plan and its estimated bits. `note(text)` hears each candidate step (one sweep each).
+    coefficient step that meets the target (error ∝ step near the optimum), from the step
+    `start` (None: 1 % of the RMS spread); returns the best plan and its estimated bits.
+    `note(text)` hears each candidate step (one sweep each).
     """
     say = note or _silent
     f, v = an.n_frames, an.n_vertices
     best = None
     for ratio in ratios:
-        step = an.denom / np.sqrt(3.0 * f * v) * 1e-2
+        step = start if start is not None else an.denom / np.sqrt(3.0 * f * v) * 1e-2
         passing, lo, hi = None, 0.0, np.inf  # largest passing and smallest failing steps
         for i in range(iters):
             plan, err = quantise_plan(an, step=step, ratio=ratio)
@@ -286,7 +403,7 @@ def search(
                 lo = max(lo, step)
                 if passing is None or step > passing[0]:
                     passing = (step, plan)
-                if q >= 0.97:
+                if q >= CLOSE or (q >= 0.97 and i + 1 >= CLOSE_AFTER):
                     break
             else:
                 hi = min(hi, step)
@@ -356,10 +473,11 @@ def search_target(
     triplets per axis (None: its default); a search whose plan uses every triplet of a truncated
     analysis is redone with twice the rank, and so is one that found no plan. `note(text)`
     hears a one-line status of every candidate step (each a sweep over the input, some a
-    whole file coding), e.g. for a progress display. With `refine(an, plan)` (the refine tool:
-    an analysis re-fitted at the plan's basis counts, `_refine`, or None), each track is also
-    searched with its low rows pruned (`Analysis.prune` = PRUNE) and then on the refined
-    analysis at the counts of the cheaper plan; the cheapest plan is kept (blend shapes only).
+    whole file coding), e.g. for a progress display. Every track is searched with its rows of
+    σ < PRUNE_DEFAULT · Δ · √((V + F)/12) left out; with a quality target (or `refine`) the
+    chosen blend-shape track is searched again at PRUNE, and with `refine(an, plan)` (the refine
+    tool: an analysis re-fitted at the plan's basis counts, `_refine`, or None) then on the
+    refined analysis at the counts of the cheaper plan; the cheapest plan is kept.
     `skins`: further tracks for `analyse`, skinned ones (format 1.4), compared with the others
     (only those when `forced`); the best skinned and the best blend-shape coding are both coded
     and the smaller file is kept, so allowing a skin never makes a file larger."""
@@ -370,10 +488,10 @@ def search_target(
     )
     # Per family (blend shapes, skinned): (cost, plan, levels, params, coding or None, skin).
     bests: dict[bool, tuple] = {}
-    kept = None  # with `refine`: the best blend-shape track's (analysis, search result, budget)
+    kept = None  # the best blend-shape track's (analysis, search result, budget)
     tracks = ("similarity", None) if affine and n_frames > 1 else (None,)
     for track in (() if forced else tracks) + tuple(skins):
-        an = analyse(track, None)
+        an = _pruned(analyse(track, None))
         while an is not None:
             say = _prefixed(note, f"{track or 'no'} track")
             budget = bpvf * an.n_frames * an.n_vertices / 8.0 if bpvf is not None else None
@@ -384,14 +502,14 @@ def search_target(
             )
             if not (any(an.truncated) and (found is None or _rank_binds(an, found[0]))):
                 break
-            an = analyse(track, 2 * max(len(s) for s, _ in an.svd))
+            an = _pruned(analyse(track, 2 * max(len(s) for s, _ in an.svd)))
         if an is None:
             continue  # a flat or collapsing shape has no stable inverse affine
         family, best = an.skin is not None, bests.get(an.skin is not None)
         if found is not None and (best is None or found[1] < best[0]):
             coded = found[2] if len(found) > 2 else None  # the budget search coded its plan
             bests[family] = (found[1], found[0], an.levels, _params(an), coded, _skin_of(an))
-            if refine is not None and not family:
+            if not family and (refine is not None or (budget is None and PRUNE > PRUNE_DEFAULT)):
                 kept = (an, found, budget)
         del an, found
     if kept is not None:
@@ -418,12 +536,17 @@ def search_target(
     return min(codings, key=lambda c: len(c.file(envelope)))
 
 
+def _pruned(an: Analysis | None) -> Analysis | None:
+    return None if an is None else dataclasses.replace(an, prune=PRUNE_DEFAULT)
+
+
 def _refine_track(an, found, budget, refine, quality, envelope, note):
-    """The refine tool on the chosen track: the search again with its low rows pruned
-    (`Analysis.prune` = PRUNE: at the same step they cost more error than the bytes they
-    save), then on `refine(an, plan)` at the counts of the cheaper plan; each kept where
-    cheaper. Plans within 1 % of each other by the rate estimate are compared by their coded
-    whole files (the estimate can rank them the wrong way round). Returns (analysis, result)."""
+    """The chosen track searched again with more of its low rows pruned (`Analysis.prune` =
+    PRUNE: at the same step they may cost more error than the bytes they save), then with the
+    refine tool (`refine` not None) on `refine(an, plan)` at the counts of the cheaper plan;
+    each kept where cheaper. Plans within 1 % of each other by the rate estimate are compared by
+    their coded whole files (the estimate can rank them the wrong way round). Returns
+    (analysis, result)."""
     exact = budget is not None  # the budget search compares coded files already
 
     def coded(a, f):
@@ -433,7 +556,8 @@ def _refine_track(an, found, budget, refine, quality, envelope, note):
         return f[0], 8.0 * len(c.file(envelope)), c
 
     pruned = dataclasses.replace(an, prune=PRUNE)
-    for what, make in (("pruned", lambda a, p: pruned), ("refined", refine)):
+    steps = (("pruned", lambda a, p: pruned if PRUNE > an.prune else None), ("refined", refine))
+    for what, make in steps if refine is not None else steps[:1]:
         better = make(an, found[0])
         if better is None:
             continue
@@ -441,7 +565,7 @@ def _refine_track(an, found, budget, refine, quality, envelope, note):
         again = (
             _fit_budget(better, budget, envelope, note=say)
             if budget is not None
-            else search(better, quality, note=say)
+            else search(better, quality, note=say, start=float(found[0].steps["coeffs"][0]))
         )
         if again is None:
             continue
