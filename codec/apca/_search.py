@@ -56,6 +56,7 @@ PRUNE = 2.0
 # the CLOSE_AFTER-th step on (the error jumps with the rounding: 99.5 % can take all 12 steps).
 CLOSE = 0.985
 CLOSE_AFTER = 3
+AIM = 0.992  # the secant's aim, in the middle of [CLOSE, 1]
 CODECS = (2, 3)  # entropy codecs tried with mesh levels (the conformance vectors pin one)
 
 
@@ -410,7 +411,7 @@ def search(
             del plan  # O(F·k + k·V): not alive beside the next candidate's
             # Secant in log–log space (error ∝ step), kept inside the bracket: rounding makes
             # the error jumpy on small meshes.
-            step *= float(np.clip(0.985 / max(q, 1e-12), 1 / 16, 16))
+            step *= float(np.clip(AIM / max(q, 1e-12), 1 / 16, 16))
             if lo > 0 and np.isfinite(hi) and not lo < step < hi:
                 step = float(np.sqrt(lo * hi))
         if passing is None:
