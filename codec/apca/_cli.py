@@ -81,10 +81,10 @@ def _parser() -> argparse.ArgumentParser:
         action=argparse.BooleanOptionalAction,
         default=False,
         help=(
-            "also search with fewer basis rows and with the model refitted by world-space least "
-            "squares, keeping the smallest file (apca.encode(refine=True); 1-4.6x the encode time "
-            "plus a JAX compile; needs a --kg/--bpvf/--max-error target, not with "
-            "--stream; default: off)"
+            "also search with the model refitted by world-space least squares, keeping the "
+            "smallest file (apca.encode(refine=True); up to a few times the encode time plus a "
+            "JAX compile; needs a --kg/--bpvf/--max-error target, not with --stream; "
+            "default: off)"
         ),
     )
     _stream_options(e, automatic=f"{STREAM_BYTES >> 30} GiB")

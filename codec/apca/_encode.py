@@ -110,14 +110,15 @@ def encode(
             so the faces cost about a third of the bits; the decoder returns vertices and faces
             in that order and `apca.info` says `reordered`. Needs faces and a quality or size
             target (default False: the input's vertex order is kept).
-        refine: the refine tool, chosen by rate–distortion: on the chosen track, the search
-            also runs with the basis rows pruned that cost more than they save (σ under
-            2·Δ·√((V + F)/12) at coefficient step Δ), then, with a track, on the model refitted
-            at the cheaper plan's basis counts by world-space least squares over track (as a
-            full affine map), mean, bases and coefficients (`apca._refine`: optimistix
-            Gauss–Newton; a JAX compile per clip shape), and the smallest file is kept. Needs a
-            quality or size target. Default False: 0–7 % fewer bytes on the shared clips for
-            1–4.6× the encode time (benchmarks/results/refine.txt).
+        refine: the refine tool, chosen by rate–distortion: on the chosen track, after the
+            search with the basis rows pruned that cost more than they save (σ under
+            2·Δ·√((V + F)/12) at coefficient step Δ, which every quality-target encode now
+            tries), the search runs again, with a track, on the model refitted at the cheaper
+            plan's basis counts by world-space least squares over track (as a full affine map),
+            mean, bases and coefficients (`apca._refine`: optimistix Gauss–Newton; a JAX
+            compile per clip shape), and the smallest file is kept. Needs a quality or size
+            target. Default False: the refit alone gave −0.01 % on the shared clips
+            (benchmarks/results/refine.txt).
         skin: the skinned mode (format 1.4: bones, weights and joint tracks, the PCA coding the
             corrective shapes in rest space); needs a quality or size target. None: the default
             policy (`DEFAULT_SKIN`); False or 0: blend shapes only; an int N >= 1: skinned with

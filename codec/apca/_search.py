@@ -97,7 +97,7 @@ def quantise_plan(
     q_bases, e_sigma, solvers = [], [], []
     # A row of singular value σ removes σ² of truncation error at the price of about
     # (V + F)·Δ²/12 of quantisation error (its V basis and F coefficient codes) and their bytes:
-    # with `an.prune` > 0 (the refine tool), rows below prune · Δ · √((V + F)/12) are left out.
+    # with `an.prune` > 0 (PRUNE_DEFAULT, PRUNE), rows below prune · Δ · √((V + F)/12) are left out.
     floor = an.prune * step * np.sqrt((an.n_vertices + f) / 12.0)
     for s, vt in an.svd:
         live = s >= floor
