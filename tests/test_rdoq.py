@@ -28,15 +28,20 @@ def test_without_lambda_rdoq_is_rounding_in_the_prediction_loop():
     levels = mesh_levels(_grid(n), n * n)
     rng = np.random.default_rng(0)
     t = np.cumsum(rng.normal(scale=2.0, size=(3, n * n)), axis=1)
-    q0, mag = _dead_zone(t, levels, 0.0)
-    q = _search._rdoq_rows(t, mag, levels, lam=0.0)
-    np.testing.assert_array_equal(q, q0)
-    # Each code is the decoder's prediction plus the rounded residual: within half a step of t,
-    # and the magnitudes the pass reports are those of the integer residuals the coder sees.
-    assert np.abs(q - t).max() <= 0.5 + 1e-12
-    r = np.zeros((n * n, 3))
-    r[levels.order] = spatial_residual(q.T.astype(np.int64), levels, 0)
-    np.testing.assert_array_equal(np.abs(r), mag)
+    for w in (None, np.array([0, 2, 4])):  # the rows' extrapolation weights in quarters
+        q0, mag = _search._deadzone_levels(t, levels, 0.0, magnitudes=True, w=w)
+        q = _search._rdoq_rows(t, mag, levels, lam=0.0, w=w)
+        np.testing.assert_array_equal(q, q0)
+        # Each code is the decoder's prediction plus the rounded residual: within half a step
+        # of t, and the magnitudes the pass reports are those of the integer residuals the
+        # coder sees with each row's weight.
+        assert np.abs(q - t).max() <= 0.5 + 1e-12
+        for i, wi in enumerate([0, 0, 0] if w is None else w):
+            r = np.zeros(n * n)
+            r[levels.order] = spatial_residual(q[i].astype(np.int64)[:, None], levels, int(wi))[
+                :, 0
+            ]
+            np.testing.assert_array_equal(np.abs(r), mag[:, i])
 
 
 def test_rdoq_codes_sparse_detail_in_fewer_bits_at_a_bounded_error():

@@ -46,6 +46,7 @@ RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
 # ≈ 0.12 Δ² per bit; 0.1 and 0.15 tied on the shared clips, 0.2 lost on horse-gallop
 # (benchmarks/results/rdoq.txt). 0 turns RDOQ off (the dead zone alone, as before 1.5).
 RDOQ_LAMBDA = 0.1
+LOOP_WEIGHTS = True
 DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
 # Row floors (`Analysis.prune`): every search leaves out rows of σ < PRUNE_DEFAULT·Δ·√((V+F)/12);
 # the chosen track is searched again at PRUNE and the smaller coding kept (1 won on
@@ -148,11 +149,12 @@ def _quantise_bases(s, vt, step, step_b, levels):
     rows = np.flatnonzero(np.any(np.abs(scaled) > 0.5, axis=1))
     scaled, sk = scaled[rows], s[rows]
     if levels is not None:
+        w = _loop_weights(scaled, levels) if LOOP_WEIGHTS else None
         if RDOQ_LAMBDA > 0:
-            _, mag = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE, magnitudes=True)
-            scaled = _rdoq_rows(scaled, mag, levels, lam=RDOQ_LAMBDA)
+            _, mag = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE, magnitudes=True, w=w)
+            scaled = _rdoq_rows(scaled, mag, levels, lam=RDOQ_LAMBDA, w=w)
         else:
-            scaled = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE)
+            scaled = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE, w=w)
     else:
         np.rint(scaled, out=scaled)
     live = np.any(scaled != 0, axis=1)
@@ -161,7 +163,25 @@ def _quantise_bases(s, vt, step, step_b, levels):
     return qb, e
 
 
-def _deadzone_levels(t, levels, theta, *, magnitudes: bool = False):
+def _loop_weights(t, levels) -> np.ndarray:
+    """Per row of t [k, V] the extrapolation weight (0..4 quarters) of least Σ |residual| of its
+    rounded values: the weight the coder will likely choose (`predictor_weights`)."""
+    res = spatial_residuals(np.rint(t.T).astype(np.int64), levels, range(5))
+    return np.argmin(np.stack([np.abs(r).sum(0) for r in res]), axis=0)
+
+
+def _predicted(m, n, q, pi1, rows, w):
+    """The decoder's prediction of the vertices `rows` of one level (`_prediction`): π1 + ⌊(w·(π1
+    − π2) + 2)/4⌋ per row of weight w [k] (None: π1 alone); stores their π1 in pi1."""
+    p1 = (2 * (m @ q) + n[:, None]) // (2 * n[:, None])
+    if w is None:
+        return p1
+    pi1[rows] = p1
+    p2 = (2 * (m @ pi1) + n[:, None]) // (2 * n[:, None])
+    return p1 + (w * (p1 - p2) + 2) // 4
+
+
+def _deadzone_levels(t, levels, theta, *, magnitudes: bool = False, w=None):
     """Integer codes for the real rows t [k, V]: in the decoder's level order, each vertex is its
     prediction (the rounded mean of its parents' codes) plus the residual rounded with a dead
     zone θ. With `magnitudes`, also the |residuals| [V, k] by vertex (the seeds' |codes|)."""
@@ -171,9 +191,10 @@ def _deadzone_levels(t, levels, theta, *, magnitudes: bool = False):
     b = levels.bounds
     seeds = levels.order[: b[1]]
     q[seeds] = np.rint(tt[seeds])
+    pi1 = q.copy() if w is not None else None
     for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
         rows = levels.order[b[ell] : b[ell + 1]]
-        pred = (2 * (m @ q) + n[:, None]) // (2 * n[:, None])
+        pred = _predicted(m, n, q, pi1, rows, w)
         d = tt[rows] - pred
         k = np.maximum(np.floor(np.abs(d) + (0.5 - theta)), 0.0)
         q[rows] = pred + np.copysign(k, d)
@@ -185,7 +206,7 @@ def _deadzone_levels(t, levels, theta, *, magnitudes: bool = False):
     return q.T
 
 
-def _rdoq_rows(t, mag, levels: Levels, *, lam: float) -> np.ndarray:
+def _rdoq_rows(t, mag, levels: Levels, *, lam: float, w=None) -> np.ndarray:
     """Integer codes [k, V] for the real rows t [k, V] by rate–distortion optimised quantisation,
     in the decoder's level order (closed loop, as `_deadzone_levels`): each mesh-predicted
     residual d becomes the magnitude m ∈ {⌊|d| + ½⌋, ⌊|d| + ½⌋ − 1} (sign of d) of the least
@@ -212,8 +233,9 @@ def _rdoq_rows(t, mag, levels: Levels, *, lam: float) -> np.ndarray:
     seeds = levels.order[: levels.bounds[1]]
     out[seeds] = np.rint(tt[seeds])
     coded[seeds] = mag[seeds]
+    pi1 = out.copy() if w is not None else None
     for (m, n), (verts, ptr, index) in zip(zip(levels.parents, levels.counts), plan[1:]):
-        pred = (2 * (m @ out) + n[:, None]) // (2 * n[:, None])
+        pred = _predicted(m, n, out, pi1, verts, w)
         top = np.maximum.reduceat(coded[index], ptr[:-1], axis=0)
         c = np.searchsorted(EDGES, act[verts] + 2 * top, side="right")
         d = tt[verts] - pred
