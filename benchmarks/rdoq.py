@@ -1,12 +1,12 @@
 """What rate–distortion optimised quantisation buys: the R-D table before / after, per clip.
 
 For each clip of DIR (*.npz with `vertices` and `faces`) and each KG target, the encoder as it
-was before RDOQ (`apca._search` with RDOQ_LAMBDA = 0, no row floor, no second pruned search,
-the search aiming at 98.5 % of the target and ending within 3 % of it: main's default encoder,
-byte for byte) and today's
-default run in this process, alternating (before, after, after, before); times are the best of
-the two runs of each (the encoder is NumPy: no compile). Prints whole-file bytes and bpvf, the
-KG of the decoded file, the encode times and the geometric mean of the bpvf ratios per target.
+was before RDOQ (`apca._search` with RDOQ_LAMBDA = 0, the loop predicting with weight 0, no row
+floor, no second pruned search, the search aiming at 98.5 % of the target and ending within 3 %
+of it: main's default encoder, byte for byte) and today's default run in this process,
+alternating (before, after, after, before); times are the best of the two runs of each (the
+encoder is NumPy: no compile). Prints whole-file bytes and bpvf, the KG of the decoded file,
+the encode times and the geometric mean of the bpvf ratios per target.
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/rdoq.py \\
         [--data DIR] [--kg 0.5 0.1] [--clips NAME ...] [--frames N]
@@ -31,7 +31,14 @@ import apca  # noqa: E402
 import jaxsimp  # noqa: E402
 from apca import _search  # noqa: E402
 
-BEFORE = {"RDOQ_LAMBDA": 0.0, "PRUNE_DEFAULT": 0.0, "PRUNE": 0.0, "CLOSE": 0.97, "AIM": 0.985}
+BEFORE = {
+    "RDOQ_LAMBDA": 0.0,
+    "LOOP_WEIGHTS": False,
+    "PRUNE_DEFAULT": 0.0,
+    "PRUNE": 0.0,
+    "CLOSE": 0.97,
+    "AIM": 0.985,
+}
 
 
 @contextlib.contextmanager

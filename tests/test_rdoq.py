@@ -92,7 +92,12 @@ def test_search_lands_within_three_percent_of_the_kg_target(clip, target):
 def test_rdoq_and_row_floors_beat_the_plain_search(clip, monkeypatch):
     frames, faces = clip
     new = apca.encode(frames, faces=faces, kg=0.5)
-    for name, value in (("RDOQ_LAMBDA", 0.0), ("PRUNE_DEFAULT", 0.0), ("PRUNE", 0.0)):
+    for name, value in (
+        ("RDOQ_LAMBDA", 0.0),
+        ("LOOP_WEIGHTS", False),
+        ("PRUNE_DEFAULT", 0.0),
+        ("PRUNE", 0.0),
+    ):
         monkeypatch.setattr(_search, name, value)
     old = apca.encode(frames, faces=faces, kg=0.5)
     assert len(new) < len(old)

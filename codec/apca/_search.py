@@ -5,7 +5,8 @@ With the SVD Y_a − M_a = U Σ Vᵀ of the analysis (`_analysis`), both factors
 - bases: codes rint(σ_i V_i / Δ_b), dequantised with the row step 2^(−e_i/8),
   e_i = rint(8 log2(σ_i/Δ_b)), so a row holds σ_i/Δ_b levels; rows that quantise to all zeros
   are dropped, so k follows from the step (k = 0 is allowed); with faces, the codes are chosen
-  in the decoder's prediction loop with a dead zone on the residual (what is entropy-coded),
+  in the decoder's prediction loop (each row with the extrapolation weight the coder will likely
+  pick, `_loop_weights`) with a dead zone on the residual (what is entropy-coded),
   then again by rate–distortion (RDOQ, `_rdoq_rows`): each residual takes the nearer of the two
   integers nearest it in (error)² + λ·(bits under codec 3's context of that residual);
   rows of σ < PRUNE_DEFAULT · Δ · √((V + F)/12) are left out (`Analysis.prune`);
@@ -54,7 +55,8 @@ DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
 PRUNE_DEFAULT = 1.0
 PRUNE = 2.0
 # A passing step ends the search when its error is ≥ CLOSE of the target, or ≥ 97 % of it from
-# the CLOSE_AFTER-th step on (the error jumps with the rounding: 99.5 % can take all 12 steps).
+# the CLOSE_AFTER-th step on, the second of a warm-started search (the error jumps with the
+# rounding: 99.5 % can take all 12 steps).
 CLOSE = 0.985
 CLOSE_AFTER = 3
 AIM = 0.992  # the secant's aim, in the middle of [CLOSE, 1]
@@ -426,7 +428,7 @@ def search(
                 lo = max(lo, step)
                 if passing is None or step > passing[0]:
                     passing = (step, plan)
-                if q >= CLOSE or (q >= 0.97 and i + 1 >= CLOSE_AFTER):
+                if q >= CLOSE or (q >= 0.97 and i + 1 >= (CLOSE_AFTER if start is None else 2)):
                     break
             else:
                 hi = min(hi, step)
@@ -563,6 +565,14 @@ def _pruned(an: Analysis | None) -> Analysis | None:
     return None if an is None else dataclasses.replace(an, prune=PRUNE_DEFAULT)
 
 
+def _floor_binds(an: Analysis, plan: Plan, prune: float) -> bool:
+    """Whether the floor `prune` would leave out a row that `plan` keeps (at its own step)."""
+    if prune <= an.prune:
+        return False
+    floor = prune * float(plan.steps["coeffs"][0]) * np.sqrt((an.n_vertices + an.n_frames) / 12.0)
+    return any(int(np.sum(s >= floor)) < len(qb) for (s, _), qb in zip(an.svd, plan.q_bases))
+
+
 def _refine_track(an, found, budget, refine, quality, envelope, note):
     """The chosen track searched again with more of its low rows pruned (`Analysis.prune` =
     PRUNE: at the same step they may cost more error than the bytes they save), then with the
@@ -579,7 +589,10 @@ def _refine_track(an, found, budget, refine, quality, envelope, note):
         return f[0], 8.0 * len(c.file(envelope)), c
 
     pruned = dataclasses.replace(an, prune=PRUNE)
-    steps = (("pruned", lambda a, p: pruned if PRUNE > an.prune else None), ("refined", refine))
+    steps = (
+        ("pruned", lambda a, p: pruned if _floor_binds(a, p, PRUNE) else None),
+        ("refined", refine),
+    )
     for what, make in steps if refine is not None else steps[:1]:
         better = make(an, found[0])
         if better is None:
