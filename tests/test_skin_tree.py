@@ -123,11 +123,13 @@ def test_hierarchy_file_round_trips_and_is_smaller(chain):
     rec = apca.decode(data)
     np.testing.assert_array_equal(rec.skin.parents, c.parents)
     assert jaxsimp.animation_errors(c.frames, apca.decode_frames(rec))["kg"] <= 0.5
-    # The same skin without its hierarchy: world tracks (1.4), a larger file.
+    # The same skin without its hierarchy: world tracks (1.4) or, where the search finds them
+    # smaller, blend shapes; either way a larger file without a tree.
     flat = type("Flat", (), {n: getattr(c, n) for n in ("rest", "indices", "weights")})()
     flat.rotations, flat.translations = c.rotations, c.translations
     world = apca.encode(c.frames, faces=c.faces, kg=0.5, skin=flat)
-    assert apca.info(world)["version"] == "1.4" and "tree" not in apca.info(world)["skin"]
+    assert apca.info(world)["version"] in ("1.1", "1.2", "1.3", "1.4")
+    assert "tree" not in (apca.info(world).get("skin") or {})
     assert len(data) < len(world)
 
 
