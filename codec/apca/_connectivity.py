@@ -186,6 +186,32 @@ def _read_blocks(reader, stated: list[int], remap: np.ndarray, k) -> list[np.nda
     return blocks
 
 
+def _stated_counts(data: bytes, pos: int, n: int, *, codec: int, offset: int):
+    """The n varint stream counts at data[pos:] (at most 6 bytes and < 2³² each, §6.3) and the
+    position after them."""
+    counts = []
+    for _ in range(n):
+        value, shift = 0, 0
+        while True:
+            if pos >= len(data) or shift > 35:
+                raise ApcaFormatError(
+                    f"FACES codec {codec}: stream counts truncated", offset=offset + pos
+                )
+            byte = data[pos]
+            pos += 1
+            value |= (byte & 0x7F) << shift
+            shift += 7
+            if not byte & 0x80:
+                break
+        if value >= 1 << 32:
+            raise ApcaFormatError(
+                f"FACES codec {codec}: stream count {value} exceeds 32 bits",
+                offset=offset + pos - 1,
+            )
+        counts.append(value)
+    return counts, pos
+
+
 def decode_faces(
     payload: bytes, *, n_faces: int, n_vertices: int, implicit: bool, offset: int
 ) -> np.ndarray:
@@ -200,23 +226,7 @@ def decode_faces(
         )
     remap = narrow_streams(data[1], k)
     n_counted = len(_counted(remap, k))
-    pos, counts = 2, []
-    for _ in range(n_counted):
-        value, shift = 0, 0
-        while True:
-            if pos >= len(data) or shift > 35:
-                raise ApcaFormatError("FACES codec 2: stream counts truncated", offset=offset + pos)
-            byte = data[pos]
-            pos += 1
-            value |= (byte & 0x7F) << shift
-            shift += 7
-            if not byte & 0x80:
-                break
-        if value >= 1 << 32:
-            raise ApcaFormatError(
-                f"FACES codec 2: stream count {value} exceeds 32 bits", offset=offset + pos - 1
-            )
-        counts.append(value)
+    counts, pos = _stated_counts(data, 2, n_counted, codec=2, offset=offset)
     bound = 14 * n_faces + 16
     # the derived counts are at most the stated ones (FACE ≥ NEW ≥ KNOWN ≥ OTHER, SEED ≥
     # SEED_KNOWN) plus one mantissa per integer: bounding the stated ones bounds the work
@@ -338,19 +348,7 @@ def decode_faces_sweep(payload: bytes, *, n_faces: int, n_vertices: int, offset:
     """Inverse of `encode_faces_sweep`: int32 [T, 3]; ApcaFormatError on any inconsistency."""
     k = _sweep_kernel()
     data = bytes(payload)
-    pos, counts = 0, []
-    for _ in range(k.N_STATED):
-        value, shift = 0, 0
-        while True:
-            if pos >= len(data) or shift > 35:
-                raise ApcaFormatError("FACES codec 4: stream counts truncated", offset=offset + pos)
-            byte = data[pos]
-            pos += 1
-            value |= (byte & 0x7F) << shift
-            shift += 7
-            if not byte & 0x80:
-                break
-        counts.append(value)
+    counts, pos = _stated_counts(data, 0, k.N_STATED, codec=4, offset=offset)
     n_count = sum(counts[: k.N_COUNT])
     if n_count != n_vertices:
         raise ApcaFormatError(

@@ -44,8 +44,9 @@ ERR_LEFTOVER = 4  # symbols left in a stream after the last face
 
 
 @numba.njit(cache=True, nogil=True)
-def _emit(sid, val, n, stream, r):
-    """Integer r into `stream` as ±(bit length), its low bits into the mantissa stream."""
+def emit_int(sid, val, n, stream, r, mant):
+    """Integer r into `stream` as ±(bit length e), for e ≥ 2 its e − 1 low bits into stream
+    `mant` + e − 2; returns the new symbol count n."""
     m = abs(r)
     e = 0
     while (m >> e) > 0:
@@ -53,15 +54,25 @@ def _emit(sid, val, n, stream, r):
     sid[n], val[n] = stream, e if r >= 0 else -e
     n += 1
     if e >= 2:
-        sid[n], val[n] = S_MANT + e - 2, m - (1 << (e - 1))
+        sid[n], val[n] = mant + e - 2, m - (1 << (e - 1))
         n += 1
     return n
 
 
 @numba.njit(cache=True, nogil=True)
-def _take(values, cur, starts, stream, remap):
-    """Inverse of `_emit`: (r, ok); `stream` is a payload stream, `remap` maps the wide layout's
-    streams to the payload's."""
+def mantissa_streams(first, remap):
+    """The payload stream of each bit length e ≥ 2 (index e), from the wide layout's first
+    mantissa stream `first` through `remap` (wide → payload)."""
+    out = np.zeros(MAX_EXP + 1, np.int64)
+    for e in range(2, MAX_EXP + 1):
+        out[e] = remap[first + e - 2]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def take_int(values, cur, starts, stream, mants):
+    """Inverse of `emit_int`: (r, ok); `stream` is a payload stream and `mants[e]` the payload
+    stream of bit length e's low bits (`mantissa_streams`)."""
     if cur[stream] >= starts[stream + 1]:
         return 0, False
     x = values[cur[stream]]
@@ -71,7 +82,7 @@ def _take(values, cur, starts, stream, remap):
         return x, True
     if e > MAX_EXP:
         return 0, False
-    s = remap[S_MANT + e - 2]
+    s = mants[e]
     if cur[s] >= starts[s + 1]:
         return 0, False
     mant = values[cur[s]]
@@ -327,13 +338,15 @@ def encode_faces(faces, n_vertices, implicit, order):
                 if seen[c]:
                     sid[n], val[n] = S_SEED, 1
                     n += 1
-                    n = _emit(sid, val, n, S_SEED_KNOWN, c - last)
+                    n = emit_int(sid, val, n, S_SEED_KNOWN, c - last, S_MANT)
                     continue
                 sid[n], val[n] = S_SEED, 0
                 n += 1
                 if not implicit:
                     ref = min(last + 1, V)
-                    n = _emit(sid, val, n, S_RANK, _fen_prefix(tree, c) - _fen_prefix(tree, ref))
+                    n = emit_int(
+                        sid, val, n, S_RANK, _fen_prefix(tree, c) - _fen_prefix(tree, ref), S_MANT
+                    )
                 seen[c] = True
                 _fen_add(tree, c, -1)
                 reach[n_reach] = c
@@ -383,7 +396,9 @@ def encode_faces(faces, n_vertices, implicit, order):
                         break
                 if not hit:
                     ref = min(max(u, v) + 1, V)
-                    n = _emit(sid, val, n, S_RANK, _fen_prefix(tree, c) - _fen_prefix(tree, ref))
+                    n = emit_int(
+                        sid, val, n, S_RANK, _fen_prefix(tree, c) - _fen_prefix(tree, ref), S_MANT
+                    )
             seen[c] = True
             _fen_add(tree, c, -1)
             reach[n_reach] = c
@@ -403,7 +418,7 @@ def encode_faces(faces, n_vertices, implicit, order):
             else:
                 sid[n], val[n] = S_KNOWN, 2
                 n += 1
-                n = _emit(sid, val, n, S_OTHER, c - u)
+                n = emit_int(sid, val, n, S_OTHER, c - u, S_MANT)
         nf[u] += 1
         nf[v] += 1
         nf[c] += 1
@@ -421,6 +436,7 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
     V = n_vertices
     out = np.zeros((T, 3), np.int32)
     cur = starts[:-1].copy()
+    mants = mantissa_streams(S_MANT, remap)
     seen = np.zeros(V, np.bool_)
     nf = np.zeros(V, np.int64)
     n_reach = 0
@@ -441,7 +457,7 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
                 cur[s] += 1
                 if flag == 1:
                     s = remap[S_SEED_KNOWN]
-                    r, ok = _take(values, cur, starts, s, remap)
+                    r, ok = take_int(values, cur, starts, s, mants)
                     if not ok:
                         return out, ERR_STREAM, s
                     c = last + r
@@ -454,7 +470,7 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
                         c = n_reach
                     else:
                         s = remap[S_RANK]
-                        r, ok = _take(values, cur, starts, s, remap)
+                        r, ok = take_int(values, cur, starts, s, mants)
                         if not ok:
                             return out, ERR_STREAM, s
                         rank = _fen_prefix(tree, min(last + 1, V)) + r
@@ -521,7 +537,7 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
                         return out, ERR_STREAM, s
                 if c < 0:
                     s = remap[S_RANK]
-                    r, ok = _take(values, cur, starts, s, remap)
+                    r, ok = take_int(values, cur, starts, s, mants)
                     if not ok:
                         return out, ERR_STREAM, s
                     ref = min(max(u, v) + 1, V)
@@ -549,7 +565,7 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
                     return out, ERR_CANDIDATE, s
             elif kind == 2:
                 s = remap[S_OTHER]
-                r, ok = _take(values, cur, starts, s, remap)
+                r, ok = take_int(values, cur, starts, s, mants)
                 if not ok:
                     return out, ERR_STREAM, s
                 c = u + r

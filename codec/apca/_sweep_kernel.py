@@ -14,7 +14,16 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ._connectivity_kernel import _add_edge, _latest_in, _latest_out, _new_state
+from ._connectivity_kernel import (
+    MAX_EXP,
+    _add_edge,
+    _latest_in,
+    _latest_out,
+    _new_state,
+    emit_int,
+    mantissa_streams,
+    take_int,
+)
 
 N_COUNT = 16  # COUNT[4 · min(n[v − 1], 3) + min(n[v − 2], 3)]: n[v] − n[v − 1]
 # A fan's start: its rank j among the boundary positions from the anchor, in unary over
@@ -32,7 +41,6 @@ S_A = S_CSEL + 1  # escape: v − a
 S_B = S_A + 1  # escape: b − a
 S_C = S_B + 1  # coded next corner: c − b
 S_MANT = S_C + 1  # A, B, C hold ±e (e the bit length); e ≥ 2: low e − 1 bits in S_MANT + e − 2
-MAX_EXP = 28
 N_STREAMS = S_MANT + MAX_EXP - 1
 N_STATED = N_COUNT + N_BDC + N_MORE  # COUNT, BD[κ] (i = 0) and MORE state their counts
 WALK = 24  # boundary steps each way from the anchor
@@ -41,42 +49,6 @@ ERR_STREAM = 1  # a stream ran out or holds a value outside its range
 ERR_VERTEX = 2  # a corner outside [0, v], or triangle counts that do not add up to T
 ERR_BOUNDARY = 3  # a boundary position or open edge that does not exist
 ERR_LEFTOVER = 4  # symbols left in a stream after the last vertex
-
-
-@numba.njit(cache=True, nogil=True)
-def _emit(sid, val, n, stream, r):
-    m = abs(r)
-    e = 0
-    while (m >> e) > 0:
-        e += 1
-    sid[n], val[n] = stream, e if r >= 0 else -e
-    n += 1
-    if e >= 2:
-        sid[n], val[n] = S_MANT + e - 2, m - (1 << (e - 1))
-        n += 1
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _take(values, cur, starts, stream):
-    if cur[stream] >= starts[stream + 1]:
-        return 0, False
-    x = values[cur[stream]]
-    cur[stream] += 1
-    e = abs(x)
-    if e <= 1:
-        return x, True
-    if e > MAX_EXP:
-        return 0, False
-    s = S_MANT + e - 2
-    if cur[s] >= starts[s + 1]:
-        return 0, False
-    mant = values[cur[s]]
-    cur[s] += 1
-    if mant < 0 or mant >= (1 << (e - 1)):
-        return 0, False
-    m = (1 << (e - 1)) + mant
-    return (m if x > 0 else -m), True
 
 
 @numba.njit(cache=True, nogil=True)
@@ -229,8 +201,8 @@ def encode_faces(faces, n_vertices):
                 n += 1
             pbd = 2 if j < 0 else min(j, 2)
             if j < 0:
-                n = _emit(sid, val, n, S_A, v - a)
-                n = _emit(sid, val, n, S_B, b - a)
+                n = emit_int(sid, val, n, S_A, v - a, S_MANT)
+                n = emit_int(sid, val, n, S_B, b - a, S_MANT)
             while True:
                 used[t] = True
                 left -= 1
@@ -253,7 +225,7 @@ def encode_faces(faces, n_vertices):
                 else:
                     sid[n], val[n] = S_CSEL, 1
                     n += 1
-                    n = _emit(sid, val, n, S_C, c - b)
+                    n = emit_int(sid, val, n, S_C, c - b, S_MANT)
                 a, b = b, c
             last = b
     return sid[:n], val[:n]
@@ -267,6 +239,7 @@ def decode_faces(values, starts, n_faces, n_vertices):
     V = n_vertices
     out = np.zeros((T, 3), np.int32)
     cur = starts[:-1].copy()
+    mants = mantissa_streams(S_MANT, np.arange(N_STREAMS))
     st = _new_state(T, V, 0)
     gsrc, galive, in_head, in_next = st[0], st[3], st[6], st[7]
     done = 0
@@ -306,11 +279,11 @@ def decode_faces(values, starts, n_faces, n_vertices):
                 j = far + N_UNARY - 1 if far > 0 else -1
             pbd = 2 if j < 0 else min(j, 2)
             if j < 0:
-                r, ok = _take(values, cur, starts, S_A)
+                r, ok = take_int(values, cur, starts, S_A, mants)
                 if not ok:
                     return out, ERR_STREAM, S_A
                 a = v - r
-                r, ok = _take(values, cur, starts, S_B)
+                r, ok = take_int(values, cur, starts, S_B, mants)
                 if not ok:
                     return out, ERR_STREAM, S_B
                 b = a + r
@@ -346,7 +319,7 @@ def decode_faces(values, starts, n_faces, n_vertices):
                     if c < 0:
                         return out, ERR_BOUNDARY, s
                 elif kind == 1:
-                    r, ok = _take(values, cur, starts, S_C)
+                    r, ok = take_int(values, cur, starts, S_C, mants)
                     if not ok:
                         return out, ERR_STREAM, S_C
                     c = b + r

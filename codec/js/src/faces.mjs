@@ -127,6 +127,22 @@ class Unreached {
 }
 
 /** The T triangles (Uint32Array, 3 per triangle) of a FACES payload of codec `codec` (2 or 3). */
+// The mantissa streams MANT[2..28] that follow the integer streams `blocks` (values ±e, e the
+// bit length): stream e holds one value of e − 1 bits per integer of length e, in stream order.
+function mantissas(blocks, read) {
+  const mcount = new Array(29).fill(0);
+  for (const block of blocks) {
+    for (const x of block) {
+      const e = Math.abs(x);
+      if (e > 28) throw fail(`an integer of bit length ${e} (at most 28)`);
+      if (e >= 2) mcount[e]++;
+    }
+  }
+  const mant = [];
+  for (let e = 2; e <= 28; e++) mant[e] = new Stream(read(mcount[e]), `MANT[${e}]`, 0, 2 ** (e - 1) - 1);
+  return mant;
+}
+
 export function decodeTraversal(bytes, start, end, T, V, codec) {
   const c0 = new Cursor(bytes, start, end, WHAT);
   c0.need(2);
@@ -157,17 +173,7 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
   for (let i = 0; i < 8; i++) blocks.push(read(stated[K + i])); // SLOT[0..5], RANK, SEED
   blocks.push(read(countOf(blocks[2 * K + 9], 1))); // SEED_KNOWN: the 1s of SEED
   // Mantissa counts: the values ±e (e ≥ 2) of the integer streams OTHER, RANK, SEED_KNOWN.
-  const intStreams = [2 * K + 1, 2 * K + 8, 2 * K + 10];
-  const mcount = new Array(29).fill(0);
-  for (const s of intStreams) {
-    for (const x of blocks[s]) {
-      const e = Math.abs(x);
-      if (e > 28) throw fail(`an integer of bit length ${e} (at most 28)`);
-      if (e >= 2) mcount[e]++;
-    }
-  }
-  const mant = [];
-  for (let e = 2; e <= 28; e++) mant[e] = new Stream(read(mcount[e]), `MANT[${e}]`, 0, 2 ** (e - 1) - 1);
+  const mant = mantissas([2 * K + 1, 2 * K + 8, 2 * K + 10].map((s) => blocks[s]), read);
   bs.finish();
 
   const FACE = [];
@@ -370,16 +376,7 @@ export function decodeSweep(bytes, start, end, T, V) {
   for (let i = NC + NB * NU + 1; i < NC + NB * NU + 1 + NM; i++) turns += countOf(blocks[i], 0);
   const csel = read(turns);
   const ints = [read(escapes), read(escapes), read(countOf(csel, 1))]; // A, B, C
-  const mcount = new Array(29).fill(0);
-  for (const block of ints) {
-    for (const x of block) {
-      const e = Math.abs(x);
-      if (e > 28) throw fail(`an integer of bit length ${e} (at most 28)`);
-      if (e >= 2) mcount[e]++;
-    }
-  }
-  const mant = [];
-  for (let e = 2; e <= 28; e++) mant[e] = new Stream(read(mcount[e]), `MANT[${e}]`, 0, 2 ** (e - 1) - 1);
+  const mant = mantissas(ints, read);
   bs.finish();
   const COUNT = blocks.slice(0, NC).map((b, i) => new Stream(b, `COUNT[${i}]`, -(2 ** 31), 2 ** 31));
   const BD = blocks.slice(NC, NC + NB * NU).map((b, i) => new Stream(b, `BD[${i}]`, 0, 1));
