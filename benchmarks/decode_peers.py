@@ -10,7 +10,8 @@ imported as `apca_before` into this same process; "after" is this checkout. Per 
 .npz of --data at KG ≤ --kg, plus a 290-vertex 18-frame procedural clip), best of --repeat
 wall times, Mvf/s = F·V / seconds from the bytes in memory to float32 [F, V, 3]:
 
-- full: `decode_frames(decode(bytes))`; parse: `decode(bytes)` (entropy stage, prediction and
+- full: `decode_frames(decode(bytes))`, "before" on the baseline encoder's file and "after" on
+  this checkout's (the new decoder must decode the baseline's file to the same frames); parse: `decode(bytes)` (entropy stage, prediction and
   dequantisation: everything before the frames); recon: `decode_frames(record)` alone;
 - FACES: the FACES chunk's decode alone (after; the connectivity coder, issue 18), and full
   without it: F·V / (full − FACES), the rest of the decoder;
@@ -20,7 +21,7 @@ wall times, Mvf/s = F·V / seconds from the bytes in memory to float32 [F, V, 3]
 - f32+zstd: the frames as float32 through zstd-19, decoded to a float32 array;
 - random access: `decode_frames(decode(bytes), F/2, F/2 + 10)` before and after;
 - encode: `apca.encode(frames, faces, kg)` before and after, alternating, best of
-  --encode-repeat; the two files must be byte-identical.
+  --encode-repeat; `same` says whether the two files are byte-identical.
 All decode timings of a clip are taken round-robin (one of each per round), so that the load of
 a shared machine falls on all columns alike.
 The first call of each numba kernel compiles it (or loads it from numba's on-disk cache):
@@ -228,10 +229,12 @@ def main() -> None:
             enc_b, enc_a = min(enc_b, t1 - t0), min(enc_a, t2 - t1)
         same = data == data_b
         files[name] = data
-        ref = before.decode_frames(before.decode(data))
-        got = apca.decode_frames(apca.decode(data))
+        # Each decoder times its own encoder's file (a newer encoder may write a minor the
+        # baseline cannot read); the new decoder must still decode the baseline's file exactly.
+        ref = before.decode_frames(before.decode(data_b))
+        got = apca.decode_frames(apca.decode(data_b))
         if not np.array_equal(ref, got):
-            sys.exit(f"{name}: the two decoders disagree")
+            sys.exit(f"{name}: the two decoders disagree on the baseline's file")
         rec_a = apca.decode(data)
         _, mo = meshopt_file(frames, args.kg)
         _, fz = f32_file(frames)
@@ -239,14 +242,14 @@ def main() -> None:
         b = min(n_f, a + 10)
         t = best(
             {
-                "full_b": lambda: before.decode_frames(before.decode(data)),
+                "full_b": lambda: before.decode_frames(before.decode(data_b)),
                 "full_a": lambda: apca.decode_frames(apca.decode(data)),
-                "parse_b": lambda: before.decode(data),
+                "parse_b": lambda: before.decode(data_b),
                 "parse_a": lambda: apca.decode(data),
                 "recon": lambda: apca.decode_frames(rec_a),
                 "mo": mo,
                 "fz": fz,
-                "ra_b": lambda: before.decode_frames(before.decode(data), a, b),
+                "ra_b": lambda: before.decode_frames(before.decode(data_b), a, b),
                 "ra_a": lambda: apca.decode_frames(apca.decode(data), a, b),
                 "faces": faces_decoder(data),
             },
