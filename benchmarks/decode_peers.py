@@ -11,8 +11,9 @@ imported as `apca_before` into this same process; "after" is this checkout. Per 
 wall times, Mvf/s = F·V / seconds from the bytes in memory to float32 [F, V, 3]:
 
 - full: `decode_frames(decode(bytes))`, "before" on the baseline encoder's file and "after" on
-  this checkout's (the new decoder must decode the baseline's file to the same frames); parse: `decode(bytes)` (entropy stage, prediction and
-  dequantisation: everything before the frames); recon: `decode_frames(record)` alone;
+  this checkout's (the new decoder must decode the baseline's file to the same frames);
+  parse: `decode(bytes)` (entropy stage, prediction and dequantisation: everything before the
+  frames); recon: `decode_frames(record)` alone;
 - FACES: the FACES chunk's decode alone (after; the connectivity coder, issue 18), and full
   without it: F·V / (full − FACES), the rest of the decoder;
 - meshopt: the `meshopt` peer of benchmarks/peers.py (the same grid, temporal deltas through
