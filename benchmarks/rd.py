@@ -207,7 +207,11 @@ def headline(path):
 
 
 def plot(curves):
-    import matplotlib
+    try:
+        import matplotlib
+    except ModuleNotFoundError:
+        print("plot skipped: matplotlib is not installed (pip install -e '.[bench]')")
+        return
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
