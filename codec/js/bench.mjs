@@ -32,9 +32,14 @@ function best(fn) {
   return [b, out];
 }
 
-for (const file of files) {
-  const bytes = new Uint8Array(readFileSync(file));
-  decodeFrames(decodeModel(bytes)); // warm-up: the JIT's first compile
+// Warm-up: every file decoded WARM times before any is timed, so that the optimising JIT has
+// compiled the hot loops (one decode leaves the first file timed mostly in baseline code).
+const WARM = 3;
+const inputs = files.map((file) => new Uint8Array(readFileSync(file)));
+for (let r = 0; r < WARM; r++) for (const bytes of inputs) decodeFrames(decodeModel(bytes));
+
+for (const [f, file] of files.entries()) {
+  const bytes = inputs[f];
   const [full] = best(() => decodeFrames(decodeModel(bytes)));
   const [model, m] = best(() => decodeModel(bytes));
   const [frames] = best(() => decodeFrames(m));

@@ -372,7 +372,6 @@ function decodeBasesAns(stream, head, lv, morton, what) {
     const codes = new Float64Array(ka * V);
     const act = new Float64Array(V); // by position (level order or Morton order)
     const rpos = new Float64Array(V); // residuals by position
-    const code = new Float64Array(V);
     const order = head.predict === 1 ? lv.order : morton;
     const scratch = { cls: new Uint8Array(V), sign: new Int8Array(V), byClass: new Uint32Array(V) };
     for (let i = 0; i < ka; i++) {
@@ -387,9 +386,9 @@ function decodeBasesAns(stream, head, lv, morton, what) {
         contextRow(stream, lv, act, rpos, scratch, what);
       }
       updateActivity(act, rpos);
+      const code = codes.subarray(i * V, (i + 1) * V);
       if (head.predict === 1) unpredictLevels(lv, rpos, weights[i], code);
       else unpredictMorton(rpos, order, code);
-      codes.set(code, i * V);
     }
     out.push({ exps, weights, codes });
   }
@@ -977,12 +976,16 @@ export function decodeFrames(model, start = 0, end = model.F, { kernel = 'auto' 
     else if (kernel === 'wasm') throw new Error('decodeFrames: this engine has no WebAssembly SIMD');
   }
   out ??= framesJs(model, start, end);
-  const stride = V * 3;
-  for (let i = 0; i < out.length; i++) {
-    if (!Number.isFinite(out[i])) {
-      const t = start + Math.floor(i / stride);
-      throw new ApcaFormatError(`frame ${t}: vertex ${Math.floor((i % stride) / 3)} overflows float32 (§5: an invalid file)`);
-    }
+  // A float32 is not finite iff its 8 exponent bits are all ones; adding 1 to that field then
+  // carries into bit 31, so one OR over the words finds any (integer work, no branch per value).
+  const bits = new Uint32Array(out.buffer, out.byteOffset, out.length);
+  let carry = 0;
+  for (let i = 0; i < bits.length; i++) carry |= (bits[i] & 0x7f800000) + 0x00800000;
+  if (carry & 0x80000000) {
+    const stride = V * 3;
+    const i = out.findIndex((x) => !Number.isFinite(x));
+    const t = start + Math.floor(i / stride);
+    throw new ApcaFormatError(`frame ${t}: vertex ${Math.floor((i % stride) / 3)} overflows float32 (§5: an invalid file)`);
   }
   return out;
 }
@@ -1020,19 +1023,19 @@ function framesWasm(model, start, end) {
       if (affineTrack) {
         const q = 12 * j;
         const [a0, a1, a2, a3, a4, a5, a6, a7, a8, u0, u1, u2] = A.subarray(q, q + 12);
-        for (let v = 0; v < V; v++) {
+        for (let v = 0, w = o; v < V; v++, w += 3) {
           const x0 = yx[yo + v];
           const x1 = yy[yo + v];
           const x2 = yz[yo + v];
-          out[o + 3 * v] = a0 * x0 + a1 * x1 + a2 * x2 + u0;
-          out[o + 3 * v + 1] = a3 * x0 + a4 * x1 + a5 * x2 + u1;
-          out[o + 3 * v + 2] = a6 * x0 + a7 * x1 + a8 * x2 + u2;
+          out[w] = a0 * x0 + a1 * x1 + a2 * x2 + u0;
+          out[w + 1] = a3 * x0 + a4 * x1 + a5 * x2 + u1;
+          out[w + 2] = a6 * x0 + a7 * x1 + a8 * x2 + u2;
         }
       } else {
-        for (let v = 0; v < V; v++) {
-          out[o + 3 * v] = yx[yo + v];
-          out[o + 3 * v + 1] = yy[yo + v];
-          out[o + 3 * v + 2] = yz[yo + v];
+        for (let v = 0, w = o; v < V; v++, w += 3) {
+          out[w] = yx[yo + v];
+          out[w + 1] = yy[yo + v];
+          out[w + 2] = yz[yo + v];
         }
       }
     }

@@ -102,8 +102,9 @@ export function meshLevels(V, faces) {
 export function unpredictLevels(lv, rpos, w, out) {
   const { order, levelStart, parStart, parList } = lv;
   const V = order.length;
-  const code = new Float64Array(V); // by position
-  const pi1 = new Float64Array(V);
+  // By position; scratch kept on lv, as one call runs per basis row.
+  lv.scratch ??= { code: new Float64Array(V), pi1: new Float64Array(V) };
+  const { code, pi1 } = lv.scratch;
   const n0 = levelStart[1];
   for (let p = 0; p < n0; p++) {
     code[p] = rpos[p];
