@@ -51,6 +51,9 @@ function gTable(j, L) {
   return entry;
 }
 
+// The binary64 probabilities of modelCdf, reused: a row of codec 3 builds up to 8 models.
+let P_SCRATCH = new Float64Array(64);
+
 /**
  * The quantised CDF of the model over s ∈ [−L, L] (index s + L), as constriction 0.5's
  * `Categorical(perfect=False)` builds it from binary64 probabilities: every symbol gets one
@@ -66,7 +69,8 @@ export function modelCdf(L, word, signed) {
   const s = signed ? word >>> 18 : 0;
   const { g, prefix } = gTable(j, L);
   const n = 2 * L + 1;
-  const p = new Float64Array(n);
+  if (P_SCRATCH.length < n) P_SCRATCH = new Float64Array(Math.max(n, 2 * P_SCRATCH.length));
+  const p = P_SCRATCH; // every entry < n is written below
   const p0 = (z + 0.5) / 4096;
   const q = 1 - p0;
   p[L] = p0;
