@@ -163,9 +163,11 @@ export function wasmReconstructor(V, k, mean, bases) {
     const ka = k[a];
     const B = bases[a];
     const bp = bpOff[a] / 8;
-    for (let v = 0; v < V; v++) {
-      const base = bp + (v >> 1) * ka * 2 + (v & 1);
-      for (let i = 0; i < ka; i++) f64[base + 2 * i] = B[i * V + v];
+    // Row by row: B is read in order (its rows are V apart), the pairs written 2·k_a apart.
+    for (let i = 0; i < ka; i++) {
+      const row = i * V;
+      const col = bp + 2 * i;
+      for (let v = 0; v < V; v++) f64[col + (v >> 1) * ka * 2 + (v & 1)] = B[row + v];
     }
     const mp = mpOff[a] / 8;
     for (let v = 0; v < V; v++) f64[mp + v] = mean[3 * v + a];
