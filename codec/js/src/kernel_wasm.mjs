@@ -1,13 +1,15 @@
-// The reconstruction's inner product as a WebAssembly SIMD function (f64x2: two vertices per
-// lane pair), assembled here at load time from its instruction bytes: no build step, no file.
-// f64x2.mul then f64x2.add round like the scalar binary64 code (no fused multiply-add), so the
-// frames are the same bits as the JavaScript kernel's. Returns null where the engine lacks
-// WebAssembly SIMD; the caller then uses the JavaScript kernel.
+// The reconstruction's inner product as a WebAssembly SIMD function (f64x2: four vertices as
+// two lane pairs), assembled here at load time from its instruction bytes: no build step, no
+// file. f64x2.mul then f64x2.add round like the scalar binary64 code (no fused multiply-add), so
+// the frames are the same bits as the JavaScript kernel's.
+// Returns null where the engine lacks WebAssembly SIMD; the caller then uses the JavaScript kernel.
 //
-// kernel(bp, c, ka, mp, y, npairs, ystride): for each vertex pair p < npairs and frame j < 4,
-//   y[j·ystride + 16p] (f64x2) = mp[16p] + Σ_{i<ka} c[32i + 8j] · bp[16(p·ka + i)]
-// (byte offsets; bp holds pairs' bases interleaved [p][i][2], c the 4 frames' coefficients
-// [i][4], mp the pairs' mean values), summed in order i = 0, 1, ….
+// kernel(bp, c, ka, mp, y, nquads, ystride): for each vertex quad q < nquads, half h < 2 and
+// frame j < 4,
+//   y[j·ystride + 32q + 16h] (f64x2) = mp[32q + 16h] + Σ_{i<ka} c[32i + 8j] · bp[32(q·ka + i) + 16h]
+// (byte offsets; bp holds quads' bases interleaved [q][i][4], c the 4 frames' coefficients
+// [i][4], mp the quads' mean values), summed in order i = 0, 1, …. Four vertices per step load
+// each coefficient once for two lane pairs: 8 accumulators, 6 loads per 16 flops.
 
 function uleb(n) {
   const out = [];
@@ -54,17 +56,22 @@ const F64X2_ADD = simd(0xf0);
 const F64X2_MUL = simd(0xf2);
 
 function kernelBody() {
-  // params: 0 bp, 1 c, 2 ka, 3 mp, 4 y, 5 npairs, 6 ystride; locals: 7 p, 8 i, 9 ptr, 10 cp,
-  // 11 yp, 12 m, 13-16 acc0..3, 17 b
-  const [bp, c, ka, mp, y, npairs, ystride, p, i, ptr, cp, yp, m, acc, b] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 17];
+  // params: 0 bp, 1 c, 2 ka, 3 mp, 4 y, 5 nquads, 6 ystride; i32 locals: 7 q, 8 i, 9 ptr, 10 cp,
+  // 11 yp; v128 locals: 12-13 m (two halves), 14-21 acc (frame j, half h at 14 + 2j + h),
+  // 22-23 b (two halves), 24 the splatted coefficient
+  const [bp, c, ka, mp, y, nquads, ystride, q, i, ptr, cp, yp, m, acc, b, sc] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 14, 22, 24];
   const code = [
-    // if npairs == 0 return
-    ...get(npairs), 0x45, 0x04, 0x40, 0x0f, 0x0b,
-    ...i32c(0), ...set(p),
+    // if nquads == 0 return
+    ...get(nquads), 0x45, 0x04, 0x40, 0x0f, 0x0b,
+    ...i32c(0), ...set(q),
     ...get(bp), ...set(ptr),
-    0x03, 0x40, // loop $pairs
-    ...get(mp), ...get(p), ...i32c(16), ...MUL, ...ADD, ...v128load(), ...set(m),
-    ...get(m), ...set(acc), ...get(m), ...set(acc + 1), ...get(m), ...set(acc + 2), ...get(m), ...set(acc + 3),
+    0x03, 0x40, // loop $quads
+    ...get(mp), ...get(q), ...i32c(32), ...MUL, ...ADD, 0x22, ...uleb(yp), // yp = mp + 32q (scratch)
+    ...v128load(), ...set(m),
+    ...get(yp), ...v128load(16), ...set(m + 1),
+  ];
+  for (let j = 0; j < 4; j++) code.push(...get(m), ...set(acc + 2 * j), ...get(m + 1), ...set(acc + 2 * j + 1));
+  code.push(
     ...get(c), ...set(cp),
     ...i32c(0), ...set(i),
     // block $rows { if ka == 0 br; loop $rows ... }
@@ -72,31 +79,37 @@ function kernelBody() {
     ...get(ka), 0x45, 0x0d, 0x00,
     0x03, 0x40,
     ...get(ptr), ...v128load(), ...set(b),
-  ];
+    ...get(ptr), ...v128load(16), ...set(b + 1),
+  );
   for (let j = 0; j < 4; j++) {
-    code.push(...get(acc + j), ...get(cp), ...splat64(8 * j), ...get(b), ...F64X2_MUL, ...F64X2_ADD, ...set(acc + j));
+    code.push(...get(cp), ...splat64(8 * j), ...set(sc));
+    for (let h = 0; h < 2; h++) {
+      const a = acc + 2 * j + h;
+      code.push(...get(a), ...get(sc), ...get(b + h), ...F64X2_MUL, ...F64X2_ADD, ...set(a));
+    }
   }
   code.push(
-    ...get(ptr), ...i32c(16), ...ADD, ...set(ptr),
+    ...get(ptr), ...i32c(32), ...ADD, ...set(ptr),
     ...get(cp), ...i32c(32), ...ADD, ...set(cp),
     ...get(i), ...i32c(1), ...ADD, 0x22, ...uleb(i), // local.tee i
     ...get(ka), ...LT_U, 0x0d, 0x00, // br_if $rows
     0x0b, // end loop
     0x0b, // end block
-    // stores: y + 16p + j·ystride
-    ...get(y), ...get(p), ...i32c(16), ...MUL, ...ADD, ...set(yp),
+    // stores: y + 32q + 16h + j·ystride
+    ...get(y), ...get(q), ...i32c(32), ...MUL, ...ADD, ...set(yp),
   );
   for (let j = 0; j < 4; j++) {
-    code.push(...get(yp), ...get(acc + j), ...v128store());
+    code.push(...get(yp), ...get(acc + 2 * j), ...v128store());
+    code.push(...get(yp), ...get(acc + 2 * j + 1), ...v128store(16));
     if (j < 3) code.push(...get(yp), ...get(ystride), ...ADD, ...set(yp));
   }
   code.push(
-    ...get(p), ...i32c(1), ...ADD, 0x22, ...uleb(p),
-    ...get(npairs), ...LT_U, 0x0d, 0x00, // br_if $pairs
+    ...get(q), ...i32c(1), ...ADD, 0x22, ...uleb(q),
+    ...get(nquads), ...LT_U, 0x0d, 0x00, // br_if $quads
     0x0b, // end loop
     0x0b, // end function
   );
-  const locals = vec([[...uleb(5), I32], [...uleb(6), V128]]);
+  const locals = vec([[...uleb(5), I32], [...uleb(13), V128]]);
   const body = [...locals, ...code];
   return [...uleb(body.length), ...body];
 }
@@ -127,14 +140,14 @@ export function wasmModule() {
 }
 
 /**
- * A reconstruction context for one model, its bases laid out in wasm memory as vertex pairs:
+ * A reconstruction context for one model, its bases laid out in wasm memory as vertex quads:
  * {Vp, c[a], y[a], run(a)} (run(a) fills y[a] from c[a]), or null without WebAssembly SIMD.
  */
 export function wasmReconstructor(V, k, mean, bases) {
   const mod = wasmModule();
   if (!mod) return null;
-  const Vp = V + (V & 1); // even: a zero vertex pads an odd count
-  const pairs = Vp / 2;
+  const Vp = (V + 3) & ~3; // a multiple of 4: zero vertices pad the last quad
+  const quads = Vp / 4;
   const kmax = Math.max(1, ...k);
   // Layout (bytes): per axis bp (Vp·k_a·8) and mp (Vp·8); then per axis c (4·kmax·8), y (4·Vp·8).
   let size = 0;
@@ -163,11 +176,11 @@ export function wasmReconstructor(V, k, mean, bases) {
     const ka = k[a];
     const B = bases[a];
     const bp = bpOff[a] / 8;
-    // Row by row: B is read in order (its rows are V apart), the pairs written 2·k_a apart.
+    // Row by row: B is read in order (its rows are V apart), the quads written 4·k_a apart.
     for (let i = 0; i < ka; i++) {
       const row = i * V;
-      const col = bp + 2 * i;
-      for (let v = 0; v < V; v++) f64[col + (v >> 1) * ka * 2 + (v & 1)] = B[row + v];
+      const col = bp + 4 * i;
+      for (let v = 0; v < V; v++) f64[col + (v >> 2) * ka * 4 + (v & 3)] = B[row + v];
     }
     const mp = mpOff[a] / 8;
     for (let v = 0; v < V; v++) f64[mp + v] = mean[3 * v + a];
@@ -178,7 +191,7 @@ export function wasmReconstructor(V, k, mean, bases) {
     c: cOff.map((o, a) => f64.subarray(o / 8, o / 8 + 4 * Math.max(1, k[a]))),
     y: yOff.map((o) => f64.subarray(o / 8, o / 8 + 4 * Vp)),
     run(a) {
-      kernel(bpOff[a], cOff[a], k[a], mpOff[a], yOff[a], pairs, Vp * 8);
+      kernel(bpOff[a], cOff[a], k[a], mpOff[a], yOff[a], quads, Vp * 8);
     },
   };
 }
