@@ -422,6 +422,7 @@ function contextRow(stream, lv, act, rpos, scratch, what) {
   for (let l = 0; l < nLevels; l++) {
     const s = levelStart[l];
     const e = levelStart[l + 1];
+    count.fill(0);
     for (let p = s; p < e; p++) {
       let t = act[p];
       let sg = 1;
@@ -437,12 +438,12 @@ function contextRow(stream, lv, act, rpos, scratch, what) {
         t += 2 * mx;
         if (sum < 0) sg = -1;
       }
-      cls[p] = t >= 28 ? 7 : CLASS3[t];
+      const c = t >= 28 ? 7 : CLASS3[t];
+      cls[p] = c;
       sign[p] = sg;
+      count[c + 1]++;
     }
     // The level's positions by class (a counting sort keeps level order within a class).
-    count.fill(0);
-    for (let p = s; p < e; p++) count[cls[p] + 1]++;
     for (let c = 0; c < 8; c++) count[c + 1] += count[c];
     for (let p = s; p < e; p++) byClass[s + count[cls[p]]++] = p;
     // count[c] is now the end of class c's run in byClass (from s).
