@@ -126,6 +126,54 @@ class Unreached {
   }
 }
 
+// Lists of gate ids by key, the latest last, as chains (head of a key, prev[gate]): §6.6's
+// lookups want the latest open gate of a list, and a closed gate at a list's end is never
+// wanted again, so the lookup drops it, as popping it off a stack would.
+
+/** Gate lists keyed by vertex. */
+class VertexGates {
+  constructor(V, nGates) {
+    this.head = new Int32Array(V).fill(-1);
+    this.prev = new Int32Array(nGates);
+  }
+
+  push(v, g) {
+    this.prev[g] = this.head[v];
+    this.head[v] = g;
+  }
+
+  /** The latest open gate (open[g] = 1) of v's list, or −1. */
+  latestOpen(v, open) {
+    let g = this.head[v];
+    while (g >= 0 && !open[g]) g = this.prev[g];
+    this.head[v] = g;
+    return g;
+  }
+}
+
+/** Gate lists keyed by directed edge p·V + q (V² keys: a Map of the heads). */
+class EdgeGates {
+  constructor(nGates) {
+    this.head = new Map();
+    this.prev = new Int32Array(nGates);
+  }
+
+  push(key, g) {
+    this.prev[g] = this.head.get(key) ?? -1;
+    this.head.set(key, g);
+  }
+
+  /** The latest open gate (open[g] = 1) of key's list, or −1. */
+  latestOpen(key, open) {
+    const h = this.head.get(key);
+    if (h === undefined) return -1;
+    let g = h;
+    while (g >= 0 && !open[g]) g = this.prev[g];
+    if (g !== h) this.head.set(key, g);
+    return g;
+  }
+}
+
 /** The T triangles (Uint32Array, 3 per triangle) of a FACES payload of codec `codec` (2 or 3). */
 export function decodeTraversal(bytes, start, end, T, V, codec) {
   const c0 = new Cursor(bytes, start, end, WHAT);
@@ -201,19 +249,14 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
   const gdst = [];
   const gopp = [];
   const gopen = [];
-  const byEdge = new Map();
-  const entering = Array.from({ length: V }, () => []);
-  const leaving = Array.from({ length: V }, () => []);
+  const edges = new EdgeGates(3 * T); // at most 3 gates per triangle
+  const entering = new VertexGates(V, 3 * T);
+  const leaving = new VertexGates(V, 3 * T);
   const stack = [];
   const heap = new GateHeap(gsrc, gdst);
   const queued = () => (order === 0 ? stack.length : heap.length);
-  const latestOpen = (list) => {
-    while (list.length && !gopen[list[list.length - 1]]) list.pop();
-    return list.length ? list[list.length - 1] : -1;
-  };
   const add = (p, q, r) => {
-    const back = byEdge.get(q * V + p);
-    const g = back ? latestOpen(back) : -1;
+    const g = edges.latestOpen(q * V + p, gopen);
     if (g >= 0) {
       gopen[g] = 0; // glue
       return;
@@ -223,11 +266,9 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
     gdst.push(q);
     gopp.push(r);
     gopen.push(1);
-    const key = p * V + q;
-    if (!byEdge.has(key)) byEdge.set(key, []);
-    byEdge.get(key).push(id);
-    entering[q].push(id);
-    leaving[p].push(id);
+    edges.push(p * V + q, id);
+    entering.push(q, id);
+    leaving.push(p, id);
     if (order === 0) stack.push(id);
     else heap.push(id);
   };
@@ -315,11 +356,11 @@ export function decodeTraversal(bytes, start, end, T, V, codec) {
     } else {
       const kind = KNOWN.next();
       if (kind === 0) {
-        const ge = latestOpen(entering[u]);
+        const ge = entering.latestOpen(u, gopen);
         if (ge < 0) throw fail(`no open gate enters vertex ${u}`);
         c = gsrc[ge];
       } else if (kind === 1) {
-        const gl = latestOpen(leaving[v]);
+        const gl = leaving.latestOpen(v, gopen);
         if (gl < 0) throw fail(`no open gate leaves vertex ${v}`);
         c = gdst[gl];
       } else {
@@ -398,16 +439,11 @@ export function decodeSweep(bytes, start, end, T, V) {
   const gsrc = [];
   const gdst = [];
   const gopen = [];
-  const byEdge = new Map();
-  const entering = Array.from({ length: V }, () => []);
-  const leaving = Array.from({ length: V }, () => []);
-  const latestOpen = (list) => {
-    while (list.length && !gopen[list[list.length - 1]]) list.pop();
-    return list.length ? list[list.length - 1] : -1;
-  };
+  const edges = new EdgeGates(3 * T); // at most 3 gates per triangle
+  const entering = new VertexGates(V, 3 * T);
+  const leaving = new VertexGates(V, 3 * T);
   const add = (p, q) => {
-    const back = byEdge.get(q * V + p);
-    const g = back ? latestOpen(back) : -1;
+    const g = edges.latestOpen(q * V + p, gopen);
     if (g >= 0) {
       gopen[g] = 0;
       return;
@@ -416,18 +452,16 @@ export function decodeSweep(bytes, start, end, T, V) {
     gsrc.push(p);
     gdst.push(q);
     gopen.push(1);
-    const key = p * V + q;
-    if (!byEdge.has(key)) byEdge.set(key, []);
-    byEdge.get(key).push(id);
-    entering[q].push(id);
-    leaving[p].push(id);
+    edges.push(p * V + q, id);
+    entering.push(q, id);
+    leaving.push(p, id);
   };
   const nextOut = (p) => {
-    const g = latestOpen(leaving[p]);
+    const g = leaving.latestOpen(p, gopen);
     return g < 0 ? -1 : gdst[g];
   };
   const nextIn = (p) => {
-    const g = latestOpen(entering[p]);
+    const g = entering.latestOpen(p, gopen);
     return g < 0 ? -1 : gsrc[g];
   };
   const hasOpen = (x) => x >= 0 && (nextOut(x) >= 0 || nextIn(x) >= 0);
