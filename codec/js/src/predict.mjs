@@ -7,7 +7,7 @@ import { ApcaFormatError } from './bytes.mjs';
  * Mesh levels of V vertices over the undirected edges of `faces` (Uint32Array, 3 per triangle).
  * Returns {order (vertices by (level, index)), level (per vertex), levelStart (offsets of each
  * level in `order`), parStart/parList (CSR of each position's parents, its level − 1
- * neighbours, as positions in `order`)}.
+ * neighbours, as positions in `order`), scratch}.
  */
 export function meshLevels(V, faces) {
   const T = faces.length / 3;
@@ -90,7 +90,9 @@ export function meshLevels(V, faces) {
     }
     parStart[p + 1] = par.length;
   }
-  return { order, level, levelStart, nLevels: maxLevel + 1, parStart, parList: Uint32Array.from(par) };
+  // scratch: unpredictLevels' buffers by position, kept here as one call runs per basis row.
+  const scratch = { code: new Float64Array(V), pi1: new Float64Array(V) };
+  return { order, level, levelStart, nLevels: maxLevel + 1, parStart, parList: Uint32Array.from(par), scratch };
 }
 
 /**
@@ -102,9 +104,7 @@ export function meshLevels(V, faces) {
 export function unpredictLevels(lv, rpos, w, out) {
   const { order, levelStart, parStart, parList } = lv;
   const V = order.length;
-  // By position; scratch kept on lv, as one call runs per basis row.
-  lv.scratch ??= { code: new Float64Array(V), pi1: new Float64Array(V) };
-  const { code, pi1 } = lv.scratch;
+  const { code, pi1 } = lv.scratch; // by position
   const n0 = levelStart[1];
   for (let p = 0; p < n0; p++) {
     code[p] = rpos[p];
