@@ -7,9 +7,9 @@ Each clip is encoded with the `apca encode --kg` CLI into a temporary folder (or
 where files already there are reused: the encode takes minutes). Mvf/s = million
 vertex-frames per second from the compressed bytes in memory to float32 [F, V, 3]: Python is
 `apca.decode_frames(apca.decode(data))`, JS is `decodeFrames(decodeModel(bytes))` in one Node
-process (codec/js/bench.mjs, after one warm-up decode). A/B alternate for --rounds rounds, best
-of --repeat each; the figure is the best over all rounds. Both outputs are checked to agree
-within 1e-6 of the bounding-box diagonal. Target (issue 15): JS >= 0.25 x Python.
+process (codec/js/bench.mjs, after 3 warm-up decodes of every file). A/B alternate for --rounds
+rounds, best of --repeat each; the figure is the best over all rounds. Both outputs are checked to
+agree within 1e-6 of the bounding-box diagonal. Target (issue 15): JS >= 0.25 x Python.
 """
 
 from __future__ import annotations
