@@ -36,18 +36,28 @@ export function meshLevels(V, faces) {
     push(b, c); push(c, b);
     push(c, a); push(a, c);
   }
+  // Each vertex's list sorted in place (insertion sort: the lists are short), then deduplicated
+  // into nbList.
   const nbStart = new Uint32Array(V + 1);
-  const nb = [];
+  const nbList = new Uint32Array(start[V]);
+  let nn = 0;
   for (let v = 0; v < V; v++) {
-    const list = adj.subarray(start[v], start[v + 1]).sort(); // a typed array sorts numerically
+    const s = start[v];
+    const e = start[v + 1];
+    for (let i = s + 1; i < e; i++) {
+      const x = adj[i];
+      let j = i - 1;
+      for (; j >= s && adj[j] > x; j--) adj[j + 1] = adj[j];
+      adj[j + 1] = x;
+    }
     let last = -1;
-    for (const w of list) {
-      if (w !== last && w !== v) nb.push(w);
+    for (let i = s; i < e; i++) {
+      const w = adj[i];
+      if (w !== last && w !== v) nbList[nn++] = w;
       last = w;
     }
-    nbStart[v + 1] = nb.length;
+    nbStart[v + 1] = nn;
   }
-  const nbList = Uint32Array.from(nb);
   // Breadth-first levels from the lowest index of each component.
   const level = new Int32Array(V).fill(-1);
   const queue = new Uint32Array(V);
@@ -81,18 +91,19 @@ export function meshLevels(V, faces) {
   const posOf = new Uint32Array(V);
   for (let p = 0; p < V; p++) posOf[order[p]] = p;
   const parStart = new Uint32Array(V + 1);
-  const par = [];
+  const par = new Uint32Array(nn); // parents are neighbours
+  let np = 0;
   for (let p = 0; p < V; p++) {
     const v = order[p];
     for (let k = nbStart[v]; k < nbStart[v + 1]; k++) {
       const w = nbList[k];
-      if (level[w] === level[v] - 1) par.push(posOf[w]);
+      if (level[w] === level[v] - 1) par[np++] = posOf[w];
     }
-    parStart[p + 1] = par.length;
+    parStart[p + 1] = np;
   }
   // scratch: unpredictLevels' buffers by position, kept here as one call runs per basis row.
   const scratch = { code: new Float64Array(V), pi1: new Float64Array(V) };
-  return { order, level, levelStart, nLevels: maxLevel + 1, parStart, parList: Uint32Array.from(par), scratch };
+  return { order, level, levelStart, nLevels: maxLevel + 1, parStart, parList: par.slice(0, np), scratch };
 }
 
 /**
