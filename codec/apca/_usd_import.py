@@ -57,16 +57,7 @@ def read_usd_animation(
             the mesh prims found), or the point count changes (the message names the time code).
     """
     path = pathlib.Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no USD file at {str(path)!r}")
-    try:
-        stage = Usd.Stage.Open(str(path), load=Usd.Stage.LoadAll)
-    except Tf.ErrorException as error:
-        raise ApcaError(f"USD cannot open {str(path)!r}: {_usd_message(error)}") from None
-    try:  # crate files load values lazily: damage shows up as Tf errors while evaluating
-        return _evaluate(stage, prim, frames, path)
-    except Tf.ErrorException as error:
-        raise ApcaError(f"USD cannot read {str(path)!r}: {_usd_message(error)}") from None
+    return _read_stage(path, lambda stage: _evaluate(stage, prim, frames, path))
 
 
 def _evaluate(
@@ -291,14 +282,19 @@ def read_usd_skinning(
     if not (isinstance(tolerance, (int, float)) and tolerance > 0):
         raise ValueError(f"tolerance must be a number > 0, got {tolerance!r}")
     path = pathlib.Path(path)
+    return _read_stage(path, lambda stage: _skinning(stage, prim, frames, path, float(tolerance)))
+
+
+def _read_stage(path: pathlib.Path, read):
+    """`read(stage)` of the stage at `path`; USD's Tf errors become ApcaError naming the file."""
     if not path.is_file():
         raise FileNotFoundError(f"no USD file at {str(path)!r}")
     try:
         stage = Usd.Stage.Open(str(path), load=Usd.Stage.LoadAll)
     except Tf.ErrorException as error:
         raise ApcaError(f"USD cannot open {str(path)!r}: {_usd_message(error)}") from None
-    try:
-        return _skinning(stage, prim, frames, path, float(tolerance))
+    try:  # crate files load values lazily: damage shows up as Tf errors while evaluating
+        return read(stage)
     except Tf.ErrorException as error:
         raise ApcaError(f"USD cannot read {str(path)!r}: {_usd_message(error)}") from None
 
