@@ -46,6 +46,9 @@ raw); "sweep, free esc" is its ideal with every escape free, a lower bound for a
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/faces_models.py [--data DIR]
         [--clips horse-gallop,chickenCrossing] [--out benchmarks/results/faces_models.txt]
+
+benchmarks/results/faces_models_all.txt: the same with --clips horse-gallop,chickenCrossing,
+pcow,pdance (the two clips that meet the target with codec 4, for comparison).
 """
 
 from __future__ import annotations
