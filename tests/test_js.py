@@ -110,6 +110,22 @@ def test_js_decodes_a_skinned_file_python_encodes(node, tmp_path):
     assert np.abs(got - want).max() <= 1e-6 * jaxsimp.bbox_diagonal(want)
 
 
+def test_js_decodes_keyed_joint_tracks_python_encodes(node, tmp_path, monkeypatch):
+    """Format 1.6 (keys every 4 frames, §5.4) from the encoder: the interpolated tracks agree."""
+    from apca import _encode
+    from jaxsimp.internal import skinned_character
+
+    c = skinned_character(n_frames=22, n_joints=6, n_vertices=120)
+    monkeypatch.setattr(_encode, "SKIN_KEYS", (4,))
+    data = apca.encode(c.frames, faces=c.faces, kg=0.5, skin=c)
+    assert apca.info(data)["skin"]["keys"] == 4
+    path = tmp_path / "keyed.apca"
+    path.write_bytes(data)
+    want = apca.decode_frames(apca.decode(data))
+    got = _js_frames(node, path, want.shape)
+    assert np.abs(got - want).max() <= 1e-6 * jaxsimp.bbox_diagonal(want)
+
+
 def test_js_refuses_a_damaged_file(node, tmp_path):
     data = bytearray((ROOT / "spec/vectors/rd_context.apca").read_bytes())
     data[-3] ^= 0x10

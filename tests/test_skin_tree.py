@@ -119,7 +119,7 @@ def test_hierarchy_file_round_trips_and_is_smaller(chain):
     c = chain
     data = apca.encode(c.frames, faces=c.faces, kg=0.5, skin=c)
     info = apca.info(data)
-    assert info["version"] == "1.5" and info["skin"]["tree"] == 2
+    assert info["version"] in ("1.5", "1.6") and info["skin"]["tree"] == 2
     rec = apca.decode(data)
     np.testing.assert_array_equal(rec.skin.parents, c.parents)
     assert jaxsimp.animation_errors(c.frames, apca.decode_frames(rec))["kg"] <= 0.5
@@ -199,7 +199,7 @@ def test_hierarchy_head_is_compact(chain):
     # No track: steps.lin and .trans are implied (1.5); every float float 32 where exact.
     assert "lin" not in fields["steps"] and "trans" not in fields["steps"]
     assert head.count(b"\xcb") == 0 and head.count(b"\xca") >= 8
-    assert apca.info(data)["version"] == "1.5"
+    assert apca.info(data)["version"] in ("1.5", "1.6")
     value = {"a": [0.5, 0.1, 2.0**-30], "b": {"c": 1e300, "d": 3}, "e": "x", "f": True}
     packed = _container.pack_shortest(value)
     assert msgpack.unpackb(packed) == value

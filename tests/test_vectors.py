@@ -99,6 +99,9 @@ def test_vectors_cover_the_format_features():
     assert (corrective.skin.weights == 0).any()  # unused influence slots
     assert info["skin_hierarchy"]["skin"]["tree"] == 1 and info["skin_hinges"]["skin"]["tree"] == 2
     assert info["skin_hinges"]["version"] == "1.5" and recs["skin_hinges"].skin.parents is not None
+    keyed = info["skin_keys"]
+    assert keyed["version"] == "1.6" and keyed["skin"]["keys"] == 3 and keyed["skin"]["order"] == 3
+    assert keyed["skin"]["tree"] == 2 and recs["skin_keys"].skin.rotations.shape[0] == 12
 
 
 def _codes(name: str):

@@ -79,6 +79,7 @@ def analyse_skinned(
     *,
     noise: Callable,
     weight_shift: int = 0,
+    keys: int = 0,
 ) -> Analysis:
     """PCA of the rest-space residual of the frames under `skinning` (rest [V, 3], indices and
     weights [V, K], rotations [F, B, 3, 3] or quaternions [F, B, 4], translations [F, B, 3])
@@ -95,7 +96,12 @@ def analyse_skinned(
     denom = kg_denominator(sum(frame_spread(b) for _, b in blocks()), x.shape, diag)
     rest = np.asarray(skinning.rest, np.float64)
     coded = quantise_skin(
-        skinning, n_frames=f, error=noise(denom, diag), rest=rest, weight_shift=weight_shift
+        skinning,
+        n_frames=f,
+        error=noise(denom, diag),
+        rest=rest,
+        weight_shift=weight_shift,
+        keys=keys,
     )
     skin = coded.skin()
     r = rest_residual(x, skin, rest, BLOCK)

@@ -22,7 +22,7 @@ from ._errors import ApcaFormatError, ApcaVersionError
 
 MAGIC = b"APCA"
 MAJOR = 1
-MINOR = 5
+MINOR = 6
 
 # Preamble: magic, major, minor, flags, total length, table length, table CRC-32 (little-endian).
 PREAMBLE = struct.Struct("<4sBBHIII")
@@ -55,6 +55,7 @@ CHUNK_NAMES = {
 }
 MINOR_OF_SKIN = 4  # HEAD.skin, SKIN and JOINTS
 MINOR_OF_SKIN_TREE = 5  # HEAD.skin.tree: a joint hierarchy and local tracks in JOINTS (1 or 2)
+MINOR_OF_SKIN_KEYS = 6  # HEAD.skin.keys: keyframed local tracks, JOINTS residuals per component
 
 # Lossless-stage codec ids (HEAD key "entropy").
 ENTROPY_ZSTD_PLANES = 1
@@ -311,6 +312,8 @@ def file_bytes(envelope: Envelope, *, streams: dict[str, bytes], **head) -> byte
     minor = max(MINOR_OF_CODEC[fields["entropy"]], MINOR_OF_FACES[envelope.faces_codec])
     if "skin" in fields:
         minor = max(minor, MINOR_OF_SKIN_TREE if "tree" in fields["skin"] else MINOR_OF_SKIN)
+        if "keys" in fields["skin"]:
+            minor = max(minor, MINOR_OF_SKIN_KEYS)
     return pack(chunks, minor=minor)
 
 
@@ -451,7 +454,8 @@ def parse_head(payload: bytes, at: int) -> dict[str, Any]:
 
 
 def _check_skin(head: dict[str, Any], at: int) -> None:
-    """HEAD.skin (spec §4, since 1.4): B, K, q, rot, trans, order, and since 1.5 tree."""
+    """HEAD.skin (spec §4, since 1.4): B, K, q, rot, trans, order, since 1.5 tree, since 1.6
+    keys."""
     skin = head["skin"]
     if not isinstance(skin, dict):
         raise ApcaFormatError(f"HEAD field 'skin': expected a map, got {skin!r:.80}", offset=at)
@@ -459,13 +463,14 @@ def _check_skin(head: dict[str, Any], at: int) -> None:
         raise ApcaFormatError(
             f"HEAD skin needs entropy codec 2 or 3, got entropy {head['entropy']}", offset=at
         )
-    from ._skin_codec import MAX_BONES, MAX_INFLUENCES, MAX_WEIGHT_BITS, ORDERS
+    from ._skin_codec import KEY_ORDERS, MAX_BONES, MAX_INFLUENCES, MAX_WEIGHT_BITS, ORDERS
 
+    orders = KEY_ORDERS if "keys" in skin else ORDERS
     for name, lo, hi in (
         ("B", 1, MAX_BONES),
         ("K", 1, MAX_INFLUENCES),
         ("q", 1, MAX_WEIGHT_BITS),
-        ("order", min(ORDERS), max(ORDERS)),
+        ("order", min(orders), max(orders)),
     ):
         v = skin.get(name)
         if type(v) is not int or not lo <= v <= hi:
@@ -480,6 +485,15 @@ def _check_skin(head: dict[str, Any], at: int) -> None:
             )
     if "tree" in skin and (type(skin["tree"]) is not int or skin["tree"] not in (1, 2)):
         raise ApcaFormatError(f"HEAD skin.tree: expected 1 or 2, got {skin['tree']!r}", offset=at)
+    if "keys" in skin:
+        keys, most = skin["keys"], max(head["F"] - 1, 1)
+        if "tree" not in skin:
+            raise ApcaFormatError("HEAD skin.keys needs skin.tree (a hierarchy)", offset=at)
+        if type(keys) is not int or not 1 <= keys <= most:
+            raise ApcaFormatError(
+                f"HEAD skin.keys: expected a key spacing in [1, {most}] (F − 1), got {keys!r}",
+                offset=at,
+            )
 
 
 def stream_codes(head: dict[str, Any]) -> dict[int, int]:
@@ -498,7 +512,13 @@ def stream_codes(head: dict[str, Any]) -> dict[int, int]:
         b = skin["B"]
         # With a hierarchy (1.5): B parents, and 3 rotation codes per bone and frame, not 4.
         tree = skin.get("tree", 0)
-        codes[JOINTS] = (4 + 3 * (tree == 2)) * b + 6 * F * b if tree else 3 * b + 7 * F * b
+        if "keys" in skin:  # 1.6: codes of the key frames alone
+            from ._skin_codec import key_frames
+
+            n = len(key_frames(F, skin["keys"]))
+        else:
+            n = F
+        codes[JOINTS] = (4 + 3 * (tree == 2)) * b + 6 * n * b if tree else 3 * b + 7 * F * b
     return codes
 
 

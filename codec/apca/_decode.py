@@ -160,6 +160,12 @@ def _decode_skin(data: bytes, head: dict[str, Any], by_type, minor: int) -> Skin
             f"1.{minor}",
             offset=by_type[_container.HEAD][1],
         )
+    if "keys" in head["skin"] and minor < _container.MINOR_OF_SKIN_KEYS:
+        raise ApcaFormatError(
+            f"HEAD skin.keys needs format 1.{_container.MINOR_OF_SKIN_KEYS}, the file says "
+            f"1.{minor}",
+            offset=by_type[_container.HEAD][1],
+        )
     for name, found in chunks.items():
         if found is None:
             raise ApcaFormatError(f"required chunk {name} is missing", offset=len(data))

@@ -165,33 +165,35 @@ def encode(
             )
     if bases is None:
         say("rate-distortion search")
+        tree = {
+            name: getattr(source, "parents", None) is not None
+            for name, source in skin_tracks.items()
+        }
         labels = {
-            f"{name}, noise {fraction:g}" + (f", weights {shift:+d} bits" if shift else ""): (
-                name,
-                fraction,
-                shift,
-            )
+            f"{name}, noise {fraction:g}"
+            + (f", weights {shift:+d} bits" if shift else "")
+            + (f", keys every {spacing}" if spacing else ""): (name, fraction, shift, spacing)
             for name in skin_tracks
             for fraction in SKIN_NOISE
             # A hierarchy (1.5) also tries coarser weights: the PCA's mean absorbs part of
             # their error (the biped at KG 0.5 %: 2951 → 2718 B with 2 bits fewer).
-            for shift in (
-                SKIN_WEIGHT_SHIFTS
-                if getattr(skin_tracks[name], "parents", None) is not None
-                else (0,)
-            )
+            for shift in (SKIN_WEIGHT_SHIFTS if tree[name] else (0,))
+            # and (1.6) keyframed joint tracks.
+            for spacing in (_skin_keys(n_frames) if tree[name] else (0,))
         }
 
         def analyse_frames(track, rank):
             if track in labels:
-                name, fraction, shift = labels[track]
+                name, fraction, shift, spacing = labels[track]
                 source = skin_tracks[name]
                 if isinstance(source, int):
                     say(f"skinning decomposition ({source} bones)")
                     source = skin_tracks[name] = _decompose(x, tri, source)
                 say(f"skinned analysis ({track})")
                 noise = _skin_noise(kg, max_error, x.shape, fraction)
-                return analyse_skinned(x, tri, source, noise=noise, weight_shift=shift)
+                return analyse_skinned(
+                    x, tri, source, noise=noise, weight_shift=shift, keys=spacing
+                )
             return analyse(x, tri, affine=track)
 
         def refined(an, plan):
@@ -506,6 +508,13 @@ SKIN_INFLUENCES = 4
 # residual absorbs it: on the procedural character 1.0 gave the smallest files, 0.3 +28 %).
 SKIN_NOISE = (1.0, 0.5)
 SKIN_WEIGHT_SHIFTS = (0, -1, -2)  # weight bits against quantise_skin's rule, with a hierarchy
+# Joint-track key spacings tried with a hierarchy (1.6; 0: the 1.5 layout).
+SKIN_KEYS = (0, 2, 3, 4, 6)
+
+
+def _skin_keys(n_frames: int) -> tuple[int, ...]:
+    """The key spacings the search tries on F frames (s ≤ F − 1, spec §5.3)."""
+    return tuple(s for s in SKIN_KEYS if s <= max(n_frames - 1, 0))
 
 
 def _skin_tracks(skin, bases, shape) -> dict[str, Any]:

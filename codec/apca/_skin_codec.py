@@ -48,6 +48,7 @@ MAX_BONES = 1 << 16
 MAX_INFLUENCES = 16
 MAX_WEIGHT_BITS = 24
 ORDERS = (1, 2)  # JOINTS time predictors: previous frame, linear extrapolation
+KEY_ORDERS = (1, 2, 3)  # with keys (1.6) also quadratic extrapolation along the keys
 SKIN_BONES = (8, 16, 24, 32)  # the bone counts the encoder's skin="auto" tries
 
 
@@ -70,6 +71,11 @@ class CodedSkin:
     # HEAD.skin.tree = 2 (1.5): per bone the modified Rodrigues codes [B, 3] of its hinge frame
     # H_b; its rotation codes are then local turns in that frame (a hinge varies in one).
     hinges: np.ndarray | None = None
+    # HEAD.skin.keys (1.6, with a hierarchy; 0: absent): the key spacing s ≥ 1; rotations and
+    # translations then hold the codes of the key frames `key_frames(F, s)` only, and JOINTS
+    # their residuals one block per component.
+    keys: int = 0
+    frames: int = 0  # F (with keys the key codes alone do not give it)
 
     @property
     def n_bones(self) -> int:
@@ -85,6 +91,7 @@ class CodedSkin:
             "trans": float(self.trans_step),
             "order": int(self.order),
             **({} if self.parents is None else {"tree": 1 if self.hinges is None else 2}),
+            **({"keys": int(self.keys)} if self.keys else {}),
         }
 
     def skin(self) -> Skin:
@@ -99,6 +106,7 @@ class CodedSkin:
                 self.parents,
                 self.head(),
                 self.hinges,
+                n_frames=self.n_frames,
             )
         return skin_from_codes(
             self.indices, self.weights, self.rotations, self.translations, self.pivots, self.head()
@@ -116,10 +124,16 @@ class CodedSkin:
                     self.order,
                     self.parents,
                     self.hinges,
+                    split=bool(self.keys),
                 ),
                 skew=skew,
             ),
         }
+
+    @property
+    def n_frames(self) -> int:
+        """F: the frames the key codes are interpolated over."""
+        return self.frames if self.keys else int(self.rotations.shape[0])
 
     def with_order(self, order: int) -> CodedSkin:
         return dataclasses.replace(self, order=order)
@@ -199,18 +213,86 @@ def hinge_turns(hinges: np.ndarray, rot: float) -> np.ndarray:
     return quaternion_matrices(mrp_quaternions(np.asarray(hinges, np.float64) * rot))
 
 
+def key_frames(n_frames: int, spacing: int) -> np.ndarray:
+    """The key frames int64 [n] of spacing s over F frames (spec §5.3): 0, s, 2s, … below
+    F − 1, then F − 1 (F = 1: frame 0 alone)."""
+    if n_frames <= 1:
+        return np.zeros(min(n_frames, 1), np.int64)
+    inner = np.arange(0, n_frames - 1, spacing, dtype=np.int64)
+    return np.append(inner, n_frames - 1)
+
+
+def _key_stencils(n_frames: int, spacing: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame the four keys (int64 [F, 4]) and weights (float64 [F, 4]) of its uniform
+    Catmull-Rom interpolation (spec §5.3): between keys j and j + 1 (frames k_j and k_{j+1},
+    L = k_{j+1} − k_j apart) frame k_j + i has u = i / L, u2 = u · u, u3 = u2 · u and weights
+    a0 = ((2 u2 − u) − u3) · 0.5, a1 = ((3 u3 − 5 u2) + 2) · 0.5, a2 = ((4 u2 + u) − 3 u3) · 0.5,
+    a3 = (u3 − u2) · 0.5 of keys j − 1, j, j + 1, j + 2, each clamped to [0, n − 1]."""
+    keys = key_frames(n_frames, spacing)
+    n = len(keys)
+    t = np.arange(n_frames)
+    j = np.clip(np.searchsorted(keys, t, side="right") - 1, 0, max(n - 2, 0))
+    length = (keys[np.minimum(j + 1, n - 1)] - keys[j]).astype(np.float64)
+    u = (t - keys[j]) / np.where(length > 0, length, 1.0)
+    u2 = u * u
+    u3 = u2 * u
+    weights = np.stack(
+        [
+            ((2.0 * u2 - u) - u3) * 0.5,
+            ((3.0 * u3 - 5.0 * u2) + 2.0) * 0.5,
+            ((4.0 * u2 + u) - 3.0 * u3) * 0.5,
+            (u3 - u2) * 0.5,
+        ],
+        -1,
+    )
+    which = np.clip(j[:, None] + np.arange(-1, 3), 0, n - 1)
+    return which, weights
+
+
+def interpolate_keys(codes: np.ndarray, n_frames: int, spacing: int) -> np.ndarray:
+    """Per-frame values float64 [F, ...] of key codes [n, ...] (spec §5.3): at a key frame its
+    code, between keys ((a0 P0 + a1 P1) + a2 P2) + a3 P3 of `_key_stencils`."""
+    c = np.asarray(codes, np.float64)
+    if spacing == 1:
+        return c
+    which, a = _key_stencils(n_frames, spacing)
+    shape = (n_frames,) + (1,) * (c.ndim - 1)
+    out = a[:, 0].reshape(shape) * c[which[:, 0]] + a[:, 1].reshape(shape) * c[which[:, 1]]
+    out = out + a[:, 2].reshape(shape) * c[which[:, 2]]
+    out = out + a[:, 3].reshape(shape) * c[which[:, 3]]
+    keys = key_frames(n_frames, spacing)
+    out[keys] = c
+    return out
+
+
+def key_matrix(n_frames: int, spacing: int) -> np.ndarray:
+    """A float64 [F, n]: interpolate_keys(k) = A k (the encoder's least-squares fit of keys)."""
+    which, a = _key_stencils(n_frames, spacing)
+    n = len(key_frames(n_frames, spacing))
+    m = np.zeros((n_frames, n))
+    np.add.at(m, (np.arange(n_frames)[:, None], which), a)
+    keys = key_frames(n_frames, spacing)
+    m[keys] = np.eye(n)
+    return m
+
+
 def tree_from_codes(
-    indices, weights, local, displacements, pivots, parents, head, hinges=None
+    indices, weights, local, displacements, pivots, parents, head, hinges=None, *, n_frames=None
 ) -> Skin:
-    """spec §5.3: the Skin of a hierarchy's codes. P = code · rot, c = code · trans,
-    D = code · trans, with hinge frames (tree 2) P ← A_b P (A_b = `hinge_turns`, each row left
-    to right), then `tree_world`, and τ_b = p_b − R(Q_b) c_b (each row left to right)."""
+    """spec §5.3: the Skin of a hierarchy's codes. With keys (s = HEAD.skin.keys > 1) the codes
+    are first interpolated to every frame (`interpolate_keys`); then P = code · rot,
+    c = code · trans, D = code · trans, with hinge frames (tree 2) P ← A_b P (A_b =
+    `hinge_turns`, each row left to right), then `tree_world`, and τ_b = p_b − R(Q_b) c_b (each
+    row left to right)."""
     step = float(head["trans"])
+    spacing = max(int(head.get("keys", 1)), 1)
+    f = len(local) if n_frames is None else n_frames
     c = np.asarray(pivots, np.float64) * step
-    turns = np.asarray(local, np.float64) * float(head["rot"])
+    turns = interpolate_keys(local, f, spacing) * float(head["rot"])
     if hinges is not None:
         turns = _turn(hinge_turns(hinges, float(head["rot"]))[None], turns)
-    world, where = tree_world(parents, turns, np.asarray(displacements, np.float64) * step, c)
+    shift = interpolate_keys(displacements, f, spacing) * step
+    world, where = tree_world(parents, turns, shift, c)
     tau = where - _turn(quaternion_matrices(world), np.broadcast_to(c, where.shape))
     return Skin(
         indices=np.asarray(indices, np.int32),
@@ -234,9 +316,25 @@ def skin_blocks(indices: np.ndarray, weights: np.ndarray) -> list[np.ndarray]:
     return [di[:, s] for s in range(k)] + [dw[:, s] for s in range(k - 1)]
 
 
+def _prediction(q: np.ndarray, t: int, order: int) -> np.ndarray:
+    """The time predictor of q_t from the codes before (spec §6.7), of order m = min(order, t):
+    q_{t−1}; 2 q_{t−1} − q_{t−2}; 3 (q_{t−1} − q_{t−2}) + q_{t−3} (order 3: 1.6, with keys)."""
+    m = min(order, t)
+    if m == 3:
+        return 3 * (q[t - 1] - q[t - 2]) + q[t - 3]
+    return 2 * q[t - 1] - q[t - 2] if m == 2 else q[t - 1]
+
+
 def _time_residual(q: np.ndarray, order: int) -> np.ndarray:
-    """Residuals along axis 0 from t = 1: q_t − q_{t−1}, or with order 2 (t ≥ 2)
-    q_t − 2 q_{t−1} + q_{t−2}."""
+    """Residuals along axis 0 from t = 1: q_t − `_prediction`."""
+    if order == 3:
+        return (
+            np.stack([q[t] - _prediction(q, t, 3) for t in range(1, len(q))]).reshape(
+                (len(q) - 1,) + q.shape[1:]
+            )
+            if len(q) > 1
+            else q[:0]
+        )
     r = q[1:] - q[:-1]
     if order == 2 and len(q) > 2:
         r[1:] -= q[1:-1] - q[:-2]
@@ -244,6 +342,12 @@ def _time_residual(q: np.ndarray, order: int) -> np.ndarray:
 
 
 def _time_reconstruct(first: np.ndarray, r: np.ndarray, order: int) -> np.ndarray:
+    if order == 3:
+        q = np.empty((len(r) + 1,) + first.shape, np.int64)
+        q[0] = first
+        for t in range(1, len(q)):
+            q[t] = _prediction(q, t, 3) + r[t - 1]
+        return q
     d = np.cumsum(r, axis=0) if order == 2 else r  # d_t = q_t − q_{t−1}
     return np.concatenate([first[None], first[None] + np.cumsum(d, axis=0)])
 
@@ -255,6 +359,8 @@ def joint_blocks(
     order: int,
     parents: np.ndarray | None = None,
     hinges: np.ndarray | None = None,
+    *,
+    split: bool = False,
 ) -> list[np.ndarray]:
     """JOINTS' blocks (spec §6.7): the pivots (3B), frame 0's rotations (4B) and displacements
     (3B), then per bone its rotation residuals (4(F − 1), frame by frame), then per bone its
@@ -262,11 +368,17 @@ def joint_blocks(
     pivots (3B), frame 0's local rotations (3B) and displacements (3B), then all rotation
     residuals (3B(F − 1)) and all displacement residuals (3B(F − 1)), frame-major: local tracks
     move alike across bones (one code table each measures smaller than one per bone). With
-    hinge frames (tree 2) their codes (3B) follow the pivots."""
+    hinge frames (tree 2) their codes (3B) follow the pivots. With keys (1.6, `split`) the
+    tracks hold key frames only, and the residuals are six blocks, one per kind and component
+    (B(n − 1) each, key-major): a hinge's turn varies in its first component alone, and one
+    table for all three spends bits on telling them apart."""
     rr, rt = _time_residual(qrot, order), _time_residual(qtrans, order)
     if parents is not None:
         frames = [] if hinges is None else [np.asarray(hinges, np.int64)]
-        return [np.asarray(parents, np.int64) + 1, pivots, *frames, qrot[0], qtrans[0], rr, rt]
+        head = [np.asarray(parents, np.int64) + 1, pivots, *frames, qrot[0], qtrans[0]]
+        if split:
+            return head + [rr[..., i] for i in range(3)] + [rt[..., i] for i in range(3)]
+        return head + [rr, rt]
     b = qrot.shape[1]
     return (
         [pivots, qrot[0], qtrans[0]] + [rr[:, j] for j in range(b)] + [rt[:, j] for j in range(b)]
@@ -299,17 +411,22 @@ def unpack_skin(
             offset=at,
         )
     payload, at = payloads["JOINTS"]
-    f1 = n_frames - 1
+    spacing = skin.get("keys", 1)
+    f1 = len(key_frames(n_frames, spacing)) - 1
+    split = "keys" in skin
     tree = skin.get("tree", 0)
     if tree:
+        residuals = [b * f1] * 6 if split else [3 * b * f1] * 2
         jb = decode_blocks(
             payload,
-            [b, 3 * b] + [3 * b] * (tree == 2) + [3 * b, 3 * b, 3 * b * f1, 3 * b * f1],
+            [b, 3 * b] + [3 * b] * (tree == 2) + [3 * b, 3 * b] + residuals,
             what="JOINTS",
             offset=at,
             skew=skew,
         )
         hinges = jb.pop(2).reshape(b, 3) if tree == 2 else None
+        if split:  # per component (1.6) back to [n − 1, B, 3]
+            jb[4:] = [np.stack(jb[4:7], -1), np.stack(jb[7:10], -1)]
         parents = jb[0] - 1
         bad = np.flatnonzero((parents < -1) | (parents >= np.arange(b)))
         if len(bad):
@@ -321,7 +438,9 @@ def unpack_skin(
         qrot = _time_reconstruct(jb[2].reshape(b, 3), jb[4].reshape(f1, b, 3), order)
         qtrans = _time_reconstruct(jb[3].reshape(b, 3), jb[5].reshape(f1, b, 3), order)
         pivots = jb[1].reshape(b, 3)
-        return tree_from_codes(indices, weights, qrot, qtrans, pivots, parents, skin, hinges)
+        return tree_from_codes(
+            indices, weights, qrot, qtrans, pivots, parents, skin, hinges, n_frames=n_frames
+        )
     jb = decode_blocks(
         payload,
         [3 * b, 4 * b, 3 * b] + [4 * f1] * b + [3 * f1] * b,
@@ -395,6 +514,7 @@ def quantise_skin(
     rest: np.ndarray | None = None,
     deadzone: float = TRACK_DEADZONE,
     weight_shift: int = 0,
+    keys: int = 0,
 ) -> CodedSkin:
     """The skin's codes for an allowed quantisation noise `error` (RMS per coordinate, in the
     frames' units). Each bone turns about a pivot c, the weighted centroid of its vertices at
@@ -455,7 +575,7 @@ def quantise_skin(
         return coded
     # With a hierarchy, the smaller of world and local tracks (their errors are alike: each
     # bone within its own steps).
-    options = [(best[0], coded)]
+    options = [] if keys else [(best[0], coded)]
     for hinged in (False, True):
         options.append(
             _tree_coded(
@@ -469,6 +589,7 @@ def quantise_skin(
                 w,
                 deadzone,
                 hinged=hinged,
+                keys=keys,
             )
         )
     return min(options, key=lambda o: o[0])[1]
@@ -519,7 +640,7 @@ CHILD_DEADZONE = 2.5
 OFF_AXIS_DEADZONE = 1.5
 
 
-def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hinged=False):
+def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hinged=False, keys=0):
     """(estimated bits, CodedSkin) of the hierarchy's local tracks (1.5, spec §5.3), root to
     leaf in closed loop: each bone's local rotation (modified Rodrigues parameters, step
     `trans / (2 d)`: an angle θ is 4 tan(θ/4) ≈ θ of them, so the turn's step is twice the
@@ -544,12 +665,16 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hi
     rot_step = _pow2(step / (2.0 * reach))
     where = np.einsum("fbij,bj->fbi", rot, c) + tr  # each pivot's target position
     conj = np.array([1.0, -1.0, -1.0, -1.0])
+    n_frames = len(quats)
+    spacing = max(keys, 1)
+    n_keys = len(key_frames(n_frames, spacing))
+    track = _keyed_codes(n_frames, spacing)
     best = None
-    for order in ORDERS:
+    for order in KEY_ORDERS if keys else ORDERS:
         # Per order: the frames follow the decoded parents, which differ between predictors.
         hinges = np.zeros((b, 3), np.int64) if hinged else None
-        qrot = np.empty(quats.shape[:2] + (3,), np.int64)
-        qdisp = np.empty(tr.shape, np.int64)
+        qrot = np.empty((n_keys, b, 3), np.int64)
+        qdisp = np.empty((n_keys, b, 3), np.int64)
         got_q, got_p = np.empty(quats.shape), np.empty(tr.shape)
         for j, parent in enumerate(parents):
             if parent < 0:
@@ -566,16 +691,14 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hi
                 hinges[j] = np.rint(hinge_frame(m, rot_step) / rot_step)
                 frame = hinge_turns(hinges[j], rot_step)
                 m = m @ frame  # Aᵀ m per frame
-            qrot[:, j, :1] = closed_loop_codes(m[:, :1] / rot_step, order, deadzone)
-            qrot[:, j, 1:] = closed_loop_codes(
+            qrot[:, j, :1] = track(m[:, :1] / rot_step, order, deadzone)
+            qrot[:, j, 1:] = track(
                 m[:, 1:] / rot_step, order, OFF_AXIS_DEADZONE if hinged else deadzone
             )
-            qdisp[:, j] = closed_loop_codes(
-                disp / step, order, deadzone if parent < 0 else CHILD_DEADZONE
-            )
-            p = qrot[:, j] * rot_step
+            qdisp[:, j] = track(disp / step, order, deadzone if parent < 0 else CHILD_DEADZONE)
+            p = interpolate_keys(qrot[:, j], n_frames, spacing) * rot_step
             lq = mrp_quaternions(_turn(frame[None], p) if hinged else p)
-            d = qdisp[:, j] * step
+            d = interpolate_keys(qdisp[:, j], n_frames, spacing) * step
             if parent < 0:
                 got_q[:, j], got_p[:, j] = lq, c[j] + d
             else:
@@ -584,7 +707,7 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hi
                 got_p[:, j] = got_p[:, parent] + _turn(
                     quaternion_matrices(got_q[:, parent]), offset
                 )
-        blocks = joint_blocks(qpivot, qrot, qdisp, order, parents, hinges)
+        blocks = joint_blocks(qpivot, qrot, qdisp, order, parents, hinges, split=bool(keys))
         bits_est = sum(_entropy_bits(x) for x in blocks)
         if best is None or bits_est < best[0]:
             best = (bits_est, order, qrot, qdisp, hinges)
@@ -598,8 +721,26 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hi
         order=order,
         parents=np.asarray(parents, np.int64),
         hinges=hinges,
+        keys=keys,
+        frames=n_frames if keys else 0,
     )
     return bits_est, coded
+
+
+def _keyed_codes(n_frames: int, spacing: int):
+    """codes(x [F, ...] in steps, order, dead zone) -> key codes [n, ...]: `closed_loop_codes`
+    of the keys whose interpolation (`interpolate_keys`) fits x in least squares (spacing 1:
+    of x itself)."""
+    if spacing == 1:
+        return closed_loop_codes
+    a = key_matrix(n_frames, spacing)
+    fit = np.linalg.pinv(a)
+
+    def codes(x, order, deadzone):
+        k = np.tensordot(fit, x, axes=(1, 0))
+        return closed_loop_codes(k, order, deadzone)
+
+    return codes
 
 
 def closed_loop_codes(x: np.ndarray, order: int, deadzone: float) -> np.ndarray:
@@ -614,7 +755,7 @@ def closed_loop_codes(x: np.ndarray, order: int, deadzone: float) -> np.ndarray:
         return q
     q[0] = np.rint(x[0])
     for t in range(1, len(x)):
-        pred = 2 * q[t - 1] - q[t - 2] if order == 2 and t >= 2 else q[t - 1]
+        pred = _prediction(q, t, order)
         d = x[t] - pred
         q[t] = pred + np.copysign(np.maximum(np.floor(np.abs(d) + (0.5 - deadzone)), 0.0), d)
     return q

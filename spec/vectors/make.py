@@ -30,7 +30,7 @@ from apca import _container, _search  # noqa: E402
 from apca._container import Chunk, Envelope, file_bytes, pack, unpack  # noqa: E402
 from apca._payloads import face_chain, pack_streams  # noqa: E402
 from apca._prediction import mesh_levels  # noqa: E402
-from apca._skin_codec import CodedSkin  # noqa: E402
+from apca._skin_codec import CodedSkin, key_frames  # noqa: E402
 from apca._zstd_planes import encode_ints  # noqa: E402
 
 
@@ -462,11 +462,13 @@ def _skinned(
     note: str,
     parents: tuple[int, ...] | None = None,
     hinges: bool = False,
+    keys: int = 0,
 ) -> bytes:
     """A format-1.4 file (spec §6.7): a skin of hashed integer codes over a grid's model; with
     `parents` a 1.5 file whose JOINTS hold a hierarchy's local tracks (modified Rodrigues
     codes, 3 per bone and frame); with `hinges` too (HEAD.skin.tree 2) a hinge frame per bone,
-    the turns mostly about its x axis."""
+    the turns mostly about its x axis; with `keys` (HEAD.skin.keys, 1.6) the tracks' codes at
+    the key frames alone (§5.4), interpolated between them."""
     n_vertices = len(uv)
     q_mean, q_bases, e, q_coeffs = _model(seed, n_frames, uv, ks)
     f1, b, k = n_frames, n_bones, influences
@@ -496,6 +498,8 @@ def _skinned(
     translations += _ints(seed + 205, f1 * b * 3, -4, 4).reshape(f1, b, 3)
     pivots = np.stack([uv[:, 0].mean() * 997 + 0 * np.arange(b), 997 * np.arange(b), np.zeros(b)])
     pivots = np.rint(pivots.T).astype(np.int64)
+    if keys:
+        rotations, translations = (x[key_frames(f1, keys)] for x in (rotations, translations))
     coded = CodedSkin(
         indices.astype(np.int64),
         weights,
@@ -508,6 +512,8 @@ def _skinned(
         order,
         None if parents is None else np.asarray(parents, np.int64),
         frames,
+        keys=keys,
+        frames=f1 if keys else 0,
     )
     levels = mesh_levels(_grid(*_shape_of(uv)), n_vertices) if predict else None
     w_rows = [
@@ -627,6 +633,25 @@ def built() -> dict[str, bytes]:
             note="skinned by a hierarchy of hinges",
             parents=(-1, 0, 1, 1),
             hinges=True,
+        ),
+        # 1.6: keyframed local tracks (keys every 3 of 12 frames: 0, 3, 6, 9, 11, the last
+        # interval shorter), hinge frames, order 3 along the keys, codec 3
+        "skin_keys": _skinned(
+            n_frames=12,
+            uv=grid,
+            ks=(1, 1, 0),
+            n_bones=4,
+            influences=3,
+            bits=10,
+            order=3,
+            entropy=3,
+            predict=_container.PREDICT_MESH,
+            affine=True,
+            seed=800,
+            note="skinned by keyframed hierarchy tracks",
+            parents=(-1, 0, 1, 0),
+            hinges=True,
+            keys=3,
         ),
     }
 

@@ -25,7 +25,7 @@ export { ApcaError, ApcaFormatError, ApcaVersionError };
 
 const MAGIC = [0x41, 0x50, 0x43, 0x41];
 const CHUNK = { HEAD: 1, MEAN: 2, BASES: 3, COEFFS: 4, AFFINE: 5, FACES: 6, META: 7, SKIN: 8, JOINTS: 9 };
-const MINOR = 5; // the newest minor version this decoder implements
+const MINOR = 6; // the newest minor version this decoder implements
 const CHUNK_NAME = Object.fromEntries(Object.entries(CHUNK).map(([k, v]) => [v, k]));
 const AXES = 'xyz';
 
@@ -192,14 +192,17 @@ export function readHead(map) {
     const m = map.get('skin');
     if (!(m instanceof Map)) throw headError('skin: expected a map');
     if (entropy < 2) throw headError('skin requires entropy 2 or 3');
+    // skin.keys (1.6, §5.4): only with a tree; order 3 only with keys.
+    if (m.has('keys') && !m.has('tree')) throw headError('skin.keys requires skin.tree');
     skin = {
       B: intField(m, 'B', 1, 65536),
       K: intField(m, 'K', 1, 16),
       q: intField(m, 'q', 1, 24),
-      order: intField(m, 'order', 1, 2),
+      order: intField(m, 'order', 1, m.has('keys') ? 3 : 2),
       rot: positive(m.get('rot'), 'skin.rot', false, true),
       trans: positive(m.get('trans'), 'skin.trans', false, true),
       tree: m.has('tree') ? intField(m, 'tree', 1, 2) : 0,
+      keys: m.has('keys') ? intField(m, 'keys', 1, Math.max(F - 1, 1)) : 0,
     };
   }
   return { F, V, T, k, fps, affine, entropy, predict, predictW, faces, skin, steps: st, encoder: unbox(encoder ?? new Map()) };
@@ -494,6 +497,15 @@ function decodeAffineAns(stream, F) {
 
 /** Undoes a time predictor of `order` 1 or 2 on one track component, in place (x[0] given). */
 function untime(x, order) {
+  if (order === 3) {
+    // §6.7 (1.6): predictor of order min(3, t) along the keys, integers (exact in doubles).
+    for (let t = 1; t < x.length; t++) {
+      if (t === 1) x[t] += x[0];
+      else if (t === 2) x[t] += 2 * x[1] - x[0];
+      else x[t] += 3 * (x[t - 1] - x[t - 2]) + x[t - 3];
+    }
+    return;
+  }
   let d = 0;
   for (let t = 1; t < x.length; t++) {
     if (order === 2) {
@@ -603,6 +615,40 @@ function quaternionProduct(a, i, b, j, out, o) {
   out[o + 3] = aw * bz + ax * by - ay * bx + az * bw;
 }
 
+/** The key frames of spacing s over F frames (§5.4): 0, s, 2s, … below F − 1, then F − 1. */
+function keyFrames(F, s) {
+  if (F <= 1) return [0];
+  const keys = [];
+  for (let t = 0; t < F - 1; t += s) keys.push(t);
+  keys.push(F - 1);
+  return keys;
+}
+
+/** Per-frame values [F · m] of key values x [n · m] (§5.4): uniform Catmull-Rom, ends clamped. */
+function interpolateKeys(x, keys, F, m) {
+  const n = keys.length;
+  const out = new Float64Array(F * m);
+  for (let j = 0; j < n; j++) out.set(x.subarray(j * m, (j + 1) * m), keys[j] * m);
+  for (let j = 0; j + 1 < n; j++) {
+    const L = keys[j + 1] - keys[j];
+    const at = [Math.max(j - 1, 0), j, j + 1, Math.min(j + 2, n - 1)].map((k) => k * m);
+    for (let i = 1; i < L; i++) {
+      const u = i / L;
+      const u2 = u * u;
+      const u3 = u2 * u;
+      const a0 = ((2 * u2 - u) - u3) * 0.5;
+      const a1 = ((3 * u3 - 5 * u2) + 2) * 0.5;
+      const a2 = ((4 * u2 + u) - 3 * u3) * 0.5;
+      const a3 = (u3 - u2) * 0.5;
+      const o = (keys[j] + i) * m;
+      for (let c = 0; c < m; c++) {
+        out[o + c] = ((a0 * x[at[0] + c] + a1 * x[at[1] + c]) + a2 * x[at[2] + c]) + a3 * x[at[3] + c];
+      }
+    }
+  }
+  return out;
+}
+
 /** JOINTS of a hierarchy (1.5, §5.3, §6.7): parents, pivots, local tracks, composed root to leaf. */
 function decodeTree(js, head, indices, weights, at) {
   const { F } = head;
@@ -626,21 +672,31 @@ function decodeTree(js, head, indices, weights, at) {
       rotation((1 - n) / e, (2 * hx) / e, (2 * hy) / e, (2 * hz) / e, A, 9 * b);
     }
   }
-  const g = new Float64Array(F * B * 3);
-  const d = new Float64Array(F * B * 3);
+  // With skin.keys (1.6, §5.4) the codes are those of the n key frames, residuals one block
+  // per component; they are interpolated to every frame below.
+  const keyed = head.skin.keys > 0;
+  const keys = keyFrames(F, keyed ? head.skin.keys : 1);
+  const n = keys.length;
+  let g = new Float64Array(n * B * 3);
+  let d = new Float64Array(n * B * 3);
   g.set(js.block(3 * B, new Float64Array(3 * B)), 0);
   d.set(js.block(3 * B, new Float64Array(3 * B)), 0);
   for (const track of [g, d]) {
-    const r = js.block(3 * B * (F - 1), new Float64Array(3 * B * (F - 1)));
+    const parts = keyed ? [0, 1, 2].map(() => js.block(B * (n - 1), new Float64Array(B * (n - 1)))) : null;
+    const r = keyed ? null : js.block(3 * B * (n - 1), new Float64Array(3 * B * (n - 1)));
     for (let i = 0; i < 3 * B; i++) {
-      const x = new Float64Array(F);
+      const x = new Float64Array(n);
       x[0] = track[i];
-      for (let t = 1; t < F; t++) x[t] = r[3 * B * (t - 1) + i];
+      for (let t = 1; t < n; t++) x[t] = keyed ? parts[i % 3][B * (t - 1) + Math.floor(i / 3)] : r[3 * B * (t - 1) + i];
       untime(x, order);
-      for (let t = 0; t < F; t++) track[3 * B * t + i] = x[t];
+      for (let t = 0; t < n; t++) track[3 * B * t + i] = x[t];
     }
   }
   js.finish();
+  if (keyed) {
+    g = interpolateKeys(g, keys, F, 3 * B);
+    d = interpolateKeys(d, keys, F, 3 * B);
+  }
   const c = new Float64Array(3 * B);
   for (let i = 0; i < 3 * B; i++) c[i] = pivots[i] * trans;
   const rotations = new Float64Array(F * B * 4);
@@ -735,7 +791,8 @@ function checkDecodedSizes(head, byType) {
   if (head.skin) {
     codes[CHUNK.SKIN] = (2 * head.skin.K - 1) * head.V;
     const { B } = head.skin;
-    codes[CHUNK.JOINTS] = head.skin.tree ? (head.skin.tree === 2 ? 7 : 4) * B + 6 * head.F * B : 3 * B + 7 * head.F * B;
+    const n = head.skin.keys ? keyFrames(head.F, head.skin.keys).length : head.F; // §5.4: keys only
+    codes[CHUNK.JOINTS] = head.skin.tree ? (head.skin.tree === 2 ? 7 : 4) * B + 6 * n * B : 3 * B + 7 * head.F * B;
   }
   for (const [type, n] of Object.entries(codes)) {
     const ch = byType.get(Number(type));
@@ -779,6 +836,7 @@ export function decodeModel(bytes) {
   }
   if (head.skin && minor < 4) throw new ApcaFormatError(`HEAD: skin requires minor ≥ 4, the file is ${major}.${minor}`);
   if (head.skin && head.skin.tree && minor < 5) throw new ApcaFormatError(`HEAD: skin.tree requires minor ≥ 5, the file is ${major}.${minor}`);
+  if (head.skin && head.skin.keys && minor < 6) throw new ApcaFormatError(`HEAD: skin.keys requires minor ≥ 6, the file is ${major}.${minor}`);
   for (const type of [CHUNK.HEAD, CHUNK.MEAN, CHUNK.BASES, CHUNK.COEFFS, CHUNK.AFFINE, CHUNK.SKIN, CHUNK.JOINTS]) {
     const ch = byType.get(type);
     if (ch && !(ch.flags & 1)) throw new ApcaFormatError(`chunk ${CHUNK_NAME[type]}: required flag clear`, ch.start);
