@@ -140,7 +140,7 @@ def test_skinned_encode_meets_the_target_and_never_loses(character):
     data = apca.encode(c.frames, faces=c.faces, kg=0.1, skin=c)
     info = apca.info(data)
     assert len(data) <= len(blend)
-    assert info["version"] == "1.5" and info["skin"]["B"] == 6 and not info["affine"]
+    assert info["version"] in ("1.5", "1.6") and info["skin"]["B"] == 6 and not info["affine"]
     assert info["skin"]["tree"] == 2  # the character's hinges: local tracks in hinge frames (1.5)
     rec = apca.decode(data)
     errors = jaxsimp.animation_errors(c.frames, apca.decode_frames(rec))

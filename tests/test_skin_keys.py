@@ -28,12 +28,16 @@ def test_key_frames_end_on_the_last_frame():
 
 
 def test_interpolation_matches_a_hand_computed_case():
-    # Keys 0, 4, 8 (s = 4, F = 9) with codes 0, 8, 4; by hand from §5.4's weights,
-    # u = 1/4: a = (−0.0703125, 0.8671875, 0.2265625, −0.0234375), u = 1/2: (−1, 9, 9, −1)/16,
-    # u = 3/4: the first reversed; first interval of keys (0, 0, 8, 4) (x_−1 clamped to x_0),
-    # second of (0, 8, 4, 4) (x_3 clamped to x_2): all dyadic, so exact.
+    # Keys 0, 4, 8 (s = 4, F = 9) with codes 0, 8, 4, extended to x_−1 = 2·0 − 8 = −8 and
+    # x_3 = 2·4 − 8 = 0; by hand from §5.4's weights, u = 1/4:
+    # a = (−0.0703125, 0.8671875, 0.2265625, −0.0234375), u = 1/2: (−1, 9, 9, −1)/16, u = 3/4:
+    # the first reversed; the first interval of keys (−8, 0, 8, 4), the second of (0, 8, 4, 0):
+    # all dyadic, so exact.
     got = _skin_codec.interpolate_keys(np.array([[0], [8], [4]]), 9, 4)[:, 0]
-    assert got.tolist() == [0.0, 1.71875, 4.25, 6.65625, 8.0, 7.75, 6.5, 5.0, 4.0]
+    assert got.tolist() == [0.0, 2.28125, 4.75, 6.84375, 8.0, 7.84375, 6.75, 5.28125, 4.0]
+    # Two keys: a straight line.
+    line = _skin_codec.interpolate_keys(np.array([[0], [8]]), 5, 4)[:, 0]
+    assert line.tolist() == [0.0, 2.0, 4.0, 6.0, 8.0]
     # The same as the dense matrix the encoder fits with, and exactly the codes at the keys.
     codes = np.array([[3, -7], [11, 2], [-5, 9], [6, 6]], np.int64)
     values = _skin_codec.interpolate_keys(codes, 10, 3)

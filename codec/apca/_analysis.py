@@ -80,11 +80,13 @@ def analyse_skinned(
     noise: Callable,
     weight_shift: int = 0,
     keys: int = 0,
+    influences: int | None = None,
 ) -> Analysis:
     """PCA of the rest-space residual of the frames under `skinning` (rest [V, 3], indices and
     weights [V, K], rotations [F, B, 3, 3] or quaternions [F, B, 4], translations [F, B, 3])
     quantised first; `noise(denom, diag)` gives the RMS error per coordinate the skin's
-    quantisation may add; `weight_shift` moves the weight bits from `quantise_skin`'s rule."""
+    quantisation may add; `weight_shift` moves the weight bits from `quantise_skin`'s rule, `keys`
+    and `influences` are its key spacing and influence count."""
     from ._skin_codec import quantise_skin, rest_residual
 
     x = np.asarray(frames, dtype=np.float64)
@@ -102,6 +104,7 @@ def analyse_skinned(
         rest=rest,
         weight_shift=weight_shift,
         keys=keys,
+        influences=influences,
     )
     skin = coded.skin()
     r = rest_residual(x, skin, rest, BLOCK)

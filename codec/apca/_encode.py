@@ -170,31 +170,58 @@ def encode(
             for name, source in skin_tracks.items()
         }
         labels = {
-            f"{name}, noise {fraction:g}"
-            + (f", weights {shift:+d} bits" if shift else "")
-            + (f", keys every {spacing}" if spacing else ""): (name, fraction, shift, spacing)
+            _skin_label(name, *params): (name, *params)
             for name in skin_tracks
             for fraction in SKIN_NOISE
             # A hierarchy (1.5) also tries coarser weights: the PCA's mean absorbs part of
             # their error (the biped at KG 0.5 %: 2951 → 2718 B with 2 bits fewer).
-            for shift in (SKIN_WEIGHT_SHIFTS if tree[name] else (0,))
-            # and (1.6) keyframed joint tracks.
-            for spacing in (_skin_keys(n_frames) if tree[name] else (0,))
+            for params in [
+                (fraction, shift, 0, 0) for shift in (SKIN_WEIGHT_SHIFTS if tree[name] else (0,))
+            ]
         }
+        analysed: dict[str, Any] = {}  # skinned analyses at the default rank, by label
 
         def analyse_frames(track, rank):
             if track in labels:
-                name, fraction, shift, spacing = labels[track]
+                if rank is None and track in analysed:
+                    return analysed.pop(track)
+                name, fraction, shift, spacing, cut = labels[track]
                 source = skin_tracks[name]
                 if isinstance(source, int):
                     say(f"skinning decomposition ({source} bones)")
                     source = skin_tracks[name] = _decompose(x, tri, source)
                 say(f"skinned analysis ({track})")
                 noise = _skin_noise(kg, max_error, x.shape, fraction)
+                k = np.asarray(source.weights).shape[1]
                 return analyse_skinned(
-                    x, tri, source, noise=noise, weight_shift=shift, keys=spacing
+                    x,
+                    tri,
+                    source,
+                    noise=noise,
+                    weight_shift=shift,
+                    keys=spacing,
+                    influences=k - cut if cut else None,
                 )
             return analyse(x, tri, affine=track)
+
+        if bpvf is None:
+            # With a hierarchy (1.6) also keyframed tracks and fewer influences, chosen by a
+            # staged search on the estimated bits at the target (`_staged_skin`) whose winner
+            # alone goes on to the whole-file comparison.
+            for name in [n for n in skin_tracks if tree[n]]:
+                best = _staged_skin(
+                    name,
+                    skin_tracks[name],
+                    n_frames,
+                    lambda label, params: _skin_score(
+                        analyse_frames, labels, analysed, label, params, kg, max_error
+                    ),
+                )
+                keep = _skin_label(name, *best)
+                for label in [key for key, value in labels.items() if value[0] == name]:
+                    if label != keep:
+                        del labels[label]
+                        analysed.pop(label, None)
 
         def refined(an, plan):
             from ._refine import refined_analysis  # JAX and optimistix, on first use
@@ -510,6 +537,66 @@ SKIN_NOISE = (1.0, 0.5)
 SKIN_WEIGHT_SHIFTS = (0, -1, -2)  # weight bits against quantise_skin's rule, with a hierarchy
 # Joint-track key spacings tried with a hierarchy (1.6; 0: the 1.5 layout).
 SKIN_KEYS = (0, 2, 3, 4, 6)
+
+
+SKIN_CUTS = (0, 1, 2)  # influences per vertex left out, with a hierarchy, down to 2
+
+
+def _skin_label(name: str, fraction: float, shift: int, spacing: int, cut: int) -> str:
+    return (
+        f"{name}, noise {fraction:g}"
+        + (f", weights {shift:+d} bits" if shift else "")
+        + (f", keys every {spacing}" if spacing else "")
+        + (f", {cut} influences fewer" if cut else "")
+    )
+
+
+def _skin_score(analyse_frames, labels, analysed, label, params, kg, max_error) -> float:
+    """The estimated bits of the best plan of one skinned candidate at the quality target
+    (inf where none meets it); its analysis is kept for the whole-file search."""
+    from ._search import DEFAULT_KG, _pruned, kg_quality, max_error_quality, search
+
+    labels[label] = params
+    an = analysed[label] = analyse_frames(label, None)
+    quality = (
+        max_error_quality(max_error)
+        if max_error is not None
+        else kg_quality(kg if kg is not None else DEFAULT_KG)
+    )
+    found = search(_pruned(an), quality)
+    return float("inf") if found is None else float(found[1])
+
+
+def _staged_skin(name, source, n_frames, score) -> tuple:
+    """(noise fraction, weight shift, key spacing, influence cut) of a hierarchy's skin by
+    coordinate descent on `score(label, (name, …))`: noise × weight shift with the 1.5
+    layout, then the key spacing, the influence cut, the weight shift and the noise each in
+    turn, the others held (on the biped 15 candidates instead of the product's 90, the same
+    winner at KG 0.5 % and 0.1 %)."""
+    seen: dict[tuple, float] = {}
+
+    def cost(params):
+        if params not in seen:
+            seen[params] = score(_skin_label(name, *params), (name, *params))
+        return seen[params]
+
+    best = min([(f, s, 0, 0) for f in SKIN_NOISE for s in SKIN_WEIGHT_SHIFTS], key=cost)
+    axes = (
+        (2, _skin_keys(n_frames)),
+        (3, _skin_cuts(source)),
+        (1, SKIN_WEIGHT_SHIFTS),
+        (0, SKIN_NOISE),
+    )
+    for axis, values in axes:
+        best = min(
+            [best[:axis] + (v,) + best[axis + 1 :] for v in values], key=lambda p: (cost(p), p)
+        )
+    return best
+
+
+def _skin_cuts(source) -> tuple[int, ...]:
+    k = np.asarray(source.weights).shape[1]
+    return tuple(c for c in SKIN_CUTS if c == 0 or k - c >= 2)
 
 
 def _skin_keys(n_frames: int) -> tuple[int, ...]:

@@ -223,11 +223,12 @@ def key_frames(n_frames: int, spacing: int) -> np.ndarray:
 
 
 def _key_stencils(n_frames: int, spacing: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame the four keys (int64 [F, 4]) and weights (float64 [F, 4]) of its uniform
-    Catmull-Rom interpolation (spec §5.3): between keys j and j + 1 (frames k_j and k_{j+1},
-    L = k_{j+1} − k_j apart) frame k_j + i has u = i / L, u2 = u · u, u3 = u2 · u and weights
-    a0 = ((2 u2 − u) − u3) · 0.5, a1 = ((3 u3 − 5 u2) + 2) · 0.5, a2 = ((4 u2 + u) − 3 u3) · 0.5,
-    a3 = (u3 − u2) · 0.5 of keys j − 1, j, j + 1, j + 2, each clamped to [0, n − 1]."""
+    """Per frame the four keys (int64 [F, 4], into the keys extended by one at each end) and
+    weights (float64 [F, 4]) of its uniform Catmull-Rom interpolation (spec §5.4): between keys
+    j and j + 1 (frames k_j and k_{j+1}, L = k_{j+1} − k_j apart) frame k_j + i has u = i / L,
+    u2 = u · u, u3 = u2 · u and weights a0 = ((2 u2 − u) − u3) · 0.5,
+    a1 = ((3 u3 − 5 u2) + 2) · 0.5, a2 = ((4 u2 + u) − 3 u3) · 0.5, a3 = (u3 − u2) · 0.5 of
+    keys j − 1, j, j + 1, j + 2."""
     keys = key_frames(n_frames, spacing)
     n = len(keys)
     t = np.arange(n_frames)
@@ -245,35 +246,31 @@ def _key_stencils(n_frames: int, spacing: int) -> tuple[np.ndarray, np.ndarray]:
         ],
         -1,
     )
-    which = np.clip(j[:, None] + np.arange(-1, 3), 0, n - 1)
-    return which, weights
+    return j[:, None] + np.arange(4), weights
 
 
 def interpolate_keys(codes: np.ndarray, n_frames: int, spacing: int) -> np.ndarray:
-    """Per-frame values float64 [F, ...] of key codes [n, ...] (spec §5.3): at a key frame its
-    code, between keys ((a0 P0 + a1 P1) + a2 P2) + a3 P3 of `_key_stencils`."""
+    """Per-frame values float64 [F, ...] of key codes [n, ...] (spec §5.4): at a key frame its
+    code, between keys ((a0 x_{j−1} + a1 x_j) + a2 x_{j+1}) + a3 x_{j+2} of `_key_stencils`,
+    the keys extended linearly at the ends (x_{−1} = 2 x_0 − x_1, x_n = 2 x_{n−1} − x_{n−2}:
+    a clamped end bends the track towards a standstill it does not have)."""
     c = np.asarray(codes, np.float64)
-    if spacing == 1:
+    if spacing == 1 or len(c) < 2:
         return c
+    ext = np.concatenate([(2.0 * c[0] - c[1])[None], c, (2.0 * c[-1] - c[-2])[None]])
     which, a = _key_stencils(n_frames, spacing)
     shape = (n_frames,) + (1,) * (c.ndim - 1)
-    out = a[:, 0].reshape(shape) * c[which[:, 0]] + a[:, 1].reshape(shape) * c[which[:, 1]]
-    out = out + a[:, 2].reshape(shape) * c[which[:, 2]]
-    out = out + a[:, 3].reshape(shape) * c[which[:, 3]]
-    keys = key_frames(n_frames, spacing)
-    out[keys] = c
+    out = a[:, 0].reshape(shape) * ext[which[:, 0]] + a[:, 1].reshape(shape) * ext[which[:, 1]]
+    out = out + a[:, 2].reshape(shape) * ext[which[:, 2]]
+    out = out + a[:, 3].reshape(shape) * ext[which[:, 3]]
+    out[key_frames(n_frames, spacing)] = c
     return out
 
 
 def key_matrix(n_frames: int, spacing: int) -> np.ndarray:
     """A float64 [F, n]: interpolate_keys(k) = A k (the encoder's least-squares fit of keys)."""
-    which, a = _key_stencils(n_frames, spacing)
     n = len(key_frames(n_frames, spacing))
-    m = np.zeros((n_frames, n))
-    np.add.at(m, (np.arange(n_frames)[:, None], which), a)
-    keys = key_frames(n_frames, spacing)
-    m[keys] = np.eye(n)
-    return m
+    return interpolate_keys(np.eye(n), n_frames, spacing)
 
 
 def tree_from_codes(
@@ -503,6 +500,10 @@ def _pow2(x: float) -> float:
 # character at KG 0.5 % the file is 7 % smaller with 0.25 than with 0 (plain rounding), and
 # larger again with 0.5 (the residual must then correct the tracks' error).
 TRACK_DEADZONE = 0.25
+# Of a step, on the key codes of a turn's first component (1.6): keys lie s frames apart, so
+# their residuals are rarely near 0 and the dead zone only adds error (the biped at KG 0.5 %:
+# 1997 → 1961 B with 0.05 against 0.25).
+KEY_DEADZONE = 0.05
 _BLOCK = 16  # frames at a time of the encoder's [F, V, K, 3, 3] temporaries
 
 
@@ -515,6 +516,7 @@ def quantise_skin(
     deadzone: float = TRACK_DEADZONE,
     weight_shift: int = 0,
     keys: int = 0,
+    influences: int | None = None,
 ) -> CodedSkin:
     """The skin's codes for an allowed quantisation noise `error` (RMS per coordinate, in the
     frames' units). Each bone turns about a pivot c, the weighted centroid of its vertices at
@@ -523,7 +525,9 @@ def quantise_skin(
     over 2·d (d the largest RMS distance of a bone's vertices to its pivot), weight bits so that
     2^−q times the spread of a vertex's bones' positions ≈ the displacement step (plus
     `weight_shift`, at least 2 bits); steps are powers of two. The time predictor is the one
-    of fewer estimated bits."""
+    of fewer estimated bits. `keys`: the key spacing of a hierarchy's tracks (1.6, 0: the 1.5
+    layout); `influences`: keep only that many of each vertex's largest weights (renormalised;
+    the residual absorbs the rest)."""
     from ._search import _entropy_bits
 
     rest = np.asarray(skinning.rest if rest is None else rest, np.float64)
@@ -535,6 +539,13 @@ def quantise_skin(
     b = tr.shape[1]
     idx = np.asarray(skinning.indices, np.int64)
     w = np.clip(np.asarray(skinning.weights, np.float64), 0.0, None)
+    if influences is not None and influences < w.shape[1]:
+        if influences < 1:
+            raise ValueError(f"influences must be >= 1, got {influences}")
+        top = np.argsort(-w, axis=1, kind="stable")[:, :influences]
+        idx, w = np.take_along_axis(idx, top, 1), np.take_along_axis(w, top, 1)
+        total = w.sum(1, keepdims=True)
+        w = np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / influences)
     mass = np.zeros(b)
     np.add.at(mass, idx, w)
     centre = np.zeros((b, 3))
@@ -691,7 +702,7 @@ def _tree_coded(world, quats, rot, tr, parents, centre, rest, w, deadzone, *, hi
                 hinges[j] = np.rint(hinge_frame(m, rot_step) / rot_step)
                 frame = hinge_turns(hinges[j], rot_step)
                 m = m @ frame  # Aᵀ m per frame
-            qrot[:, j, :1] = track(m[:, :1] / rot_step, order, deadzone)
+            qrot[:, j, :1] = track(m[:, :1] / rot_step, order, KEY_DEADZONE if keys else deadzone)
             qrot[:, j, 1:] = track(
                 m[:, 1:] / rot_step, order, OFF_AXIS_DEADZONE if hinged else deadzone
             )

@@ -624,14 +624,25 @@ function keyFrames(F, s) {
   return keys;
 }
 
-/** Per-frame values [F · m] of key values x [n · m] (§5.4): uniform Catmull-Rom, ends clamped. */
-function interpolateKeys(x, keys, F, m) {
+/** Per-frame values [F · m] of key values x [n · m] (§5.4): uniform Catmull-Rom, the keys
+ * extended linearly by one at each end (x_−1 = 2 x_0 − x_1, x_n = 2 x_{n−1} − x_{n−2}). */
+function interpolateKeys(keyed, keys, F, m) {
   const n = keys.length;
   const out = new Float64Array(F * m);
-  for (let j = 0; j < n; j++) out.set(x.subarray(j * m, (j + 1) * m), keys[j] * m);
+  if (n < 2) {
+    out.set(keyed.subarray(0, F * m));
+    return out;
+  }
+  const x = new Float64Array((n + 2) * m); // x[(j + 1) · m + c] is key j's
+  x.set(keyed.subarray(0, n * m), m);
+  for (let c = 0; c < m; c++) {
+    x[c] = 2 * keyed[c] - keyed[m + c];
+    x[(n + 1) * m + c] = 2 * keyed[(n - 1) * m + c] - keyed[(n - 2) * m + c];
+  }
+  for (let j = 0; j < n; j++) out.set(keyed.subarray(j * m, (j + 1) * m), keys[j] * m);
   for (let j = 0; j + 1 < n; j++) {
     const L = keys[j + 1] - keys[j];
-    const at = [Math.max(j - 1, 0), j, j + 1, Math.min(j + 2, n - 1)].map((k) => k * m);
+    const at = [j, j + 1, j + 2, j + 3].map((k) => k * m);
     for (let i = 1; i < L; i++) {
       const u = i / L;
       const u2 = u * u;
