@@ -2,6 +2,8 @@
 encoder's skin (no decomposition), checked against UsdSkel's bake of the same stage; the fallback
 for joints the codec cannot hold; `apca encode --skin keep`."""
 
+import re
+
 import numpy as np
 import pytest
 from test_usd_skin import character_record, skinned_record
@@ -80,7 +82,8 @@ def test_encode_keeps_the_stage_skeleton(character):
     skin = apca.read_usd_skinning(path)
     data = apca.encode(anim.frames, faces=anim.faces, fps=anim.fps, kg=0.3, skin=skin)
     info = apca.info(data)
-    assert info["skin"] is not None and info["skin"]["B"] == 20 and info["skin"]["K"] == 4
+    # The stage's 20 joints; its K = 4 influences, or fewer where the search finds that smaller.
+    assert info["skin"] is not None and info["skin"]["B"] == 20 and 2 <= info["skin"]["K"] <= 4
     errors = jaxsimp.animation_errors(anim.frames, apca.decode_frames(apca.decode(data)))
     assert errors["kg"] <= 0.3
     plain = apca.encode(anim.frames, faces=anim.faces, fps=anim.fps, kg=0.3, skin=False)
@@ -106,7 +109,7 @@ def test_cli_skin_keep(character, tmp_path, capsys):
     out = tmp_path / "kept.apca"
     assert main(["encode", str(path), "-o", str(out), "--kg", "0.3", "--skin", "keep"]) == 0
     assert apca.info(out.read_bytes())["skin"]["B"] == 20
-    assert "skin 20 bones × 4 influences" in capsys.readouterr().out
+    assert re.search("skin 20 bones × [234] influences", capsys.readouterr().out)
     sheared = tmp_path / "shear.usdc"
     apca.to_usd(skinned_record(), sheared)
     assert main(["encode", str(sheared), "-o", str(out), "--kg", "1", "--skin", "keep"]) == 0

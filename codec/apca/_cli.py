@@ -667,6 +667,11 @@ def _info(args) -> int:
             if summary["skin"]
             else ""
         )
+        + (
+            f", joint keys every {summary['skin']['keys']} frames"  # 1.6
+            if summary["skin"] and "keys" in summary["skin"]
+            else ""
+        )
     )
     from rich.table import Table
 
