@@ -143,3 +143,32 @@ def test_keys_in_a_1_5_file_are_refused(biped, monkeypatch):
     assert minor == 6
     with pytest.raises(ApcaFormatError, match="skin.keys needs format 1.6, the file says 1.5"):
         apca.decode(_container.pack(chunks, minor=5))
+
+
+def test_keyed_layout_stores_parents_along_chains_and_refuses_a_late_parent(biped):
+    c = biped
+    coded = _skin_codec.quantise_skin(c, n_frames=24, error=2e-3, keys=2)
+    blocks = coded.payloads(2)
+    first = _skin_codec.joint_blocks(
+        coded.pivots,
+        coded.rotations,
+        coded.translations,
+        coded.order,
+        coded.parents,
+        coded.hinges,
+        split=True,
+    )
+    # (b − 1) − π: 0 wherever a bone follows its parent; hinge frames as y, z codes (2B).
+    np.testing.assert_array_equal(first[0], np.arange(8) - 1 - coded.parents)
+    assert (first[0][1:6] == 0).all() and first[2].shape == (8, 2)
+    bad = coded.parents.copy()
+    bad[3] = 5
+    broken = _skin_codec.CodedSkin(**{**coded.__dict__, "parents": bad}).payloads(2)
+    head = {"V": len(c.rest), "skin": coded.head()}
+    with pytest.raises(ApcaFormatError, match="bone 3's parent 5"):
+        _skin_codec.unpack_skin(
+            {"SKIN": (blocks["SKIN"], 0), "JOINTS": (broken["JOINTS"], 0)},
+            head,
+            n_frames=24,
+            skew=False,
+        )

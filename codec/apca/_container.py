@@ -512,13 +512,14 @@ def stream_codes(head: dict[str, Any]) -> dict[int, int]:
         b = skin["B"]
         # With a hierarchy (1.5): B parents, and 3 rotation codes per bone and frame, not 4.
         tree = skin.get("tree", 0)
-        if "keys" in skin:  # 1.6: codes of the key frames alone
+        hinge = 3 * (tree == 2)
+        if "keys" in skin:  # 1.6: codes of the key frames alone, hinge frames' y and z
             from ._skin_codec import key_frames
 
-            n = len(key_frames(F, skin["keys"]))
+            n, hinge = len(key_frames(F, skin["keys"])), 2 * (tree == 2)
         else:
             n = F
-        codes[JOINTS] = (4 + 3 * (tree == 2)) * b + 6 * n * b if tree else 3 * b + 7 * F * b
+        codes[JOINTS] = (4 + hinge) * b + 6 * n * b if tree else 3 * b + 7 * F * b
     return codes
 
 

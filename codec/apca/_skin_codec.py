@@ -368,14 +368,22 @@ def joint_blocks(
     hinge frames (tree 2) their codes (3B) follow the pivots. With keys (1.6, `split`) the
     tracks hold key frames only, and the residuals are six blocks, one per kind and component
     (B(n − 1) each, key-major): a hinge's turn varies in its first component alone, and one
-    table for all three spends bits on telling them apart."""
+    table for all three spends bits on telling them apart; the parents are stored as
+    (b − 1) − parent (0 along a chain), each pivot as its difference from its parent's, and
+    the hinge frames as their y and z codes alone (2B: x is 0, `hinge_frame`)."""
     rr, rt = _time_residual(qrot, order), _time_residual(qtrans, order)
     if parents is not None:
-        frames = [] if hinges is None else [np.asarray(hinges, np.int64)]
-        head = [np.asarray(parents, np.int64) + 1, pivots, *frames, qrot[0], qtrans[0]]
+        par = np.asarray(parents, np.int64)
         if split:
+            b = len(par)
+            offsets = np.asarray(pivots, np.int64) - np.where(
+                (par >= 0)[:, None], np.asarray(pivots, np.int64)[np.maximum(par, 0)], 0
+            )
+            frames = [] if hinges is None else [np.asarray(hinges, np.int64)[:, 1:]]
+            head = [np.arange(b) - 1 - par, offsets, *frames, qrot[0], qtrans[0]]
             return head + [rr[..., i] for i in range(3)] + [rt[..., i] for i in range(3)]
-        return head + [rr, rt]
+        frames = [] if hinges is None else [np.asarray(hinges, np.int64)]
+        return [par + 1, pivots, *frames, qrot[0], qtrans[0], rr, rt]
     b = qrot.shape[1]
     return (
         [pivots, qrot[0], qtrans[0]] + [rr[:, j] for j in range(b)] + [rt[:, j] for j in range(b)]
@@ -416,15 +424,19 @@ def unpack_skin(
         residuals = [b * f1] * 6 if split else [3 * b * f1] * 2
         jb = decode_blocks(
             payload,
-            [b, 3 * b] + [3 * b] * (tree == 2) + [3 * b, 3 * b] + residuals,
+            [b, 3 * b] + [(2 if split else 3) * b] * (tree == 2) + [3 * b, 3 * b] + residuals,
             what="JOINTS",
             offset=at,
             skew=skew,
         )
-        hinges = jb.pop(2).reshape(b, 3) if tree == 2 else None
-        if split:  # per component (1.6) back to [n − 1, B, 3]
+        hinges = None
+        if tree == 2:
+            hinges = jb.pop(2).reshape(b, 2 if split else 3)
+            if split:  # (1.6) y and z codes, x = 0
+                hinges = np.concatenate([np.zeros((b, 1), np.int64), hinges], 1)
+        if split:  # (1.6) residuals per component back to [n − 1, B, 3]
             jb[4:] = [np.stack(jb[4:7], -1), np.stack(jb[7:10], -1)]
-        parents = jb[0] - 1
+        parents = (np.arange(b) - 1) - jb[0] if split else jb[0] - 1
         bad = np.flatnonzero((parents < -1) | (parents >= np.arange(b)))
         if len(bad):
             raise ApcaFormatError(
@@ -435,6 +447,10 @@ def unpack_skin(
         qrot = _time_reconstruct(jb[2].reshape(b, 3), jb[4].reshape(f1, b, 3), order)
         qtrans = _time_reconstruct(jb[3].reshape(b, 3), jb[5].reshape(f1, b, 3), order)
         pivots = jb[1].reshape(b, 3)
+        if split:  # (1.6) each pivot after its parent's, parents first
+            for j, parent in enumerate(parents):
+                if parent >= 0:
+                    pivots[j] += pivots[parent]
         return tree_from_codes(
             indices, weights, qrot, qtrans, pivots, parents, skin, hinges, n_frames=n_frames
         )

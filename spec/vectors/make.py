@@ -498,8 +498,10 @@ def _skinned(
     translations += _ints(seed + 205, f1 * b * 3, -4, 4).reshape(f1, b, 3)
     pivots = np.stack([uv[:, 0].mean() * 997 + 0 * np.arange(b), 997 * np.arange(b), np.zeros(b)])
     pivots = np.rint(pivots.T).astype(np.int64)
-    if keys:
+    if keys:  # (1.6) the key frames' codes; hinge frames without an x code
         rotations, translations = (x[key_frames(f1, keys)] for x in (rotations, translations))
+        if frames is not None:
+            frames[:, 0] = 0
     coded = CodedSkin(
         indices.astype(np.int64),
         weights,

@@ -664,16 +664,29 @@ function interpolateKeys(keyed, keys, F, m) {
 function decodeTree(js, head, indices, weights, at) {
   const { F } = head;
   const { B, K, q, order, rot, trans, tree } = head.skin;
+  // With skin.keys (1.6, §6.7) parents as (b − 1) − π, pivots after their parents', hinge
+  // frames as y and z codes (x = 0).
+  const keyed = head.skin.keys > 0;
   const parents = js.block(B, new Float64Array(B));
   for (let b = 0; b < B; b++) {
-    parents[b] -= 1;
+    parents[b] = keyed ? b - 1 - parents[b] : parents[b] - 1;
     if (parents[b] < -1 || parents[b] >= b) throw new ApcaFormatError(`JOINTS: bone ${b}'s parent ${parents[b]}, expected in [-1, ${b - 1}]`, at);
   }
   const pivots = js.block(3 * B, new Float64Array(3 * B));
+  if (keyed) {
+    for (let b = 0; b < B; b++) {
+      if (parents[b] >= 0) for (let a = 0; a < 3; a++) pivots[3 * b + a] += pivots[3 * parents[b] + a];
+    }
+  }
   // tree 2: hinge frames A_b = R(l(h · rot)) (§5.3); the rotation codes are turns in them.
   const A = tree === 2 ? new Float64Array(9 * B) : null;
   if (A) {
-    const h = js.block(3 * B, new Float64Array(3 * B));
+    let h = js.block((keyed ? 2 : 3) * B, new Float64Array((keyed ? 2 : 3) * B));
+    if (keyed) {
+      const yz = h;
+      h = new Float64Array(3 * B);
+      for (let b = 0; b < B; b++) [h[3 * b + 1], h[3 * b + 2]] = [yz[2 * b], yz[2 * b + 1]];
+    }
     for (let b = 0; b < B; b++) {
       const hx = h[3 * b] * rot;
       const hy = h[3 * b + 1] * rot;
@@ -685,7 +698,6 @@ function decodeTree(js, head, indices, weights, at) {
   }
   // With skin.keys (1.6, §5.4) the codes are those of the n key frames, residuals one block
   // per component; they are interpolated to every frame below.
-  const keyed = head.skin.keys > 0;
   const keys = keyFrames(F, keyed ? head.skin.keys : 1);
   const n = keys.length;
   let g = new Float64Array(n * B * 3);
@@ -803,7 +815,8 @@ function checkDecodedSizes(head, byType) {
     codes[CHUNK.SKIN] = (2 * head.skin.K - 1) * head.V;
     const { B } = head.skin;
     const n = head.skin.keys ? keyFrames(head.F, head.skin.keys).length : head.F; // §5.4: keys only
-    codes[CHUNK.JOINTS] = head.skin.tree ? (head.skin.tree === 2 ? 7 : 4) * B + 6 * n * B : 3 * B + 7 * head.F * B;
+    const hinge = head.skin.tree === 2 ? (head.skin.keys ? 2 : 3) : 0; // 1.6: y and z alone
+    codes[CHUNK.JOINTS] = head.skin.tree ? (4 + hinge) * B + 6 * n * B : 3 * B + 7 * head.F * B;
   }
   for (const [type, n] of Object.entries(codes)) {
     const ch = byType.get(Number(type));
