@@ -3,7 +3,8 @@ skin against the blend-shape file, over frame and vertex counts.
 
 Per (frames, vertices) of `jaxsimp.internal.skinned_character` (20 joints, K = 4, one walk
 cycle over the frames) and target KG (0.5 %, 0.1 %): the blend-shape file's bytes
-(`skin=False`), the skinned file's (`skin=` the character: its hierarchy, format 1.5), their
+(`skin=False`), the skinned file's (`skin=` the character: its hierarchy, format 1.5, or 1.6
+with keyframed joint tracks where the search finds that smaller), their
 ratio, and the skinned file's bytes per chunk.
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/rd_skin_scale.py

@@ -179,7 +179,7 @@ def encode(
                 (fraction, shift, 0, 0) for shift in (SKIN_WEIGHT_SHIFTS if tree[name] else (0,))
             ]
         }
-        analysed: dict[str, Any] = {}  # skinned analyses at the default rank, by label
+        analysed: dict[Any, Any] = {}  # the staged search's best analysis (`_skin_score`)
 
         def analyse_frames(track, rank):
             if track in labels:
@@ -209,19 +209,21 @@ def encode(
             # staged search on the estimated bits at the target (`_staged_skin`) whose winner
             # alone goes on to the whole-file comparison.
             for name in [n for n in skin_tracks if tree[n]]:
+                scratch: dict[Any, Any] = {}
                 best = _staged_skin(
                     name,
                     skin_tracks[name],
                     n_frames,
                     lambda label, params: _skin_score(
-                        analyse_frames, labels, analysed, label, params, kg, max_error
+                        analyse_frames, labels, scratch, label, params, kg, max_error
                     ),
                 )
                 keep = _skin_label(name, *best)
                 for label in [key for key, value in labels.items() if value[0] == name]:
                     if label != keep:
                         del labels[label]
-                        analysed.pop(label, None)
+                if keep in scratch:
+                    analysed[keep] = scratch[keep]
 
         def refined(an, plan):
             from ._refine import refined_analysis  # JAX and optimistix, on first use
@@ -553,18 +555,24 @@ def _skin_label(name: str, fraction: float, shift: int, spacing: int, cut: int) 
 
 def _skin_score(analyse_frames, labels, analysed, label, params, kg, max_error) -> float:
     """The estimated bits of the best plan of one skinned candidate at the quality target
-    (inf where none meets it); its analysis is kept for the whole-file search."""
+    (inf where none meets it). `analysed` keeps the analysis of the cheapest candidate so far
+    alone (for the whole-file search; the others' residuals would pile up in memory), under
+    its label, with its cost under None."""
     from ._search import DEFAULT_KG, _pruned, kg_quality, max_error_quality, search
 
     labels[label] = params
-    an = analysed[label] = analyse_frames(label, None)
+    an = analyse_frames(label, None)
     quality = (
         max_error_quality(max_error)
         if max_error is not None
         else kg_quality(kg if kg is not None else DEFAULT_KG)
     )
     found = search(_pruned(an), quality)
-    return float("inf") if found is None else float(found[1])
+    cost = float("inf") if found is None else float(found[1])
+    if cost < analysed.get(None, float("inf")):
+        analysed.clear()
+        analysed[label], analysed[None] = an, cost
+    return cost
 
 
 def _staged_skin(name, source, n_frames, score) -> tuple:

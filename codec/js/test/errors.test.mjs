@@ -228,3 +228,18 @@ test('FACES codecs 2 and 3 (§6.6): version, order byte, cap, leftover symbols',
   // Read as codec 1 chain differences, the traversal payload is no zstd frame.
   refused(withHead(mixed, (h) => h.set('faces', 1)), ApcaFormatError, /FACES: expected a zstd frame/);
 });
+
+test('HEAD skin.keys (1.6, §5.4): spacing, tree, order and minor version are checked', () => {
+  const bytes = vectorBytes('skin_keys');
+  const cases = [
+    [(h) => h.get('skin').set('keys', 0), /keys = 0, expected an integer in \[1, 11\]/],
+    [(h) => h.get('skin').set('keys', 12), /keys = 12, expected an integer in \[1, 11\]/],
+    [(h) => h.get('skin').delete('tree'), /skin.keys requires skin.tree/],
+    [(h) => h.get('skin').set('order', 4), /order = 4, expected an integer in \[1, 3\]/],
+  ];
+  for (const [edit, pattern] of cases) refused(withHead(bytes, edit), ApcaFormatError, pattern);
+  // order 3 without keys (a 1.5 hierarchy) is refused; keys in a 1.5 file too.
+  const hinges = vectorBytes('skin_hinges');
+  refused(withHead(hinges, (h) => h.get('skin').set('order', 3)), ApcaFormatError, /order = 3, expected an integer in \[1, 2\]/);
+  refused(pack(unpack(bytes), { minor: 5 }), ApcaFormatError, /skin.keys requires minor ≥ 6/);
+});
