@@ -20,6 +20,13 @@ parent carries it. A skeleton animated by joint rotations then has near-constant
 each bone's local target is taken against its parent's *decoded* world transform, so the error
 does not accumulate down chains.
 
+Format 1.6 adds keyframed local tracks (HEAD.skin.keys = s): JOINTS holds the hierarchy's codes
+at key frames every s frames only, and the decoder interpolates them to every frame by uniform
+Catmull-Rom (binary64, +, −, ×, / only, the keys extended linearly at the ends) before the
+composition; a walk's joints swing smoothly, so keys every 2–6 frames cost a fraction of the
+per-frame codes, and the residual blend shapes absorb what the interpolation misses. The
+encoder fits the keys in least squares to each bone's local target inside the same closed loop.
+
 The encoder quantises the skin first (`quantise_skin`: weights by largest remainders, the
 quaternions' signs made continuous in time) and computes the residual in rest space with the
 quantised skin (`rest_residual`), so the PCA codes what the skin misses, its own quantisation
@@ -30,7 +37,8 @@ vertex cache as bones, weights and per-frame transforms); Magnenat-Thalmann, Lap
 Thalmann, "Joint-dependent local deformations for hand animation and object grasping",
 Graphics Interface 1988 (linear blend skinning); Schaub & Junkins, "Stereographic orientation
 parameters for attitude dynamics", J. Astronautical Sciences 44(1), 1996 (modified Rodrigues
-parameters).
+parameters); Catmull & Rom, "A class of local interpolating splines", Computer Aided
+Geometric Design, 1974 (the key interpolation).
 """
 
 from __future__ import annotations
@@ -214,7 +222,7 @@ def hinge_turns(hinges: np.ndarray, rot: float) -> np.ndarray:
 
 
 def key_frames(n_frames: int, spacing: int) -> np.ndarray:
-    """The key frames int64 [n] of spacing s over F frames (spec §5.3): 0, s, 2s, … below
+    """The key frames int64 [n] of spacing s over F frames (spec §5.4): 0, s, 2s, … below
     F − 1, then F − 1 (F = 1: frame 0 alone)."""
     if n_frames <= 1:
         return np.zeros(min(n_frames, 1), np.int64)
