@@ -79,11 +79,14 @@ def analyse_skinned(
     *,
     noise: Callable,
     weight_shift: int = 0,
+    keys: int = 0,
+    influences: int | None = None,
 ) -> Analysis:
     """PCA of the rest-space residual of the frames under `skinning` (rest [V, 3], indices and
     weights [V, K], rotations [F, B, 3, 3] or quaternions [F, B, 4], translations [F, B, 3])
     quantised first; `noise(denom, diag)` gives the RMS error per coordinate the skin's
-    quantisation may add; `weight_shift` moves the weight bits from `quantise_skin`'s rule."""
+    quantisation may add; `weight_shift` moves the weight bits from `quantise_skin`'s rule, `keys`
+    and `influences` are its key spacing and influence count."""
     from ._skin_codec import quantise_skin, rest_residual
 
     x = np.asarray(frames, dtype=np.float64)
@@ -95,7 +98,13 @@ def analyse_skinned(
     denom = kg_denominator(sum(frame_spread(b) for _, b in blocks()), x.shape, diag)
     rest = np.asarray(skinning.rest, np.float64)
     coded = quantise_skin(
-        skinning, n_frames=f, error=noise(denom, diag), rest=rest, weight_shift=weight_shift
+        skinning,
+        n_frames=f,
+        error=noise(denom, diag),
+        rest=rest,
+        weight_shift=weight_shift,
+        keys=keys,
+        influences=influences,
     )
     skin = coded.skin()
     r = rest_residual(x, skin, rest, BLOCK)
