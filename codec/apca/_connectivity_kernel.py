@@ -447,6 +447,95 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
     last = -1
     done = 0
     corner = np.empty(3, np.int64)
+
+    # The gate steps as closures over the state arrays, not the module's helpers (the encoder's):
+    # numba counts a reference to every array passed to a call or taken from the state tuple,
+    # two atomic operations each, which cost three times the traversal's own work; arrays a
+    # closure captures are not counted.
+    def before(g, h):
+        a, b = min(gsrc[g], gdst[g]), min(gsrc[h], gdst[h])
+        if a != b:
+            return a < b
+        a, b = max(gsrc[g], gdst[g]), max(gsrc[h], gdst[h])
+        if a != b:
+            return a < b
+        return g < h
+
+    def push(g):
+        i = counts[1]
+        counts[1] += 1
+        if counts[2] == 0:
+            stack[i] = g
+            return
+        while i > 0:
+            parent = (i - 1) >> 1
+            if not before(g, stack[parent]):
+                break
+            stack[i] = stack[parent]
+            i = parent
+        stack[i] = g
+
+    def pop():
+        counts[1] -= 1
+        n = counts[1]
+        if counts[2] == 0:
+            return stack[n]
+        first = stack[0]
+        g = stack[n]
+        i = 0
+        while True:
+            child = 2 * i + 1
+            if child >= n:
+                break
+            if child + 1 < n and before(stack[child + 1], stack[child]):
+                child += 1
+            if not before(stack[child], g):
+                break
+            stack[i] = stack[child]
+            i = child
+        stack[i] = g
+        return first
+
+    def reach(c):
+        seen[c] = True
+        i = c + 1
+        while i < tree.size:
+            tree[i] -= 1
+            i += i & -i
+
+    def latest_in(u):
+        g = in_head[u]
+        while g >= 0 and not galive[g]:
+            g = in_next[g]
+        in_head[u] = g
+        return gsrc[g] if g >= 0 else -1
+
+    def latest_out(v):
+        g = out_head[v]
+        while g >= 0 and not galive[g]:
+            g = out_next[g]
+        out_head[v] = g
+        return gdst[g] if g >= 0 else -1
+
+    def add_edge(p, q, r):
+        g = out_head[q]
+        while g >= 0 and not galive[g]:
+            g = out_next[g]
+        out_head[q] = g
+        while g >= 0:
+            if galive[g] and gdst[g] == p:
+                galive[g] = False
+                return
+            g = out_next[g]
+        n = counts[0]
+        gsrc[n], gdst[n], gopp[n], galive[n] = p, q, r, True
+        out_next[n] = out_head[p]
+        out_head[p] = n
+        in_next[n] = in_head[q]
+        in_head[q] = n
+        counts[0] = n + 1
+        push(n)
+
     while done < T:
         if counts[1] == 0:
             for k in range(3):
@@ -477,8 +566,7 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
                         if rank < 0 or rank >= V - n_reach:
                             return out, ERR_VERTEX, s
                         c = _fen_find(tree, rank, top)
-                    seen[c] = True
-                    _fen_add(tree, c, -1)
+                    reach(c)
                     n_reach += 1
                     last = c
                 else:
@@ -490,16 +578,16 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
             nf[a] += 1
             nf[b] += 1
             nf[c] += 1
-            _add_edge(a, b, c, st)
-            _add_edge(b, c, a, st)
-            _add_edge(c, a, b, st)
+            add_edge(a, b, c)
+            add_edge(b, c, a)
+            add_edge(c, a, b)
             continue
-        g = _pop(st)
+        g = pop()
         if not galive[g]:
             continue
         galive[g] = False
         u, v, w = gsrc[g], gdst[g], gopp[g]
-        ctx = _context(nf, u, v)
+        ctx = min(nf[u] - 1, MAX_CAP) * (MAX_CAP + 1) + min(nf[v] - 1, MAX_CAP)
         s = remap[S_FACE + ctx]
         if cur[s] >= starts[s + 1]:
             return out, ERR_STREAM, s
@@ -545,8 +633,7 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
                     if rank < 0 or rank >= V - n_reach:
                         return out, ERR_VERTEX, s
                     c = _fen_find(tree, rank, top)
-            seen[c] = True
-            _fen_add(tree, c, -1)
+            reach(c)
             n_reach += 1
             last = c
         elif flag == 1:
@@ -556,11 +643,11 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
             kind = values[cur[s]]
             cur[s] += 1
             if kind == 0:
-                c = _latest_in(in_head, in_next, galive, gsrc, u)
+                c = latest_in(u)
                 if c < 0:
                     return out, ERR_CANDIDATE, s
             elif kind == 1:
-                c = _latest_out(out_head, out_next, galive, gdst, v)
+                c = latest_out(v)
                 if c < 0:
                     return out, ERR_CANDIDATE, s
             elif kind == 2:
@@ -580,8 +667,8 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
         nf[u] += 1
         nf[v] += 1
         nf[c] += 1
-        _add_edge(c, v, u, st)
-        _add_edge(u, c, v, st)
+        add_edge(c, v, u)
+        add_edge(u, c, v)
     for s in range(starts.size - 1):
         if cur[s] != starts[s + 1]:
             return out, ERR_LEFTOVER, s

@@ -240,8 +240,79 @@ def decode_faces(values, starts, n_faces, n_vertices):
     out = np.zeros((T, 3), np.int32)
     cur = starts[:-1].copy()
     mants = mantissa_streams(S_MANT, np.arange(N_STREAMS))
-    st = _new_state(T, V, 0)
-    gsrc, galive, in_head, in_next = st[0], st[3], st[6], st[7]
+    gsrc, gdst, _, galive, out_head, out_next, in_head, in_next, _, counts = _new_state(T, V, 0)
+
+    # The boundary steps as closures over the gate arrays, not the module's helpers (which the
+    # encoder uses): numba counts a reference to every array passed to a call or taken from the
+    # state tuple, two atomic operations each, and a scan makes up to 2 · WALK steps.
+    def latest_in(u):
+        g = in_head[u]
+        while g >= 0 and not galive[g]:
+            g = in_next[g]
+        in_head[u] = g
+        return gsrc[g] if g >= 0 else -1
+
+    def latest_out(v):
+        g = out_head[v]
+        while g >= 0 and not galive[g]:
+            g = out_next[g]
+        out_head[v] = g
+        return gdst[g] if g >= 0 else -1
+
+    def has_open(x):
+        return x >= 0 and (latest_out(x) >= 0 or latest_in(x) >= 0)
+
+    def scan(x, want):
+        """`_scan(st, x, want, −1, −1)`: (want, the edge of that rank) or (−1, −1, −1)."""
+        if x < 0:
+            return -1, -1, -1
+        rank = 0
+        p, live = x, True
+        r, rlive = x, True
+        for _ in range(WALK):
+            if live:
+                q = latest_out(p)
+                if q < 0:
+                    live = False
+                else:
+                    if rank == want:
+                        return rank, p, q
+                    rank += 1
+                    p = q
+                    live = p != x
+            if rlive:
+                q = latest_in(r)
+                if q < 0:
+                    rlive = False
+                else:
+                    if rank == want:
+                        return rank, q, r
+                    rank += 1
+                    r = q
+                    rlive = r != x
+            if not live and not rlive:
+                break
+        return -1, -1, -1
+
+    def add_edge(p, q):
+        """`_add_edge` without the visiting stack, which the sweep does not use."""
+        g = out_head[q]
+        while g >= 0 and not galive[g]:
+            g = out_next[g]
+        out_head[q] = g
+        while g >= 0:
+            if galive[g] and gdst[g] == p:
+                galive[g] = False
+                return
+            g = out_next[g]
+        n = counts[0]
+        gsrc[n], gdst[n], galive[n] = p, q, True
+        out_next[n] = out_head[p]
+        out_head[p] = n
+        in_next[n] = in_head[q]
+        in_head[q] = n
+        counts[0] = n + 1
+
     done = 0
     p1, p2, pbd, last = 0, 0, 0, -1
     for v in range(V):
@@ -255,7 +326,7 @@ def decode_faces(values, starts, n_faces, n_vertices):
         p2, p1 = p1, count
         left = count
         while left > 0:
-            x = v - 1 if _has_open(st, v - 1) else last
+            x = v - 1 if has_open(v - 1) else last
             j = -1
             for i in range(N_UNARY):
                 s = S_BD + N_BDC * i + pbd
@@ -290,14 +361,16 @@ def decode_faces(values, starts, n_faces, n_vertices):
                 if a < 0 or a > v or b < 0 or b > v:
                     return out, ERR_VERTEX, S_B
             else:
-                j, b, a = _scan(st, x, j, -1, -1)
+                j, b, a = scan(x, j)
                 if j < 0:
                     return out, ERR_BOUNDARY, s
             while True:
                 out[done, 0], out[done, 1], out[done, 2] = v, a, b
                 done += 1
                 left -= 1
-                _add_triangle(st, v, a, b)
+                add_edge(v, a)
+                add_edge(a, b)
+                add_edge(b, v)
                 if left == 0:
                     break
                 s = S_MORE + min(left, 3) - 1
@@ -315,7 +388,7 @@ def decode_faces(values, starts, n_faces, n_vertices):
                 kind = values[cur[s]]
                 cur[s] += 1
                 if kind == 0:
-                    c = _latest_in(in_head, in_next, galive, gsrc, b)
+                    c = latest_in(b)
                     if c < 0:
                         return out, ERR_BOUNDARY, s
                 elif kind == 1:
