@@ -27,6 +27,7 @@ PRECISION = 24
 SLOT_BITS = 8  # decoding's slot table: 2^8 entries per model
 POS, END, WORD, STATE = 0, 1, 2, 3  # fields of a reader's state array
 _LOW = np.uint64(1 << 32)  # the decoder refills below 2^32
+_MASK = np.uint64((1 << PRECISION) - 1)
 _RHO = np.array(RHO, np.uint64)
 
 
@@ -289,34 +290,48 @@ def read_bases2(data, words, st, k, v, edges, rows):
             activity[p] = (activity[p] >> 1) + abs(rows[i, p])
 
 
+PARENT_WIDTH = 3  # parents kept in read_bases3's fixed-width table (most vertices have ≤ 3)
+
+
 @numba.njit(cache=True, nogil=True)
 def read_bases3(data, words, st, k, order, bounds, ptr, parents, edges, activity, rows):
     """Codec 3 context rows of one axis into rows [k, V] (level order; spec §6.5). order: the
     vertices in level order, bounds: the level starts in it; vertex order[i]'s parents are
     parents[ptr[i]:ptr[i + 1]] (none, or the pad V, at level 0); activity int64 [V] by vertex,
     updated after each row. Works on level positions throughout (parents mapped to their
-    positions), so a row is written straight into rows[i]."""
+    positions), so a row is written straight into rows[i].
+
+    Per level, one pass sorts the vertices into per-class lists as it computes their classes
+    (their parents are a level up, so all are known), then each class's list is popped in
+    order: no scan of the level per class. The parents sit in a table PARENT_WIDTH wide, padded
+    with the zero pad (adding 0 changes neither the sum nor the largest magnitude), so the
+    common case has no loop; the rest are read from the compressed rows."""
     v = order.size
     n_classes = edges.size + 1
     at = np.empty(v + 1, np.int64)  # level position of each vertex; the pad V → v
     for t in range(v):
         at[order[t]] = t
     at[v] = v
-    par = np.empty(parents.size, np.int64)
-    for j in range(parents.size):
-        par[j] = at[parents[j]]
+    par = np.full((v, PARENT_WIDTH), v, np.int32)  # positions: V ≤ 2^26 (HEAD)
+    for t in range(v):
+        for j in range(ptr[t], min(ptr[t + 1], ptr[t] + PARENT_WIDTH)):
+            par[t, j - ptr[t]] = at[parents[j]]
     act = np.empty(v, np.int64)
     for t in range(v):
         act[t] = activity[order[t]]
-    lut = np.empty(edges[-1] + 1, np.int64)  # class of t ≤ the last edge; above it, the last
+    last = edges[-1] + 1
+    lut = np.empty(last + 1, np.int64)  # class of t ≤ the last edge; above it, the last
     for x in range(lut.size):
         c = 0
         while c < edges.size and edges[c] <= x:
             c += 1
         lut[x] = c
+    widest = 0
+    for ell in range(bounds.size - 1):
+        widest = max(widest, bounds[ell + 1] - bounds[ell])
     rv = np.zeros(v + 1, np.int64)  # rv[v] = 0: the pad
-    cls = np.empty(v, np.int64)
     sign = np.empty(v, np.int64)
+    members = np.empty((n_classes, widest), np.int32)  # per class, its level positions
     tops = np.zeros(n_classes, np.int64)
     counts = np.zeros(n_classes, np.int64)
     cdf_at = np.zeros(n_classes + 1, np.int64)
@@ -343,31 +358,41 @@ def read_bases3(data, words, st, k, order, bounds, ptr, parents, edges, activity
             w = st[WORD]
             state = np.uint64(st[STATE])
             for ell in range(bounds.size - 1):
-                b0, b1 = bounds[ell], bounds[ell + 1]
                 counts[:] = 0
-                for t in range(b0, b1):
-                    mag, total = 0, 0
-                    for j in range(ptr[t], ptr[t + 1]):
-                        x = rv[par[j]]
-                        total += x
-                        mag = max(mag, abs(x))
-                    a = act[t] + 2 * mag
-                    c = lut[a] if a < lut.size else n_classes - 1
-                    cls[t] = c
+                for t in range(bounds[ell], bounds[ell + 1]):
+                    x0, x1, x2 = rv[par[t, 0]], rv[par[t, 1]], rv[par[t, 2]]
+                    total = x0 + x1 + x2
+                    mag = max(abs(x0), max(abs(x1), abs(x2)))
+                    if ptr[t + 1] - ptr[t] > PARENT_WIDTH:
+                        for j in range(ptr[t] + PARENT_WIDTH, ptr[t + 1]):
+                            x = rv[at[parents[j]]]
+                            total += x
+                            mag = max(mag, abs(x))
+                    c = lut[min(act[t] + 2 * mag, last)]
                     sign[t] = -1 if total < 0 else 1
+                    members[c, counts[c]] = t
                     counts[c] += 1
                     rv[t] = 0
                 for c in range(n_classes):
-                    if counts[c] == 0 or tops[c] == 0:
-                        continue
-                    tc, c0, left = tops[c], cdf_at[c], counts[c]
-                    for t in range(b0, b1):
-                        if cls[t] == c:
-                            sym, w, state = _pop(words, w, state, cdfs, c0, tabs, c << SLOT_BITS)
+                    tc = tops[c]
+                    if tc == 0:
+                        continue  # an all-zero class: no symbols
+                    c0, t0 = cdf_at[c], c << SLOT_BITS
+                    # Value 0 (symbol tc) is tested first: on that predicted branch the state
+                    # update waits on no table load; _pop's steps otherwise, the same integers.
+                    lo = np.uint64(cdfs[c0 + tc])
+                    freq = np.uint64(cdfs[c0 + tc + 1]) - lo
+                    for m in range(counts[c]):
+                        t = members[c, m]
+                        q = state & _MASK
+                        if q - lo < freq:  # unsigned: false below lo too
+                            state = (state >> np.uint64(PRECISION)) * freq + (q - lo)
+                            if state < _LOW and w > 0:
+                                w -= 1
+                                state = (state << np.uint64(32)) | np.uint64(words[w])
+                        else:
+                            sym, w, state = _pop(words, w, state, cdfs, c0, tabs, t0)
                             rv[t] = sign[t] * (sym - tc)
-                            left -= 1
-                            if left == 0:
-                                break
             st[WORD] = w
             st[STATE] = np.int64(state)
             row[:] = rv[:v]
