@@ -121,13 +121,19 @@ def read_row(
 
 
 def read_rows(
-    reader: BlockReader, k: int, activity: np.ndarray, levels: _prediction.Levels
+    reader: BlockReader,
+    k: int,
+    activity: np.ndarray,
+    levels: _prediction.Levels,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """k consecutive context rows [k, V] (level order) in one compiled call; activity int64 [V]
-    by vertex is updated after each row (a ← ⌊a/2⌋ + |r|), as `write_row`'s callers do."""
+    by vertex is updated after each row (a ← ⌊a/2⌋ + |r|), as `write_row`'s callers do.
+    With out (int64 [V, k]), the rows are written into it and returned as its view out.T (the
+    layout `_prediction.spatial_reconstruct_levels` reconstructs in place)."""
     from ._rans_kernel import read_bases3
 
-    rows = np.zeros((int(k), levels.order.size), np.int64)
+    rows = np.empty((int(k), levels.order.size), np.int64) if out is None else out.T
     reader.run(
         read_bases3,
         int(k),

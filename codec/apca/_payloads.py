@@ -112,8 +112,8 @@ def _read_bases(reader, k: int, V: int) -> np.ndarray:
     return rows
 
 
-def _read_context_bases(reader, k: int, levels: _prediction.Levels) -> np.ndarray:
-    return _contexts.read_rows(reader, k, np.zeros(levels.order.size, np.int64), levels)
+def _read_context_bases(reader, k: int, levels: _prediction.Levels, out=None) -> np.ndarray:
+    return _contexts.read_rows(reader, k, np.zeros(levels.order.size, np.int64), levels, out)
 
 
 def mean_blocks(q_mean, levels, w):
@@ -177,6 +177,12 @@ def unpack_bases(payload: bytes, at: int, *, ks, q_mean, levels, skew: bool):
     reader = BlockReader(payload, what="BASES", offset=at, skew=skew)
     order = None if levels is not None else _prediction.morton_order(q_mean)
     q_bases, e_sigma, weights = [], [], []
+    # Codec 3's rows are read transposed into one buffer that every axis reuses, and
+    # reconstructed there (fresh pages cost more than the reconstruction on some machines).
+    transposed = skew and levels is not None
+    if transposed:
+        room = V * max(ks, default=0)
+        buffer, scratch = np.empty(room, np.int64), np.empty(room, np.int64)
     for k in ks:
         e_sigma.append(reader.read(k))
         w_rows = reader.read(k)
@@ -187,6 +193,13 @@ def unpack_bases(payload: bytes, at: int, *, ks, q_mean, levels, skew: bool):
                 f"{w_rows.max()}]",
                 offset=at,
             )
+        if transposed:
+            q = buffer[: V * k].reshape(V, k)
+            _read_context_bases(reader, k, levels, q)
+            q_bases.append(
+                _prediction.spatial_reconstruct_levels(q, levels, w_rows, scratch=scratch)
+            )
+            continue
         rows = _read_context_bases(reader, k, levels) if skew else _read_bases(reader, k, V)
         if levels is not None:
             qb = _prediction.spatial_reconstruct_rows(rows, levels, w_rows)

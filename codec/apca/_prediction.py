@@ -145,6 +145,23 @@ def spatial_reconstruct_rows(rows: np.ndarray, levels: Levels, weights) -> np.nd
     )
 
 
+def spatial_reconstruct_levels(
+    q: np.ndarray, levels: Levels, weights, *, scratch: np.ndarray
+) -> np.ndarray:
+    """`spatial_reconstruct_rows` of residuals held transposed, q int64 [V, k] by level position
+    (C order; overwritten with the fields): fields [k, V] in vertex order. scratch: int64 with
+    room for V · k values, used where some weight is > 0. The decoder reuses q and scratch for
+    every axis: fresh pages cost more than the reconstruction on some machines."""
+    from ._prediction_kernel import reconstruct_levels
+
+    v, k = q.shape
+    w = np.asarray(weights, np.int64).reshape(-1)
+    out = np.empty((k, v), np.int64)
+    pi1 = scratch[: v * k].reshape(v, k) if w.any() else np.empty((0, k), np.int64)
+    reconstruct_levels(q, levels.order, levels.bounds, levels.ptr, levels.index, w, pi1, out)
+    return out
+
+
 def morton_order(points: np.ndarray) -> np.ndarray:
     """Vertex order along the Morton (Z-order) curve of `points` [V, 3] on a 2^10 grid."""
     p = np.asarray(points, dtype=np.float64)

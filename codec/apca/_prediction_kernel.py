@@ -116,47 +116,85 @@ def _floor_div(a, d, df):
     return a // d
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bit_length(d):
+    e = 0
+    while d >> e:
+        e += 1
+    return e
+
+
 @numba.njit(cache=True, nogil=True)
 def reconstruct_rows(rows, order, bounds, ptr, parents, w):
     """Inverse of the spatial residual (spec §6.4) of k fields, row i with extrapolation
     weight w[i] in quarters (floor divisions): residual rows int64 [k, V] in level order →
-    fields [k, V] by vertex. Works on level positions in a [V, k] buffer, so that a vertex's
-    parents' values are contiguous."""
+    fields [k, V] by vertex (`reconstruct_levels` on a copy)."""
     k, v = rows.shape
-    at = np.empty(v, np.int64)
-    for t in range(v):
-        at[order[t]] = t
     q = np.empty((v, k), np.int64)
-    pi1 = np.empty((v, k), np.int64)
     for c in range(k):
         for t in range(v):
             q[t, c] = rows[c, t]
+    out = np.empty((k, v), np.int64)
+    reconstruct_levels(q, order, bounds, ptr, parents, w, np.empty((v, k), np.int64), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def reconstruct_levels(q, order, bounds, ptr, parents, w, pi1, out):
+    """`reconstruct_rows` in place: q int64 [V, k], residuals by level position, becomes the
+    fields by level position, and out [k, V] receives them by vertex. Works on level positions
+    so that a vertex's parents' values are contiguous. pi1 [V, k] is scratch for the parents'
+    first predictions, needed only where some w[i] > 0 (else any [0, k] array)."""
+    v, k = q.shape
+    at = np.empty(v, np.int64)
+    for t in range(v):
+        at[order[t]] = t
+    extrapolate = False
+    for c in range(k):
+        extrapolate |= w[c] != 0
     b1 = bounds[1] if bounds.size > 1 else 0
-    pi1[:b1] = q[:b1]
+    if extrapolate:
+        pi1[:b1] = q[:b1]
     s1 = np.empty(k, np.int64)
-    s2 = np.empty(k, np.int64)
+    s2 = np.zeros(k, np.int64)
     for t in range(b1, v):
         n = ptr[t + 1] - ptr[t]
         s1[:] = 0
-        s2[:] = 0
         for j in range(ptr[t], ptr[t + 1]):
             p = at[parents[j]]
             for c in range(k):
                 s1[c] += q[p, c]
-                s2[c] += pi1[p, c]
+        if extrapolate:
+            s2[:] = 0
+            for j in range(ptr[t], ptr[t + 1]):
+                p = at[parents[j]]
+                for c in range(k):
+                    s2[c] += pi1[p, c]
         d = 2 * n
+        if d & (d - 1) == 0:
+            # 1, 2, 4 parents (most vertices): ⌊a / d⌋ is an arithmetic shift, for every a
+            e = _bit_length(d) - 1
+            for c in range(k):
+                p1 = (2 * s1[c] + n) >> e
+                pred = p1
+                if extrapolate:
+                    pi1[t, c] = p1
+                    if w[c]:
+                        p2 = (2 * s2[c] + n) >> e
+                        pred = p1 + ((w[c] * (p1 - p2) + 2) >> 2)  # arithmetic shift: ⌊x / 4⌋
+                q[t, c] += pred
+            continue
         df = float(d)
         for c in range(k):
             p1 = _floor_div(2 * s1[c] + n, d, df)
-            pi1[t, c] = p1
             pred = p1
-            if w[c]:
-                p2 = _floor_div(2 * s2[c] + n, d, df)
-                pred = p1 + ((w[c] * (p1 - p2) + 2) >> 2)  # arithmetic shift: ⌊x / 4⌋
+            if extrapolate:
+                pi1[t, c] = p1
+                if w[c]:
+                    p2 = _floor_div(2 * s2[c] + n, d, df)
+                    pred = p1 + ((w[c] * (p1 - p2) + 2) >> 2)  # arithmetic shift: ⌊x / 4⌋
             q[t, c] += pred
-    out = np.empty((k, v), np.int64)
     for t in range(v):
         u = order[t]
         for c in range(k):
             out[c, u] = q[t, c]
-    return out
