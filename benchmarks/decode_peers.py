@@ -2,7 +2,7 @@
 vertex codec + zstd and float32 + zstd (issue 15).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/decode_peers.py [--data ../shared/data/anim]
-        [--kg 0.5] [--baseline 53e3b9f] [--repeat 5] [--encode-repeat 2]
+        [--kg 0.5] [--baseline 7f8e687] [--repeat 5] [--encode-repeat 2]
         [--out benchmarks/results/decode_peers.txt]
 
 "Before" is the codec package at git revision --baseline, extracted to a temporary folder and
@@ -192,7 +192,7 @@ def main() -> None:
     )
     parser.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "anim"))
     parser.add_argument("--kg", type=float, default=0.5, help="KG target in percent")
-    parser.add_argument("--baseline", default="53e3b9f", help="git revision of 'before'")
+    parser.add_argument("--baseline", default="7f8e687", help="git revision of 'before'")
     parser.add_argument("--repeat", type=int, default=5, help="best of this many (≥ 5)")
     parser.add_argument("--encode-repeat", type=int, default=2, help="best of this many encodes")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "decode_peers.txt"))

@@ -441,8 +441,14 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
     nf = np.zeros(V, np.int64)
     n_reach = 0
     tree, top = _fen_init(V)
-    st = _new_state(T, V, order)
-    gsrc, gdst, gopp, galive, out_head, out_next, in_head, in_next, stack, counts = st
+    # `_new_state`'s arrays in int32 (gates < 3 T + 3 < 2^29, vertices < 2^26 by HEAD's
+    # limits): half the fresh pages, which cost more than the traversal on some machines
+    m = 3 * T + 3
+    gsrc, gdst, gopp = np.empty(m, np.int32), np.empty(m, np.int32), np.empty(m, np.int32)
+    galive = np.empty(m, np.bool_)
+    out_next, in_next, stack = np.empty(m, np.int32), np.empty(m, np.int32), np.empty(m, np.int32)
+    out_head, in_head = np.full(V, -1, np.int32), np.full(V, -1, np.int32)
+    counts = np.array([0, 0, order], np.int64)  # gates made, gates queued, visiting order
     cand = np.empty(N_SLOTS, np.int64)
     last = -1
     done = 0

@@ -78,7 +78,9 @@ def mesh_levels(faces: np.ndarray, n_vertices: int) -> Levels:
     each connected component's BFS levels from its lowest vertex index."""
     from ._prediction_kernel import levels, neighbours
 
-    f = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+    f = np.asarray(faces)
+    # the decoder's int32 faces as they are (no int64 copy); anything else as int64
+    f = np.ascontiguousarray(f if f.dtype == np.int32 else f.astype(np.int64)).reshape(-1, 3)
     return Levels(*levels(*neighbours(f, int(n_vertices)), int(n_vertices)))
 
 

@@ -24,7 +24,7 @@ def neighbours(faces, v):
     for i in range(v):
         deg[i + 1] += deg[i]
     fill = deg[:-1].copy()
-    raw = np.empty(deg[v], np.int64)
+    raw = np.empty(deg[v], np.int32)  # vertices < 2^26 (HEAD); half the fresh pages of int64
     for t in range(faces.shape[0]):
         for c in range(3):
             a, b = faces[t, c], faces[t, (c + 1) % 3]
