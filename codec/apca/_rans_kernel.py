@@ -37,33 +37,46 @@ def magnitudes(j, top):
     powering of e = m − 1 multiplies by r^(2^b) for its set bits b, lowest first, so its last
     step is its highest bit's and acc(e) = ⌊acc(e − 2^b) · r^(2^b) / 2^32⌋ (b = e's highest
     bit) gives the same integers in O(1) each."""
-    acc = np.empty(top, np.uint64)
     g = np.empty(top, np.uint64)
+    _magnitudes_into(j, top, g)
+    return g
+
+
+@numba.njit(cache=True, nogil=True)
+def _magnitudes_into(j, top, g):
+    """`magnitudes` into g[:top] (the powers first, then each raised to at least 1)."""
     if top == 0:
-        return g
-    acc[0] = np.uint64(1 << 31)
+        return
+    g[0] = np.uint64(1 << 31)
     r = _RHO[j] << np.uint64(16)
     bit = 1
     for e in range(1, top):
         if e == bit << 1:
             bit <<= 1
             r = (r * r) >> np.uint64(32)
-        acc[e] = (acc[e - bit] * r) >> np.uint64(32)
+        g[e] = (g[e - bit] * r) >> np.uint64(32)
     for e in range(top):
-        g[e] = acc[e] if acc[e] > 0 else np.uint64(1)
-    return g
+        if g[e] == 0:
+            g[e] = np.uint64(1)
 
 
 @numba.njit(cache=True, nogil=True)
 def probabilities(z, j, top, s):
     """P(v) for v = −top..top (float64, the operations and order of spec §6.3/§6.5); s < 0:
     codec 2's symmetric model, else codec 3's sign index."""
-    g = magnitudes(j, top)
+    p = np.empty(2 * top + 1, np.float64)
+    _probabilities_into(z, j, top, s, np.empty(top, np.uint64), p)
+    return p
+
+
+@numba.njit(cache=True, nogil=True)
+def _probabilities_into(z, j, top, s, g, p):
+    """`probabilities` into p[:2 · top + 1], g[:top] scratch for the magnitudes."""
+    _magnitudes_into(j, top, g)
     total = np.uint64(0)
     for m in range(top):
         total += g[m]
     p0 = (z + 0.5) / 4096.0
-    p = np.empty(2 * top + 1, np.float64)
     p[top] = p0
     if s < 0:
         den = float(2 * total)
@@ -77,7 +90,6 @@ def probabilities(z, j, top, s):
             lift = float(g[m]) * (1.0 - p0)
             p[top + 1 + m] = lift * (2 * s + 1) / den
             p[top - 1 - m] = lift * (127 - 2 * s) / den
-    return p
 
 
 @numba.njit(cache=True, nogil=True)
@@ -85,24 +97,37 @@ def quantise(p):
     """constriction 0.5's fast quantisation: cdf[i] = ⌊(Σ_{i'<i} p) · scale⌋ + i with scale =
     (2^24 − n) / Σ p (sequential binary64 sums), cdf[n] = 2^24 (uint32 [n + 1]); every symbol
     keeps a frequency ≥ 1."""
-    n = p.size
+    cdf = np.empty(p.size + 1, np.uint32)
+    _quantise_into(p, p.size, cdf, 0)
+    return cdf
+
+
+@numba.njit(cache=True, nogil=True)
+def _quantise_into(p, n, cdf, c0):
+    """`quantise` of p[:n] into cdf[c0:c0 + n + 1]."""
     total = 0.0
     for i in range(n):
         total += p[i]
     scale = float((1 << PRECISION) - n) / total
-    cdf = np.empty(n + 1, np.uint32)
     acc = 0.0
     for i in range(n):
-        cdf[i] = np.uint32(np.uint64(acc * scale) + np.uint64(i))
+        cdf[c0 + i] = np.uint32(np.uint64(acc * scale) + np.uint64(i))
         acc += p[i]
-    cdf[n] = 1 << PRECISION
-    return cdf
+    cdf[c0 + n] = 1 << PRECISION
 
 
 @numba.njit(cache=True, nogil=True)
 def model_cdf(z, j, top, s):
     """The quantised model of one model word over symbols 0..2·top (value + top)."""
     return quantise(probabilities(z, j, top, s))
+
+
+@numba.njit(cache=True, nogil=True)
+def _model_into(z, j, top, s, g, p, cdf, c0):
+    """`model_cdf` into cdf[c0:c0 + 2 · top + 2] with scratch g, p (no allocation: a basis
+    row builds one model per class)."""
+    _probabilities_into(z, j, top, s, g, p)
+    _quantise_into(p, 2 * top + 1, cdf, c0)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -220,6 +245,13 @@ def raw_into(data, words, st, out, at, n):
 @numba.njit(cache=True, nogil=True)
 def model_word(data, words, st, top, skew):
     """The 3-byte model word after a bound L = top: its quantised cdf."""
+    z, j, s = _model_fields(data, st, skew)
+    return model_cdf(z, j, top, s)
+
+
+@numba.njit(cache=True, nogil=True)
+def _model_fields(data, st, skew):
+    """(z, j, s) of the 3-byte model word at the header position (s = −1 without skew)."""
     if st[POS] + 3 > st[END]:
         raise ValueError("expected a 3-byte block model, got end of header")
     p = st[POS]
@@ -230,7 +262,7 @@ def model_word(data, words, st, top, skew):
     if j >= 64:
         raise ValueError("expected decay index < 64")
     st[POS] += 3
-    return model_cdf(z, j, top, s)
+    return z, j, s
 
 
 @numba.njit(cache=True, nogil=True)
@@ -337,6 +369,8 @@ def read_bases3(data, words, st, k, order, bounds, ptr, parents, edges, activity
     cdf_at = np.zeros(n_classes + 1, np.int64)
     cdfs = np.empty(n_classes * (2 * MAX_MAGNITUDE + 2), np.uint32)
     tabs = np.empty(n_classes << SLOT_BITS, np.int64)
+    g_scratch = np.empty(MAX_MAGNITUDE, np.uint64)
+    p_scratch = np.empty(2 * MAX_MAGNITUDE + 1, np.float64)
     for i in range(k):
         row = rows[i]
         top = varint(data, words, st)
@@ -351,10 +385,10 @@ def read_bases3(data, words, st, k, order, bounds, ptr, parents, edges, activity
                     raise ValueError("a class bound L_c above its row's bound L")
                 cdf_at[c + 1] = cdf_at[c]
                 if tops[c]:
-                    cdf = model_word(data, words, st, tops[c], True)
-                    cdfs[cdf_at[c] : cdf_at[c] + cdf.size] = cdf
-                    cdf_at[c + 1] += cdf.size
-                    _slots(cdfs, cdf_at[c], cdf.size - 1, tabs, c << SLOT_BITS)
+                    z, j, s = _model_fields(data, st, True)
+                    _model_into(z, j, tops[c], s, g_scratch, p_scratch, cdfs, cdf_at[c])
+                    cdf_at[c + 1] += 2 * tops[c] + 2
+                    _slots(cdfs, cdf_at[c], 2 * tops[c] + 1, tabs, c << SLOT_BITS)
             w = st[WORD]
             state = np.uint64(st[STATE])
             for ell in range(bounds.size - 1):
