@@ -122,7 +122,7 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
                 offset=by_type[_container.BASES][1],
             )
     F = head["F"]
-    mean, bases, coeffs, affine = dequantise_model(*parts, head["steps"])
+    mean, bases, coeffs, affine = dequantise_model(*parts, head["steps"], scaled=_scaled_in_place)
     if affine is None:
         affine = _identity_track(F)
     skin = _decode_skin(data, head, by_type, minor)
@@ -139,6 +139,19 @@ def _decode_ans(data: bytes, head: dict[str, Any], by_type, offsets, minor: int)
         params=params,
         skin=skin,
     )
+
+
+def _scaled_in_place(q: np.ndarray, row_steps: np.ndarray) -> np.ndarray:
+    """codes · row_steps[:, None] written over the int64 codes q [k, V] where they are the
+    decoder's own C-contiguous array (fresh pages cost more than the products on some
+    machines); NumPy's product otherwise. The same binary64 values either way."""
+    if q.dtype != np.int64 or not q.flags.c_contiguous or not q.flags.writeable:
+        return q * row_steps[:, None]
+    from ._decode_kernel import scale_rows
+
+    out = q.view(np.float64)
+    scale_rows(q, np.ascontiguousarray(row_steps, np.float64), out)
+    return out
 
 
 def _decode_skin(data: bytes, head: dict[str, Any], by_type, minor: int) -> Skin | None:

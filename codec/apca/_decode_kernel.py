@@ -98,3 +98,14 @@ def skin(block: np.ndarray, weights: np.ndarray, indices: np.ndarray, m: np.ndar
     """block float32 [n, V, 3] skinned in place: weights float32 [V, K], indices [V, K], m float32
     [n, B, 3, 4] the bones' [R|τ] per frame."""
     _skin(block, weights, np.ascontiguousarray(indices, dtype=np.int64), m)
+
+
+@numba.njit(cache=True, nogil=True)
+def scale_rows(q, scale, out):
+    """out[i, j] = float(q[i, j]) · scale[i] for int64 codes q [k, V], float64 out [k, V]; out
+    may be q's own memory viewed as float64 (each value is read before it is overwritten): the
+    decoder dequantises its basis codes in place, since fresh pages cost more than the products
+    on some machines. The same binary64 product as NumPy's q · scale[:, None]."""
+    for i in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            out[i, j] = np.float64(q[i, j]) * scale[i]

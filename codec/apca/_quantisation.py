@@ -41,11 +41,13 @@ def undelta(r: np.ndarray) -> np.ndarray:
     return np.cumsum(r, axis=0) if len(r) else r
 
 
-def dequantise_model(q_mean, q_bases, e_sigma, q_coeffs, q_affine, steps):
-    """Model arrays of spec/apca.md §5.1: (mean, bases, coeffs, affine [F, 4, 4] or None)."""
+def dequantise_model(q_mean, q_bases, e_sigma, q_coeffs, q_affine, steps, *, scaled=None):
+    """Model arrays of spec/apca.md §5.1: (mean, bases, coeffs, affine [F, 4, 4] or None).
+    scaled: a function (codes [k, V], row steps [k]) → codes · steps[:, None] for the bases
+    (the decoder's writes over its codes); NumPy's product by default."""
     mean = q_mean * float(steps["mean"])
     bases = tuple(
-        q * (float(steps["bases"][a]) * 2.0 ** (-np.asarray(e, np.float64) / E_SCALE))[:, None]
+        (scaled or _times_rows)(q, basis_steps(steps, a, e))
         for a, (q, e) in enumerate(zip(q_bases, e_sigma))
     )
     coeffs = tuple(q * float(steps["coeffs"][a]) for a, q in enumerate(q_coeffs))
@@ -61,3 +63,12 @@ def dequantise_affine(q_affine: np.ndarray, steps) -> np.ndarray:
     affine[:, :3, 3] = q_affine[:, 9:] * float(steps["trans"])
     affine[:, 3, 3] = 1.0
     return affine
+
+
+def basis_steps(steps, a: int, e) -> np.ndarray:
+    """The row steps float64 [k] of axis a's basis: steps.bases[a] · 2^(−e/8) (spec §5.1)."""
+    return float(steps["bases"][a]) * 2.0 ** (-np.asarray(e, np.float64) / E_SCALE)
+
+
+def _times_rows(q: np.ndarray, row_steps: np.ndarray) -> np.ndarray:
+    return q * row_steps[:, None]
