@@ -322,11 +322,14 @@ def decode_frames(record: Record, start: int = 0, stop: int | None = None) -> np
     # a block's planes also stay in cache for the interleave.
     # Overflow (a damaged file may overflow float32 on the way) is checked by the interleave
     # pass as it writes the output, not by another pass over it; raised once, below.
+    # One planes buffer for every block (a fresh one per block cost more in new pages than
+    # its GEMMs on some machines).
+    buffer = np.empty(3 * min(_BLOCK, n - (start - start % _BLOCK)) * v, np.float32)
     finite = True
     with np.errstate(over="ignore", invalid="ignore"):
         for b0 in range(start - start % _BLOCK, stop, _BLOCK):
             b1 = min(b0 + _BLOCK, n)
-            planes = np.empty((3, b1 - b0, v), np.float32)
+            planes = buffer[: 3 * (b1 - b0) * v].reshape(3, b1 - b0, v)
             for r in range(3):
                 np.matmul(
                     _stack32([record.coeffs[r][b0:b1].T, np.ones((1, b1 - b0))]).T,
