@@ -144,6 +144,12 @@ def test_payload_states_only_the_counts_no_earlier_block_implies():
     np.testing.assert_array_equal(
         np.concatenate(blocks), val[np.argsort(remap[sid], kind="stable")]
     )
+    # the decoder's compiled reader takes the same blocks, and stops where the Python one did
+    reader = BlockReader(data[pos:], what="FACES", offset=0, skew=True)
+    values, starts = reader.run(k.read_streams, np.array(stated, np.int64), remap)
+    reader.finish()
+    np.testing.assert_array_equal(values, np.concatenate(blocks))
+    np.testing.assert_array_equal(starts, np.cumsum([0] + [len(b) for b in blocks]))
 
 
 def test_coherent_and_traversal_numberings_cost_far_less_than_a_random_one():

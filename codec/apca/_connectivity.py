@@ -236,12 +236,10 @@ def decode_faces(
             offset=offset + 2,
         )
     reader = BlockReader(data[pos:], what="FACES", offset=offset + pos, skew=True)
-    values = _read_blocks(reader, counts, remap, k)
+    values, starts = reader.run(k.read_streams, np.array(counts, np.int64), remap)
     reader.finish()
-    counts = [len(v) for v in values]
-    starts = np.r_[0, np.cumsum(counts)].astype(np.int64)
     out, code, stream = k.decode_faces(
-        np.concatenate(values).astype(np.int64),
+        values,
         starts,
         remap,
         int(n_faces),

@@ -16,6 +16,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ._rans_kernel import read_block
+
 # Streams in the kernels' wide layout: S_FACE and S_NEW have N_CTX contexts each, 6 · min(nf[u] −
 # 1, 5) + min(nf[v] − 1, 5) (a gate's ends lie on a decoded triangle: nf ≥ 1); a payload merges
 # them to (cap + 1)(cap + 2)/2 unordered pairs (`_connectivity.narrow_streams`, spec §6.6).
@@ -425,6 +427,57 @@ def encode_faces(faces, n_vertices, implicit, order):
         _add_edge(c, v, u, st)
         _add_edge(u, c, v, st)
     return sid[:n], val[:n], reach[:n_reach]
+
+
+@numba.njit(cache=True, nogil=True)
+def read_streams(data, words, st, stated, remap):
+    """Every payload stream's block, in payload order, in one compiled call (spec §6.6; the
+    Python reader's per-block calls cost as much as the traversal): (values int64, starts
+    [n_streams + 1]). The counts not in `stated` follow from the blocks before: NEW[κ] the 0s
+    of FACE[κ], KNOWN the 1s of all NEW, OTHER the 2s of KNOWN, SEED_KNOWN the 1s of SEED,
+    MANT[e] the values ±e of OTHER, RANK and SEED_KNOWN."""
+    n = remap[S_NEW]
+    n_streams = remap[-1] + 1
+    total = 0
+    for c in stated:
+        total += c
+    # derived counts never exceed the stated ones they come from (one mantissa per integer)
+    values = np.empty(5 * total + 16, np.int64)
+    starts = np.zeros(n_streams + 1, np.int64)
+    at = 0
+    b = 0  # payload stream being read
+    it = 0  # next stated count
+
+    def block(count, at, b):
+        read_block(data, words, st, values, at, count, True)
+        starts[b + 1] = at + count
+        return at + count, b + 1
+
+    def count_of(first, last, x):
+        m = 0
+        for i in range(starts[first], starts[last]):
+            m += values[i] == x
+        return m
+
+    for _ in range(n):  # FACE
+        at, b = block(stated[it], at, b)
+        it += 1
+    for i in range(n):  # NEW
+        at, b = block(count_of(i, i + 1, 0), at, b)
+    at, b = block(count_of(n, 2 * n, 1), at, b)  # KNOWN
+    at, b = block(count_of(b - 1, b, 2), at, b)  # OTHER
+    for _ in range(N_SLOTS + 2):  # SLOT, RANK, SEED
+        at, b = block(stated[it], at, b)
+        it += 1
+    at, b = block(count_of(b - 1, b, 1), at, b)  # SEED_KNOWN
+    exps = np.zeros(MAX_EXP + 2, np.int64)
+    for s in (S_OTHER, S_RANK, S_SEED_KNOWN):
+        r = remap[s]
+        for i in range(starts[r], starts[r + 1]):
+            exps[min(abs(values[i]), MAX_EXP + 1)] += 1
+    for e in range(2, MAX_EXP + 1):  # MANT[e]
+        at, b = block(exps[e], at, b)
+    return values[:at], starts
 
 
 @numba.njit(cache=True, nogil=True)
