@@ -16,6 +16,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ._rans_kernel import read_block
+
 # Streams in the kernels' wide layout: S_FACE and S_NEW have N_CTX contexts each, 6 · min(nf[u] −
 # 1, 5) + min(nf[v] − 1, 5) (a gate's ends lie on a decoded triangle: nf ≥ 1); a payload merges
 # them to (cap + 1)(cap + 2)/2 unordered pairs (`_connectivity.narrow_streams`, spec §6.6).
@@ -428,6 +430,57 @@ def encode_faces(faces, n_vertices, implicit, order):
 
 
 @numba.njit(cache=True, nogil=True)
+def read_streams(data, words, st, stated, remap):
+    """Every payload stream's block, in payload order, in one compiled call (spec §6.6; the
+    Python reader's per-block calls cost as much as the traversal): (values int64, starts
+    [n_streams + 1]). The counts not in `stated` follow from the blocks before: NEW[κ] the 0s
+    of FACE[κ], KNOWN the 1s of all NEW, OTHER the 2s of KNOWN, SEED_KNOWN the 1s of SEED,
+    MANT[e] the values ±e of OTHER, RANK and SEED_KNOWN."""
+    n = remap[S_NEW]
+    n_streams = remap[-1] + 1
+    total = 0
+    for c in stated:
+        total += c
+    # derived counts never exceed the stated ones they come from (one mantissa per integer)
+    values = np.empty(5 * total + 16, np.int64)
+    starts = np.zeros(n_streams + 1, np.int64)
+    at = 0
+    b = 0  # payload stream being read
+    it = 0  # next stated count
+
+    def block(count, at, b):
+        read_block(data, words, st, values, at, count, True)
+        starts[b + 1] = at + count
+        return at + count, b + 1
+
+    def count_of(first, last, x):
+        m = 0
+        for i in range(starts[first], starts[last]):
+            m += values[i] == x
+        return m
+
+    for _ in range(n):  # FACE
+        at, b = block(stated[it], at, b)
+        it += 1
+    for i in range(n):  # NEW
+        at, b = block(count_of(i, i + 1, 0), at, b)
+    at, b = block(count_of(n, 2 * n, 1), at, b)  # KNOWN
+    at, b = block(count_of(b - 1, b, 2), at, b)  # OTHER
+    for _ in range(N_SLOTS + 2):  # SLOT, RANK, SEED
+        at, b = block(stated[it], at, b)
+        it += 1
+    at, b = block(count_of(b - 1, b, 1), at, b)  # SEED_KNOWN
+    exps = np.zeros(MAX_EXP + 2, np.int64)
+    for s in (S_OTHER, S_RANK, S_SEED_KNOWN):
+        r = remap[s]
+        for i in range(starts[r], starts[r + 1]):
+            exps[min(abs(values[i]), MAX_EXP + 1)] += 1
+    for e in range(2, MAX_EXP + 1):  # MANT[e]
+        at, b = block(exps[e], at, b)
+    return values[:at], starts
+
+
+@numba.njit(cache=True, nogil=True)
 def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
     """Faces int32 [T, 3] from the payload streams' symbols (stream s: values[starts[s]:starts[s +
     1]]; wide stream w is payload stream remap[w]), and a result code (0: success, else one of
@@ -441,12 +494,107 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
     nf = np.zeros(V, np.int64)
     n_reach = 0
     tree, top = _fen_init(V)
-    st = _new_state(T, V, order)
-    gsrc, gdst, gopp, galive, out_head, out_next, in_head, in_next, stack, counts = st
+    # `_new_state`'s arrays in int32 (gates < 3 T + 3 < 2^29, vertices < 2^26 by HEAD's
+    # limits): half the fresh pages, which cost more than the traversal on some machines
+    m = 3 * T + 3
+    gsrc, gdst, gopp = np.empty(m, np.int32), np.empty(m, np.int32), np.empty(m, np.int32)
+    galive = np.empty(m, np.bool_)
+    out_next, in_next, stack = np.empty(m, np.int32), np.empty(m, np.int32), np.empty(m, np.int32)
+    out_head, in_head = np.full(V, -1, np.int32), np.full(V, -1, np.int32)
+    counts = np.array([0, 0, order], np.int64)  # gates made, gates queued, visiting order
     cand = np.empty(N_SLOTS, np.int64)
     last = -1
     done = 0
     corner = np.empty(3, np.int64)
+
+    # The gate steps as closures over the state arrays, not the module's helpers (the encoder's):
+    # numba counts a reference to every array passed to a call or taken from the state tuple,
+    # two atomic operations each, which cost three times the traversal's own work; arrays a
+    # closure captures are not counted.
+    def before(g, h):
+        a, b = min(gsrc[g], gdst[g]), min(gsrc[h], gdst[h])
+        if a != b:
+            return a < b
+        a, b = max(gsrc[g], gdst[g]), max(gsrc[h], gdst[h])
+        if a != b:
+            return a < b
+        return g < h
+
+    def push(g):
+        i = counts[1]
+        counts[1] += 1
+        if counts[2] == 0:
+            stack[i] = g
+            return
+        while i > 0:
+            parent = (i - 1) >> 1
+            if not before(g, stack[parent]):
+                break
+            stack[i] = stack[parent]
+            i = parent
+        stack[i] = g
+
+    def pop():
+        counts[1] -= 1
+        n = counts[1]
+        if counts[2] == 0:
+            return stack[n]
+        first = stack[0]
+        g = stack[n]
+        i = 0
+        while True:
+            child = 2 * i + 1
+            if child >= n:
+                break
+            if child + 1 < n and before(stack[child + 1], stack[child]):
+                child += 1
+            if not before(stack[child], g):
+                break
+            stack[i] = stack[child]
+            i = child
+        stack[i] = g
+        return first
+
+    def reach(c):
+        seen[c] = True
+        i = c + 1
+        while i < tree.size:
+            tree[i] -= 1
+            i += i & -i
+
+    def latest_in(u):
+        g = in_head[u]
+        while g >= 0 and not galive[g]:
+            g = in_next[g]
+        in_head[u] = g
+        return gsrc[g] if g >= 0 else -1
+
+    def latest_out(v):
+        g = out_head[v]
+        while g >= 0 and not galive[g]:
+            g = out_next[g]
+        out_head[v] = g
+        return gdst[g] if g >= 0 else -1
+
+    def add_edge(p, q, r):
+        g = out_head[q]
+        while g >= 0 and not galive[g]:
+            g = out_next[g]
+        out_head[q] = g
+        while g >= 0:
+            if galive[g] and gdst[g] == p:
+                galive[g] = False
+                return
+            g = out_next[g]
+        n = counts[0]
+        gsrc[n], gdst[n], gopp[n], galive[n] = p, q, r, True
+        out_next[n] = out_head[p]
+        out_head[p] = n
+        in_next[n] = in_head[q]
+        in_head[q] = n
+        counts[0] = n + 1
+        push(n)
+
     while done < T:
         if counts[1] == 0:
             for k in range(3):
@@ -477,8 +625,7 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
                         if rank < 0 or rank >= V - n_reach:
                             return out, ERR_VERTEX, s
                         c = _fen_find(tree, rank, top)
-                    seen[c] = True
-                    _fen_add(tree, c, -1)
+                    reach(c)
                     n_reach += 1
                     last = c
                 else:
@@ -490,16 +637,16 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
             nf[a] += 1
             nf[b] += 1
             nf[c] += 1
-            _add_edge(a, b, c, st)
-            _add_edge(b, c, a, st)
-            _add_edge(c, a, b, st)
+            add_edge(a, b, c)
+            add_edge(b, c, a)
+            add_edge(c, a, b)
             continue
-        g = _pop(st)
+        g = pop()
         if not galive[g]:
             continue
         galive[g] = False
         u, v, w = gsrc[g], gdst[g], gopp[g]
-        ctx = _context(nf, u, v)
+        ctx = min(nf[u] - 1, MAX_CAP) * (MAX_CAP + 1) + min(nf[v] - 1, MAX_CAP)
         s = remap[S_FACE + ctx]
         if cur[s] >= starts[s + 1]:
             return out, ERR_STREAM, s
@@ -545,8 +692,7 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
                     if rank < 0 or rank >= V - n_reach:
                         return out, ERR_VERTEX, s
                     c = _fen_find(tree, rank, top)
-            seen[c] = True
-            _fen_add(tree, c, -1)
+            reach(c)
             n_reach += 1
             last = c
         elif flag == 1:
@@ -556,11 +702,11 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
             kind = values[cur[s]]
             cur[s] += 1
             if kind == 0:
-                c = _latest_in(in_head, in_next, galive, gsrc, u)
+                c = latest_in(u)
                 if c < 0:
                     return out, ERR_CANDIDATE, s
             elif kind == 1:
-                c = _latest_out(out_head, out_next, galive, gdst, v)
+                c = latest_out(v)
                 if c < 0:
                     return out, ERR_CANDIDATE, s
             elif kind == 2:
@@ -580,8 +726,8 @@ def decode_faces(values, starts, remap, n_faces, n_vertices, implicit, order):
         nf[u] += 1
         nf[v] += 1
         nf[c] += 1
-        _add_edge(c, v, u, st)
-        _add_edge(u, c, v, st)
+        add_edge(c, v, u)
+        add_edge(u, c, v)
     for s in range(starts.size - 1):
         if cur[s] != starts[s + 1]:
             return out, ERR_LEFTOVER, s

@@ -78,7 +78,9 @@ def mesh_levels(faces: np.ndarray, n_vertices: int) -> Levels:
     each connected component's BFS levels from its lowest vertex index."""
     from ._prediction_kernel import levels, neighbours
 
-    f = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+    f = np.asarray(faces)
+    # the decoder's int32 faces as they are (no int64 copy); anything else as int64
+    f = np.ascontiguousarray(f if f.dtype == np.int32 else f.astype(np.int64)).reshape(-1, 3)
     return Levels(*levels(*neighbours(f, int(n_vertices)), int(n_vertices)))
 
 
@@ -143,6 +145,23 @@ def spatial_reconstruct_rows(rows: np.ndarray, levels: Levels, weights) -> np.nd
         levels.index,
         np.asarray(weights, np.int64).reshape(-1),
     )
+
+
+def spatial_reconstruct_levels(
+    q: np.ndarray, levels: Levels, weights, *, scratch: np.ndarray
+) -> np.ndarray:
+    """`spatial_reconstruct_rows` of residuals held transposed, q int64 [V, k] by level position
+    (C order; overwritten with the fields): fields [k, V] in vertex order. scratch: int64 with
+    room for V · k values, used where some weight is > 0. The decoder reuses q and scratch for
+    every axis: fresh pages cost more than the reconstruction on some machines."""
+    from ._prediction_kernel import reconstruct_levels
+
+    v, k = q.shape
+    w = np.asarray(weights, np.int64).reshape(-1)
+    out = np.empty((k, v), np.int64)
+    pi1 = scratch[: v * k].reshape(v, k) if w.any() else np.empty((0, k), np.int64)
+    reconstruct_levels(q, levels.order, levels.bounds, levels.ptr, levels.index, w, pi1, out)
+    return out
 
 
 def morton_order(points: np.ndarray) -> np.ndarray:
