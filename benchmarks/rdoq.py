@@ -3,10 +3,11 @@
 For each clip of DIR (*.npz with `vertices` and `faces`) and each KG target, the encoder as it
 was before RDOQ (`apca._search` with RDOQ_LAMBDA = 0, the loop predicting with weight 0, no row
 floor, no second pruned search, the search aiming at 98.5 % of the target and ending within 3 %
-of it: main's default encoder, byte for byte) and today's default run in this process,
-alternating (before, after, after, before); times are the best of the two runs of each (the
-encoder is NumPy: no compile). Prints whole-file bytes and bpvf, the KG of the decoded file,
-the encode times and the geometric mean of the bpvf ratios per target.
+of it, no rate-aware refit of the rows: the encoder of issue 13's time, byte for byte) and
+today's default run in this process, alternating (before, after, after, before); times are
+the best of the two runs of each (the encoder is NumPy: no compile). Prints whole-file bytes
+and bpvf, the KG of the decoded file, the encode times and the geometric mean of the bpvf
+ratios per target.
 
     OPENBLAS_NUM_THREADS=1 PYTHONPATH=.:codec python benchmarks/rdoq.py \\
         [--data DIR] [--kg 0.5 0.1] [--clips NAME ...] [--frames N]
@@ -38,6 +39,7 @@ BEFORE = {
     "PRUNE": 0.0,
     "CLOSE": 0.97,
     "AIM": 0.985,
+    "REFIT": 0.0,
 }
 
 
@@ -74,7 +76,7 @@ def main() -> None:
         f"{'clip':16} {'KG T':>5} {'bytes':>8} {'bpvf':>6} {'KG %':>7} {'enc s':>6} | "
         f"{'bytes':>8} {'bpvf':>6} {'KG %':>7} {'enc s':>6} | {'ratio':>6} {'t x':>5}"
     )
-    print(f"{'':22} {'before (main)':^31} | {'after (RDOQ, floors)':^31} |")
+    print(f"{'':22} {'before (issue 13)':^31} | {'after (RDOQ, floors, refit)':^31} |")
     ratios = {kg: [] for kg in args.kg}
     for path in paths:
         z = np.load(path)

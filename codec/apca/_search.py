@@ -8,7 +8,8 @@ With the SVD Y_a − M_a = U Σ Vᵀ of the analysis (`_analysis`), both factors
   in the decoder's prediction loop (each row with the extrapolation weight the coder will likely
   pick, `_loop_weights`) with a dead zone on the residual (what is entropy-coded),
   then again by rate–distortion (RDOQ, `_rdoq_rows`): each residual takes the nearer of the two
-  integers nearest it in (error)² + λ·(bits under codec 3's context of that residual);
+  integers nearest it in (error)² + λ·(bits under codec 3's context of that residual); before
+  that, each row is refitted towards cheaper mesh-prediction residuals (`_basis_refit`, REFIT);
   rows of σ < PRUNE_DEFAULT · Δ · √((V + F)/12) are left out (`Analysis.prune`);
 - coefficients: refit by least squares to the dequantised bases (closed loop), one step Δ_c;
 - mean shape: step Δ_c/√F, because its error is paid in every frame;
@@ -48,6 +49,9 @@ RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
 # (benchmarks/results/rdoq.txt). 0 turns RDOQ off (the dead zone alone, as before 1.5).
 RDOQ_LAMBDA = 0.1
 LOOP_WEIGHTS = True
+# The rate-aware refit of the basis rows before quantisation (`_basis_refit.refit_rows`): its
+# strength c in code steps² per unit of the log-rate penalty; 0 turns it off (as before).
+REFIT = 0.15
 DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
 # Row floors (`Analysis.prune`): every search leaves out rows of σ < PRUNE_DEFAULT·Δ·√((V+F)/12);
 # the chosen track is searched again at PRUNE and the smaller coding kept (1 won on
@@ -155,6 +159,13 @@ def _quantise_bases(s, vt, step, step_b, levels):
     scaled, sk = scaled[rows], s[rows]
     if levels is not None:
         w = _loop_weights(scaled, levels) if LOOP_WEIGHTS else None
+        if REFIT > 0 and len(scaled):
+            from ._basis_refit import refit_rows
+
+            scaled = refit_rows(
+                scaled, levels, np.zeros(len(scaled)) if w is None else w, strength=REFIT
+            )
+            w = _loop_weights(scaled, levels) if LOOP_WEIGHTS else None
         if RDOQ_LAMBDA > 0:
             _, mag = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE, magnitudes=True, w=w)
             scaled = _rdoq_rows(scaled, mag, levels, lam=RDOQ_LAMBDA, w=w)
