@@ -71,6 +71,14 @@ def test_refit_lowers_the_residual_energy_at_a_bounded_error(rows, strength):
     assert np.all((np.abs(r) < 0.5).sum(0) > (np.abs(r0) < 0.5).sum(0))
 
 
+def test_refit_in_chunks_is_the_refit_of_all_rows(rows, monkeypatch):
+    t, levels = rows
+    w = np.array([1, 0, 4])
+    whole = _basis_refit.refit_rows(t, levels, w, strength=0.15)
+    monkeypatch.setattr(_basis_refit, "CHUNK", 2)
+    np.testing.assert_allclose(_basis_refit.refit_rows(t, levels, w, strength=0.15), whole)
+
+
 def test_refit_of_strength_zero_is_the_identity(rows):
     t, levels = rows
     np.testing.assert_array_equal(_basis_refit.refit_rows(t, levels, np.zeros(3), strength=0), t)

@@ -31,7 +31,10 @@ import numpy as np
 from ._prediction import Levels
 
 EPSILON = 0.25  # code steps²: below it a residual is treated as |r| = 0.5 (it rounds to 0)
-CG_STEPS = 6  # conjugate-gradient steps (the system is I + a term of norm ≤ ~16 c)
+# Conjugate-gradient steps (the system is I plus a term of norm ≤ ~16 c): 3, 4 and 6 gave
+# files within 0.2 % of each other on the shared clips.
+CG_STEPS = 4
+CHUNK = 64  # rows refitted together
 
 _OPERATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -81,9 +84,20 @@ def refit_rows(t: np.ndarray, levels: Levels, w: np.ndarray, *, strength: float)
     extrapolation weight w[i] quarters. Returns float64 [k, V]."""
     if strength < 0:
         raise ValueError(f"strength must be ≥ 0, got {strength!r}")
+    if strength == 0 or t.size == 0:
+        return np.array(t, dtype=np.float64)
+    w = np.asarray(w, np.float64)
+    # Rows are independent: in chunks, so that the ~8 work arrays stay small beside the rows.
+    return np.concatenate(
+        [
+            _refit_chunk(t[i : i + CHUNK], levels, w[i : i + CHUNK], strength)
+            for i in range(0, len(t), CHUNK)
+        ]
+    )
+
+
+def _refit_chunk(t, levels, w, strength):
     b0 = np.ascontiguousarray(t.T, dtype=np.float64)
-    if strength == 0 or b0.size == 0:
-        return b0.T.copy()
     r0 = prediction_residual(b0, levels, w)
     weight = strength / np.maximum(r0 * r0, EPSILON)
 

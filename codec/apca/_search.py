@@ -51,6 +51,8 @@ RDOQ_LAMBDA = 0.1
 LOOP_WEIGHTS = True
 # The rate-aware refit of the basis rows before quantisation (`_basis_refit.refit_rows`): its
 # strength c in code steps² per unit of the log-rate penalty; 0 turns it off (as before).
+# The loop keeps the weights of the rows before the refit (choosing them again on the refitted
+# rows changed no byte on the shared clips and took 10 % of the encode).
 REFIT = 0.15
 DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
 # Row floors (`Analysis.prune`): every search leaves out rows of σ < PRUNE_DEFAULT·Δ·√((V+F)/12);
@@ -165,7 +167,6 @@ def _quantise_bases(s, vt, step, step_b, levels):
             scaled = refit_rows(
                 scaled, levels, np.zeros(len(scaled)) if w is None else w, strength=REFIT
             )
-            w = _loop_weights(scaled, levels) if LOOP_WEIGHTS else None
         if RDOQ_LAMBDA > 0:
             _, mag = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE, magnitudes=True, w=w)
             scaled = _rdoq_rows(scaled, mag, levels, lam=RDOQ_LAMBDA, w=w)
