@@ -8,7 +8,7 @@ import pytest
 import apca
 import jaxsimp
 from apca import _basis_refit, _search
-from apca._prediction import mesh_levels, spatial_residual
+from apca._prediction import mesh_levels, spatial_residual, spatial_residuals
 
 
 def _grid(n):
@@ -47,6 +47,17 @@ def test_residual_operator_is_the_codecs_predictor_on_integers(rows, w):
     assert np.abs(approx[rest] - exact[rest]).max() <= 0.5 + w / 4 * 1.5 + 0.5
     assert np.abs(exact[rest]).max() > 1000
     np.testing.assert_array_equal(approx[seeds], 0.0)
+
+
+def test_residual_sums_are_those_of_the_codecs_residuals(rows):
+    # The compiled Σ |r| per weight that picks the loop's weights (`_search._loop_weights`).
+    from apca._prediction_kernel import residual_sums
+
+    t, levels = rows
+    q = np.rint(np.vstack([t, 10 * t, -t[:1]])).astype(np.int64)
+    got = residual_sums(q, levels.order, levels.bounds, levels.ptr, levels.index, 5)
+    want = [np.abs(r).sum(0) for r in spatial_residuals(q.T, levels, range(5))]
+    np.testing.assert_array_equal(got, np.stack(want))
 
 
 @pytest.mark.parametrize("strength", [0.05, 0.15, 0.5])

@@ -160,3 +160,46 @@ def reconstruct_rows(rows, order, bounds, ptr, parents, w):
         for c in range(k):
             out[c, u] = q[t, c]
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def residual_sums(rows, order, bounds, ptr, parents, n_w):
+    """Σ_v |r(v)| of each field of rows int64 [k, V] (by vertex) under the spatial predictor of
+    spec §6.4 with each weight w = 0..n_w − 1 quarters: int64 [n_w, k] (the encoder's choice of
+    a row's weight, without the [V, k] residuals of every weight)."""
+    k, v = rows.shape
+    at = np.empty(v, np.int64)
+    for t in range(v):
+        at[order[t]] = t
+    q = np.empty((v, k), np.int64)
+    pi1 = np.empty((v, k), np.int64)
+    for c in range(k):
+        for t in range(v):
+            q[t, c] = rows[c, order[t]]
+    out = np.zeros((n_w, k), np.int64)
+    b1 = bounds[1] if bounds.size > 1 else 0
+    for t in range(b1):
+        for c in range(k):
+            pi1[t, c] = q[t, c]
+            for w in range(n_w):
+                out[w, c] += abs(q[t, c])
+    s1 = np.empty(k, np.int64)
+    s2 = np.empty(k, np.int64)
+    for t in range(b1, v):
+        n = ptr[t + 1] - ptr[t]
+        s1[:] = 0
+        s2[:] = 0
+        for j in range(ptr[t], ptr[t + 1]):
+            p = at[parents[j]]
+            for c in range(k):
+                s1[c] += q[p, c]
+                s2[c] += pi1[p, c]
+        d = 2 * n
+        df = float(d)
+        for c in range(k):
+            p1 = _floor_div(2 * s1[c] + n, d, df)
+            p2 = _floor_div(2 * s2[c] + n, d, df)
+            pi1[t, c] = p1
+            for w in range(n_w):
+                out[w, c] += abs(q[t, c] - p1 - ((w * (p1 - p2) + 2) >> 2))
+    return out

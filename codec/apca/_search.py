@@ -183,8 +183,11 @@ def _quantise_bases(s, vt, step, step_b, levels):
 def _loop_weights(t, levels) -> np.ndarray:
     """Per row of t [k, V] the extrapolation weight (0..4 quarters) of least Σ |residual| of its
     rounded values: the weight the coder will likely choose (`predictor_weights`)."""
-    res = spatial_residuals(np.rint(t.T).astype(np.int64), levels, range(5))
-    return np.argmin(np.stack([np.abs(r).sum(0) for r in res]), axis=0)
+    from ._prediction_kernel import residual_sums
+
+    q = np.rint(t).astype(np.int64)
+    sums = residual_sums(q, levels.order, levels.bounds, levels.ptr, levels.index, 5)
+    return np.argmin(sums, axis=0)
 
 
 def _predicted(m, n, q, pi1, rows, w):
