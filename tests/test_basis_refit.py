@@ -49,6 +49,21 @@ def test_residual_operator_is_the_codecs_predictor_on_integers(rows, w):
     np.testing.assert_array_equal(approx[seeds], 0.0)
 
 
+def test_normal_operator_is_one_plus_the_adjoint_product(rows):
+    # float_normal(x, W) = x + Rᵀ W R x: ⟨normal(x) − x, y⟩ = ⟨W R x, R y⟩ for any fields x, y.
+    from apca._prediction_kernel import float_normal
+
+    t, levels = rows
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(size=(2, t.shape[1], 3))
+    weight = rng.uniform(0.1, 2.0, size=x.shape)
+    w = np.array([0, 2, 4])
+    got = float_normal(x, weight, w / 4.0, levels.order, levels.bounds, levels.ptr, levels.index)
+    rx = _basis_refit.prediction_residual(x, levels, w)
+    ry = _basis_refit.prediction_residual(y, levels, w)
+    np.testing.assert_allclose(((got - x) * y).sum(0), (weight * rx * ry).sum(0), rtol=1e-10)
+
+
 def test_residual_sums_are_those_of_the_codecs_residuals(rows):
     # The compiled Σ |r| per weight that picks the loop's weights (`_search._loop_weights`).
     from apca._prediction_kernel import residual_sums

@@ -1,9 +1,10 @@
 """Rate-aware basis rows: each σ-scaled row refitted to be cheaper for the mesh predictor.
 
 The coder stores each basis row as its residuals under the spatial predictor of spec §6.4
-(`_prediction`): r = R_w b with, for a vertex of level ≥ 1, π1 = A b (the mean of its parents),
-π2 = A A₁ b (A₁: A with the identity on the seeds) and R_w = I − A − (w/4)(A − A A₁), the
-float form of the decoder's integer prediction (seeds: no residual). Before quantisation, in
+(`_prediction`): r = R_w b = b − π1 − (w/4)(π1 − π2) for a vertex of level ≥ 1, π1 the mean
+of its parents' values (a seed's own value), π2 the mean of its parents' π1: the float form of
+the decoder's integer prediction (seeds: no residual; R_w and its adjoint are compiled,
+`_prediction_kernel.float_residual` and `float_normal`). Before quantisation, in
 code units (a step of 1), a row b₀ becomes
 
     b = argmin ‖b − b₀‖² + Σ_v W_v (R_w b)_v²,   W_v = c / max((R_w b₀)_v², ε),
@@ -24,8 +25,6 @@ Chartrand & Yin, "Iteratively reweighted algorithms for compressive sensing", IC
 
 from __future__ import annotations
 
-import weakref
-
 import numpy as np
 
 from ._prediction import Levels
@@ -36,45 +35,15 @@ EPSILON = 0.25  # code steps²: below it a residual is treated as |r| = 0.5 (it 
 CG_STEPS = 4
 CHUNK = 64  # rows refitted together
 
-_OPERATORS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _operators(levels: Levels) -> tuple:
-    """(A, A₁, Aᵀ, A₁ᵀ, mask): the parents' mean A [V, V] (no rows for the seeds), A₁ = A plus
-    the identity on the seeds, and the 0/1 mask [V] of the vertices with a residual."""
-    if levels not in _OPERATORS:
-        import scipy.sparse as sp
-
-        v = levels.order.size
-        n = np.diff(levels.ptr)
-        a = sp.csr_matrix(
-            (
-                np.repeat(1.0 / np.maximum(n, 1), n),
-                (np.repeat(levels.order, n), levels.index),
-            ),
-            shape=(v, v),
-        )
-        seeds = levels.order[: levels.bounds[1]]
-        mask = np.ones(v)
-        mask[seeds] = 0.0
-        a1 = (a + sp.csr_matrix((np.ones(seeds.size), (seeds, seeds)), shape=(v, v))).tocsr()
-        _OPERATORS[levels] = (a, a1, a.T.tocsr(), a1.T.tocsr(), mask)
-    return _OPERATORS[levels]
-
 
 def prediction_residual(b: np.ndarray, levels: Levels, w: np.ndarray) -> np.ndarray:
     """R_w b: the float mesh-prediction residuals [V, k] (vertex order, 0 on the seeds) of the
     fields b [V, k], column i predicted with extrapolation weight w[i] quarters."""
-    a, a1, _, _, mask = _operators(levels)
-    ab = a @ b
-    return (b - ab - (np.asarray(w, np.float64) / 4.0) * (ab - a @ (a1 @ b))) * mask[:, None]
+    from ._prediction_kernel import float_residual
 
-
-def _residual_transpose(y: np.ndarray, levels: Levels, w: np.ndarray) -> np.ndarray:
-    _, _, at, a1t, mask = _operators(levels)
-    y = y * mask[:, None]
-    aty = at @ y
-    return y - aty - (np.asarray(w, np.float64) / 4.0) * (aty - a1t @ (at @ y))
+    w4 = np.asarray(w, np.float64).reshape(-1) / 4.0
+    x = np.ascontiguousarray(b, dtype=np.float64)
+    return float_residual(x, w4, levels.order, levels.bounds, levels.ptr, levels.index)[0]
 
 
 def refit_rows(t: np.ndarray, levels: Levels, w: np.ndarray, *, strength: float) -> np.ndarray:
@@ -97,12 +66,16 @@ def refit_rows(t: np.ndarray, levels: Levels, w: np.ndarray, *, strength: float)
 
 
 def _refit_chunk(t, levels, w, strength):
+    from ._prediction_kernel import float_normal
+
     b0 = np.ascontiguousarray(t.T, dtype=np.float64)
+    w4 = w / 4.0
     r0 = prediction_residual(b0, levels, w)
     weight = strength / np.maximum(r0 * r0, EPSILON)
+    graph = (levels.order, levels.bounds, levels.ptr, levels.index)
 
     def normal(x):
-        return x + _residual_transpose(weight * prediction_residual(x, levels, w), levels, w)
+        return float_normal(np.ascontiguousarray(x), weight, w4, *graph)
 
     # Column-wise CG on the normal equations (I + Rᵀ W R) b = b₀, started at b₀.
     x = b0.copy()

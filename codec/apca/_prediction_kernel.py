@@ -203,3 +203,62 @@ def residual_sums(rows, order, bounds, ptr, parents, n_w):
             for w in range(n_w):
                 out[w, c] += abs(q[t, c] - p1 - ((w * (p1 - p2) + 2) >> 2))
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def float_residual(x, w4, order, bounds, ptr, parents):
+    """R x: the spatial predictor's residuals (spec §6.4) in real arithmetic, of the fields
+    x float64 [V, k] by vertex, column c extrapolated by w4[c] = w/4: x − π1 − w4 (π1 − π2),
+    0 on the seeds. Returns (r [V, k], π1 [V, k]) by vertex."""
+    v, k = x.shape
+    pi1 = np.empty((v, k))
+    r = np.zeros((v, k))
+    b1 = bounds[1] if bounds.size > 1 else 0
+    for t in range(b1):
+        pi1[order[t]] = x[order[t]]
+    for t in range(b1, v):
+        u = order[t]
+        pi1[u] = 0.0
+        for j in range(ptr[t], ptr[t + 1]):
+            pi1[u] += x[parents[j]]
+        pi1[u] *= 1.0 / (ptr[t + 1] - ptr[t])
+    s = np.empty(k)
+    for t in range(b1, v):
+        u = order[t]
+        s[:] = 0.0
+        for j in range(ptr[t], ptr[t + 1]):
+            s += pi1[parents[j]]
+        s *= 1.0 / (ptr[t + 1] - ptr[t])
+        for c in range(k):
+            r[u, c] = x[u, c] - pi1[u, c] - w4[c] * (pi1[u, c] - s[c])
+    return r, pi1
+
+
+@numba.njit(cache=True, nogil=True)
+def float_normal(x, weight, w4, order, bounds, ptr, parents):
+    """x + Rᵀ (weight ∘ R x) for `float_residual`'s R (the normal operator of a weighted
+    least-squares refit), fields float64 [V, k] by vertex."""
+    v, k = x.shape
+    r, _ = float_residual(x, w4, order, bounds, ptr, parents)
+    out = x.copy()
+    gp = np.zeros((v, k))  # the gradient with respect to π1
+    g = np.empty(k)
+    b1 = bounds[1] if bounds.size > 1 else 0
+    for t in range(b1, v):
+        u = order[t]
+        inv = 1.0 / (ptr[t + 1] - ptr[t])
+        for c in range(k):
+            g[c] = weight[u, c] * r[u, c]
+            out[u, c] += g[c]
+            gp[u, c] -= (1.0 + w4[c]) * g[c]
+            g[c] *= w4[c] * inv
+        for j in range(ptr[t], ptr[t + 1]):
+            gp[parents[j]] += g
+    for t in range(b1):
+        out[order[t]] += gp[order[t]]
+    for t in range(b1, v):
+        u = order[t]
+        gp[u] *= 1.0 / (ptr[t + 1] - ptr[t])
+        for j in range(ptr[t], ptr[t + 1]):
+            out[parents[j]] += gp[u]
+    return out
