@@ -43,7 +43,7 @@ def prediction_residual(b: np.ndarray, levels: Levels, w: np.ndarray) -> np.ndar
 
     w4 = np.asarray(w, np.float64).reshape(-1) / 4.0
     x = np.ascontiguousarray(b, dtype=np.float64)
-    return float_residual(x, w4, levels.order, levels.bounds, levels.ptr, levels.index)[0]
+    return float_residual(x, w4, levels.order, levels.bounds, levels.ptr, levels.index)
 
 
 def refit_rows(t: np.ndarray, levels: Levels, w: np.ndarray, *, strength: float) -> np.ndarray:

@@ -209,29 +209,39 @@ def residual_sums(rows, order, bounds, ptr, parents, n_w):
 def float_residual(x, w4, order, bounds, ptr, parents):
     """R x: the spatial predictor's residuals (spec §6.4) in real arithmetic, of the fields
     x float64 [V, k] by vertex, column c extrapolated by w4[c] = w/4: x − π1 − w4 (π1 − π2),
-    0 on the seeds. Returns (r [V, k], π1 [V, k]) by vertex."""
+    0 on the seeds. Returns r [V, k] by vertex."""
     v, k = x.shape
     pi1 = np.empty((v, k))
     r = np.zeros((v, k))
     b1 = bounds[1] if bounds.size > 1 else 0
     for t in range(b1):
-        pi1[order[t]] = x[order[t]]
+        u = order[t]
+        for c in range(k):
+            pi1[u, c] = x[u, c]
     for t in range(b1, v):
         u = order[t]
-        pi1[u] = 0.0
+        inv = 1.0 / (ptr[t + 1] - ptr[t])
+        for c in range(k):
+            pi1[u, c] = 0.0
         for j in range(ptr[t], ptr[t + 1]):
-            pi1[u] += x[parents[j]]
-        pi1[u] *= 1.0 / (ptr[t + 1] - ptr[t])
+            p = parents[j]
+            for c in range(k):
+                pi1[u, c] += x[p, c]
+        for c in range(k):
+            pi1[u, c] *= inv
     s = np.empty(k)
     for t in range(b1, v):
         u = order[t]
-        s[:] = 0.0
-        for j in range(ptr[t], ptr[t + 1]):
-            s += pi1[parents[j]]
-        s *= 1.0 / (ptr[t + 1] - ptr[t])
+        inv = 1.0 / (ptr[t + 1] - ptr[t])
         for c in range(k):
-            r[u, c] = x[u, c] - pi1[u, c] - w4[c] * (pi1[u, c] - s[c])
-    return r, pi1
+            s[c] = 0.0
+        for j in range(ptr[t], ptr[t + 1]):
+            p = parents[j]
+            for c in range(k):
+                s[c] += pi1[p, c]
+        for c in range(k):
+            r[u, c] = x[u, c] - pi1[u, c] - w4[c] * (pi1[u, c] - s[c] * inv)
+    return r
 
 
 @numba.njit(cache=True, nogil=True)
@@ -239,7 +249,7 @@ def float_normal(x, weight, w4, order, bounds, ptr, parents):
     """x + Rᵀ (weight ∘ R x) for `float_residual`'s R (the normal operator of a weighted
     least-squares refit), fields float64 [V, k] by vertex."""
     v, k = x.shape
-    r, _ = float_residual(x, w4, order, bounds, ptr, parents)
+    r = float_residual(x, w4, order, bounds, ptr, parents)
     out = x.copy()
     gp = np.zeros((v, k))  # the gradient with respect to π1
     g = np.empty(k)
@@ -248,17 +258,69 @@ def float_normal(x, weight, w4, order, bounds, ptr, parents):
         u = order[t]
         inv = 1.0 / (ptr[t + 1] - ptr[t])
         for c in range(k):
-            g[c] = weight[u, c] * r[u, c]
-            out[u, c] += g[c]
-            gp[u, c] -= (1.0 + w4[c]) * g[c]
-            g[c] *= w4[c] * inv
+            gc = weight[u, c] * r[u, c]
+            out[u, c] += gc
+            gp[u, c] -= (1.0 + w4[c]) * gc
+            g[c] = w4[c] * gc * inv
         for j in range(ptr[t], ptr[t + 1]):
-            gp[parents[j]] += g
+            p = parents[j]
+            for c in range(k):
+                gp[p, c] += g[c]
     for t in range(b1):
-        out[order[t]] += gp[order[t]]
+        u = order[t]
+        for c in range(k):
+            out[u, c] += gp[u, c]
     for t in range(b1, v):
         u = order[t]
-        gp[u] *= 1.0 / (ptr[t + 1] - ptr[t])
+        inv = 1.0 / (ptr[t + 1] - ptr[t])
         for j in range(ptr[t], ptr[t + 1]):
-            out[parents[j]] += gp[u]
+            p = parents[j]
+            for c in range(k):
+                out[p, c] += gp[u, c] * inv
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def deadzone_rows(t, order, bounds, ptr, parents, w, theta):
+    """The encoder's closed-loop quantisation of the real fields t float64 [k, V] (by vertex)
+    under the spatial predictor of spec §6.4, row c with weight w[c] quarters: seeds rint(t),
+    every other vertex, level by level, its prediction from the codes already chosen plus the
+    residual rounded with a dead zone theta. Returns (codes, |residuals|), float64 [V, k] by
+    vertex (the seeds' |residual| is their |code|)."""
+    k, v = t.shape
+    q = np.zeros((v, k), np.int64)
+    pi1 = np.zeros((v, k), np.int64)
+    mag = np.zeros((v, k))
+    b1 = bounds[1] if bounds.size > 1 else 0
+    for i in range(b1):
+        u = order[i]
+        for c in range(k):
+            q[u, c] = np.int64(np.rint(t[c, u]))
+            pi1[u, c] = q[u, c]
+            mag[u, c] = abs(q[u, c])
+    s1 = np.empty(k, np.int64)
+    s2 = np.empty(k, np.int64)
+    for i in range(b1, v):
+        u = order[i]
+        n = ptr[i + 1] - ptr[i]
+        s1[:] = 0
+        s2[:] = 0
+        for j in range(ptr[i], ptr[i + 1]):
+            p = parents[j]
+            for c in range(k):
+                s1[c] += q[p, c]
+                s2[c] += pi1[p, c]
+        d2 = 2 * n
+        df = float(d2)
+        for c in range(k):
+            p1 = _floor_div(2 * s1[c] + n, d2, df)
+            pi1[u, c] = p1
+            pred = p1
+            if w[c]:
+                p2 = _floor_div(2 * s2[c] + n, d2, df)
+                pred = p1 + ((w[c] * (p1 - p2) + 2) >> 2)
+            d = t[c, u] - pred
+            m = max(np.floor(abs(d) + (0.5 - theta)), 0.0)
+            q[u, c] = pred + np.int64(m) if d >= 0 else pred - np.int64(m)
+            mag[u, c] = m
+    return q.astype(np.float64), mag

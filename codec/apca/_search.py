@@ -204,26 +204,21 @@ def _predicted(m, n, q, pi1, rows, w):
 def _deadzone_levels(t, levels, theta, *, magnitudes: bool = False, w=None):
     """Integer codes for the real rows t [k, V]: in the decoder's level order, each vertex is its
     prediction (the rounded mean of its parents' codes) plus the residual rounded with a dead
-    zone θ. With `magnitudes`, also the |residuals| [V, k] by vertex (the seeds' |codes|)."""
-    q = np.zeros(t.shape[::-1])
-    mag = np.zeros(t.shape[::-1]) if magnitudes else None
-    tt = t.T
-    b = levels.bounds
-    seeds = levels.order[: b[1]]
-    q[seeds] = np.rint(tt[seeds])
-    pi1 = q.copy() if w is not None else None
-    for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
-        rows = levels.order[b[ell] : b[ell + 1]]
-        pred = _predicted(m, n, q, pi1, rows, w)
-        d = tt[rows] - pred
-        k = np.maximum(np.floor(np.abs(d) + (0.5 - theta)), 0.0)
-        q[rows] = pred + np.copysign(k, d)
-        if magnitudes:
-            mag[rows] = k
-    if magnitudes:
-        mag[seeds] = np.abs(q[seeds])
-        return q.T, mag
-    return q.T
+    zone θ (compiled: `_prediction_kernel.deadzone_rows`). With `magnitudes`, also the
+    |residuals| [V, k] by vertex (the seeds' |codes|)."""
+    from ._prediction_kernel import deadzone_rows
+
+    weights = np.zeros(len(t), np.int64) if w is None else np.asarray(w, np.int64)
+    q, mag = deadzone_rows(
+        np.ascontiguousarray(t, dtype=np.float64),
+        levels.order,
+        levels.bounds,
+        levels.ptr,
+        levels.index,
+        weights,
+        float(theta),
+    )
+    return (q.T, mag) if magnitudes else q.T
 
 
 def _rdoq_rows(t, mag, levels: Levels, *, lam: float, w=None) -> np.ndarray:
