@@ -324,3 +324,62 @@ def deadzone_rows(t, order, bounds, ptr, parents, w, theta):
             q[u, c] = pred + np.int64(m) if d >= 0 else pred - np.int64(m)
             mag[u, c] = m
     return q.astype(np.float64), mag
+
+
+@numba.njit(cache=True, nogil=True)
+def rdoq_rows(t, mag, act, down1, down, edges, order, bounds, ptr, parents, w):
+    """`_search._rdoq_rows`' closed loop over the levels: the real fields t float64 [k, V] (by
+    vertex), row c with weight w[c] quarters; each residual d takes the magnitude ⌊|d| + ½⌋ or
+    one less where 2(|d| − m) + 1 < (down1 if m = 1 else down)[class, c], the class counting
+    the `edges` ≤ act + 2 · (the largest |residual| of this pass among the parents); seeds
+    rint(t), with |residuals| mag [V, k]. Returns the codes float64 [V, k] by vertex."""
+    k, v = t.shape
+    out = np.zeros((v, k), np.int64)
+    pi1 = np.zeros((v, k), np.int64)
+    coded = np.zeros((v, k))
+    b1 = bounds[1] if bounds.size > 1 else 0
+    for i in range(b1):
+        u = order[i]
+        for c in range(k):
+            out[u, c] = np.int64(np.rint(t[c, u]))
+            pi1[u, c] = out[u, c]
+            coded[u, c] = mag[u, c]
+    s1 = np.empty(k, np.int64)
+    s2 = np.empty(k, np.int64)
+    top = np.empty(k)
+    for i in range(b1, v):
+        u = order[i]
+        n = ptr[i + 1] - ptr[i]
+        s1[:] = 0
+        s2[:] = 0
+        top[:] = 0.0
+        for j in range(ptr[i], ptr[i + 1]):
+            p = parents[j]
+            for c in range(k):
+                s1[c] += out[p, c]
+                s2[c] += pi1[p, c]
+                top[c] = max(top[c], coded[p, c])
+        d2 = 2 * n
+        df = float(d2)
+        for c in range(k):
+            p1 = _floor_div(2 * s1[c] + n, d2, df)
+            pi1[u, c] = p1
+            pred = p1
+            if w[c]:
+                p2 = _floor_div(2 * s2[c] + n, d2, df)
+                pred = p1 + ((w[c] * (p1 - p2) + 2) >> 2)
+            val = act[u, c] + 2.0 * top[c]
+            cls = 0
+            for e in range(edges.size):
+                if edges[e] <= val:
+                    cls += 1
+            d = t[c, u] - pred
+            a = abs(d)
+            m = np.floor(a + 0.5)
+            if m >= 1.0:
+                limit = down1[cls, c] if m == 1.0 else down[cls, c]
+                if 2.0 * (a - m) + 1.0 < limit:
+                    m -= 1.0
+            out[u, c] = pred + np.int64(m) if d >= 0 else pred - np.int64(m)
+            coded[u, c] = m
+    return out.astype(np.float64)

@@ -190,17 +190,6 @@ def _loop_weights(t, levels) -> np.ndarray:
     return np.argmin(sums, axis=0)
 
 
-def _predicted(m, n, q, pi1, rows, w):
-    """The decoder's prediction of the vertices `rows` of one level (`_prediction`): π1 + ⌊(w·(π1
-    − π2) + 2)/4⌋ per row of weight w [k] (None: π1 alone); stores their π1 in pi1."""
-    p1 = (2 * (m @ q) + n[:, None]) // (2 * n[:, None])
-    if w is None:
-        return p1
-    pi1[rows] = p1
-    p2 = (2 * (m @ pi1) + n[:, None]) // (2 * n[:, None])
-    return p1 + (w * (p1 - p2) + 2) // 4
-
-
 def _deadzone_levels(t, levels, theta, *, magnitudes: bool = False, w=None):
     """Integer codes for the real rows t [k, V]: in the decoder's level order, each vertex is its
     prediction (the rounded mean of its parents' codes) plus the residual rounded with a dead
@@ -234,32 +223,30 @@ def _rdoq_rows(t, mag, levels: Levels, *, lam: float, w=None) -> np.ndarray:
     2008 (the two-candidate decision, here with a static rate estimate)."""
     from ._contexts import EDGES
 
-    plan, (start, index) = _level_plan(levels)
-    tt = t.T
+    start, index = _parent_table(levels)
     act = _activity(mag)
-    padded = np.vstack([mag, np.zeros((1, tt.shape[1]))])
+    padded = np.vstack([mag, np.zeros((1, mag.shape[1]))])
     top = np.maximum.reduceat(padded[index], start[:-1], axis=0)
     down1, down = _context_bits(mag, np.searchsorted(EDGES, act + 2 * top, side="right"))
     down1 *= lam
     down *= lam
-    cols = np.arange(tt.shape[1])
-    out = np.zeros(tt.shape)
-    coded = np.zeros((tt.shape[0] + 1, tt.shape[1]))  # |residual| of this pass, zero pad row
-    seeds = levels.order[: levels.bounds[1]]
-    out[seeds] = np.rint(tt[seeds])
-    coded[seeds] = mag[seeds]
-    pi1 = out.copy() if w is not None else None
-    for (m, n), (verts, ptr, index) in zip(zip(levels.parents, levels.counts), plan[1:]):
-        pred = _predicted(m, n, out, pi1, verts, w)
-        top = np.maximum.reduceat(coded[index], ptr[:-1], axis=0)
-        c = np.searchsorted(EDGES, act[verts] + 2 * top, side="right")
-        d = tt[verts] - pred
-        a = np.abs(d)
-        k = np.floor(a + 0.5)
-        # (a − k + 1)² − (a − k)² = 2(a − k) + 1: the error m − 1 adds, against the bits it saves
-        k -= (k >= 1) & (2 * (a - k) + 1 < np.where(k == 1, down1[c, cols], down[c, cols]))
-        out[verts] = pred + np.copysign(k, d)
-        coded[verts] = k
+    from ._prediction_kernel import rdoq_rows
+
+    # The closed loop, compiled: (a − m + 1)² − (a − m)² = 2(a − m) + 1 is the error that m − 1
+    # adds, against the bits it saves.
+    out = rdoq_rows(
+        np.ascontiguousarray(t, dtype=np.float64),
+        np.ascontiguousarray(mag, dtype=np.float64),
+        act,
+        down1,
+        down,
+        EDGES.astype(np.float64),
+        levels.order,
+        levels.bounds,
+        levels.ptr,
+        levels.index,
+        np.zeros(len(t), np.int64) if w is None else np.asarray(w, np.int64),
+    )
     return out.T
 
 
@@ -297,17 +284,16 @@ def _context_bits(mag: np.ndarray, cls: np.ndarray) -> tuple[np.ndarray, np.ndar
     return np.log2(p0 / (1.0 - p0)) + 1.0 - np.log2(1.0 - rho), -np.log2(rho)
 
 
-_LEVEL_PLANS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_PARENT_TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _level_plan(levels: Levels) -> tuple:
-    """(`_contexts.level_plan`, `_contexts.parent_table`) of these levels, once per Levels."""
-    if levels not in _LEVEL_PLANS:
-        from ._contexts import level_plan, parent_table
+def _parent_table(levels: Levels) -> tuple:
+    """`_contexts.parent_table` of these levels, once per Levels."""
+    if levels not in _PARENT_TABLES:
+        from ._contexts import parent_table
 
-        table = parent_table(levels)
-        _LEVEL_PLANS[levels] = (level_plan(levels, table), table)
-    return _LEVEL_PLANS[levels]
+        _PARENT_TABLES[levels] = parent_table(levels)
+    return _PARENT_TABLES[levels]
 
 
 def plan_frames(plan: Plan) -> np.ndarray:
