@@ -8,7 +8,8 @@ With the SVD Y_a − M_a = U Σ Vᵀ of the analysis (`_analysis`), both factors
   in the decoder's prediction loop (each row with the extrapolation weight the coder will likely
   pick, `_loop_weights`) with a dead zone on the residual (what is entropy-coded),
   then again by rate–distortion (RDOQ, `_rdoq_rows`): each residual takes the nearer of the two
-  integers nearest it in (error)² + λ·(bits under codec 3's context of that residual);
+  integers nearest it in (error)² + λ·(bits under codec 3's context of that residual); before
+  that, each row is refitted towards cheaper mesh-prediction residuals (`_basis_refit`, REFIT);
   rows of σ < PRUNE_DEFAULT · Δ · √((V + F)/12) are left out (`Analysis.prune`);
 - coefficients: refit by least squares to the dequantised bases (closed loop), one step Δ_c;
 - mean shape: step Δ_c/√F, because its error is paid in every frame;
@@ -48,6 +49,11 @@ RESIDUAL_DEADZONE = 0.1  # of a step, on the mesh-predicted basis residuals
 # (benchmarks/results/rdoq.txt). 0 turns RDOQ off (the dead zone alone, as before 1.5).
 RDOQ_LAMBDA = 0.1
 LOOP_WEIGHTS = True
+# The rate-aware refit of the basis rows before quantisation (`_basis_refit.refit_rows`): its
+# strength c in code steps² per unit of the log-rate penalty; 0 turns it off (as before).
+# The loop keeps the weights of the rows before the refit (choosing them again on the refitted
+# rows changed no byte on the shared clips and took 10 % of the encode).
+REFIT = 0.15
 DEFAULT_KG = 0.5  # target KG error (percent) when no target is given
 # Row floors (`Analysis.prune`): every search leaves out rows of σ < PRUNE_DEFAULT·Δ·√((V+F)/12);
 # the chosen track is searched again at PRUNE and the smaller coding kept (1 won on
@@ -155,6 +161,12 @@ def _quantise_bases(s, vt, step, step_b, levels):
     scaled, sk = scaled[rows], s[rows]
     if levels is not None:
         w = _loop_weights(scaled, levels) if LOOP_WEIGHTS else None
+        if REFIT > 0 and len(scaled):
+            from ._basis_refit import refit_rows
+
+            scaled = refit_rows(
+                scaled, levels, np.zeros(len(scaled)) if w is None else w, strength=REFIT
+            )
         if RDOQ_LAMBDA > 0:
             _, mag = _deadzone_levels(scaled, levels, RESIDUAL_DEADZONE, magnitudes=True, w=w)
             scaled = _rdoq_rows(scaled, mag, levels, lam=RDOQ_LAMBDA, w=w)
@@ -171,44 +183,31 @@ def _quantise_bases(s, vt, step, step_b, levels):
 def _loop_weights(t, levels) -> np.ndarray:
     """Per row of t [k, V] the extrapolation weight (0..4 quarters) of least Σ |residual| of its
     rounded values: the weight the coder will likely choose (`predictor_weights`)."""
-    res = spatial_residuals(np.rint(t.T).astype(np.int64), levels, range(5))
-    return np.argmin(np.stack([np.abs(r).sum(0) for r in res]), axis=0)
+    from ._prediction_kernel import residual_sums
 
-
-def _predicted(m, n, q, pi1, rows, w):
-    """The decoder's prediction of the vertices `rows` of one level (`_prediction`): π1 + ⌊(w·(π1
-    − π2) + 2)/4⌋ per row of weight w [k] (None: π1 alone); stores their π1 in pi1."""
-    p1 = (2 * (m @ q) + n[:, None]) // (2 * n[:, None])
-    if w is None:
-        return p1
-    pi1[rows] = p1
-    p2 = (2 * (m @ pi1) + n[:, None]) // (2 * n[:, None])
-    return p1 + (w * (p1 - p2) + 2) // 4
+    q = np.rint(t).astype(np.int64)
+    sums = residual_sums(q, levels.order, levels.bounds, levels.ptr, levels.index, 5)
+    return np.argmin(sums, axis=0)
 
 
 def _deadzone_levels(t, levels, theta, *, magnitudes: bool = False, w=None):
     """Integer codes for the real rows t [k, V]: in the decoder's level order, each vertex is its
     prediction (the rounded mean of its parents' codes) plus the residual rounded with a dead
-    zone θ. With `magnitudes`, also the |residuals| [V, k] by vertex (the seeds' |codes|)."""
-    q = np.zeros(t.shape[::-1])
-    mag = np.zeros(t.shape[::-1]) if magnitudes else None
-    tt = t.T
-    b = levels.bounds
-    seeds = levels.order[: b[1]]
-    q[seeds] = np.rint(tt[seeds])
-    pi1 = q.copy() if w is not None else None
-    for ell, (m, n) in enumerate(zip(levels.parents, levels.counts), start=1):
-        rows = levels.order[b[ell] : b[ell + 1]]
-        pred = _predicted(m, n, q, pi1, rows, w)
-        d = tt[rows] - pred
-        k = np.maximum(np.floor(np.abs(d) + (0.5 - theta)), 0.0)
-        q[rows] = pred + np.copysign(k, d)
-        if magnitudes:
-            mag[rows] = k
-    if magnitudes:
-        mag[seeds] = np.abs(q[seeds])
-        return q.T, mag
-    return q.T
+    zone θ (compiled: `_prediction_kernel.deadzone_rows`). With `magnitudes`, also the
+    |residuals| [V, k] by vertex (the seeds' |codes|)."""
+    from ._prediction_kernel import deadzone_rows
+
+    weights = np.zeros(len(t), np.int64) if w is None else np.asarray(w, np.int64)
+    q, mag = deadzone_rows(
+        np.ascontiguousarray(t, dtype=np.float64),
+        levels.order,
+        levels.bounds,
+        levels.ptr,
+        levels.index,
+        weights,
+        float(theta),
+    )
+    return (q.T, mag) if magnitudes else q.T
 
 
 def _rdoq_rows(t, mag, levels: Levels, *, lam: float, w=None) -> np.ndarray:
@@ -224,32 +223,30 @@ def _rdoq_rows(t, mag, levels: Levels, *, lam: float, w=None) -> np.ndarray:
     2008 (the two-candidate decision, here with a static rate estimate)."""
     from ._contexts import EDGES
 
-    plan, (start, index) = _level_plan(levels)
-    tt = t.T
+    start, index = _parent_table(levels)
     act = _activity(mag)
-    padded = np.vstack([mag, np.zeros((1, tt.shape[1]))])
+    padded = np.vstack([mag, np.zeros((1, mag.shape[1]))])
     top = np.maximum.reduceat(padded[index], start[:-1], axis=0)
     down1, down = _context_bits(mag, np.searchsorted(EDGES, act + 2 * top, side="right"))
     down1 *= lam
     down *= lam
-    cols = np.arange(tt.shape[1])
-    out = np.zeros(tt.shape)
-    coded = np.zeros((tt.shape[0] + 1, tt.shape[1]))  # |residual| of this pass, zero pad row
-    seeds = levels.order[: levels.bounds[1]]
-    out[seeds] = np.rint(tt[seeds])
-    coded[seeds] = mag[seeds]
-    pi1 = out.copy() if w is not None else None
-    for (m, n), (verts, ptr, index) in zip(zip(levels.parents, levels.counts), plan[1:]):
-        pred = _predicted(m, n, out, pi1, verts, w)
-        top = np.maximum.reduceat(coded[index], ptr[:-1], axis=0)
-        c = np.searchsorted(EDGES, act[verts] + 2 * top, side="right")
-        d = tt[verts] - pred
-        a = np.abs(d)
-        k = np.floor(a + 0.5)
-        # (a − k + 1)² − (a − k)² = 2(a − k) + 1: the error m − 1 adds, against the bits it saves
-        k -= (k >= 1) & (2 * (a - k) + 1 < np.where(k == 1, down1[c, cols], down[c, cols]))
-        out[verts] = pred + np.copysign(k, d)
-        coded[verts] = k
+    from ._prediction_kernel import rdoq_rows
+
+    # The closed loop, compiled: (a − m + 1)² − (a − m)² = 2(a − m) + 1 is the error that m − 1
+    # adds, against the bits it saves.
+    out = rdoq_rows(
+        np.ascontiguousarray(t, dtype=np.float64),
+        np.ascontiguousarray(mag, dtype=np.float64),
+        act,
+        down1,
+        down,
+        EDGES.astype(np.float64),
+        levels.order,
+        levels.bounds,
+        levels.ptr,
+        levels.index,
+        np.zeros(len(t), np.int64) if w is None else np.asarray(w, np.int64),
+    )
     return out.T
 
 
@@ -287,17 +284,16 @@ def _context_bits(mag: np.ndarray, cls: np.ndarray) -> tuple[np.ndarray, np.ndar
     return np.log2(p0 / (1.0 - p0)) + 1.0 - np.log2(1.0 - rho), -np.log2(rho)
 
 
-_LEVEL_PLANS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_PARENT_TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _level_plan(levels: Levels) -> tuple:
-    """(`_contexts.level_plan`, `_contexts.parent_table`) of these levels, once per Levels."""
-    if levels not in _LEVEL_PLANS:
-        from ._contexts import level_plan, parent_table
+def _parent_table(levels: Levels) -> tuple:
+    """`_contexts.parent_table` of these levels, once per Levels."""
+    if levels not in _PARENT_TABLES:
+        from ._contexts import parent_table
 
-        table = parent_table(levels)
-        _LEVEL_PLANS[levels] = (level_plan(levels, table), table)
-    return _LEVEL_PLANS[levels]
+        _PARENT_TABLES[levels] = parent_table(levels)
+    return _PARENT_TABLES[levels]
 
 
 def plan_frames(plan: Plan) -> np.ndarray:
