@@ -318,6 +318,18 @@ def float_normal(x, weight, w4, order, bounds, ptr, parents):
     return out
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _predict(s1, s2, n, w, df):
+    """Spec §6.4's prediction of one field from its n parents' summed codes s1 and summed first
+    predictions s2, weight w quarters: (π1, prediction). df = float(2n)."""
+    d = 2 * n
+    p1 = _floor_div(2 * s1 + n, d, df)
+    if not w:
+        return p1, p1
+    p2 = _floor_div(2 * s2 + n, d, df)
+    return p1, p1 + ((w * (p1 - p2) + 2) >> 2)  # arithmetic shift: ⌊x / 4⌋
+
+
 @numba.njit(cache=True, nogil=True)
 def deadzone_rows(t, order, bounds, ptr, parents, w, theta):
     """The encoder's closed-loop quantisation of the real fields t float64 [k, V] (by vertex)
@@ -348,15 +360,9 @@ def deadzone_rows(t, order, bounds, ptr, parents, w, theta):
             for c in range(k):
                 s1[c] += q[p, c]
                 s2[c] += pi1[p, c]
-        d2 = 2 * n
-        df = float(d2)
+        df = float(2 * n)
         for c in range(k):
-            p1 = _floor_div(2 * s1[c] + n, d2, df)
-            pi1[u, c] = p1
-            pred = p1
-            if w[c]:
-                p2 = _floor_div(2 * s2[c] + n, d2, df)
-                pred = p1 + ((w[c] * (p1 - p2) + 2) >> 2)
+            pi1[u, c], pred = _predict(s1[c], s2[c], n, w[c], df)
             d = t[c, u] - pred
             m = max(np.floor(abs(d) + (0.5 - theta)), 0.0)
             q[u, c] = pred + np.int64(m) if d >= 0 else pred - np.int64(m)
@@ -397,15 +403,9 @@ def rdoq_rows(t, mag, act, down1, down, edges, order, bounds, ptr, parents, w):
                 s1[c] += out[p, c]
                 s2[c] += pi1[p, c]
                 top[c] = max(top[c], coded[p, c])
-        d2 = 2 * n
-        df = float(d2)
+        df = float(2 * n)
         for c in range(k):
-            p1 = _floor_div(2 * s1[c] + n, d2, df)
-            pi1[u, c] = p1
-            pred = p1
-            if w[c]:
-                p2 = _floor_div(2 * s2[c] + n, d2, df)
-                pred = p1 + ((w[c] * (p1 - p2) + 2) >> 2)
+            pi1[u, c], pred = _predict(s1[c], s2[c], n, w[c], df)
             val = act[u, c] + 2.0 * top[c]
             cls = 0
             for e in range(edges.size):
