@@ -16,7 +16,6 @@ new/issue, the encode-time ratio new/issue, and per target the geometric means o
 """
 
 import argparse
-import contextlib
 import os
 import pathlib
 import sys
@@ -29,40 +28,16 @@ sys.path[:0] = [
 ]
 
 import numpy as np  # noqa: E402
+import rdoq  # noqa: E402
 
 import apca  # noqa: E402
 import jaxsimp  # noqa: E402
-from apca import _search  # noqa: E402
 
-POLICIES = {
-    "issue": {
-        "RDOQ_LAMBDA": 0.0,
-        "LOOP_WEIGHTS": False,
-        "PRUNE_DEFAULT": 0.0,
-        "PRUNE": 0.0,
-        "CLOSE": 0.97,
-        "AIM": 0.985,
-        "REFIT": 0.0,
-    },
-    "main": {"REFIT": 0.0},
-    "new": {},
-}
-
-
-@contextlib.contextmanager
-def _policy(values):
-    old = {k: getattr(_search, k) for k in values}
-    for k, v in values.items():
-        setattr(_search, k, v)
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            setattr(_search, k, v)
+POLICIES = {"issue": rdoq.BEFORE, "main": {"REFIT": 0.0}, "new": {}}
 
 
 def _run(x, faces, kg, name):
-    with _policy(POLICIES[name]):
+    with rdoq.policy(POLICIES[name]):
         t = time.perf_counter()
         data = apca.encode(x, faces=faces, kg=kg)
         return data, time.perf_counter() - t

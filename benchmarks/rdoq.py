@@ -44,7 +44,8 @@ BEFORE = {
 
 
 @contextlib.contextmanager
-def _policy(values):
+def policy(values):
+    """`apca._search`'s module constants set to `values` inside the block."""
     old = {k: getattr(_search, k) for k in values}
     for k, v in values.items():
         setattr(_search, k, v)
@@ -56,7 +57,7 @@ def _policy(values):
 
 
 def _run(x, faces, kg, before):
-    with _policy(BEFORE if before else {}):
+    with policy(BEFORE if before else {}):
         t = time.perf_counter()
         data = apca.encode(x, faces=faces, kg=kg)
         return data, time.perf_counter() - t
